@@ -1,0 +1,34 @@
+# The paper's scenario (Hu et al., JSAC 2021, section IV) as fixed by SPEC.md.
+# Every field is documented in src/uavmeta/config.py; `uavmeta info --preset paper`
+# prints what this world looks like to a random policy.
+world:
+  n_drones: 5
+  n_clusters: 10
+  users_per_cluster: 30
+  area_radius: 7500.0
+  service_radius: 300.0
+  altitude_base: 200.0
+  altitude_step: 20.0
+  speed: 30.0
+  mission_time: 1200.0
+  max_steps: 8
+channel:
+  convention: paper        # kappa = 20, sigma_LoS = 8.41 dB, sigma_NLoS = 33.78 dB as printed
+  carrier_hz: 2.0e9
+  tx_power_dbm: 20.0
+  noise_dbm_per_hz: -170.0
+  bandwidth_hz: 1.0e6
+  los_a: 12.08
+  los_b: 0.11
+  mu_los_db: 1.6
+  mu_nlos_db: 23.0
+tasks:
+  p_min: 0.5
+  p_max: 1.0
+  peak_min: 0.0
+  peak_max: 1.0
+  spread_min: 0.05
+  spread_max: 0.3
+  bits_min: 2.0e8
+  bits_max: 2.0e9
+  mode: fixed

@@ -1,0 +1,411 @@
+"""The event-driven drone world of SPEC section 4 as a jittable, vmappable rollout.
+
+Design (see docs/rules.md for the rules themselves):
+
+- `EnvParams` holds everything one realization fixes (travel times, request times,
+  transmission delays); it is an argument, never an attribute, so a batch of
+  realizations or tasks is just a vmapped params tree.
+- `rollout` runs one episode as an event-ordered `lax.scan` of exactly ``N * K``
+  steps: each step takes the pending arrival with the smallest time (ties: smallest
+  drone index), serves the cluster, and lets that drone decide its next flight.
+  A drone's policy sees only its own `DroneView`, so deciding as soon as the drone's
+  hover ends is the same as deciding "at" the departure time.
+- A policy is a pure function ``policy(policy_params, view, mask, u) -> (action, logp)``
+  where ``u`` in [0, 1) is the uniform reserved for that decision; the uniforms are an
+  argument of the rollout, indexed by (drone, decision), so every engine and every
+  event order sees the same randomness.
+
+Shapes: N drones, C clusters, L = C + 1 locations (index C is the depot O), M user
+slots per cluster, K steps per drone. Times in seconds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uavmeta._pytree import pytree_dataclass, static_field
+
+__all__ = [
+    "DroneView",
+    "EnvParams",
+    "Episode",
+    "Policy",
+    "action_mask",
+    "env_params_from_arrays",
+    "episode_to_dict",
+    "instance_env_params",
+    "make_env_params",
+    "observation",
+    "plans_array",
+    "rollout",
+    "time_tolerance",
+]
+
+
+@pytree_dataclass
+class EnvParams:
+    """Everything a realization fixes, laid out per cluster for the event loop."""
+
+    flight_time: jax.Array  # [L, L] seconds between locations (index C is the depot O)
+    request_time: jax.Array  # [C, M] t_u of countable users (active, t_u <= T), else +inf
+    delay: jax.Array  # [C, M, N] transmission delay D_un = b_u / c_un, seconds (0 in padding)
+    user_index: jax.Array  # [C, M] int32 index of the user in the instance, -1 in padding
+    n_countable: jax.Array  # [] A = number of active users with t_u <= T (float)
+    mission_time: jax.Array  # [] T, seconds
+    pass_time: jax.Array  # [] 2 d_r / V, seconds spent crossing a service area
+    max_steps: int = static_field()  # K
+
+
+@pytree_dataclass
+class DroneView:
+    """What a drone knows when it decides: its own state only (SPEC section 5)."""
+
+    drone: jax.Array  # [] int32 drone index n
+    location: jax.Array  # [] int32 current location l (C = depot)
+    departure: jax.Array  # [] t_dep, seconds
+    flights: jax.Array  # [] int32 k, flights made so far
+    visited: jax.Array  # [C] bool clusters this drone has visited
+
+
+Policy = Callable[[Any, DroneView, jax.Array, jax.Array], tuple[jax.Array, jax.Array]]
+"""``policy(policy_params, view, mask [L] bool, u []) -> (action [] int32, logp [])``."""
+
+
+@pytree_dataclass
+class Episode:
+    """The outcome of one episode; per-drone arrays are indexed by step j = k - 1.
+
+    Decision j of a drone is the choice of its (j+1)-th flight, made after j flights;
+    its reward ``mu[n, j]`` is earned on arriving from that flight.
+    """
+
+    location: jax.Array  # [N, K] int32 location at decision j
+    departure: jax.Array  # [N, K] departure time t_dep at decision j, seconds
+    mask: jax.Array  # [N, K, L] bool allowed actions at decision j
+    action: jax.Array  # [N, K] int32 action of decision j (C on invalid rows)
+    logp: jax.Array  # [N, K] log-probability of the action under the policy
+    valid: jax.Array  # [N, K] bool decision j was made (drone not home yet)
+    arrival: jax.Array  # [N, K] arrival time of flight j, seconds (0 if none)
+    hover: jax.Array  # [N, K] hover time after flight j, seconds
+    n_served: jax.Array  # [N, K] int32 users served after flight j
+    mu: jax.Array  # [N, K] service rate mu_{n, j+1} = n_served / max(1, A)
+    home_time: jax.Array  # [N] time the drone landed at O, seconds
+    served_by: jax.Array  # [C, M] int32 n * K + j of the serving flight, -1 if unserved
+    reward: jax.Array  # [K] team rewards r_k = sum_n mu_{n,k}
+    utility: jax.Array  # [] G = sum_k r_k
+
+
+def time_tolerance(mission_time):
+    """Slack, in seconds, allowed when comparing a flight plan with T (1 ms, or 1e-6 T).
+
+    Float32 times near T = 1200 s are spaced about 1e-4 s apart; without a tolerance a
+    drone whose return slack binds exactly could see a cluster as allowed in float64 and
+    masked in float32.
+    """
+    return jnp.maximum(1e-3, 1e-6 * mission_time)
+
+
+def observation(location: jax.Array, departure: jax.Array, mission_time, n_locations: int):
+    """Network input ``[one_hot(l, C+1), tau / T]`` with ``tau = T - t_dep`` (SPEC 5).
+
+    Shapes: location [...] int, departure [...] seconds -> [..., C + 2].
+    """
+    onehot = jax.nn.one_hot(location, n_locations, dtype=departure.dtype)
+    tau = ((mission_time - departure) / mission_time)[..., None]
+    return jnp.concatenate([onehot, tau], axis=-1)
+
+
+def action_mask(env: EnvParams, location, departure, flights) -> jax.Array:
+    """Allowed actions [L] bool (SPEC 4.2): cluster c iff ``k < K-1`` and the flight to c
+    and on home fits in T (up to `time_tolerance`); returning home (index C) always."""
+    n_clusters = env.request_time.shape[0]
+    to_c = env.flight_time[location, :n_clusters]  # [C]
+    c_home = env.flight_time[:n_clusters, n_clusters]  # [C]
+    fits = departure + to_c + c_home <= env.mission_time + time_tolerance(env.mission_time)
+    clusters_ok = fits & (flights < env.max_steps - 1)
+    return jnp.concatenate([clusters_ok, jnp.ones((1,), dtype=bool)])
+
+
+def env_params_from_arrays(
+    clusters,
+    altitudes,
+    user_cluster,
+    active,
+    request_time,
+    bits,
+    rate,
+    *,
+    slots,
+    speed,
+    service_radius,
+    mission_time,
+    max_steps: int,
+    origin=(0.0, 0.0),
+) -> EnvParams:
+    """Build `EnvParams` from per-user arrays (jax or numpy; vmappable over realizations).
+
+    clusters [C, 2] m, altitudes [N] m (only N is used), user_cluster [U] int,
+    active [U] bool, request_time [U] s, bits [U], rate [U, N] bit/s, slots [C, M]
+    int host table from `uavmeta.scenario.cluster_slots`. Scalars in SI units.
+    """
+    del user_cluster, altitudes  # the slot table already encodes membership
+    clusters = jnp.asarray(clusters)
+    dtype = clusters.dtype
+    points = jnp.concatenate([clusters, jnp.asarray(origin, dtype)[None, :]], axis=0)
+    gap = points[:, None, :] - points[None, :, :]
+    flight_time = jnp.sqrt(jnp.sum(gap * gap, axis=-1)) / speed  # [L, L]
+    slots = np.asarray(slots)
+    pad = slots < 0
+    idx = np.where(pad, 0, slots)
+    request_time = jnp.asarray(request_time, dtype)
+    countable = jnp.asarray(active, bool) & (request_time <= mission_time)
+    t_slot = jnp.where(pad | ~countable[idx], jnp.inf, request_time[idx])
+    delay = jnp.asarray(bits, dtype)[:, None] / jnp.asarray(rate, dtype)  # [U, N]
+    delay_slot = jnp.where(pad[:, :, None], 0.0, delay[idx])
+    return EnvParams(
+        flight_time=flight_time,
+        request_time=t_slot,
+        delay=delay_slot,
+        user_index=jnp.asarray(slots, jnp.int32),
+        n_countable=jnp.sum(countable).astype(dtype),
+        mission_time=jnp.asarray(mission_time, dtype),
+        pass_time=jnp.asarray(2.0 * service_radius / speed, dtype),
+        max_steps=int(max_steps),
+    )
+
+
+def make_env_params(layout, realization, cfg, slots=None) -> EnvParams:
+    """`EnvParams` of a `Layout` and `Realization` under config `cfg` (vmappable over
+    realizations). `slots` defaults to the regular table of generated layouts."""
+    from uavmeta.scenario.layout import regular_slots
+
+    w = cfg.world
+    return env_params_from_arrays(
+        layout.clusters,
+        layout.altitudes,
+        layout.user_cluster,
+        realization.active,
+        realization.request_time,
+        realization.bits,
+        realization.rate,
+        slots=regular_slots(w) if slots is None else slots,
+        speed=w.speed,
+        service_radius=w.service_radius,
+        mission_time=w.mission_time,
+        max_steps=w.max_steps,
+    )
+
+
+@pytree_dataclass
+class _State:
+    target: jax.Array  # [N] int32 destination of the pending flight
+    arrival: jax.Array  # [N] arrival time of the pending flight, +inf when home
+    flights: jax.Array  # [N] int32 flights made
+    visited: jax.Array  # [N, C] bool
+    served_by: jax.Array  # [C, M] int32
+    home_time: jax.Array  # [N]
+    rec: dict  # per-(drone, step) records, each [N, K, ...]
+
+
+def rollout(policy: Policy, policy_params, env: EnvParams, uniforms: jax.Array) -> Episode:
+    """Run one episode of SPEC section 4 and return its `Episode`.
+
+    `policy` is a static callable (see `Policy`), `uniforms` [N, K] in [0, 1) are the
+    random numbers of each decision. Jit and vmap freely, e.g.
+    ``jax.jit(jax.vmap(partial(rollout, policy), in_axes=(None, 0, 0)))``.
+    """
+    n_clusters, n_slots, n_drones = env.delay.shape
+    n_steps, n_loc = env.max_steps, n_clusters + 1
+    dtype = env.flight_time.dtype
+    drones = jnp.arange(n_drones, dtype=jnp.int32)
+    steps = jnp.arange(n_steps, dtype=jnp.int32)
+    clusters_idx = jnp.arange(n_clusters, dtype=jnp.int32)
+    uniforms = uniforms.astype(dtype)
+
+    def decide(drone, location, departure, flights, visited):
+        view = DroneView(drone, location, departure, flights, visited)
+        mask = action_mask(env, location, departure, flights)
+        u = uniforms[drone, jnp.minimum(flights, n_steps - 1)]
+        action, logp = policy(policy_params, view, mask, u)
+        action = jnp.where(mask[action], action, n_clusters).astype(jnp.int32)
+        return action, logp, mask
+
+    # Decision 0 of every drone, at O at time 0.
+    home = jnp.full((n_drones,), n_clusters, jnp.int32)
+    zeros_f = jnp.zeros((n_drones,), dtype)
+    zeros_i = jnp.zeros((n_drones,), jnp.int32)
+    no_visits = jnp.zeros((n_drones, n_clusters), bool)
+    act0, logp0, mask0 = jax.vmap(decide)(drones, home, zeros_f, zeros_i, no_visits)
+
+    def per_step(first, fill, dt):
+        buf = jnp.full((n_drones, n_steps), fill, dt)
+        return buf.at[:, 0].set(first) if first is not None else buf
+
+    rec = {
+        "location": per_step(home, n_clusters, jnp.int32),
+        "departure": per_step(zeros_f, 0.0, dtype),
+        "mask": jnp.zeros((n_drones, n_steps, n_loc), bool).at[:, 0].set(mask0),
+        "action": per_step(act0, n_clusters, jnp.int32),
+        "logp": per_step(logp0.astype(dtype), 0.0, dtype),
+        "valid": per_step(jnp.ones((n_drones,), bool), False, bool),
+        "arrival": per_step(None, 0.0, dtype),
+        "hover": per_step(None, 0.0, dtype),
+        "n_served": per_step(None, 0, jnp.int32),
+    }
+    state = _State(
+        target=act0,
+        arrival=env.flight_time[n_clusters, act0],
+        flights=zeros_i,
+        visited=no_visits,
+        served_by=jnp.full((n_clusters, n_slots), -1, jnp.int32),
+        home_time=zeros_f,
+        rec=rec,
+    )
+
+    def event(state: _State, _):
+        i = jnp.argmin(state.arrival).astype(jnp.int32)  # ties: smallest drone index
+        t = state.arrival[i]
+        live = jnp.isfinite(t)
+        c = state.target[i]
+        j = state.flights[i]  # this arrival ends flight j (0-based)
+        at_cluster = live & (c < n_clusters)
+        cc = jnp.minimum(c, n_clusters - 1)
+        t_safe = jnp.where(live, t, 0.0)
+
+        # Serve the cluster (SPEC 4.4).
+        on_row = clusters_idx == cc  # [C]
+        req = env.request_time[cc]  # [M]
+        dly = env.delay[cc, :, i]  # [M]
+        free = state.served_by[cc] < 0
+        pending = at_cluster & free & (req <= t_safe)
+        needed = jnp.maximum(jnp.max(jnp.where(pending, dly, 0.0)) - env.pass_time, 0.0)
+        slack = jnp.maximum(env.mission_time - t_safe - env.flight_time[cc, n_clusters], 0.0)
+        serve_all = needed <= slack
+        hover = jnp.where(at_cluster, jnp.where(serve_all, needed, slack), 0.0)
+        serve = pending & (serve_all | (dly <= slack + env.pass_time))
+        code = i * n_steps + j
+        served_by = jnp.where(on_row[:, None] & serve[None, :], code, state.served_by)
+
+        # Decide the next flight (after at most K-1 clusters the mask leaves only home).
+        departure = t_safe + hover
+        visited_i = state.visited[i] | (on_row & at_cluster)
+        nxt = jnp.minimum(j + 1, n_steps - 1)
+        action, logp, mask = decide(i, cc, departure, j + 1, visited_i)
+
+        me = (drones == i) & live  # [N]
+        here = me[:, None] & (steps == j)[None, :]  # [N, K] cell of flight j
+        there = me[:, None] & (steps == nxt)[None, :] & at_cluster  # cell of decision j+1
+        r = state.rec
+        rec = {
+            "arrival": jnp.where(here, t_safe, r["arrival"]),
+            "hover": jnp.where(here, hover, r["hover"]),
+            "n_served": jnp.where(here, jnp.sum(serve, dtype=jnp.int32), r["n_served"]),
+            "location": jnp.where(there, cc, r["location"]),
+            "departure": jnp.where(there, departure, r["departure"]),
+            "mask": jnp.where(there[:, :, None], mask[None, None, :], r["mask"]),
+            "action": jnp.where(there, action, r["action"]),
+            "logp": jnp.where(there, logp.astype(dtype), r["logp"]),
+            "valid": r["valid"] | there,
+        }
+        next_arrival = jnp.where(at_cluster, departure + env.flight_time[cc, action], jnp.inf)
+        new = _State(
+            target=jnp.where(me & at_cluster, action, state.target),
+            arrival=jnp.where(me, next_arrival, state.arrival),
+            flights=jnp.where(me, j + 1, state.flights),
+            visited=jnp.where(me[:, None], visited_i[None, :], state.visited),
+            served_by=served_by,
+            home_time=jnp.where(me & (c == n_clusters), t_safe, state.home_time),
+            rec=rec,
+        )
+        return new, None
+
+    state, _ = jax.lax.scan(event, state, None, length=n_drones * n_steps)
+    r = state.rec
+    mu = r["n_served"].astype(dtype) / jnp.maximum(env.n_countable, 1.0)
+    reward = jnp.sum(mu, axis=0)
+    return Episode(
+        location=r["location"],
+        departure=r["departure"],
+        mask=r["mask"],
+        action=jnp.where(r["valid"], r["action"], n_clusters),
+        logp=jnp.where(r["valid"], r["logp"], 0.0),
+        valid=r["valid"],
+        arrival=r["arrival"],
+        hover=r["hover"],
+        n_served=r["n_served"],
+        mu=mu,
+        home_time=state.home_time,
+        served_by=state.served_by,
+        reward=reward,
+        utility=jnp.sum(reward),
+    )
+
+
+def instance_env_params(inst, dtype=jnp.float32) -> EnvParams:
+    """`EnvParams` of an `uavmeta.scenario.Instance` in the given float dtype.
+
+    Float64 needs ``jax.config.update("jax_enable_x64", True)`` first.
+    """
+    from uavmeta.scenario.layout import cluster_slots
+
+    cast = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    return env_params_from_arrays(
+        cast(inst.clusters),
+        cast(inst.altitudes),
+        inst.user_cluster,
+        inst.active,
+        cast(inst.request_time),
+        cast(inst.bits),
+        cast(inst.rate),
+        slots=cluster_slots(inst.user_cluster, inst.n_clusters),
+        speed=inst.speed,
+        service_radius=inst.service_radius,
+        mission_time=inst.mission_time,
+        max_steps=inst.max_steps,
+        origin=cast(inst.origin),
+    )
+
+
+def plans_array(plans, n_drones: int, width: int) -> np.ndarray:
+    """Open-loop plans as an int32 array [N, width] for `plan_policy`, padded with -1.
+
+    `plans` is one cluster list per drone; entries past `width` are dropped (the mask
+    sends a drone home after K-1 clusters anyway).
+    """
+    out = np.full((n_drones, width), -1, np.int32)
+    for n, plan in enumerate(plans):
+        p = list(plan)[:width]
+        out[n, : len(p)] = p
+    return out
+
+
+def episode_to_dict(episode: Episode, env: EnvParams) -> dict:
+    """The outcome document of SPEC section 7 from one (unbatched) `Episode`.
+
+    Host-side (numpy); user indices are positions in the instance's user list.
+    """
+    ep = jax.tree.map(np.asarray, episode)
+    user_index = np.asarray(env.user_index)
+    n_drones, n_steps = ep.action.shape
+    n_clusters = ep.mask.shape[-1] - 1
+    drones = []
+    for n in range(n_drones):
+        visits = []
+        for j in range(n_steps):
+            if not ep.valid[n, j] or ep.action[n, j] >= n_clusters:
+                continue
+            code = n * n_steps + j
+            served = sorted(int(u) for u in user_index[ep.served_by == code])
+            visits.append({
+                "cluster": int(ep.action[n, j]),
+                "arrival": float(ep.arrival[n, j]),
+                "hover": float(ep.hover[n, j]),
+                "served": served,
+            })
+        drones.append({"visits": visits, "home": float(ep.home_time[n])})
+    return {"G": float(ep.utility), "r": [float(x) for x in ep.reward], "drones": drones}

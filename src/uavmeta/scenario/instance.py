@@ -1,0 +1,280 @@
+"""Instance files: the JSON interchange of SPEC section 7.
+
+An `Instance` is one fully specified world (layout, realization, optional plans) in
+float64 numpy arrays. `parse_instance` validates a decoded JSON document and raises
+`InstanceError` naming the first offending key; nothing is returned half-checked.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavmeta._io import write_json_atomic
+
+__all__ = [
+    "Instance",
+    "InstanceError",
+    "instance_from_arrays",
+    "instance_to_dict",
+    "load_instance",
+    "parse_instance",
+    "save_instance",
+]
+
+
+class InstanceError(ValueError):
+    """An instance document that does not follow SPEC section 7; the message names the key."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Instance:
+    """One world, SI units, float64. Shapes: C clusters, N drones, U users."""
+
+    mission_time: float  # T, s
+    max_steps: int  # K
+    speed: float  # V, m/s
+    service_radius: float  # d_r, m
+    origin: np.ndarray  # [2] m
+    clusters: np.ndarray  # [C, 2] m
+    altitudes: np.ndarray  # [N] m
+    user_cluster: np.ndarray  # [U] int
+    user_xy: np.ndarray  # [U, 2] m
+    active: np.ndarray  # [U] bool
+    request_time: np.ndarray  # [U] s
+    bits: np.ndarray  # [U] bits
+    rate: np.ndarray  # [U, N] bit/s
+    plans: tuple[tuple[int, ...], ...] | None = None  # one cluster list per drone
+
+    @property
+    def n_drones(self) -> int:
+        return int(self.altitudes.shape[0])
+
+    @property
+    def n_clusters(self) -> int:
+        return int(self.clusters.shape[0])
+
+    @property
+    def n_users(self) -> int:
+        return int(self.user_cluster.shape[0])
+
+    def with_plans(self, plans) -> Instance:
+        """A copy with `plans` (one cluster list per drone) attached."""
+        plans = tuple(tuple(int(c) for c in p) for p in plans)
+        return dataclasses.replace(self, plans=plans)
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+def _number(doc: dict, key: str, where: str | None = None, *, positive: bool = False,
+            nonneg: bool = False) -> float:
+    name = where or key
+    if key not in doc:
+        raise InstanceError(f"{name}: missing")
+    x = doc[key]
+    if not _is_number(x):
+        raise InstanceError(f"{name}: expected a number, got {x!r}")
+    x = float(x)
+    if not math.isfinite(x):
+        raise InstanceError(f"{name}: must be finite, got {x!r}")
+    if positive and x <= 0:
+        raise InstanceError(f"{name}: must be positive, got {x!r}")
+    if nonneg and x < 0:
+        raise InstanceError(f"{name}: must be non-negative, got {x!r}")
+    return x
+
+
+def _point(x: Any, name: str) -> list[float]:
+    if not isinstance(x, list) or len(x) != 2:
+        raise InstanceError(f"{name}: expected a point [x, y], got {x!r}")
+    for v in x:
+        if not _is_number(v) or not math.isfinite(float(v)):
+            raise InstanceError(f"{name}: coordinates must be finite numbers, got {x!r}")
+    return [float(x[0]), float(x[1])]
+
+
+def _list(doc: dict, key: str, name: str | None = None) -> list:
+    name = name or key
+    if key not in doc:
+        raise InstanceError(f"{name}: missing")
+    if not isinstance(doc[key], list):
+        raise InstanceError(f"{name}: expected a list, got {type(doc[key]).__name__}")
+    return doc[key]
+
+
+def parse_instance(doc: Any) -> Instance:
+    """Validate a decoded JSON document (SPEC section 7) into an `Instance`."""
+    if not isinstance(doc, dict):
+        raise InstanceError(f"document: expected a JSON object, got {type(doc).__name__}")
+    mission_time = _number(doc, "T", positive=True)
+    if "K" not in doc:
+        raise InstanceError("K: missing")
+    k = doc["K"]
+    if isinstance(k, bool) or not isinstance(k, int | float) or not float(k).is_integer():
+        raise InstanceError(f"K: expected an integer, got {k!r}")
+    if k < 1:
+        raise InstanceError(f"K: must be >= 1, got {k!r}")
+    speed = _number(doc, "V", positive=True)
+    service_radius = _number(doc, "d_r", positive=True)
+    origin = _point(doc.get("origin", [0.0, 0.0]), "origin")
+    clusters = [_point(p, f"clusters[{i}]") for i, p in enumerate(_list(doc, "clusters"))]
+    if not clusters:
+        raise InstanceError("clusters: at least one cluster is required")
+    altitudes = []
+    alt_list = _list(doc, "altitudes")
+    for i in range(len(alt_list)):
+        altitudes.append(_number({"h": alt_list[i]}, "h", f"altitudes[{i}]", positive=True))
+    if not altitudes:
+        raise InstanceError("altitudes: at least one drone is required")
+    n_c, n_d = len(clusters), len(altitudes)
+
+    users = _list(doc, "users")
+    user_cluster, user_xy, active, req, bits, rate = [], [], [], [], [], []
+    for i, u in enumerate(users):
+        w = f"users[{i}]"
+        if not isinstance(u, dict):
+            raise InstanceError(f"{w}: expected an object, got {u!r}")
+        if "cluster" not in u:
+            raise InstanceError(f"{w}.cluster: missing")
+        c = u["cluster"]
+        if isinstance(c, bool) or not isinstance(c, int) or not 0 <= c < n_c:
+            raise InstanceError(f"{w}.cluster: expected an index in 0..{n_c - 1}, got {c!r}")
+        if "xy" not in u:
+            raise InstanceError(f"{w}.xy: missing")
+        xy = _point(u["xy"], f"{w}.xy")
+        if "active" not in u:
+            raise InstanceError(f"{w}.active: missing")
+        if not isinstance(u["active"], bool):
+            raise InstanceError(f"{w}.active: expected true or false, got {u['active']!r}")
+        t = _number(u, "t", f"{w}.t", nonneg=True)
+        b = _number(u, "b", f"{w}.b", positive=True)
+        r = _list(u, "rate", f"{w}.rate")
+        if len(r) != n_d:
+            raise InstanceError(f"{w}.rate: expected {n_d} rates (one per drone), got {len(r)}")
+        rr = [_number({"r": x}, "r", f"{w}.rate[{j}]", positive=True) for j, x in enumerate(r)]
+        user_cluster.append(c)
+        user_xy.append(xy)
+        active.append(u["active"])
+        req.append(t)
+        bits.append(b)
+        rate.append(rr)
+
+    plans = None
+    if "plans" in doc and doc["plans"] is not None:
+        raw = _list(doc, "plans")
+        if len(raw) != n_d:
+            raise InstanceError(f"plans: expected {n_d} lists (one per drone), got {len(raw)}")
+        plans = []
+        for n, p in enumerate(raw):
+            if not isinstance(p, list):
+                raise InstanceError(f"plans[{n}]: expected a list of cluster indices, got {p!r}")
+            for j, c in enumerate(p):
+                if isinstance(c, bool) or not isinstance(c, int) or not 0 <= c < n_c:
+                    raise InstanceError(
+                        f"plans[{n}][{j}]: expected a cluster index in 0..{n_c - 1}, got {c!r}"
+                    )
+            plans.append(tuple(p))
+        plans = tuple(plans)
+
+    f64 = np.float64
+    return Instance(
+        mission_time=mission_time,
+        max_steps=int(k),
+        speed=speed,
+        service_radius=service_radius,
+        origin=np.asarray(origin, f64),
+        clusters=np.asarray(clusters, f64).reshape(n_c, 2),
+        altitudes=np.asarray(altitudes, f64),
+        user_cluster=np.asarray(user_cluster, np.int64),
+        user_xy=np.asarray(user_xy, f64).reshape(-1, 2),
+        active=np.asarray(active, bool),
+        request_time=np.asarray(req, f64),
+        bits=np.asarray(bits, f64),
+        rate=np.asarray(rate, f64).reshape(-1, n_d),
+        plans=plans,
+    )
+
+
+def load_instance(path: str | os.PathLike) -> Instance:
+    """Read and validate an instance file; `InstanceError` names the offending key."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as err:
+        raise InstanceError(f"file: cannot read {str(p)!r} ({err.strerror})") from None
+    try:
+        # Python's json accepts NaN and Infinity; the spec's JSON does not.
+        doc = json.loads(text, parse_constant=_reject_constant)
+    except InstanceError:
+        raise
+    except json.JSONDecodeError as err:
+        msg = f"file: {str(p)!r} is not JSON ({err.msg}, line {err.lineno})"
+        raise InstanceError(msg) from None
+    return parse_instance(doc)
+
+
+def _reject_constant(name: str):
+    raise InstanceError(f"document: {name} is not a finite number")
+
+
+def instance_to_dict(inst: Instance) -> dict:
+    """The SPEC section 7 document of an instance (plain Python types)."""
+    doc = {
+        "T": float(inst.mission_time),
+        "K": int(inst.max_steps),
+        "V": float(inst.speed),
+        "d_r": float(inst.service_radius),
+        "origin": [float(v) for v in inst.origin],
+        "clusters": inst.clusters.astype(float).tolist(),
+        "altitudes": inst.altitudes.astype(float).tolist(),
+        "users": [
+            {
+                "cluster": int(inst.user_cluster[u]),
+                "xy": inst.user_xy[u].astype(float).tolist(),
+                "active": bool(inst.active[u]),
+                "t": float(inst.request_time[u]),
+                "b": float(inst.bits[u]),
+                "rate": inst.rate[u].astype(float).tolist(),
+            }
+            for u in range(inst.n_users)
+        ],
+    }
+    if inst.plans is not None:
+        doc["plans"] = [list(p) for p in inst.plans]
+    return doc
+
+
+def save_instance(inst: Instance, path: str | os.PathLike) -> None:
+    """Write an instance atomically (a temporary file renamed into place)."""
+    write_json_atomic(instance_to_dict(inst), path)
+
+
+def instance_from_arrays(
+    *, layout, realization, world, origin=(0.0, 0.0), plans=None
+) -> Instance:
+    """An `Instance` from a sampled `Layout` and `Realization` (jax or numpy arrays)."""
+    f64 = np.float64
+    return Instance(
+        mission_time=float(world.mission_time),
+        max_steps=int(world.max_steps),
+        speed=float(world.speed),
+        service_radius=float(world.service_radius),
+        origin=np.asarray(origin, f64),
+        clusters=np.asarray(layout.clusters, f64),
+        altitudes=np.asarray(layout.altitudes, f64),
+        user_cluster=np.asarray(layout.user_cluster, np.int64),
+        user_xy=np.asarray(layout.user_xy, f64),
+        active=np.asarray(realization.active, bool),
+        request_time=np.asarray(realization.request_time, f64),
+        bits=np.asarray(realization.bits, f64),
+        rate=np.asarray(realization.rate, f64),
+        plans=None if plans is None else tuple(tuple(int(c) for c in p) for p in plans),
+    )
