@@ -21,6 +21,7 @@ from uavmeta._io import write_json_atomic
 __all__ = [
     "Instance",
     "InstanceError",
+    "generate_instance",
     "instance_from_arrays",
     "instance_to_dict",
     "load_instance",
@@ -278,3 +279,21 @@ def instance_from_arrays(
         rate=np.asarray(realization.rate, f64),
         plans=None if plans is None else tuple(tuple(int(c) for c in p) for p in plans),
     )
+
+
+def generate_instance(cfg, seed: int) -> Instance:
+    """A random instance of config `cfg`: layout, task and realization from `seed`.
+
+    The layout uses ``fold_in(key(seed), 0)``, the task 1 and the realization 2, so a
+    seed names one world reproducibly across engines and commands.
+    """
+    import jax
+
+    from uavmeta.scenario.layout import sample_layout
+    from uavmeta.scenario.tasks import sample_realization, sample_task
+
+    key = jax.random.key(int(seed))
+    layout = sample_layout(jax.random.fold_in(key, 0), cfg.world)
+    task = sample_task(jax.random.fold_in(key, 1), cfg)
+    realization = sample_realization(jax.random.fold_in(key, 2), layout, task, cfg)
+    return instance_from_arrays(layout=layout, realization=realization, world=cfg.world)

@@ -1,0 +1,1 @@
+"""Algorithms layer: networks, experience, VD-RL and its baselines (pure functions)."""

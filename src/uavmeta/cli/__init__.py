@@ -1,0 +1,23 @@
+"""The `uavmeta` command line (Typer). One module per command group, registered here.
+
+Every command that builds a world takes ``--preset NAME`` and repeatable
+``--set section.field=value``. Errors in user input exit with code 2 and a one-line
+message naming the offending field, key or argument; nothing is written on failure.
+"""
+
+from __future__ import annotations
+
+from uavmeta.cli._app import app
+
+# Importing a command module registers its commands on `app`.
+from uavmeta.cli import sim  # noqa: E402,F401  instance, simulate, info
+from uavmeta.cli import bench  # noqa: E402,F401  bench env (and the groups' bench rows)
+
+for _optional in ("learn", "oracle"):  # command groups of later layers
+    try:
+        __import__(f"uavmeta.cli.{_optional}")
+    except ModuleNotFoundError as _err:  # pragma: no cover - only while a layer is absent
+        if _err.name != f"uavmeta.cli.{_optional}":
+            raise
+
+__all__ = ["app"]
