@@ -7,16 +7,18 @@ message naming the offending field, key or argument; nothing is written on failu
 
 from __future__ import annotations
 
-from uavmeta.cli._app import app
+from uavmeta.bench_env import host_devices
+
+host_devices()  # one XLA host device per core; must run before anything imports jax
 
 # Importing a command module registers its commands on `app`.
-from uavmeta.cli import sim  # noqa: E402,F401  instance, simulate, info
-from uavmeta.cli import bench  # noqa: E402,F401  bench env (and the groups' bench rows)
+from uavmeta.cli import bench, sim  # noqa: F401  bench env; instance, simulate, info
+from uavmeta.cli._app import app
 
 for _optional in ("learn", "oracle"):  # command groups of later layers
     try:
         __import__(f"uavmeta.cli.{_optional}")
-    except ModuleNotFoundError as _err:  # pragma: no cover - only while a layer is absent
+    except ModuleNotFoundError as _err:  # only while a layer is absent
         if _err.name != f"uavmeta.cli.{_optional}":
             raise
 

@@ -1,0 +1,147 @@
+"""Commands of the simulator layer: `instance`, `simulate`, `info`."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from uavmeta.cli._app import PresetOpt, SetOpt, app, fail, load_cfg
+
+
+def _random_plans(inst, seed: int):
+    """Cluster sequences the random feasible heuristic flies on `inst` (reference engine)."""
+    import numpy as np
+
+    from uavmeta.env.reference import simulate, uniform_feasible_decider
+
+    u = np.random.default_rng(seed).random((inst.n_drones, inst.max_steps))
+    outcome = simulate(inst, uniform_feasible_decider(u))
+    return [[v.cluster for v in d.visits] for d in outcome.drones]
+
+
+@app.command("instance")
+def instance_cmd(
+    output: Annotated[Path, typer.Option("-o", "--output", help="Instance file to write.")],
+    preset: PresetOpt = "paper",
+    overrides: SetOpt = None,
+    seed: Annotated[int, typer.Option(help="Seed of the layout, task and realization.")] = 0,
+    plans: Annotated[
+        str | None, typer.Option(help="Attach plans: 'random' (random feasible flights).")
+    ] = None,
+) -> None:
+    """Write a random instance (SPEC section 7) of a preset to FILE."""
+    cfg = load_cfg(preset, overrides)
+    if plans not in (None, "random"):
+        fail(f"--plans: unknown value {plans!r}; allowed: random")
+    if seed < 0:
+        fail(f"--seed: must be non-negative, got {seed}")
+    from uavmeta.scenario.instance import generate_instance, save_instance
+
+    inst = generate_instance(cfg, seed)
+    if plans == "random":
+        inst = inst.with_plans(_random_plans(inst, seed))
+    save_instance(inst, output)
+    typer.echo(
+        f"wrote {output}: {inst.n_drones} drones, {inst.n_clusters} clusters, "
+        f"{inst.n_users} users ({int(inst.active.sum())} active)"
+        + (", random plans" if plans else ""),
+        err=True,
+    )
+
+
+def simulate_instance(inst, engine: str = "reference") -> dict:
+    """Execute the plans of `inst` with the chosen engine; the SPEC section 7 outcome dict.
+
+    A missing ``plans`` entry means every drone stays home. The jax engine runs in
+    float64 so that both engines agree to 1e-6 s.
+    """
+    plans = inst.plans if inst.plans is not None else [()] * inst.n_drones
+    if engine == "reference":
+        from uavmeta.env.reference import outcome_to_dict, plan_decider, simulate
+
+        return outcome_to_dict(simulate(inst, plan_decider(plans)))
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+
+    from uavmeta.env import episode_to_dict, instance_env_params, plan_policy, plans_array
+    from uavmeta.env import rollout as run
+
+    env = instance_env_params(inst, jnp.float64)
+    plan_arr = jnp.asarray(plans_array(plans, inst.n_drones, inst.max_steps))
+    u = jnp.zeros((inst.n_drones, inst.max_steps), jnp.float64)
+    episode = jax.jit(run, static_argnums=0)(plan_policy, plan_arr, env, u)
+    return episode_to_dict(episode, env)
+
+
+@app.command("simulate")
+def simulate_cmd(
+    file: Annotated[Path, typer.Argument(help="Instance file (SPEC section 7).")],
+    engine: Annotated[str, typer.Option(help="jax (fast core) or reference (plain Python).")] = (
+        "jax"
+    ),
+) -> None:
+    """Execute the plans of an instance file and print the outcome JSON."""
+    if engine not in ("jax", "reference"):
+        fail(f"--engine: unknown engine {engine!r}; allowed: jax, reference")
+    from uavmeta.scenario.instance import InstanceError, load_instance
+
+    try:
+        inst = load_instance(file)
+    except InstanceError as err:
+        fail(str(err))
+    if inst.plans is None:
+        typer.echo("note: the instance has no plans; every drone stays home", err=True)
+    typer.echo(json.dumps(simulate_instance(inst, engine)))
+
+
+@app.command("info")
+def info_cmd(
+    preset: PresetOpt = "paper",
+    overrides: SetOpt = None,
+    episodes: Annotated[int, typer.Option(help="Random-policy episodes, each a new world.")] = (
+        2000
+    ),
+    seed: Annotated[int, typer.Option(help="Seed of the worlds and the policy.")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Scenario statistics of a preset over many random-feasible episodes."""
+    cfg = load_cfg(preset, overrides)
+    if episodes < 2:
+        fail(f"--episodes: need at least 2, got {episodes}")
+    from uavmeta.env.stats import scenario_statistics
+
+    stats = scenario_statistics(cfg, episodes, seed)
+    if as_json:
+        typer.echo(json.dumps(stats))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    g, lo, hi = stats["G_random"]
+    table = Table(title=f"preset {preset}: {episodes} random-feasible episodes, fresh worlds")
+    table.add_column("statistic")
+    table.add_column("value", justify="right")
+    rows = [
+        ("mean flight leg (distinct locations)", f"{stats['mean_flight_leg_s']:.1f} s"),
+        ("share of zero-length flights (stay)", f"{stats['share_zero_length_flights']:.1%}"),
+        ("mean hover per visit", f"{stats['mean_hover_s']:.1f} s"),
+        ("share of visits with hover > 0", f"{stats['share_visits_hovering']:.1%}"),
+        ("decisions where the energy mask removes a cluster",
+         f"{stats['share_decisions_energy_masked']:.1%}"),
+        ("active users A (mean)", f"{stats['mean_active_users']:.1f}"),
+        ("G of the random feasible policy", f"{g:.3f} [{lo:.3f}, {hi:.3f}]"),
+    ]
+    for name, value in rows:
+        table.add_row(name, value)
+    Console().print(table)
+    degenerate = [n for n, v in (("hovering", stats["share_visits_hovering"]),
+                                 ("energy mask", stats["share_decisions_energy_masked"]))
+                  if not (0.05 <= v <= 0.95) or math.isnan(v)]
+    if degenerate:
+        typer.echo(f"warning: degenerate preset, {', '.join(degenerate)} hardly matters", err=True)

@@ -1,0 +1,76 @@
+"""Scenario statistics: what a world looks like to the random feasible policy.
+
+`uavmeta info` prints these. They show whether a preset is degenerate: if no visit
+ever hovers, or the energy mask never removes a cluster, the problem collapses to a
+routing puzzle without the trade-offs of the paper.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import numpy as np
+
+from uavmeta.env.core import make_env_params, rollout
+from uavmeta.env.policies import random_feasible_policy
+from uavmeta.scenario import sample_layout, sample_realization, sample_task
+
+__all__ = ["mean_ci95", "scenario_statistics"]
+
+
+def mean_ci95(x) -> tuple[float, float, float]:
+    """Mean and normal-approximation 95% interval ``(mean, lo, hi)`` of a 1-D sample."""
+    x = np.asarray(x, np.float64)
+    m = float(x.mean())
+    half = 1.96 * float(x.std(ddof=1)) / float(np.sqrt(x.size)) if x.size > 1 else 0.0
+    return m, m - half, m + half
+
+
+@partial(jax.jit, static_argnums=(1, 2))
+def _random_episodes(key, cfg, n_episodes: int):
+    """[E] episodes, each on its own freshly drawn layout, task and realization."""
+    w = cfg.world
+
+    def one(k):
+        k_l, k_t, k_r, k_u = jax.random.split(k, 4)
+        layout = sample_layout(k_l, w)
+        real = sample_realization(k_r, layout, sample_task(k_t, cfg), cfg)
+        env = make_env_params(layout, real, cfg)
+        u = jax.random.uniform(k_u, (w.n_drones, w.max_steps))
+        return env.n_countable, rollout(random_feasible_policy, None, env, u)
+
+    return jax.lax.map(one, jax.random.split(key, n_episodes), batch_size=256)
+
+
+def scenario_statistics(cfg, n_episodes: int = 2000, seed: int = 0) -> dict:
+    """Statistics over `n_episodes` random-feasible episodes, each in a fresh world.
+
+    Returns a dict: ``mean_flight_leg_s`` (flights between distinct locations),
+    ``mean_hover_s`` (over cluster visits), ``share_visits_hovering`` (hover > 0),
+    ``share_decisions_energy_masked`` (decisions with k < K-1 where the time budget
+    removes at least one cluster), ``mean_active_users`` (A), ``G_random`` as
+    ``[mean, lo95, hi95]``, plus ``share_zero_length_flights`` and ``episodes``.
+    """
+    n_countable, ep = _random_episodes(jax.random.key(seed), cfg, n_episodes)
+    ep = jax.tree.map(np.asarray, ep)
+    n_c, n_k = cfg.world.n_clusters, cfg.world.max_steps
+    valid = ep.valid
+    leg = np.where(valid, ep.arrival - ep.departure, 0.0)
+    moving = valid & (leg > 0)
+    to_cluster = valid & (ep.action < n_c)
+    before_k = np.arange(n_k)[None, None, :] < n_k - 1
+    masked = valid & before_k & ~np.all(ep.mask[..., :n_c], axis=-1)
+    g_mean, g_lo, g_hi = mean_ci95(ep.utility)
+    return {
+        "episodes": int(n_episodes),
+        "mean_flight_leg_s": float(leg[moving].mean()) if moving.any() else 0.0,
+        "share_zero_length_flights": float(1.0 - moving.sum() / max(1, valid.sum())),
+        "mean_hover_s": float(ep.hover[to_cluster].mean()) if to_cluster.any() else 0.0,
+        "share_visits_hovering": float((ep.hover[to_cluster] > 0).mean())
+        if to_cluster.any()
+        else 0.0,
+        "share_decisions_energy_masked": float(masked.sum() / max(1, (valid & before_k).sum())),
+        "mean_active_users": float(np.asarray(n_countable).mean()),
+        "G_random": [g_mean, g_lo, g_hi],
+    }
