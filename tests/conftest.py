@@ -1,0 +1,46 @@
+"""Shared fixtures: small configs and random small worlds for any test module.
+
+The generators themselves live in `_instances.py` (plain functions, importable from
+subprocess scripts too); the fixtures here only wrap them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import _instances
+from uavmeta.config import load_config
+
+TINY_WORLD = (
+    "world.n_drones=2",
+    "world.n_clusters=3",
+    "world.users_per_cluster=4",
+    "world.max_steps=4",
+)
+
+
+@pytest.fixture(scope="session")
+def paper_config():
+    """The `paper` preset, unmodified."""
+    return load_config("paper")
+
+
+@pytest.fixture(scope="session")
+def tiny_config():
+    """The `paper` preset shrunk to N=2, C=3, 4 users per cluster, K=4 (fast to jit)."""
+    return load_config("paper", TINY_WORLD)
+
+
+@pytest.fixture
+def make_instance():
+    """Factory: ``make_instance(seed, n_drones=2, n_clusters=3, max_steps=4,
+    users_per_cluster=3)`` -> a random small `Instance` with plans (see `_instances`)."""
+
+    def make(seed: int, n_drones: int = 2, n_clusters: int = 3, max_steps: int = 4,
+             users_per_cluster: int = 3):
+        rng = np.random.default_rng(seed)
+        return _instances.random_instance(rng, n_drones, n_clusters, max_steps,
+                                          users_per_cluster)
+
+    return make
