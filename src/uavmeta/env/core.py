@@ -161,12 +161,19 @@ def env_params_from_arrays(
     flight_time = jnp.sqrt(jnp.sum(gap * gap, axis=-1)) / speed  # [L, L]
     slots = np.asarray(slots)
     pad = slots < 0
-    idx = np.where(pad, 0, slots)
     request_time = jnp.asarray(request_time, dtype)
     countable = jnp.asarray(active, bool) & (request_time <= mission_time)
-    t_slot = jnp.where(pad | ~countable[idx], jnp.inf, request_time[idx])
+    t_user = jnp.where(countable, request_time, jnp.inf)  # [U]
     delay = jnp.asarray(bits, dtype)[:, None] / jnp.asarray(rate, dtype)  # [U, N]
-    delay_slot = jnp.where(pad[:, :, None], 0.0, delay[idx])
+    if np.array_equal(slots.ravel(), np.arange(slots.size)):
+        # Users stored cluster by cluster (generated layouts): a reshape, not a gather,
+        # which is several times cheaper inside a vmapped resample loop.
+        t_slot = t_user.reshape(slots.shape)
+        delay_slot = delay.reshape(*slots.shape, delay.shape[-1])
+    else:
+        idx = np.where(pad, 0, slots)
+        t_slot = jnp.where(pad, jnp.inf, t_user[idx])
+        delay_slot = jnp.where(pad[:, :, None], 0.0, delay[idx])
     return EnvParams(
         flight_time=flight_time,
         request_time=t_slot,
