@@ -65,18 +65,17 @@ def simulate_instance(inst, engine: str = "reference") -> dict:
 
         return outcome_to_dict(simulate(inst, plan_decider(plans)))
     import jax
-
-    jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
 
     from uavmeta.env import episode_to_dict, instance_env_params, plan_policy, plans_array
     from uavmeta.env import rollout as run
 
-    env = instance_env_params(inst, jnp.float64)
-    plan_arr = jnp.asarray(plans_array(plans, inst.n_drones, inst.max_steps))
-    u = jnp.zeros((inst.n_drones, inst.max_steps), jnp.float64)
-    episode = jax.jit(run, static_argnums=0)(plan_policy, plan_arr, env, u)
-    return episode_to_dict(episode, env)
+    with jax.enable_x64(True):  # scoped: the caller's float32 default is left alone
+        env = instance_env_params(inst, jnp.float64)
+        plan_arr = jnp.asarray(plans_array(plans, inst.n_drones, inst.max_steps))
+        u = jnp.zeros((inst.n_drones, inst.max_steps), jnp.float64)
+        episode = jax.jit(run, static_argnums=0)(plan_policy, plan_arr, env, u)
+        return episode_to_dict(episode, env)
 
 
 @app.command("simulate")

@@ -1,0 +1,162 @@
+"""The simulator's commands: instance, simulate (both engines), info, bench env."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from typer.testing import CliRunner
+
+from uavmeta.cli import app
+
+SMALL = ["--set", "world.n_drones=3", "--set", "world.n_clusters=4",
+         "--set", "world.users_per_cluster=5"]
+
+
+@pytest.fixture(scope="module")
+def runner():
+    return CliRunner()
+
+
+def _close(a, b, tol=1e-6):
+    """Structural equality of two outcome documents, floats to `tol`."""
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k], tol) for k in a)
+    if isinstance(a, list):
+        return len(a) == len(b) and all(_close(x, y, tol) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float):
+        return math.isclose(a, b, rel_tol=0, abs_tol=tol)
+    return a == b
+
+
+def test_instance_is_reproducible_and_plans_are_feasible(runner, tmp_path):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    for path in (a, b):
+        res = runner.invoke(app, ["instance", "--seed", "7", "--plans", "random", "-o", str(path)])
+        assert res.exit_code == 0, res.output
+    assert a.read_text() == b.read_text()
+    doc = json.loads(a.read_text())
+    assert len(doc["plans"]) == len(doc["altitudes"]) == 5
+    res = runner.invoke(app, ["simulate", str(a), "--engine", "reference"])
+    out = json.loads(res.stdout)
+    # Random plans are the clusters the random feasible policy flew: all are executed.
+    assert [[v["cluster"] for v in d["visits"]] for d in out["drones"]] == doc["plans"]
+    assert out["G"] > 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("extra", [[], SMALL])
+def test_engines_agree(runner, tmp_path, seed, extra):
+    path = tmp_path / "w.json"
+    res = runner.invoke(app, ["instance", "--seed", str(seed), "--plans", "random",
+                              "-o", str(path), *extra])
+    assert res.exit_code == 0, res.output
+    outs = {}
+    for engine in ("jax", "reference"):
+        res = runner.invoke(app, ["simulate", str(path), "--engine", engine])
+        assert res.exit_code == 0, res.output
+        outs[engine] = json.loads(res.stdout)
+    assert _close(outs["jax"], outs["reference"])
+    served = [[v["served"] for v in d["visits"]] for d in outs["jax"]["drones"]]
+    assert served == [[v["served"] for v in d["visits"]] for d in outs["reference"]["drones"]]
+    assert math.isclose(sum(outs["jax"]["r"]), outs["jax"]["G"], abs_tol=1e-9)
+
+
+def test_simulate_without_plans_keeps_drones_home(runner, tmp_path):
+    path = tmp_path / "w.json"
+    runner.invoke(app, ["instance", "--seed", "1", "-o", str(path), *SMALL])
+    res = runner.invoke(app, ["simulate", str(path)])
+    assert res.exit_code == 0
+    out = json.loads(res.stdout)
+    assert out["G"] == 0.0 and all(d["visits"] == [] and d["home"] == 0.0 for d in out["drones"])
+
+
+@pytest.mark.parametrize(
+    ("mutate", "key"),
+    [
+        (lambda d: d.pop("V"), "V"),
+        (lambda d: d.update(K=2.5), "K"),
+        (lambda d: d["users"][3].update(rate=[1.0]), "users[3].rate"),
+        (lambda d: d["users"][0].update(cluster=99), "users[0].cluster"),
+        (lambda d: d.update(plans=[[0]]), "plans"),
+        (lambda d: d["altitudes"].__setitem__(1, -5.0), "altitudes[1]"),
+    ],
+)
+def test_bad_instance_is_refused_naming_the_key(runner, tmp_path, mutate, key):
+    good = tmp_path / "good.json"
+    runner.invoke(app, ["instance", "--seed", "2", "-o", str(good), *SMALL])
+    doc = json.loads(good.read_text())
+    mutate(doc)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    res = runner.invoke(app, ["simulate", str(bad)])
+    assert res.exit_code == 2
+    assert res.stdout == ""  # nothing run
+    assert res.stderr.startswith(f"error: {key}")
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_not_json_and_nan_are_refused(runner, tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    res = runner.invoke(app, ["simulate", str(bad)])
+    assert res.exit_code == 2 and "not JSON" in res.stderr
+    bad.write_text('{"T": NaN}')
+    res = runner.invoke(app, ["simulate", str(bad)])
+    assert res.exit_code == 2 and "NaN" in res.stderr
+    res = runner.invoke(app, ["simulate", str(tmp_path / "missing.json")])
+    assert res.exit_code == 2 and "cannot read" in res.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["simulate", "x.json", "--engine", "fortran"], "--engine"),
+        (["instance", "-o", "x.json", "--set", "world.n_drones=0"], "world.n_drones=0"),
+        (["instance", "-o", "x.json", "--set", "world.speed=fast"], "world.speed='fast'"),
+        (["instance", "-o", "x.json", "--set", "world.wings=2"], "world.wings: unknown"),
+        (["instance", "-o", "x.json", "--preset", "nowhere"], "unknown preset 'nowhere'"),
+        (["instance", "-o", "x.json", "--plans", "clever"], "--plans"),
+    ],
+)
+def test_bad_arguments_exit_2_and_write_nothing(runner, tmp_path, monkeypatch, args, needle):
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2
+    assert needle in res.stderr
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_info_json_on_a_small_world(runner):
+    res = runner.invoke(app, ["info", "--episodes", "64", "--json", *SMALL])
+    assert res.exit_code == 0, res.output
+    stats = json.loads(res.stdout)
+    for key in ("share_visits_hovering", "share_decisions_energy_masked",
+                "share_zero_length_flights"):
+        assert 0.0 <= stats[key] <= 1.0
+    g, lo, hi = stats["G_random"]
+    assert 0.0 <= lo <= g <= hi <= 1.0
+    assert stats["mean_flight_leg_s"] > 0 and stats["episodes"] == 64
+
+
+def test_env_benchmark_reports_its_figures():
+    from uavmeta import load_config
+    from uavmeta.bench_env import run_env_benchmark
+
+    cfg = load_config("paper", ["world.n_clusters=3", "world.users_per_cluster=4"])
+    r = run_env_benchmark(cfg, realizations=2, episodes=4, seconds=0.05, ref_seconds=0.05)
+    for key in ("jax_episodes_per_s", "resample_episodes_per_s", "reference_episodes_per_s"):
+        assert r[key] > 0
+    assert math.isclose(r["ratio"], r["jax_episodes_per_s"] / r["reference_episodes_per_s"])
+
+
+def test_paper_preset_is_not_degenerate():
+    """Hovering and the energy mask both matter in the paper's world (issue 2)."""
+    from uavmeta import load_config
+    from uavmeta.env.stats import scenario_statistics
+
+    stats = scenario_statistics(load_config("paper"), n_episodes=256, seed=1)
+    assert 0.2 <= stats["share_visits_hovering"] <= 0.8
+    assert 0.2 <= stats["share_decisions_energy_masked"] <= 0.8
+    assert stats["mean_hover_s"] > 5.0
