@@ -310,3 +310,16 @@ def test_hand_worked_unreachable_cluster_keeps_drone_home():
     for got in _both_engines(inst):
         assert got == {"G": 0.0, "r": [0.0, 0.0, 0.0],
                        "drones": [{"visits": [], "home": 0.0}]}
+
+
+@only_f32
+def test_comparison_detects_a_different_episode():
+    # The comparator is not vacuous: core plan runs against reference random runs of the
+    # same worlds must differ somewhere for most worlds of a bucket with C = 5.
+    b = (4, 5, 6, 4)
+    ep, env = core_runs(jnp.float32)[b, True]
+    rows = reference_runs()[b, False]
+    differ = sum(bool(gen.compare(gen.index_tree(ep, i), gen.index_tree(env, i), out,
+                                  time_atol=1e-2, g_atol=1e-5))
+                 for i, (out, _, _) in enumerate(rows))
+    assert differ >= 0.8 * len(rows)
