@@ -103,6 +103,7 @@ REFUSALS = [
     (("K",), _DELETE, "K"),
     (("V",), _DELETE, "V"),
     (("d_r",), _DELETE, "d_r"),
+    (("origin",), _DELETE, "origin"),  # SPEC 7: only `plans` is optional
     (("clusters",), _DELETE, "clusters"),
     (("altitudes",), _DELETE, "altitudes"),
     (("users",), _DELETE, "users"),
@@ -212,11 +213,6 @@ def test_huge_number_in_file_is_refused_by_key(tmp_path):
         load_instance(f)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "load_instance rejects NaN/Infinity literals in json.loads(parse_constant=...) before "
-    "any key is known, so the message is 'document: NaN is not a finite number'; SPEC 7 "
-    "wants the key. Fix: decode them as floats and let parse_instance's finiteness "
-    "checks name the key."))
 @pytest.mark.parametrize(("old", "token", "key"), [
     ('"T": 1200.0', '"T": NaN', "T"),
     ('"V": 30.0', '"V": Infinity', "V"),

@@ -125,7 +125,9 @@ def parse_instance(doc: Any) -> Instance:
         raise InstanceError(f"K: must be >= 1, got {k!r}")
     speed = _number(doc, "V", positive=True)
     service_radius = _number(doc, "d_r", positive=True)
-    origin = _point(doc.get("origin", [0.0, 0.0]), "origin")
+    if "origin" not in doc:
+        raise InstanceError("origin: missing")
+    origin = _point(doc["origin"], "origin")
     clusters = [_point(p, f"clusters[{i}]") for i, p in enumerate(_list(doc, "clusters"))]
     if not clusters:
         raise InstanceError("clusters: at least one cluster is required")
@@ -212,18 +214,13 @@ def load_instance(path: str | os.PathLike) -> Instance:
     except OSError as err:
         raise InstanceError(f"file: cannot read {str(p)!r} ({err.strerror})") from None
     try:
-        # Python's json accepts NaN and Infinity; the spec's JSON does not.
-        doc = json.loads(text, parse_constant=_reject_constant)
-    except InstanceError:
-        raise
+        # NaN and Infinity literals decode to floats; parse_instance then refuses them
+        # by key, like every other non-finite number.
+        doc = json.loads(text)
     except json.JSONDecodeError as err:
         msg = f"file: {str(p)!r} is not JSON ({err.msg}, line {err.lineno})"
         raise InstanceError(msg) from None
     return parse_instance(doc)
-
-
-def _reject_constant(name: str):
-    raise InstanceError(f"document: {name} is not a finite number")
 
 
 def instance_to_dict(inst: Instance) -> dict:
