@@ -1,5 +1,16 @@
-"""Oracle layer: the team-optimal joint plan of one fixed realization (SPEC section 6)."""
+"""Oracle layer: the team-optimal joint plan of one fixed realization (SPEC section 6).
 
+`oracle_utility(inst, time_limit=...)` is the entry point experiments use to draw the
+oracle line of a realization: the best joint open-loop plan found, its G, a proven upper
+bound on the optimum and whether the two meet (a proof of optimality).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+from uavmeta.oracle.anytime import anytime_search
 from uavmeta.oracle.search import (
     OracleResult,
     branch_and_bound,
@@ -8,12 +19,77 @@ from uavmeta.oracle.search import (
     relative_gap,
     root_upper_bound,
 )
+from uavmeta.scenario.instance import Instance
 
 __all__ = [
     "OracleResult",
+    "anytime_search",
     "branch_and_bound",
+    "exact_is_practical",
     "greedy_plans",
+    "oracle_utility",
     "plan_served",
     "relative_gap",
     "root_upper_bound",
 ]
+
+
+def exact_is_practical(inst: Instance) -> bool:
+    """Whether branch and bound is worth trying: at most 12 decisions over all drones
+    (N * (K-1) <= 12) and at most 8 clusters."""
+    return inst.n_drones * max(0, inst.max_steps - 1) <= 12 and inst.n_clusters <= 8
+
+
+def oracle_utility(
+    inst: Instance,
+    *,
+    time_limit: float = 60.0,
+    exact: bool | None = None,
+    seed: int = 0,
+) -> OracleResult:
+    """The oracle line of one realization: best joint plan, its G, an upper bound, the gap.
+
+    inst: the realization (build one with `uavmeta.scenario.generate_instance` or
+    `instance_from_arrays`). time_limit: seconds for the whole call (the first jit
+    compilation of the anytime search counts). exact: run branch and bound after the
+    anytime search (None: when `exact_is_practical`); it gets the time the anytime
+    search leaves and starts from its plan. seed: RNG seed of the anytime moves.
+
+    The anytime search runs first (30% of the budget when exact search follows, all of
+    it otherwise) and stops early if its plan reaches the bound. Returns an
+    `OracleResult` whose `utility` is the reference simulator's G of `plans`, and whose
+    `upper_bound` is proven (equal to `utility` when `proven`).
+    """
+    if not time_limit > 0:
+        raise ValueError(f"time_limit: must be positive, got {time_limit!r}")
+    start = time.perf_counter()
+    use_exact = exact_is_practical(inst) if exact is None else exact
+    share = 0.3 if use_exact else 1.0
+    best = anytime_search(inst, time_limit=share * time_limit, seed=seed)
+    if best.proven or not use_exact:
+        return _with_seconds(best, time.perf_counter() - start)
+    left = max(0.0, time_limit - (time.perf_counter() - start))
+    exact_res = branch_and_bound(inst, time_limit=left, incumbents=[best.plans])
+    if exact_res.proven:
+        return _with_seconds(exact_res, time.perf_counter() - start)
+    # Not proven: keep the better plan, and the tighter (both are valid) bound.
+    top = exact_res if exact_res.served > best.served else best
+    upper = min(best.upper_bound, exact_res.upper_bound)
+    upper = max(upper, top.utility)
+    return OracleResult(
+        plans=top.plans,
+        utility=top.utility,
+        served=top.served,
+        n_countable=top.n_countable,
+        upper_bound=upper,
+        gap=relative_gap(top.utility, upper),
+        proven=False,
+        nodes=best.nodes + exact_res.nodes,
+        seconds=time.perf_counter() - start,
+        method="anytime+branch_and_bound",
+    )
+
+
+def _with_seconds(res: OracleResult, seconds: float) -> OracleResult:
+    """`res` with the wall-clock time of the whole call."""
+    return dataclasses.replace(res, seconds=seconds)

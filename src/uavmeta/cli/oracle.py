@@ -1,0 +1,94 @@
+"""The `oracle` command: the team-optimal (or best-found) joint plan of one realization."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from uavmeta.cli._app import SetOpt, app, fail, load_cfg
+
+
+def _format_text(res, source: str) -> str:
+    """Readable report of an `OracleResult`."""
+    status = "proven optimal" if res.proven else "best found (not proven optimal)"
+    lines = [
+        f"oracle for {source}: {status}",
+        f"  G           = {res.utility:.4f}  ({res.served} of {res.n_countable} users)",
+        f"  upper bound = {res.upper_bound:.4f}",
+        f"  gap         = {100.0 * res.gap:.2f}%",
+        f"  search      = {res.method}, {res.nodes} nodes, {res.seconds:.1f} s",
+        "  plans (cluster sequence per drone, then home):",
+    ]
+    for n, plan in enumerate(res.plans):
+        lines.append(f"    drone {n}: {' '.join(map(str, plan)) if plan else '(stays home)'}")
+    return "\n".join(lines)
+
+
+@app.command("oracle")
+def oracle_cmd(
+    file: Annotated[
+        Path | None, typer.Argument(help="Instance file (SPEC section 7); or use --preset/--seed.")
+    ] = None,
+    preset: Annotated[
+        str | None, typer.Option("--preset", help="Preset name or YAML file (with --seed).")
+    ] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Seed of the world.")] = None,
+    overrides: SetOpt = None,
+    time_limit: Annotated[
+        float, typer.Option("--time-limit", help="Search budget in seconds.")
+    ] = 60.0,
+    exact: Annotated[
+        bool | None,
+        typer.Option("--exact/--no-exact",
+                     help="Force branch and bound on or off (default: small worlds only)."),
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    write_plan: Annotated[
+        bool, typer.Option("--write-plan", help="Write the plan into FILE (atomically).")
+    ] = False,
+) -> None:
+    """Best joint plan of a realization, its G, an upper bound, the gap, proven or not."""
+    if file is not None and (preset is not None or seed is not None):
+        fail("FILE: give either an instance FILE or --preset/--seed, not both")
+    if file is None and preset is None and seed is None:
+        fail("FILE: give an instance FILE, or --preset and --seed")
+    if file is not None and overrides:
+        fail("--set: only with --preset (an instance file is fully specified)")
+    if not (math.isfinite(time_limit) and time_limit > 0):
+        fail(f"--time-limit: must be a positive number of seconds, got {time_limit!r}")
+    if write_plan and file is None:
+        fail("--write-plan: needs an instance FILE to write the plan into")
+    from uavmeta.scenario.instance import InstanceError, generate_instance, load_instance
+
+    if file is not None:
+        try:
+            inst = load_instance(file)
+        except InstanceError as err:
+            fail(str(err))
+        source = str(file)
+    else:
+        if seed is None:
+            fail("--seed: required with --preset")
+        if seed < 0:
+            fail(f"--seed: must be non-negative, got {seed}")
+        cfg = load_cfg(preset or "paper", overrides)
+        inst = generate_instance(cfg, seed)
+        source = f"preset {preset} seed {seed}"
+
+    from uavmeta.oracle import oracle_utility
+
+    res = oracle_utility(inst, time_limit=time_limit, exact=exact)
+    if write_plan:
+        from uavmeta.scenario.instance import save_instance
+
+        save_instance(inst.with_plans(res.plans), file)
+    if as_json:
+        typer.echo(json.dumps(res.to_dict()))
+    else:
+        typer.echo(_format_text(res, source))
+        if write_plan:
+            typer.echo(f"  plan written to {file}")
