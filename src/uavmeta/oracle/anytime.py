@@ -2,10 +2,10 @@
 
 An evolutionary large-neighbourhood search over joint open-loop plans (int32
 ``[N, K-1]`` arrays, -1 = "home from here on"): an elite population, seeded with the
-greedy plan and random cluster sequences, is perturbed by small moves (change, insert
-or delete one planned cluster of one drone; swap two of a drone's clusters; copy one
-drone's plan tail from another elite) and every batch of children is scored at once by
-``jit(vmap(rollout(plan_policy)))``. Children are replaced by the plans the simulator
+greedy plan, random feasible rollouts and random cluster sequences, is perturbed by
+small moves (change, insert or delete one planned cluster of one drone; swap two of
+a drone's clusters; copy one drone's plan tail from another elite) and every batch of
+children is scored at once by ``jit(vmap(rollout(plan_policy)))``. Children are replaced by the plans the simulator
 actually flew (masked clusters become "home"), so the elite set holds canonical,
 feasible plans. The best plan is re-scored by the float64 reference simulator, which
 is the number reported.
@@ -25,6 +25,7 @@ import numpy as np
 
 from uavmeta.env.core import instance_env_params, plans_array, rollout
 from uavmeta.env.policies import plan_policy
+from uavmeta.env.reference import simulate, uniform_feasible_decider
 from uavmeta.oracle.search import (
     OracleResult,
     _World,
@@ -34,7 +35,7 @@ from uavmeta.oracle.search import (
 )
 from uavmeta.scenario.instance import Instance
 
-__all__ = ["anytime_search"]
+__all__ = ["anytime_search", "random_feasible_plans"]
 
 
 @jax.jit
@@ -44,6 +45,17 @@ def _score(plans, env, uniforms):
         plans, env, uniforms
     )
     return ep.utility, jnp.where(ep.valid, ep.action, -1)
+
+
+def random_feasible_plans(inst: Instance, rng: np.random.Generator, count: int):
+    """`count` joint plans flown by the random feasible heuristic (reference engine), with
+    uniforms from `rng`: a list of tuples of cluster lists, one per drone."""
+    out = []
+    for _ in range(count):
+        u = rng.random((inst.n_drones, inst.max_steps))
+        flown = simulate(inst, uniform_feasible_decider(u))
+        out.append(tuple(tuple(v.cluster for v in d.visits) for d in flown.drones))
+    return out
 
 
 def _canonical(actions: np.ndarray, n_clusters: int, width: int) -> np.ndarray:
@@ -130,6 +142,7 @@ def anytime_search(
     # Everything is scored in batches of exactly `batch` plans: one jit compilation.
     seeds = [plans_array(greedy_plans(inst), n_d, width)]
     seeds += [plans_array(p, n_d, width) for p in extra_plans]
+    seeds += [plans_array(p, n_d, width) for p in random_feasible_plans(inst, rng, 8)]
     randoms = rng.integers(0, n_c, (batch - len(seeds) % batch, n_d, width)).astype(np.int32)
     pool = np.concatenate([np.stack(seeds), randoms], axis=0)
     scores, flown = [], []

@@ -1,0 +1,230 @@
+"""The oracle: exact branch and bound against brute force, honest bounds, plan round
+trips through both engines, the anytime search against the heuristics, the command."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+import _instances
+from uavmeta.oracle import (
+    anytime_search,
+    branch_and_bound,
+    greedy_plans,
+    oracle_utility,
+    plan_served,
+    root_upper_bound,
+)
+from uavmeta.oracle.anytime import random_feasible_plans
+from uavmeta.scenario.instance import Instance, save_instance
+
+
+def tight_world(seed: int, n_drones: int, n_clusters: int, max_steps: int, per: int = 4):
+    """A small world where time binds: clusters up to 3 km out, T = 600 s, requests over
+    [0, 1.1 T] (some after T), delays 4-400 s (the return slack often binds)."""
+    rng = np.random.default_rng(seed)
+    clusters = rng.uniform(-3000.0, 3000.0, (n_clusters, 2))
+    u = n_clusters * per
+    uc = np.repeat(np.arange(n_clusters), per)
+    return Instance(
+        mission_time=600.0, max_steps=max_steps, speed=30.0, service_radius=300.0,
+        origin=np.zeros(2), clusters=clusters, altitudes=200.0 + 20.0 * np.arange(n_drones),
+        user_cluster=uc, user_xy=clusters[uc], active=rng.random(u) < 0.8,
+        request_time=rng.uniform(0.0, 660.0, u), bits=rng.uniform(0.2e9, 2e9, u),
+        rate=rng.uniform(5e6, 5e7, (u, n_drones)),
+    )
+
+
+def brute_force(inst: Instance) -> int:
+    """Most users any joint plan serves: every cluster sequence of length <= K-1 per drone
+    (masked entries send a drone home, so this covers every feasible joint plan)."""
+    seqs = [s for length in range(inst.max_steps)
+            for s in itertools.product(range(inst.n_clusters), repeat=length)]
+    return max(plan_served(inst, joint)[1]
+               for joint in itertools.product(seqs, repeat=inst.n_drones))
+
+
+def random_world(kind: int, seed: int, n_drones: int, n_clusters: int, max_steps: int):
+    if kind == 0:
+        return tight_world(seed, n_drones, n_clusters, max_steps)
+    inst = _instances.random_instance(np.random.default_rng(seed), n_drones, n_clusters,
+                                      max_steps, 3)
+    return inst.with_plans([()] * n_drones)
+
+
+# Sizes whose brute force stays well under a second: (N, C, K).
+SIZES = [(1, 3, 4), (1, 4, 3), (2, 2, 3), (2, 3, 3), (2, 2, 4), (3, 2, 3)]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(kind=st.integers(0, 1), seed=st.integers(0, 10**6), size=st.sampled_from(SIZES))
+def test_branch_and_bound_matches_brute_force(kind, seed, size):
+    inst = random_world(kind, seed, *size)
+    best = brute_force(inst)
+    res = branch_and_bound(inst, time_limit=None)
+    assert res.proven
+    assert res.served == best
+    assert res.upper_bound == pytest.approx(res.utility)
+    # The root bound is admissible: never below the optimum.
+    assert root_upper_bound(inst) * max(1, res.n_countable) >= best - 1e-9
+    # The reported plan is the one that achieves it.
+    assert plan_served(inst, res.plans) == (res.utility, res.served)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10**6), limit=st.integers(1, 30))
+def test_stopped_search_is_honest(seed, limit):
+    """Cut off after a few nodes, the search's plan is feasible and no better than the
+    optimum, and its upper bound is no lower than the optimum."""
+    inst = tight_world(seed, 2, 3, 3)
+    best = brute_force(inst)
+    res = branch_and_bound(inst, time_limit=None, node_limit=limit)
+    assert res.served <= best <= res.upper_bound * max(1, res.n_countable) + 1e-9
+    if res.proven:
+        assert res.served == best
+
+
+def test_search_beats_greedy_on_a_hand_checked_world():
+    """Drone 0 alone, clusters at 1500 m east (users request at 100 s) and west (at
+    0 s). T = 400 s, K = 3: two visits at most. East first arrives at 50 s, before
+    the request, so greedy-by-distance (east, then west) misses the east users;
+    the optimum flies west first (arrive 50 s, serve), then east (arrive 150 s, serve,
+    home at 200 s): both clusters, all 4 users."""
+    clusters = np.array([[1500.0, 0.0], [-1500.0 - 1e-3, 0.0]])
+    inst = Instance(
+        mission_time=400.0, max_steps=3, speed=30.0, service_radius=300.0,
+        origin=np.zeros(2), clusters=clusters, altitudes=np.array([200.0]),
+        user_cluster=np.array([0, 0, 1, 1]), user_xy=clusters[[0, 0, 1, 1]],
+        active=np.ones(4, bool), request_time=np.array([100.0, 100.0, 0.0, 0.0]),
+        bits=np.full(4, 1e8), rate=np.full((4, 1), 1e8),
+    )
+    assert plan_served(inst, greedy_plans(inst))[1] == 2
+    res = branch_and_bound(inst)
+    assert res.proven and res.served == 4 and res.plans == ((1, 0),)
+    assert res.utility == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+def test_plans_round_trip_through_both_engines(seed, tmp_path):
+    from uavmeta.cli.sim import simulate_instance
+    from uavmeta.scenario.instance import load_instance
+
+    inst = tight_world(seed, 2, 3, 4)
+    res = branch_and_bound(inst)
+    path = tmp_path / "world.json"
+    save_instance(inst.with_plans(res.plans), path)
+    back = load_instance(path)
+    assert back.plans == res.plans
+    ref = simulate_instance(back, "reference")
+    core = simulate_instance(back, "jax")
+    assert ref["G"] == pytest.approx(res.utility, abs=1e-12)
+    assert core["G"] == pytest.approx(res.utility, abs=1e-9)
+    visits = [[v["cluster"] for v in d["visits"]] for d in ref["drones"]]
+    assert tuple(map(tuple, visits)) == res.plans  # every planned cluster is flown
+
+
+@pytest.fixture(scope="module")
+def anytime_worlds():
+    """Three worlds of one shape (one jit compilation) with their exact optima."""
+    worlds = [tight_world(s, 2, 3, 4) for s in (5, 6, 7)]
+    return [(w, branch_and_bound(w, time_limit=None)) for w in worlds]
+
+
+def test_anytime_never_below_heuristics_nor_above_optimum(anytime_worlds):
+    for inst, exact in anytime_worlds:
+        res = anytime_search(inst, time_limit=3.0, batch=256, seed=1)
+        greedy = plan_served(inst, greedy_plans(inst))[1]
+        randoms = random_feasible_plans(inst, np.random.default_rng(99), 20)
+        best_random = max(plan_served(inst, p)[1] for p in randoms)
+        assert res.served >= max(greedy, best_random)
+        assert res.served <= exact.served
+        assert res.upper_bound * res.n_countable >= exact.served - 1e-9
+        assert plan_served(inst, res.plans) == (res.utility, res.served)
+        if res.proven:
+            assert res.served == exact.served
+
+
+def test_oracle_utility_proves_small_worlds(anytime_worlds):
+    inst, exact = anytime_worlds[0]
+    res = oracle_utility(inst, time_limit=20.0)
+    assert res.proven and res.served == exact.served and res.gap == 0.0
+    with pytest.raises(ValueError, match="time_limit"):
+        oracle_utility(inst, time_limit=0.0)
+
+
+# -- the command ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def runner():
+    return CliRunner()
+
+
+def _app():
+    from uavmeta.cli import app
+
+    return app
+
+
+def test_cli_json_and_write_plan_replays(runner, tmp_path):
+    path = tmp_path / "w.json"
+    inst = tight_world(3, 2, 3, 4)
+    save_instance(inst, path)
+    res = runner.invoke(_app(), ["oracle", str(path), "--json", "--write-plan",
+                                 "--time-limit", "20"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout.strip().splitlines()[-1])
+    assert {"plans", "G", "upper_bound", "gap", "proven", "seconds"} <= doc.keys()
+    assert doc["proven"] is True and doc["gap"] == 0.0
+    exact = branch_and_bound(inst)
+    assert doc["G"] == pytest.approx(exact.utility)
+    written = json.loads(path.read_text())
+    assert written["plans"] == doc["plans"]
+    replay = runner.invoke(_app(), ["simulate", str(path)])
+    assert replay.exit_code == 0, replay.output
+    assert json.loads(replay.stdout)["G"] == pytest.approx(doc["G"], abs=1e-9)
+    text = runner.invoke(_app(), ["oracle", str(path), "--time-limit", "20"])
+    assert text.exit_code == 0 and "proven optimal" in text.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--preset", "paper"], "--seed"),
+    ([], "FILE"),
+    (["FILEPATH", "--preset", "paper", "--seed", "1"], "FILE"),
+    (["FILEPATH", "--time-limit", "0"], "--time-limit"),
+    (["FILEPATH", "--set", "world.n_drones=2"], "--set"),
+    (["--preset", "paper", "--seed", "1", "--write-plan"], "--write-plan"),
+    (["--preset", "paper", "--seed", "1", "--set", "world.n_drones=0"], "world.n_drones"),
+    (["BADFILE", "--write-plan"], "K"),
+])
+def test_cli_bad_input_exits_2_and_writes_nothing(runner, tmp_path, args, message):
+    good, bad = tmp_path / "good.json", tmp_path / "bad.json"
+    save_instance(tight_world(1, 2, 2, 3), good)
+    doc = json.loads(good.read_text())
+    del doc["K"]
+    bad.write_text(json.dumps(doc))
+    before = {p: p.read_bytes() for p in (good, bad)}
+    argv = [str(good) if a == "FILEPATH" else str(bad) if a == "BADFILE" else a for a in args]
+    res = runner.invoke(_app(), ["oracle", *argv])
+    assert res.exit_code == 2, res.output
+    assert message in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert {p: p.read_bytes() for p in (good, bad)} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.json", "good.json"]
+
+
+@pytest.mark.slow
+def test_paper_world_anytime_has_an_honest_gap(paper_config):
+    from uavmeta.scenario.instance import generate_instance
+
+    inst = generate_instance(paper_config, 0)
+    res = anytime_search(inst, time_limit=20.0)
+    assert res.utility <= res.upper_bound + 1e-12
+    assert res.served >= plan_served(inst, greedy_plans(inst))[1]
+    assert 0.0 <= res.gap < 1.0
