@@ -1,14 +1,14 @@
 """Anytime search for large worlds: many joint plans at once through the jitted core.
 
 An evolutionary large-neighbourhood search over joint open-loop plans (int32
-``[N, K-1]`` arrays, -1 = "home from here on"): an elite population, seeded with the
+``[N, K-1]`` arrays, -1 = "home from here on"). An elite population, seeded with the
 greedy plan, random feasible rollouts and random cluster sequences, is perturbed by
-small moves (change, insert or delete one planned cluster of one drone; swap two of
-a drone's clusters; copy one drone's plan tail from another elite) and every batch of
-children is scored at once by ``jit(vmap(rollout(plan_policy)))``. Children are replaced by the plans the simulator
-actually flew (masked clusters become "home"), so the elite set holds canonical,
-feasible plans. The best plan is re-scored by the float64 reference simulator, which
-is the number reported.
+small moves: change, insert or delete one planned cluster of one drone, swap two of a
+drone's clusters, or copy one drone's plan tail from another elite. Every batch of
+children is scored at once by ``jit(vmap(rollout(plan_policy)))``, and children are
+replaced by the plans the simulator actually flew (masked clusters become "home"), so
+the elite set holds canonical, feasible plans. The best plans are re-scored by the
+float64 reference simulator, whose G is the number reported.
 
 The upper bound is the admissible bound of `uavmeta.oracle.search` at the root (no
 search needed); the gap is ``(upper_bound - G) / upper_bound``.
