@@ -33,10 +33,18 @@ def tight_world(seed: int, n_drones: int, n_clusters: int, max_steps: int, per: 
     u = n_clusters * per
     uc = np.repeat(np.arange(n_clusters), per)
     return Instance(
-        mission_time=600.0, max_steps=max_steps, speed=30.0, service_radius=300.0,
-        origin=np.zeros(2), clusters=clusters, altitudes=200.0 + 20.0 * np.arange(n_drones),
-        user_cluster=uc, user_xy=clusters[uc], active=rng.random(u) < 0.8,
-        request_time=rng.uniform(0.0, 660.0, u), bits=rng.uniform(0.2e9, 2e9, u),
+        mission_time=600.0,
+        max_steps=max_steps,
+        speed=30.0,
+        service_radius=300.0,
+        origin=np.zeros(2),
+        clusters=clusters,
+        altitudes=200.0 + 20.0 * np.arange(n_drones),
+        user_cluster=uc,
+        user_xy=clusters[uc],
+        active=rng.random(u) < 0.8,
+        request_time=rng.uniform(0.0, 660.0, u),
+        bits=rng.uniform(0.2e9, 2e9, u),
         rate=rng.uniform(5e6, 5e7, (u, n_drones)),
     )
 
@@ -44,17 +52,22 @@ def tight_world(seed: int, n_drones: int, n_clusters: int, max_steps: int, per: 
 def brute_force(inst: Instance) -> int:
     """Most users any joint plan serves: every cluster sequence of length <= K-1 per drone
     (masked entries send a drone home, so this covers every feasible joint plan)."""
-    seqs = [s for length in range(inst.max_steps)
-            for s in itertools.product(range(inst.n_clusters), repeat=length)]
-    return max(plan_served(inst, joint)[1]
-               for joint in itertools.product(seqs, repeat=inst.n_drones))
+    seqs = [
+        s
+        for length in range(inst.max_steps)
+        for s in itertools.product(range(inst.n_clusters), repeat=length)
+    ]
+    return max(
+        plan_served(inst, joint)[1] for joint in itertools.product(seqs, repeat=inst.n_drones)
+    )
 
 
 def random_world(kind: int, seed: int, n_drones: int, n_clusters: int, max_steps: int):
     if kind == 0:
         return tight_world(seed, n_drones, n_clusters, max_steps)
-    inst = _instances.random_instance(np.random.default_rng(seed), n_drones, n_clusters,
-                                      max_steps, 3)
+    inst = _instances.random_instance(
+        np.random.default_rng(seed), n_drones, n_clusters, max_steps, 3
+    )
     return inst.with_plans([()] * n_drones)
 
 
@@ -98,11 +111,19 @@ def test_search_beats_greedy_on_a_hand_checked_world():
     home at 200 s): both clusters, all 4 users."""
     clusters = np.array([[1500.0, 0.0], [-1500.0 - 1e-3, 0.0]])
     inst = Instance(
-        mission_time=400.0, max_steps=3, speed=30.0, service_radius=300.0,
-        origin=np.zeros(2), clusters=clusters, altitudes=np.array([200.0]),
-        user_cluster=np.array([0, 0, 1, 1]), user_xy=clusters[[0, 0, 1, 1]],
-        active=np.ones(4, bool), request_time=np.array([100.0, 100.0, 0.0, 0.0]),
-        bits=np.full(4, 1e8), rate=np.full((4, 1), 1e8),
+        mission_time=400.0,
+        max_steps=3,
+        speed=30.0,
+        service_radius=300.0,
+        origin=np.zeros(2),
+        clusters=clusters,
+        altitudes=np.array([200.0]),
+        user_cluster=np.array([0, 0, 1, 1]),
+        user_xy=clusters[[0, 0, 1, 1]],
+        active=np.ones(4, bool),
+        request_time=np.array([100.0, 100.0, 0.0, 0.0]),
+        bits=np.full(4, 1e8),
+        rate=np.full((4, 1), 1e8),
     )
     assert plan_served(inst, greedy_plans(inst))[1] == 2
     res = branch_and_bound(inst)
@@ -176,8 +197,9 @@ def test_cli_json_and_write_plan_replays(runner, tmp_path):
     path = tmp_path / "w.json"
     inst = tight_world(3, 2, 3, 4)
     save_instance(inst, path)
-    res = runner.invoke(_app(), ["oracle", str(path), "--json", "--write-plan",
-                                 "--time-limit", "20"])
+    res = runner.invoke(
+        _app(), ["oracle", str(path), "--json", "--write-plan", "--time-limit", "20"]
+    )
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout.strip().splitlines()[-1])
     assert {"plans", "G", "upper_bound", "gap", "proven", "seconds"} <= doc.keys()
@@ -193,16 +215,19 @@ def test_cli_json_and_write_plan_replays(runner, tmp_path):
     assert text.exit_code == 0 and "proven optimal" in text.stdout
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--preset", "paper"], "--seed"),
-    ([], "FILE"),
-    (["FILEPATH", "--preset", "paper", "--seed", "1"], "FILE"),
-    (["FILEPATH", "--time-limit", "0"], "--time-limit"),
-    (["FILEPATH", "--set", "world.n_drones=2"], "--set"),
-    (["--preset", "paper", "--seed", "1", "--write-plan"], "--write-plan"),
-    (["--preset", "paper", "--seed", "1", "--set", "world.n_drones=0"], "world.n_drones"),
-    (["BADFILE", "--write-plan"], "K"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--preset", "paper"], "--seed"),
+        ([], "FILE"),
+        (["FILEPATH", "--preset", "paper", "--seed", "1"], "FILE"),
+        (["FILEPATH", "--time-limit", "0"], "--time-limit"),
+        (["FILEPATH", "--set", "world.n_drones=2"], "--set"),
+        (["--preset", "paper", "--seed", "1", "--write-plan"], "--write-plan"),
+        (["--preset", "paper", "--seed", "1", "--set", "world.n_drones=0"], "world.n_drones"),
+        (["BADFILE", "--write-plan"], "K"),
+    ],
+)
 def test_cli_bad_input_exits_2_and_writes_nothing(runner, tmp_path, args, message):
     good, bad = tmp_path / "good.json", tmp_path / "bad.json"
     save_instance(tight_world(1, 2, 2, 3), good)

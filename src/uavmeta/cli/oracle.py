@@ -43,8 +43,10 @@ def oracle_cmd(
     ] = 60.0,
     exact: Annotated[
         bool | None,
-        typer.Option("--exact/--no-exact",
-                     help="Force branch and bound on or off (default: small worlds only)."),
+        typer.Option(
+            "--exact/--no-exact",
+            help="Force branch and bound on or off (default: small worlds only).",
+        ),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     write_plan: Annotated[

@@ -66,8 +66,9 @@ def _canonical(actions: np.ndarray, n_clusters: int, width: int) -> np.ndarray:
     return np.where(after, -1, a).astype(np.int32)
 
 
-def _mutate(parents: np.ndarray, rng: np.random.Generator, n_clusters: int,
-            donors: np.ndarray) -> np.ndarray:
+def _mutate(
+    parents: np.ndarray, rng: np.random.Generator, n_clusters: int, donors: np.ndarray
+) -> np.ndarray:
     """One random move on each plan of `parents` [B, N, W] (a new array)."""
     b, n_d, w = parents.shape
     out = parents.copy()

@@ -35,20 +35,31 @@ def main(argv=None) -> None:
     rows = []
     for seed in range(args.worlds):
         res = oracle_utility(generate_instance(cfg, seed), time_limit=args.time_limit)
-        row = {"seed": seed, "G": res.utility, "upper_bound": res.upper_bound, "gap": res.gap,
-               "proven": res.proven, "nodes": res.nodes, "seconds": res.seconds,
-               "method": res.method}
+        row = {
+            "seed": seed,
+            "G": res.utility,
+            "upper_bound": res.upper_bound,
+            "gap": res.gap,
+            "proven": res.proven,
+            "nodes": res.nodes,
+            "seconds": res.seconds,
+            "method": res.method,
+        }
         rows.append(row)
         print(json.dumps(row), flush=True)
-    print(json.dumps({
-        "world": args.world,
-        "worlds": len(rows),
-        "proven": sum(r["proven"] for r in rows),
-        "median_seconds": statistics.median(r["seconds"] for r in rows),
-        "median_nodes": statistics.median(r["nodes"] for r in rows),
-        "mean_gap": statistics.fmean(r["gap"] for r in rows),
-        "max_gap": max(r["gap"] for r in rows),
-    }))
+    print(
+        json.dumps(
+            {
+                "world": args.world,
+                "worlds": len(rows),
+                "proven": sum(r["proven"] for r in rows),
+                "median_seconds": statistics.median(r["seconds"] for r in rows),
+                "median_nodes": statistics.median(r["nodes"] for r in rows),
+                "mean_gap": statistics.fmean(r["gap"] for r in rows),
+                "max_gap": max(r["gap"] for r in rows),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

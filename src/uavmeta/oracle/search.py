@@ -146,8 +146,10 @@ class _World:
                 latest = self.T + self.tol - self.home[c]  # arrivals the mask allows
                 taus = []
                 for i, d in enumerate(dl):
-                    tau = latest if d <= self.pass_time else min(
-                        latest, self.T - self.home[c] - (d - self.pass_time)
+                    tau = (
+                        latest
+                        if d <= self.pass_time
+                        else min(latest, self.T - self.home[c] - (d - self.pass_time))
                     )
                     if self.req[c][i] <= tau:
                         taus.append((tau, i))
@@ -168,16 +170,20 @@ class _World:
         path = [list(self.home)]
         for _ in range(2, self.K):
             prev = path[-1]
-            path.append([
-                min((self.flight[c][o] + prev[o] for o in range(n_c) if o != c),
-                    default=math.inf)
-                for c in range(n_c)
-            ])
+            path.append(
+                [
+                    min(
+                        (self.flight[c][o] + prev[o] for o in range(n_c) if o != c),
+                        default=math.inf,
+                    )
+                    for c in range(n_c)
+                ]
+            )
         self.by_rank: list[list[int]] = [[0] * n_c]
         for j in range(1, self.K):
-            self.by_rank.append([
-                self.requested_by(c, self.T + self.tol - path[j - 1][c]) for c in range(n_c)
-            ])
+            self.by_rank.append(
+                [self.requested_by(c, self.T + self.tol - path[j - 1][c]) for c in range(n_c)]
+            )
         self._service_cache: dict[tuple[int, int, int], float] = {}
 
     # -- the rules of SPEC 4.4 on bit masks ---------------------------------------------
@@ -226,16 +232,23 @@ class _World:
         """The bound (users) before any decision: every drone at O at time 0."""
         n_d = self.n_drones
         idle = [self.depot] * n_d
-        return self.bound([0] * self.n_clusters, idle, [math.inf] * n_d, [0] * n_d,
-                          fresh=range(n_d))
+        return self.bound(
+            [0] * self.n_clusters, idle, [math.inf] * n_d, [0] * n_d, fresh=range(n_d)
+        )
 
     def reach_mask(self, c: int, n: int, earliest: float) -> int:
         """Users of c that drone n could serve arriving at c no earlier than `earliest`."""
         k = bisect.bisect_right(self.neg_tau[c][n], -earliest)
         return self.tau_masks[c][n][k]
 
-    def bound(self, served: list[int], target: list[int], arrival: list[float],
-              flights: list[int], fresh: Sequence[int] = ()) -> int:
+    def bound(
+        self,
+        served: list[int],
+        target: list[int],
+        arrival: list[float],
+        flights: list[int],
+        fresh: Sequence[int] = (),
+    ) -> int:
         """Upper bound on the users still to be served (admissible, see module doc).
 
         served [C] masks; per drone: target location of its pending flight (C = home),
@@ -289,8 +302,7 @@ class _World:
             if slots >= n_c:
                 total += sum(values) - sum(after)
             elif slots > 0:
-                deltas = sorted((v - w for v, w in zip(values, after, strict=True)),
-                                reverse=True)
+                deltas = sorted((v - w for v, w in zip(values, after, strict=True)), reverse=True)
                 total += sum(deltas[:slots])
             values = after
         # A cluster nobody is flying to needs one of the free visits.
@@ -435,8 +447,9 @@ class _Search:
         self.nodes += 1
         self.target[n], self.arrival[n], self.flights[n] = action, arrival, flights
         # Drones yet to make their time-0 choice are still at O with every option open.
-        ub = self.n_served + w.bound(self.served, self.target, self.arrival, self.flights,
-                                     self.undecided)
+        ub = self.n_served + w.bound(
+            self.served, self.target, self.arrival, self.flights, self.undecided
+        )
         if ub <= self.best:
             return
         if self._out_of_budget():
