@@ -104,7 +104,7 @@ def test_not_json_and_nan_are_refused(runner, tmp_path):
     assert res.exit_code == 2 and "not JSON" in res.stderr
     bad.write_text('{"T": NaN}')
     res = runner.invoke(app, ["simulate", str(bad)])
-    assert res.exit_code == 2 and "NaN" in res.stderr
+    assert res.exit_code == 2 and res.stderr.startswith("error: T: must be finite")
     res = runner.invoke(app, ["simulate", str(tmp_path / "missing.json")])
     assert res.exit_code == 2 and "cannot read" in res.stderr
 
