@@ -82,8 +82,23 @@ def _reference_rate(cfg, seconds: float) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def run_env_benchmark(cfg, *, realizations=64, episodes=64, seconds=5.0, ref_seconds=5.0):
-    """Measure the three rows; returns a dict of figures (episodes per second)."""
+def run_env_benchmark(
+    cfg,
+    *,
+    realizations=64,
+    episodes=64,
+    seconds=5.0,
+    ref_seconds=5.0,
+    devices: int | None = None,
+    prng_impl: str = "threefry2x32",
+    rows=("fixed", "resample", "reference"),
+):
+    """Measure the rows; returns a dict of figures (episodes per second, seconds).
+
+    `devices` caps the host devices used (default: all; 1 = a plain jit on one core);
+    `prng_impl` names the generator of the per-batch keys (``threefry2x32``, ``rbg``).
+    Rows left out of `rows` are reported as NaN.
+    """
     import jax
     import jax.numpy as jnp
 
@@ -91,11 +106,12 @@ def run_env_benchmark(cfg, *, realizations=64, episodes=64, seconds=5.0, ref_sec
     from uavmeta.scenario import sample_layout, sample_realization, sample_task
 
     w = cfg.world
-    n_dev = jax.local_device_count()
+    n_dev = min(devices or jax.local_device_count(), jax.local_device_count())
     batch = realizations * episodes
     if realizations % n_dev:
         n_dev = 1
     key = jax.random.key(0)
+    batch_key = lambda i: jax.random.key(100 + i, impl=prng_impl)  # noqa: E731
     layout = sample_layout(jax.random.fold_in(key, 1), w)
     task = sample_task(jax.random.fold_in(key, 2), cfg)
     r_keys = jax.random.split(jax.random.fold_in(key, 3), realizations)
@@ -128,8 +144,9 @@ def run_env_benchmark(cfg, *, realizations=64, episodes=64, seconds=5.0, ref_sec
     if n_dev > 1:
         shard = lambda x: x.reshape(n_dev, x.shape[0] // n_dev, *x.shape[1:])  # noqa: E731
         envs_in = jax.tree.map(shard, envs)
-        fixed = jax.pmap(fixed_batch, in_axes=(None, 0, 0))
-        resample = jax.pmap(resample_batch, in_axes=(None, 0))
+        devs = jax.local_devices()[:n_dev]
+        fixed = jax.pmap(fixed_batch, in_axes=(None, 0, 0), devices=devs)
+        resample = jax.pmap(resample_batch, in_axes=(None, 0), devices=devs)
         keys_for = lambda k: jax.random.split(k, n_dev)  # noqa: E731
     else:
         envs_in = envs
@@ -138,18 +155,21 @@ def run_env_benchmark(cfg, *, realizations=64, episodes=64, seconds=5.0, ref_sec
 
     def measure(fn, *args):
         t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args, keys_for(jax.random.key(100))))
+        jax.block_until_ready(fn(*args, keys_for(batch_key(0))))
         compile_s = time.perf_counter() - t0
         n, t0, i = 0, time.perf_counter(), 0
         while time.perf_counter() - t0 < seconds:
             i += 1
-            jax.block_until_ready(fn(*args, keys_for(jax.random.key(100 + i))))
+            jax.block_until_ready(fn(*args, keys_for(batch_key(i))))
             n += batch
         return n / (time.perf_counter() - t0), compile_s
 
-    fixed_rate, compile_s = measure(fixed, pparams, envs_in)
-    resample_rate, resample_compile = measure(resample, pparams)
-    ref_rate = _reference_rate(cfg, ref_seconds)
+    nan = (float("nan"), float("nan"))
+    fixed_rate, compile_s = measure(fixed, pparams, envs_in) if "fixed" in rows else nan
+    resample_rate, resample_compile = (
+        measure(resample, pparams) if "resample" in rows else nan
+    )
+    ref_rate = _reference_rate(cfg, ref_seconds) if "reference" in rows else float("nan")
     return {
         "jax_episodes_per_s": fixed_rate,
         "resample_episodes_per_s": resample_rate,
