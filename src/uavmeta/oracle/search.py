@@ -15,7 +15,10 @@ Pruning:
   countable user ``u`` of cluster ``c`` that some drone could still serve, relaxing the
   drones' future to "any arrival time after the earliest possible one" (detours and
   hovers can only delay a drone). With earliest arrival ``e`` of drone ``n`` at ``c``,
-  ``u`` is servable iff ``max(e, t_u) <= tau_un``, where ``tau_un`` is the latest
+  ``u`` is servable iff ``max(e, t_u) <= tau_un`` and ``t_u`` is no later than the
+  latest arrival of ``n`` at ``c`` within its remaining flights (drones cannot wait:
+  every arrival is a sum of flights and hovers, each hover at most the cluster's
+  largest delay minus the pass time), where ``tau_un`` is the latest
   arrival time at which ``u`` still fits in the return slack (``D_un <= 2 d_r / V +
   max(0, T - t - dist(c, O) / V)``) and in the mask. A cluster no drone is flying to
   needs a fresh visit, and drones have only so many visits left, so only the best
@@ -184,6 +187,35 @@ class _World:
             self.by_rank.append(
                 [self.requested_by(c, self.T + self.tol - path[j - 1][c]) for c in range(n_c)]
             )
+        # Drones cannot wait: an arrival is the sum of the flights and hovers before it,
+        # and a hover at c by drone n lasts at most max_hover[n][c] (the largest delay of
+        # c minus the pass time). latest_offset[n][r][d][c]: the most seconds after
+        # landing at d (hover at d included) at which drone n can land at c within r
+        # more flights; a user requesting later than that cannot be served by n there.
+        self.latest_offset: list[list[list[list[float]]]] = []
+        for n in range(n_d):
+            hover = [
+                max([0.0] + [x - self.pass_time for x in self.delay[c][n]]) for c in range(n_c)
+            ] + [0.0]  # no hover at O
+            reach_r = [[hover[d] + self.flight[d][c] for c in range(n_c)] for d in range(n_c + 1)]
+            tables = [[[-math.inf] * n_c for _ in range(n_c + 1)], reach_r]
+            step = reach_r
+            for _ in range(2, self.K):
+                step = [
+                    [
+                        max(step[d][o] + hover[o] + self.flight[o][c] for o in range(n_c))
+                        for c in range(n_c)
+                    ]
+                    for d in range(n_c + 1)
+                ]
+                prev = tables[-1]
+                tables.append(
+                    [
+                        [max(a, b) for a, b in zip(prev[d], step[d], strict=True)]
+                        for d in range(n_c + 1)
+                    ]
+                )
+            self.latest_offset.append(tables)
         self._service_cache: dict[tuple[int, int, int], float] = {}
 
     # -- the rules of SPEC 4.4 on bit masks ---------------------------------------------
@@ -265,9 +297,9 @@ class _World:
             if kmax >= 1:
                 visits_left[kmax] += 1
                 free_visits += kmax
-                row = self.flight[depot]
+                row, late = self.flight[depot], self.latest_offset[n][kmax][depot]
                 for c in range(n_c):
-                    reach[c] |= self.reach_mask(c, n, row[c])
+                    reach[c] |= self.reach_mask(c, n, row[c]) & self.requested_by(c, late[c])
         for n in range(self.n_drones):
             d = target[n]
             if d == depot or n in fresh:
@@ -280,9 +312,11 @@ class _World:
                 continue
             visits_left[1 + kmax - flights[n]] += 1
             free_visits += kmax - flights[n]
-            row = self.flight[d]
+            row, late = self.flight[d], self.latest_offset[n][kmax - flights[n]][d]
             for c in range(n_c):
-                reach[c] |= self.reach_mask(c, n, t_a + row[c])
+                reach[c] |= self.reach_mask(c, n, t_a + row[c]) & self.requested_by(
+                    c, t_a + late[c]
+                )
         # Every user a cluster still gets is served by the cluster's last visit at the
         # latest, and a visit that is the j-th last of its drone among the clusters it
         # visits for the last time ends by late[c][j] (`by_rank[j][c]` masks the users
