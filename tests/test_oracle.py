@@ -3,6 +3,7 @@ trips through both engines, the anytime search against the heuristics, the comma
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 
@@ -158,12 +159,25 @@ def anytime_worlds():
 
 
 def test_anytime_never_below_heuristics_nor_above_optimum(anytime_worlds):
+    import jax
+
+    from uavmeta.algos.heuristics import greedy_policy, random_feasible_policy
+    from uavmeta.env.core import instance_env_params, rollout
+
     for inst, exact in anytime_worlds:
         res = anytime_search(inst, time_limit=3.0, batch=256, seed=1)
         greedy = plan_served(inst, greedy_plans(inst))[1]
         randoms = random_feasible_plans(inst, np.random.default_rng(99), 20)
         best_random = max(plan_served(inst, p)[1] for p in randoms)
         assert res.served >= max(greedy, best_random)
+        # ... and the heuristics as the jitted core runs them (float32).
+        env = instance_env_params(inst)
+        shape = (inst.n_drones, inst.max_steps)
+        g_greedy = rollout(greedy_policy, env.flight_time, env, jax.numpy.zeros(shape)).utility
+        u = jax.random.uniform(jax.random.key(5), (20, *shape))
+        g_random = jax.vmap(functools.partial(rollout, random_feasible_policy, None, env))(u)
+        g_random = g_random.utility
+        assert res.utility >= max(float(g_greedy), float(g_random.max())) - 1e-6
         assert res.served <= exact.served
         assert res.upper_bound * res.n_countable >= exact.served - 1e-9
         assert plan_served(inst, res.plans) == (res.utility, res.served)
