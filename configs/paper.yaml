@@ -32,3 +32,25 @@ tasks:
   bits_min: 2.0e8
   bits_max: 2.0e9
   mode: fixed
+network:
+  actor_hidden: [64, 64]   # SPEC 5: two hidden layers of 64, tanh
+  critic_hidden: [64, 64]
+  activation: tanh
+  init: lecun_normal
+  actor_out_scale: 0.01
+  critic_out_scale: 1.0
+  step_feature: true       # state [one_hot(l), tau/T, k/K], see docs/learning.md
+  exclude_stay: true       # see docs/learning.md: no zero-length 'stay' flights
+  mixer_embed: 32          # QMIX only
+  mixer_hyper_hidden: 64
+train:
+  iterations: 2000
+  episodes_per_iteration: 1  # as in the paper
+  gamma: 0.99
+  actor_lr: 3.0e-3
+  critic_lr: 3.0e-3
+  lr_schedule: inverse     # alpha_i = alpha_0 / (1 + i / lr_decay_iterations)
+  lr_decay_iterations: 1000.0
+  optimizer: adam
+  entropy_coef: 0.0
+  eval_episodes: 100

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -23,7 +23,9 @@ __all__ = [
     "ChannelConfig",
     "Config",
     "ConfigError",
+    "NetworkConfig",
     "TaskConfig",
+    "TrainConfig",
     "WorldConfig",
     "apply_overrides",
     "channel_constants",
@@ -128,6 +130,65 @@ class TaskConfig(_Section):
         return self
 
 
+class NetworkConfig(_Section):
+    """Actor, critic and mixer networks (SPEC section 5)."""
+
+    actor_hidden: tuple[Annotated[int, Field(ge=1, le=4096)], ...] = (64, 64)
+    """Hidden layer widths of each drone's policy MLP."""
+    critic_hidden: tuple[Annotated[int, Field(ge=1, le=4096)], ...] = (64, 64)
+    """Hidden layer widths of each drone's value MLP."""
+    activation: Literal["tanh", "relu", "elu"] = "tanh"
+    """Activation of the hidden layers."""
+    init: Literal["lecun_normal", "glorot_uniform", "orthogonal"] = "lecun_normal"
+    """Weight initialisation of every dense layer (biases start at 0). `orthogonal` costs
+    about 10 s of XLA compile time per non-square layer on CPU."""
+    actor_out_scale: float = Field(0.01, gt=0, allow_inf_nan=False)
+    """Gain of the policy's output layer (small: a near-uniform initial policy)."""
+    critic_out_scale: float = Field(1.0, gt=0, allow_inf_nan=False)
+    """Gain of the value network's output layer."""
+    step_feature: bool = True
+    """Append ``k / K`` (flights made, normalised) to the SPEC state ``[one_hot(l), tau/T]``.
+    k is part of the drone's own state (SPEC 4); without it the critics cannot tell a
+    wasted step from a free one, and the team reward r_k of the other drones' k-th flights
+    rewards burning steps on short hops (measured: G falls below random's)."""
+    exclude_stay: bool = True
+    """Drop the zero-length flight to the drone's own cluster from the policy's support.
+    With the SPEC state ``[one_hot(l), tau/T]`` such a flight leaves the state unchanged, so
+    no critic can see the step it wastes, and every actor-critic learner converges to
+    stalling at one cluster until K runs out (measured: VD-RL's G falls to 0). The env's
+    mask is unchanged; home stays allowed."""
+    mixer_embed: int = Field(32, ge=1, le=1024)
+    """QMIX: width of the mixing layer."""
+    mixer_hyper_hidden: int = Field(64, ge=1, le=4096)
+    """QMIX: hidden width of the hypernetworks that map the global state to mixing weights."""
+
+
+class TrainConfig(_Section):
+    """Training of VD-RL and its baselines (SPEC section 5)."""
+
+    iterations: int = Field(2000, ge=1, le=10_000_000)
+    """Number of updates; one iteration collects a batch of episodes and makes one update."""
+    episodes_per_iteration: int = Field(1, ge=1, le=65536)
+    """Episodes collected per update (1 in the paper); losses average over them."""
+    gamma: float = Field(0.99, ge=0, le=1)
+    """Discount factor of the TD errors and advantages."""
+    actor_lr: float = Field(3e-3, gt=0, allow_inf_nan=False)
+    """Initial step size alpha_a of the policy networks."""
+    critic_lr: float = Field(3e-3, gt=0, allow_inf_nan=False)
+    """Initial step size alpha_c of the value networks (and the QMIX mixer)."""
+    lr_schedule: Literal["inverse", "constant"] = "inverse"
+    """`inverse`: alpha_i = alpha_0 / (1 + i / lr_decay_iterations), which tends to 0 with a
+    divergent sum (Proposition 1, condition 3); `constant`: alpha_i = alpha_0."""
+    lr_decay_iterations: float = Field(1000.0, gt=0, allow_inf_nan=False)
+    """Iterations over which the `inverse` schedule halves the step sizes."""
+    optimizer: Literal["adam", "sgd"] = "adam"
+    """Update rule applied to the gradients (Adam by default, as in the paper)."""
+    entropy_coef: float = Field(0.0, ge=0, allow_inf_nan=False)
+    """Weight of an entropy bonus on the actors (0: none, as in the paper)."""
+    eval_episodes: int = Field(100, ge=1, le=1_000_000)
+    """Fresh episodes per seed used by `uavmeta evaluate` unless --episodes is given."""
+
+
 class Config(_Section):
     """The whole configuration tree."""
 
@@ -137,6 +198,10 @@ class Config(_Section):
     """Air-to-ground channel."""
     tasks: TaskConfig = TaskConfig()
     """Task distribution and training mode."""
+    network: NetworkConfig = NetworkConfig()
+    """Actor, critic and mixer networks."""
+    train: TrainConfig = TrainConfig()
+    """Training of VD-RL and its baselines."""
 
 
 def channel_constants(channel: ChannelConfig) -> dict[str, float]:

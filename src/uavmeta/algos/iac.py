@@ -1,0 +1,64 @@
+"""IAC (baseline, SPEC section 5): independent actor-critic with one actor and one
+critic shared by all drones (the drone id appended to the state), each drone learning
+from its own reward ``mu_{n,k}`` and its own TD error
+``delta_{n,k} = mu_{n,k} + gamma V(s_{n,k+1}, n) - V(s_{n,k}, n)``."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from uavmeta.algos.base import Algorithm, action_log_probs, mean_entropy
+from uavmeta.algos.losses import policy_gradient_loss, squared_loss, td_error
+from uavmeta.algos.networks import NetSpec, actor_policy, init_mlp, mlp_apply, with_drone_id
+
+__all__ = ["ALGO", "iac_loss", "init_params", "shared_values"]
+
+
+def init_params(key: jax.Array, spec: NetSpec) -> dict:
+    """One shared actor (D + N -> L) and critic (D + N -> 1), leaves without agent axis."""
+    k_a, k_c = jax.random.split(key)
+    d = spec.obs_dim + spec.n_drones
+    return {
+        "actor": init_mlp(k_a, (d, *spec.actor_hidden, spec.n_locations), spec.init,
+                          spec.actor_out_scale),
+        "critic": init_mlp(k_c, (d, *spec.critic_hidden, 1), spec.init, spec.critic_out_scale),
+    }
+
+
+def shared_values(critic, obs: jax.Array, valid: jax.Array, spec: NetSpec) -> jax.Array:
+    """``V(s_{n,k}, n)`` [E, N, K] of the shared critic; 0 where invalid."""
+    drone = jnp.broadcast_to(jnp.arange(spec.n_drones)[None, :, None], obs.shape[:-1])
+    v = mlp_apply(critic, with_drone_id(obs, drone, spec.n_drones), spec.activation)[..., 0]
+    return jnp.where(valid, v, 0.0)
+
+
+def iac_loss(params: dict, exp, spec: NetSpec, gamma, entropy_coef=0.0):
+    """IAC loss on an `Experience` -> (loss [], aux): ``mean_E sum_{n,k} delta^2 -
+    mean_E sum_{n,k} delta log pi - c H`` with delta a constant in the actor term."""
+    v = shared_values(params["critic"], exp.obs, exp.valid, spec)
+    delta = td_error(exp.mu, v, gamma)  # [E, N, K]
+    critic_loss = squared_loss(delta)
+    logp, logits = action_log_probs(params["actor"], exp, spec, shared=True)
+    actor_loss = policy_gradient_loss(delta, logp, exp.valid)
+    entropy = mean_entropy(logits, exp, spec)
+    aux = {
+        "critic_loss": critic_loss,
+        "actor_loss": actor_loss,
+        "entropy": entropy,
+        "v0": jnp.mean(jnp.sum(v[:, :, 0], axis=-1)),
+        "v0_parts": jnp.mean(v[:, :, 0], axis=0),
+    }
+    return critic_loss + actor_loss - entropy_coef * entropy, aux
+
+
+ALGO = Algorithm(
+    name="iac",
+    init=init_params,
+    policy=lambda spec: partial(actor_policy, (spec, True)),
+    policy_params=lambda params, env: (params["actor"], env.mission_time),
+    loss=iac_loss,
+)
+"""IAC as an `uavmeta.algos.base.Algorithm`."""

@@ -1,0 +1,91 @@
+"""VD-RL (paper Algorithm 1, SPEC section 5): per-drone actors and critics, value
+decomposition ``V(S_k) = sum_n V_n(s_{n,k})``.
+
+Per update on an experience (E episodes, N drones, K steps):
+
+- team advantage ``A_k = N r_k + gamma sum_n V_n(s_{n,k+1}) - sum_n V_n(s_{n,k})``;
+  the critics descend ``sum_k A_k^2`` (full gradient through both value terms, eq. 14);
+- individual advantage ``A~_{n,k} = r_k + gamma V_n(s_{n,k+1}) - V_n(s_{n,k})``, a
+  constant, and drone n's actor ascends ``sum_k A~_{n,k} log pi_n(a_{n,k}|s_{n,k})``;
+- a drone's value is 0 once it is home (and after step K).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from uavmeta.algos.base import Algorithm, action_log_probs, mean_entropy
+from uavmeta.algos.losses import policy_gradient_loss, squared_loss, td_error
+from uavmeta.algos.networks import NetSpec, actor_policy, apply_stacked, init_stacked
+
+__all__ = ["ALGO", "drone_values", "init_params", "vdrl_loss", "vdrl_terms"]
+
+
+def init_params(key: jax.Array, spec: NetSpec) -> dict:
+    """Per-drone actor (D -> L) and critic (D -> 1) MLPs, leaves [N, ...]."""
+    k_a, k_c = jax.random.split(key)
+    d, n = spec.obs_dim, spec.n_drones
+    return {
+        "actor": init_stacked(k_a, n, (d, *spec.actor_hidden, spec.n_locations), spec.init,
+                              spec.actor_out_scale),
+        "critic": init_stacked(k_c, n, (d, *spec.critic_hidden, 1), spec.init,
+                               spec.critic_out_scale),
+    }
+
+
+def drone_values(critic, obs: jax.Array, valid: jax.Array, spec: NetSpec) -> jax.Array:
+    """``V_n(s_{n,k})`` [E, N, K] from per-drone critics (leaves [N, ...]); 0 where invalid."""
+    v = apply_stacked(critic, obs, spec.activation, agent_axis=1)[..., 0]
+    return jnp.where(valid, v, 0.0)
+
+
+def vdrl_terms(values: jax.Array, reward: jax.Array, gamma):
+    """Team and individual advantages of VD-RL.
+
+    values [E, N, K] (0 where invalid), reward [E, K] team rewards r_k ->
+    (team A [E, K], individual A~ [E, N, K]); ``sum_n A~_{n,k} = A_k``.
+    """
+    n = values.shape[-2]
+    team = td_error(n * reward, jnp.sum(values, axis=-2), gamma)
+    indiv = td_error(reward[..., None, :], values, gamma)
+    return team, indiv
+
+
+def vdrl_loss(params: dict, exp, spec: NetSpec, gamma, entropy_coef=0.0):
+    """VD-RL loss on an `uavmeta.algos.rollout.Experience` -> (loss [], aux dict).
+
+    ``loss = mean_E sum_k A_k^2 - mean_E sum_{n,k} A~_{n,k} log pi - c H``; the actor
+    term does not reach the critics (A~ is a constant) and the critic term does not
+    reach the actors, so one gradient gives both updates.
+    """
+    v = drone_values(params["critic"], exp.obs, exp.valid, spec)
+    team, indiv = vdrl_terms(v, exp.reward, gamma)
+    critic_loss = squared_loss(team)
+    logp, logits = action_log_probs(params["actor"], exp, spec)
+    actor_loss = policy_gradient_loss(indiv, logp, exp.valid)
+    entropy = mean_entropy(logits, exp, spec)
+    aux = {
+        "critic_loss": critic_loss,
+        "actor_loss": actor_loss,
+        "entropy": entropy,
+        "v0": jnp.mean(jnp.sum(v[:, :, 0], axis=-1)),
+        "v0_parts": jnp.mean(v[:, :, 0], axis=0),
+    }
+    return critic_loss + actor_loss - entropy_coef * entropy, aux
+
+
+def _policy(spec: NetSpec):
+    return partial(actor_policy, (spec, False))
+
+
+ALGO = Algorithm(
+    name="vdrl",
+    init=init_params,
+    policy=_policy,
+    policy_params=lambda params, env: (params["actor"], env.mission_time),
+    loss=vdrl_loss,
+)
+"""VD-RL as an `uavmeta.algos.base.Algorithm`."""
