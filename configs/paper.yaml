@@ -47,7 +47,7 @@ train:
   iterations: 2000
   episodes_per_iteration: 1  # as in the paper
   gamma: 0.99
-  actor_lr: 3.0e-3
+  actor_lr: 3.0e-4
   critic_lr: 3.0e-3
   lr_schedule: inverse     # alpha_i = alpha_0 / (1 + i / lr_decay_iterations)
   lr_decay_iterations: 1000.0

@@ -172,7 +172,7 @@ class TrainConfig(_Section):
     """Episodes collected per update (1 in the paper); losses average over them."""
     gamma: float = Field(0.99, ge=0, le=1)
     """Discount factor of the TD errors and advantages."""
-    actor_lr: float = Field(3e-3, gt=0, allow_inf_nan=False)
+    actor_lr: float = Field(3e-4, gt=0, allow_inf_nan=False)
     """Initial step size alpha_a of the policy networks."""
     critic_lr: float = Field(3e-3, gt=0, allow_inf_nan=False)
     """Initial step size alpha_c of the value networks (and the QMIX mixer)."""

@@ -112,12 +112,15 @@ def _nan_aux(n_drones: int) -> dict:
 
 
 def make_train(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = None,
-               iterations: int | None = None):
+               iterations: int | None = None, progress: Callable | None = None,
+               progress_every: int = 50):
     """Build ``train(key) -> (params, metrics)`` for config `cfg` and algorithm `algo`.
 
     `env`: one fixed world for every seed (for example from
     `uavmeta.env.core.instance_env_params`); by default each seed's key draws its own
-    (module docstring). `iterations` overrides ``cfg.train.iterations``.
+    (module docstring). `iterations` overrides ``cfg.train.iterations``. `progress`, a
+    host function of the iteration index, is called (through `jax.debug.callback`)
+    every `progress_every` iterations, for progress bars; it must not affect results.
 
     ``metrics`` has one entry per iteration I: ``G`` [I] (mean over the iteration's
     episodes), ``served`` [I, N] (each drone's share of the users, sum = G),
@@ -146,6 +149,9 @@ def make_train(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = None
 
         def iteration(carry, i):
             params, opt_state = carry
+            if progress is not None:
+                jax.lax.cond(i % progress_every == 0,
+                             lambda: jax.debug.callback(progress, i), lambda: None)
             k_it = jax.random.fold_in(jax.random.fold_in(key, 4), i)
             k_roll, k_real = jax.random.split(k_it)
             if resample:
@@ -186,12 +192,12 @@ def make_train(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = None
 
 
 def train_seeds(cfg, algo: str | Algorithm, seeds, env: EnvParams | None = None,
-                iterations: int | None = None):
+                iterations: int | None = None, progress: Callable | None = None):
     """Train every seed at once: ``jit(vmap(train))(seed_keys(seeds))``.
 
     Returns (params with a leading seed axis S, metrics with leaves [S, I, ...]).
     """
-    train = make_train(cfg, algo, env=env, iterations=iterations)
+    train = make_train(cfg, algo, env=env, iterations=iterations, progress=progress)
     return jax.jit(jax.vmap(train))(seed_keys(seeds))
 
 

@@ -1,0 +1,103 @@
+"""``uavmeta train``, ``uavmeta evaluate`` and ``uavmeta bench train``."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from uavmeta.cli._app import PresetOpt, SetOpt, app, bench_app, fail, load_cfg
+
+ALGO_NAMES = ("vdrl", "iac", "qmix", "random", "greedy", "stay_home")
+
+
+@app.command("train")
+def train_cmd(
+    out: Annotated[Path, typer.Option("--out", help="Run directory to create (runs/NAME).")],
+    algo: Annotated[str, typer.Option("--algo", help="vdrl, iac, qmix, random, greedy "
+                                      "or stay_home.")] = "vdrl",
+    preset: PresetOpt = "paper",
+    overrides: SetOpt = None,
+    seeds: Annotated[int, typer.Option("--seeds", help="Number of seeds (worlds), vmapped.")] = 10,
+    seed_base: Annotated[int, typer.Option("--seed-base", help="First seed.")] = 0,
+    iterations: Annotated[int | None, typer.Option(
+        "--iterations", help="Updates per seed (default: train.iterations).")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing run.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+) -> None:
+    """Train an algorithm on every seed at once and write a run directory."""
+    if algo not in ALGO_NAMES:
+        fail(f"--algo: unknown algorithm {algo!r}; allowed: {', '.join(ALGO_NAMES)}")
+    if seeds < 1:
+        fail(f"--seeds: must be at least 1, got {seeds}")
+    if seed_base < 0:
+        fail(f"--seed-base: must be non-negative, got {seed_base}")
+    if iterations is not None and iterations < 1:
+        fail(f"--iterations: must be at least 1, got {iterations}")
+    if out.exists() and not force:
+        fail(f"--out: {str(out)!r} exists; pass --force to replace it")
+    ov = list(overrides or [])
+    if iterations is not None:
+        ov.append(f"train.iterations={iterations}")
+    cfg = load_cfg(preset, ov)
+    from uavmeta.runner.runs import train_run
+
+    info = {"preset": preset, "overrides": ov,
+            "command": "uavmeta " + shlex.join(sys.argv[1:]) if sys.argv else ""}
+    doc = train_run(cfg, algo, range(seed_base, seed_base + seeds), out, info=info,
+                    force=force, progress=not quiet)
+    s = doc["summary"]
+    lo, hi = s["final_G_ci95"]
+    print(f"{algo}: final G {s['final_G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] over "
+          f"{seeds} seeds; converged {s['converged_seeds']}/{seeds}; "
+          f"{doc['wall_s']:.1f} s; wrote {out}")
+
+
+@app.command("evaluate")
+def evaluate_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="A run directory written by uavmeta train.")],
+    episodes: Annotated[int | None, typer.Option(
+        "--episodes", help="Fresh episodes per seed (default: train.eval_episodes).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    eval_seed: Annotated[int, typer.Option("--eval-seed", help="Seed of the episodes.")] = 0,
+    map_png: Annotated[Path | None, typer.Option(
+        "--map", help="Trajectory map PNG (default: RUN/trajectories.png).")] = None,
+) -> None:
+    """G of the trained policies over fresh episodes (mean, 95% CI over seeds) and a map."""
+    from uavmeta.runner.runs import evaluate_run, load_run
+
+    if not (run_dir / "run.json").is_file():
+        fail(f"RUN_DIR: {str(run_dir)!r} is not a run directory (no run.json)")
+    if episodes is not None and episodes < 1:
+        fail(f"--episodes: must be at least 1, got {episodes}")
+    try:
+        run = load_run(run_dir)
+    except (ValueError, KeyError, OSError) as err:
+        fail(f"RUN_DIR: cannot load {str(run_dir)!r}: {err}")
+    n = episodes if episodes is not None else run.cfg.train.eval_episodes
+    map_path = map_png or run_dir / "trajectories.png"
+    doc = evaluate_run(run, n, eval_seed=eval_seed, map_path=map_path)
+    if as_json:
+        print(json.dumps(doc))
+    else:
+        lo, hi = doc["G_ci95"]
+        print(f"{doc['algo']}: G {doc['G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] "
+              f"({doc['seeds']} seeds x {n} episodes); map {map_path}")
+
+
+@bench_app.command("train")
+def bench_train_cmd(
+    quick: Annotated[bool, typer.Option("--quick", help="Fewer iterations.")] = False,
+    preset: PresetOpt = "paper",
+    overrides: SetOpt = None,
+) -> None:
+    """VD-RL iterations/s (32 seeds vmapped; 1 and 64 episodes per iteration) and the wall
+    time of 10 seeds x 2000 iterations, compile included."""
+    cfg = load_cfg(preset, list(overrides or []))
+    from uavmeta.runner.bench import bench_train
+
+    bench_train(cfg, quick=quick)

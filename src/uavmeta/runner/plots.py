@@ -1,0 +1,98 @@
+"""Figures of runs: learning curves with 95% bands, and trajectories on the map."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from uavmeta._io import write_bytes_atomic
+
+__all__ = ["plot_learning_curve", "plot_trajectories"]
+
+
+def _figure():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    write_bytes_atomic(buf.getvalue(), path)
+
+
+def plot_learning_curve(table, path, title: str = "", window: int = 50) -> None:
+    """PNG of G against iteration: mean over seeds of the moving average (window 50) and
+    its 95% t-band over seeds. `table` is a `uavmeta.runner.metrics.metrics_table`."""
+    from uavmeta.runner.metrics import moving_average, t_quantile_975
+
+    plt = _figure()
+    curves = np.stack([
+        moving_average(g["G"].to_numpy(), window)
+        for _, g in table.sort_values("iteration").groupby("seed")
+    ])
+    s = curves.shape[0]
+    x = np.arange(curves.shape[1]) + min(window, table["iteration"].max())
+    mean = curves.mean(0)
+    half = (t_quantile_975(s - 1) * curves.std(0, ddof=1) / np.sqrt(s)) if s > 1 else 0 * mean
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.plot(x, mean, lw=1.5, label=f"mean of {s} seeds")
+    ax.fill_between(x, mean - half, mean + half, alpha=0.3, label="95% CI")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(f"G (moving average, {window})")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -> None:
+    """PNG map of one episode: clusters (service discs), users (served ones filled), the
+    depot O and each drone's route O -> clusters -> O.
+
+    episode: an unbatched `uavmeta.env.core.Episode`; layout: `uavmeta.scenario.Layout`;
+    user_index: `EnvParams.user_index` [C, M] (slot -> user), to mark the served users.
+    """
+    plt = _figure()
+    ep = {k: np.asarray(v) for k, v in vars(episode).items()}
+    clusters = np.asarray(layout.clusters)
+    users = np.asarray(layout.user_xy)
+    n_drones, n_steps = ep["action"].shape
+    n_clusters = clusters.shape[0]
+    served_users = np.zeros(users.shape[0], bool)
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.scatter(users[:, 0], users[:, 1], s=3, c="0.75", label="users")
+    ax.scatter(clusters[:, 0], clusters[:, 1], s=40, marker="s", c="k", label="clusters")
+    for c, (x, y) in enumerate(clusters):
+        ax.annotate(str(c), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
+    ax.scatter([0], [0], s=80, marker="*", c="r", label="O")
+    cmap = plt.get_cmap("tab10")
+    for n in range(n_drones):
+        pts = [(0.0, 0.0)]
+        for j in range(n_steps):
+            a = int(ep["action"][n, j])
+            if not ep["valid"][n, j] or a >= n_clusters:
+                break
+            pts.append(tuple(clusters[a]))
+        pts.append((0.0, 0.0))
+        pts = np.asarray(pts)
+        ax.plot(pts[:, 0], pts[:, 1], "-o", ms=3, lw=1.2, color=cmap(n % 10),
+                label=f"drone {n}")
+    if user_index is not None:
+        idx = np.asarray(user_index)[ep["served_by"] >= 0]
+        served_users[idx[idx >= 0]] = True
+        ax.scatter(users[served_users, 0], users[served_users, 1], s=4, c="g",
+                   label="served")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or f"G = {float(ep['utility']):.3f}")
+    ax.legend(fontsize=7, loc="upper right")
+    _save(fig, path)
+    plt.close(fig)

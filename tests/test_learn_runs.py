@@ -1,0 +1,149 @@
+"""Training loop, runs on disk, the CLI, and the slow "it learns" check."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uavmeta.algos.train import evaluate_params, make_train, seed_env, seed_keys, train_seeds
+from uavmeta.config import load_config
+from uavmeta.env.core import plans_array, rollout
+from uavmeta.env.policies import plan_policy
+from uavmeta.runner.metrics import convergence_iteration, mean_ci95, moving_average
+from uavmeta.runner.runs import evaluate_run, load_run, train_run
+
+TINY = [
+    "world.n_drones=2", "world.n_clusters=3", "world.users_per_cluster=4",
+    "world.max_steps=3", "world.area_radius=3000.0",
+    "network.actor_hidden=[16]", "network.critic_hidden=[16]",
+    "network.mixer_embed=4", "network.mixer_hyper_hidden=8", "train.iterations=30",
+]
+
+
+def test_train_metrics_shapes_and_fixed_world():
+    cfg = load_config("paper", TINY)
+    params, m = train_seeds(cfg, "vdrl", [0, 1])
+    assert m["G"].shape == (2, 30) and m["served"].shape == (2, 30, 2)
+    assert m["v0_parts"].shape == (2, 30, 2)
+    np.testing.assert_allclose(m["served"].sum(-1), m["G"], atol=1e-5)
+    np.testing.assert_allclose(m["v0_parts"].sum(-1), m["v0"], atol=1e-5)
+    assert bool(jnp.all(jnp.isfinite(m["critic_loss"])))
+    assert params["actor"][0]["w"].shape[:2] == (2, 2)  # seeds, drones
+    # a seed's world is generate_instance's world: the same env params
+    from uavmeta.env.core import instance_env_params
+    from uavmeta.scenario.instance import generate_instance
+
+    env = seed_env(jax.random.key(1), cfg)[2]
+    env2 = instance_env_params(generate_instance(cfg, 1))
+    np.testing.assert_allclose(env.flight_time, env2.flight_time, rtol=1e-5)
+
+
+def test_heuristics_train_without_updates_and_seeds_are_independent():
+    cfg = load_config("paper", TINY)
+    _, m = train_seeds(cfg, "greedy", [0, 1])
+    assert bool(jnp.all(jnp.isnan(m["critic_loss"])))
+    g = np.asarray(m["G"])
+    np.testing.assert_allclose(g, np.broadcast_to(g[:, :1], g.shape), atol=1e-6)  # fixed world
+    _, m1 = train_seeds(cfg, "vdrl", [1])
+    _, m01 = train_seeds(cfg, "vdrl", [0, 1])
+    np.testing.assert_allclose(m1["G"][0], m01["G"][1], atol=1e-6)
+
+
+def test_convergence_and_ci_helpers():
+    curve = np.concatenate([np.linspace(0, 1, 200), np.ones(800)])
+    it = convergence_iteration(curve)
+    assert it is not None and 190 <= it <= 250
+    noisy = np.random.default_rng(0).uniform(0, 1, 1000)
+    assert convergence_iteration(noisy) is None
+    assert moving_average(np.arange(5.0), 2).tolist() == [0.5, 1.5, 2.5, 3.5]
+    m, lo, hi = mean_ci95([1.0, 2.0, 3.0])
+    assert m == 2.0 and hi - m == pytest.approx(4.303 / np.sqrt(3), rel=1e-3)
+
+
+def test_saved_run_reloads_and_evaluates_to_the_same_numbers(tmp_path):
+    cfg = load_config("paper", TINY)
+    out = tmp_path / "run"
+    doc = train_run(cfg, "vdrl", [3, 4], out, progress=False)
+    for f in ("run.json", "config.yaml", "metrics.parquet", "params.npz", "curve.png"):
+        assert (out / f).is_file(), f
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp left
+    run = load_run(out)
+    assert run.algo == "vdrl" and run.seeds == (3, 4) and len(run.metrics) == 2 * 30
+    assert doc["summary"]["final_G_mean"] == pytest.approx(
+        run.metrics.groupby("seed")["G"].apply(lambda g: g.iloc[-3:].mean()).mean())
+    params, metrics = train_seeds(cfg, "vdrl", [3, 4])
+    np.testing.assert_allclose(run.metrics["G"].to_numpy(), np.asarray(metrics["G"]).ravel(),
+                               atol=1e-6)
+    g_mem, _ = evaluate_params(cfg, "vdrl", params, [3, 4], 16)
+    res = evaluate_run(run, 16, map_path=tmp_path / "map.png")
+    assert res["G_mean"] == pytest.approx(float(np.asarray(g_mem).mean()), abs=1e-6)
+    assert res["seeds"] == 2 and res["episodes"] == 16
+    assert (tmp_path / "map.png").stat().st_size > 1000
+    with pytest.raises(FileExistsError):
+        train_run(cfg, "vdrl", [3], out, progress=False)
+
+
+def test_cli_train_evaluate_and_bad_input(tmp_path):
+    from typer.testing import CliRunner
+
+    from uavmeta.cli import app
+
+    r = CliRunner()
+    out = tmp_path / "r"
+    args = ["train", "--algo", "random", "--seeds", "2", "--out", str(out), "--quiet"]
+    for s in TINY:
+        args += ["--set", s]
+    res = r.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    res = r.invoke(app, ["evaluate", str(out), "--episodes", "4", "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output.strip().splitlines()[-1])
+    assert set(doc) == {"algo", "G_mean", "G_ci95", "episodes", "seeds"}
+    assert doc["algo"] == "random" and doc["seeds"] == 2 and doc["episodes"] == 4
+    assert doc["G_ci95"][0] <= doc["G_mean"] <= doc["G_ci95"][1]
+    for bad, name in ((["train", "--algo", "ppo", "--out", str(tmp_path / "x")], "--algo"),
+                      (["train", "--seeds", "0", "--out", str(tmp_path / "x")], "--seeds"),
+                      (["train", "--out", str(out)], "--out"),
+                      (["evaluate", str(tmp_path / "none")], "RUN_DIR"),
+                      (["evaluate", str(out), "--episodes", "0"], "--episodes")):
+        res = r.invoke(app, bad)
+        assert res.exit_code == 2, (bad, res.output)
+        assert name in res.output
+    assert not (tmp_path / "x").exists()
+
+
+def _brute_force_optimum(cfg, key) -> float:
+    """Best G over every joint open-loop plan (each drone: up to K-1 clusters)."""
+    _, _, env = seed_env(key, cfg)
+    w = cfg.world
+    per_drone = [p for L in range(w.max_steps) for p in
+                 itertools.product(range(w.n_clusters), repeat=L)]
+    joint = list(itertools.product(per_drone, repeat=w.n_drones))
+    plans = jnp.stack([jnp.asarray(plans_array(j, w.n_drones, w.max_steps)) for j in joint])
+    u = jnp.zeros((w.n_drones, w.max_steps))
+    g = jax.jit(jax.vmap(lambda p: rollout(plan_policy, p, env, u).utility))(plans)
+    return float(jnp.max(g))
+
+
+@pytest.mark.slow
+def test_vdrl_learns_a_tiny_world_to_95_percent_of_the_optimum():
+    cfg = load_config("paper", TINY[:-1] + ["train.iterations=1500", "train.actor_lr=3e-3"])
+    seeds = list(range(10))
+    params, _ = train_seeds(cfg, "vdrl", seeds)
+    g, _ = evaluate_params(cfg, "vdrl", params, seeds, 64)
+    learned = np.asarray(g).mean(axis=1)
+    best = np.array([_brute_force_optimum(cfg, k) for k in seed_keys(seeds)])
+    ratio = learned / np.maximum(best, 1e-9)
+    assert (ratio >= 0.95).sum() >= 9, (learned, best)
+
+
+def test_make_train_is_jittable_per_seed():
+    cfg = load_config("paper", TINY)
+    train = jax.jit(make_train(cfg, "iac", iterations=5))
+    params, m = train(jax.random.key(0))
+    assert m["G"].shape == (5,)
