@@ -138,7 +138,7 @@ def test_vdrl_learns_a_tiny_world_to_95_percent_of_the_optimum():
     g, _ = evaluate_params(cfg, "vdrl", params, seeds, 64)
     learned = np.asarray(g).mean(axis=1)
     best = np.array([_brute_force_optimum(cfg, k) for k in seed_keys(seeds)])
-    ratio = learned / np.maximum(best, 1e-9)
+    ratio = np.where(best > 1e-9, learned / np.maximum(best, 1e-9), 1.0)  # G = 0 world
     assert (ratio >= 0.95).sum() >= 9, (learned, best)
 
 
