@@ -40,6 +40,8 @@ import math
 import time
 from collections.abc import Sequence
 
+import numpy as np
+
 from uavmeta.env.reference import plan_decider, simulate, time_tolerance
 from uavmeta.scenario.instance import Instance
 
@@ -522,11 +524,18 @@ def branch_and_bound(
         _, served = plan_served(inst, plans)
         if served > search.best:
             search.best, search.best_plans = served, tuple(tuple(p) for p in plans)
-    search.run()
-    plans = search.best_plans
+    tables = _kernel_tables(w)
+    if tables is None:  # a cluster with more users than an int64 mask holds
+        search.run()
+        best_plans, nodes, aborted = search.best_plans, search.nodes, search.aborted
+    else:
+        best_plans, nodes, aborted = _run_kernel(
+            w, tables, search.best, search.best_plans, deadline, node_limit
+        )
+    plans = best_plans
     utility, served = plan_served(inst, plans)
     a = max(1, w.n_countable)
-    if search.aborted:
+    if aborted:
         # The unexplored siblings of the DFS stack are only bounded by their ancestors'
         # bounds, the root's among them: the root bound is the honest one.
         ub_count = max(served, w.root_bound())
@@ -542,7 +551,108 @@ def branch_and_bound(
         upper_bound=upper,
         gap=0.0 if proven else relative_gap(utility, upper),
         proven=proven,
-        nodes=search.nodes,
+        nodes=nodes,
         seconds=time.perf_counter() - start,
         method="branch_and_bound",
     )
+
+
+def _kernel_tables(w: _World) -> dict | None:
+    """The world tables of `w` as the arrays `kernel.dfs` reads (None: a cluster has more
+    countable users than `kernel.MAX_USERS`, so the pure-Python search must run)."""
+    from uavmeta.oracle import kernel
+
+    n_c, n_d = w.n_clusters, w.n_drones
+    m = max([len(u) for u in w.users] + [1])
+    if m > kernel.MAX_USERS:
+        return None
+    req = np.full((n_c, m), np.inf)
+    delay = np.zeros((n_c, n_d, m))
+    neg_tau = np.full((n_c, n_d, m), np.inf)
+    tau_len = np.zeros((n_c, n_d), np.int64)
+    tau_masks = np.zeros((n_c, n_d, m + 1), np.int64)
+    for c in range(n_c):
+        req[c, : len(w.req[c])] = w.req[c]
+        for n in range(n_d):
+            delay[c, n, : len(w.delay[c][n])] = w.delay[c][n]
+            neg = w.neg_tau[c][n]
+            neg_tau[c, n, : len(neg)] = neg
+            tau_len[c, n] = len(neg)
+            tau_masks[c, n, : len(neg) + 1] = w.tau_masks[c][n]
+    return {
+        "n_c": n_c,
+        "n_d": n_d,
+        "big_k": w.K,
+        "big_t": w.T,
+        "tol": w.tol,
+        "pass_time": w.pass_time,
+        "flight": np.array(w.flight, np.float64),
+        "home": np.array(w.home + [0.0], np.float64),
+        "req": req,
+        "count": np.array([len(u) for u in w.users], np.int64),
+        "delay": delay,
+        "neg_tau": neg_tau,
+        "tau_len": tau_len,
+        "tau_masks": tau_masks,
+        "by_rank": np.array(w.by_rank, np.int64).reshape(len(w.by_rank), n_c),
+        "latest_offset": np.array(w.latest_offset, np.float64).reshape(n_d, -1, n_c + 1, n_c),
+        "pop16": kernel._POP16,
+    }
+
+
+def _run_kernel(
+    w: _World,
+    tables: dict,
+    best: int,
+    best_plans: tuple[tuple[int, ...], ...],
+    deadline: float,
+    node_limit: int | None,
+) -> tuple[tuple[tuple[int, ...], ...], int, bool]:
+    """Run the compiled search from incumbent `best` users (`best_plans`) until it ends,
+    `deadline` (perf_counter s) or `node_limit` nodes: (best plans, nodes, aborted)."""
+    from uavmeta.oracle import kernel
+
+    n_c, n_d, big_k = w.n_clusters, w.n_drones, w.K
+    levels = n_d * big_k + 2  # each drone decides at most K times
+    served = np.zeros((levels, n_c), np.int64)
+    target = np.full((levels, n_d), n_c, np.int64)
+    arrival = np.full((levels, n_d), np.inf)
+    flights = np.zeros((levels, n_d), np.int64)
+    nserved = np.zeros(levels, np.int64)
+    fresh = np.zeros(levels, np.int64)
+    fresh[0] = n_d
+    dec = np.zeros((levels, 3), np.int64)
+    dec_t = np.zeros(levels)
+    children = np.zeros((levels, n_c + 1), np.int64)
+    child_ub = np.zeros((levels, n_c + 1), np.int64)
+    n_children = np.full(levels, -1, np.int64)
+    next_child = np.zeros(levels, np.int64)
+    plan = np.full((n_d, big_k), -1, np.int64)
+    stats = np.array([0, 0, best, 0], np.int64)
+    best_plan = np.full((n_d, big_k), -1, np.int64)
+    width = max(n_c, big_k + 2)
+    scratch_i = np.zeros((5, width), np.int64)
+    scratch_b = np.zeros(n_c, np.bool_)
+    limit = -1 if node_limit is None else int(node_limit)
+    chunk, status = 1 << 14, kernel.PAUSED
+    t = tables
+    while True:
+        tick = time.perf_counter()
+        status = kernel.dfs(
+            t["n_c"], t["n_d"], t["big_k"], t["big_t"], t["tol"], t["pass_time"],
+            t["flight"], t["home"], t["req"], t["count"], t["delay"], t["neg_tau"],
+            t["tau_len"], t["tau_masks"], t["by_rank"], t["latest_offset"], t["pop16"],
+            served, target, arrival, flights, nserved, fresh, dec, dec_t, children,
+            child_ub, n_children, next_child, plan, stats, best_plan, chunk, limit,
+            scratch_i, scratch_b,
+        )  # fmt: skip
+        now = time.perf_counter()
+        if status == kernel.DONE:
+            break
+        if (limit >= 0 and stats[1] >= limit) or now > deadline:
+            break
+        if now - tick < 0.1:  # aim at chunks of ~0.2 s between clock checks
+            chunk = min(chunk * 2, 1 << 26)
+    if stats[2] > best:
+        best_plans = tuple(tuple(int(c) for c in row if c >= 0) for row in best_plan)
+    return best_plans, int(stats[1]), status != kernel.DONE
