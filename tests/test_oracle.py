@@ -91,6 +91,24 @@ def test_branch_and_bound_matches_brute_force(kind, seed, size):
     assert plan_served(inst, res.plans) == (res.utility, res.served)
 
 
+# Sizes past brute force where the pure-Python search still ends in well under a second.
+BIGGER = [(2, 4, 4), (3, 3, 3), (2, 5, 3), (1, 6, 5)]
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(kind=st.integers(0, 1), seed=st.integers(0, 10**6), size=st.sampled_from(BIGGER))
+def test_compiled_kernel_matches_python_search(kind, seed, size):
+    """The numba kernel and the pure-Python search prove the same optimum (their plans may
+    differ among equally good ones), and the kernel's plan achieves it."""
+    inst = random_world(kind, seed, *size)
+    fast = branch_and_bound(inst, time_limit=None)
+    slow = branch_and_bound(inst, time_limit=None, compiled=False)
+    assert fast.proven and slow.proven
+    assert fast.served == slow.served
+    assert plan_served(inst, fast.plans) == (fast.utility, fast.served)
+    assert fast.nodes > 0
+
+
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10**6), limit=st.integers(1, 30))
 def test_stopped_search_is_honest(seed, limit):
@@ -100,6 +118,27 @@ def test_stopped_search_is_honest(seed, limit):
     best = brute_force(inst)
     res = branch_and_bound(inst, time_limit=None, node_limit=limit)
     assert res.served <= best <= res.upper_bound * max(1, res.n_countable) + 1e-9
+    if res.proven:
+        assert res.served == best
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    kind=st.integers(0, 1),
+    seed=st.integers(0, 10**6),
+    size=st.sampled_from(BIGGER),
+    limit=st.integers(1, 600),
+)
+def test_stopped_kernel_bound_is_honest(kind, seed, size, limit):
+    """The kernel stopped mid-tree reports the largest bound of its open subtrees: never
+    below the optimum (proven by the full search), never above the root bound."""
+    inst = random_world(kind, seed, *size)
+    best = branch_and_bound(inst, time_limit=None).served
+    res = branch_and_bound(inst, time_limit=None, node_limit=limit)
+    a = max(1, res.n_countable)
+    assert res.served <= best <= round(res.upper_bound * a)
+    assert res.upper_bound <= root_upper_bound(inst) + 1e-12
+    assert res.proven == (res.served == round(res.upper_bound * a))
     if res.proven:
         assert res.served == best
 

@@ -51,42 +51,44 @@ def oracle_utility(
 
     inst: the realization (build one with `uavmeta.scenario.generate_instance` or
     `instance_from_arrays`). time_limit: seconds for the whole call (the first jit
-    compilation of the anytime search counts). exact: run branch and bound after the
-    anytime search (None: when `exact_is_practical`); it gets the time the anytime
-    search leaves and starts from its plan. seed: RNG seed of the anytime moves.
+    compilation of the anytime search counts). exact: run branch and bound first (None:
+    when `exact_is_practical`). seed: RNG seed of the anytime moves.
 
-    The anytime search runs first (30% of the budget when exact search follows, all of
-    it otherwise) and stops early if its plan reaches the bound. Returns an
-    `OracleResult` whose `utility` is the reference simulator's G of `plans`, and whose
-    `upper_bound` is proven (equal to `utility` when `proven`).
+    With exact search, branch and bound (the compiled kernel) gets 70% of the budget and
+    returns at once if it proves the optimum; otherwise the anytime search gets the rest,
+    seeded with its plan. Without it, the anytime search gets the whole budget and stops
+    early if its plan reaches the bound. Returns an `OracleResult` whose `utility` is the
+    reference simulator's G of `plans`, and whose `upper_bound` is proven (equal to
+    `utility` when `proven`).
     """
     if not time_limit > 0:
         raise ValueError(f"time_limit: must be positive, got {time_limit!r}")
     start = time.perf_counter()
     use_exact = exact_is_practical(inst) if exact is None else exact
-    share = 0.3 if use_exact else 1.0
-    best = anytime_search(inst, time_limit=share * time_limit, seed=seed)
-    if best.proven or not use_exact:
+    if not use_exact:
+        best = anytime_search(inst, time_limit=time_limit, seed=seed)
         return _with_seconds(best, time.perf_counter() - start)
-    left = max(0.0, time_limit - (time.perf_counter() - start))
-    exact_res = branch_and_bound(inst, time_limit=left, incumbents=[best.plans])
+    exact_res = branch_and_bound(inst, time_limit=0.7 * time_limit)
     if exact_res.proven:
         return _with_seconds(exact_res, time.perf_counter() - start)
-    # Not proven: keep the better plan, and the tighter (both are valid) bound.
-    top = exact_res if exact_res.served > best.served else best
+    left = max(1e-3, time_limit - (time.perf_counter() - start))
+    best = anytime_search(inst, time_limit=left, seed=seed, extra_plans=[exact_res.plans])
+    # Keep the better plan, and the tighter (both are valid) bound.
+    top = exact_res if exact_res.served >= best.served else best
     upper = min(best.upper_bound, exact_res.upper_bound)
     upper = max(upper, top.utility)
+    proven = upper <= top.utility
     return OracleResult(
         plans=top.plans,
         utility=top.utility,
         served=top.served,
         n_countable=top.n_countable,
         upper_bound=upper,
-        gap=relative_gap(top.utility, upper),
-        proven=False,
+        gap=0.0 if proven else relative_gap(top.utility, upper),
+        proven=proven,
         nodes=best.nodes + exact_res.nodes,
         seconds=time.perf_counter() - start,
-        method="anytime+branch_and_bound",
+        method="branch_and_bound+anytime",
     )
 
 

@@ -504,6 +504,7 @@ def branch_and_bound(
     time_limit: float | None = 60.0,
     node_limit: int | None = None,
     incumbents: Sequence[Sequence[Sequence[int]]] = (),
+    compiled: bool = True,
 ) -> OracleResult:
     """The team-optimal joint open-loop plan of `inst` by exact branch and bound.
 
@@ -511,8 +512,11 @@ def branch_and_bound(
     incumbents: joint plans (one cluster list per drone) to start from; the greedy
     plan is always added. If the search finishes it proves optimality (`proven`);
     if a limit stops it, the result carries the best plan found and an upper bound
-    (the root bound, or the largest bound of a subtree left open if that is larger
-    than the incumbent).
+    (compiled: the largest bound of the subtrees left open, if above the incumbent;
+    pure Python: the root bound).
+    compiled: run the numba kernel (`uavmeta.oracle.kernel`, the same search about 30x
+    faster); False, or a cluster with more than `kernel.MAX_USERS` countable users, runs
+    the pure-Python `_Search`.
     """
     start = time.perf_counter()
     w = _World(inst)
@@ -524,21 +528,23 @@ def branch_and_bound(
         _, served = plan_served(inst, plans)
         if served > search.best:
             search.best, search.best_plans = served, tuple(tuple(p) for p in plans)
-    tables = _kernel_tables(w)
+    tables = _kernel_tables(w) if compiled else None
     if tables is None:  # a cluster with more users than an int64 mask holds
         search.run()
         best_plans, nodes, aborted = search.best_plans, search.nodes, search.aborted
+        open_bound = w.root_bound()
     else:
-        best_plans, nodes, aborted = _run_kernel(
+        best_plans, nodes, aborted, open_bound = _run_kernel(
             w, tables, search.best, search.best_plans, deadline, node_limit
         )
     plans = best_plans
     utility, served = plan_served(inst, plans)
     a = max(1, w.n_countable)
     if aborted:
-        # The unexplored siblings of the DFS stack are only bounded by their ancestors'
-        # bounds, the root's among them: the root bound is the honest one.
-        ub_count = max(served, w.root_bound())
+        # Python search: the unexplored siblings of the DFS stack are only bounded by
+        # their ancestors' bounds, the root's among them. Kernel: the largest bound of
+        # the children left open on its stack (never above the root bound's).
+        ub_count = max(served, min(open_bound, w.root_bound()))
         upper = ub_count / a
         proven = ub_count <= served
     else:
@@ -607,9 +613,10 @@ def _run_kernel(
     best_plans: tuple[tuple[int, ...], ...],
     deadline: float,
     node_limit: int | None,
-) -> tuple[tuple[tuple[int, ...], ...], int, bool]:
+) -> tuple[tuple[tuple[int, ...], ...], int, bool, int]:
     """Run the compiled search from incumbent `best` users (`best_plans`) until it ends,
-    `deadline` (perf_counter s) or `node_limit` nodes: (best plans, nodes, aborted)."""
+    `deadline` (perf_counter s) or `node_limit` nodes: (best plans, nodes, aborted, upper
+    bound in users on the optimum: the best of the open children's bounds if aborted)."""
     from uavmeta.oracle import kernel
 
     n_c, n_d, big_k = w.n_clusters, w.n_drones, w.K
@@ -655,4 +662,12 @@ def _run_kernel(
             chunk = min(chunk * 2, 1 << 26)
     if stats[2] > best:
         best_plans = tuple(tuple(int(c) for c in row if c >= 0) for row in best_plan)
-    return best_plans, int(stats[1]), status != kernel.DONE
+    # Every unexplored node lies under a child still open on the stack (children past
+    # next_child at each level; earlier ones are done or on the current path), and
+    # each open child's bound was computed when it was generated.
+    open_bound = int(stats[2])
+    if status != kernel.DONE:
+        for lv in range(int(stats[0]) + 1):
+            for j in range(int(next_child[lv]), int(n_children[lv])):
+                open_bound = max(open_bound, int(child_ub[lv, j]))
+    return best_plans, int(stats[1]), status != kernel.DONE, open_bound
