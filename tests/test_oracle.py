@@ -73,7 +73,7 @@ def random_world(kind: int, seed: int, n_drones: int, n_clusters: int, max_steps
 
 
 # Sizes whose brute force stays well under a second: (N, C, K).
-SIZES = [(1, 3, 4), (1, 4, 3), (2, 2, 3), (2, 3, 3), (2, 2, 4), (3, 2, 3)]
+SIZES = [(1, 3, 4), (1, 4, 3), (2, 2, 3), (2, 3, 3), (2, 2, 4), (3, 2, 3), (2, 3, 1), (3, 1, 2)]
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -92,7 +92,7 @@ def test_branch_and_bound_matches_brute_force(kind, seed, size):
 
 
 # Sizes past brute force where the pure-Python search still ends in well under a second.
-BIGGER = [(2, 4, 4), (3, 3, 3), (2, 5, 3), (1, 6, 5)]
+BIGGER = [(2, 4, 4), (3, 3, 3), (2, 5, 3), (1, 6, 5), (1, 2, 6)]
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -189,6 +189,8 @@ class _World:
             self.by_rank.append(
                 [self.requested_by(c, self.T + self.tol - path[j - 1][c]) for c in range(n_c)]
             )
+        if len(self.by_rank) < 2:  # K = 1: no visits at all; `bound` reads by_rank[1]
+            self.by_rank.append([0] * n_c)
         # Drones cannot wait: an arrival is the sum of the flights and hovers before it,
         # and a hover at c by drone n lasts at most max_hover[n][c] (the largest delay of
         # c minus the pass time). latest_offset[n][r][d][c]: the most seconds after
