@@ -39,8 +39,8 @@ network:
   init: lecun_normal
   actor_out_scale: 0.01
   critic_out_scale: 1.0
-  step_feature: true       # state [one_hot(l), tau/T, k/K], see docs/learning.md
-  exclude_stay: true       # see docs/learning.md: no zero-length 'stay' flights
+  step_feature: false      # SPEC 5 state [one_hot(l), tau/T]; true adds k/K (docs/learning.md)
+  exclude_stay: false      # true: the policy never re-picks its own cluster (docs/learning.md)
   mixer_embed: 32          # QMIX only
   mixer_hyper_hidden: 64
 train:
@@ -54,3 +54,5 @@ train:
   optimizer: adam
   entropy_coef: 0.0
   eval_episodes: 100
+  critic_individual_weight: 0.0  # VD-RL as SPEC 5; 1.0 pins each V_n (docs/learning.md)
+  home_value: zero         # VD-RL as SPEC 5; learned: value of the home state (docs/learning.md)

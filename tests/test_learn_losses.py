@@ -187,7 +187,7 @@ def test_recomputed_log_probs_match_the_rollout():
 
 
 def test_policy_never_stays_put_when_excluded():
-    cfg = load_config("paper")
+    cfg = load_config("paper", ["network.exclude_stay=true"])
     spec = net_spec(cfg)
     params = vdrl.init_params(jax.random.key(9), spec)
     exp = _experience(cfg, "vdrl", params, 16)
@@ -196,3 +196,27 @@ def test_policy_never_stays_put_when_excluded():
     mask = jnp.array([True, True, False, True])
     np.testing.assert_array_equal(policy_mask(mask, jnp.array(1)), [True, False, False, True])
     np.testing.assert_array_equal(policy_mask(mask, jnp.array(3)), mask)  # home stays
+
+
+def test_vdrl_options_individual_td_and_learned_home_value():
+    """The two VD-RL options (docs/learning.md) change exactly the terms they name."""
+    cfg = load_config("paper", ["network.step_feature=true"])
+    spec = net_spec(cfg)
+    params = vdrl.init_params(jax.random.key(3), spec)
+    exp = _experience(cfg, "vdrl", params, 4)
+    base, aux0 = vdrl.vdrl_loss(params, exp, spec, 0.9)
+    v = vdrl.drone_values(params["critic"], exp.obs, exp.valid, spec)
+    team, indiv = vdrl.vdrl_terms(v, exp.reward, 0.9)
+    with_w, aux1 = vdrl.vdrl_loss(params, exp, spec, 0.9, individual_weight=2.0)
+    # the individual TD term adds w * mean_E sum_{n,k} A~^2 to the critic loss only
+    expected = float(jnp.mean(jnp.sum(indiv**2, axis=(1, 2))))
+    np.testing.assert_allclose(float(aux1["critic_loss"] - aux0["critic_loss"]),
+                               2.0 * expected, rtol=1e-5)
+    np.testing.assert_allclose(float(aux1["actor_loss"]), float(aux0["actor_loss"]), rtol=1e-6)
+    # learned home value: valid steps keep their values, home steps get the critic's
+    # value of the home state instead of 0
+    v_home = vdrl.drone_values(params["critic"], exp.obs, exp.valid, spec, "learned")
+    np.testing.assert_allclose(jnp.where(exp.valid, v_home, 0.0), v, rtol=1e-6)
+    assert bool(jnp.any(~exp.valid)) and bool(jnp.all(jnp.where(exp.valid, True, v_home != 0)))
+    with pytest.raises(ValueError, match="home_value"):
+        vdrl.drone_values(params["critic"], exp.obs, exp.valid, spec, "maybe")

@@ -130,16 +130,52 @@ def _brute_force_optimum(cfg, key) -> float:
     return float(jnp.max(g))
 
 
-@pytest.mark.slow
-def test_vdrl_learns_a_tiny_world_to_95_percent_of_the_optimum():
-    cfg = load_config("paper", TINY[:-1] + ["train.iterations=1500", "train.actor_lr=3e-3"])
-    seeds = list(range(10))
+# A world small enough to brute-force (2 drones, 3 clusters, K = 3: 13^2 joint plans)
+# with the paper's 7.5 km area, so drones cannot finish their visits before the
+# requests arrive (in a 3 km area 3 of 10 seeds had an optimum of G = 0).
+LEARN_WORLD = [
+    "world.n_drones=2", "world.n_clusters=3", "world.users_per_cluster=4", "world.max_steps=3",
+    "network.actor_hidden=[16]", "network.critic_hidden=[16]",
+    "train.iterations=3000", "train.actor_lr=3e-3",
+]
+# The four options of docs/learning.md: the step in the state, no zero-length stays,
+# critics pinned by the individual TD error, and the learned value of the home state.
+VDRL_IDENTIFIED = [
+    "network.step_feature=true", "network.exclude_stay=true",
+    "train.critic_individual_weight=1.0", "train.home_value=learned",
+]
+
+
+def _share_reaching_optimum(overrides, seeds=range(10)) -> tuple[int, np.ndarray, np.ndarray]:
+    cfg = load_config("paper", LEARN_WORLD + overrides)
+    seeds = list(seeds)
     params, _ = train_seeds(cfg, "vdrl", seeds)
     g, _ = evaluate_params(cfg, "vdrl", params, seeds, 64)
     learned = np.asarray(g).mean(axis=1)
     best = np.array([_brute_force_optimum(cfg, k) for k in seed_keys(seeds)])
     ratio = np.where(best > 1e-9, learned / np.maximum(best, 1e-9), 1.0)  # G = 0 world
-    assert (ratio >= 0.95).sum() >= 9, (learned, best)
+    return int((ratio >= 0.95).sum()), learned, best
+
+
+@pytest.mark.slow
+def test_vdrl_with_identified_critics_learns_a_tiny_world():
+    """It learns: 95% of the brute-forced optimum for at least 9 of 10 seeds.
+
+    Measured on 2026-12-14: 10 of 10 (every seed reaches its optimum).
+    """
+    reached, learned, best = _share_reaching_optimum(VDRL_IDENTIFIED)
+    assert reached >= 9, (learned, best)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "VD-RL exactly as SPEC 5 does not learn this world: fewer than 9 of 10 seeds reach 95% "
+    "of the optimum (measured 2026-12-14 at 1500 iterations: 4 of 10). docs/learning.md "
+    "explains the unidentified value split and the zero value at home. strict: if it ever "
+    "passes, this marker must go."))
+def test_vdrl_as_specified_learns_a_tiny_world():
+    reached, learned, best = _share_reaching_optimum([])
+    assert reached >= 9, (learned, best)
 
 
 def test_make_train_is_jittable_per_seed():

@@ -146,12 +146,12 @@ class NetworkConfig(_Section):
     """Gain of the policy's output layer (small: a near-uniform initial policy)."""
     critic_out_scale: float = Field(1.0, gt=0, allow_inf_nan=False)
     """Gain of the value network's output layer."""
-    step_feature: bool = True
+    step_feature: bool = False
     """Append ``k / K`` (flights made, normalised) to the SPEC state ``[one_hot(l), tau/T]``.
     k is part of the drone's own state (SPEC 4); without it the critics cannot tell a
     wasted step from a free one, and the team reward r_k of the other drones' k-th flights
     rewards burning steps on short hops (measured: G falls below random's)."""
-    exclude_stay: bool = True
+    exclude_stay: bool = False
     """Drop the zero-length flight to the drone's own cluster from the policy's support.
     With the SPEC state ``[one_hot(l), tau/T]`` such a flight leaves the state unchanged, so
     no critic can see the step it wastes, and every actor-critic learner converges to
@@ -187,6 +187,15 @@ class TrainConfig(_Section):
     """Weight of an entropy bonus on the actors (0: none, as in the paper)."""
     eval_episodes: int = Field(100, ge=1, le=1_000_000)
     """Fresh episodes per seed used by `uavmeta evaluate` unless --episodes is given."""
+    critic_individual_weight: float = Field(0.0, ge=0, allow_inf_nan=False)
+    """VD-RL: weight of the individual TD errors ``sum_{n,k} A~_{n,k}^2`` added to the
+    critics' loss (0: eq. 11 alone, as in SPEC 5). The team TD error pins only the sum of
+    the V_n, so each drone's share, and with it its individual advantage, is arbitrary;
+    this term makes every V_n estimate the team return (docs/learning.md)."""
+    home_value: Literal["zero", "learned"] = "zero"
+    """VD-RL: a drone's value once home. `zero` (SPEC 5); `learned`: the critic's value of
+    the home state (location O, no time left, step k), so that going home is not charged
+    with the rewards r_k the other drones earn at later steps (docs/learning.md)."""
 
 
 class Config(_Section):

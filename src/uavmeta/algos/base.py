@@ -32,6 +32,8 @@ class Algorithm:
     policy: Callable[[NetSpec], Callable]
     policy_params: Callable[[Any, Any], Any]
     loss: Callable | None = None
+    loss_options: Callable[[Any], dict] = lambda train_cfg: {}
+    """``TrainConfig -> dict`` of extra keyword arguments of `loss` (algorithm options)."""
 
     @property
     def learns(self) -> bool:

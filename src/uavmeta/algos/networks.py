@@ -34,6 +34,7 @@ __all__ = [
     "masked_entropy",
     "mlp_apply",
     "drone_state",
+    "home_state",
     "net_spec",
     "policy_mask",
     "with_drone_id",
@@ -175,6 +176,16 @@ def drone_state(location, departure, flights, mission_time, spec: NetSpec) -> ja
         return obs
     k = jnp.asarray(flights, obs.dtype) / spec.max_steps
     return jnp.concatenate([obs, jnp.broadcast_to(k, obs.shape[:-1])[..., None]], axis=-1)
+
+
+def home_state(like: jax.Array, spec: NetSpec) -> jax.Array:
+    """States of a drone that is home, shaped like ``like [..., K, D]``: location O, no
+    time left, and ``k/K`` for step k when ``spec.step_feature``."""
+    obs = jnp.zeros_like(like).at[..., spec.n_locations - 1].set(1.0)
+    if spec.step_feature:
+        k = jnp.arange(like.shape[-2], dtype=like.dtype) / spec.max_steps
+        obs = obs.at[..., -1].set(jnp.broadcast_to(k, like.shape[:-1]))
+    return obs
 
 
 def policy_mask(mask: jax.Array, location: jax.Array, exclude_stay: bool = True) -> jax.Array:

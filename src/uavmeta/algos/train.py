@@ -165,7 +165,8 @@ def make_train(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = None
             exp, _ = collect(policy, pparams, env_i, k_roll, n_ep, spec, batched_env=resample)
             if algorithm.learns:
                 grad_fn = jax.value_and_grad(algorithm.loss, has_aux=True)
-                (_, aux), grads = grad_fn(params, exp, spec, tc.gamma, tc.entropy_coef)
+                (_, aux), grads = grad_fn(params, exp, spec, tc.gamma, tc.entropy_coef,
+                                          **algorithm.loss_options(tc))
                 ua, sa = opt_a.update(grads["actor"], opt_state[0], params["actor"])
                 uc, sc = opt_c.update(grads["critic"], opt_state[1], params["critic"])
                 params = {

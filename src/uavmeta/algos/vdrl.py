@@ -19,7 +19,13 @@ import jax.numpy as jnp
 
 from uavmeta.algos.base import Algorithm, action_log_probs, mean_entropy
 from uavmeta.algos.losses import policy_gradient_loss, squared_loss, td_error
-from uavmeta.algos.networks import NetSpec, actor_policy, apply_stacked, init_stacked
+from uavmeta.algos.networks import (
+    NetSpec,
+    actor_policy,
+    apply_stacked,
+    home_state,
+    init_stacked,
+)
 
 __all__ = ["ALGO", "drone_values", "init_params", "vdrl_loss", "vdrl_terms"]
 
@@ -36,8 +42,18 @@ def init_params(key: jax.Array, spec: NetSpec) -> dict:
     }
 
 
-def drone_values(critic, obs: jax.Array, valid: jax.Array, spec: NetSpec) -> jax.Array:
-    """``V_n(s_{n,k})`` [E, N, K] from per-drone critics (leaves [N, ...]); 0 where invalid."""
+def drone_values(critic, obs: jax.Array, valid: jax.Array, spec: NetSpec,
+                 home_value: str = "zero") -> jax.Array:
+    """``V_n(s_{n,k})`` [E, N, K] from per-drone critics (leaves [N, ...]).
+
+    Where the drone is home (``valid`` False) the value is 0 (``home_value="zero"``,
+    SPEC 5) or the critic's value of the home state `home_state` (``"learned"``).
+    """
+    if home_value == "learned":
+        obs = jnp.where(valid[..., None], obs, home_state(obs, spec))
+        return apply_stacked(critic, obs, spec.activation, agent_axis=1)[..., 0]
+    if home_value != "zero":
+        raise ValueError(f"train.home_value: unknown value {home_value!r}; allowed: zero, learned")
     v = apply_stacked(critic, obs, spec.activation, agent_axis=1)[..., 0]
     return jnp.where(valid, v, 0.0)
 
@@ -54,16 +70,19 @@ def vdrl_terms(values: jax.Array, reward: jax.Array, gamma):
     return team, indiv
 
 
-def vdrl_loss(params: dict, exp, spec: NetSpec, gamma, entropy_coef=0.0):
+def vdrl_loss(params: dict, exp, spec: NetSpec, gamma, entropy_coef=0.0,
+              individual_weight=0.0, home_value: str = "zero"):
     """VD-RL loss on an `uavmeta.algos.rollout.Experience` -> (loss [], aux dict).
 
-    ``loss = mean_E sum_k A_k^2 - mean_E sum_{n,k} A~_{n,k} log pi - c H``; the actor
-    term does not reach the critics (A~ is a constant) and the critic term does not
-    reach the actors, so one gradient gives both updates.
+    ``loss = mean_E sum_k A_k^2 + w mean_E sum_{n,k} A~_{n,k}^2
+    - mean_E sum_{n,k} A~_{n,k} log pi - c H``; the actor term does not reach the critics
+    (A~ is a constant) and the critic terms do not reach the actors, so one gradient gives
+    both updates. SPEC 5 is ``w = 0`` and ``home_value="zero"``; the options are
+    `TrainConfig.critic_individual_weight` and `TrainConfig.home_value`.
     """
-    v = drone_values(params["critic"], exp.obs, exp.valid, spec)
+    v = drone_values(params["critic"], exp.obs, exp.valid, spec, home_value)
     team, indiv = vdrl_terms(v, exp.reward, gamma)
-    critic_loss = squared_loss(team)
+    critic_loss = squared_loss(team) + individual_weight * squared_loss(indiv)
     logp, logits = action_log_probs(params["actor"], exp, spec)
     actor_loss = policy_gradient_loss(indiv, logp, exp.valid)
     entropy = mean_entropy(logits, exp, spec)
@@ -87,5 +106,9 @@ ALGO = Algorithm(
     policy=_policy,
     policy_params=lambda params, env: (params["actor"], env.mission_time),
     loss=vdrl_loss,
+    loss_options=lambda tc: {
+        "individual_weight": tc.critic_individual_weight,
+        "home_value": tc.home_value,
+    },
 )
 """VD-RL as an `uavmeta.algos.base.Algorithm`."""

@@ -15,16 +15,9 @@ import numpy as np
 from uavmeta.env.core import make_env_params, rollout
 from uavmeta.env.policies import random_feasible_policy
 from uavmeta.scenario import sample_layout, sample_realization, sample_task
+from uavmeta.stats import mean_ci95
 
-__all__ = ["mean_ci95", "scenario_statistics"]
-
-
-def mean_ci95(x) -> tuple[float, float, float]:
-    """Mean and normal-approximation 95% interval ``(mean, lo, hi)`` of a 1-D sample."""
-    x = np.asarray(x, np.float64)
-    m = float(x.mean())
-    half = 1.96 * float(x.std(ddof=1)) / float(np.sqrt(x.size)) if x.size > 1 else 0.0
-    return m, m - half, m + half
+__all__ = ["scenario_statistics"]
 
 
 @partial(jax.jit, static_argnums=(1, 2))

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pandas as pd
+
+from uavmeta.stats import mean_ci95, t_quantile_975
 
 __all__ = [
     "convergence_iteration",
@@ -14,31 +14,6 @@ __all__ = [
     "moving_average",
     "t_quantile_975",
 ]
-
-_T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228]
-
-
-def t_quantile_975(df: int) -> float:
-    """The 0.975 quantile of Student's t with `df` degrees of freedom (table for df <= 10,
-    Cornish-Fisher expansion above; error < 1e-3)."""
-    if df < 1:
-        return math.nan
-    if df <= len(_T975):
-        return _T975[df - 1]
-    z = 1.959964
-    return (z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
-            + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3))
-
-
-def mean_ci95(values) -> tuple[float, float, float]:
-    """(mean, lo, hi): mean of `values` [S] and its 95% t-interval (lo = hi = mean if S = 1)."""
-    x = np.asarray(values, dtype=float).ravel()
-    m = float(np.mean(x))
-    if x.size < 2:
-        return m, m, m
-    half = t_quantile_975(x.size - 1) * float(np.std(x, ddof=1)) / math.sqrt(x.size)
-    return m, m - half, m + half
-
 
 def moving_average(curve, window: int = 50) -> np.ndarray:
     """Trailing moving average [I - window + 1] of a curve [I] (entry i ends at i+window-1)."""

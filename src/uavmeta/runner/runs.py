@@ -5,7 +5,7 @@ A run directory holds:
 - ``run.json``: what ran (algorithm, seeds, iterations, preset and overrides, versions,
   wall time, the command) and a summary (final G, convergence per seed);
 - ``config.yaml``: the resolved configuration (every field);
-- ``metrics.parquet`` (``metrics.csv`` without pyarrow): one row per seed and iteration;
+- ``metrics.parquet``: one row per seed and iteration;
 - ``params.npz``: the final parameters, one array per leaf (leading seed axis), named by
   their path in the parameter tree;
 - ``curve.png``: the learning curve, mean and 95% band over seeds.
@@ -108,12 +108,8 @@ def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: boo
         summary = run_summary(table)
         write_bytes_atomic(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode(),
                            tmp / "config.yaml")
-        try:
-            table.to_parquet(tmp / "metrics.parquet", index=False)
-            metrics_file = "metrics.parquet"
-        except ImportError:  # pragma: no cover - pyarrow missing
-            table.to_csv(tmp / "metrics.csv", index=False)
-            metrics_file = "metrics.csv"
+        metrics_file = "metrics.parquet"
+        table.to_parquet(tmp / metrics_file, index=False)
         np.savez(tmp / "params.npz", **_flat_params(params))
         plot_learning_curve(table, tmp / "curve.png",
                             title=f"{algo}, {len(list(seeds))} seeds")
@@ -196,7 +192,7 @@ def load_run(path) -> Run:
     cfg = config_from_dict(yaml.safe_load((path / "config.yaml").read_text()))
     seeds = tuple(int(s) for s in info["seeds"])
     mfile = path / info.get("metrics", "metrics.parquet")
-    table = pd.read_parquet(mfile) if mfile.suffix == ".parquet" else pd.read_csv(mfile)
+    table = pd.read_parquet(mfile)
     template = _param_template(cfg, info["algo"], seeds)
     with np.load(path / "params.npz") as z:
         stored = {k: z[k] for k in z.files}
