@@ -22,14 +22,18 @@ def main(seconds: float = 6.0) -> None:
     rows = {}
     for devices in (1, None):
         for prng in ("threefry2x32", "rbg"):
-            r = run_env_benchmark(cfg, seconds=seconds, devices=devices, prng_impl=prng,
-                                  rows=("fixed",))
+            r = run_env_benchmark(
+                cfg, seconds=seconds, devices=devices, prng_impl=prng, rows=("fixed",)
+            )
             rows[f"{r['devices']} device(s), {prng}"] = r["jax_episodes_per_s"]
     base = rows["1 device(s), threefry2x32"]
     for name, rate in rows.items():
         print(f"{name:32s} {rate:10,.0f} episodes/s  {rate / base:5.2f}x")
-    print(json.dumps({"baseline_episodes_per_s": base,
-                      "ratios": {k: v / base for k, v in rows.items()}}))
+    print(
+        json.dumps(
+            {"baseline_episodes_per_s": base, "ratios": {k: v / base for k, v in rows.items()}}
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -181,17 +181,31 @@ def stack_env_params(insts: list[Instance], dtype):
 
     def one(clusters, altitudes, active, request_time, bits, rate, speed, d_r, big_t):
         return env_params_from_arrays(
-            clusters, altitudes, first.user_cluster, active, request_time, bits, rate,
-            slots=slots, speed=speed, service_radius=d_r, mission_time=big_t,
+            clusters,
+            altitudes,
+            first.user_cluster,
+            active,
+            request_time,
+            bits,
+            rate,
+            slots=slots,
+            speed=speed,
+            service_radius=d_r,
+            mission_time=big_t,
             max_steps=first.max_steps,
         )
 
     scal = lambda name: jnp.asarray([getattr(i, name) for i in insts], dtype)  # noqa: E731
     return jax.jit(jax.vmap(one))(
-        stack("clusters"), stack("altitudes"),
+        stack("clusters"),
+        stack("altitudes"),
         jnp.asarray(np.stack([i.active for i in insts])),
-        stack("request_time"), stack("bits"), stack("rate"),
-        scal("speed"), scal("service_radius"), scal("mission_time"),
+        stack("request_time"),
+        stack("bits"),
+        stack("rate"),
+        scal("speed"),
+        scal("service_radius"),
+        scal("mission_time"),
     )
 
 
@@ -258,8 +272,10 @@ def index_tree(tree, i: int):
 def run_reference(case: Case, use_plan: bool):
     from uavmeta.env.reference import plan_decider, simulate, uniform_feasible_decider
 
-    decide = plan_decider(case.inst.plans) if use_plan else uniform_feasible_decider(
-        case.uniforms.tolist()
+    decide = (
+        plan_decider(case.inst.plans)
+        if use_plan
+        else uniform_feasible_decider(case.uniforms.tolist())
     )
     return simulate(case.inst, decide)
 
@@ -402,8 +418,9 @@ def analyse(inst: Instance, outcome, use_plan: bool) -> tuple[set[str], float]:
                 found.add("late_request_skipped")
             if countable[u] and u not in served:
                 margin = min(margin, _margin(float(inst.request_time[u]), t))
-        pending = [u for u in members
-                   if countable[u] and inst.request_time[u] <= t and u not in served]
+        pending = [
+            u for u in members if countable[u] and inst.request_time[u] <= t and u not in served
+        ]
         slack = max(0.0, big_t - t - fl(c, n_c))
         if pending:
             delays = [inst.bits[u] / inst.rate[u, n] for u in pending]
@@ -434,7 +451,7 @@ def analyse(inst: Instance, outcome, use_plan: bool) -> tuple[set[str], float]:
         return tuple(terms)
 
     for i, (t1, n1, j1, v1) in enumerate(visits):
-        for t2, n2, j2, v2 in visits[i + 1:]:
+        for t2, n2, j2, v2 in visits[i + 1 :]:
             if n1 == n2:
                 continue
             if t1 == t2 and v1.cluster != v2.cluster:

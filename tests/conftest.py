@@ -37,10 +37,14 @@ def make_instance():
     """Factory: ``make_instance(seed, n_drones=2, n_clusters=3, max_steps=4,
     users_per_cluster=3)`` -> a random small `Instance` with plans (see `_instances`)."""
 
-    def make(seed: int, n_drones: int = 2, n_clusters: int = 3, max_steps: int = 4,
-             users_per_cluster: int = 3):
+    def make(
+        seed: int,
+        n_drones: int = 2,
+        n_clusters: int = 3,
+        max_steps: int = 4,
+        users_per_cluster: int = 3,
+    ):
         rng = np.random.default_rng(seed)
-        return _instances.random_instance(rng, n_drones, n_clusters, max_steps,
-                                          users_per_cluster)
+        return _instances.random_instance(rng, n_drones, n_clusters, max_steps, users_per_cluster)
 
     return make

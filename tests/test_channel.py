@@ -76,10 +76,12 @@ def test_free_space_loss_by_hand():
 def test_los_probability_by_hand():
     # theta = 53.130102: 1 / (1 + 12.08 * 0.010938012) = 0.883290
     assert float(los_probability(jnp.float32(53.130102), 12.08, 0.11)) == pytest.approx(
-        0.883290, abs=2e-6)
+        0.883290, abs=2e-6
+    )
     # theta = a = 12.08: exp(0) = 1, so 1 / (1 + 12.08) = 0.0764526
     assert float(los_probability(jnp.float32(12.08), 12.08, 0.11)) == pytest.approx(
-        1 / 13.08, rel=1e-6)
+        1 / 13.08, rel=1e-6
+    )
     # Monotone in the elevation.
     theta = jnp.linspace(0.0, 90.0, 91)
     assert bool(jnp.all(jnp.diff(los_probability(theta, 12.08, 0.11)) > 0))
@@ -95,20 +97,23 @@ def test_los_probability_by_hand():
     ],
 )
 def test_link_rate_by_hand(horizontal, channel, want):
-    got = link_rate(jnp.float32(horizontal), jnp.float32(200.0), jnp.float32(1.6),
-                    jnp.float32(23.0), channel)
+    got = link_rate(
+        jnp.float32(horizontal), jnp.float32(200.0), jnp.float32(1.6), jnp.float32(23.0), channel
+    )
     assert float(got) == pytest.approx(want, rel=RTOL)
 
 
 def test_link_rate_los_and_nlos_terms_separately():
     # With equal shadowing in both states the rate is B log2(1 + snr) whatever beta is:
     # s = 1.6 dB, paper: 1e6 log2(1 + 3.968632e8) = 28.564067e6 bit/s.
-    got = link_rate(jnp.float32(150.0), jnp.float32(200.0), jnp.float32(1.6), jnp.float32(1.6),
-                    PAPER)
+    got = link_rate(
+        jnp.float32(150.0), jnp.float32(200.0), jnp.float32(1.6), jnp.float32(1.6), PAPER
+    )
     assert float(got) == pytest.approx(28.564067e6, rel=RTOL)
     # s = 23 dB, physical: 1e6 log2(1 + 114.0990) = 6.846731e6 bit/s.
-    got = link_rate(jnp.float32(150.0), jnp.float32(200.0), jnp.float32(23.0),
-                    jnp.float32(23.0), PHYSICAL)
+    got = link_rate(
+        jnp.float32(150.0), jnp.float32(200.0), jnp.float32(23.0), jnp.float32(23.0), PHYSICAL
+    )
     assert float(got) == pytest.approx(6.846731e6, rel=RTOL)
 
 
@@ -141,8 +146,10 @@ def test_shadowing_moments(channel):
     s_los, s_nlos = sample_shadowing(jax.random.key(0), (200, 100), channel)
     assert s_los.shape == s_nlos.shape == (200, 100)
     # 20000 draws: the standard error of the mean is sigma / 141, of the std ~ sigma / 200.
-    for draws, mu, sigma in ((s_los, channel.mu_los_db, k["sigma_los_db"]),
-                             (s_nlos, channel.mu_nlos_db, k["sigma_nlos_db"])):
+    for draws, mu, sigma in (
+        (s_los, channel.mu_los_db, k["sigma_los_db"]),
+        (s_nlos, channel.mu_nlos_db, k["sigma_nlos_db"]),
+    ):
         x = np.asarray(draws, np.float64)
         assert abs(x.mean() - mu) < 5 * sigma / math.sqrt(x.size)
         assert abs(x.std() / sigma - 1.0) < 0.03

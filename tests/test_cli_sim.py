@@ -10,8 +10,14 @@ from typer.testing import CliRunner
 
 from uavmeta.cli import app
 
-SMALL = ["--set", "world.n_drones=3", "--set", "world.n_clusters=4",
-         "--set", "world.users_per_cluster=5"]
+SMALL = [
+    "--set",
+    "world.n_drones=3",
+    "--set",
+    "world.n_clusters=4",
+    "--set",
+    "world.users_per_cluster=5",
+]
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +55,9 @@ def test_instance_is_reproducible_and_plans_are_feasible(runner, tmp_path):
 @pytest.mark.parametrize("extra", [[], SMALL])
 def test_engines_agree(runner, tmp_path, seed, extra):
     path = tmp_path / "w.json"
-    res = runner.invoke(app, ["instance", "--seed", str(seed), "--plans", "random",
-                              "-o", str(path), *extra])
+    res = runner.invoke(
+        app, ["instance", "--seed", str(seed), "--plans", "random", "-o", str(path), *extra]
+    )
     assert res.exit_code == 0, res.output
     outs = {}
     for engine in ("jax", "reference"):
@@ -132,8 +139,11 @@ def test_info_json_on_a_small_world(runner):
     res = runner.invoke(app, ["info", "--episodes", "64", "--json", *SMALL])
     assert res.exit_code == 0, res.output
     stats = json.loads(res.stdout)
-    for key in ("share_visits_hovering", "share_decisions_energy_masked",
-                "share_zero_length_flights"):
+    for key in (
+        "share_visits_hovering",
+        "share_decisions_energy_masked",
+        "share_zero_length_flights",
+    ):
         assert 0.0 <= stats[key] <= 1.0
     g, lo, hi = stats["G_random"]
     assert 0.0 <= lo <= g <= hi <= 1.0

@@ -40,9 +40,16 @@ def test_preset_by_yaml_path(tmp_path):
 
 
 def test_overrides_parse_yaml_scalars():
-    cfg = load_config("paper", ["world.n_drones=3", "tasks.bits_max=1e9",
-                                "tasks.mode=resample", "channel.convention=physical",
-                                "world.speed=25"])
+    cfg = load_config(
+        "paper",
+        [
+            "world.n_drones=3",
+            "tasks.bits_max=1e9",
+            "tasks.mode=resample",
+            "channel.convention=physical",
+            "world.speed=25",
+        ],
+    )
     assert cfg.world.n_drones == 3 and isinstance(cfg.world.n_drones, int)
     assert cfg.tasks.bits_max == 1e9 and isinstance(cfg.tasks.bits_max, float)  # "1e9"
     assert cfg.tasks.mode == "resample"
@@ -92,12 +99,15 @@ def test_unknown_field_and_section_are_refused():
         load_config("paper", ["wrld.n_drones=3"])
 
 
-@pytest.mark.parametrize(("lo", "hi", "lo_v", "hi_v"), [
-    ("p_min", "p_max", "0.9", "0.6"),
-    ("peak_min", "peak_max", "0.8", "0.2"),
-    ("spread_min", "spread_max", "0.5", "0.1"),
-    ("bits_min", "bits_max", "3e9", "2e9"),
-])
+@pytest.mark.parametrize(
+    ("lo", "hi", "lo_v", "hi_v"),
+    [
+        ("p_min", "p_max", "0.9", "0.6"),
+        ("peak_min", "peak_max", "0.8", "0.2"),
+        ("spread_min", "spread_max", "0.5", "0.1"),
+        ("bits_min", "bits_max", "3e9", "2e9"),
+    ],
+)
 def test_cross_field_order_checks(lo, hi, lo_v, hi_v):
     with pytest.raises(ConfigError) as err:
         load_config("paper", [f"tasks.{lo}={lo_v}", f"tasks.{hi}={hi_v}"])

@@ -36,8 +36,19 @@ from uavmeta.scenario.instance import Instance
 X64 = bool(jax.config.read("jax_enable_x64"))
 PER_BUCKET = 130  # 8 buckets x 130 = 1040 worlds, 2080 episodes per precision
 F64_OUT = "UAVMETA_TEST_F64_OUT"  # where the x64 subprocess writes its episodes
-FIELDS = ("action", "valid", "mask", "n_served", "served_by", "arrival", "hover",
-          "departure", "home_time", "utility", "reward")
+FIELDS = (
+    "action",
+    "valid",
+    "mask",
+    "n_served",
+    "served_by",
+    "arrival",
+    "hover",
+    "departure",
+    "home_time",
+    "utility",
+    "reward",
+)
 POLICIES = (True, False)  # use_plan: plan_policy, random_feasible_policy
 
 only_f32 = pytest.mark.skipif(X64, reason="float32 checks run in the default (x32) process")
@@ -77,8 +88,13 @@ def _mismatches(dtype, time_atol, g_atol, robust_only):
             if robust_only and margin < 1.0:
                 continue
             compared += 1
-            diff = gen.compare(gen.index_tree(ep, i), gen.index_tree(env, i), outcome,
-                               time_atol=time_atol, g_atol=g_atol)
+            diff = gen.compare(
+                gen.index_tree(ep, i),
+                gen.index_tree(env, i),
+                outcome,
+                time_atol=time_atol,
+                g_atol=g_atol,
+            )
             if diff:
                 seed = cases()[key[0]][i].seed
                 bad.append(f"bucket {key[0]} plans={key[1]} seed {seed}: {diff[:3]}")
@@ -137,8 +153,9 @@ def test_batched_env_build_equals_instance_env_params():
                 if isinstance(x, int):
                     assert x == y, (b, name)
                 else:
-                    np.testing.assert_allclose(np.asarray(x), np.asarray(y[i]), rtol=1e-6,
-                                               err_msg=f"{b} {name}")
+                    np.testing.assert_allclose(
+                        np.asarray(x), np.asarray(y[i]), rtol=1e-6, err_msg=f"{b} {name}"
+                    )
 
 
 # ----------------------------------------------------------------------------- float64
@@ -166,9 +183,22 @@ def float64_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("x64") / "episodes.npz"
     env = dict(os.environ, JAX_ENABLE_X64="1", **{F64_OUT: str(out)})
     proc = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "x64",
-         str(Path(__file__))],
-        env=env, capture_output=True, text=True, timeout=600, cwd=Path(__file__).parent.parent,
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "-k",
+            "x64",
+            str(Path(__file__)),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=Path(__file__).parent.parent,
     )
     return proc, out
 
@@ -210,12 +240,20 @@ def _world(big_t, users, plans, max_steps, n_drones=2) -> Instance:
     n_u = len(users)
     delays = np.array([d for _, _, d in users], float).reshape(n_u, n_drones)
     return Instance(
-        mission_time=big_t, max_steps=max_steps, speed=10.0, service_radius=50.0,
-        origin=np.zeros(2), clusters=np.array([[300.0, 400.0]]),
-        altitudes=200.0 + 20.0 * np.arange(n_drones), user_cluster=np.zeros(n_u, int),
-        user_xy=np.tile([300.0, 400.0], (n_u, 1)), active=np.array([a for a, _, _ in users]),
-        request_time=np.array([t for _, t, _ in users], float), bits=np.full(n_u, 1e9),
-        rate=1e9 / delays, plans=plans,
+        mission_time=big_t,
+        max_steps=max_steps,
+        speed=10.0,
+        service_radius=50.0,
+        origin=np.zeros(2),
+        clusters=np.array([[300.0, 400.0]]),
+        altitudes=200.0 + 20.0 * np.arange(n_drones),
+        user_cluster=np.zeros(n_u, int),
+        user_xy=np.tile([300.0, 400.0], (n_u, 1)),
+        active=np.array([a for a, _, _ in users]),
+        request_time=np.array([t for _, t, _ in users], float),
+        bits=np.full(n_u, 1e9),
+        rate=1e9 / delays,
+        plans=plans,
     )
 
 
@@ -224,7 +262,8 @@ def _both_engines(inst: Instance):
     env = instance_env_params(inst, jnp.float32)
     plans = jnp.asarray(gen_plans(inst))
     ep = jax.jit(functools.partial(rollout, plan_policy))(
-        plans, env, jnp.full((inst.n_drones, inst.max_steps), 0.5))
+        plans, env, jnp.full((inst.n_drones, inst.max_steps), 0.5)
+    )
     from uavmeta.env.core import episode_to_dict
     from uavmeta.env.reference import outcome_to_dict
 
@@ -262,17 +301,29 @@ def test_hand_worked_tie_hover_and_revisit():
     #   drone 0 again at cluster 0 at 110 (zero flight): P = {u2} (t 60 <= 110), D* = 0,
     #     serve u2, hover 0; plan over: home at 110 + 50 = 160.
     # mu: drone 0 [2/3, 1/3, 0, 0], drone 1 [0, 0, 0, 0]; r = [2/3, 1/3, 0, 0], G = 1.
-    users = [(True, 0.0, [30, 30]), (True, 40.0, [70, 70]), (True, 60.0, [5, 5]),
-             (False, 0.0, [1, 1]), (True, 1100.0, [1, 1])]
+    users = [
+        (True, 0.0, [30, 30]),
+        (True, 40.0, [70, 70]),
+        (True, 60.0, [5, 5]),
+        (False, 0.0, [1, 1]),
+        (True, 1100.0, [1, 1]),
+    ]
     inst = _world(1000.0, users, ((0, 0), (0,)), max_steps=4)
     want = {
-        "G": 1.0, "r": [2 / 3, 1 / 3, 0.0, 0.0],
+        "G": 1.0,
+        "r": [2 / 3, 1 / 3, 0.0, 0.0],
         "drones": [
-            {"visits": [{"cluster": 0, "arrival": 50.0, "hover": 60.0, "served": [0, 1]},
-                        {"cluster": 0, "arrival": 110.0, "hover": 0.0, "served": [2]}],
-             "home": 160.0},
-            {"visits": [{"cluster": 0, "arrival": 50.0, "hover": 0.0, "served": []}],
-             "home": 100.0},
+            {
+                "visits": [
+                    {"cluster": 0, "arrival": 50.0, "hover": 60.0, "served": [0, 1]},
+                    {"cluster": 0, "arrival": 110.0, "hover": 0.0, "served": [2]},
+                ],
+                "home": 160.0,
+            },
+            {
+                "visits": [{"cluster": 0, "arrival": 50.0, "hover": 0.0, "served": []}],
+                "home": 100.0,
+            },
         ],
     }
     for got in _both_engines(inst):
@@ -292,11 +343,16 @@ def test_hand_worked_partial_service_and_tolerance():
     users = [(True, 0.0, [50]), (True, 0.0, [150]), (True, 0.0, [300])]
     inst = _world(200.0, users, ((0, 0, 0),), max_steps=3, n_drones=1)
     want = {
-        "G": 1 / 3, "r": [1 / 3, 0.0, 0.0],
+        "G": 1 / 3,
+        "r": [1 / 3, 0.0, 0.0],
         "drones": [
-            {"visits": [{"cluster": 0, "arrival": 50.0, "hover": 100.0, "served": [0]},
-                        {"cluster": 0, "arrival": 150.0, "hover": 0.0, "served": []}],
-             "home": 200.0},
+            {
+                "visits": [
+                    {"cluster": 0, "arrival": 50.0, "hover": 100.0, "served": [0]},
+                    {"cluster": 0, "arrival": 150.0, "hover": 0.0, "served": []},
+                ],
+                "home": 200.0,
+            },
         ],
     }
     for got in _both_engines(inst):
@@ -308,8 +364,7 @@ def test_hand_worked_unreachable_cluster_keeps_drone_home():
     # refuses the planned cluster at time 0 and the drone never leaves: home at 0, G = 0.
     inst = _world(99.0, [(True, 0.0, [1])], ((0,),), max_steps=3, n_drones=1)
     for got in _both_engines(inst):
-        assert got == {"G": 0.0, "r": [0.0, 0.0, 0.0],
-                       "drones": [{"visits": [], "home": 0.0}]}
+        assert got == {"G": 0.0, "r": [0.0, 0.0, 0.0], "drones": [{"visits": [], "home": 0.0}]}
 
 
 @only_f32
@@ -319,7 +374,12 @@ def test_comparison_detects_a_different_episode():
     b = (4, 5, 6, 4)
     ep, env = core_runs(jnp.float32)[b, True]
     rows = reference_runs()[b, False]
-    differ = sum(bool(gen.compare(gen.index_tree(ep, i), gen.index_tree(env, i), out,
-                                  time_atol=1e-2, g_atol=1e-5))
-                 for i, (out, _, _) in enumerate(rows))
+    differ = sum(
+        bool(
+            gen.compare(
+                gen.index_tree(ep, i), gen.index_tree(env, i), out, time_atol=1e-2, g_atol=1e-5
+            )
+        )
+        for i, (out, _, _) in enumerate(rows)
+    )
     assert differ >= 0.8 * len(rows)

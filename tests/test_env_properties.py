@@ -27,8 +27,7 @@ from uavmeta.env.reference import (
 )
 
 SHAPES = ((3, 4, 5, 3), (2, 2, 6, 4))  # (N, C, K, M)
-PROPERTY = settings(max_examples=150, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow])
+PROPERTY = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 @functools.cache
@@ -42,8 +41,9 @@ def episodes(draw):
     seed = draw(st.integers(0, 2**32 - 1))
     inst = gen.random_instance(np.random.default_rng(seed), n, c, k, m)
     use_plan = draw(st.booleans())
-    u = draw(st.lists(st.floats(0.0, 1.0, exclude_max=True, width=32),
-                      min_size=n * k, max_size=n * k))
+    u = draw(
+        st.lists(st.floats(0.0, 1.0, exclude_max=True, width=32), min_size=n * k, max_size=n * k)
+    )
     return inst, use_plan, np.asarray(u, np.float64).reshape(n, k)
 
 
@@ -55,8 +55,7 @@ def _run_core(inst, use_plan, uniforms):
 
 
 def _run_reference(inst, use_plan, uniforms):
-    decide = plan_decider(inst.plans) if use_plan else uniform_feasible_decider(
-        uniforms.tolist())
+    decide = plan_decider(inst.plans) if use_plan else uniform_feasible_decider(uniforms.tolist())
     return simulate(inst, decide)
 
 
@@ -107,7 +106,7 @@ def test_core_invariants(case):
         k = int(valid[n].sum())
         assert 1 <= k and valid[n, :k].all()
         assert ep.action[n, k - 1] == n_c
-        assert np.all(ep.action[n, :k - 1] < n_c)
+        assert np.all(ep.action[n, : k - 1] < n_c)
     # Served users: each at most once (served_by holds one flight code), served by a
     # flight that arrived no earlier than its request time, in the core's own numbers.
     served = ep.served_by >= 0

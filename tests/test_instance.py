@@ -24,14 +24,30 @@ SMALL = ("world.n_drones=2", "world.n_clusters=3", "world.users_per_cluster=2")
 
 def _good() -> dict:
     return {
-        "T": 1200.0, "K": 4, "V": 30.0, "d_r": 300.0, "origin": [0.0, 0.0],
+        "T": 1200.0,
+        "K": 4,
+        "V": 30.0,
+        "d_r": 300.0,
+        "origin": [0.0, 0.0],
         "clusters": [[1000.0, 0.0], [0.0, -2000.0]],
         "altitudes": [200.0, 220.0],
         "users": [
-            {"cluster": 0, "xy": [1100.0, 50.0], "active": True, "t": 812.5, "b": 1.2e9,
-             "rate": [2.0e7, 1.9e7]},
-            {"cluster": 1, "xy": [0.0, -2100.0], "active": False, "t": 1300.0, "b": 3e8,
-             "rate": [1.5e7, 1.4e7]},
+            {
+                "cluster": 0,
+                "xy": [1100.0, 50.0],
+                "active": True,
+                "t": 812.5,
+                "b": 1.2e9,
+                "rate": [2.0e7, 1.9e7],
+            },
+            {
+                "cluster": 1,
+                "xy": [0.0, -2100.0],
+                "active": False,
+                "t": 1300.0,
+                "b": 3e8,
+                "rate": [1.5e7, 1.4e7],
+            },
         ],
         "plans": [[0, 1], []],
     }
@@ -40,8 +56,17 @@ def _good() -> dict:
 def _assert_same(a: Instance, b: Instance):
     for f in ("mission_time", "max_steps", "speed", "service_radius", "plans"):
         assert getattr(a, f) == getattr(b, f), f
-    for f in ("origin", "clusters", "altitudes", "user_cluster", "user_xy", "active",
-              "request_time", "bits", "rate"):
+    for f in (
+        "origin",
+        "clusters",
+        "altitudes",
+        "user_cluster",
+        "user_xy",
+        "active",
+        "request_time",
+        "bits",
+        "rate",
+    ):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
 
 
@@ -166,9 +191,11 @@ REFUSALS = [
 ]
 
 
-@pytest.mark.parametrize(("path", "value", "key"), REFUSALS,
-                         ids=[f"{'.'.join(map(str, p))}={'DEL' if v is _DELETE else v!r}"
-                              for p, v, _ in REFUSALS])
+@pytest.mark.parametrize(
+    ("path", "value", "key"),
+    REFUSALS,
+    ids=[f"{'.'.join(map(str, p))}={'DEL' if v is _DELETE else v!r}" for p, v, _ in REFUSALS],
+)
 def test_refusal_names_the_key(tmp_path, path, value, key):
     doc = _edit(path, value)
     with pytest.raises(InstanceError) as err:
@@ -192,7 +219,7 @@ def test_document_that_is_not_an_object():
         parse_instance([1, 2])
 
 
-@pytest.mark.parametrize("text", ["{\"T\": 1200", "not json at all", "", "{'T': 1}"])
+@pytest.mark.parametrize("text", ['{"T": 1200', "not json at all", "", "{'T': 1}"])
 def test_file_that_is_not_json(tmp_path, text):
     f = tmp_path / "bad.json"
     f.write_text(text)
@@ -213,12 +240,15 @@ def test_huge_number_in_file_is_refused_by_key(tmp_path):
         load_instance(f)
 
 
-@pytest.mark.parametrize(("old", "token", "key"), [
-    ('"T": 1200.0', '"T": NaN', "T"),
-    ('"V": 30.0', '"V": Infinity', "V"),
-    ('"t": 812.5', '"t": -Infinity', "users[0].t"),
-    ('"rate": [2.0e7', '"rate": [NaN', "users[0].rate[0]"),
-])
+@pytest.mark.parametrize(
+    ("old", "token", "key"),
+    [
+        ('"T": 1200.0', '"T": NaN', "T"),
+        ('"V": 30.0', '"V": Infinity', "V"),
+        ('"t": 812.5', '"t": -Infinity', "users[0].t"),
+        ('"rate": [2.0e7', '"rate": [NaN', "users[0].rate[0]"),
+    ],
+)
 def test_nan_literal_in_file_names_the_key(tmp_path, old, token, key):
     # SPEC 7: a NaN is refused "with a one-line message that names the key".
     text = json.dumps(_good())

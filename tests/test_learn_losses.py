@@ -21,10 +21,15 @@ from uavmeta.algos.train import ALGORITHMS, seed_env
 from uavmeta.config import load_config
 
 TINY = [
-    "world.n_drones=2", "world.n_clusters=3", "world.users_per_cluster=4",
-    "world.max_steps=3", "world.area_radius=3000.0",
-    "network.actor_hidden=[8]", "network.critic_hidden=[8]",
-    "network.mixer_embed=4", "network.mixer_hyper_hidden=8",
+    "world.n_drones=2",
+    "world.n_clusters=3",
+    "world.users_per_cluster=4",
+    "world.max_steps=3",
+    "world.area_radius=3000.0",
+    "network.actor_hidden=[8]",
+    "network.critic_hidden=[8]",
+    "network.mixer_embed=4",
+    "network.mixer_hyper_hidden=8",
 ]
 
 
@@ -57,8 +62,7 @@ def test_vdrl_two_drones_two_steps_by_hand():
 def test_td_error_and_next_values_edges():
     v = jnp.array([[1.0, 2.0, 3.0]])
     np.testing.assert_array_equal(next_values(v), [[2.0, 3.0, 0.0]])
-    np.testing.assert_allclose(td_error(jnp.array([[1.0, 1.0, 1.0]]), v, 1.0),
-                               [[2.0, 2.0, -2.0]])
+    np.testing.assert_allclose(td_error(jnp.array([[1.0, 1.0, 1.0]]), v, 1.0), [[2.0, 2.0, -2.0]])
     # losses average over episodes: two copies give the same loss as one
     d = jnp.array([[1.0, -2.0]])
     assert float(squared_loss(jnp.concatenate([d, d]))) == pytest.approx(5.0)
@@ -66,8 +70,9 @@ def test_td_error_and_next_values_edges():
 
 def test_policy_gradient_loss_does_not_reach_advantage():
     adv = jnp.array([[[2.0]]])
-    g = jax.grad(lambda a: policy_gradient_loss(a, jnp.array([[[-1.0]]]),
-                                                jnp.array([[[True]]])))(adv)
+    g = jax.grad(lambda a: policy_gradient_loss(a, jnp.array([[[-1.0]]]), jnp.array([[[True]]])))(
+        adv
+    )
     assert float(g[0, 0, 0]) == 0.0
 
 
@@ -105,8 +110,7 @@ def test_qmix_mixer_network_is_monotonic_in_drone_values():
         crit = params["critic"]
         agents = jax.tree.map(lambda x: x, crit["agents"])
         agents[-1] = {**agents[-1], "b": agents[-1]["b"] + scale}
-        return jnp.sum(qmix.mixed_values({**crit, "agents": agents}, exp.obs, exp.valid,
-                                         spec)[0])
+        return jnp.sum(qmix.mixed_values({**crit, "agents": agents}, exp.obs, exp.valid, spec)[0])
 
     assert float(jax.grad(total)(0.0)) >= 0.0
 
@@ -115,8 +119,9 @@ def _experience(cfg, algo, params, episodes):
     spec = net_spec(cfg)
     a = ALGORITHMS[algo]
     _, _, env = seed_env(jax.random.key(3), cfg)
-    exp, _ = collect(a.policy(spec), a.policy_params(params, env), env, jax.random.key(4),
-                     episodes, spec)
+    exp, _ = collect(
+        a.policy(spec), a.policy_params(params, env), env, jax.random.key(4), episodes, spec
+    )
     return exp
 
 
@@ -126,31 +131,36 @@ def _fd_check(loss_of, params, key, n_dirs=3, eps=1e-5):
     leaves, tdef = jax.tree.flatten(params)
     for i in range(n_dirs):
         ks = jax.random.split(jax.random.fold_in(key, i), len(leaves))
-        d = jax.tree.unflatten(tdef, [jax.random.normal(k, x.shape, x.dtype)
-                                      for k, x in zip(ks, leaves, strict=True)])
+        d = jax.tree.unflatten(
+            tdef, [jax.random.normal(k, x.shape, x.dtype) for k, x in zip(ks, leaves, strict=True)]
+        )
         plus = jax.tree.map(lambda p, u: p + eps * u, params, d)
         minus = jax.tree.map(lambda p, u: p - eps * u, params, d)
         fd = (loss_of(plus) - loss_of(minus)) / (2 * eps)
-        ad = sum(jnp.vdot(a, b) for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(d),
-                                                  strict=True))
+        ad = sum(
+            jnp.vdot(a, b) for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(d), strict=True)
+        )
         assert float(fd) == pytest.approx(float(ad), rel=1e-6, abs=1e-9)
 
 
-@pytest.mark.parametrize("algo,mod", [
-    ("vdrl", vdrl),
-    pytest.param("iac", iac, marks=pytest.mark.slow),
-    pytest.param("qmix", qmix, marks=pytest.mark.slow),
-])
+@pytest.mark.parametrize(
+    "algo,mod",
+    [
+        ("vdrl", vdrl),
+        pytest.param("iac", iac, marks=pytest.mark.slow),
+        pytest.param("qmix", qmix, marks=pytest.mark.slow),
+    ],
+)
 def test_gradients_match_finite_differences(algo, mod):
     with jax.enable_x64(True):
         cfg = load_config("paper", TINY)
         spec = net_spec(cfg)
-        params = jax.tree.map(lambda x: x.astype(jnp.float64),
-                              mod.init_params(jax.random.key(5), spec))
+        params = jax.tree.map(
+            lambda x: x.astype(jnp.float64), mod.init_params(jax.random.key(5), spec)
+        )
         params["actor"] = jax.tree.map(lambda x: 3.0 * x, params["actor"])
         exp = _experience(cfg, algo, jax.tree.map(lambda x: x.astype(jnp.float32), params), 3)
-        exp = jax.tree.map(lambda x: x.astype(jnp.float64) if x.dtype == jnp.float32 else x,
-                           exp)
+        exp = jax.tree.map(lambda x: x.astype(jnp.float64) if x.dtype == jnp.float32 else x, exp)
         loss = mod.ALGO.loss
         assert float(jnp.sum(exp.utility)) >= 0.0
 
@@ -210,8 +220,9 @@ def test_vdrl_options_individual_td_and_learned_home_value():
     with_w, aux1 = vdrl.vdrl_loss(params, exp, spec, 0.9, individual_weight=2.0)
     # the individual TD term adds w * mean_E sum_{n,k} A~^2 to the critic loss only
     expected = float(jnp.mean(jnp.sum(indiv**2, axis=(1, 2))))
-    np.testing.assert_allclose(float(aux1["critic_loss"] - aux0["critic_loss"]),
-                               2.0 * expected, rtol=1e-5)
+    np.testing.assert_allclose(
+        float(aux1["critic_loss"] - aux0["critic_loss"]), 2.0 * expected, rtol=1e-5
+    )
     np.testing.assert_allclose(float(aux1["actor_loss"]), float(aux0["actor_loss"]), rtol=1e-6)
     # learned home value: valid steps keep their values, home steps get the critic's
     # value of the home state instead of 0

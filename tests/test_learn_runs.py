@@ -18,10 +18,16 @@ from uavmeta.runner.metrics import convergence_iteration, mean_ci95, moving_aver
 from uavmeta.runner.runs import evaluate_run, load_run, train_run
 
 TINY = [
-    "world.n_drones=2", "world.n_clusters=3", "world.users_per_cluster=4",
-    "world.max_steps=3", "world.area_radius=3000.0",
-    "network.actor_hidden=[16]", "network.critic_hidden=[16]",
-    "network.mixer_embed=4", "network.mixer_hyper_hidden=8", "train.iterations=30",
+    "world.n_drones=2",
+    "world.n_clusters=3",
+    "world.users_per_cluster=4",
+    "world.max_steps=3",
+    "world.area_radius=3000.0",
+    "network.actor_hidden=[16]",
+    "network.critic_hidden=[16]",
+    "network.mixer_embed=4",
+    "network.mixer_hyper_hidden=8",
+    "train.iterations=30",
 ]
 
 
@@ -75,10 +81,12 @@ def test_saved_run_reloads_and_evaluates_to_the_same_numbers(tmp_path):
     run = load_run(out)
     assert run.algo == "vdrl" and run.seeds == (3, 4) and len(run.metrics) == 2 * 30
     assert doc["summary"]["final_G_mean"] == pytest.approx(
-        run.metrics.groupby("seed")["G"].apply(lambda g: g.iloc[-3:].mean()).mean())
+        run.metrics.groupby("seed")["G"].apply(lambda g: g.iloc[-3:].mean()).mean()
+    )
     params, metrics = train_seeds(cfg, "vdrl", [3, 4])
-    np.testing.assert_allclose(run.metrics["G"].to_numpy(), np.asarray(metrics["G"]).ravel(),
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        run.metrics["G"].to_numpy(), np.asarray(metrics["G"]).ravel(), atol=1e-6
+    )
     g_mem, _ = evaluate_params(cfg, "vdrl", params, [3, 4], 16)
     res = evaluate_run(run, 16, map_path=tmp_path / "map.png")
     assert res["G_mean"] == pytest.approx(float(np.asarray(g_mem).mean()), abs=1e-6)
@@ -106,11 +114,13 @@ def test_cli_train_evaluate_and_bad_input(tmp_path):
     assert set(doc) == {"algo", "G_mean", "G_ci95", "episodes", "seeds"}
     assert doc["algo"] == "random" and doc["seeds"] == 2 and doc["episodes"] == 4
     assert doc["G_ci95"][0] <= doc["G_mean"] <= doc["G_ci95"][1]
-    for bad, name in ((["train", "--algo", "ppo", "--out", str(tmp_path / "x")], "--algo"),
-                      (["train", "--seeds", "0", "--out", str(tmp_path / "x")], "--seeds"),
-                      (["train", "--out", str(out)], "--out"),
-                      (["evaluate", str(tmp_path / "none")], "RUN_DIR"),
-                      (["evaluate", str(out), "--episodes", "0"], "--episodes")):
+    for bad, name in (
+        (["train", "--algo", "ppo", "--out", str(tmp_path / "x")], "--algo"),
+        (["train", "--seeds", "0", "--out", str(tmp_path / "x")], "--seeds"),
+        (["train", "--out", str(out)], "--out"),
+        (["evaluate", str(tmp_path / "none")], "RUN_DIR"),
+        (["evaluate", str(out), "--episodes", "0"], "--episodes"),
+    ):
         res = r.invoke(app, bad)
         assert res.exit_code == 2, (bad, res.output)
         assert name in res.output
@@ -121,8 +131,9 @@ def _brute_force_optimum(cfg, key) -> float:
     """Best G over every joint open-loop plan (each drone: up to K-1 clusters)."""
     _, _, env = seed_env(key, cfg)
     w = cfg.world
-    per_drone = [p for L in range(w.max_steps) for p in
-                 itertools.product(range(w.n_clusters), repeat=L)]
+    per_drone = [
+        p for L in range(w.max_steps) for p in itertools.product(range(w.n_clusters), repeat=L)
+    ]
     joint = list(itertools.product(per_drone, repeat=w.n_drones))
     plans = jnp.stack([jnp.asarray(plans_array(j, w.n_drones, w.max_steps)) for j in joint])
     u = jnp.zeros((w.n_drones, w.max_steps))
@@ -134,15 +145,22 @@ def _brute_force_optimum(cfg, key) -> float:
 # with the paper's 7.5 km area, so drones cannot finish their visits before the
 # requests arrive (in a 3 km area 3 of 10 seeds had an optimum of G = 0).
 LEARN_WORLD = [
-    "world.n_drones=2", "world.n_clusters=3", "world.users_per_cluster=4", "world.max_steps=3",
-    "network.actor_hidden=[16]", "network.critic_hidden=[16]",
-    "train.iterations=3000", "train.actor_lr=3e-3",
+    "world.n_drones=2",
+    "world.n_clusters=3",
+    "world.users_per_cluster=4",
+    "world.max_steps=3",
+    "network.actor_hidden=[16]",
+    "network.critic_hidden=[16]",
+    "train.iterations=3000",
+    "train.actor_lr=3e-3",
 ]
 # The four options of docs/learning.md: the step in the state, no zero-length stays,
 # critics pinned by the individual TD error, and the learned value of the home state.
 VDRL_IDENTIFIED = [
-    "network.step_feature=true", "network.exclude_stay=true",
-    "train.critic_individual_weight=1.0", "train.home_value=learned",
+    "network.step_feature=true",
+    "network.exclude_stay=true",
+    "train.critic_individual_weight=1.0",
+    "train.home_value=learned",
 ]
 
 
@@ -168,11 +186,15 @@ def test_vdrl_with_identified_critics_learns_a_tiny_world():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "VD-RL exactly as SPEC 5 does not learn this world: fewer than 9 of 10 seeds reach 95% "
-    "of the optimum (measured 2026-12-14 at 1500 iterations: 4 of 10). docs/learning.md "
-    "explains the unidentified value split and the zero value at home. strict: if it ever "
-    "passes, this marker must go."))
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "VD-RL exactly as SPEC 5 does not learn this world: fewer than 9 of 10 seeds reach 95% "
+        "of the optimum (measured 2026-12-14 at 1500 iterations: 4 of 10). docs/learning.md "
+        "explains the unidentified value split and the zero value at home. strict: if it ever "
+        "passes, this marker must go."
+    ),
+)
 def test_vdrl_as_specified_learns_a_tiny_world():
     reached, learned, best = _share_reaching_optimum([])
     assert reached >= 9, (learned, best)

@@ -35,7 +35,8 @@ def counted(policy):
     def batched(params, env, uniforms):
         traces.append(1)
         return jax.vmap(functools.partial(rollout, policy), in_axes=(None, 0, 0))(
-            params, env, uniforms)
+            params, env, uniforms
+        )
 
     return jax.jit(batched), traces
 
@@ -81,8 +82,11 @@ def test_new_plans_and_random_policy_do_not_retrace():
     u = uniforms(jax.random.key(0), 3, cfg)
     run, traces = counted(plan_policy)
     run(jnp.zeros((2, 8), jnp.int32), env, u)
-    ep = run(jnp.array([[1, 2, 0, -1, -1, -1, -1, -1], [2, 2, -1, -1, -1, -1, -1, -1]],
-                       jnp.int32), env, u)
+    ep = run(
+        jnp.array([[1, 2, 0, -1, -1, -1, -1, -1], [2, 2, -1, -1, -1, -1, -1, -1]], jnp.int32),
+        env,
+        u,
+    )
     assert len(traces) == 1
     assert int(ep.action[0, 0, 0]) in (1, 3)  # planned cluster 1, or home if masked
     run_r, traces_r = counted(random_feasible_policy)

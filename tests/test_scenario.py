@@ -44,8 +44,9 @@ def test_vmapped_layout_equals_one_at_a_time(cfg):
     batch = jax.jit(jax.vmap(lambda k: sample_layout(k, cfg.world)))(keys)
     for i in range(3):
         one = sample_layout(keys[i], cfg.world)
-        np.testing.assert_allclose(np.asarray(batch.user_xy[i]), np.asarray(one.user_xy),
-                                   rtol=1e-5, atol=1e-3)  # jit may fuse float ops
+        np.testing.assert_allclose(
+            np.asarray(batch.user_xy[i]), np.asarray(one.user_xy), rtol=1e-5, atol=1e-3
+        )  # jit may fuse float ops
     # Pure in the key.
     a, b = sample_layout(keys[0], cfg.world), sample_layout(keys[0], cfg.world)
     assert np.array_equal(np.asarray(a.clusters), np.asarray(b.clusters))
@@ -100,8 +101,9 @@ def test_truncated_normal_request_times():
     # puts (almost) none there. On [0, T] with m = 0, s = 600 the standardized bounds are
     # 0 and T / s = 2, and the mean is m + s (phi(0) - phi(2)) / (Phi(2) - Phi(0))
     # = 600 * (0.398942 - 0.053991) / (0.977250 - 0.5) = 600 * 0.722791 = 433.7 s.
-    cfg = load_config("paper", ("world.n_clusters=1", "world.users_per_cluster=4000",
-                                "world.n_drones=1"))
+    cfg = load_config(
+        "paper", ("world.n_clusters=1", "world.users_per_cluster=4000", "world.n_drones=1")
+    )
     lay = sample_layout(jax.random.key(6), cfg.world)
     task = Task(activity=jnp.array([1.0]), peak=jnp.array([0.0]), spread=jnp.array([600.0]))
     z = sample_realization(jax.random.key(7), lay, task, cfg)

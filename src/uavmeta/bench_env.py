@@ -166,9 +166,7 @@ def run_env_benchmark(
 
     nan = (float("nan"), float("nan"))
     fixed_rate, compile_s = measure(fixed, pparams, envs_in) if "fixed" in rows else nan
-    resample_rate, resample_compile = (
-        measure(resample, pparams) if "resample" in rows else nan
-    )
+    resample_rate, resample_compile = measure(resample, pparams) if "resample" in rows else nan
     ref_rate = _reference_rate(cfg, ref_seconds) if "reference" in rows else float("nan")
     return {
         "jax_episodes_per_s": fixed_rate,

@@ -22,8 +22,9 @@ def init_params(key: jax.Array, spec: NetSpec) -> dict:
     k_a, k_c = jax.random.split(key)
     d = spec.obs_dim + spec.n_drones
     return {
-        "actor": init_mlp(k_a, (d, *spec.actor_hidden, spec.n_locations), spec.init,
-                          spec.actor_out_scale),
+        "actor": init_mlp(
+            k_a, (d, *spec.actor_hidden, spec.n_locations), spec.init, spec.actor_out_scale
+        ),
         "critic": init_mlp(k_c, (d, *spec.critic_hidden, 1), spec.init, spec.critic_out_scale),
     }
 

@@ -53,8 +53,9 @@ def policy_gradient_loss(advantage: jax.Array, logp: jax.Array, valid: jax.Array
     return -jnp.mean(jnp.sum(terms, axis=(-2, -1)))
 
 
-def qmix_mix(values: jax.Array, w1: jax.Array, b1: jax.Array, w2: jax.Array,
-             b2: jax.Array) -> jax.Array:
+def qmix_mix(
+    values: jax.Array, w1: jax.Array, b1: jax.Array, w2: jax.Array, b2: jax.Array
+) -> jax.Array:
     """Monotonic QMIX mixing of per-drone values.
 
     ``Mix = |w2| . elu(V |w1| + b1) + b2``: values [..., N], w1 [..., N, M], b1 [..., M],

@@ -128,17 +128,26 @@ def init_mlp(
         ws = []
         for part, sh, g in zip(parts, shapes, gains, strict=True):
             d_in, d_out = sh[-2:]
-            scale = 1.0 / math.sqrt(d_in) if init == "lecun_normal" else math.sqrt(
-                6.0 / (d_in + d_out))
+            scale = (
+                1.0 / math.sqrt(d_in) if init == "lecun_normal" else math.sqrt(6.0 / (d_in + d_out))
+            )
             ws.append(g * scale * part.reshape(sh))
     else:
         raise ValueError(f"network.init: unknown initialisation {init!r}")
-    return [{"w": w, "b": jnp.zeros((*sh[:-2], sh[-1]), dtype)}
-            for w, sh in zip(ws, shapes, strict=True)]
+    return [
+        {"w": w, "b": jnp.zeros((*sh[:-2], sh[-1]), dtype)}
+        for w, sh in zip(ws, shapes, strict=True)
+    ]
 
 
-def init_stacked(key: jax.Array, n: int, sizes: Sequence[int], init: str = "lecun_normal",
-                 out_scale: float = 1.0, dtype=jnp.float32) -> list[dict]:
+def init_stacked(
+    key: jax.Array,
+    n: int,
+    sizes: Sequence[int],
+    init: str = "lecun_normal",
+    out_scale: float = 1.0,
+    dtype=jnp.float32,
+) -> list[dict]:
     """`n` independent MLPs stacked on a leading agent axis: every leaf is [n, ...]."""
     return init_mlp(key, sizes, init, out_scale, dtype, lead=(n,))
 
@@ -153,8 +162,9 @@ def mlp_apply(layers: list[dict], x: jax.Array, activation: str = "tanh") -> jax
     return x
 
 
-def apply_stacked(layers: list[dict], x: jax.Array, activation: str = "tanh",
-                  agent_axis: int = 0) -> jax.Array:
+def apply_stacked(
+    layers: list[dict], x: jax.Array, activation: str = "tanh", agent_axis: int = 0
+) -> jax.Array:
     """Apply per-drone MLPs (leaves [N, ...]) to inputs with the agent axis at
     `agent_axis`: ``x [..., N, ..., D_in] -> [..., N, ..., D_out]`` (same positions)."""
     xs = jnp.moveaxis(x, agent_axis, 0)
@@ -206,15 +216,14 @@ def actor_logits(actor, obs: jax.Array, spec: NetSpec, shared: bool = False) -> 
     ``shared`` is False (leaves [N, ...]); one shared actor with the drone id otherwise.
     """
     if shared:
-        drone = jnp.broadcast_to(
-            jnp.arange(spec.n_drones)[None, :, None], obs.shape[:-1]
-        )
+        drone = jnp.broadcast_to(jnp.arange(spec.n_drones)[None, :, None], obs.shape[:-1])
         return mlp_apply(actor, with_drone_id(obs, drone, spec.n_drones), spec.activation)
     return apply_stacked(actor, obs, spec.activation, agent_axis=1)
 
 
-def actor_policy(spec_shared: tuple[NetSpec, bool], policy_params, view: DroneView,
-                 mask: jax.Array, u: jax.Array):
+def actor_policy(
+    spec_shared: tuple[NetSpec, bool], policy_params, view: DroneView, mask: jax.Array, u: jax.Array
+):
     """`uavmeta.env.core.Policy` of a learned actor; bind the first argument with
     `functools.partial`.
 

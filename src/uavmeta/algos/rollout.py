@@ -52,9 +52,15 @@ def experience_from_episodes(ep, mission_time, spec: NetSpec) -> Experience:
     )
 
 
-def collect(policy: Policy, policy_params, env: EnvParams, key: jax.Array,
-            n_episodes: int, spec: NetSpec, batched_env: bool = False
-            ) -> tuple[Experience, object]:
+def collect(
+    policy: Policy,
+    policy_params,
+    env: EnvParams,
+    key: jax.Array,
+    n_episodes: int,
+    spec: NetSpec,
+    batched_env: bool = False,
+) -> tuple[Experience, object]:
     """Roll out `n_episodes` episodes and return (`Experience`, the raw `Episode` batch).
 
     `env` is one `EnvParams` replayed by every episode (``fixed`` mode), or with

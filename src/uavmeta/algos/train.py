@@ -107,13 +107,23 @@ def seed_env(key: jax.Array, cfg):
 
 def _nan_aux(n_drones: int) -> dict:
     nan = jnp.asarray(jnp.nan, jnp.float32)
-    return {"critic_loss": nan, "actor_loss": nan, "entropy": nan, "v0": nan,
-            "v0_parts": jnp.full((n_drones,), jnp.nan, jnp.float32)}
+    return {
+        "critic_loss": nan,
+        "actor_loss": nan,
+        "entropy": nan,
+        "v0": nan,
+        "v0_parts": jnp.full((n_drones,), jnp.nan, jnp.float32),
+    }
 
 
-def make_train(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = None,
-               iterations: int | None = None, progress: Callable | None = None,
-               progress_every: int = 50):
+def make_train(
+    cfg,
+    algo: str | Algorithm = "vdrl",
+    env: EnvParams | None = None,
+    iterations: int | None = None,
+    progress: Callable | None = None,
+    progress_every: int = 50,
+):
     """Build ``train(key) -> (params, metrics)`` for config `cfg` and algorithm `algo`.
 
     `env`: one fixed world for every seed (for example from
@@ -143,15 +153,15 @@ def make_train(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = None
         env0 = env if env is not None else env_fixed
         params = algorithm.init(jax.random.fold_in(key, 3), spec)
         opt_state = (
-            (opt_a.init(params["actor"]), opt_c.init(params["critic"]))
-            if algorithm.learns else ()
+            (opt_a.init(params["actor"]), opt_c.init(params["critic"])) if algorithm.learns else ()
         )
 
         def iteration(carry, i):
             params, opt_state = carry
             if progress is not None:
-                jax.lax.cond(i % progress_every == 0,
-                             lambda: jax.debug.callback(progress, i), lambda: None)
+                jax.lax.cond(
+                    i % progress_every == 0, lambda: jax.debug.callback(progress, i), lambda: None
+                )
             k_it = jax.random.fold_in(jax.random.fold_in(key, 4), i)
             k_roll, k_real = jax.random.split(k_it)
             if resample:
@@ -165,8 +175,9 @@ def make_train(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = None
             exp, _ = collect(policy, pparams, env_i, k_roll, n_ep, spec, batched_env=resample)
             if algorithm.learns:
                 grad_fn = jax.value_and_grad(algorithm.loss, has_aux=True)
-                (_, aux), grads = grad_fn(params, exp, spec, tc.gamma, tc.entropy_coef,
-                                          **algorithm.loss_options(tc))
+                (_, aux), grads = grad_fn(
+                    params, exp, spec, tc.gamma, tc.entropy_coef, **algorithm.loss_options(tc)
+                )
                 ua, sa = opt_a.update(grads["actor"], opt_state[0], params["actor"])
                 uc, sc = opt_c.update(grads["critic"], opt_state[1], params["critic"])
                 params = {
@@ -184,16 +195,20 @@ def make_train(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = None
             }
             return (params, opt_state), metrics
 
-        (params, _), metrics = jax.lax.scan(
-            iteration, (params, opt_state), jnp.arange(n_iter)
-        )
+        (params, _), metrics = jax.lax.scan(iteration, (params, opt_state), jnp.arange(n_iter))
         return params, metrics
 
     return train
 
 
-def train_seeds(cfg, algo: str | Algorithm, seeds, env: EnvParams | None = None,
-                iterations: int | None = None, progress: Callable | None = None):
+def train_seeds(
+    cfg,
+    algo: str | Algorithm,
+    seeds,
+    env: EnvParams | None = None,
+    iterations: int | None = None,
+    progress: Callable | None = None,
+):
     """Train every seed at once: ``jit(vmap(train))(seed_keys(seeds))``.
 
     Returns (params with a leading seed axis S, metrics with leaves [S, I, ...]).
@@ -202,8 +217,15 @@ def train_seeds(cfg, algo: str | Algorithm, seeds, env: EnvParams | None = None,
     return jax.jit(jax.vmap(train))(seed_keys(seeds))
 
 
-def evaluate_params(cfg, algo: str | Algorithm, params, seeds, n_episodes: int,
-                    eval_seed: int = 0, env: EnvParams | None = None):
+def evaluate_params(
+    cfg,
+    algo: str | Algorithm,
+    params,
+    seeds,
+    n_episodes: int,
+    eval_seed: int = 0,
+    env: EnvParams | None = None,
+):
     """G of `n_episodes` fresh episodes per seed with the given (trained) parameters.
 
     params: leading seed axis S (as returned by `train_seeds`; ``{}`` for heuristics).
@@ -229,8 +251,15 @@ def evaluate_params(cfg, algo: str | Algorithm, params, seeds, n_episodes: int,
             env_e = jax.vmap(make_env_params, in_axes=(None, 0, None))(layout, reals, cfg)
         else:
             env_e = env0
-        exp, ep = collect(policy, algorithm.policy_params(p, env0), env_e, k_roll, n_episodes,
-                          spec, batched_env=resample)
+        exp, ep = collect(
+            policy,
+            algorithm.policy_params(p, env0),
+            env_e,
+            k_roll,
+            n_episodes,
+            spec,
+            batched_env=resample,
+        )
         return exp.utility, ep
 
     g, eps = jax.jit(jax.vmap(one))(seed_keys(seeds), params)

@@ -35,15 +35,18 @@ def init_params(key: jax.Array, spec: NetSpec) -> dict:
     k_a, k_c = jax.random.split(key)
     d, n = spec.obs_dim, spec.n_drones
     return {
-        "actor": init_stacked(k_a, n, (d, *spec.actor_hidden, spec.n_locations), spec.init,
-                              spec.actor_out_scale),
-        "critic": init_stacked(k_c, n, (d, *spec.critic_hidden, 1), spec.init,
-                               spec.critic_out_scale),
+        "actor": init_stacked(
+            k_a, n, (d, *spec.actor_hidden, spec.n_locations), spec.init, spec.actor_out_scale
+        ),
+        "critic": init_stacked(
+            k_c, n, (d, *spec.critic_hidden, 1), spec.init, spec.critic_out_scale
+        ),
     }
 
 
-def drone_values(critic, obs: jax.Array, valid: jax.Array, spec: NetSpec,
-                 home_value: str = "zero") -> jax.Array:
+def drone_values(
+    critic, obs: jax.Array, valid: jax.Array, spec: NetSpec, home_value: str = "zero"
+) -> jax.Array:
     """``V_n(s_{n,k})`` [E, N, K] from per-drone critics (leaves [N, ...]).
 
     Where the drone is home (``valid`` False) the value is 0 (``home_value="zero"``,
@@ -70,8 +73,15 @@ def vdrl_terms(values: jax.Array, reward: jax.Array, gamma):
     return team, indiv
 
 
-def vdrl_loss(params: dict, exp, spec: NetSpec, gamma, entropy_coef=0.0,
-              individual_weight=0.0, home_value: str = "zero"):
+def vdrl_loss(
+    params: dict,
+    exp,
+    spec: NetSpec,
+    gamma,
+    entropy_coef=0.0,
+    individual_weight=0.0,
+    home_value: str = "zero",
+):
     """VD-RL loss on an `uavmeta.algos.rollout.Experience` -> (loss [], aux dict).
 
     ``loss = mean_E sum_k A_k^2 + w mean_E sum_{n,k} A~_{n,k}^2

@@ -14,8 +14,9 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-bench_app = typer.Typer(help="Throughput benchmarks (a table, then one JSON line).",
-                        no_args_is_help=True)
+bench_app = typer.Typer(
+    help="Throughput benchmarks (a table, then one JSON line).", no_args_is_help=True
+)
 app.add_typer(bench_app, name="bench")
 
 PresetOpt = Annotated[

@@ -25,17 +25,31 @@ def bench_env_cmd(
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"uavmeta bench env ({preset}, batch {r['batch']}, "
-                        f"{r['devices']} host device(s))")
+    table = Table(
+        title=f"uavmeta bench env ({preset}, batch {r['batch']}, {r['devices']} host device(s))"
+    )
     for col in ("engine", "episodes/s", "vs reference", "compile s"):
         table.add_column(col, justify="right" if col != "engine" else "left")
     ref = r["reference_episodes_per_s"]
-    table.add_row("jax fixed (64 realizations x 64 episodes)", f"{r['jax_episodes_per_s']:,.0f}",
-                  f"{r['ratio']:.1f}x", f"{r['compile_s']:.1f}")
-    table.add_row("jax resample (fresh realization each)", f"{r['resample_episodes_per_s']:,.0f}",
-                  f"{r['resample_episodes_per_s'] / ref:.1f}x", f"{r['resample_compile_s']:.1f}")
+    table.add_row(
+        "jax fixed (64 realizations x 64 episodes)",
+        f"{r['jax_episodes_per_s']:,.0f}",
+        f"{r['ratio']:.1f}x",
+        f"{r['compile_s']:.1f}",
+    )
+    table.add_row(
+        "jax resample (fresh realization each)",
+        f"{r['resample_episodes_per_s']:,.0f}",
+        f"{r['resample_episodes_per_s'] / ref:.1f}x",
+        f"{r['resample_compile_s']:.1f}",
+    )
     table.add_row("reference (plain Python)", f"{ref:,.0f}", "1.0x", "-")
     Console().print(table)
-    keys = ("jax_episodes_per_s", "resample_episodes_per_s", "reference_episodes_per_s",
-            "ratio", "compile_s")
+    keys = (
+        "jax_episodes_per_s",
+        "resample_episodes_per_s",
+        "reference_episodes_per_s",
+        "ratio",
+        "compile_s",
+    )
     typer.echo(json.dumps({k: round(r[k], 3) for k in keys}))

@@ -18,14 +18,17 @@ ALGO_NAMES = ("vdrl", "iac", "qmix", "random", "greedy", "stay_home")
 @app.command("train")
 def train_cmd(
     out: Annotated[Path, typer.Option("--out", help="Run directory to create (runs/NAME).")],
-    algo: Annotated[str, typer.Option("--algo", help="vdrl, iac, qmix, random, greedy "
-                                      "or stay_home.")] = "vdrl",
+    algo: Annotated[
+        str, typer.Option("--algo", help="vdrl, iac, qmix, random, greedy or stay_home.")
+    ] = "vdrl",
     preset: PresetOpt = "paper",
     overrides: SetOpt = None,
     seeds: Annotated[int, typer.Option("--seeds", help="Number of seeds (worlds), vmapped.")] = 10,
     seed_base: Annotated[int, typer.Option("--seed-base", help="First seed.")] = 0,
-    iterations: Annotated[int | None, typer.Option(
-        "--iterations", help="Updates per seed (default: train.iterations).")] = None,
+    iterations: Annotated[
+        int | None,
+        typer.Option("--iterations", help="Updates per seed (default: train.iterations)."),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing run.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:
@@ -46,26 +49,42 @@ def train_cmd(
     cfg = load_cfg(preset, ov)
     from uavmeta.runner.runs import train_run
 
-    info = {"preset": preset, "overrides": ov,
-            "command": "uavmeta " + shlex.join(sys.argv[1:]) if sys.argv else ""}
-    doc = train_run(cfg, algo, range(seed_base, seed_base + seeds), out, info=info,
-                    force=force, progress=not quiet)
+    info = {
+        "preset": preset,
+        "overrides": ov,
+        "command": "uavmeta " + shlex.join(sys.argv[1:]) if sys.argv else "",
+    }
+    doc = train_run(
+        cfg,
+        algo,
+        range(seed_base, seed_base + seeds),
+        out,
+        info=info,
+        force=force,
+        progress=not quiet,
+    )
     s = doc["summary"]
     lo, hi = s["final_G_ci95"]
-    print(f"{algo}: final G {s['final_G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] over "
-          f"{seeds} seeds; converged {s['converged_seeds']}/{seeds}; "
-          f"{doc['wall_s']:.1f} s; wrote {out}")
+    print(
+        f"{algo}: final G {s['final_G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] over "
+        f"{seeds} seeds; converged {s['converged_seeds']}/{seeds}; "
+        f"{doc['wall_s']:.1f} s; wrote {out}"
+    )
 
 
 @app.command("evaluate")
 def evaluate_cmd(
     run_dir: Annotated[Path, typer.Argument(help="A run directory written by uavmeta train.")],
-    episodes: Annotated[int | None, typer.Option(
-        "--episodes", help="Fresh episodes per seed (default: train.eval_episodes).")] = None,
+    episodes: Annotated[
+        int | None,
+        typer.Option("--episodes", help="Fresh episodes per seed (default: train.eval_episodes)."),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     eval_seed: Annotated[int, typer.Option("--eval-seed", help="Seed of the episodes.")] = 0,
-    map_png: Annotated[Path | None, typer.Option(
-        "--map", help="Trajectory map PNG (default: RUN/trajectories.png).")] = None,
+    map_png: Annotated[
+        Path | None,
+        typer.Option("--map", help="Trajectory map PNG (default: RUN/trajectories.png)."),
+    ] = None,
 ) -> None:
     """G of the trained policies over fresh episodes (mean, 95% CI over seeds) and a map."""
     from uavmeta.runner.runs import evaluate_run, load_run
@@ -85,8 +104,10 @@ def evaluate_cmd(
         print(json.dumps(doc))
     else:
         lo, hi = doc["G_ci95"]
-        print(f"{doc['algo']}: G {doc['G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] "
-              f"({doc['seeds']} seeds x {n} episodes); map {map_path}")
+        print(
+            f"{doc['algo']}: G {doc['G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] "
+            f"({doc['seeds']} seeds x {n} episodes); map {map_path}"
+        )
 
 
 @bench_app.command("train")

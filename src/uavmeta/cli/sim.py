@@ -131,16 +131,23 @@ def info_cmd(
         ("share of zero-length flights (stay)", f"{stats['share_zero_length_flights']:.1%}"),
         ("mean hover per visit", f"{stats['mean_hover_s']:.1f} s"),
         ("share of visits with hover > 0", f"{stats['share_visits_hovering']:.1%}"),
-        ("decisions where the energy mask removes a cluster",
-         f"{stats['share_decisions_energy_masked']:.1%}"),
+        (
+            "decisions where the energy mask removes a cluster",
+            f"{stats['share_decisions_energy_masked']:.1%}",
+        ),
         ("active users A (mean)", f"{stats['mean_active_users']:.1f}"),
         ("G of the random feasible policy", f"{g:.3f} [{lo:.3f}, {hi:.3f}]"),
     ]
     for name, value in rows:
         table.add_row(name, value)
     Console().print(table)
-    degenerate = [n for n, v in (("hovering", stats["share_visits_hovering"]),
-                                 ("energy mask", stats["share_decisions_energy_masked"]))
-                  if not (0.05 <= v <= 0.95) or math.isnan(v)]
+    degenerate = [
+        n
+        for n, v in (
+            ("hovering", stats["share_visits_hovering"]),
+            ("energy mask", stats["share_decisions_energy_masked"]),
+        )
+        if not (0.05 <= v <= 0.95) or math.isnan(v)
+    ]
     if degenerate:
         typer.echo(f"warning: degenerate preset, {', '.join(degenerate)} hardly matters", err=True)

@@ -408,11 +408,13 @@ def episode_to_dict(episode: Episode, env: EnvParams) -> dict:
                 continue
             code = n * n_steps + j
             served = sorted(int(u) for u in user_index[ep.served_by == code])
-            visits.append({
-                "cluster": int(ep.action[n, j]),
-                "arrival": float(ep.arrival[n, j]),
-                "hover": float(ep.hover[n, j]),
-                "served": served,
-            })
+            visits.append(
+                {
+                    "cluster": int(ep.action[n, j]),
+                    "arrival": float(ep.arrival[n, j]),
+                    "hover": float(ep.hover[n, j]),
+                    "served": served,
+                }
+            )
         drones.append({"visits": visits, "home": float(ep.home_time[n])})
     return {"G": float(ep.utility), "r": [float(x) for x in ep.reward], "drones": drones}

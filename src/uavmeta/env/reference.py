@@ -89,12 +89,14 @@ def simulate(inst: Instance, decide: Decider) -> Outcome:
         bool(inst.active[u]) and float(inst.request_time[u]) <= big_t for u in range(inst.n_users)
     ]
     n_countable = sum(countable)
-    members = [[u for u in range(inst.n_users) if inst.user_cluster[u] == c]
-               for c in range(n_clusters)]
+    members = [
+        [u for u in range(inst.n_users) if inst.user_cluster[u] == c] for c in range(n_clusters)
+    ]
     served = [False] * inst.n_users
 
-    drones = [DroneOutcome(visits=[], home=0.0, decisions=[], mu=[0.0] * big_k)
-              for _ in range(n_drones)]
+    drones = [
+        DroneOutcome(visits=[], home=0.0, decisions=[], mu=[0.0] * big_k) for _ in range(n_drones)
+    ]
     location = [depot] * n_drones
     flights = [0] * n_drones
     visited: list[set[int]] = [set() for _ in range(n_drones)]
@@ -126,8 +128,9 @@ def simulate(inst: Instance, decide: Decider) -> Outcome:
             drones[n].home = t
             continue
         visited[n].add(c)
-        waiting = [u for u in members[c]
-                   if countable[u] and inst.request_time[u] <= t and not served[u]]
+        waiting = [
+            u for u in members[c] if countable[u] and inst.request_time[u] <= t and not served[u]
+        ]
         delay = {u: inst.bits[u] / inst.rate[u, n] for u in waiting}
         needed = max(0.0, max((delay[u] for u in waiting), default=0.0) - pass_time)
         slack = max(0.0, big_t - t - flight(c, depot))
@@ -179,8 +182,12 @@ def outcome_to_dict(outcome: Outcome) -> dict:
         "drones": [
             {
                 "visits": [
-                    {"cluster": v.cluster, "arrival": v.arrival, "hover": v.hover,
-                     "served": list(v.served)}
+                    {
+                        "cluster": v.cluster,
+                        "arrival": v.arrival,
+                        "hover": v.hover,
+                        "served": list(v.served),
+                    }
                     for v in d.visits
                 ],
                 "home": d.home,

@@ -16,8 +16,9 @@ def time_train(cfg, algo: str, n_seeds: int, iterations: int, episodes: int) -> 
     (one iteration = one update of every seed)."""
     from uavmeta.algos.train import make_train, seed_keys
 
-    cfg = cfg.model_copy(update={"train": cfg.train.model_copy(
-        update={"episodes_per_iteration": episodes})})
+    cfg = cfg.model_copy(
+        update={"train": cfg.train.model_copy(update={"episodes_per_iteration": episodes})}
+    )
     train = jax.jit(jax.vmap(make_train(cfg, algo, iterations=iterations)))
     keys = seed_keys(range(n_seeds))
     t0 = time.perf_counter()
@@ -26,8 +27,15 @@ def time_train(cfg, algo: str, n_seeds: int, iterations: int, episodes: int) -> 
     t0 = time.perf_counter()
     jax.block_until_ready(train(keys))
     second = time.perf_counter() - t0
-    return {"algo": algo, "seeds": n_seeds, "episodes": episodes, "iterations": iterations,
-            "first_call_s": first, "run_s": second, "it_per_s": iterations / second}
+    return {
+        "algo": algo,
+        "seeds": n_seeds,
+        "episodes": episodes,
+        "iterations": iterations,
+        "first_call_s": first,
+        "run_s": second,
+        "it_per_s": iterations / second,
+    }
 
 
 def bench_train(cfg, quick: bool = False) -> dict:
@@ -48,8 +56,14 @@ def bench_train(cfg, quick: bool = False) -> dict:
     for col in ("seeds", "episodes/it", "iterations", "compile+run s", "run s", "it/s"):
         table.add_column(col, justify="right")
     for r in rows:
-        table.add_row(str(r["seeds"]), str(r["episodes"]), str(r["iterations"]),
-                      f"{r['first_call_s']:.2f}", f"{r['run_s']:.2f}", f"{r['it_per_s']:.1f}")
+        table.add_row(
+            str(r["seeds"]),
+            str(r["episodes"]),
+            str(r["iterations"]),
+            f"{r['first_call_s']:.2f}",
+            f"{r['run_s']:.2f}",
+            f"{r['it_per_s']:.1f}",
+        )
     table.add_row("10", "1", str(full_iters), f"{ten:.2f}", "-", "-")
     Console().print(table)
     doc = {

@@ -15,6 +15,7 @@ __all__ = [
     "t_quantile_975",
 ]
 
+
 def moving_average(curve, window: int = 50) -> np.ndarray:
     """Trailing moving average [I - window + 1] of a curve [I] (entry i ends at i+window-1)."""
     x = np.asarray(curve, dtype=float)
@@ -23,8 +24,9 @@ def moving_average(curve, window: int = 50) -> np.ndarray:
     return (c[window:] - c[:-window]) / window
 
 
-def convergence_iteration(curve, window: int = 50, tol: float = 0.02,
-                          plateau_frac: float = 0.1) -> int | None:
+def convergence_iteration(
+    curve, window: int = 50, tol: float = 0.02, plateau_frac: float = 0.1
+) -> int | None:
     """Convergence iteration of a learning curve `curve` [I] of G (SPEC section 5).
 
     The plateau is the mean of the last ``plateau_frac`` of the iterations; the result is

@@ -32,10 +32,12 @@ def plot_learning_curve(table, path, title: str = "", window: int = 50) -> None:
     from uavmeta.runner.metrics import moving_average, t_quantile_975
 
     plt = _figure()
-    curves = np.stack([
-        moving_average(g["G"].to_numpy(), window)
-        for _, g in table.sort_values("iteration").groupby("seed")
-    ])
+    curves = np.stack(
+        [
+            moving_average(g["G"].to_numpy(), window)
+            for _, g in table.sort_values("iteration").groupby("seed")
+        ]
+    )
     s = curves.shape[0]
     x = np.arange(curves.shape[1]) + min(window, table["iteration"].max())
     mean = curves.mean(0)
@@ -82,13 +84,11 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
             pts.append(tuple(clusters[a]))
         pts.append((0.0, 0.0))
         pts = np.asarray(pts)
-        ax.plot(pts[:, 0], pts[:, 1], "-o", ms=3, lw=1.2, color=cmap(n % 10),
-                label=f"drone {n}")
+        ax.plot(pts[:, 0], pts[:, 1], "-o", ms=3, lw=1.2, color=cmap(n % 10), label=f"drone {n}")
     if user_index is not None:
         idx = np.asarray(user_index)[ep["served_by"] >= 0]
         served_users[idx[idx >= 0]] = True
-        ax.scatter(users[served_users, 0], users[served_users, 1], s=4, c="g",
-                   label="served")
+        ax.scatter(users[served_users, 0], users[served_users, 1], s=4, c="g", label="served")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")

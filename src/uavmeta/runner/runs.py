@@ -55,8 +55,7 @@ def _param_template(cfg, algo: str, seeds):
     algorithm = get_algorithm(algo)
     spec = net_spec(cfg)
     keys = seed_keys(seeds)
-    return jax.eval_shape(jax.vmap(lambda k: algorithm.init(jax.random.fold_in(k, 3), spec)),
-                          keys)
+    return jax.eval_shape(jax.vmap(lambda k: algorithm.init(jax.random.fold_in(k, 3), spec)), keys)
 
 
 def _flat_params(params) -> dict[str, np.ndarray]:
@@ -106,13 +105,14 @@ def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: boo
     try:
         table = metrics_table(metrics, seeds)
         summary = run_summary(table)
-        write_bytes_atomic(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode(),
-                           tmp / "config.yaml")
+        write_bytes_atomic(
+            yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode(),
+            tmp / "config.yaml",
+        )
         metrics_file = "metrics.parquet"
         table.to_parquet(tmp / metrics_file, index=False)
         np.savez(tmp / "params.npz", **_flat_params(params))
-        plot_learning_curve(table, tmp / "curve.png",
-                            title=f"{algo}, {len(list(seeds))} seeds")
+        plot_learning_curve(table, tmp / "curve.png", title=f"{algo}, {len(list(seeds))} seeds")
         doc = {
             "algo": algo,
             "seeds": [int(s) for s in seeds],
@@ -136,8 +136,16 @@ def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: boo
     return doc
 
 
-def train_run(cfg, algo: str, seeds, out, *, info: dict | None = None, force: bool = False,
-              progress: bool = True):
+def train_run(
+    cfg,
+    algo: str,
+    seeds,
+    out,
+    *,
+    info: dict | None = None,
+    force: bool = False,
+    progress: bool = True,
+):
     """Train `algo` on every seed (``jit(vmap(train))``) and `save_run` the result.
 
     Shows a tqdm bar on stderr when `progress`. Returns the run.json document.
@@ -217,8 +225,9 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
     from uavmeta.algos.train import evaluate_params, seed_env, seed_keys
     from uavmeta.runner.metrics import mean_ci95
 
-    g, eps = evaluate_params(run.cfg, run.algo, run.params, run.seeds, episodes,
-                             eval_seed=eval_seed)
+    g, eps = evaluate_params(
+        run.cfg, run.algo, run.params, run.seeds, episodes, eval_seed=eval_seed
+    )
     per_seed = np.asarray(g).mean(axis=1)
     m, lo, hi = mean_ci95(per_seed)
     if map_path is not None:
@@ -226,8 +235,17 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
 
         layout, _, env = seed_env(seed_keys(run.seeds[:1])[0], run.cfg)
         first = jax.tree.map(lambda x: x[0], eps)
-        plot_trajectories(first, layout, map_path, user_index=env.user_index,
-                          title=f"{run.algo}, seed {run.seeds[0]}: G = "
-                                f"{float(first.utility):.3f}")
-    return {"algo": run.algo, "G_mean": m, "G_ci95": [lo, hi], "episodes": int(episodes),
-            "seeds": len(run.seeds)}
+        plot_trajectories(
+            first,
+            layout,
+            map_path,
+            user_index=env.user_index,
+            title=f"{run.algo}, seed {run.seeds[0]}: G = {float(first.utility):.3f}",
+        )
+    return {
+        "algo": run.algo,
+        "G_mean": m,
+        "G_ci95": [lo, hi],
+        "episodes": int(episodes),
+        "seeds": len(run.seeds),
+    }

@@ -75,8 +75,9 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool)
 
 
-def _number(doc: dict, key: str, where: str | None = None, *, positive: bool = False,
-            nonneg: bool = False) -> float:
+def _number(
+    doc: dict, key: str, where: str | None = None, *, positive: bool = False, nonneg: bool = False
+) -> float:
     name = where or key
     if key not in doc:
         raise InstanceError(f"{name}: missing")
@@ -255,9 +256,7 @@ def save_instance(inst: Instance, path: str | os.PathLike) -> None:
     write_json_atomic(instance_to_dict(inst), path)
 
 
-def instance_from_arrays(
-    *, layout, realization, world, origin=(0.0, 0.0), plans=None
-) -> Instance:
+def instance_from_arrays(*, layout, realization, world, origin=(0.0, 0.0), plans=None) -> Instance:
     """An `Instance` from a sampled `Layout` and `Realization` (jax or numpy arrays)."""
     f64 = np.float64
     return Instance(

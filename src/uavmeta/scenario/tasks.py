@@ -39,9 +39,7 @@ def sample_task(key: jax.Array, cfg: Config) -> Task:
     return Task(
         activity=jax.random.uniform(k_p, (n_c,), minval=tc.p_min, maxval=tc.p_max),
         peak=jax.random.uniform(k_m, (n_c,), minval=tc.peak_min * t, maxval=tc.peak_max * t),
-        spread=jax.random.uniform(
-            k_s, (n_c,), minval=tc.spread_min * t, maxval=tc.spread_max * t
-        ),
+        spread=jax.random.uniform(k_s, (n_c,), minval=tc.spread_min * t, maxval=tc.spread_max * t),
     )
 
 
