@@ -12,7 +12,7 @@ import jax.numpy as jnp
 from uavmeta.algos.networks import NetSpec, actor_logits, masked_entropy, policy_mask
 from uavmeta.env.policies import masked_log_softmax
 
-__all__ = ["Algorithm", "action_log_probs", "mean_entropy"]
+__all__ = ["Algorithm", "action_log_probs", "loss_with_aux", "mean_entropy"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,3 +56,18 @@ def mean_entropy(logits, exp, spec: NetSpec) -> jax.Array:
     ent = masked_entropy(logits, policy_mask(exp.mask, exp.location, spec.exclude_stay))
     n = jnp.maximum(jnp.sum(exp.valid), 1)
     return jnp.sum(jnp.where(exp.valid, ent, 0.0)) / n
+
+
+def loss_with_aux(critic_loss, actor_loss, entropy, v0, v0_parts, entropy_coef=0.0):
+    """The total loss ``critic + actor - c H`` and the aux dict every learner reports.
+
+    All arguments are scalars [] except ``v0_parts`` [N] (episode means of V_n(s_{n,0})).
+    """
+    aux = {
+        "critic_loss": critic_loss,
+        "actor_loss": actor_loss,
+        "entropy": entropy,
+        "v0": v0,
+        "v0_parts": v0_parts,
+    }
+    return critic_loss + actor_loss - entropy_coef * entropy, aux

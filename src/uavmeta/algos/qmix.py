@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from uavmeta.algos import vdrl
-from uavmeta.algos.base import Algorithm, action_log_probs, mean_entropy
+from uavmeta.algos.base import Algorithm, action_log_probs, loss_with_aux, mean_entropy
 from uavmeta.algos.losses import (
     mixer_weights,
     policy_gradient_loss,
@@ -76,14 +76,14 @@ def qmix_loss(params: dict, exp, spec: NetSpec, gamma, entropy_coef=0.0):
     adv = jnp.broadcast_to(team[:, None, :] / spec.n_drones, logp.shape)
     actor_loss = policy_gradient_loss(adv, logp, exp.valid)
     entropy = mean_entropy(logits, exp, spec)
-    aux = {
-        "critic_loss": critic_loss,
-        "actor_loss": actor_loss,
-        "entropy": entropy,
-        "v0": jnp.mean(total[:, 0]),
-        "v0_parts": jnp.mean(v[:, :, 0], axis=0),
-    }
-    return critic_loss + actor_loss - entropy_coef * entropy, aux
+    return loss_with_aux(
+        critic_loss,
+        actor_loss,
+        entropy,
+        jnp.mean(total[:, 0]),
+        jnp.mean(v[:, :, 0], axis=0),
+        entropy_coef,
+    )
 
 
 ALGO = Algorithm(

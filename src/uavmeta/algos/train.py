@@ -31,6 +31,7 @@ from uavmeta.scenario import sample_layout, sample_realization, sample_task
 
 __all__ = [
     "ALGORITHMS",
+    "episode_envs",
     "evaluate_params",
     "get_algorithm",
     "make_optimizer",
@@ -105,6 +106,18 @@ def seed_env(key: jax.Array, cfg):
     return layout, task, make_env_params(layout, real, cfg)
 
 
+def episode_envs(key: jax.Array, cfg, layout, task, env0: EnvParams, n_episodes: int):
+    """The worlds of a batch of `n_episodes` episodes: `env0` itself in ``fixed`` mode
+    (every episode replays it), or in ``resample`` mode a tree with a leading axis E of
+    fresh realizations of `task` on `layout`, drawn from `key`."""
+    if cfg.tasks.mode != "resample":
+        return env0
+    reals = jax.vmap(sample_realization, in_axes=(0, None, None, None))(
+        jax.random.split(key, n_episodes), layout, task, cfg
+    )
+    return jax.vmap(make_env_params, in_axes=(None, 0, None))(layout, reals, cfg)
+
+
 def _nan_aux(n_drones: int) -> dict:
     nan = jnp.asarray(jnp.nan, jnp.float32)
     return {
@@ -164,13 +177,7 @@ def make_train(
                 )
             k_it = jax.random.fold_in(jax.random.fold_in(key, 4), i)
             k_roll, k_real = jax.random.split(k_it)
-            if resample:
-                reals = jax.vmap(sample_realization, in_axes=(0, None, None, None))(
-                    jax.random.split(k_real, n_ep), layout, task, cfg
-                )
-                env_i = jax.vmap(make_env_params, in_axes=(None, 0, None))(layout, reals, cfg)
-            else:
-                env_i = env0
+            env_i = episode_envs(k_real, cfg, layout, task, env0, n_ep)
             pparams = algorithm.policy_params(params, env0)
             exp, _ = collect(policy, pparams, env_i, k_roll, n_ep, spec, batched_env=resample)
             if algorithm.learns:
@@ -244,13 +251,7 @@ def evaluate_params(
         env0 = env if env is not None else env_fixed
         k = jax.random.fold_in(key, 10**6 + eval_seed)
         k_roll, k_real = jax.random.split(k)
-        if resample:
-            reals = jax.vmap(sample_realization, in_axes=(0, None, None, None))(
-                jax.random.split(k_real, n_episodes), layout, task, cfg
-            )
-            env_e = jax.vmap(make_env_params, in_axes=(None, 0, None))(layout, reals, cfg)
-        else:
-            env_e = env0
+        env_e = episode_envs(k_real, cfg, layout, task, env0, n_episodes)
         exp, ep = collect(
             policy,
             algorithm.policy_params(p, env0),

@@ -17,7 +17,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from uavmeta.algos.base import Algorithm, action_log_probs, mean_entropy
+from uavmeta.algos.base import Algorithm, action_log_probs, loss_with_aux, mean_entropy
 from uavmeta.algos.losses import policy_gradient_loss, squared_loss, td_error
 from uavmeta.algos.networks import (
     NetSpec,
@@ -96,14 +96,14 @@ def vdrl_loss(
     logp, logits = action_log_probs(params["actor"], exp, spec)
     actor_loss = policy_gradient_loss(indiv, logp, exp.valid)
     entropy = mean_entropy(logits, exp, spec)
-    aux = {
-        "critic_loss": critic_loss,
-        "actor_loss": actor_loss,
-        "entropy": entropy,
-        "v0": jnp.mean(jnp.sum(v[:, :, 0], axis=-1)),
-        "v0_parts": jnp.mean(v[:, :, 0], axis=0),
-    }
-    return critic_loss + actor_loss - entropy_coef * entropy, aux
+    return loss_with_aux(
+        critic_loss,
+        actor_loss,
+        entropy,
+        jnp.mean(jnp.sum(v[:, :, 0], axis=-1)),
+        jnp.mean(v[:, :, 0], axis=0),
+        entropy_coef,
+    )
 
 
 def _policy(spec: NetSpec):
