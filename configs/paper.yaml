@@ -55,4 +55,5 @@ train:
   entropy_coef: 0.0
   eval_episodes: 100
   critic_individual_weight: 0.0  # VD-RL as SPEC 5; 1.0 pins each V_n (docs/learning.md)
+  team_credit: step        # VD-RL as SPEC 5; time: team reward after each decision (docs/learning.md)
   home_value: zero         # VD-RL as SPEC 5; learned: value of the home state (docs/learning.md)

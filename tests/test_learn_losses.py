@@ -14,6 +14,7 @@ from uavmeta.algos.losses import (
     qmix_mix,
     squared_loss,
     td_error,
+    team_return_after,
 )
 from uavmeta.algos.networks import net_spec, policy_mask
 from uavmeta.algos.rollout import collect
@@ -231,3 +232,42 @@ def test_vdrl_options_individual_td_and_learned_home_value():
     assert bool(jnp.any(~exp.valid)) and bool(jnp.all(jnp.where(exp.valid, True, v_home != 0)))
     with pytest.raises(ValueError, match="home_value"):
         vdrl.drone_values(params["critic"], exp.obs, exp.valid, spec, "maybe")
+
+
+def test_team_return_after_by_hand():
+    # Two drones, two steps (times in s). Drone 0 decides at 0, lands at 10 earning 0.2,
+    # decides again at 15 and lands home at 30 (0). Drone 1 decides at 0, lands at 20
+    # earning 0.3, decides at 20 and lands home at 40 (0).
+    #   R[0,0] = own 0.2 + 0 + drone 1's arrivals after 0 s (0.3 at 20 s)        = 0.5
+    #   R[0,1] = own 0 + drone 1's arrivals after 15 s (0.3 at 20 s)             = 0.3
+    #   R[1,0] = own 0.3 + 0 + drone 0's arrivals after 0 s (0.2 at 10 s)        = 0.5
+    #   R[1,1] = own 0 + drone 0's arrivals after 20 s (0 at 30 s)               = 0.0
+    mu = jnp.array([[0.2, 0.0], [0.3, 0.0]])
+    departure = jnp.array([[0.0, 15.0], [0.0, 20.0]])
+    arrival = jnp.array([[10.0, 30.0], [20.0, 40.0]])
+    np.testing.assert_allclose(
+        team_return_after(mu, departure, arrival), [[0.5, 0.3], [0.5, 0.0]], atol=1e-7
+    )
+    # a leading episode axis is carried through
+    batched = team_return_after(mu[None], departure[None], arrival[None])
+    assert batched.shape == (1, 2, 2)
+
+
+def test_vdrl_time_credit_regresses_critics_on_the_return():
+    cfg = load_config("paper")
+    spec = net_spec(cfg)
+    params = vdrl.init_params(jax.random.key(5), spec)
+    exp = _experience(cfg, "vdrl", params, 4)
+    _, aux = vdrl.vdrl_loss(params, exp, spec, 0.9, team_credit="time")
+    v = vdrl.drone_values(params["critic"], exp.obs, exp.valid, spec)
+    ret = team_return_after(exp.mu, exp.departure, exp.arrival)
+    # the first decision of every drone is credited with all of G (everything is after t=0)
+    np.testing.assert_allclose(
+        ret[:, :, 0], jnp.broadcast_to(exp.utility[:, None], (4, 5)), atol=1e-5
+    )
+    delta = jnp.where(exp.valid, ret - v, 0.0)
+    np.testing.assert_allclose(
+        float(aux["critic_loss"]), float(jnp.mean(jnp.sum(delta**2, axis=(1, 2)))), rtol=1e-5
+    )
+    with pytest.raises(ValueError, match="team_credit"):
+        vdrl.vdrl_loss(params, exp, spec, 0.9, team_credit="blame")

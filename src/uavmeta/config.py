@@ -192,6 +192,12 @@ class TrainConfig(_Section):
     critics' loss (0: eq. 11 alone, as in SPEC 5). The team TD error pins only the sum of
     the V_n, so each drone's share, and with it its individual advantage, is arbitrary;
     this term makes every V_n estimate the team return (docs/learning.md)."""
+    team_credit: Literal["step", "time"] = "step"
+    """VD-RL: what a drone's decision is credited with. `step` (SPEC 5): the team reward
+    r_k of everyone's k-th flights plus TD bootstrapping by step index; `time`: the team
+    reward earned after the decision in wall time (Monte Carlo, undiscounted), with the
+    critics as baselines fitted to it. `time` ignores gamma, critic_individual_weight and
+    home_value (docs/learning.md)."""
     home_value: Literal["zero", "learned"] = "zero"
     """VD-RL: a drone's value once home. `zero` (SPEC 5); `learned`: the critic's value of
     the home state (location O, no time left, step k), so that going home is not charged

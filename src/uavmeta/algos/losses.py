@@ -21,6 +21,7 @@ __all__ = [
     "qmix_mix",
     "squared_loss",
     "td_error",
+    "team_return_after",
 ]
 
 
@@ -80,3 +81,19 @@ def mixer_weights(mixer: dict, state: jax.Array, n_drones: int, embed: int, acti
     w2 = mlp_apply(mixer["w2"], state, activation)
     b2 = mlp_apply(mixer["b2"], state, "relu")[..., 0]
     return w1, b1, w2, b2
+
+
+def team_return_after(mu: jax.Array, departure: jax.Array, arrival: jax.Array) -> jax.Array:
+    """The team reward earned after each decision, in wall time.
+
+    For decision j of drone n, made at ``departure[n, j]``: the drone's own rewards of
+    flights j, j+1, ... plus every other drone's reward ``mu[n', j']`` whose flight
+    arrives strictly after that time. mu, departure, arrival [..., N, K] (seconds;
+    rewards of unflown steps are 0) -> [..., N, K]. Undiscounted: G is a plain sum.
+    """
+    n, k = mu.shape[-2:]
+    later = arrival[..., None, None, :, :] > departure[..., :, :, None, None]
+    same_drone = jnp.eye(n, dtype=bool)[:, None, :, None]
+    own_later = jnp.arange(k)[:, None] <= jnp.arange(k)[None, :]  # [j, j']
+    counted = jnp.where(same_drone, own_later[None, :, None, :], later)
+    return jnp.sum(counted * mu[..., None, None, :, :], axis=(-2, -1))

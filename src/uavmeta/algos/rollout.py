@@ -27,6 +27,8 @@ class Experience:
     mu: jax.Array  # [E, N, K] individual service rate mu_{n, j+1}
     reward: jax.Array  # [E, K] team reward r_k = sum_n mu_{n,k}
     utility: jax.Array  # [E] G = sum_k r_k
+    departure: jax.Array  # [E, N, K] decision time t_dep of step j, seconds (0 if invalid)
+    arrival: jax.Array  # [E, N, K] arrival time of flight j, seconds (0 if none)
 
 
 def experience_from_episodes(ep, mission_time, spec: NetSpec) -> Experience:
@@ -49,6 +51,8 @@ def experience_from_episodes(ep, mission_time, spec: NetSpec) -> Experience:
         mu=ep.mu,
         reward=ep.reward,
         utility=ep.utility,
+        departure=ep.departure,
+        arrival=ep.arrival,
     )
 
 

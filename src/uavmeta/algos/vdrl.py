@@ -18,7 +18,12 @@ import jax
 import jax.numpy as jnp
 
 from uavmeta.algos.base import Algorithm, action_log_probs, loss_with_aux, mean_entropy
-from uavmeta.algos.losses import policy_gradient_loss, squared_loss, td_error
+from uavmeta.algos.losses import (
+    policy_gradient_loss,
+    squared_loss,
+    td_error,
+    team_return_after,
+)
 from uavmeta.algos.networks import (
     NetSpec,
     actor_policy,
@@ -81,6 +86,7 @@ def vdrl_loss(
     entropy_coef=0.0,
     individual_weight=0.0,
     home_value: str = "zero",
+    team_credit: str = "step",
 ):
     """VD-RL loss on an `uavmeta.algos.rollout.Experience` -> (loss [], aux dict).
 
@@ -90,9 +96,19 @@ def vdrl_loss(
     both updates. SPEC 5 is ``w = 0`` and ``home_value="zero"``; the options are
     `TrainConfig.critic_individual_weight` and `TrainConfig.home_value`.
     """
-    v = drone_values(params["critic"], exp.obs, exp.valid, spec, home_value)
-    team, indiv = vdrl_terms(v, exp.reward, gamma)
-    critic_loss = squared_loss(team) + individual_weight * squared_loss(indiv)
+    if team_credit == "time":
+        # Each decision is credited with the team reward earned after it in wall time;
+        # the critics regress on that return and serve as the actors' baselines.
+        v = drone_values(params["critic"], exp.obs, exp.valid, spec)
+        ret = team_return_after(exp.mu, exp.departure, exp.arrival)
+        indiv = jnp.where(exp.valid, ret - v, 0.0)
+        critic_loss = squared_loss(indiv)
+    elif team_credit == "step":
+        v = drone_values(params["critic"], exp.obs, exp.valid, spec, home_value)
+        team, indiv = vdrl_terms(v, exp.reward, gamma)
+        critic_loss = squared_loss(team) + individual_weight * squared_loss(indiv)
+    else:
+        raise ValueError(f"train.team_credit: unknown value {team_credit!r}; allowed: step, time")
     logp, logits = action_log_probs(params["actor"], exp, spec)
     actor_loss = policy_gradient_loss(indiv, logp, exp.valid)
     entropy = mean_entropy(logits, exp, spec)
@@ -119,6 +135,7 @@ ALGO = Algorithm(
     loss_options=lambda tc: {
         "individual_weight": tc.critic_individual_weight,
         "home_value": tc.home_value,
+        "team_credit": tc.team_credit,
     },
 )
 """VD-RL as an `uavmeta.algos.base.Algorithm`."""
