@@ -144,3 +144,18 @@ def test_every_field_has_a_docstring():
     for section in (Config, *(f.annotation for f in Config.model_fields.values())):
         for name, field in section.model_fields.items():
             assert field.description, f"{section.__name__}.{name} has no docstring"
+
+
+def test_preset_extends_another_field_by_field(tmp_path):
+    cfg = load_config("paper_time_credit")
+    base = load_config("paper")
+    assert cfg.train.team_credit == "time" and cfg.network.step_feature
+    assert cfg.world == base.world and cfg.train.gamma == base.train.gamma  # inherited
+    loop = tmp_path / "loop.yaml"
+    loop.write_text(f"extends: {loop}\n")
+    with pytest.raises(ConfigError, match="extends itself"):
+        load_config(str(loop))
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("extends: [paper]\n")
+    with pytest.raises(ConfigError, match="must be a preset name"):
+        load_config(str(bad))

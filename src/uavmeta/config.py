@@ -343,13 +343,40 @@ def config_from_dict(tree: dict[str, Any]) -> Config:
         raise ConfigError(_format_validation_error(err)) from None
 
 
-def load_config(preset: str = "paper", overrides: list[str] | tuple[str, ...] = ()) -> Config:
-    """Build a validated `Config` from a preset name (or YAML path) and overrides."""
+def _merge(base: dict, top: dict) -> dict:
+    """`top` laid over `base`, section by section (a new dict; neither is changed)."""
+    out = dict(base)
+    for key, value in top.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _preset_tree(preset: str, chain: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The raw tree of a preset; ``extends: NAME`` lays it over another preset."""
     path = preset_path(preset)
+    if str(path) in chain:
+        raise ConfigError(f"preset {str(path)!r}: extends itself (through {list(chain)})")
     try:
         tree = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as err:
         raise ConfigError(f"preset {str(path)!r}: not valid YAML ({err})") from None
     if not isinstance(tree, dict):
         raise ConfigError(f"preset {str(path)!r}: expected a mapping of sections")
-    return config_from_dict(apply_overrides(tree, overrides))
+    parent = tree.pop("extends", None)
+    if parent is None:
+        return tree
+    if not isinstance(parent, str):
+        raise ConfigError(f"preset {str(path)!r}: extends={parent!r} must be a preset name")
+    return _merge(_preset_tree(parent, (*chain, str(path))), tree)
+
+
+def load_config(preset: str = "paper", overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Build a validated `Config` from a preset name (or YAML path) and overrides.
+
+    A preset may start with ``extends: OTHER``: its sections are then laid over
+    OTHER's, field by field.
+    """
+    return config_from_dict(apply_overrides(_preset_tree(preset), overrides))
