@@ -214,3 +214,11 @@ def test_make_train_is_jittable_per_seed():
     train = jax.jit(make_train(cfg, "iac", iterations=5))
     params, m = train(jax.random.key(0))
     assert m["G"].shape == (5,)
+
+
+def test_cli_algorithm_names_match_the_registry():
+    # The CLI lists the names without importing jax at start-up; they must not drift.
+    from uavmeta.algos.train import ALGORITHMS
+    from uavmeta.cli.learn import ALGO_NAMES
+
+    assert tuple(ALGORITHMS) == ALGO_NAMES
