@@ -179,11 +179,9 @@ def stack_env_params(insts: list[Instance], dtype):
     def stack(name):
         return jnp.asarray(np.stack([getattr(i, name) for i in insts]), dtype)
 
-    def one(clusters, altitudes, active, request_time, bits, rate, speed, d_r, big_t):
+    def one(clusters, active, request_time, bits, rate, speed, d_r, big_t):
         return env_params_from_arrays(
             clusters,
-            altitudes,
-            first.user_cluster,
             active,
             request_time,
             bits,
@@ -198,7 +196,6 @@ def stack_env_params(insts: list[Instance], dtype):
     scal = lambda name: jnp.asarray([getattr(i, name) for i in insts], dtype)  # noqa: E731
     return jax.jit(jax.vmap(one))(
         stack("clusters"),
-        stack("altitudes"),
         jnp.asarray(np.stack([i.active for i in insts])),
         stack("request_time"),
         stack("bits"),

@@ -22,7 +22,7 @@ from functools import partial
 
 import numpy as np
 
-__all__ = ["host_devices", "mlp_policy", "init_mlp", "run_env_benchmark"]
+__all__ = ["host_devices", "mlp_policy", "run_env_benchmark"]
 
 
 def host_devices(n: int | None = None) -> None:
@@ -36,34 +36,17 @@ def host_devices(n: int | None = None) -> None:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
-def init_mlp(key, n_in: int, n_out: int, hidden=(64, 64)):
-    """Random weights of a tanh MLP: list of (w [i, o], b [o]) with LeCun-normal w."""
-    import jax
-    import jax.numpy as jnp
-
-    sizes = (n_in, *hidden, n_out)
-    keys = jax.random.split(key, len(sizes) - 1)
-    return [
-        (jax.random.normal(k, (i, o)) / jnp.sqrt(i), jnp.zeros((o,)))
-        for k, i, o in zip(keys, sizes[:-1], sizes[1:], strict=True)
-    ]
-
-
 def mlp_policy(params, view, mask, u):
-    """A shared MLP policy over the SPEC observation, sampled by inverse CDF."""
-    import jax.numpy as jnp
+    """A shared tanh MLP policy over the SPEC observation, sampled by inverse CDF.
 
+    params: ``{"T": T in seconds, "layers": uavmeta.algos.networks.init_mlp(...)}``.
+    """
+    from uavmeta.algos.networks import mlp_apply
     from uavmeta.env.core import observation
     from uavmeta.env.policies import masked_categorical
 
-    n_loc = mask.shape[-1]
-    mission_time = params["T"]
-    x = observation(view.location, view.departure, mission_time, n_loc)
-    layers = params["layers"]
-    for w, b in layers[:-1]:
-        x = jnp.tanh(x @ w + b)
-    w, b = layers[-1]
-    return masked_categorical(x @ w + b, mask, u)
+    x = observation(view.location, view.departure, params["T"], mask.shape[-1])
+    return masked_categorical(mlp_apply(params["layers"], x, "tanh"), mask, u)
 
 
 def _reference_rate(cfg, seconds: float) -> float:
@@ -102,6 +85,7 @@ def run_env_benchmark(
     import jax
     import jax.numpy as jnp
 
+    from uavmeta.algos.networks import init_mlp
     from uavmeta.env.core import make_env_params, rollout
     from uavmeta.scenario import sample_layout, sample_realization, sample_task
 
@@ -119,7 +103,9 @@ def run_env_benchmark(
     envs = jax.vmap(lambda r: make_env_params(layout, r, cfg))(reals)
     pparams = {
         "T": jnp.asarray(w.mission_time, jnp.float32),
-        "layers": init_mlp(jax.random.fold_in(key, 4), w.n_clusters + 2, w.n_clusters + 1),
+        "layers": init_mlp(
+            jax.random.fold_in(key, 4), (w.n_clusters + 2, 64, 64, w.n_clusters + 1)
+        ),
     }
     run_one = partial(rollout, mlp_policy)
 

@@ -58,16 +58,19 @@ def mean_entropy(logits, exp, spec: NetSpec) -> jax.Array:
     return jnp.sum(jnp.where(exp.valid, ent, 0.0)) / n
 
 
-def loss_with_aux(critic_loss, actor_loss, entropy, v0, v0_parts, entropy_coef=0.0):
+def loss_with_aux(critic_loss, actor_loss, entropy, values, entropy_coef=0.0, team_v0=None):
     """The total loss ``critic + actor - c H`` and the aux dict every learner reports.
 
-    All arguments are scalars [] except ``v0_parts`` [N] (episode means of V_n(s_{n,0})).
+    critic_loss, actor_loss, entropy []; values [E, N, K] per-drone values;
+    team_v0 [E] the team value V(S_0) when it is not ``sum_n V_n(s_{n,0})`` (QMIX's mixer).
     """
+    if team_v0 is None:
+        team_v0 = jnp.sum(values[:, :, 0], axis=-1)
     aux = {
         "critic_loss": critic_loss,
         "actor_loss": actor_loss,
         "entropy": entropy,
-        "v0": v0,
-        "v0_parts": v0_parts,
+        "v0": jnp.mean(team_v0),
+        "v0_parts": jnp.mean(values[:, :, 0], axis=0),
     }
     return critic_loss + actor_loss - entropy_coef * entropy, aux

@@ -49,8 +49,7 @@ def iac_loss(params: dict, exp, spec: NetSpec, gamma, entropy_coef=0.0):
         critic_loss,
         actor_loss,
         entropy,
-        jnp.mean(jnp.sum(v[:, :, 0], axis=-1)),
-        jnp.mean(v[:, :, 0], axis=0),
+        v,
         entropy_coef,
     )
 

@@ -80,9 +80,9 @@ def qmix_loss(params: dict, exp, spec: NetSpec, gamma, entropy_coef=0.0):
         critic_loss,
         actor_loss,
         entropy,
-        jnp.mean(total[:, 0]),
-        jnp.mean(v[:, :, 0], axis=0),
+        v,
         entropy_coef,
+        team_v0=total[:, 0],
     )
 
 

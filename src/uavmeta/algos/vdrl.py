@@ -116,8 +116,7 @@ def vdrl_loss(
         critic_loss,
         actor_loss,
         entropy,
-        jnp.mean(jnp.sum(v[:, :, 0], axis=-1)),
-        jnp.mean(v[:, :, 0], axis=0),
+        v,
         entropy_coef,
     )
 

@@ -133,8 +133,6 @@ def action_mask(env: EnvParams, location, departure, flights) -> jax.Array:
 
 def env_params_from_arrays(
     clusters,
-    altitudes,
-    user_cluster,
     active,
     request_time,
     bits,
@@ -149,11 +147,10 @@ def env_params_from_arrays(
 ) -> EnvParams:
     """Build `EnvParams` from per-user arrays (jax or numpy; vmappable over realizations).
 
-    clusters [C, 2] m, altitudes [N] m (only N is used), user_cluster [U] int,
-    active [U] bool, request_time [U] s, bits [U], rate [U, N] bit/s, slots [C, M]
-    int host table from `uavmeta.scenario.cluster_slots`. Scalars in SI units.
+    clusters [C, 2] m, active [U] bool, request_time [U] s, bits [U], rate [U, N] bit/s;
+    slots [C, M] int host table from `uavmeta.scenario.cluster_slots` (cluster
+    membership). Scalars in SI units.
     """
-    del user_cluster, altitudes  # the slot table already encodes membership
     clusters = jnp.asarray(clusters)
     dtype = clusters.dtype
     points = jnp.concatenate([clusters, jnp.asarray(origin, dtype)[None, :]], axis=0)
@@ -194,8 +191,6 @@ def make_env_params(layout, realization, cfg, slots=None) -> EnvParams:
     w = cfg.world
     return env_params_from_arrays(
         layout.clusters,
-        layout.altitudes,
-        layout.user_cluster,
         realization.active,
         realization.request_time,
         realization.bits,
@@ -363,8 +358,6 @@ def instance_env_params(inst, dtype=jnp.float32) -> EnvParams:
     cast = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     return env_params_from_arrays(
         cast(inst.clusters),
-        cast(inst.altitudes),
-        inst.user_cluster,
         inst.active,
         cast(inst.request_time),
         cast(inst.bits),
