@@ -15,7 +15,7 @@ from uavmeta.config import load_config
 from uavmeta.env.core import plans_array, rollout
 from uavmeta.env.policies import plan_policy
 from uavmeta.runner.metrics import convergence_iteration, mean_ci95, moving_average
-from uavmeta.runner.runs import evaluate_run, load_run, train_run
+from uavmeta.runner.runs import RunError, evaluate_run, load_run, train_run
 
 TINY = [
     "world.n_drones=2",
@@ -92,7 +92,7 @@ def test_saved_run_reloads_and_evaluates_to_the_same_numbers(tmp_path):
     assert res["G_mean"] == pytest.approx(float(np.asarray(g_mem).mean()), abs=1e-6)
     assert res["seeds"] == 2 and res["episodes"] == 16
     assert (tmp_path / "map.png").stat().st_size > 1000
-    with pytest.raises(FileExistsError):
+    with pytest.raises(RunError, match="exists"):
         train_run(cfg, "vdrl", [3], out, progress=False)
 
 

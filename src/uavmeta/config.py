@@ -24,6 +24,7 @@ __all__ = [
     "Config",
     "ConfigError",
     "NetworkConfig",
+    "RunConfig",
     "TaskConfig",
     "TrainConfig",
     "WorldConfig",
@@ -204,6 +205,20 @@ class TrainConfig(_Section):
     with the rewards r_k the other drones earn at later steps (docs/learning.md)."""
 
 
+class RunConfig(_Section):
+    """How a long command executes: chunking and checkpoints. Nothing here changes a
+    result (a resumed run equals an uninterrupted one whatever these are), so a
+    checkpoint can be resumed with other values."""
+
+    chunk_iterations: int = Field(50, ge=1, le=1_000_000)
+    """Iterations per jitted chunk: Python regains control (progress, NaN checks,
+    checkpoints) after each chunk. Ctrl-C is answered at once whatever this is."""
+    checkpoint_seconds: float = Field(30.0, ge=0, allow_inf_nan=False)
+    """A checkpoint is written after the first chunk that ends at least this many seconds
+    after the last checkpoint (0: after every chunk), so at most about this much work is
+    lost to a crash or SIGKILL."""
+
+
 class Config(_Section):
     """The whole configuration tree."""
 
@@ -217,6 +232,8 @@ class Config(_Section):
     """Actor, critic and mixer networks."""
     train: TrainConfig = TrainConfig()
     """Training of VD-RL and its baselines."""
+    run: RunConfig = RunConfig()
+    """Chunking and checkpoints of long commands (never changes results)."""
 
 
 def channel_constants(channel: ChannelConfig) -> dict[str, float]:

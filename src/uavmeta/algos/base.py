@@ -8,11 +8,21 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import optax
 
 from uavmeta.algos.networks import NetSpec, actor_logits, masked_entropy, policy_mask
 from uavmeta.env.policies import masked_log_softmax
 
-__all__ = ["Algorithm", "action_log_probs", "loss_with_aux", "mean_entropy"]
+__all__ = [
+    "Algorithm",
+    "Update",
+    "action_log_probs",
+    "gradient_update",
+    "loss_with_aux",
+    "make_optimizer",
+    "mean_entropy",
+    "step_size",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,6 +35,10 @@ class Algorithm:
     - ``loss(params, exp, spec, gamma, entropy_coef) -> (loss [], aux)``, None when the
       algorithm does not learn; aux has ``critic_loss``, ``actor_loss``, ``entropy`` []
       and ``v0`` [] (V(S_0)), ``v0_parts`` [N] (V_n(s_{n,0})), episode means.
+    - ``make_update(algorithm, cfg, spec) -> Update``: how an experience becomes new
+      parameters. The default, `gradient_update`, takes one optimiser step on the
+      gradient of `loss`; algorithms with several epochs over minibatches (PPO) bring
+      their own.
     """
 
     name: str
@@ -34,11 +48,79 @@ class Algorithm:
     loss: Callable | None = None
     loss_options: Callable[[Any], dict] = lambda train_cfg: {}
     """``TrainConfig -> dict`` of extra keyword arguments of `loss` (algorithm options)."""
+    make_update: Callable[..., Update] | None = None
+    """``(algorithm, cfg, spec) -> Update``; None: `gradient_update`."""
 
     @property
     def learns(self) -> bool:
         """True when the algorithm has a loss to descend."""
         return self.loss is not None
+
+    def updater(self, cfg, spec: NetSpec) -> Update:
+        """The `Update` of this algorithm under config `cfg` (see `make_update`)."""
+        make = self.make_update if self.make_update is not None else gradient_update
+        return make(self, cfg, spec)
+
+
+@dataclasses.dataclass(frozen=True)
+class Update:
+    """How a learner turns experience into new parameters, as two pure functions.
+
+    - ``init(params) -> opt_state``
+    - ``apply(params, opt_state, exp, key, iteration) -> (params, opt_state, aux)``:
+      `exp` an `uavmeta.algos.rollout.Experience` [E, N, K, ...], `key` a PRNG key for
+      minibatch shuffling and the like, `iteration` [] int32 the update's index. `aux`
+      holds the loss's aux dict plus ``grad_norm`` [] (global L2 norm of the gradient of
+      the update's last step), which the training loop's non-finite guard reads.
+    """
+
+    init: Callable[[Any], Any]
+    apply: Callable[..., tuple[Any, Any, dict]]
+
+
+def step_size(lr: float, tc) -> Callable:
+    """The step-size schedule ``i -> alpha_i`` of `TrainConfig` `tc` (see `lr_schedule`)."""
+    if tc.lr_schedule == "constant":
+        return optax.constant_schedule(lr)
+    tau = tc.lr_decay_iterations
+    return lambda i: lr / (1.0 + i / tau)
+
+
+def make_optimizer(lr: float, tc) -> optax.GradientTransformation:
+    """Adam (default) or plain SGD with the decaying step size of `step_size`.
+
+    Adam is element-wise, so one Adam over the stacked per-drone networks is exactly N
+    independent per-drone Adams.
+    """
+    sched = step_size(lr, tc)
+    return optax.adam(sched) if tc.optimizer == "adam" else optax.sgd(sched)
+
+
+def gradient_update(algorithm: Algorithm, cfg, spec: NetSpec) -> Update:
+    """One optimiser step per experience on the gradient of ``algorithm.loss``: the
+    actors with step size ``train.actor_lr``, the critics (and any mixer) with
+    ``train.critic_lr``; the schedule of `step_size` counts updates."""
+    tc = cfg.train
+    opt_a, opt_c = make_optimizer(tc.actor_lr, tc), make_optimizer(tc.critic_lr, tc)
+    options = algorithm.loss_options(tc)
+
+    def init(params):
+        return (opt_a.init(params["actor"]), opt_c.init(params["critic"]))
+
+    def apply(params, opt_state, exp, key, iteration):
+        del key, iteration  # one deterministic full-batch step
+        grad_fn = jax.value_and_grad(algorithm.loss, has_aux=True)
+        (_, aux), grads = grad_fn(params, exp, spec, tc.gamma, tc.entropy_coef, **options)
+        ua, sa = opt_a.update(grads["actor"], opt_state[0], params["actor"])
+        uc, sc = opt_c.update(grads["critic"], opt_state[1], params["critic"])
+        new = {
+            **params,
+            "actor": optax.apply_updates(params["actor"], ua),
+            "critic": optax.apply_updates(params["critic"], uc),
+        }
+        return new, (sa, sc), {**aux, "grad_norm": optax.tree_utils.tree_norm(grads)}
+
+    return Update(init=init, apply=apply)
 
 
 def action_log_probs(actor, exp, spec: NetSpec, shared: bool = False):

@@ -5,6 +5,12 @@
 An iteration collects ``cfg.train.episodes_per_iteration`` episodes with the current
 policy and makes one update (nothing for the heuristics).
 
+Long runs go through `make_trainer` instead: ``init(key) -> TrainState`` and
+``run(state, n) -> (state, metrics)``, which advances any number of iterations from any
+state. Iteration i draws its randomness from ``fold_in(fold_in(key, 4), i)`` with i the
+absolute index held in the state, so running 2000 iterations in one scan or in chunks
+of any size, with a checkpoint between chunks, gives the same numbers bit for bit.
+
 The world of a seed: unless an `EnvParams` is given, the key ``jax.random.key(seed)``
 names the layout (``fold_in(key, 0)``), the task (1) and, in ``fixed`` mode, the one
 realization that every episode replays (2), exactly as
@@ -15,14 +21,17 @@ episode draws a fresh realization of the seed's task. Parameters start from
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
+from functools import partial
+from typing import Any
 
 import jax
 import jax.numpy as jnp
-import optax
 
+from uavmeta._pytree import pytree_dataclass
 from uavmeta.algos import iac, qmix, vdrl
-from uavmeta.algos.base import Algorithm
+from uavmeta.algos.base import Algorithm, make_optimizer, step_size
 from uavmeta.algos.heuristics import greedy_policy, random_feasible_policy, stay_home_policy
 from uavmeta.algos.networks import NetSpec, net_spec
 from uavmeta.algos.rollout import collect
@@ -31,11 +40,15 @@ from uavmeta.scenario import sample_layout, sample_realization, sample_task
 
 __all__ = [
     "ALGORITHMS",
+    "NONFINITE_QUANTITIES",
+    "TrainState",
+    "Trainer",
     "episode_envs",
     "evaluate_params",
     "get_algorithm",
     "make_optimizer",
     "make_train",
+    "make_trainer",
     "seed_env",
     "seed_keys",
     "step_size",
@@ -75,24 +88,6 @@ def get_algorithm(algo: str | Algorithm) -> Algorithm:
         ) from None
 
 
-def step_size(lr: float, tc) -> Callable:
-    """The step-size schedule ``i -> alpha_i`` of `TrainConfig` `tc` (see `lr_schedule`)."""
-    if tc.lr_schedule == "constant":
-        return optax.constant_schedule(lr)
-    tau = tc.lr_decay_iterations
-    return lambda i: lr / (1.0 + i / tau)
-
-
-def make_optimizer(lr: float, tc) -> optax.GradientTransformation:
-    """Adam (default) or plain SGD with the decaying step size of `step_size`.
-
-    Adam is element-wise, so one Adam over the stacked per-drone networks is exactly N
-    independent per-drone Adams.
-    """
-    sched = step_size(lr, tc)
-    return optax.adam(sched) if tc.optimizer == "adam" else optax.sgd(sched)
-
-
 def seed_keys(seeds) -> jax.Array:
     """Typed PRNG keys ``jax.random.key(s)`` for the integer seeds [S] -> [S]."""
     return jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.uint32))
@@ -118,6 +113,11 @@ def episode_envs(key: jax.Array, cfg, layout, task, env0: EnvParams, n_episodes:
     return jax.vmap(make_env_params, in_axes=(None, 0, None))(layout, reals, cfg)
 
 
+NONFINITE_QUANTITIES = ("loss", "gradient", "parameters")
+"""Bit i of the ``nonfinite`` metric is set when quantity i held a NaN or inf after the
+iteration's update (bit 0: a loss, bit 1: the gradient, bit 2: the parameters)."""
+
+
 def _nan_aux(n_drones: int) -> dict:
     nan = jnp.asarray(jnp.nan, jnp.float32)
     return {
@@ -126,7 +126,126 @@ def _nan_aux(n_drones: int) -> dict:
         "entropy": nan,
         "v0": nan,
         "v0_parts": jnp.full((n_drones,), jnp.nan, jnp.float32),
+        "grad_norm": nan,
     }
+
+
+def _all_finite(tree) -> jax.Array:
+    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]
+    return jnp.all(jnp.stack(leaves)) if leaves else jnp.asarray(True)
+
+
+def _nonfinite_code(aux: dict, params) -> jax.Array:
+    """The ``nonfinite`` bit field of `NONFINITE_QUANTITIES` for one update -> [] int32."""
+    loss_bad = ~(jnp.isfinite(aux["critic_loss"]) & jnp.isfinite(aux["actor_loss"]))
+    grad_bad = ~jnp.isfinite(aux["grad_norm"])
+    params_bad = ~_all_finite(params)
+    return (
+        loss_bad.astype(jnp.int32)
+        + 2 * grad_bad.astype(jnp.int32)
+        + 4 * params_bad.astype(jnp.int32)
+    )
+
+
+@pytree_dataclass
+class TrainState:
+    """Everything one seed's training carries from one iteration to the next.
+
+    Plain arrays only (the key is stored as raw key data), so a checkpoint is a flat
+    list of arrays. Vmapped over seeds every leaf gains a leading axis S.
+    """
+
+    params: Any  # parameter tree of the algorithm ({} for heuristics)
+    opt_state: Any  # optimiser state of its `Update` (() for heuristics)
+    key_data: jax.Array  # [2] uint32 raw data of the seed's PRNG key
+    iteration: jax.Array  # [] int32 iterations completed
+
+
+@dataclasses.dataclass(frozen=True)
+class Trainer:
+    """The training of one seed as two pure, jittable functions (vmap them over seeds).
+
+    - ``init(key) -> TrainState`` (iteration 0)
+    - ``run(state, n, limit=None) -> (state, metrics)``: `n` more iterations (a static
+      int), metrics with leaves [n, ...] as in `make_train`; with `limit`, iterations
+      whose index is `limit` or more leave the state unchanged (their metrics are junk).
+    """
+
+    init: Callable[[jax.Array], TrainState]
+    run: Callable[..., tuple[TrainState, dict]]
+    algorithm: Algorithm
+    iterations: int  # the configured number of iterations, train.iterations
+
+
+def make_trainer(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = None) -> Trainer:
+    """Build the `Trainer` of config `cfg` and algorithm `algo` (see the module docstring).
+
+    `env`: one fixed world for every seed (for example from
+    `uavmeta.env.core.instance_env_params`); by default each seed's key draws its own.
+    """
+    algorithm = get_algorithm(algo)
+    tc = cfg.train
+    n_ep = tc.episodes_per_iteration
+    spec: NetSpec = net_spec(cfg)
+    resample = cfg.tasks.mode == "resample"
+    if env is not None and resample:
+        raise ValueError("tasks.mode: 'resample' needs a task; pass no env to make_train")
+    update = algorithm.updater(cfg, spec) if algorithm.learns else None
+    policy = algorithm.policy(spec)
+
+    def world(key):
+        layout, task, env_fixed = seed_env(key, cfg)
+        return layout, task, (env if env is not None else env_fixed)
+
+    def init(key: jax.Array) -> TrainState:
+        params = algorithm.init(jax.random.fold_in(key, 3), spec)
+        opt_state = update.init(params) if update is not None else ()
+        return TrainState(
+            params=params,
+            opt_state=opt_state,
+            key_data=jax.random.key_data(key),
+            iteration=jnp.zeros((), jnp.int32),
+        )
+
+    def iteration(layout, task, env0, key, carry: TrainState, _):
+        params, opt_state, i = carry.params, carry.opt_state, carry.iteration
+        k_it = jax.random.fold_in(jax.random.fold_in(key, 4), i)
+        k_roll, k_real, k_upd = jax.random.split(k_it, 3)
+        env_i = episode_envs(k_real, cfg, layout, task, env0, n_ep)
+        pparams = algorithm.policy_params(params, env0)
+        exp, _ = collect(policy, pparams, env_i, k_roll, n_ep, spec, batched_env=resample)
+        if update is not None:
+            params, opt_state, aux = update.apply(params, opt_state, exp, k_upd, i)
+            nonfinite = _nonfinite_code(aux, params)
+        else:
+            aux = _nan_aux(spec.n_drones)
+            nonfinite = jnp.zeros((), jnp.int32)
+        metrics = {
+            "G": jnp.mean(exp.utility),
+            "served": jnp.mean(jnp.sum(exp.mu, axis=-1), axis=0),
+            **aux,
+            "nonfinite": nonfinite,
+        }
+        new = TrainState(
+            params=params, opt_state=opt_state, key_data=carry.key_data, iteration=i + 1
+        )
+        return new, metrics
+
+    def run(state: TrainState, n: int, limit: int | None = None):
+        key = jax.random.wrap_key_data(state.key_data)
+        layout, task, env0 = world(key)
+        body = partial(iteration, layout, task, env0, key)
+        if limit is not None:
+            # Past `limit` an iteration leaves the state as it is: one compiled chunk
+            # length serves every chunk, the last, shorter one included.
+            def body(carry, x, _inner=body):
+                new, metrics = _inner(carry, x)
+                keep = carry.iteration < limit
+                return jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, carry), metrics
+
+        return jax.lax.scan(body, state, None, length=int(n))
+
+    return Trainer(init=init, run=run, algorithm=algorithm, iterations=int(tc.iterations))
 
 
 def make_train(
@@ -134,76 +253,25 @@ def make_train(
     algo: str | Algorithm = "vdrl",
     env: EnvParams | None = None,
     iterations: int | None = None,
-    progress: Callable | None = None,
-    progress_every: int = 50,
 ):
     """Build ``train(key) -> (params, metrics)`` for config `cfg` and algorithm `algo`.
 
     `env`: one fixed world for every seed (for example from
     `uavmeta.env.core.instance_env_params`); by default each seed's key draws its own
-    (module docstring). `iterations` overrides ``cfg.train.iterations``. `progress`, a
-    host function of the iteration index, is called (through `jax.debug.callback`)
-    every `progress_every` iterations, for progress bars; it must not affect results.
+    (module docstring). `iterations` overrides ``cfg.train.iterations``.
 
     ``metrics`` has one entry per iteration I: ``G`` [I] (mean over the iteration's
     episodes), ``served`` [I, N] (each drone's share of the users, sum = G),
     ``v0`` [I] (V(S_0)), ``v0_parts`` [I, N] (V_n(s_{n,0})), ``critic_loss``,
-    ``actor_loss``, ``entropy`` [I] (NaN for heuristics). Vmap over keys for seeds.
+    ``actor_loss``, ``entropy``, ``grad_norm`` [I] (NaN for heuristics) and
+    ``nonfinite`` [I] int32 (`NONFINITE_QUANTITIES`). Vmap over keys for seeds.
     """
-    algorithm = get_algorithm(algo)
-    tc = cfg.train
-    n_iter = int(iterations if iterations is not None else tc.iterations)
-    n_ep = tc.episodes_per_iteration
-    spec: NetSpec = net_spec(cfg)
-    resample = cfg.tasks.mode == "resample"
-    if env is not None and resample:
-        raise ValueError("tasks.mode: 'resample' needs a task; pass no env to make_train")
-    opt_a, opt_c = make_optimizer(tc.actor_lr, tc), make_optimizer(tc.critic_lr, tc)
-    policy = algorithm.policy(spec)
+    trainer = make_trainer(cfg, algo, env=env)
+    n_iter = int(iterations if iterations is not None else trainer.iterations)
 
     def train(key: jax.Array):
-        layout, task, env_fixed = seed_env(key, cfg)
-        env0 = env if env is not None else env_fixed
-        params = algorithm.init(jax.random.fold_in(key, 3), spec)
-        opt_state = (
-            (opt_a.init(params["actor"]), opt_c.init(params["critic"])) if algorithm.learns else ()
-        )
-
-        def iteration(carry, i):
-            params, opt_state = carry
-            if progress is not None:
-                jax.lax.cond(
-                    i % progress_every == 0, lambda: jax.debug.callback(progress, i), lambda: None
-                )
-            k_it = jax.random.fold_in(jax.random.fold_in(key, 4), i)
-            k_roll, k_real = jax.random.split(k_it)
-            env_i = episode_envs(k_real, cfg, layout, task, env0, n_ep)
-            pparams = algorithm.policy_params(params, env0)
-            exp, _ = collect(policy, pparams, env_i, k_roll, n_ep, spec, batched_env=resample)
-            if algorithm.learns:
-                grad_fn = jax.value_and_grad(algorithm.loss, has_aux=True)
-                (_, aux), grads = grad_fn(
-                    params, exp, spec, tc.gamma, tc.entropy_coef, **algorithm.loss_options(tc)
-                )
-                ua, sa = opt_a.update(grads["actor"], opt_state[0], params["actor"])
-                uc, sc = opt_c.update(grads["critic"], opt_state[1], params["critic"])
-                params = {
-                    **params,
-                    "actor": optax.apply_updates(params["actor"], ua),
-                    "critic": optax.apply_updates(params["critic"], uc),
-                }
-                opt_state = (sa, sc)
-            else:
-                aux = _nan_aux(spec.n_drones)
-            metrics = {
-                "G": jnp.mean(exp.utility),
-                "served": jnp.mean(jnp.sum(exp.mu, axis=-1), axis=0),
-                **aux,
-            }
-            return (params, opt_state), metrics
-
-        (params, _), metrics = jax.lax.scan(iteration, (params, opt_state), jnp.arange(n_iter))
-        return params, metrics
+        state, metrics = trainer.run(trainer.init(key), n_iter)
+        return state.params, metrics
 
     return train
 
@@ -214,13 +282,12 @@ def train_seeds(
     seeds,
     env: EnvParams | None = None,
     iterations: int | None = None,
-    progress: Callable | None = None,
 ):
     """Train every seed at once: ``jit(vmap(train))(seed_keys(seeds))``.
 
     Returns (params with a leading seed axis S, metrics with leaves [S, I, ...]).
     """
-    train = make_train(cfg, algo, env=env, iterations=iterations, progress=progress)
+    train = make_train(cfg, algo, env=env, iterations=iterations)
     return jax.jit(jax.vmap(train))(seed_keys(seeds))
 
 

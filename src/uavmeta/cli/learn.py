@@ -12,6 +12,12 @@ import typer
 
 from uavmeta.cli._app import PresetOpt, SetOpt, app, bench_app, fail, load_cfg
 
+
+def plural(n: int, word: str) -> str:
+    """``1 seed``, ``2 seeds``."""
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
 ALGO_NAMES = ("vdrl", "iac", "qmix", "random", "greedy", "stay_home")
 
 
@@ -30,9 +36,17 @@ def train_cmd(
         typer.Option("--iterations", help="Updates per seed (default: train.iterations)."),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing run.")] = False,
+    resume: Annotated[
+        bool,
+        typer.Option("--resume", help="Continue the run in --out from its last checkpoint."),
+    ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:
-    """Train an algorithm on every seed at once and write a run directory."""
+    """Train an algorithm on every seed at once and write a run directory.
+
+    Training runs in chunks (run.chunk_iterations) with a checkpoint at most every
+    run.checkpoint_seconds; Ctrl-C saves one and prints the command that resumes.
+    """
     if algo not in ALGO_NAMES:
         fail(f"--algo: unknown algorithm {algo!r}; allowed: {', '.join(ALGO_NAMES)}")
     if seeds < 1:
@@ -41,33 +55,45 @@ def train_cmd(
         fail(f"--seed-base: must be non-negative, got {seed_base}")
     if iterations is not None and iterations < 1:
         fail(f"--iterations: must be at least 1, got {iterations}")
-    if out.exists() and not force:
-        fail(f"--out: {str(out)!r} exists; pass --force to replace it")
+    if resume and force:
+        fail("--resume and --force: choose one (continue the run, or replace it)")
+    if out.exists() and not out.is_dir():
+        fail(f"--out: {str(out)!r} is a file, not a run directory")
+    if resume and not out.is_dir():
+        fail(f"--out: {str(out)!r} does not exist; nothing to resume")
+    if out.exists() and not force and not resume:
+        fail(f"--out: {str(out)!r} exists; pass --resume to continue it or --force to replace it")
     ov = list(overrides or [])
     if iterations is not None:
         ov.append(f"train.iterations={iterations}")
     cfg = load_cfg(preset, ov)
-    from uavmeta.runner.runs import train_run
+    from uavmeta.runner.runs import NonFiniteError, RunError, train_run
 
-    info = {
-        "preset": preset,
-        "overrides": ov,
-        "command": "uavmeta " + shlex.join(sys.argv[1:]) if sys.argv else "",
-    }
-    doc = train_run(
-        cfg,
-        algo,
-        range(seed_base, seed_base + seeds),
-        out,
-        info=info,
-        force=force,
-        progress=not quiet,
-    )
+    argv = [a for a in sys.argv[1:] if a not in ("--resume", "--force")]
+    command = "uavmeta " + shlex.join(argv)
+    info = {"preset": preset, "overrides": ov, "command": command}
+    try:
+        doc = train_run(
+            cfg,
+            algo,
+            range(seed_base, seed_base + seeds),
+            out,
+            info=info,
+            force=force,
+            resume=resume,
+            progress=not quiet,
+            resume_command=command + " --resume",
+        )
+    except RunError as err:
+        fail(str(err))
+    except NonFiniteError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise typer.Exit(code=1) from None
     s = doc["summary"]
     lo, hi = s["final_G_ci95"]
     print(
         f"{algo}: final G {s['final_G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] over "
-        f"{seeds} seeds; converged {s['converged_seeds']}/{seeds}; "
+        f"{plural(seeds, 'seed')}; converged {s['converged_seeds']}/{seeds}; "
         f"{doc['wall_s']:.1f} s; wrote {out}"
     )
 
@@ -93,8 +119,12 @@ def evaluate_cmd(
         fail(f"RUN_DIR: {str(run_dir)!r} is not a run directory (no run.json)")
     if episodes is not None and episodes < 1:
         fail(f"--episodes: must be at least 1, got {episodes}")
+    from uavmeta.runner.runs import RunError
+
     try:
         run = load_run(run_dir)
+    except RunError as err:
+        fail(f"RUN_DIR: {err}")
     except (ValueError, KeyError, OSError) as err:
         fail(f"RUN_DIR: cannot load {str(run_dir)!r}: {err}")
     n = episodes if episodes is not None else run.cfg.train.eval_episodes
@@ -106,7 +136,7 @@ def evaluate_cmd(
         lo, hi = doc["G_ci95"]
         print(
             f"{doc['algo']}: G {doc['G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] "
-            f"({doc['seeds']} seeds x {n} episodes); map {map_path}"
+            f"({plural(doc['seeds'], 'seed')} x {plural(n, 'episode')}); map {map_path}"
         )
 
 

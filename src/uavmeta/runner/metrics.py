@@ -56,7 +56,8 @@ def metrics_table(metrics: dict, seeds) -> pd.DataFrame:
     """Tidy table of `uavmeta.algos.train` metrics (leaves [S, I] or [S, I, N]).
 
     One row per (seed, iteration) with columns seed, iteration (1-based), G, v0,
-    critic_loss, actor_loss, entropy, and ``served_n`` / ``v0_n`` for each drone n.
+    critic_loss, actor_loss, entropy, grad_norm, nonfinite (bit field, see
+    `uavmeta.algos.train.NONFINITE_QUANTITIES`), and ``served_n`` / ``v0_n`` per drone n.
     """
     m = {k: np.asarray(v) for k, v in metrics.items()}
     s, i = m["G"].shape
@@ -64,8 +65,11 @@ def metrics_table(metrics: dict, seeds) -> pd.DataFrame:
         "seed": np.repeat(np.asarray(list(seeds), dtype=np.int64), i),
         "iteration": np.tile(np.arange(1, i + 1, dtype=np.int64), s),
     }
-    for name in ("G", "v0", "critic_loss", "actor_loss", "entropy"):
-        cols[name] = m[name].reshape(-1).astype(np.float64)
+    for name in ("G", "v0", "critic_loss", "actor_loss", "entropy", "grad_norm"):
+        if name in m:
+            cols[name] = m[name].reshape(-1).astype(np.float64)
+    if "nonfinite" in m:
+        cols["nonfinite"] = m["nonfinite"].reshape(-1).astype(np.int64)
     for name, prefix in (("served", "served"), ("v0_parts", "v0")):
         for n in range(m[name].shape[-1]):
             cols[f"{prefix}_{n}"] = m[name][:, :, n].reshape(-1).astype(np.float64)

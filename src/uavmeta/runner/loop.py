@@ -1,0 +1,101 @@
+"""Long-running commands as loops of jitted chunks that stay interruptible.
+
+A jitted scan over thousands of iterations holds the interpreter until it ends: no
+progress, no Ctrl-C, no checkpoints, no NaN checks (and a SIGINT that reaches XLA while
+it compiles can crash the process). So every long command here runs its work in
+chunks, each chunk in a worker thread, while the main thread watches for SIGINT and
+SIGTERM. A signal is answered within a fraction of a second, compilation included: the
+command's ``on_stop`` saves the last completed state and the process exits with
+128 + the signal number (130 for Ctrl-C) without waiting for XLA.
+
+`ChunkRunner` is shared by training, meta-training, adaptation, sweeps and figure
+regeneration.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["ChunkRunner", "chunk_bounds"]
+
+
+def chunk_bounds(start: int, total: int, chunk: int) -> list[tuple[int, int]]:
+    """Absolute chunk boundaries ``[(i0, i1), ...]`` covering iterations start..total.
+
+    Boundaries are multiples of `chunk`, whatever `start` is, so a resumed run cuts its
+    iterations exactly where an uninterrupted one does.
+    """
+    if chunk < 1:
+        raise ValueError(f"chunk must be at least 1, got {chunk}")
+    out, i = [], start
+    while i < total:
+        end = min(total, (i // chunk + 1) * chunk)
+        out.append((i, end))
+        i = end
+    return out
+
+
+class ChunkRunner:
+    """Run callables in a worker thread while SIGINT/SIGTERM stay answerable.
+
+    Use as a context manager (it installs the signal handlers and restores the old
+    ones). ``call(fn, *args, status=None)`` returns ``fn(*args)``; while it waits,
+    ``status(seconds_waited)`` is called about every 0.5 s. When a signal arrives,
+    ``on_stop(signum)`` runs in the main thread (it should save what can be saved and
+    print one line), then the process exits with ``128 + signum`` at once, without
+    waiting for the worker.
+    """
+
+    def __init__(self, on_stop: Callable[[int], None]):
+        self.on_stop = on_stop
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1)
+
+    def _handler(self, signum, frame):  # noqa: ARG002
+        self.signum = signum
+
+    def __enter__(self) -> ChunkRunner:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._pool.shutdown(wait=False)
+        self.check()
+
+    def check(self) -> None:
+        """Stop now (``on_stop`` then exit) if a signal has arrived."""
+        if self.signum is not None:
+            signum, self.signum = self.signum, None
+            try:
+                self.on_stop(signum)
+            finally:
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(128 + signum)  # XLA may still be busy in the worker thread
+
+    def call(self, fn: Callable, *args, status: Callable[[float], None] | None = None):
+        """``fn(*args)`` in the worker thread; exceptions propagate; signals stop."""
+        self.check()
+        fut = self._pool.submit(fn, *args)
+        t0 = last = time.monotonic()
+        while True:
+            try:
+                return fut.result(timeout=0.05)
+            except concurrent.futures.TimeoutError:
+                self.check()
+                now = time.monotonic()
+                if status is not None and now - last >= 0.5:
+                    status(now - t0)
+                    last = now

@@ -1,0 +1,342 @@
+"""Runs a user can trust: checkpoints, resume after SIGKILL and Ctrl-C, determinism,
+the non-finite guard, and refusals of checkpoints that belong to another run.
+
+The subprocess tests run the real `uavmeta train` command on a tiny world with a
+checkpoint after every chunk; they share a persistent XLA compilation cache so that
+each process does not pay the full compile time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from uavmeta.algos.train import train_seeds
+from uavmeta.config import load_config
+from uavmeta.runner.checkpoints import (
+    CheckpointError,
+    config_differences,
+    load_checkpoint,
+    read_header,
+    save_checkpoint,
+)
+from uavmeta.runner.loop import chunk_bounds
+
+TINY = [
+    "world.n_drones=2",
+    "world.n_clusters=3",
+    "world.users_per_cluster=4",
+    "world.max_steps=3",
+    "network.actor_hidden=[16]",
+    "network.critic_hidden=[16]",
+    "network.mixer_embed=4",
+    "network.mixer_hyper_hidden=8",
+]
+CHUNKED = ["run.chunk_iterations=20", "run.checkpoint_seconds=0"]
+
+
+def _env(tmp_cache: Path) -> dict:
+    env = dict(os.environ)
+    env["JAX_COMPILATION_CACHE_DIR"] = str(tmp_cache)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _train_argv(out: Path, iterations: int, extra=(), algo: str = "vdrl") -> list[str]:
+    argv = [sys.executable, "-m", "uavmeta", "train", "--algo", algo, "--seeds", "2"]
+    argv += ["--iterations", str(iterations), "--out", str(out)]
+    for s in [*TINY, *CHUNKED]:
+        argv += ["--set", s]
+    return argv + list(extra)
+
+
+@pytest.fixture(scope="module")
+def xla_cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("xla-cache")
+
+
+def _same_run_files(a: Path, b: Path) -> None:
+    ma, mb = pd.read_parquet(a / "metrics.parquet"), pd.read_parquet(b / "metrics.parquet")
+    pd.testing.assert_frame_equal(ma, mb, check_exact=True)
+    with np.load(a / "params.npz") as za, np.load(b / "params.npz") as zb:
+        assert sorted(za.files) == sorted(zb.files)
+        for k in za.files:
+            np.testing.assert_array_equal(za[k], zb[k], err_msg=k)
+
+
+def test_chunk_bounds_are_absolute():
+    assert chunk_bounds(0, 45, 20) == [(0, 20), (20, 40), (40, 45)]
+    assert chunk_bounds(27, 45, 20) == [(27, 40), (40, 45)]
+    assert chunk_bounds(45, 45, 20) == []
+
+
+def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_cache):
+    """SIGKILL at a random point after the first checkpoint; --resume ends with metrics and
+    parameters identical, bit for bit, to an uninterrupted run."""
+    env = _env(xla_cache)
+    ref = tmp_path / "ref"
+    subprocess.run(_train_argv(ref, 300, ["--quiet"]), env=env, check=True, capture_output=True)
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(
+        _train_argv(killed, 300, ["--quiet"]),
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 300
+    while not (killed / "checkpoint.npz").exists() and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    time.sleep(random.Random(0).uniform(0.0, 0.3))
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    # Whatever was on disk is consistent: the checkpoint loads, run.json parses.
+    doc = json.loads((killed / "run.json").read_text())
+    header = read_header(killed / "checkpoint.npz")
+    if doc["status"] != "complete":
+        assert 0 < header["iteration"] <= 300
+        assert not (killed / "metrics.parquet").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp dirs
+    if doc["status"] != "complete":
+        res = subprocess.run(
+            [*_train_argv(killed, 300, ["--quiet"]), "--resume"],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
+        assert res.returncode == 0, res.stderr
+    _same_run_files(ref, killed)
+
+
+def test_sigint_during_compilation_and_training_saves_and_resumes(tmp_path, xla_cache):
+    env = _env(tmp_path / "cold-cache")  # a cold cache: the first SIGINT lands in XLA
+    out = tmp_path / "run"
+    argv = _train_argv(out, 1500, ["--set", "run.chunk_iterations=5"])
+    proc = subprocess.Popen(argv, env=env, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "run.json").exists():  # created just before XLA starts compiling
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.02)
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert time.monotonic() - t0 < 5.0, "did not stop within a few seconds"
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("SIGINT: stopped") and "--resume" in last, err
+    assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
+
+    # Resume, let it train a while, interrupt again: a checkpoint with progress.
+    proc = subprocess.Popen(
+        [*argv, "--resume"], env=_env(xla_cache), stderr=subprocess.PIPE, text=True
+    )
+    deadline = time.monotonic() + 300
+    while not (out / "checkpoint.npz").exists():
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.05)
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert time.monotonic() - t0 < 5.0
+    assert proc.returncode == 143, err
+    m = re.search(r"checkpoint at iteration (\d+)/1500", err)
+    assert m and int(m.group(1)) > 0, err
+    assert read_header(out / "checkpoint.npz")["iteration"] == int(m.group(1))
+
+
+def test_nonfinite_guard_names_iteration_seed_and_quantity(tmp_path, xla_cache):
+    out = tmp_path / "run"
+    extra = [
+        "--quiet",
+        "--set",
+        "train.optimizer=sgd",
+        "--set",
+        "train.actor_lr=1e30",
+        "--set",
+        "train.critic_lr=1e30",
+        "--set",
+        "run.chunk_iterations=1",
+    ]
+    res = subprocess.run(
+        _train_argv(out, 50, extra), env=_env(xla_cache), capture_output=True, text=True
+    )
+    assert res.returncode == 1, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
+    m = re.search(r"non-finite (.+) at iteration (\d+) of seed (\d+)", lines[0])
+    assert m, lines[0]
+    quantities, iteration, seed = m.group(1), int(m.group(2)), int(m.group(3))
+    assert set(quantities.split(" and ")) <= {"loss", "gradient", "parameters"}
+    assert seed in (0, 1)
+    assert json.loads((out / "run.json").read_text())["status"] == "diverged"
+    if iteration > 1:  # the last good checkpoint is intact and finite
+        assert (
+            f"last good checkpoint: {out / 'checkpoint.npz'} (iteration {iteration - 1})"
+            in (lines[0])
+        )
+        with np.load(out / "checkpoint.npz") as z:
+            for k in z.files:
+                if k.startswith("state/") and z[k].dtype.kind == "f":
+                    assert np.all(np.isfinite(z[k])), k
+        assert read_header(out / "checkpoint.npz")["iteration"] == iteration - 1
+    else:
+        assert "nothing kept" in lines[0]
+
+
+@pytest.mark.parametrize("algo", ["vdrl", "iac", "qmix", "random"])
+def test_same_seed_and_config_give_identical_metrics(algo):
+    # Two separately built and compiled trainings (train_seeds builds afresh each call).
+    cfg = load_config("paper", [*TINY, "train.iterations=10"])
+    _, m1 = train_seeds(cfg, algo, [0, 1])
+    _, m2 = train_seeds(cfg, algo, [0, 1])
+    for k in m1:
+        np.testing.assert_array_equal(np.asarray(m1[k]), np.asarray(m2[k]), err_msg=k)
+
+
+def test_run_records_versions_platform_and_config(tmp_path):
+    from uavmeta.runner.runs import train_run
+
+    cfg = load_config("paper", [*TINY, "train.iterations=10"])
+    doc = train_run(cfg, "random", [0], tmp_path / "r", progress=False)
+    assert doc["versions"]["jax"] and doc["versions"]["numpy"]
+    assert doc["platform"]["python"] and doc["platform"]["machine"]
+    stored = (tmp_path / "r" / "config.yaml").read_text()
+    assert "checkpoint_seconds" in stored and "n_drones: 2" in stored
+
+
+# ----------------------------------------------------------------- refusals on --resume
+
+
+@pytest.fixture(scope="module")
+def interrupted_run(tmp_path_factory):
+    """A run directory with a checkpoint at iteration 20 of 40 and no final files."""
+    from uavmeta.runner.runs import train_run
+
+    base = tmp_path_factory.mktemp("ckpt")
+    cfg = load_config("paper", [*TINY, *CHUNKED, "train.iterations=20"])
+    train_run(cfg, "vdrl", [0, 1], base / "done", progress=False)
+    return base, cfg
+
+
+def _cli(args):
+    from typer.testing import CliRunner
+
+    from uavmeta.cli import app
+
+    return CliRunner().invoke(app, args)
+
+
+def _resume_args(out, algo="vdrl", extra=()):
+    args = ["train", "--algo", algo, "--seeds", "2", "--out", str(out), "--resume", "--quiet"]
+    for s in [*TINY, *CHUNKED, "train.iterations=20", *extra]:
+        args += ["--set", s]
+    return args
+
+
+def _incomplete_copy(base: Path, name: str) -> Path:
+    import shutil
+
+    dst = base / name
+    shutil.copytree(base / "done", dst)
+    doc = json.loads((dst / "run.json").read_text())
+    doc["status"] = "interrupted"
+    (dst / "run.json").write_text(json.dumps(doc))
+    for f in ("metrics.parquet", "params.npz", "curve.png"):
+        (dst / f).unlink()
+    return dst
+
+
+def test_resume_refuses_another_config(interrupted_run):
+    base, _ = interrupted_run
+    run = _incomplete_copy(base, "cfg")
+    res = _cli(_resume_args(run, extra=["train.actor_lr=0.5"]))
+    assert res.exit_code == 2 and "train.actor_lr" in res.output, res.output
+    # the run section may change: chunking never changes results
+    res = _cli(_resume_args(run, extra=["run.chunk_iterations=7"]))
+    assert res.exit_code == 0, res.output
+
+
+def test_resume_refuses_another_algorithm_truncated_and_foreign_files(interrupted_run):
+    base, _ = interrupted_run
+    run = _incomplete_copy(base, "algo")
+    res = _cli(_resume_args(run, algo="qmix"))
+    assert res.exit_code == 2 and "algo" in res.output and "vdrl" in res.output, res.output
+    ckpt = run / "checkpoint.npz"
+    data = ckpt.read_bytes()
+    ckpt.write_bytes(data[: len(data) // 2])
+    res = _cli(_resume_args(run))
+    assert res.exit_code == 2 and "unreadable" in res.output, res.output
+    np.savez(ckpt, weights=np.zeros(3))
+    res = _cli(_resume_args(run))
+    assert res.exit_code == 2 and "not a uavmeta checkpoint" in res.output, res.output
+    ckpt.write_bytes(b"hello, not a zip")
+    res = _cli(_resume_args(run))
+    assert res.exit_code == 2 and "unreadable" in res.output, res.output
+    assert not (run / "metrics.parquet").exists()
+
+
+def test_complete_run_is_not_resumed_and_incomplete_is_not_loaded(interrupted_run):
+    from uavmeta.runner.runs import RunError, load_run
+
+    base, _ = interrupted_run
+    res = _cli(_resume_args(base / "done"))
+    assert res.exit_code == 2 and "already complete" in res.output
+    run = _incomplete_copy(base, "partial")
+    with pytest.raises(RunError, match="not complete.*--resume"):
+        load_run(run)
+    res = _cli(["evaluate", str(run)])
+    assert res.exit_code == 2 and "--resume" in res.output
+
+
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(data=st.data())
+def test_corrupted_checkpoints_are_refused_cleanly(tmp_path_factory, data):
+    """Truncated or byte-flipped checkpoints raise CheckpointError, never anything else."""
+    import jax
+
+    base = tmp_path_factory.mktemp("corrupt")
+    state = {"w": np.arange(6, dtype=np.float32).reshape(2, 3), "i": np.asarray(3, np.int32)}
+    ckpt = base / "c.npz"
+    save_checkpoint(ckpt, {"kind": "train", "algo": "vdrl"}, state, {"G": np.ones((1, 3))})
+    raw = bytearray(ckpt.read_bytes())
+    if data.draw(st.booleans()):
+        cut = data.draw(st.integers(0, len(raw) - 1))
+        raw = raw[:cut]
+    else:
+        for _ in range(data.draw(st.integers(1, 8))):
+            pos = data.draw(st.integers(0, len(raw) - 1))
+            raw[pos] ^= data.draw(st.integers(1, 255))
+    ckpt.write_bytes(bytes(raw))
+    template = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), state)
+    try:
+        header, loaded, _ = load_checkpoint(ckpt, {"kind": "train", "algo": "vdrl"}, template)
+    except CheckpointError as err:
+        assert "\n" not in str(err)
+    else:  # a flip that missed everything that matters (e.g. a zip comment or timestamp)
+        assert header["algo"] == "vdrl"
+        assert jax.tree.structure(loaded) == jax.tree.structure(state)
+
+
+def test_config_differences_names_fields():
+    a = {"train": {"actor_lr": 1.0, "gamma": 1.0}, "world": {"n_drones": 2}}
+    b = {"train": {"actor_lr": 2.0, "gamma": 1.0}, "world": {"n_drones": 2}}
+    assert config_differences(a, b) == ["train.actor_lr"]
+    assert config_differences(a, a) == []
