@@ -24,13 +24,6 @@ last checkpoint, bit for bit as if it had never stopped.
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
-import platform
-import shutil
-import sys
-import tempfile
-import time
 from pathlib import Path
 
 import jax
@@ -39,6 +32,18 @@ import pandas as pd
 import yaml
 
 from uavmeta._io import write_bytes_atomic, write_json_atomic
+from uavmeta.runner.jobs import (
+    Job,
+    NonFiniteError,
+    RunError,
+    create_run_dir,
+    dumps_json,
+    environment_info,
+    new_run_doc,
+    open_for_resume,
+    read_run_json,
+    run_job,
+)
 
 __all__ = [
     "NonFiniteError",
@@ -51,16 +56,6 @@ __all__ = [
     "save_run",
     "train_run",
 ]
-
-CHECKPOINT_FILE = "checkpoint.npz"
-
-
-class RunError(ValueError):
-    """A run directory that cannot be created, resumed or loaded (one-line message)."""
-
-
-class NonFiniteError(RuntimeError):
-    """Training produced a NaN or inf; the message names the iteration, seed and quantity."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,63 +111,12 @@ def run_summary(table: pd.DataFrame) -> dict:
     }
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def environment_info() -> dict:
-    """Package versions and the platform, recorded in every run.json."""
-    from importlib import metadata
-
-    versions = {}
-    for dist in ("uavmeta", "jax", "jaxlib", "numpy", "optax", "pydantic", "scipy", "pandas"):
-        try:
-            versions[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            versions[dist] = None
-    return {
-        "versions": versions,
-        "platform": {
-            "python": platform.python_version(),
-            "system": platform.platform(),
-            "machine": platform.machine(),
-            "cpus": os.cpu_count(),
-            "jax_devices": [str(d) for d in jax.devices()],
-        },
-    }
-
-
-def _new_run_dir(out: Path, files: dict[str, bytes], force: bool) -> None:
-    """Create `out` holding `files` atomically: a temporary sibling renamed into place
-    (an existing `out` is replaced only when `force`)."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    try:
-        for name, data in files.items():
-            (tmp / name).write_bytes(data)
-            (tmp / name).chmod(0o666 & ~_umask())
-        tmp.chmod(0o777 & ~_umask())
-        if out.exists():
-            if not force:
-                raise RunError(f"--out: {str(out)!r} exists; pass --force to replace it")
-            if out.is_dir():
-                shutil.rmtree(out)
-            else:
-                out.unlink()
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-
-
 def _config_yaml(cfg) -> bytes:
     return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode()
 
 
-def _final_files(out: Path, cfg, algo: str, seeds, params, table, doc: dict) -> dict:
-    """Write metrics.parquet, params.npz and curve.png atomically, then run.json."""
+def _final_files(out: Path, cfg, algo: str, seeds, params, table) -> None:
+    """Write metrics.parquet, params.npz and curve.png atomically."""
     import io
 
     from uavmeta.runner.plots import plot_learning_curve
@@ -185,8 +129,6 @@ def _final_files(out: Path, cfg, algo: str, seeds, params, table, doc: dict) -> 
     write_bytes_atomic(buf.getvalue(), out / "params.npz")
     n = len(list(seeds))
     plot_learning_curve(table, out / "curve.png", title=f"{algo}, {n} seed{'s' if n != 1 else ''}")
-    write_json_atomic(doc, out / "run.json")
-    return doc
 
 
 def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: bool = False):
@@ -211,8 +153,10 @@ def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: boo
         "status": "complete",
         "summary": run_summary(table),
     }
-    _new_run_dir(out, {"config.yaml": _config_yaml(cfg)}, force)
-    return _final_files(out, cfg, algo, seeds, params, table, doc)
+    create_run_dir(out, {"config.yaml": _config_yaml(cfg)}, force)
+    _final_files(out, cfg, algo, seeds, params, table)
+    write_json_atomic(doc, out / "run.json")
+    return doc
 
 
 def _first_nonfinite(codes: np.ndarray, seeds, i0: int) -> str | None:
@@ -239,21 +183,21 @@ def train_run(
     resume: bool = False,
     progress: bool = True,
     resume_command: str | None = None,
+    on_chunk=None,
 ):
     """Train `algo` on every seed in checkpointed chunks and write the run directory.
 
-    New run: `out` must not exist (unless `force`). ``resume=True``: `out` must hold a
-    run of the same algorithm, seeds and config (``run`` section aside); training goes on
-    from its checkpoint and ends exactly as an uninterrupted run would. Every
-    ``cfg.run.chunk_iterations`` iterations control returns here for the progress bar
-    (tqdm on stderr when `progress`), the non-finite guard and, at most every
-    ``cfg.run.checkpoint_seconds``, a checkpoint. SIGINT/SIGTERM save a checkpoint,
-    print how to resume (`resume_command`) and exit 130/143. A NaN or inf raises
-    `NonFiniteError` after saving the last good state. Returns the run.json document.
+    New run: `out` must not exist (unless `force`). ``resume=True``: `out` must hold an
+    unfinished run of the same algorithm, seeds and config (``run`` section aside);
+    training goes on from its checkpoint and ends exactly as an uninterrupted run would.
+    Every ``cfg.run.chunk_iterations`` iterations control returns here for the progress
+    bar (tqdm on stderr when `progress`), the non-finite guard, `on_chunk(metrics, i0)`
+    and, at most every ``cfg.run.checkpoint_seconds``, a checkpoint
+    (`uavmeta.runner.jobs.run_job`). SIGINT/SIGTERM save a checkpoint, print how to
+    resume (`resume_command`) and exit 130/143. A NaN or inf raises `NonFiniteError`
+    after saving the last good state. Returns the run.json document.
     """
     from uavmeta.algos.train import make_trainer, seed_keys
-    from uavmeta.runner.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
-    from uavmeta.runner.loop import ChunkRunner, chunk_bounds
     from uavmeta.runner.metrics import metrics_table
 
     out = Path(out)
@@ -269,194 +213,40 @@ def train_run(
     }
     trainer = make_trainer(cfg, algo)
     keys = seed_keys(seeds)
-    init = jax.jit(jax.vmap(trainer.init))
-    ckpt_path = out / CHECKPOINT_FILE
 
     if resume:
-        doc = _read_run_json(out)
-        if doc.get("status") == "complete":
-            raise RunError(f"--resume: {str(out)!r} is already complete")
-        template = jax.eval_shape(init, keys)
-        if ckpt_path.is_file():
-            try:
-                _, state, metrics_np = load_checkpoint(ckpt_path, identity, template)
-            except CheckpointError as err:
-                raise RunError(str(err)) from None
-            start = int(np.asarray(state.iteration).min())
-            chunks_done = [metrics_np] if start > 0 else []
-        else:  # interrupted before its first checkpoint: start afresh in place
-            state, start, chunks_done = None, 0, []
-        stored_cfg = yaml.safe_load((out / "config.yaml").read_text())
-        from uavmeta.runner.checkpoints import config_differences
-
-        diff = config_differences(
-            {k: v for k, v in stored_cfg.items() if k != "run"}, identity["config"]
-        )
-        if diff:
-            raise RunError(
-                f"--resume: {str(out)!r} was run with another config ({', '.join(diff[:3])} differ)"
-            )
+        doc = open_for_resume(out, identity)
     else:
-        doc = {
-            "algo": algo,
-            "seeds": seeds,
-            "iterations": total,
-            "episodes_per_iteration": cfg.train.episodes_per_iteration,
-            "mode": cfg.tasks.mode,
-            "metrics": "metrics.parquet",
-            **environment_info(),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            **(info or {}),
-            "status": "running",
-        }
-        _new_run_dir(
-            out,
-            {
-                "config.yaml": _config_yaml(cfg),
-                "run.json": (json.dumps(doc, indent=1) + "\n").encode(),
-            },
-            force,
+        doc = new_run_doc(
+            identity,
+            info,
+            iterations=total,
+            episodes_per_iteration=cfg.train.episodes_per_iteration,
+            mode=cfg.tasks.mode,
+            metrics="metrics.parquet",
         )
-        state, start, chunks_done = None, 0, []
+        files = {"config.yaml": _config_yaml(cfg), "run.json": dumps_json(doc)}
+        create_run_dir(out, files, force)
 
-    hint = resume_command or f"uavmeta train ... --out {out} --resume"
-    saved = {"iteration": start if state is not None else -1}
-    host = {"state": state}
+    def finish(state, metrics) -> dict:
+        table = metrics_table(metrics, seeds)
+        _final_files(out, cfg, algo, seeds, state.params, table)
+        return {"iterations": total, "summary": run_summary(table)}
 
-    def checkpoint(iteration: int) -> None:
-        if host["state"] is None or saved["iteration"] == iteration:
-            return
-        merged = _concat_metrics(chunks_done)
-        header = {**identity, "iteration": iteration, "total": total, **environment_info()}
-        save_checkpoint(ckpt_path, header, host["state"], merged)
-        saved["iteration"] = iteration
-
-    def on_stop(signum: int) -> None:
-        it = int(np.asarray(host["state"].iteration).min()) if host["state"] is not None else 0
-        checkpoint(it)
-        write_json_atomic({**doc, "status": "interrupted", "iteration": it}, out / "run.json")
-        if bar is not None:
-            bar.close()
-        name = signal_name(signum)
-        where = f"checkpoint at iteration {it}/{total}" if it > 0 else "nothing to keep yet"
-        print(f"{name}: stopped, {where} in {out}; resume with: {hint}", file=sys.stderr)
-
-    bar = None
-    t_start = time.perf_counter()
-    with ChunkRunner(on_stop) as runner:
-        status = _status_line(progress, f"train {algo}")
-        if host["state"] is None:
-            host["state"] = jax.tree.map(np.asarray, runner.call(lambda: init(keys), status=status))
-            saved["iteration"] = -1
-        bounds = chunk_bounds(start, total, chunk)
-        if bounds:
-            advance = jax.jit(jax.vmap(lambda st: trainer.run(st, chunk, limit=total)))
-            compiled = runner.call(lambda: advance.lower(host["state"]).compile(), status=status)
-        if status is not None:
-            status(None)
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=total, initial=start, desc=f"train {algo}", unit="it", file=sys.stderr)
-        last_ckpt = time.monotonic()
-        for i0, i1 in bounds:
-            new_state, metrics = runner.call(
-                lambda st=host["state"]: jax.tree.map(np.asarray, compiled(st))
-            )
-            n = i1 - i0
-            metrics = {k: v[:, :n] for k, v in metrics.items()}
-            problem = _first_nonfinite(metrics["nonfinite"], seeds, i0)
-            if problem is not None:
-                checkpoint(i0)
-                if bar is not None:
-                    bar.close()
-                kept = (
-                    f"last good checkpoint: {ckpt_path} (iteration {i0})"
-                    if saved["iteration"] == i0 and i0 > 0
-                    else "no iteration completed cleanly; nothing kept"
-                )
-                write_json_atomic({**doc, "status": "diverged", "iteration": i0}, out / "run.json")
-                raise NonFiniteError(f"train: {problem}; {kept}")
-            host["state"] = new_state
-            chunks_done.append(metrics)
-            if bar is not None:
-                bar.update(n)
-            if time.monotonic() - last_ckpt >= cfg.run.checkpoint_seconds or i1 == total:
-                runner.call(checkpoint, i1)
-                last_ckpt = time.monotonic()
-        if bar is not None:
-            bar.close()
-            bar = None
-        params = host["state"].params
-        table = metrics_table(_concat_metrics(chunks_done), seeds)
-        wall = time.perf_counter() - t_start
-        final = {
-            **doc,
-            "status": "complete",
-            "iterations": total,
-            "wall_s": wall + float(doc.get("wall_s", 0.0)) if resume else wall,
-            "summary": run_summary(table),
-        }
-        final.pop("iteration", None)
-        runner.call(_final_files, out, cfg, algo, seeds, params, table, final)
-    return final
-
-
-def signal_name(signum: int) -> str:
-    """``SIGINT`` for 2 and so on."""
-    import signal
-
-    try:
-        return signal.Signals(signum).name
-    except ValueError:
-        return f"signal {signum}"
-
-
-def _concat_metrics(chunks: list[dict]) -> dict:
-    if not chunks:
-        return {}
-    return {k: np.concatenate([c[k] for c in chunks], axis=1) for k in chunks[0]}
-
-
-def _status_line(progress: bool, desc: str):
-    """A callback showing ``desc: compiling N s`` on stderr while XLA compiles; called
-    with None to finish the line."""
-    if not progress:
-        return None
-    state = {"shown": False, "last": -1e9}
-    tty = sys.stderr.isatty()
-
-    def status(seconds):
-        if seconds is None:
-            if state["shown"]:
-                print(file=sys.stderr, flush=True)
-            return
-        # On a terminal the line is redrawn; in a log, one line every 10 s.
-        if not tty and seconds - state["last"] < 10.0:
-            return
-        state["shown"], state["last"] = True, seconds
-        end = "\r" if tty else "\n"
-        print(f"{desc}: compiling ... {seconds:.0f} s", end=end, file=sys.stderr, flush=True)
-
-    return status
-
-
-def _read_run_json(path: Path) -> dict:
-    try:
-        doc = json.loads((path / "run.json").read_text())
-    except FileNotFoundError:
-        raise RunError(f"{str(path)!r} is not a run directory (no run.json)") from None
-    except (OSError, ValueError) as err:
-        raise RunError(f"{str(path / 'run.json')!r}: unreadable ({err})") from None
-    if not isinstance(doc, dict) or "algo" not in doc or "seeds" not in doc:
-        raise RunError(f"{str(path / 'run.json')!r}: not a uavmeta run.json")
-    return doc
-
-
-def _version() -> str:
-    from uavmeta import __version__
-
-    return __version__
+    job = Job(
+        identity=identity,
+        total=total,
+        chunk=chunk,
+        init=lambda: jax.vmap(trainer.init)(keys),
+        advance=jax.vmap(lambda st: trainer.run(st, chunk, limit=total)),
+        iteration=lambda st: int(np.asarray(st.iteration).min()),
+        finish=finish,
+        desc=f"train {algo}",
+        checkpoint_seconds=cfg.run.checkpoint_seconds,
+        check=lambda m, i0: _first_nonfinite(m["nonfinite"], seeds, i0),
+        on_chunk=on_chunk,
+    )
+    return run_job(job, out, doc, resume=resume, progress=progress, resume_command=resume_command)
 
 
 def load_run(path) -> Run:
@@ -464,7 +254,7 @@ def load_run(path) -> Run:
     from uavmeta.config import config_from_dict
 
     path = Path(path)
-    info = _read_run_json(path)
+    info = read_run_json(path)
     status = info.get("status", "complete")
     if status != "complete":
         cmd = info.get("command") or "uavmeta train ..."

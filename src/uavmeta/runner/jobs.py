@@ -1,0 +1,375 @@
+"""One driver for every long command: a run directory, jitted chunks, checkpoints,
+resume, Ctrl-C, the non-finite guard and a progress bar that tells the truth.
+
+A command describes its work as a `Job` (pure pieces: how to start, how to advance one
+chunk, how to finish) and `run_job` does the rest:
+
+- a new run directory appears atomically with ``config.yaml`` and ``run.json``
+  (``status: running``); ``--resume`` checks the stored identity (kind, algorithm,
+  seeds, config without its ``run`` section) and continues from ``checkpoint.npz``;
+- chunks run in a worker thread (`uavmeta.runner.loop.ChunkRunner`), so SIGINT/SIGTERM
+  are answered at once, compilation included: the last completed state is saved, one
+  line says where and how to resume, and the process exits with 130/143;
+- after each chunk the guard looks for non-finite values; a checkpoint is written at
+  most every ``checkpoint_seconds`` (and at the end);
+- while XLA compiles the progress line says so; the bar's rate and time left count only
+  iterations run after compilation;
+- ``finish`` writes the final files, then ``run.json`` becomes ``status: complete``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+import yaml
+
+from uavmeta._io import write_json_atomic
+
+__all__ = [
+    "Job",
+    "RunError",
+    "NonFiniteError",
+    "concat_metrics",
+    "create_run_dir",
+    "environment_info",
+    "open_for_resume",
+    "run_job",
+    "signal_name",
+]
+
+CHECKPOINT_FILE = "checkpoint.npz"
+
+
+class RunError(ValueError):
+    """A run directory that cannot be created, resumed or loaded (one-line message)."""
+
+
+class NonFiniteError(RuntimeError):
+    """A run produced a NaN or inf; the message names the iteration, seed and quantity."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """A long command as data (see the module docstring).
+
+    - ``identity``: JSON-able dict that a checkpoint must match to be resumed (include
+      ``kind``; ``config`` is compared field by field and named in the refusal);
+    - ``total``: iterations in all; ``chunk``: iterations per jitted chunk;
+    - ``init() -> state``: the state at iteration 0 (a pytree of arrays);
+    - ``advance(state) -> (state, metrics)``: one chunk of exactly ``chunk`` iterations,
+      where iterations past ``total`` leave the state unchanged (metrics leaves have the
+      chunk axis at ``metrics_axis``, junk past ``total``) — jitted, it is lowered and
+      compiled once;
+    - ``iteration(state) -> int``: iterations completed;
+    - ``check(metrics, i0) -> str | None``: a message when a chunk starting at
+      iteration `i0` went non-finite (None: fine);
+    - ``finish(state, metrics) -> dict``: write the final files, return entries for
+      run.json;
+    - ``on_chunk(metrics, i0)``: called after each good chunk (e.g. TensorBoard).
+    """
+
+    identity: dict
+    total: int
+    chunk: int
+    init: Callable[[], Any]
+    advance: Callable[[Any], tuple[Any, dict]]
+    iteration: Callable[[Any], int]
+    finish: Callable[[Any, dict], dict]
+    desc: str = "run"
+    unit: str = "it"
+    checkpoint_seconds: float = 30.0
+    metrics_axis: int = 1
+    check: Callable[[dict, int], str | None] | None = None
+    on_chunk: Callable[[dict, int], None] | None = None
+
+
+def environment_info() -> dict:
+    """Package versions and the platform, recorded in every run.json and checkpoint."""
+    from importlib import metadata
+
+    versions = {}
+    for dist in ("uavmeta", "jax", "jaxlib", "numpy", "optax", "pydantic", "scipy", "pandas"):
+        try:
+            versions[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            versions[dist] = None
+    return {
+        "versions": versions,
+        "platform": {
+            "python": platform.python_version(),
+            "system": platform.platform(),
+            "machine": platform.machine(),
+            "cpus": os.cpu_count(),
+            "jax_devices": [str(d) for d in jax.devices()],
+        },
+    }
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
+    """Create the directory `out` holding `files` atomically: a temporary sibling renamed
+    into place. An existing `out` is replaced only when `force` (`RunError` otherwise).
+    Modes follow the user's umask."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        for name, data in files.items():
+            (tmp / name).write_bytes(data)
+            (tmp / name).chmod(0o666 & ~_umask())
+        tmp.chmod(0o777 & ~_umask())
+        if out.exists():
+            if not force:
+                raise RunError(f"--out: {str(out)!r} exists; pass --force to replace it")
+            if out.is_dir():
+                shutil.rmtree(out)
+            else:
+                out.unlink()
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def read_run_json(path) -> dict:
+    """run.json of a run directory; `RunError` naming the problem."""
+    path = Path(path)
+    try:
+        doc = json.loads((path / "run.json").read_text())
+    except FileNotFoundError:
+        raise RunError(f"{str(path)!r} is not a run directory (no run.json)") from None
+    except (OSError, ValueError) as err:
+        raise RunError(f"{str(path / 'run.json')!r}: unreadable ({err})") from None
+    if not isinstance(doc, dict) or "status" not in doc:
+        raise RunError(f"{str(path / 'run.json')!r}: not a uavmeta run.json")
+    return doc
+
+
+def open_for_resume(out, identity: dict) -> dict:
+    """Check that `out` is an unfinished run of `identity` (kind, config without its
+    ``run`` section); return its run.json. `RunError` naming what differs."""
+    from uavmeta.runner.checkpoints import config_differences
+
+    out = Path(out)
+    doc = read_run_json(out)
+    if doc.get("status") == "complete":
+        raise RunError(f"--resume: {str(out)!r} is already complete")
+    for key in ("kind", "algo", "seeds"):
+        if key in identity and key in doc and doc[key] != identity[key]:
+            raise RunError(
+                f"--resume: {str(out)!r} has {key} {doc[key]!r}, this command {identity[key]!r}"
+            )
+    try:
+        stored = yaml.safe_load((out / "config.yaml").read_text()) or {}
+    except (OSError, yaml.YAMLError) as err:
+        raise RunError(f"--resume: {str(out / 'config.yaml')!r} unreadable ({err})") from None
+    stored = {k: v for k, v in stored.items() if k != "run"}
+    diff = config_differences(stored, identity.get("config", {}))
+    if diff:
+        shown = ", ".join(diff[:3]) + (" ..." if len(diff) > 3 else "")
+        raise RunError(f"--resume: {str(out)!r} was run with another config ({shown} differ)")
+    return doc
+
+
+def signal_name(signum: int) -> str:
+    """``SIGINT`` for 2 and so on."""
+    import signal
+
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+def concat_metrics(chunks: list[dict], axis: int = 1) -> dict:
+    """Join per-chunk metric dicts along the iteration axis."""
+    if not chunks:
+        return {}
+    return {k: np.concatenate([c[k] for c in chunks], axis=axis) for k in chunks[0]}
+
+
+def _status_line(progress: bool, desc: str):
+    """A callback showing ``desc: compiling N s`` on stderr while XLA compiles (redrawn
+    on a terminal, one line every 10 s in a log); called with None to end the line."""
+    if not progress:
+        return None
+    state = {"shown": False, "last": -1e9}
+    tty = sys.stderr.isatty()
+
+    def status(seconds):
+        if seconds is None:
+            if state["shown"] and tty:
+                print(file=sys.stderr, flush=True)
+            return
+        if not tty and seconds - state["last"] < 10.0:
+            return
+        state["shown"], state["last"] = True, seconds
+        end = "\r" if tty else "\n"
+        print(f"{desc}: compiling ... {seconds:.0f} s", end=end, file=sys.stderr, flush=True)
+
+    return status
+
+
+def run_job(
+    job: Job,
+    out,
+    doc: dict,
+    *,
+    resume: bool,
+    progress: bool = True,
+    resume_command: str | None = None,
+    load_state: Callable[[Path, dict], tuple[Any, dict]] | None = None,
+) -> dict:
+    """Run `job` in the run directory `out`, which the caller has created (new run) or
+    checked (resume). `doc` is run.json's content so far. `load_state(path, identity)`
+    loads a checkpoint as ``(state, metrics)`` (default: `load_checkpoint` against
+    ``jax.eval_shape(job.init)``). Returns the final run.json document.
+    """
+    from uavmeta.runner.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+    from uavmeta.runner.loop import ChunkRunner, chunk_bounds
+
+    out = Path(out)
+    ckpt_path = out / CHECKPOINT_FILE
+    chunks_done: list[dict] = []
+    host: dict[str, Any] = {"state": None}
+    start = 0
+    if resume and ckpt_path.is_file():
+        try:
+            if load_state is not None:
+                state, metrics_np = load_state(ckpt_path, job.identity)
+            else:
+                template = jax.eval_shape(job.init)
+                _, state, metrics_np = load_checkpoint(ckpt_path, job.identity, template)
+        except CheckpointError as err:
+            raise RunError(str(err)) from None
+        host["state"], start = state, job.iteration(state)
+        if start > 0 and metrics_np:
+            chunks_done.append(metrics_np)
+    saved = {"iteration": start if host["state"] is not None else -1}
+    hint = resume_command or f"uavmeta ... --out {out} --resume"
+    bar = None
+
+    def checkpoint(iteration: int) -> None:
+        if host["state"] is None or saved["iteration"] == iteration:
+            return
+        header = {
+            **job.identity,
+            "iteration": iteration,
+            "total": job.total,
+            **environment_info(),
+        }
+        metrics = concat_metrics(chunks_done, job.metrics_axis)
+        save_checkpoint(ckpt_path, header, host["state"], metrics)
+        saved["iteration"] = iteration
+
+    def on_stop(signum: int) -> None:
+        it = job.iteration(host["state"]) if host["state"] is not None else 0
+        checkpoint(it)
+        spent = float(doc.get("wall_s_before_resume", 0.0)) + time.perf_counter() - t_start
+        write_json_atomic(
+            {**doc, "status": "interrupted", "iteration": it, "wall_s_before_resume": spent},
+            out / "run.json",
+        )
+        if bar is not None:
+            bar.close()
+        where = f"checkpoint at iteration {it}/{job.total}" if it > 0 else "nothing to keep yet"
+        print(
+            f"{signal_name(signum)}: stopped, {where} in {out}; resume with: {hint}",
+            file=sys.stderr,
+        )
+
+    t_start = time.perf_counter()
+    with ChunkRunner(on_stop) as runner:
+        status = _status_line(progress, job.desc)
+        if host["state"] is None:
+            host["state"] = jax.tree.map(np.asarray, runner.call(job.init, status=status))
+        bounds = chunk_bounds(start, job.total, job.chunk)
+        if bounds:
+            advance = jax.jit(job.advance)
+            compiled = runner.call(lambda: advance.lower(host["state"]).compile(), status=status)
+        if status is not None:
+            status(None)
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=job.total, initial=start, desc=job.desc, unit=job.unit, file=sys.stderr
+            )
+        last_ckpt = time.monotonic()
+        for i0, i1 in bounds:
+            new_state, metrics = runner.call(
+                lambda st=host["state"]: jax.tree.map(np.asarray, compiled(st))
+            )
+            n = i1 - i0
+            metrics = {
+                k: np.take(v, np.arange(n), axis=job.metrics_axis) for k, v in metrics.items()
+            }
+            problem = job.check(metrics, i0) if job.check is not None else None
+            if problem is not None:
+                checkpoint(i0)
+                if bar is not None:
+                    bar.close()
+                kept = (
+                    f"last good checkpoint: {ckpt_path} (iteration {i0})"
+                    if saved["iteration"] == i0 and i0 > 0
+                    else "no iteration completed cleanly; nothing kept"
+                )
+                write_json_atomic({**doc, "status": "diverged", "iteration": i0}, out / "run.json")
+                raise NonFiniteError(f"{job.identity.get('kind', 'run')}: {problem}; {kept}")
+            host["state"] = new_state
+            chunks_done.append(metrics)
+            if job.on_chunk is not None:
+                job.on_chunk(metrics, i0)
+            if bar is not None:
+                bar.update(n)
+            if time.monotonic() - last_ckpt >= job.checkpoint_seconds or i1 == job.total:
+                runner.call(checkpoint, i1)
+                last_ckpt = time.monotonic()
+        if bar is not None:
+            bar.close()
+            bar = None
+        wall = time.perf_counter() - t_start
+        extra = runner.call(
+            job.finish, host["state"], concat_metrics(chunks_done, job.metrics_axis)
+        )
+        final = {**doc, **extra, "status": "complete"}
+        final["wall_s"] = wall + float(doc.get("wall_s_before_resume", 0.0))
+        final.pop("iteration", None)
+        final.pop("wall_s_before_resume", None)
+        runner.call(write_json_atomic, final, out / "run.json")
+    return final
+
+
+def new_run_doc(identity: dict, info: dict | None, **entries) -> dict:
+    """run.json of a new run: identity entries (config aside), environment, the caller's
+    entries and info, ``created`` and ``status: running``."""
+    return {
+        **{k: v for k, v in identity.items() if k != "config"},
+        **entries,
+        **environment_info(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        **(info or {}),
+        "status": "running",
+    }
+
+
+def dumps_json(doc: dict) -> bytes:
+    """run.json bytes (indented, trailing newline)."""
+    return (json.dumps(doc, indent=1) + "\n").encode()
