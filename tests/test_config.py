@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pydantic
 import pytest
 
@@ -9,6 +11,8 @@ from uavmeta.config import (
     Config,
     ConfigError,
     apply_overrides,
+    config_fields,
+    config_to_yaml,
     list_presets,
     load_config,
 )
@@ -92,11 +96,34 @@ def test_bad_value_names_field_value_and_what_is_allowed(override, field, value,
     assert field in msg and value in msg and allowed in msg, msg
 
 
-def test_unknown_field_and_section_are_refused():
-    with pytest.raises(ConfigError, match=r"world\.n_drone: unknown field"):
-        load_config("paper", ["world.n_drone=3"])
-    with pytest.raises(ConfigError, match=r"wrld: unknown field"):
-        load_config("paper", ["wrld.n_drones=3"])
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("world.n_drone=3", "world.n_drone: unknown field (did you mean world.n_drones?)"),
+        ("wrld.n_drones=3", "wrld: unknown section (did you mean world?)"),
+        ("train.iteration=5", "train.iteration: unknown field (did you mean train.iterations?)"),
+        # The right name in the wrong section, or with no section at all.
+        ("world.gamma=0.9", "world.gamma: unknown field (did you mean train.gamma?)"),
+        ("n_drones=3", "n_drones: unknown section (did you mean world.n_drones?)"),
+        ("zzz=1", "zzz: unknown section (sections: world, channel, tasks, network, train)"),
+        ("world.qqqq=1", "world.qqqq: unknown field (uavmeta config fields lists them)"),
+    ],
+)
+def test_unknown_field_and_section_suggest_the_nearest_name(override, message):
+    with pytest.raises(ConfigError) as err:
+        load_config("paper", [override])
+    assert str(err.value) == message
+
+
+def test_unknown_field_in_a_preset_file_suggests_the_nearest_name(tmp_path):
+    p = tmp_path / "mine.yaml"
+    p.write_text("world:\n  n_drones: 2\n  speeed: 3\nchanel:\n  los_a: 1\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(str(p))
+    msg = str(err.value)
+    assert "world.speeed: unknown field (did you mean world.speed?)" in msg
+    assert "chanel: unknown section (did you mean channel?)" in msg
+    assert "\n" not in msg
 
 
 @pytest.mark.parametrize(
@@ -159,3 +186,90 @@ def test_preset_extends_another_field_by_field(tmp_path):
     bad.write_text("extends: [paper]\n")
     with pytest.raises(ConfigError, match="must be a preset name"):
         load_config(str(bad))
+
+
+def _leaves(tree: dict, prefix: str = "") -> dict:
+    """Dotted name -> value of a nested dict."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_leaves(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def test_config_fields_lists_every_field_with_its_default_and_doc():
+    rows = config_fields()
+    defaults = _leaves(Config().model_dump(mode="json"))
+    assert [r.name for r in rows] == list(defaults)  # every field, in declaration order
+    for r in rows:
+        assert r.default == defaults[r.name], r.name
+        assert r.doc and "\n" not in r.doc, r.name
+        assert r.type in ("int", "float", "bool", "str", "list[int]"), (r.name, r.type)
+        # Every default passes back through --set as its JSON text.
+        if r.type != "list[int]":
+            load_config("paper", [f"{r.name}={json.dumps(r.default)}"])
+
+
+def test_config_fields_states_ranges_and_choices():
+    rows = {r.name: r for r in config_fields()}
+    assert rows["world.n_drones"].allowed == "1 <= x <= 64"
+    assert rows["world.speed"].allowed == "x > 0, finite"
+    assert rows["world.altitude_step"].allowed == "x >= 0, finite"
+    assert rows["tasks.p_min"].allowed == "0 <= x <= 1"
+    assert rows["channel.tx_power_dbm"].allowed == "finite"
+    assert rows["channel.convention"].allowed == "one of: paper, physical"
+    assert rows["network.step_feature"].type == "bool"
+    assert rows["network.actor_hidden"].allowed == "a list, each 1 <= x <= 4096"
+    assert rows["world.n_drones"].doc == "N, number of drone base stations."
+
+
+@pytest.mark.parametrize(
+    ("field", "bad"),
+    [
+        ("world.n_drones", "65"),  # just above "1 <= x <= 64"
+        ("world.n_drones", "0"),
+        ("world.speed", "0"),  # "x > 0"
+        ("tasks.p_min", "1.01"),
+        ("channel.tx_power_dbm", ".inf"),  # "finite"
+        ("channel.convention", "both"),
+    ],
+)
+def test_the_listed_ranges_are_the_ones_enforced(field, bad):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        load_config("paper", [f"{field}={bad}"])
+
+
+def test_resolved_yaml_loads_back_to_the_same_config(tmp_path):
+    cfg = load_config("paper_time_credit", ["world.n_drones=3", "network.actor_hidden=[8]"])
+    p = tmp_path / "resolved.yaml"
+    p.write_text(config_to_yaml(cfg))
+    assert load_config(str(p)) == cfg
+    assert config_to_yaml(cfg).startswith("world:\n  n_drones: 3\n")
+
+
+@pytest.mark.parametrize(
+    ("content", "needle"),
+    [
+        (b"world: [1, 2\n", "not valid YAML"),
+        (b"world:\n  n_drones: 2\n   speed: 3\n", "not valid YAML"),
+        (b"\xff\xfe\x00binary", "not a text file"),
+        (b"world: {1: 2}\n", "keys must be names"),
+        (b"world: 3\n", "world=3"),
+    ],
+)
+def test_malformed_preset_files_give_one_line(tmp_path, content, needle):
+    p = tmp_path / "bad.yaml"
+    p.write_bytes(content)
+    with pytest.raises(ConfigError) as err:
+        load_config(str(p))
+    msg = str(err.value)
+    assert needle in msg and "\n" not in msg, msg
+
+
+def test_preset_that_is_a_directory_is_refused(tmp_path):
+    d = tmp_path / "dir.yaml"
+    d.mkdir()
+    with pytest.raises(ConfigError, match="is a directory"):
+        load_config(str(d))

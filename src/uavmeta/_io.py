@@ -1,22 +1,68 @@
-"""Atomic file writes: a crash or a bad value never leaves a half-written file."""
+"""File output: atomic writes, permission bits from the umask, checks of output paths.
+
+A crash or a bad value never leaves a half-written file (`write_bytes_atomic`), files
+get the permission bits the user's umask gives like any other file (`umask_mode`), and
+an output path given on the command line is checked before any work is done
+(`prepare_output`).
+"""
 
 from __future__ import annotations
 
 import json
 import os
+import sys
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
+
+__all__ = [
+    "OutputPathError",
+    "prepare_output",
+    "umask_mode",
+    "write_bytes_atomic",
+    "write_json_atomic",
+]
+
+
+class OutputPathError(ValueError):
+    """An output path that cannot be used; the message names the option and the value."""
+
+
+def _current_umask() -> int:
+    """The process's umask, read without changing it where the platform allows."""
+    try:  # Linux >= 4.7: no window in which another thread sees a different umask
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def umask_mode(kind: Literal["file", "dir"] = "file") -> int:
+    """Permission bits a new file (``0o666 & ~umask``) or directory (``0o777 & ~umask``)
+    gets from the user's umask, e.g. ``0o644`` and ``0o755`` under umask 022."""
+    base = 0o777 if kind == "dir" else 0o666
+    return base & ~_current_umask()
 
 
 def write_bytes_atomic(data: bytes, path: str | os.PathLike) -> None:
-    """Write `data` to `path` via a temporary file in the same folder, renamed into place."""
+    """Write `data` to `path` via a temporary file in the same folder, fsynced and renamed
+    into place. The file gets the mode the umask gives (`umask_mode`), not the 0600 of a
+    temporary file. Missing parent folders are created (the CLI checks output paths first
+    with `prepare_output`)."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
+            os.fchmod(fh.fileno(), umask_mode("file"))
             fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -26,3 +72,56 @@ def write_bytes_atomic(data: bytes, path: str | os.PathLike) -> None:
 def write_json_atomic(doc: Any, path: str | os.PathLike) -> None:
     """Write `doc` as indented JSON (with a trailing newline) atomically."""
     write_bytes_atomic((json.dumps(doc, indent=1) + "\n").encode(), path)
+
+
+def _kind_of(path: Path) -> str:
+    return "directory" if path.is_dir() else "file" if path.is_file() else "special file"
+
+
+def prepare_output(
+    path: str | os.PathLike, kind: Literal["file", "dir"], option: str, force: bool
+) -> Path:
+    """Check an output path before any work is done; create its missing parent folders.
+
+    path: where a command will write a file (``kind="file"``) or a directory
+    (``kind="dir"``); option: the command-line option or argument that named it
+    (``--out``, ``-o``), quoted in messages; force: whether an existing target of the
+    right kind may be replaced.
+
+    Raises `OutputPathError` (one line naming `option` and the value) when the target
+    exists as the wrong kind (a file where a directory is expected or the reverse), when
+    it exists and `force` is False, or when its parent is not a writable directory. A
+    missing parent is created, with one ``note: created directory X`` line on stderr.
+    Returns `path` as a `Path`. Call it after the other arguments are validated, so that
+    a refused command creates nothing.
+    """
+    p = Path(path)
+    value = f"{option} {str(p)!r}"
+    want = "directory" if kind == "dir" else "file"
+    if p.exists() or p.is_symlink():
+        if not p.exists():
+            raise OutputPathError(f"{value}: is a broken symbolic link")
+        have = _kind_of(p)
+        if have != want:
+            raise OutputPathError(f"{value}: is a {have}, expected a {want}")
+        if not force:
+            raise OutputPathError(f"{value}: exists; pass --force to replace it")
+    parent = p.parent
+    missing = []
+    probe = parent
+    while not probe.exists() and not probe.is_symlink() and probe != probe.parent:
+        missing.append(probe)
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise OutputPathError(f"{value}: {str(probe)!r} is a {_kind_of(probe)}, not a directory")
+    if missing:
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise OutputPathError(
+                f"{value}: cannot create directory {str(parent)!r} ({err.strerror})"
+            ) from None
+        print(f"note: created directory {parent}", file=sys.stderr)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{value}: directory {str(parent)!r} is not writable")
+    return p

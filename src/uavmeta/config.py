@@ -11,7 +11,10 @@ path), the value and what is allowed.
 
 from __future__ import annotations
 
+import difflib
 import math
+import typing
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -23,12 +26,15 @@ __all__ = [
     "ChannelConfig",
     "Config",
     "ConfigError",
+    "FieldRow",
     "NetworkConfig",
     "TaskConfig",
     "TrainConfig",
     "WorldConfig",
     "apply_overrides",
     "channel_constants",
+    "config_fields",
+    "config_to_yaml",
     "list_presets",
     "load_config",
     "preset_path",
@@ -262,8 +268,12 @@ def list_presets() -> list[str]:
 
 def preset_path(name: str) -> Path:
     """Path of a preset given by name (``paper``) or as a path to a YAML file."""
+    if not name or "\0" in name:
+        raise ConfigError(f"preset: {name!r} is not a preset name or a file name")
     candidate = Path(name)
     if candidate.suffix in (".yaml", ".yml"):
+        if candidate.is_dir():
+            raise ConfigError(f"preset: {name!r} is a directory, not a YAML file")
         if not candidate.is_file():
             raise ConfigError(f"preset: file {name!r} does not exist")
         return candidate
@@ -276,16 +286,164 @@ def preset_path(name: str) -> Path:
     )
 
 
+# ------------------------------------------------------------------ listing the fields
+
+
+@dataclass(frozen=True)
+class FieldRow:
+    """One configuration field, as `config_fields` lists it.
+
+    name: dotted path as ``--set`` takes it (``world.n_drones``); type: ``int``,
+    ``float``, ``bool``, ``str`` or ``list[int]``; allowed: the values it accepts in
+    words (``1 <= x <= 64``, ``one of: paper, physical``); default: the default value
+    (plain JSON types); doc: the field's docstring, whitespace collapsed to one paragraph.
+    """
+
+    name: str
+    type: str
+    allowed: str
+    default: Any
+    doc: str
+
+
+def _number_bounds(metadata) -> str:
+    """``1 <= x <= 64``, ``x > 0, finite``, ... from annotated-types constraints; ''."""
+    lower = upper = None  # (operator as read left to right, bound)
+    finite = False
+    for m in metadata:
+        for attr, side, op in (
+            ("ge", "lo", "<="),
+            ("gt", "lo", "<"),
+            ("le", "hi", "<="),
+            ("lt", "hi", "<"),
+        ):
+            bound = getattr(m, attr, None)
+            if bound is not None and side == "lo":
+                lower = (op, bound)
+            elif bound is not None:
+                upper = (op, bound)
+        finite = finite or getattr(m, "allow_inf_nan", None) is False
+    if lower and upper:  # both bounds: finite goes without saying
+        return f"{lower[1]!r} {lower[0]} x {upper[0]} {upper[1]!r}"
+    if lower:
+        text = f"x {lower[0].replace('<', '>')} {lower[1]!r}"
+    elif upper:
+        text = f"x {upper[0]} {upper[1]!r}"
+    else:
+        return "finite" if finite else ""
+    return text + (", finite" if finite else "")
+
+
+def _describe(annotation, metadata) -> tuple[str, str]:
+    """(type, allowed) of a field annotation and its constraints, in words."""
+    origin = typing.get_origin(annotation)
+    if origin is Literal:
+        choices = typing.get_args(annotation)
+        return "str", "one of: " + ", ".join(str(c) for c in choices)
+    if origin is Annotated:
+        inner, *extra = typing.get_args(annotation)
+        meta = [m for e in extra for m in getattr(e, "metadata", [e])]
+        return _describe(inner, [*metadata, *meta])
+    if origin is tuple:
+        args = typing.get_args(annotation)
+        item_type, item_allowed = _describe(args[0], [])
+        text = "a list" + (f", each {item_allowed}" if item_allowed else "")
+        return f"list[{item_type}]", text
+    if annotation is bool:
+        return "bool", "true or false"
+    if annotation in (int, float):
+        return annotation.__name__, _number_bounds(metadata)
+    return getattr(annotation, "__name__", str(annotation)), ""
+
+
+def _section_models(model: type[BaseModel] | None = None, prefix: str = ""):
+    """(dotted name, field info) of every leaf field under `model`, in declaration order."""
+    model = Config if model is None else model
+    for name, info in model.model_fields.items():
+        ann = info.annotation
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            yield from _section_models(ann, f"{prefix}{name}.")
+        else:
+            yield f"{prefix}{name}", info
+
+
+def config_fields() -> list[FieldRow]:
+    """Every field of `Config`, section by section in declaration order: its dotted name,
+    type, allowed values, default and docstring (see `FieldRow`)."""
+    rows = []
+    for name, info in _section_models():
+        type_name, allowed = _describe(info.annotation, info.metadata)
+        default = info.get_default(call_default_factory=True)
+        if isinstance(default, tuple):
+            default = list(default)
+        doc = " ".join((info.description or "").split())
+        rows.append(FieldRow(name, type_name, allowed, default, doc))
+    return rows
+
+
+def config_to_yaml(cfg: Config) -> str:
+    """The resolved config as YAML, in declaration order; loading it back as a preset
+    (``--preset FILE.yaml``) gives an equal `Config`."""
+    return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False)
+
+
+# ------------------------------------------------------------------ error messages
+
+
+def _names_under(loc: tuple) -> list[str]:
+    """Valid field (or section) names at the level `loc[:-1]` of the config tree."""
+    model: Any = Config
+    for part in loc[:-1]:
+        info = model.model_fields.get(part) if isinstance(part, str) else None
+        ann = getattr(info, "annotation", None)
+        if not (isinstance(ann, type) and issubclass(ann, BaseModel)):
+            return []
+        model = ann
+    return list(model.model_fields)
+
+
+def _suggestion(loc: tuple) -> str:
+    """`` (did you mean world.n_drones?)`` for an unknown key at `loc`, or ''."""
+    key = str(loc[-1])
+    dotted = ".".join(str(x) for x in loc)
+    all_fields = [name for name, _ in _section_models()]
+    # The right field name in the wrong section (`world.gamma`) or with no section.
+    elsewhere = [f for f in all_fields if f.rsplit(".", 1)[-1] == key and f != dotted]
+    if len(elsewhere) == 1:
+        return f" (did you mean {elsewhere[0]}?)"
+    siblings = _names_under(loc)
+    close = difflib.get_close_matches(key, siblings, n=1, cutoff=0.6)
+    if close:
+        return f" (did you mean {'.'.join([*map(str, loc[:-1]), close[0]])}?)"
+    close = difflib.get_close_matches(dotted, all_fields, n=1, cutoff=0.75)
+    if close:
+        return f" (did you mean {close[0]}?)"
+    if siblings and len(loc) == 1:
+        return f" (sections: {', '.join(siblings)})"
+    return " (uavmeta config fields lists them)"
+
+
+def _short_repr(value: Any, limit: int = 60) -> str:
+    """`repr` on one line, cut to about `limit` characters."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _format_validation_error(err: ValidationError) -> str:
+    """One line naming each offending field (dotted), its value and what is allowed."""
     parts = []
     for e in err.errors():
         loc = ".".join(str(x) for x in e["loc"]) or "config"
+        msg = " ".join(str(e["msg"]).split())
         if e["type"] == "extra_forbidden":
-            parts.append(f"{loc}: unknown field")
+            kind = "section" if len(e["loc"]) == 1 else "field"
+            parts.append(f"{loc}: unknown {kind}{_suggestion(e['loc'])}")
+        elif e["type"] == "invalid_key":
+            parts.append(f"{loc}: keys must be names (strings), got {_short_repr(e['input'])}")
         elif e["type"] == "value_error":  # cross-field check: the message names the fields
-            parts.append(f"{loc}: {e['msg'].removeprefix('Value error, ')}")
+            parts.append(f"{loc}: {msg.removeprefix('Value error, ')}")
         else:
-            parts.append(f"{loc}={e.get('input')!r}: {e['msg']}")
+            parts.append(f"{loc}={_short_repr(e.get('input'))}: {msg}")
     return "; ".join(parts)
 
 
@@ -341,6 +499,8 @@ def config_from_dict(tree: dict[str, Any]) -> Config:
         return Config.model_validate(_yaml_floats(tree))
     except ValidationError as err:
         raise ConfigError(_format_validation_error(err)) from None
+    except RecursionError:  # a YAML alias that contains itself
+        raise ConfigError("config: nested too deeply (a YAML alias refers to itself?)") from None
 
 
 def _merge(base: dict, top: dict) -> dict:
@@ -354,15 +514,28 @@ def _merge(base: dict, top: dict) -> dict:
     return out
 
 
+def _yaml_problem(err: yaml.YAMLError) -> str:
+    """A YAML error on one line: what is wrong and where (``line 3, column 5``)."""
+    problem = getattr(err, "problem", None) or getattr(err, "context", None) or str(err)
+    mark = getattr(err, "problem_mark", None) or getattr(err, "context_mark", None)
+    where = f", line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return " ".join(str(problem).split()) + where
+
+
 def _preset_tree(preset: str, chain: tuple[str, ...] = ()) -> dict[str, Any]:
     """The raw tree of a preset; ``extends: NAME`` lays it over another preset."""
     path = preset_path(preset)
     if str(path) in chain:
         raise ConfigError(f"preset {str(path)!r}: extends itself (through {list(chain)})")
     try:
-        tree = yaml.safe_load(path.read_text()) or {}
+        tree = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as err:
+        raise ConfigError(f"preset {str(path)!r}: cannot read ({err.strerror})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"preset {str(path)!r}: not a text file (not UTF-8)") from None
     except yaml.YAMLError as err:
-        raise ConfigError(f"preset {str(path)!r}: not valid YAML ({err})") from None
+        raise ConfigError(f"preset {str(path)!r}: not valid YAML ({_yaml_problem(err)})") from None
+    tree = {} if tree is None else tree
     if not isinstance(tree, dict):
         raise ConfigError(f"preset {str(path)!r}: expected a mapping of sections")
     parent = tree.pop("extends", None)

@@ -1,37 +1,95 @@
-"""The Typer application, shared options and the error convention of the CLI."""
+"""The Typer application, shared options and the error convention of the CLI.
+
+Nothing here imports jax: ``uavmeta --version`` and ``--help`` answer at once.
+"""
 
 from __future__ import annotations
 
 import sys
-from typing import Annotated, NoReturn
+from pathlib import Path
+from typing import Annotated, Literal, NoReturn
 
 import typer
 
+from uavmeta.config import list_presets
+
+# Plain (click-style) help: Typer's rich help prints a `<bool>` type beside every flag,
+# even --help, which reads as if `--force true` were the way to pass it.
+_HELP_STYLE = {"rich_markup_mode": None, "add_completion": False}
+
 app = typer.Typer(
     name="uavmeta",
-    help="Drone base-station trajectories by multi-agent RL and meta-learning (Hu et al. 2021).",
+    help="Drone base-station trajectories by multi-agent RL and meta-learning (Hu et al. 2021)."
+    "\n\nCommands that build a world take --preset and repeatable --set section.field=value;"
+    " `uavmeta config fields` lists the fields. Bad input exits with code 2 and a one-line"
+    " `error:` message; docs/cli.md describes the conventions.",
     no_args_is_help=True,
-    add_completion=False,
     pretty_exceptions_enable=False,
+    **_HELP_STYLE,
 )
 bench_app = typer.Typer(
-    help="Throughput benchmarks (a table, then one JSON line).", no_args_is_help=True
+    help="Throughput benchmarks (a table, then one JSON line).", no_args_is_help=True, **_HELP_STYLE
 )
 app.add_typer(bench_app, name="bench")
+config_app = typer.Typer(
+    help="The configuration: resolved values of a preset, and every field with its range.",
+    no_args_is_help=True,
+    **_HELP_STYLE,
+)
+app.add_typer(config_app, name="config")
 
-PresetOpt = Annotated[
-    str, typer.Option("--preset", help="Preset name (paper, physical) or a YAML file.")
-]
+
+def _version_callback(value: bool) -> None:
+    if value:
+        from uavmeta import __version__
+
+        typer.echo(f"uavmeta {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version",
+            help="Print the version and exit.",
+            is_eager=True,
+            callback=_version_callback,
+        ),
+    ] = False,
+) -> None:
+    """Options of `uavmeta` itself (the help text is the app's)."""
+
+
+def preset_help(extra: str = "") -> str:
+    """Help of a --preset option: every bundled preset by name, or a YAML file."""
+    return f"Preset: {', '.join(list_presets())}, or a YAML file{extra}."
+
+
+PRESET_METAVAR = "NAME|FILE.yaml"
+PresetOpt = Annotated[str, typer.Option("--preset", help=preset_help(), metavar=PRESET_METAVAR)]
 SetOpt = Annotated[
     list[str] | None,
-    typer.Option("--set", help="Override a config field: section.field=value (repeatable)."),
+    typer.Option(
+        "--set",
+        metavar="SECTION.FIELD=VALUE",
+        help="Override a config field: section.field=value (repeatable; "
+        "`uavmeta config fields` lists them).",
+    ),
 ]
 
 
 def fail(message: str) -> NoReturn:
     """Print a one-line error to stderr and exit with code 2 (bad input)."""
-    print(f"error: {message}", file=sys.stderr)
+    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
     raise typer.Exit(code=2)
+
+
+def plural(count: int, noun: str, plural_form: str | None = None) -> str:
+    """``"1 seed"``, ``"2 seeds"``, ``"0 seeds"``: a count with its noun agreeing."""
+    word = noun if count == 1 else (plural_form or f"{noun}s")
+    return f"{count} {word}"
 
 
 def load_cfg(preset: str, overrides: list[str] | None):
@@ -42,3 +100,29 @@ def load_cfg(preset: str, overrides: list[str] | None):
         return load_config(preset, tuple(overrides or ()))
     except ConfigError as err:
         fail(str(err))
+
+
+def output_path(path: Path, kind: Literal["file", "dir"], option: str, force: bool) -> Path:
+    """`uavmeta._io.prepare_output` for a command: `fail` (exit 2) with its one-line
+    message when the output path cannot be used. Call it after the other arguments
+    are validated and before any work."""
+    from uavmeta._io import OutputPathError, prepare_output
+
+    try:
+        return prepare_output(path, kind, option, force)
+    except OutputPathError as err:
+        fail(str(err))
+
+
+def load_instance_or_fail(path: Path):
+    """Read and validate an instance file, or `fail` naming the offending key."""
+    from uavmeta.scenario.instance import InstanceError, load_instance
+
+    try:
+        return load_instance(path)
+    except InstanceError as err:
+        fail(str(err))
+    except UnicodeDecodeError:
+        fail(f"file: {str(path)!r} is not a text file (not UTF-8 JSON)")
+    except RecursionError:
+        fail(f"file: {str(path)!r} is nested too deeply to be an instance")

@@ -14,7 +14,9 @@ from uavmeta.cli._app import PresetOpt, SetOpt, bench_app, load_cfg
 def bench_env_cmd(
     preset: PresetOpt = "paper",
     overrides: SetOpt = None,
-    quick: Annotated[bool, typer.Option(help="Shorter measurement (well under 60 s).")] = False,
+    quick: Annotated[
+        bool, typer.Option("--quick", help="Shorter measurement (well under 60 s).")
+    ] = False,
 ) -> None:
     """Episodes/s of the jitted batched rollout (fixed and resample) vs the reference."""
     cfg = load_cfg(preset, overrides)

@@ -9,7 +9,17 @@ from typing import Annotated
 
 import typer
 
-from uavmeta.cli._app import SetOpt, app, fail, load_cfg
+from uavmeta.cli._app import (
+    PRESET_METAVAR,
+    SetOpt,
+    app,
+    fail,
+    load_cfg,
+    load_instance_or_fail,
+    output_path,
+    plural,
+    preset_help,
+)
 
 
 def _format_text(res, source: str) -> str:
@@ -17,10 +27,10 @@ def _format_text(res, source: str) -> str:
     status = "proven optimal" if res.proven else "best found (not proven optimal)"
     lines = [
         f"oracle for {source}: {status}",
-        f"  G           = {res.utility:.4f}  ({res.served} of {res.n_countable} users)",
+        f"  G           = {res.utility:.4f}  ({res.served} of {plural(res.n_countable, 'user')})",
         f"  upper bound = {res.upper_bound:.4f}",
         f"  gap         = {100.0 * res.gap:.2f}%",
-        f"  search      = {res.method}, {res.nodes} nodes, {res.seconds:.1f} s",
+        f"  search      = {res.method}, {plural(res.nodes, 'node')}, {res.seconds:.1f} s",
         "  plans (cluster sequence per drone, then home):",
     ]
     for n, plan in enumerate(res.plans):
@@ -31,10 +41,12 @@ def _format_text(res, source: str) -> str:
 @app.command("oracle")
 def oracle_cmd(
     file: Annotated[
-        Path | None, typer.Argument(help="Instance file (SPEC section 7); or use --preset/--seed.")
+        Path | None,
+        typer.Argument(help="Instance file (format in docs/cli.md); or use --preset/--seed."),
     ] = None,
     preset: Annotated[
-        str | None, typer.Option("--preset", help="Preset name or YAML file (with --seed).")
+        str | None,
+        typer.Option("--preset", help=preset_help(" (with --seed)"), metavar=PRESET_METAVAR),
     ] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed of the world.")] = None,
     overrides: SetOpt = None,
@@ -64,14 +76,13 @@ def oracle_cmd(
         fail(f"--time-limit: must be a positive number of seconds, got {time_limit!r}")
     if write_plan and file is None:
         fail("--write-plan: needs an instance FILE to write the plan into")
-    from uavmeta.scenario.instance import InstanceError, generate_instance, load_instance
+    from uavmeta.scenario.instance import generate_instance
 
     if file is not None:
-        try:
-            inst = load_instance(file)
-        except InstanceError as err:
-            fail(str(err))
+        inst = load_instance_or_fail(file)
         source = str(file)
+        if write_plan:  # the plan replaces FILE atomically: check that it can, before the search
+            output_path(file, "file", "FILE", force=True)
     else:
         if seed is None:
             fail("--seed: required with --preset")

@@ -9,7 +9,16 @@ from typing import Annotated
 
 import typer
 
-from uavmeta.cli._app import PresetOpt, SetOpt, app, fail, load_cfg
+from uavmeta.cli._app import (
+    PresetOpt,
+    SetOpt,
+    app,
+    fail,
+    load_cfg,
+    load_instance_or_fail,
+    output_path,
+    plural,
+)
 
 
 def _random_plans(inst, seed: int):
@@ -25,7 +34,14 @@ def _random_plans(inst, seed: int):
 
 @app.command("instance")
 def instance_cmd(
-    output: Annotated[Path, typer.Option("-o", "--output", help="Instance file to write.")],
+    output: Annotated[
+        Path,
+        typer.Option(
+            "-o",
+            "--output",
+            help="Instance file to write (replaced if it exists; a missing folder is created).",
+        ),
+    ],
     preset: PresetOpt = "paper",
     overrides: SetOpt = None,
     seed: Annotated[int, typer.Option(help="Seed of the layout, task and realization.")] = 0,
@@ -33,12 +49,13 @@ def instance_cmd(
         str | None, typer.Option(help="Attach plans: 'random' (random feasible flights).")
     ] = None,
 ) -> None:
-    """Write a random instance (SPEC section 7) of a preset to FILE."""
+    """Write a random instance of a preset to FILE (JSON; format in docs/cli.md)."""
     cfg = load_cfg(preset, overrides)
     if plans not in (None, "random"):
         fail(f"--plans: unknown value {plans!r}; allowed: random")
     if seed < 0:
         fail(f"--seed: must be non-negative, got {seed}")
+    output_path(output, "file", "-o", force=True)
     from uavmeta.scenario.instance import generate_instance, save_instance
 
     inst = generate_instance(cfg, seed)
@@ -46,15 +63,15 @@ def instance_cmd(
         inst = inst.with_plans(_random_plans(inst, seed))
     save_instance(inst, output)
     typer.echo(
-        f"wrote {output}: {inst.n_drones} drones, {inst.n_clusters} clusters, "
-        f"{inst.n_users} users ({int(inst.active.sum())} active)"
-        + (", random plans" if plans else ""),
+        f"wrote {output}: {plural(inst.n_drones, 'drone')}, "
+        f"{plural(inst.n_clusters, 'cluster')}, {plural(inst.n_users, 'user')} "
+        f"({int(inst.active.sum())} active)" + (", random plans" if plans else ""),
         err=True,
     )
 
 
 def simulate_instance(inst, engine: str = "reference") -> dict:
-    """Execute the plans of `inst` with the chosen engine; the SPEC section 7 outcome dict.
+    """Execute the plans of `inst` with the chosen engine; the outcome dict (docs/cli.md).
 
     A missing ``plans`` entry means every drone stays home. The jax engine runs in
     float64 so that both engines agree to 1e-6 s.
@@ -80,7 +97,7 @@ def simulate_instance(inst, engine: str = "reference") -> dict:
 
 @app.command("simulate")
 def simulate_cmd(
-    file: Annotated[Path, typer.Argument(help="Instance file (SPEC section 7).")],
+    file: Annotated[Path, typer.Argument(help="Instance file (JSON; format in docs/cli.md).")],
     engine: Annotated[str, typer.Option(help="jax (fast core) or reference (plain Python).")] = (
         "jax"
     ),
@@ -88,12 +105,7 @@ def simulate_cmd(
     """Execute the plans of an instance file and print the outcome JSON."""
     if engine not in ("jax", "reference"):
         fail(f"--engine: unknown engine {engine!r}; allowed: jax, reference")
-    from uavmeta.scenario.instance import InstanceError, load_instance
-
-    try:
-        inst = load_instance(file)
-    except InstanceError as err:
-        fail(str(err))
+    inst = load_instance_or_fail(file)
     if inst.plans is None:
         typer.echo("note: the instance has no plans; every drone stays home", err=True)
     typer.echo(json.dumps(simulate_instance(inst, engine)))
@@ -123,7 +135,9 @@ def info_cmd(
     from rich.table import Table
 
     g, lo, hi = stats["G_random"]
-    table = Table(title=f"preset {preset}: {episodes} random-feasible episodes, fresh worlds")
+    table = Table(
+        title=f"preset {preset}: {plural(episodes, 'random-feasible episode')}, fresh worlds"
+    )
     table.add_column("statistic")
     table.add_column("value", justify="right")
     rows = [

@@ -7,8 +7,9 @@ import io
 import numpy as np
 
 from uavmeta._io import write_bytes_atomic
+from uavmeta.stats import G_BOUNDS
 
-__all__ = ["plot_learning_curve", "plot_trajectories"]
+__all__ = ["curve_window", "learning_curve_figure", "plot_learning_curve", "plot_trajectories"]
 
 
 def _figure():
@@ -26,32 +27,56 @@ def _save(fig, path) -> None:
     write_bytes_atomic(buf.getvalue(), path)
 
 
+def curve_window(n_iterations: int, window: int = 50) -> int:
+    """Moving-average window of a learning curve of `n_iterations`: `window`, shrunk to a
+    fifth of the run (at least 1) so that a short run still draws a curve."""
+    return max(1, min(window, n_iterations // 5))
+
+
 def plot_learning_curve(table, path, title: str = "", window: int = 50) -> None:
-    """PNG of G against iteration: mean over seeds of the moving average (window 50) and
-    its 95% t-band over seeds. `table` is a `uavmeta.runner.metrics.metrics_table`."""
+    """PNG at `path` of `learning_curve_figure` (see there)."""
+    plt = _figure()
+    fig = learning_curve_figure(table, title, window)
+    try:
+        _save(fig, path)
+    finally:
+        plt.close(fig)
+
+
+def learning_curve_figure(table, title: str = "", window: int = 50):
+    """Matplotlib figure of G against iteration: per iteration, the mean over seeds of G
+    (thin) and of its moving average (`curve_window`: 50, fewer for runs under 250
+    iterations), with the 95% t-band over seeds of the latter clipped to [0, 1] where G
+    lies (`uavmeta.stats.mean_ci95`'s method; no band for one seed).
+
+    table: a `uavmeta.runner.metrics.metrics_table` (columns seed, iteration, G).
+    The caller closes the figure.
+    """
     from uavmeta.runner.metrics import moving_average, t_quantile_975
 
     plt = _figure()
-    curves = np.stack(
-        [
-            moving_average(g["G"].to_numpy(), window)
-            for _, g in table.sort_values("iteration").groupby("seed")
-        ]
-    )
+    per_seed = [g for _, g in table.sort_values("iteration").groupby("seed")]
+    iterations = per_seed[0]["iteration"].to_numpy()
+    raw = np.stack([g["G"].to_numpy(dtype=float) for g in per_seed])  # [S, I]
+    w = curve_window(raw.shape[1], window)
+    curves = np.stack([moving_average(r, w) for r in raw])  # [S, I - w + 1]
     s = curves.shape[0]
-    x = np.arange(curves.shape[1]) + min(window, table["iteration"].max())
+    x = iterations[w - 1 :]  # entry i of the moving average ends at iteration i + w
     mean = curves.mean(0)
-    half = (t_quantile_975(s - 1) * curves.std(0, ddof=1) / np.sqrt(s)) if s > 1 else 0 * mean
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    ax.plot(x, mean, lw=1.5, label=f"mean of {s} seeds")
-    ax.fill_between(x, mean - half, mean + half, alpha=0.3, label="95% CI")
+    seeds = f"{s} seed{'s' if s != 1 else ''}"
+    ax.plot(iterations, raw.mean(0), lw=0.6, alpha=0.4, color="C0", label="each iteration")
+    ax.plot(x, mean, lw=1.5, color="C0", label=f"moving average ({w}), mean of {seeds}")
+    if s > 1:
+        half = t_quantile_975(s - 1) * curves.std(0, ddof=1) / np.sqrt(s)
+        lo, hi = (np.clip(v, *G_BOUNDS) for v in (mean - half, mean + half))
+        ax.fill_between(x, lo, hi, alpha=0.3, color="C0", label="95% CI")
     ax.set_xlabel("iteration")
-    ax.set_ylabel(f"G (moving average, {window})")
+    ax.set_ylabel("G")
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
-    _save(fig, path)
-    plt.close(fig)
+    return fig
 
 
 def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -> None:

@@ -1,0 +1,165 @@
+"""CLI hygiene: config show/fields, --version, help texts, output paths and file modes."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import os
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import typer
+from typer.testing import CliRunner
+
+import uavmeta
+from uavmeta.cli import app
+from uavmeta.config import config_fields, config_to_yaml, list_presets, load_config
+
+SRC = Path(uavmeta.__file__).resolve().parents[1]
+TINY = [
+    "--set",
+    "world.n_drones=1",
+    "--set",
+    "world.n_clusters=2",
+    "--set",
+    "world.users_per_cluster=2",
+]
+
+
+@pytest.fixture(scope="module")
+def runner():
+    return CliRunner()
+
+
+def _commands(group=None, path=()):
+    """Every command path of the CLI, groups included: ``(), ("bench",), ("bench", "env")``."""
+    group = group or typer.main.get_command(app)
+    yield path
+    for name, cmd in getattr(group, "commands", {}).items():
+        yield from _commands(cmd, (*path, name))
+
+
+def _refused(res, needle: str) -> None:
+    """A clean refusal: exit 2, one `error:` line naming `needle`, nothing on stdout."""
+    assert res.exit_code == 2, (res.exit_code, res.output)
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    assert needle in lines[0], lines[0]
+    assert res.stdout == ""
+
+
+def test_every_help_shows_flags_as_flags(runner):
+    paths = list(_commands())
+    assert ("train",) in paths and ("bench", "env") in paths and ("config", "fields") in paths
+    for path in paths:
+        res = runner.invoke(app, [*path, "--help"])
+        assert res.exit_code == 0, (path, res.output)
+        assert "<bool>" not in res.stdout, (path, res.stdout)
+        assert "--help" in res.stdout
+
+
+def test_flags_take_no_value(runner):
+    res = runner.invoke(app, ["config", "fields", "--json"])
+    assert res.exit_code == 0 and json.loads(res.stdout)
+    help_text = runner.invoke(app, ["train", "--help"]).stdout
+    force_line = next(line for line in help_text.splitlines() if "--force" in line)
+    assert force_line.split()[:2] == ["--force", "Replace"]
+
+
+def test_preset_help_lists_every_preset(runner):
+    presets = list_presets()
+    assert len(presets) >= 3
+    for path in [("instance",), ("info",), ("train",), ("oracle",), ("config", "show")]:
+        text = " ".join(runner.invoke(app, [*path, "--help"]).stdout.split())
+        for name in presets:
+            assert name in text, (path, name)
+
+
+def test_version(runner):
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.stdout == f"uavmeta {uavmeta.__version__}\n"
+    assert uavmeta.__version__ == importlib.metadata.version("uavmeta")
+
+
+def test_version_and_help_do_not_import_jax():
+    script = (
+        "import sys\n"
+        "from uavmeta.cli import app\n"
+        "for argv in (['--version'], ['train', '--help'], ['config', 'fields']):\n"
+        "    try:\n"
+        "        app(argv, prog_name='uavmeta')\n"
+        "    except SystemExit as e:\n"
+        "        assert e.code in (0, None), e.code\n"
+        "print('JAX', 'jax' in sys.modules)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(SRC)}
+    out = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True
+    ).stdout
+    assert out.startswith("uavmeta ") and out.rstrip().endswith("JAX False"), out
+
+
+def test_config_show_prints_the_resolved_config(runner):
+    res = runner.invoke(
+        app, ["config", "show", "--preset", "physical", "--set", "world.n_drones=3"]
+    )
+    assert res.exit_code == 0, res.output
+    assert res.stdout == config_to_yaml(load_config("physical", ["world.n_drones=3"]))
+    assert "n_drones: 3" in res.stdout and "convention: physical" in res.stdout
+
+
+def test_config_show_unknown_field_suggests_the_name(runner, tmp_path):
+    res = runner.invoke(app, ["config", "show", "--set", "world.n_drone=3"])
+    _refused(res, "world.n_drone: unknown field (did you mean world.n_drones?)")
+    bad = tmp_path / "p.yaml"
+    bad.write_text("wrld:\n  n_drones: 2\n")
+    res = runner.invoke(app, ["config", "show", "--preset", str(bad)])
+    _refused(res, "wrld: unknown section (did you mean world?)")
+
+
+def test_config_fields_lists_every_field(runner):
+    res = runner.invoke(app, ["config", "fields"])
+    assert res.exit_code == 0
+    names = [line.split()[0] for line in res.stdout.splitlines() if not line.startswith(" ")]
+    assert names == [r.name for r in config_fields()]
+    assert "world.n_drones  (int, 1 <= x <= 64; default 5)" in res.stdout.splitlines()
+    res = runner.invoke(app, ["config", "fields", "train", "--json"])
+    rows = json.loads(res.stdout)
+    assert rows and all(r["name"].startswith("train.") for r in rows)
+    assert set(rows[0]) == {"name", "type", "allowed", "default", "doc"}
+    _refused(runner.invoke(app, ["config", "fields", "wrold"]), "SECTION: unknown section 'wrold'")
+
+
+def test_instance_into_a_missing_directory_creates_it_and_says_so(runner, tmp_path):
+    out = tmp_path / "new" / "deeper" / "w.json"
+    res = runner.invoke(app, ["instance", "-o", str(out), *TINY])
+    assert res.exit_code == 0, res.output
+    assert out.is_file()
+    lines = res.stderr.splitlines()
+    assert lines[0] == f"note: created directory {out.parent}" and lines[1].startswith("wrote ")
+    assert "1 drone, 2 clusters, 4 users" in lines[1]  # plurals
+
+
+def test_instance_onto_a_directory_is_refused_before_any_work(runner, tmp_path):
+    target = tmp_path / "adir"
+    target.mkdir()
+    res = runner.invoke(app, ["instance", "-o", str(target), *TINY])
+    _refused(res, f"-o {str(target)!r}: is a directory, expected a file")
+    assert list(target.iterdir()) == []
+    # Bad input is refused before the output path is touched: no directory created.
+    res = runner.invoke(app, ["instance", "-o", str(tmp_path / "nope" / "w.json"), "--seed", "-1"])
+    _refused(res, "--seed")
+    assert not (tmp_path / "nope").exists()
+
+
+def test_instance_file_mode_follows_the_umask(runner, tmp_path):
+    old = os.umask(0o027)
+    try:
+        res = runner.invoke(app, ["instance", "-o", str(tmp_path / "w.json"), *TINY])
+    finally:
+        os.umask(old)
+    assert res.exit_code == 0, res.output
+    assert stat.S_IMODE((tmp_path / "w.json").stat().st_mode) == 0o640

@@ -1,0 +1,119 @@
+"""File output: atomic writes with the umask's mode, and the checks of output paths."""
+
+from __future__ import annotations
+
+import os
+import stat
+
+import pytest
+
+from uavmeta._io import (
+    OutputPathError,
+    prepare_output,
+    umask_mode,
+    write_bytes_atomic,
+    write_json_atomic,
+)
+
+
+@pytest.fixture
+def umask():
+    """Set the process umask for one test: ``umask(0o027)``; restored afterwards."""
+    old = os.umask(0o022)
+
+    def set_mask(mask: int) -> None:
+        os.umask(mask)
+
+    yield set_mask
+    os.umask(old)
+
+
+def _mode(path) -> int:
+    return stat.S_IMODE(os.stat(path).st_mode)
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o027, 0o077, 0o002])
+def test_atomic_writes_get_the_mode_of_the_umask(tmp_path, umask, mask):
+    umask(mask)
+    assert umask_mode("file") == 0o666 & ~mask and umask_mode("dir") == 0o777 & ~mask
+    write_bytes_atomic(b"x", tmp_path / "a.bin")
+    write_json_atomic({"a": 1}, tmp_path / "b.json")
+    # An ordinary file created under the same umask, for comparison.
+    with open(tmp_path / "plain", "w"):
+        pass
+    assert _mode(tmp_path / "a.bin") == _mode(tmp_path / "b.json") == _mode(tmp_path / "plain")
+    assert _mode(tmp_path / "a.bin") == 0o666 & ~mask
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.bin", "b.json", "plain"]  # no tmp
+
+
+def test_atomic_write_replaces_and_leaves_no_temporary_on_failure(tmp_path):
+    target = tmp_path / "doc.json"
+    write_json_atomic({"v": 1}, target)
+    write_json_atomic({"v": 2}, target)
+    assert target.read_text() == '{\n "v": 2\n}\n'
+    with pytest.raises(TypeError):
+        write_json_atomic({"v": object()}, target)  # fails while encoding: nothing changes
+    assert target.read_text() == '{\n "v": 2\n}\n'
+    assert [p.name for p in tmp_path.iterdir()] == ["doc.json"]
+
+
+def test_prepare_output_creates_a_missing_parent_and_says_so(tmp_path, capsys):
+    target = tmp_path / "a" / "b" / "x.json"
+    assert prepare_output(target, "file", "-o", force=False) == target
+    assert (tmp_path / "a" / "b").is_dir() and not target.exists()
+    err = capsys.readouterr().err
+    assert err == f"note: created directory {tmp_path / 'a' / 'b'}\n"
+    prepare_output(target, "file", "-o", force=False)  # parent exists now: no note
+    assert capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize(
+    ("make", "kind", "force", "needle"),
+    [
+        ("file", "dir", True, "is a file, expected a directory"),
+        ("dir", "file", True, "is a directory, expected a file"),
+        ("dir", "dir", False, "exists; pass --force to replace it"),
+        ("file", "file", False, "exists; pass --force to replace it"),
+    ],
+)
+def test_prepare_output_refuses_the_wrong_kind_and_existing_targets(
+    tmp_path, capsys, make, kind, force, needle
+):
+    target = tmp_path / "out"
+    if make == "file":
+        target.write_text("keep")
+    else:
+        target.mkdir()
+    with pytest.raises(OutputPathError) as err:
+        prepare_output(target, kind, "--out", force=force)
+    assert str(err.value) == f"--out {str(target)!r}: {needle}"
+    assert (target.read_text() == "keep") if make == "file" else target.is_dir()
+    assert capsys.readouterr().err == ""
+
+
+def test_prepare_output_accepts_an_existing_target_of_the_right_kind_with_force(tmp_path):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "f.json").write_text("{}")
+    prepare_output(tmp_path / "run", "dir", "--out", force=True)
+    prepare_output(tmp_path / "f.json", "file", "-o", force=True)
+
+
+def test_prepare_output_refuses_a_parent_that_is_a_file(tmp_path):
+    (tmp_path / "plain").write_text("x")
+    with pytest.raises(OutputPathError, match=r"'.*plain' is a file, not a directory"):
+        prepare_output(tmp_path / "plain" / "deeper" / "x.json", "file", "-o", force=True)
+    assert not (tmp_path / "plain" / "deeper").exists()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes anywhere")
+def test_prepare_output_refuses_an_unwritable_directory(tmp_path):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        with pytest.raises(OutputPathError, match="is not writable"):
+            prepare_output(locked / "x.json", "file", "-o", force=True)
+        with pytest.raises(OutputPathError, match="cannot create directory"):
+            prepare_output(locked / "new" / "x.json", "file", "-o", force=True)
+    finally:
+        locked.chmod(0o755)

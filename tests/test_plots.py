@@ -1,0 +1,56 @@
+"""Learning-curve figures: short runs draw their curve too."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from uavmeta.runner.plots import curve_window, learning_curve_figure, plot_learning_curve
+
+
+def _table(n_iterations: int, n_seeds: int) -> pd.DataFrame:
+    rng = np.random.default_rng(n_iterations)
+    rows = [
+        {"seed": s, "iteration": i + 1, "G": float(rng.uniform(0.2, 0.8))}
+        for s in range(n_seeds)
+        for i in range(n_iterations)
+    ]
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize(("n", "w"), [(1, 1), (4, 1), (10, 2), (50, 10), (250, 50), (2000, 50)])
+def test_window_shrinks_for_short_runs(n, w):
+    assert curve_window(n) == w
+
+
+@pytest.mark.parametrize("n_seeds", [1, 3])
+def test_a_ten_iteration_curve_draws_lines(n_seeds):
+    import matplotlib.pyplot as plt
+
+    fig = learning_curve_figure(_table(10, n_seeds), title="t")
+    try:
+        ax = fig.axes[0]
+        raw, smooth = ax.lines
+        assert len(raw.get_xdata()) == 10 and np.isfinite(raw.get_ydata()).all()
+        assert len(smooth.get_xdata()) == 9  # window 2: iterations 2..10
+        assert list(smooth.get_xdata()) == list(range(2, 11))
+        assert np.ptp(smooth.get_ydata()) > 0
+        bands = ax.collections
+        assert len(bands) == (1 if n_seeds > 1 else 0)
+        if bands:  # the band lies in [0, 1]
+            ys = np.concatenate([p.vertices[:, 1] for p in bands[0].get_paths()])
+            assert ys.min() >= 0.0 and ys.max() <= 1.0
+    finally:
+        plt.close(fig)
+
+
+def test_short_curve_png_is_not_blank(tmp_path):
+    from matplotlib.image import imread
+
+    path = tmp_path / "curve.png"
+    plot_learning_curve(_table(10, 2), path)
+    img = imread(path)[..., :3]
+    # The curve's colour (matplotlib's C0, blue) covers a visible share of the pixels.
+    blue = (img[..., 2] > 0.6) & (img[..., 0] < 0.4)
+    assert blue.mean() > 0.002

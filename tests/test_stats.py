@@ -1,0 +1,61 @@
+"""Intervals over seeds: the Student-t interval, clipped to the bounds of G."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from uavmeta.stats import G_BOUNDS, mean_ci95, t_quantile_975
+
+
+def test_t_interval_matches_the_formula():
+    x = [0.2, 0.5, 0.9, 0.4]
+    m, lo, hi = mean_ci95(x)
+    half = t_quantile_975(3) * np.std(x, ddof=1) / 2.0
+    assert m == pytest.approx(0.5) and (lo, hi) == pytest.approx((0.5 - half, 0.5 + half))
+
+
+def test_two_seeds_interval_of_g_stays_in_zero_one():
+    # The issue's case: 2 seeds gave [-0.09, 1.38] unclipped.
+    values = [0.2, 1.0]
+    m, lo, hi = mean_ci95(values)
+    assert lo < 0 and hi > 1  # the raw t-interval (t = 12.7) leaves [0, 1]
+    mc, loc, hic = mean_ci95(values, bounds=G_BOUNDS)
+    assert mc == m and (loc, hic) == (0.0, 1.0)
+
+
+def test_clipping_changes_only_the_ends_that_cross_a_bound():
+    x = [0.97, 0.99, 1.0]
+    m, lo, hi = mean_ci95(x)
+    _, loc, hic = mean_ci95(x, bounds=(0.0, 1.0))
+    assert hi > 1.0 and hic == 1.0 and loc == lo  # the lower end is inside: kept
+    narrow = [0.4, 0.5, 0.6]
+    assert mean_ci95(narrow, bounds=(0, 1)) == mean_ci95(narrow)
+
+
+def test_clipped_interval_has_the_coverage_of_the_t_interval():
+    # Clipping to bounds that contain the true mean never drops it from the interval.
+    rng = np.random.default_rng(0)
+    hits = hits_clipped = 0
+    for _ in range(400):
+        x = rng.beta(0.5, 0.5, size=3)  # true mean 0.5, much mass near 0 and 1
+        _, lo, hi = mean_ci95(x)
+        _, loc, hic = mean_ci95(x, bounds=G_BOUNDS)
+        hits += lo <= 0.5 <= hi
+        hits_clipped += loc <= 0.5 <= hic
+        assert 0.0 <= loc <= hic <= 1.0
+    assert hits == hits_clipped
+
+
+def test_one_value_gives_a_point_interval_and_none_gives_nan():
+    assert mean_ci95([0.3]) == (0.3, 0.3, 0.3)
+    assert mean_ci95([0.3], bounds=G_BOUNDS) == (0.3, 0.3, 0.3)
+    assert all(math.isnan(v) for v in mean_ci95([]))
+    assert all(math.isnan(v) for v in mean_ci95([0.1, math.nan], bounds=G_BOUNDS))
+
+
+def test_reversed_bounds_are_refused():
+    with pytest.raises(ValueError, match="bounds"):
+        mean_ci95([0.1, 0.2], bounds=(1.0, 0.0))
