@@ -271,3 +271,40 @@ def test_empty_plan_list_and_no_users_are_valid():
     assert inst.n_users == 0 and inst.rate.shape == (0, 2)
     doc = _edit(("plans",), None)
     assert parse_instance(doc).plans is None
+
+
+@pytest.mark.parametrize(
+    ("path", "key"),
+    [(("T",), "T"), (("users", 0, "b"), "users[0].b"), (("origin",), "origin"), (("K",), "K")],
+)
+def test_integer_too_large_for_a_float_is_refused_by_key(tmp_path, path, key):
+    # JSON integers have no size limit; float(10**400) raises OverflowError.
+    huge = 10**400
+    doc = _edit(path, [huge, 0.0] if path == ("origin",) else huge)
+    f = tmp_path / "big.json"
+    f.write_text(json.dumps(doc))
+    with pytest.raises(InstanceError) as err:
+        load_instance(f)
+    assert str(err.value).startswith(key + ":"), str(err.value)
+
+
+def test_binary_and_deeply_nested_files_are_refused(tmp_path):
+    f = tmp_path / "bin.json"
+    f.write_bytes(b'{"T": \xff\xfe}')
+    with pytest.raises(InstanceError, match=r"^file: .* is not JSON \(not UTF-8 text: byte 6\)"):
+        load_instance(f)
+    f.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(InstanceError, match="^file: .* nested too deeply"):
+        load_instance(f)
+
+
+def test_saved_instance_has_the_mode_of_the_umask(tmp_path):
+    import os
+    import stat
+
+    old = os.umask(0o027)
+    try:
+        save_instance(parse_instance(_good()), tmp_path / "w.json")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "w.json").stat().st_mode) == 0o640

@@ -356,13 +356,13 @@ def _describe(annotation, metadata) -> tuple[str, str]:
     return getattr(annotation, "__name__", str(annotation)), ""
 
 
-def _section_models(model: type[BaseModel] | None = None, prefix: str = ""):
+def _leaf_fields(model: type[BaseModel] | None = None, prefix: str = ""):
     """(dotted name, field info) of every leaf field under `model`, in declaration order."""
     model = Config if model is None else model
     for name, info in model.model_fields.items():
         ann = info.annotation
         if isinstance(ann, type) and issubclass(ann, BaseModel):
-            yield from _section_models(ann, f"{prefix}{name}.")
+            yield from _leaf_fields(ann, f"{prefix}{name}.")
         else:
             yield f"{prefix}{name}", info
 
@@ -371,7 +371,7 @@ def config_fields() -> list[FieldRow]:
     """Every field of `Config`, section by section in declaration order: its dotted name,
     type, allowed values, default and docstring (see `FieldRow`)."""
     rows = []
-    for name, info in _section_models():
+    for name, info in _leaf_fields():
         type_name, allowed = _describe(info.annotation, info.metadata)
         default = info.get_default(call_default_factory=True)
         if isinstance(default, tuple):
@@ -406,7 +406,7 @@ def _suggestion(loc: tuple) -> str:
     """`` (did you mean world.n_drones?)`` for an unknown key at `loc`, or ''."""
     key = str(loc[-1])
     dotted = ".".join(str(x) for x in loc)
-    all_fields = [name for name, _ in _section_models()]
+    all_fields = [name for name, _ in _leaf_fields()]
     # The right field name in the wrong section (`world.gamma`) or with no section.
     elsewhere = [f for f in all_fields if f.rsplit(".", 1)[-1] == key and f != dotted]
     if len(elsewhere) == 1:

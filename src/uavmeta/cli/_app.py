@@ -82,7 +82,7 @@ SetOpt = Annotated[
 
 def fail(message: str) -> NoReturn:
     """Print a one-line error to stderr and exit with code 2 (bad input)."""
-    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
+    print(f"error: {' '.join(str(message).splitlines())}", file=sys.stderr)
     raise typer.Exit(code=2)
 
 
@@ -122,7 +122,3 @@ def load_instance_or_fail(path: Path):
         return load_instance(path)
     except InstanceError as err:
         fail(str(err))
-    except UnicodeDecodeError:
-        fail(f"file: {str(path)!r} is not a text file (not UTF-8 JSON)")
-    except RecursionError:
-        fail(f"file: {str(path)!r} is nested too deeply to be an instance")

@@ -75,6 +75,15 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool)
 
 
+def _as_float(x: int | float) -> float:
+    """`x` as a float; an integer too large for one (JSON allows 1 followed by 400
+    zeros) becomes inf, which the callers refuse as not finite."""
+    try:
+        return float(x)
+    except OverflowError:
+        return math.inf
+
+
 def _number(
     doc: dict, key: str, where: str | None = None, *, positive: bool = False, nonneg: bool = False
 ) -> float:
@@ -84,7 +93,7 @@ def _number(
     x = doc[key]
     if not _is_number(x):
         raise InstanceError(f"{name}: expected a number, got {x!r}")
-    x = float(x)
+    x = _as_float(x)
     if not math.isfinite(x):
         raise InstanceError(f"{name}: must be finite, got {x!r}")
     if positive and x <= 0:
@@ -98,7 +107,7 @@ def _point(x: Any, name: str) -> list[float]:
     if not isinstance(x, list) or len(x) != 2:
         raise InstanceError(f"{name}: expected a point [x, y], got {x!r}")
     for v in x:
-        if not _is_number(v) or not math.isfinite(float(v)):
+        if not _is_number(v) or not math.isfinite(_as_float(v)):
             raise InstanceError(f"{name}: coordinates must be finite numbers, got {x!r}")
     return [float(x[0]), float(x[1])]
 
@@ -120,7 +129,7 @@ def parse_instance(doc: Any) -> Instance:
     if "K" not in doc:
         raise InstanceError("K: missing")
     k = doc["K"]
-    if isinstance(k, bool) or not isinstance(k, int | float) or not float(k).is_integer():
+    if isinstance(k, bool) or not isinstance(k, int | float) or not _as_float(k).is_integer():
         raise InstanceError(f"K: expected an integer, got {k!r}")
     if k < 1:
         raise InstanceError(f"K: must be >= 1, got {k!r}")
@@ -211,9 +220,12 @@ def load_instance(path: str | os.PathLike) -> Instance:
     """Read and validate an instance file; `InstanceError` names the offending key."""
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8")
     except OSError as err:
         raise InstanceError(f"file: cannot read {str(p)!r} ({err.strerror})") from None
+    except UnicodeDecodeError as err:
+        msg = f"file: {str(p)!r} is not JSON (not UTF-8 text: byte {err.start})"
+        raise InstanceError(msg) from None
     try:
         # NaN and Infinity literals decode to floats; parse_instance then refuses them
         # by key, like every other non-finite number.
@@ -221,6 +233,8 @@ def load_instance(path: str | os.PathLike) -> Instance:
     except json.JSONDecodeError as err:
         msg = f"file: {str(p)!r} is not JSON ({err.msg}, line {err.lineno})"
         raise InstanceError(msg) from None
+    except RecursionError:
+        raise InstanceError(f"file: {str(p)!r} is nested too deeply to be an instance") from None
     return parse_instance(doc)
 
 
