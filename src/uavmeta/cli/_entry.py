@@ -29,4 +29,4 @@ def main() -> None:
         signal.signal(sig, _stop)
     from uavmeta.cli import app
 
-    app()
+    app(prog_name="uavmeta")

@@ -10,13 +10,16 @@ from typing import Annotated
 
 import typer
 
-from uavmeta.cli._app import PresetOpt, SetOpt, app, bench_app, fail, load_cfg
-
-
-def plural(n: int, word: str) -> str:
-    """``1 seed``, ``2 seeds``."""
-    return f"{n} {word}{'' if n == 1 else 's'}"
-
+from uavmeta.cli._app import (
+    PresetOpt,
+    SetOpt,
+    app,
+    bench_app,
+    fail,
+    load_cfg,
+    output_path,
+    plural,
+)
 
 ALGO_NAMES = ("vdrl", "iac", "qmix", "random", "greedy", "stay_home")
 
@@ -67,6 +70,8 @@ def train_cmd(
     if iterations is not None:
         ov.append(f"train.iterations={iterations}")
     cfg = load_cfg(preset, ov)
+    if not resume:
+        output_path(out, "dir", "--out", force)
     from uavmeta.runner.runs import NonFiniteError, RunError, train_run
 
     argv = [a for a in sys.argv[1:] if a not in ("--resume", "--force")]
@@ -128,7 +133,7 @@ def evaluate_cmd(
     except (ValueError, KeyError, OSError) as err:
         fail(f"RUN_DIR: cannot load {str(run_dir)!r}: {err}")
     n = episodes if episodes is not None else run.cfg.train.eval_episodes
-    map_path = map_png or run_dir / "trajectories.png"
+    map_path = output_path(map_png or run_dir / "trajectories.png", "file", "--map", force=True)
     doc = evaluate_run(run, n, eval_seed=eval_seed, map_path=map_path)
     if as_json:
         print(json.dumps(doc))

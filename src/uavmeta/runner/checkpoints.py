@@ -31,6 +31,8 @@ from typing import Any
 import jax
 import numpy as np
 
+from uavmeta._io import umask_mode
+
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CheckpointError",
@@ -70,7 +72,7 @@ def save_checkpoint(path, header: dict, state, metrics: dict[str, np.ndarray]) -
             np.savez(fh, **arrays)
             fh.flush()
             os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
+        os.chmod(tmp, umask_mode("file"))
         os.replace(tmp, path)
         dir_fd = os.open(path.parent, os.O_RDONLY)
         try:
@@ -80,12 +82,6 @@ def save_checkpoint(path, header: dict, state, metrics: dict[str, np.ndarray]) -
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def _open(path: Path):

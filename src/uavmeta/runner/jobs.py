@@ -35,7 +35,7 @@ import jax
 import numpy as np
 import yaml
 
-from uavmeta._io import write_json_atomic
+from uavmeta._io import umask_mode, write_json_atomic
 
 __all__ = [
     "Job",
@@ -117,12 +117,6 @@ def environment_info() -> dict:
     }
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
     """Create the directory `out` holding `files` atomically: a temporary sibling renamed
     into place. An existing `out` is replaced only when `force` (`RunError` otherwise).
@@ -133,8 +127,8 @@ def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
     try:
         for name, data in files.items():
             (tmp / name).write_bytes(data)
-            (tmp / name).chmod(0o666 & ~_umask())
-        tmp.chmod(0o777 & ~_umask())
+            (tmp / name).chmod(umask_mode("file"))
+        tmp.chmod(umask_mode("dir"))
         if out.exists():
             if not force:
                 raise RunError(f"--out: {str(out)!r} exists; pass --force to replace it")

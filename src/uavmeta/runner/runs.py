@@ -44,6 +44,7 @@ from uavmeta.runner.jobs import (
     read_run_json,
     run_job,
 )
+from uavmeta.stats import G_BOUNDS
 
 __all__ = [
     "NonFiniteError",
@@ -97,7 +98,7 @@ def run_summary(table: pd.DataFrame) -> dict:
         tail = max(1, int(round(0.1 * curve.size)))
         finals.append(float(curve[-tail:].mean()))
         convs.append(convergence_iteration(curve))
-    m, lo, hi = mean_ci95(finals)
+    m, lo, hi = mean_ci95(finals, bounds=G_BOUNDS)
     conv = [c for c in convs if c is not None]
     cm, clo, chi = mean_ci95(conv) if conv else (float("nan"),) * 3
     return {
@@ -293,7 +294,7 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
         run.cfg, run.algo, run.params, run.seeds, episodes, eval_seed=eval_seed
     )
     per_seed = np.asarray(g).mean(axis=1)
-    m, lo, hi = mean_ci95(per_seed)
+    m, lo, hi = mean_ci95(per_seed, bounds=G_BOUNDS)
     if map_path is not None:
         from uavmeta.runner.plots import plot_trajectories
 
