@@ -67,7 +67,8 @@ def random_instance(
     reachable and unreachable clusters, mirrored clusters, inactive users, requests
     at 0 and after T, delays from well below the pass time 2 d_r / V to several T
     (hover > 0 and partial service), plans that are empty, longer than K - 1, revisit
-    clusters (also the current one) or are shared by two drones.
+    a cluster after another one, name the current cluster again (which the mask
+    refuses: the drone goes home) or are shared by two drones.
     """
     big_t = float(rng.uniform(300.0, 1500.0))
     speed = float(rng.uniform(10.0, 40.0))
@@ -109,8 +110,11 @@ def random_instance(
             continue
         plan: list[int] = []
         for _ in range(int(rng.integers(1, max_steps + 2))):  # up to K + 1: cut short by K
-            if plan and rng.random() < 0.25:
-                plan.append(plan[-1])  # the current cluster again
+            draw = rng.random()
+            if len(plan) >= 2 and draw < 0.25:
+                plan.append(plan[-2])  # back to the cluster before this one: a revisit
+            elif plan and draw < 0.33:
+                plan.append(plan[-1])  # the current cluster again: refused, home
             else:
                 plan.append(int(rng.integers(n_clusters)))
         plans.append(tuple(plan))
@@ -344,8 +348,8 @@ SITUATIONS = (
     "partial_service",  # D* > S: some pending users left unserved
     "cut_by_mask",  # a planned cluster refused by the time mask (k < K - 1)
     "cut_by_k",  # a planned cluster refused because k = K - 1
-    "revisit",  # a drone visits a cluster it visited before
-    "revisit_current",  # ... the one it is at (zero flight)
+    "cut_current",  # a planned cluster refused because the drone is at it (k < K - 1)
+    "revisit",  # a drone visits a cluster it visited before (after another one)
     "stays_home",  # a drone's first action is home
     "no_cluster_allowed",  # a decision with k < K - 1 where the mask allows only home
     "inactive_user_skipped",  # an inactive user with t_u <= t at a visited cluster
@@ -386,8 +390,7 @@ def analyse(inst: Instance, outcome, use_plan: bool) -> tuple[set[str], float]:
             visits.append((v.arrival, n, j, v))
             if v.cluster in seq[:j]:
                 found.add("revisit")
-            if j and seq[j - 1] == v.cluster:
-                found.add("revisit_current")
+            assert not j or seq[j - 1] != v.cluster, "a zero-length flight was flown"
         if d.decisions and d.decisions[0].action == n_c:
             found.add("stays_home")
         for dec in d.decisions:
@@ -395,12 +398,19 @@ def analyse(inst: Instance, outcome, use_plan: bool) -> tuple[set[str], float]:
                 if not any(dec.mask[:n_c]):
                     found.add("no_cluster_allowed")
                 for c in range(n_c):
+                    if c == dec.location:
+                        continue  # refused whatever the time
                     lhs = dec.departure + fl(dec.location, c) + fl(c, n_c)
                     margin = min(margin, _margin(lhs, big_t + tol))
             if use_plan:
                 plan = inst.plans[n]
                 if dec.flights < len(plan) and dec.action == n_c:
-                    found.add("cut_by_k" if dec.flights >= big_k - 1 else "cut_by_mask")
+                    if dec.flights >= big_k - 1:
+                        found.add("cut_by_k")
+                    elif plan[dec.flights] == dec.location:
+                        found.add("cut_current")
+                    else:
+                        found.add("cut_by_mask")
     visits.sort(key=lambda x: (x[0], x[1]))
 
     served: set[int] = set()

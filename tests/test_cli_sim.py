@@ -145,6 +145,7 @@ def test_info_json_on_a_small_world(runner):
         "share_zero_length_flights",
     ):
         assert 0.0 <= stats[key] <= 1.0
+    assert stats["share_zero_length_flights"] == 0.0  # the mask forbids re-picking a cluster
     g, lo, hi = stats["G_random"]
     assert 0.0 <= lo <= g <= hi <= 1.0
     assert stats["mean_flight_leg_s"] > 0 and stats["episodes"] == 64

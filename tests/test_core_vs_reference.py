@@ -116,9 +116,9 @@ def test_generated_set_covers_every_situation():
     assert not missing, f"situations too rare in the generated set: {missing}"
     # The plan-only situations must come from plan runs, and both policies must see
     # the hard cases on their own.
-    for s in ("cut_by_mask", "cut_by_k"):
+    for s in ("cut_by_mask", "cut_by_k", "cut_current"):
         assert counts[True][s] >= 20, s
-    for s in ("equal_arrival_same_cluster", "partial_service", "revisit_current", "hover"):
+    for s in ("equal_arrival_same_cluster", "partial_service", "revisit", "hover"):
         assert counts[True][s] >= 20 and counts[False][s] >= 20, s
     # Empty plans exist (a drone that stays home), and shapes span the brief's ranges.
     assert any(p == () for cs in cases().values() for c in cs for p in c.inst.plans)
@@ -233,24 +233,31 @@ def test_float32_and_float64_core_agree(float64_run):
 # ----------------------------------------------------------------------------- by hand
 
 
-def _world(big_t, users, plans, max_steps, n_drones=2) -> Instance:
-    """One cluster at (300, 400) m (500 m from O), V = 10 m/s (50 s flight), d_r = 50 m
-    (pass time 2 * 50 / 10 = 10 s). users: (active, t_u, [D_u0, D_u1, ...]) with
+# Cluster A at (300, 400) m, 500 m from O; cluster B at (150, 200) m, halfway between O
+# and A: 250 m from each. With V = 10 m/s: O-A 50 s, O-B 25 s, A-B 25 s (all exact in
+# float32, and flight(A, B) + flight(B, O) = flight(A, O) exactly).
+CLUSTERS_AB = np.array([[300.0, 400.0], [150.0, 200.0]])
+
+
+def _world(big_t, users, plans, max_steps, n_drones=2, clusters=CLUSTERS_AB[:1]) -> Instance:
+    """V = 10 m/s, d_r = 50 m (pass time 2 * 50 / 10 = 10 s). users: (active, t_u,
+    [D_u0, D_u1, ...]) or (active, t_u, [D...], cluster) (default cluster 0), with
     b = 1e9 bits and rate = b / D."""
     n_u = len(users)
-    delays = np.array([d for _, _, d in users], float).reshape(n_u, n_drones)
+    delays = np.array([u[2] for u in users], float).reshape(n_u, n_drones)
+    where = np.array([u[3] if len(u) > 3 else 0 for u in users], int)
     return Instance(
         mission_time=big_t,
         max_steps=max_steps,
         speed=10.0,
         service_radius=50.0,
         origin=np.zeros(2),
-        clusters=np.array([[300.0, 400.0]]),
+        clusters=np.asarray(clusters, float),
         altitudes=200.0 + 20.0 * np.arange(n_drones),
-        user_cluster=np.zeros(n_u, int),
-        user_xy=np.tile([300.0, 400.0], (n_u, 1)),
-        active=np.array([a for a, _, _ in users]),
-        request_time=np.array([t for _, t, _ in users], float),
+        user_cluster=where,
+        user_xy=np.asarray(clusters, float)[where],
+        active=np.array([u[0] for u in users]),
+        request_time=np.array([u[1] for u in users], float),
         bits=np.full(n_u, 1e9),
         rate=1e9 / delays,
         plans=plans,
@@ -290,35 +297,43 @@ def gen_plans(inst):
     return plans_array(inst.plans, inst.n_drones, inst.max_steps + 1)
 
 
-def test_hand_worked_tie_hover_and_revisit():
-    # T = 1000 s, K = 4. Users (active, t_u, D for drone 0 and 1):
-    #   u0 (yes, 0, 30/30), u1 (yes, 40, 70/70), u2 (yes, 60, 5/5),
-    #   u3 inactive (t 0), u4 requests at 1100 > T.  A = 3 countable users.
-    # Drone 0 plans [0, 0], drone 1 plans [0]: both arrive at 50 s (a tie; drone 0 first).
-    #   drone 0 at 50: P = {u0, u1}, D* = max(30, 70) - 10 = 60, S = 1000 - 50 - 50 = 900,
-    #     D* <= S: serve both, hover 60, depart 110.
-    #   drone 1 at 50: nothing pending, hover 0, home at 50 + 50 = 100.
-    #   drone 0 again at cluster 0 at 110 (zero flight): P = {u2} (t 60 <= 110), D* = 0,
-    #     serve u2, hover 0; plan over: home at 110 + 50 = 160.
-    # mu: drone 0 [2/3, 1/3, 0, 0], drone 1 [0, 0, 0, 0]; r = [2/3, 1/3, 0, 0], G = 1.
+def test_hand_worked_tie_hover_revisit_and_refused_repick():
+    # T = 1000 s, K = 4, clusters A (0) and B (1) as in CLUSTERS_AB. Users (active, t_u,
+    # D for drones 0 and 1, cluster):
+    #   u0 (yes, 0, 30/30, A), u1 (yes, 40, 70/70, A), u2 (yes, 60, 5/5, A),
+    #   u3 inactive (t 0, A), u4 requests at 1100 > T (A), u5 (yes, 0, 5/5, B).
+    #   A = 4 countable users (u0, u1, u2, u5).
+    # Drone 0 plans [A, B, A], drone 1 plans [A, A]: both arrive at A at 50 s (a tie;
+    # drone 0 first).
+    #   drone 0 at A, 50: P = {u0, u1}, D* = max(30, 70) - 10 = 60, S = 1000 - 50 - 50 =
+    #     900, D* <= S: serve both, hover 60, depart 110 for B (arrive 135).
+    #   drone 1 at A, 50: nothing pending (u2 requests at 60), hover 0. Its plan names A
+    #     again, the cluster it is at: the mask refuses it (mask [F, T, T]), so it flies
+    #     home, landing at 50 + 50 = 100.
+    #   drone 0 at B, 135: P = {u5}, D* = max(0, 5 - 10) = 0: serve u5, depart 135 for A
+    #     (a revisit after another cluster is allowed), arrive 160: P = {u2}, serve it.
+    #     Three flights made = K - 1: home at 160 + 50 = 210.
+    # mu: drone 0 [2/4, 1/4, 1/4, 0], drone 1 zeros; r = [1/2, 1/4, 1/4, 0], G = 1.
     users = [
-        (True, 0.0, [30, 30]),
-        (True, 40.0, [70, 70]),
-        (True, 60.0, [5, 5]),
-        (False, 0.0, [1, 1]),
-        (True, 1100.0, [1, 1]),
+        (True, 0.0, [30, 30], 0),
+        (True, 40.0, [70, 70], 0),
+        (True, 60.0, [5, 5], 0),
+        (False, 0.0, [1, 1], 0),
+        (True, 1100.0, [1, 1], 0),
+        (True, 0.0, [5, 5], 1),
     ]
-    inst = _world(1000.0, users, ((0, 0), (0,)), max_steps=4)
+    inst = _world(1000.0, users, ((0, 1, 0), (0, 0)), max_steps=4, clusters=CLUSTERS_AB)
     want = {
         "G": 1.0,
-        "r": [2 / 3, 1 / 3, 0.0, 0.0],
+        "r": [0.5, 0.25, 0.25, 0.0],
         "drones": [
             {
                 "visits": [
                     {"cluster": 0, "arrival": 50.0, "hover": 60.0, "served": [0, 1]},
-                    {"cluster": 0, "arrival": 110.0, "hover": 0.0, "served": [2]},
+                    {"cluster": 1, "arrival": 135.0, "hover": 0.0, "served": [5]},
+                    {"cluster": 0, "arrival": 160.0, "hover": 0.0, "served": [2]},
                 ],
-                "home": 160.0,
+                "home": 210.0,
             },
             {
                 "visits": [{"cluster": 0, "arrival": 50.0, "hover": 0.0, "served": []}],
@@ -328,28 +343,39 @@ def test_hand_worked_tie_hover_and_revisit():
     }
     for got in _both_engines(inst):
         _assert_close(got, want)
+    ref = simulate(inst, plan_decider(inst.plans))
+    assert ref.drones[1].decisions[1].mask == [False, True, True]
+    assert ref.drones[0].decisions[1].mask == [False, True, True]
+    assert ref.drones[0].decisions[2].mask == [True, False, True]
 
 
 def test_hand_worked_partial_service_and_tolerance():
-    # T = 200 s, K = 3, one drone with plan [0, 0, 0] (longer than K - 1 = 2).
-    # Users: D = 50, 150, 300 s, all requesting at 0. Pass time 10 s.
-    #   arrival 50: S = 200 - 50 - 50 = 100, D* = 300 - 10 = 290 > S: hover S = 100 and
-    #     serve only D <= 100 + 10 = 110, i.e. u0; depart 150.
-    #   decision 1 at 150: cluster 0 again needs 150 + 0 + 50 = 200 <= T (+ tol): allowed.
-    #   arrival 150: S = max(0, 200 - 150 - 50) = 0, D* = 290 > 0: hover 0, serve D <= 10:
-    #     nobody. flights = 2 = K - 1: only home is allowed, the third plan entry is cut.
-    #   home at 150 + 50 = 200 = T.
-    # r = [1/3, 0, 0], G = 1/3.
-    users = [(True, 0.0, [50]), (True, 0.0, [150]), (True, 0.0, [300])]
-    inst = _world(200.0, users, ((0, 0, 0),), max_steps=3, n_drones=1)
+    # T = 200 s, K = 3, one drone with plan [A, B, A] (longer than K - 1 = 2), clusters
+    # as in CLUSTERS_AB. Users of A: D = 50, 150, 300 s; of B: D = 5 s; all request at 0.
+    # Pass time 10 s; A = 4 countable users.
+    #   arrival at A, 50: S = 200 - 50 - 50 = 100, D* = 300 - 10 = 290 > S: hover S = 100
+    #     and serve only D <= 100 + 10 = 110, i.e. u0; depart 150.
+    #   decision 1 at 150: B needs 150 + 25 + 25 = 200 <= T (+ tol): allowed at the edge
+    #     (A is refused: the drone is there).
+    #   arrival at B, 175: S = max(0, 200 - 175 - 25) = 0, D* = max(0, 5 - 10) = 0 <= S:
+    #     serve u3, hover 0. flights = 2 = K - 1: only home is allowed, the third plan
+    #     entry is cut. Home at 175 + 25 = 200 = T.
+    # r = [1/4, 1/4, 0], G = 1/2.
+    users = [
+        (True, 0.0, [50], 0),
+        (True, 0.0, [150], 0),
+        (True, 0.0, [300], 0),
+        (True, 0.0, [5], 1),
+    ]
+    inst = _world(200.0, users, ((0, 1, 0),), max_steps=3, n_drones=1, clusters=CLUSTERS_AB)
     want = {
-        "G": 1 / 3,
-        "r": [1 / 3, 0.0, 0.0],
+        "G": 0.5,
+        "r": [0.25, 0.25, 0.0],
         "drones": [
             {
                 "visits": [
                     {"cluster": 0, "arrival": 50.0, "hover": 100.0, "served": [0]},
-                    {"cluster": 0, "arrival": 150.0, "hover": 0.0, "served": []},
+                    {"cluster": 1, "arrival": 175.0, "hover": 0.0, "served": [3]},
                 ],
                 "home": 200.0,
             },
@@ -357,6 +383,29 @@ def test_hand_worked_partial_service_and_tolerance():
     }
     for got in _both_engines(inst):
         _assert_close(got, want)
+
+
+def test_hand_worked_current_cluster_is_never_re_picked():
+    # One cluster (A, 50 s from O), T = 1000 s, K = 4, plan [A, A, A]. After landing at A
+    # at 50 s (u0 served, D* = 0) the only cluster is the one the drone is at: the mask is
+    # [F, T] although time and flights remain, so the drone flies home (landing at 100 s)
+    # and u1, requesting at 60 s, is never served. r = [1/2, 0, 0, 0], G = 1/2.
+    users = [(True, 0.0, [5]), (True, 60.0, [5])]
+    inst = _world(1000.0, users, ((0, 0, 0),), max_steps=4, n_drones=1)
+    want = {
+        "G": 0.5,
+        "r": [0.5, 0.0, 0.0, 0.0],
+        "drones": [
+            {
+                "visits": [{"cluster": 0, "arrival": 50.0, "hover": 0.0, "served": [0]}],
+                "home": 100.0,
+            }
+        ],
+    }
+    for got in _both_engines(inst):
+        _assert_close(got, want)
+    ref = simulate(inst, plan_decider(inst.plans))
+    assert [d.mask for d in ref.drones[0].decisions] == [[True, True], [False, True]]
 
 
 def test_hand_worked_unreachable_cluster_keeps_drone_home():

@@ -121,13 +121,18 @@ def observation(location: jax.Array, departure: jax.Array, mission_time, n_locat
 
 
 def action_mask(env: EnvParams, location, departure, flights) -> jax.Array:
-    """Allowed actions [L] bool (SPEC 4.2): cluster c iff ``k < K-1`` and the flight to c
-    and on home fits in T (up to `time_tolerance`); returning home (index C) always."""
+    """Allowed actions [L] bool (docs/rules.md): cluster c iff ``c != l`` (a drone never
+    re-picks the cluster it is at), ``k < K-1`` and the flight to c and on home fits in T
+    (up to `time_tolerance`); returning home (index C) always.
+
+    location [] int32 (C = the depot), departure [] seconds, flights [] int32 k.
+    """
     n_clusters = env.request_time.shape[0]
     to_c = env.flight_time[location, :n_clusters]  # [C]
     c_home = env.flight_time[:n_clusters, n_clusters]  # [C]
     fits = departure + to_c + c_home <= env.mission_time + time_tolerance(env.mission_time)
-    clusters_ok = fits & (flights < env.max_steps - 1)
+    elsewhere = jnp.arange(n_clusters) != location
+    clusters_ok = fits & elsewhere & (flights < env.max_steps - 1)
     return jnp.concatenate([clusters_ok, jnp.ones((1,), dtype=bool)])
 
 

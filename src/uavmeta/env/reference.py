@@ -104,8 +104,12 @@ def simulate(inst: Instance, decide: Decider) -> Outcome:
 
     def decision(n: int, departure: float) -> None:
         here, k = location[n], flights[n]
+        # Cluster c is allowed iff it is not where the drone stands (no zero-length
+        # "flights"), a flight is left before the K-th, and c then home fits in T.
         mask = [
-            k < big_k - 1 and departure + flight(here, c) + flight(c, depot) <= big_t + tol
+            c != here
+            and k < big_k - 1
+            and departure + flight(here, c) + flight(c, depot) <= big_t + tol
             for c in range(n_clusters)
         ] + [True]
         action = int(decide(n, here, departure, k, frozenset(visited[n]), list(mask)))

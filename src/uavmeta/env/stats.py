@@ -42,8 +42,14 @@ def scenario_statistics(cfg, n_episodes: int = 2000, seed: int = 0) -> dict:
     Returns a dict: ``mean_flight_leg_s`` (flights between distinct locations),
     ``mean_hover_s`` (over cluster visits), ``share_visits_hovering`` (hover > 0),
     ``share_decisions_energy_masked`` (decisions with k < K-1 where the time budget
-    removes at least one cluster), ``mean_active_users`` (A), ``G_random`` as
+    removes at least one cluster besides the drone's own), ``mean_active_users`` (A),
+    ``G_random`` as
     ``[mean, lo95, hi95]``, plus ``share_zero_length_flights`` and ``episodes``.
+
+    ``share_zero_length_flights`` (flights, home ones included, that end where they
+    start; a drone staying home at time 0 is no flight) is a check of the mask: a drone
+    never re-picks the cluster it is at, so it is 0 in every world whose clusters sit
+    apart.
     """
     n_countable, ep = _random_episodes(jax.random.key(seed), cfg, n_episodes)
     ep = jax.tree.map(np.asarray, ep)
@@ -51,14 +57,18 @@ def scenario_statistics(cfg, n_episodes: int = 2000, seed: int = 0) -> dict:
     valid = ep.valid
     leg = np.where(valid, ep.arrival - ep.departure, 0.0)
     moving = valid & (leg > 0)
+    flights = valid & ~((ep.location == n_c) & (ep.action == n_c))  # not "stay home"
     to_cluster = valid & (ep.action < n_c)
     before_k = np.arange(n_k)[None, None, :] < n_k - 1
-    masked = valid & before_k & ~np.all(ep.mask[..., :n_c], axis=-1)
+    # The time budget removes a cluster: one other than the drone's own is masked (its
+    # own is always masked, and every cluster is once k = K-1).
+    own = np.arange(n_c) == ep.location[..., None]  # [..., C]
+    masked = valid & before_k & ~np.all(ep.mask[..., :n_c] | own, axis=-1)
     g_mean, g_lo, g_hi = mean_ci95(ep.utility)
     return {
         "episodes": int(n_episodes),
         "mean_flight_leg_s": float(leg[moving].mean()) if moving.any() else 0.0,
-        "share_zero_length_flights": float(1.0 - moving.sum() / max(1, valid.sum())),
+        "share_zero_length_flights": float((flights & ~moving).sum() / max(1, flights.sum())),
         "mean_hover_s": float(ep.hover[to_cluster].mean()) if to_cluster.any() else 0.0,
         "share_visits_hovering": float((ep.hover[to_cluster] > 0).mean())
         if to_cluster.any()

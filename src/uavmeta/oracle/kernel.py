@@ -354,12 +354,11 @@ def dfs(
             m = 0
             for k in range(n_c + 1):
                 a = k
-                if a < n_c:
-                    if f >= kmax or not (dep + flight[here, a] + home[a] <= limit_t):
+                if a < n_c:  # the mask: not here, a flight left, there and home by T
+                    if a == here or f >= kmax:
                         continue
-                    pend = _requested_by(req, count, a, dep + flight[here, a]) & ~served[lv, a]
-                    if a == here and pend == 0:
-                        continue  # dominated: a no-op revisit that only spends a step
+                    if not (dep + flight[here, a] + home[a] <= limit_t):
+                        continue
                 for c in range(n_c):
                     served[nxt, c] = served[lv, c]
                 for i in range(n_d):

@@ -6,8 +6,7 @@ over the event-driven simulation of SPEC section 4 itself: the search replays th
 rules of `uavmeta.env.reference.simulate` (same float64 arithmetic, same event order:
 arrivals in increasing time, ties by drone index) and branches on a drone's decision
 at the moment the simulator asks for it. Every leaf is therefore one feasible joint
-plan, and every feasible plan (up to the dominated no-op revisits pruned below) is a
-leaf.
+plan, and every feasible plan is a leaf.
 
 Pruning:
 
@@ -18,13 +17,12 @@ Pruning:
   ``u`` is servable iff ``max(e, t_u) <= tau_un`` and ``t_u`` is no later than the
   latest arrival of ``n`` at ``c`` within its remaining flights (drones cannot wait:
   every arrival is a sum of flights and hovers, each hover at most the cluster's
-  largest delay minus the pass time), where ``tau_un`` is the latest
+  largest delay minus the pass time, and the mask forbids re-picking the cluster a
+  drone is at, so consecutive visits are distinct), where ``tau_un`` is the latest
   arrival time at which ``u`` still fits in the return slack (``D_un <= 2 d_r / V +
   max(0, T - t - dist(c, O) / V)``) and in the mask. A cluster no drone is flying to
   needs a fresh visit, and drones have only so many visits left, so only the best
   ``R`` such clusters count (``R`` = free visits left over all drones).
-- Dominance: a zero-time revisit of the drone's own cluster when nobody is pending
-  there changes nothing but spends a step, so it is never branched on.
 - Incumbent: the greedy nearest-unvisited plan (and any plan the caller passes, e.g.
   from the anytime search) before the search starts; children are tried in order of
   the users they would find pending, most first.
@@ -194,20 +192,37 @@ class _World:
         # Drones cannot wait: an arrival is the sum of the flights and hovers before it,
         # and a hover at c by drone n lasts at most max_hover[n][c] (the largest delay of
         # c minus the pass time). latest_offset[n][r][d][c]: the most seconds after
-        # landing at d (hover at d included) at which drone n can land at c within r
-        # more flights; a user requesting later than that cannot be served by n there.
+        # landing at d (hover at d included) at which drone n can land at c, by this
+        # landing (offset 0, when c = d) or within r more flights, each to a cluster other
+        # than the one it leaves (the mask); a user requesting later than that cannot be
+        # served by n there.
         self.latest_offset: list[list[list[list[float]]]] = []
         for n in range(n_d):
             hover = [
                 max([0.0] + [x - self.pass_time for x in self.delay[c][n]]) for c in range(n_c)
             ] + [0.0]  # no hover at O
-            reach_r = [[hover[d] + self.flight[d][c] for c in range(n_c)] for d in range(n_c + 1)]
+            reach_r = [
+                [
+                    0.0 if c == d else hover[d] + self.flight[d][c]  # c = d: this landing
+                    for c in range(n_c)
+                ]
+                for d in range(n_c + 1)
+            ]
             tables = [[[-math.inf] * n_c for _ in range(n_c + 1)], reach_r]
-            step = reach_r
+            step = [
+                [-math.inf if c == d else reach_r[d][c] for c in range(n_c)] for d in range(n_c + 1)
+            ]  # exactly r flights
             for _ in range(2, self.K):
                 step = [
                     [
-                        max(step[d][o] + hover[o] + self.flight[o][c] for o in range(n_c))
+                        max(
+                            (
+                                step[d][o] + hover[o] + self.flight[o][c]
+                                for o in range(n_c)
+                                if o != c
+                            ),
+                            default=-math.inf,
+                        )
                         for c in range(n_c)
                     ]
                     for d in range(n_c + 1)
@@ -258,11 +273,16 @@ class _World:
         return slack, done
 
     def allowed(self, here: int, departure: float, flights: int) -> list[int]:
-        """Clusters the mask allows (SPEC 4.2); home is always allowed besides these."""
+        """Clusters the mask allows (docs/rules.md): not `here`, a flight left before the
+        K-th, and the flight there and home within T; home is always allowed besides."""
         if flights >= self.K - 1:
             return []
         row, limit = self.flight[here], self.T + self.tol
-        return [c for c in range(self.n_clusters) if departure + row[c] + self.home[c] <= limit]
+        return [
+            c
+            for c in range(self.n_clusters)
+            if c != here and departure + row[c] + self.home[c] <= limit
+        ]
 
     def root_bound(self) -> int:
         """The bound (users) before any decision: every drone at O at time 0."""
@@ -467,8 +487,6 @@ class _Search:
         children = []
         for c in options:
             pend = w.requested_by(c, departure + row[c]) & ~self.served[c]
-            if c == here and not pend:
-                continue  # dominated: a no-op revisit that only spends a step
             children.append((-pend.bit_count(), row[c], c))
         children.sort()
         saved = (self.target[n], self.arrival[n], self.flights[n])
