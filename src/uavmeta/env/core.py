@@ -173,9 +173,14 @@ def env_params_from_arrays(
         t_slot = t_user.reshape(slots.shape)
         delay_slot = delay.reshape(*slots.shape, delay.shape[-1])
     else:
-        idx = np.where(pad, 0, slots)
-        t_slot = jnp.where(pad, jnp.inf, t_user[idx])
-        delay_slot = jnp.where(pad[:, :, None], 0.0, delay[idx])
+        # Padding points at one extra "nobody" entry past the last user (never pending,
+        # no delay), so the gather stays in range even in a world with no users at all.
+        n_users = t_user.shape[0]
+        t_ext = jnp.concatenate([t_user, jnp.full((1,), jnp.inf, dtype)])
+        delay_ext = jnp.concatenate([delay, jnp.zeros((1, delay.shape[-1]), dtype)])
+        idx = np.where(pad, n_users, slots)
+        t_slot = t_ext[idx]
+        delay_slot = delay_ext[idx]
     return EnvParams(
         flight_time=flight_time,
         request_time=t_slot,
