@@ -121,13 +121,18 @@ def observation(location: jax.Array, departure: jax.Array, mission_time, n_locat
 
 
 def action_mask(env: EnvParams, location, departure, flights) -> jax.Array:
-    """Allowed actions [L] bool (SPEC 4.2): cluster c iff ``k < K-1`` and the flight to c
-    and on home fits in T (up to `time_tolerance`); returning home (index C) always."""
+    """Allowed actions [L] bool (docs/rules.md): cluster c iff ``c != l`` (a drone never
+    re-picks the cluster it is at), ``k < K-1`` and the flight to c and on home fits in T
+    (up to `time_tolerance`); returning home (index C) always.
+
+    location [] int32 (C = the depot), departure [] seconds, flights [] int32 k.
+    """
     n_clusters = env.request_time.shape[0]
     to_c = env.flight_time[location, :n_clusters]  # [C]
     c_home = env.flight_time[:n_clusters, n_clusters]  # [C]
     fits = departure + to_c + c_home <= env.mission_time + time_tolerance(env.mission_time)
-    clusters_ok = fits & (flights < env.max_steps - 1)
+    elsewhere = jnp.arange(n_clusters) != location
+    clusters_ok = fits & elsewhere & (flights < env.max_steps - 1)
     return jnp.concatenate([clusters_ok, jnp.ones((1,), dtype=bool)])
 
 
@@ -168,9 +173,14 @@ def env_params_from_arrays(
         t_slot = t_user.reshape(slots.shape)
         delay_slot = delay.reshape(*slots.shape, delay.shape[-1])
     else:
-        idx = np.where(pad, 0, slots)
-        t_slot = jnp.where(pad, jnp.inf, t_user[idx])
-        delay_slot = jnp.where(pad[:, :, None], 0.0, delay[idx])
+        # Padding points at one extra "nobody" entry past the last user (never pending,
+        # no delay), so the gather stays in range even in a world with no users at all.
+        n_users = t_user.shape[0]
+        t_ext = jnp.concatenate([t_user, jnp.full((1,), jnp.inf, dtype)])
+        delay_ext = jnp.concatenate([delay, jnp.zeros((1, delay.shape[-1]), dtype)])
+        idx = np.where(pad, n_users, slots)
+        t_slot = t_ext[idx]
+        delay_slot = delay_ext[idx]
     return EnvParams(
         flight_time=flight_time,
         request_time=t_slot,
