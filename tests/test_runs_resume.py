@@ -340,3 +340,22 @@ def test_config_differences_names_fields():
     b = {"train": {"actor_lr": 2.0, "gamma": 1.0}, "world": {"n_drones": 2}}
     assert config_differences(a, b) == ["train.actor_lr"]
     assert config_differences(a, a) == []
+
+
+def test_tensorboard_log_holds_the_metrics_table(tmp_path):
+    from uavmeta.runner.tensorboard import read_scalars
+
+    out, tb = tmp_path / "run", tmp_path / "tb"
+    args = ["train", "--algo", "random", "--seeds", "2", "--iterations", "12", "--quiet"]
+    args += ["--out", str(out), "--tensorboard", str(tb)]
+    for s in [*TINY, "run.chunk_iterations=5"]:
+        args += ["--set", s]
+    res = _cli(args)
+    assert res.exit_code == 0, res.output
+    scalars = read_scalars(tb)
+    table = pd.read_parquet(out / "metrics.parquet")
+    mean_g = table.groupby("iteration")["G"].mean()
+    steps = dict(scalars["G"])
+    assert sorted(steps) == list(range(1, 13))
+    np.testing.assert_allclose([steps[i] for i in range(1, 13)], mean_g.to_numpy(), rtol=1e-6)
+    assert "served/0" in scalars and "served/1" in scalars

@@ -44,6 +44,13 @@ def train_cmd(
         typer.Option("--resume", help="Continue the run in --out from its last checkpoint."),
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    tensorboard: Annotated[
+        Path | None,
+        typer.Option(
+            "--tensorboard",
+            help="Also log the metrics to TensorBoard event files in this directory.",
+        ),
+    ] = None,
 ) -> None:
     """Train an algorithm on every seed at once and write a run directory.
 
@@ -77,6 +84,11 @@ def train_cmd(
     argv = [a for a in sys.argv[1:] if a not in ("--resume", "--force")]
     command = "uavmeta " + shlex.join(argv)
     info = {"preset": preset, "overrides": ov, "command": command}
+    tb = None
+    if tensorboard is not None:
+        from uavmeta.runner.tensorboard import TensorBoardLog
+
+        tb = TensorBoardLog(output_path(tensorboard, "dir", "--tensorboard", force=True))
     try:
         doc = train_run(
             cfg,
@@ -88,12 +100,16 @@ def train_cmd(
             resume=resume,
             progress=not quiet,
             resume_command=command + " --resume",
+            on_chunk=tb.log if tb is not None else None,
         )
     except RunError as err:
         fail(str(err))
     except NonFiniteError as err:
         print(f"error: {err}", file=sys.stderr)
         raise typer.Exit(code=1) from None
+    finally:
+        if tb is not None:
+            tb.close()
     s = doc["summary"]
     lo, hi = s["final_G_ci95"]
     print(
