@@ -359,3 +359,14 @@ def test_tensorboard_log_holds_the_metrics_table(tmp_path):
     assert sorted(steps) == list(range(1, 13))
     np.testing.assert_allclose([steps[i] for i in range(1, 13)], mean_g.to_numpy(), rtol=1e-6)
     assert "served/0" in scalars and "served/1" in scalars
+
+
+def test_a_curve_with_nan_never_counts_as_converged():
+    from uavmeta.runner.metrics import convergence_iteration
+
+    flat = np.full(400, 0.5)
+    assert convergence_iteration(flat) is not None
+    flat[200] = np.nan
+    assert convergence_iteration(flat) is None
+    flat[200] = np.inf
+    assert convergence_iteration(flat) is None

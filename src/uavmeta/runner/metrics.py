@@ -33,9 +33,12 @@ def convergence_iteration(
     the first iteration (1-based) after which the moving average (window 50) stays within
     ``tol`` (relative) of the plateau. It is None -- not converged -- when that iteration
     falls inside the plateau window itself, i.e. the curve only settles because the
-    window it is compared with is its own tail.
+    window it is compared with is its own tail. A curve holding a NaN or inf has not
+    converged either.
     """
     x = np.asarray(curve, dtype=float)
+    if x.size == 0 or not np.all(np.isfinite(x)):
+        return None  # a curve with NaN or inf never counts as converged
     n = x.size
     tail = max(1, int(round(plateau_frac * n)))
     plateau = float(np.mean(x[-tail:]))
