@@ -21,6 +21,7 @@ import pytest
 from typer.testing import CliRunner
 
 from uavmeta.cli import app
+from uavmeta.env import reset, step
 from uavmeta.env.core import episode_to_dict, instance_env_params, rollout
 from uavmeta.env.policies import random_feasible_policy
 from uavmeta.env.reference import outcome_to_dict, simulate, uniform_feasible_decider
@@ -167,6 +168,30 @@ def test_both_engines_agree_under_the_random_policy(name):
         got = episode_to_dict(ep, env)
     assert _close(got, want, 1e-6), (got, want)
     assert 0.0 <= got["G"] <= 1.0
+
+
+@pytest.mark.parametrize("name", WORLDS)
+def test_step_api_answers_every_degenerate_world(name):
+    doc, g, visits, home = WORLDS[name]
+    inst = parse_instance(doc)
+    env = instance_env_params(inst)
+    key = jax.random.key(0)
+    obs, state = reset(key, env)
+    total, done, decisions = 0.0, False, 0
+    while not done:
+        n, k = int(obs["drone"]), int(obs["flights"])
+        plan = inst.plans[n]
+        action = plan[k] if k < len(plan) else inst.n_clusters
+        obs, state, reward, done, _ = _step(key, state, action, env)
+        total += float(reward.sum())
+        decisions += 1
+        assert decisions <= inst.n_drones * inst.max_steps
+    assert total == pytest.approx(g, abs=1e-6)
+    np.testing.assert_allclose(np.asarray(state.home_time), home, atol=1e-2)
+    assert int(obs["drone"]) == inst.n_drones  # nobody left to act
+
+
+_step = jax.jit(step)
 
 
 @pytest.mark.parametrize("name", WORLDS)

@@ -8,6 +8,9 @@ Design (see docs/rules.md for the rules themselves):
 - `rollout` runs one episode as an event-ordered `lax.scan` of exactly ``N * K``
   steps: each step takes the pending arrival with the smallest time (ties: smallest
   drone index), serves the cluster, and lets that drone decide its next flight.
+- The events are module-level functions on an explicit `EnvState`: `next_drone`,
+  `land` (serve an arrival), `action_mask`, `legal_action` and `dispatch` (start the
+  next flight). `rollout` and the Gymnax-style `uavmeta.env.step` API both use them.
   A drone's policy sees only its own `DroneView`, so deciding as soon as the drone's
   hover ends is the same as deciding "at" the departure time.
 - A policy is a pure function ``policy(policy_params, view, mask, u) -> (action, logp)``
@@ -21,6 +24,7 @@ slots per cluster, K steps per drone. Times in seconds.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -33,13 +37,20 @@ from uavmeta._pytree import pytree_dataclass, static_field
 __all__ = [
     "DroneView",
     "EnvParams",
+    "EnvState",
     "Episode",
+    "Landing",
     "Policy",
     "action_mask",
+    "dispatch",
     "env_params_from_arrays",
     "episode_to_dict",
+    "initial_state",
     "instance_env_params",
+    "land",
+    "legal_action",
     "make_env_params",
+    "next_drone",
     "observation",
     "plans_array",
     "rollout",
@@ -214,14 +225,145 @@ def make_env_params(layout, realization, cfg, slots=None) -> EnvParams:
 
 
 @pytree_dataclass
-class _State:
-    target: jax.Array  # [N] int32 destination of the pending flight
-    arrival: jax.Array  # [N] arrival time of the pending flight, +inf when home
-    flights: jax.Array  # [N] int32 flights made
-    visited: jax.Array  # [N, C] bool
-    served_by: jax.Array  # [C, M] int32
-    home_time: jax.Array  # [N]
-    rec: dict  # per-(drone, step) records, each [N, K, ...]
+class EnvState:
+    """The world between two decisions (the carry of `rollout`, the state of `step`).
+
+    A drone is *pending* while ``arrival`` is finite (it flies to ``target``), and *home*
+    once it has landed at O (``arrival`` +inf again, ``flights >= 1``). Before its first
+    decision at time 0 a drone is at O with ``flights == 0`` and ``arrival`` +inf.
+    """
+
+    target: jax.Array  # [N] int32 destination of the pending flight (C = the depot O)
+    arrival: jax.Array  # [N] arrival time of the pending flight, seconds; +inf if none
+    flights: jax.Array  # [N] int32 k, flights landed so far
+    visited: jax.Array  # [N, C] bool clusters each drone has visited
+    served_by: jax.Array  # [C, M] int32 n * K + j of the serving flight, -1 if unserved
+    home_time: jax.Array  # [N] time the drone landed at O, seconds (0 until then)
+    actor: jax.Array  # [] int32 drone whose decision comes next; N once every drone is home
+    location: jax.Array  # [] int32 where the actor stands (C = the depot O)
+    departure: jax.Array  # [] the actor's departure time t_dep, seconds
+    clock: jax.Array  # [] time of the latest processed arrival, seconds (0 at the start)
+
+
+@pytree_dataclass
+class Landing:
+    """What one processed arrival did (`land`); all zeros/False when none was pending."""
+
+    drone: jax.Array  # [] int32 the drone that landed
+    live: jax.Array  # [] bool an arrival was pending
+    at_cluster: jax.Array  # [] bool it landed at a cluster (it decides next)
+    cluster: jax.Array  # [] int32 where it landed, clipped to 0..C-1 (valid if at_cluster)
+    flight: jax.Array  # [] int32 j, the 0-based index of the flight that ended
+    time: jax.Array  # [] arrival time, seconds (0 if not live)
+    hover: jax.Array  # [] hover time at the cluster, seconds
+    served: jax.Array  # [M] bool users of the cluster served on this arrival
+    n_served: jax.Array  # [] int32 number of them
+    departure: jax.Array  # [] time + hover: when the drone decides again, seconds
+
+
+def initial_state(env: EnvParams) -> EnvState:
+    """Every drone at O at time 0 before its first decision; drone 0 decides first."""
+    n_clusters, n_slots, n_drones = env.delay.shape
+    dtype = env.flight_time.dtype
+    return EnvState(
+        target=jnp.full((n_drones,), n_clusters, jnp.int32),
+        arrival=jnp.full((n_drones,), jnp.inf, dtype),
+        flights=jnp.zeros((n_drones,), jnp.int32),
+        visited=jnp.zeros((n_drones, n_clusters), bool),
+        served_by=jnp.full((n_clusters, n_slots), -1, jnp.int32),
+        home_time=jnp.zeros((n_drones,), dtype),
+        actor=jnp.zeros((), jnp.int32),
+        location=jnp.asarray(n_clusters, jnp.int32),
+        departure=jnp.zeros((), dtype),
+        clock=jnp.zeros((), dtype),
+    )
+
+
+def legal_action(mask: jax.Array, action) -> jax.Array:
+    """``action`` if it is in ``0..C`` and allowed by ``mask`` [L] bool, else C (home)."""
+    n_loc = mask.shape[-1]
+    action = jnp.asarray(action, jnp.int32)
+    ok = (action >= 0) & (action < n_loc) & mask[jnp.clip(action, 0, n_loc - 1)]
+    return jnp.where(ok, action, n_loc - 1).astype(jnp.int32)
+
+
+def next_drone(state: EnvState) -> jax.Array:
+    """[] int32 drone of the earliest pending arrival, ties by smallest index (0 if none)."""
+    return jnp.argmin(state.arrival).astype(jnp.int32)
+
+
+def land(env: EnvParams, state: EnvState, drone) -> tuple[EnvState, Landing]:
+    """Process the pending arrival of `drone` (docs/rules.md, SPEC 4.4).
+
+    Ends its flight (``flights += 1``, no flight pending). At a cluster: serves the
+    pending users it can (hovering at most the return slack) and marks the cluster
+    visited; at O: records the landing time. A drone with no pending arrival leaves the
+    state unchanged. The drone's next flight is set by `dispatch`.
+    """
+    n_clusters, n_slots, n_drones = env.delay.shape
+    n_steps = env.max_steps
+    drones = jnp.arange(n_drones, dtype=jnp.int32)
+    clusters_idx = jnp.arange(n_clusters, dtype=jnp.int32)
+    t = state.arrival[drone]
+    live = jnp.isfinite(t)
+    c = state.target[drone]
+    j = state.flights[drone]  # this arrival ends flight j (0-based)
+    at_cluster = live & (c < n_clusters)
+    cc = jnp.minimum(c, n_clusters - 1)
+    t_safe = jnp.where(live, t, 0.0)
+
+    on_row = clusters_idx == cc  # [C]
+    req = env.request_time[cc]  # [M]
+    dly = env.delay[cc, :, drone]  # [M]
+    free = state.served_by[cc] < 0
+    pending = at_cluster & free & (req <= t_safe)
+    needed = jnp.maximum(jnp.max(jnp.where(pending, dly, 0.0)) - env.pass_time, 0.0)
+    slack = jnp.maximum(env.mission_time - t_safe - env.flight_time[cc, n_clusters], 0.0)
+    serve_all = needed <= slack
+    hover = jnp.where(at_cluster, jnp.where(serve_all, needed, slack), 0.0)
+    serve = pending & (serve_all | (dly <= slack + env.pass_time))
+    code = drone * n_steps + j
+
+    me = (drones == drone) & live  # [N]
+    visited_me = state.visited[drone] | (on_row & at_cluster)
+    new = dataclasses.replace(
+        state,
+        arrival=jnp.where(me, jnp.inf, state.arrival),
+        flights=jnp.where(me, j + 1, state.flights),
+        visited=jnp.where(me[:, None], visited_me[None, :], state.visited),
+        served_by=jnp.where(on_row[:, None] & serve[None, :], code, state.served_by),
+        home_time=jnp.where(me & (c == n_clusters), t_safe, state.home_time),
+        clock=jnp.where(live, t_safe, state.clock),
+    )
+    landing = Landing(
+        drone=jnp.asarray(drone, jnp.int32),
+        live=live,
+        at_cluster=at_cluster,
+        cluster=cc,
+        flight=j,
+        time=t_safe,
+        hover=hover,
+        served=serve,
+        n_served=jnp.sum(serve, dtype=jnp.int32),
+        departure=t_safe + hover,
+    )
+    return new, landing
+
+
+def dispatch(env: EnvParams, state: EnvState, drone, location, departure, action, go=True):
+    """Start `drone`'s flight from `location` at `departure` (s) to `action` (C = home).
+
+    `action` must already be legal (`legal_action`); nothing changes where `go` is False.
+    Returns the new `EnvState`.
+    """
+    n_drones = state.arrival.shape[0]
+    me = (jnp.arange(n_drones, dtype=jnp.int32) == drone) & go
+    arrival = departure + env.flight_time[location, action]
+    return dataclasses.replace(
+        state,
+        target=jnp.where(me, action, state.target),
+        arrival=jnp.where(me, arrival, state.arrival),
+    )
 
 
 def rollout(policy: Policy, policy_params, env: EnvParams, uniforms: jax.Array) -> Episode:
@@ -230,13 +372,17 @@ def rollout(policy: Policy, policy_params, env: EnvParams, uniforms: jax.Array) 
     `policy` is a static callable (see `Policy`), `uniforms` [N, K] in [0, 1) are the
     random numbers of each decision. Jit and vmap freely, e.g.
     ``jax.jit(jax.vmap(partial(rollout, policy), in_axes=(None, 0, 0)))``.
+
+    Built from the event functions that `uavmeta.env.step` uses: every drone decides at
+    O at time 0 (in index order), then a scan of exactly ``N * K`` events, each the
+    earliest pending arrival (`next_drone`, `land`) followed by that drone's decision
+    (`action_mask`, the policy, `legal_action`, `dispatch`) if it landed at a cluster.
     """
     n_clusters, n_slots, n_drones = env.delay.shape
     n_steps, n_loc = env.max_steps, n_clusters + 1
     dtype = env.flight_time.dtype
     drones = jnp.arange(n_drones, dtype=jnp.int32)
     steps = jnp.arange(n_steps, dtype=jnp.int32)
-    clusters_idx = jnp.arange(n_clusters, dtype=jnp.int32)
     uniforms = uniforms.astype(dtype)
 
     def decide(drone, location, departure, flights, visited):
@@ -244,15 +390,14 @@ def rollout(policy: Policy, policy_params, env: EnvParams, uniforms: jax.Array) 
         mask = action_mask(env, location, departure, flights)
         u = uniforms[drone, jnp.minimum(flights, n_steps - 1)]
         action, logp = policy(policy_params, view, mask, u)
-        action = jnp.where(mask[action], action, n_clusters).astype(jnp.int32)
-        return action, logp, mask
+        return legal_action(mask, action), logp, mask
 
-    # Decision 0 of every drone, at O at time 0.
-    home = jnp.full((n_drones,), n_clusters, jnp.int32)
-    zeros_f = jnp.zeros((n_drones,), dtype)
-    zeros_i = jnp.zeros((n_drones,), jnp.int32)
-    no_visits = jnp.zeros((n_drones, n_clusters), bool)
-    act0, logp0, mask0 = jax.vmap(decide)(drones, home, zeros_f, zeros_i, no_visits)
+    # Decision 0 of every drone, at O at time 0 (a vectorised `dispatch` of all drones).
+    state = initial_state(env)
+    home = state.target
+    zeros_f = state.home_time
+    act0, logp0, mask0 = jax.vmap(decide)(drones, home, zeros_f, state.flights, state.visited)
+    state = dataclasses.replace(state, target=act0, arrival=env.flight_time[n_clusters, act0])
 
     def per_step(first, fill, dt):
         buf = jnp.full((n_drones, n_steps), fill, dt)
@@ -269,54 +414,24 @@ def rollout(policy: Policy, policy_params, env: EnvParams, uniforms: jax.Array) 
         "hover": per_step(None, 0.0, dtype),
         "n_served": per_step(None, 0, jnp.int32),
     }
-    state = _State(
-        target=act0,
-        arrival=env.flight_time[n_clusters, act0],
-        flights=zeros_i,
-        visited=no_visits,
-        served_by=jnp.full((n_clusters, n_slots), -1, jnp.int32),
-        home_time=zeros_f,
-        rec=rec,
-    )
 
-    def event(state: _State, _):
-        i = jnp.argmin(state.arrival).astype(jnp.int32)  # ties: smallest drone index
-        t = state.arrival[i]
-        live = jnp.isfinite(t)
-        c = state.target[i]
-        j = state.flights[i]  # this arrival ends flight j (0-based)
-        at_cluster = live & (c < n_clusters)
-        cc = jnp.minimum(c, n_clusters - 1)
-        t_safe = jnp.where(live, t, 0.0)
+    def event(carry, _):
+        state, r = carry
+        i = next_drone(state)
+        state, landed = land(env, state, i)
+        j, cc, departure = landed.flight, landed.cluster, landed.departure
+        # Decide the next flight (after K-1 clusters the mask leaves only home).
+        action, logp, mask = decide(i, cc, departure, j + 1, state.visited[i])
+        state = dispatch(env, state, i, cc, departure, action, landed.at_cluster)
 
-        # Serve the cluster (SPEC 4.4).
-        on_row = clusters_idx == cc  # [C]
-        req = env.request_time[cc]  # [M]
-        dly = env.delay[cc, :, i]  # [M]
-        free = state.served_by[cc] < 0
-        pending = at_cluster & free & (req <= t_safe)
-        needed = jnp.maximum(jnp.max(jnp.where(pending, dly, 0.0)) - env.pass_time, 0.0)
-        slack = jnp.maximum(env.mission_time - t_safe - env.flight_time[cc, n_clusters], 0.0)
-        serve_all = needed <= slack
-        hover = jnp.where(at_cluster, jnp.where(serve_all, needed, slack), 0.0)
-        serve = pending & (serve_all | (dly <= slack + env.pass_time))
-        code = i * n_steps + j
-        served_by = jnp.where(on_row[:, None] & serve[None, :], code, state.served_by)
-
-        # Decide the next flight (after at most K-1 clusters the mask leaves only home).
-        departure = t_safe + hover
-        visited_i = state.visited[i] | (on_row & at_cluster)
-        nxt = jnp.minimum(j + 1, n_steps - 1)
-        action, logp, mask = decide(i, cc, departure, j + 1, visited_i)
-
-        me = (drones == i) & live  # [N]
+        me = (drones == i) & landed.live  # [N]
         here = me[:, None] & (steps == j)[None, :]  # [N, K] cell of flight j
-        there = me[:, None] & (steps == nxt)[None, :] & at_cluster  # cell of decision j+1
-        r = state.rec
+        nxt = jnp.minimum(j + 1, n_steps - 1)
+        there = me[:, None] & (steps == nxt)[None, :] & landed.at_cluster  # decision j+1
         rec = {
-            "arrival": jnp.where(here, t_safe, r["arrival"]),
-            "hover": jnp.where(here, hover, r["hover"]),
-            "n_served": jnp.where(here, jnp.sum(serve, dtype=jnp.int32), r["n_served"]),
+            "arrival": jnp.where(here, landed.time, r["arrival"]),
+            "hover": jnp.where(here, landed.hover, r["hover"]),
+            "n_served": jnp.where(here, landed.n_served, r["n_served"]),
             "location": jnp.where(there, cc, r["location"]),
             "departure": jnp.where(there, departure, r["departure"]),
             "mask": jnp.where(there[:, :, None], mask[None, None, :], r["mask"]),
@@ -324,20 +439,9 @@ def rollout(policy: Policy, policy_params, env: EnvParams, uniforms: jax.Array) 
             "logp": jnp.where(there, logp.astype(dtype), r["logp"]),
             "valid": r["valid"] | there,
         }
-        next_arrival = jnp.where(at_cluster, departure + env.flight_time[cc, action], jnp.inf)
-        new = _State(
-            target=jnp.where(me & at_cluster, action, state.target),
-            arrival=jnp.where(me, next_arrival, state.arrival),
-            flights=jnp.where(me, j + 1, state.flights),
-            visited=jnp.where(me[:, None], visited_i[None, :], state.visited),
-            served_by=served_by,
-            home_time=jnp.where(me & (c == n_clusters), t_safe, state.home_time),
-            rec=rec,
-        )
-        return new, None
+        return (state, rec), None
 
-    state, _ = jax.lax.scan(event, state, None, length=n_drones * n_steps)
-    r = state.rec
+    (state, r), _ = jax.lax.scan(event, (state, rec), None, length=n_drones * n_steps)
     mu = r["n_served"].astype(dtype) / jnp.maximum(env.n_countable, 1.0)
     reward = jnp.sum(mu, axis=0)
     return Episode(
