@@ -1,0 +1,86 @@
+"""The PettingZoo AEC adapter: PettingZoo's own API and seed tests, and the same G as the
+JAX core for the same realization and actions."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+pytest.importorskip("pettingzoo")
+
+from pettingzoo.test import api_test, seed_test  # noqa: E402
+
+from uavmeta.env.core import plans_array, rollout  # noqa: E402
+from uavmeta.env.pettingzoo import env, raw_env  # noqa: E402
+from uavmeta.env.policies import plan_policy  # noqa: E402
+
+TINY = ["world.n_drones=3", "world.n_clusters=4", "world.users_per_cluster=5", "world.max_steps=4"]
+
+
+def test_pettingzoo_api_test():
+    api_test(env(overrides=TINY, seed=3), num_cycles=60)
+
+
+def test_pettingzoo_seed_test():
+    seed_test(lambda: env(overrides=TINY, seed=1), num_cycles=60)
+
+
+def _drive(e, seed: int, rng) -> float:
+    """Random masked actions until every drone is done; returns the summed rewards."""
+    e.reset(seed=seed)
+    total = 0.0
+    for _agent in e.agent_iter():
+        obs, reward, term, trunc, _ = e.last()
+        total += reward
+        if term or trunc:
+            e.step(None)
+            continue
+        assert obs["action_mask"].dtype == np.int8 and obs["action_mask"][-1] == 1
+        e.step(int(rng.choice(np.flatnonzero(obs["action_mask"]))))
+    return total
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 5])
+def test_random_masked_actions_give_the_cores_G(seed):
+    e = raw_env(overrides=TINY, seed=seed, reward="individual")
+    g_aec = _drive(e, seed, np.random.default_rng(seed))
+    # Replay the same choices as open-loop plans through the scan rollout.
+    n_clusters = e.n_clusters
+    plans = [[c for c in e._routes[a] if c < n_clusters] for a in e.possible_agents]
+    width = e.cfg.world.max_steps
+    arr = jnp.asarray(plans_array(plans, len(plans), width))
+    u = jnp.zeros((len(plans), width))
+    episode = jax.jit(lambda p: rollout(plan_policy, p, e.params, u))(arr)
+    assert g_aec == pytest.approx(float(episode.utility), abs=1e-6)
+    assert 0.0 <= g_aec <= 1.0
+
+
+def test_team_rewards_and_rendering():
+    e = raw_env(overrides=TINY, seed=4, reward="team", render_mode="rgb_array")
+    e.reset(seed=4)
+    seen_team = []
+    rng = np.random.default_rng(0)
+    for _agent in e.agent_iter():
+        obs, reward, term, trunc, _ = e.last()
+        if term or trunc:
+            e.step(None)
+            continue
+        e.step(int(rng.choice(np.flatnonzero(obs["action_mask"]))))
+        seen_team.append(dict(e.rewards))
+    # team mode: every drone still in the game sees the same reward at each step
+    for rewards in seen_team:
+        assert len(set(rewards.values())) <= 1
+    image = e.render()
+    assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[-1] == 3
+    assert image.std() > 0
+
+
+def test_bad_arguments_are_refused():
+    from uavmeta.config import ConfigError
+
+    with pytest.raises(ValueError, match="reward"):
+        raw_env(overrides=TINY, reward="selfish")
+    with pytest.raises(ConfigError, match="world.n_drone"):
+        raw_env(overrides=["world.n_drone=3"])
