@@ -33,27 +33,26 @@ tasks:
   bits_max: 2.0e9
   mode: fixed
 network:
-  actor_hidden: [64, 64]   # SPEC 5: two hidden layers of 64, tanh
+  actor_hidden: [64, 64]   # two hidden layers of 64, tanh; state [one_hot(l), tau/T, k/K]
   critic_hidden: [64, 64]
   activation: tanh
   init: lecun_normal
   actor_out_scale: 0.01
   critic_out_scale: 1.0
-  step_feature: false      # SPEC 5 state [one_hot(l), tau/T]; true adds k/K (docs/learning.md)
-  exclude_stay: false      # true: the policy never re-picks its own cluster (docs/learning.md)
   mixer_embed: 32          # QMIX only
   mixer_hyper_hidden: 64
 train:
   iterations: 2000
   episodes_per_iteration: 1  # as in the paper
-  gamma: 0.99
-  actor_lr: 3.0e-4
+  actor_lr: 3.0e-3
   critic_lr: 3.0e-3
   lr_schedule: inverse     # alpha_i = alpha_0 / (1 + i / lr_decay_iterations)
   lr_decay_iterations: 1000.0
   optimizer: adam
   entropy_coef: 0.0
   eval_episodes: 100
-  critic_individual_weight: 0.0  # VD-RL as SPEC 5; 1.0 pins each V_n (docs/learning.md)
-  team_credit: step        # VD-RL as SPEC 5; time: team reward after each decision (docs/learning.md)
-  home_value: zero         # VD-RL as SPEC 5; learned: value of the home state (docs/learning.md)
+# The algorithm: `uavmeta train --algo NAME` sets algo.name. Only the name is given here,
+# so every algorithm runs with its own defaults (src/uavmeta/config.py); VD-RL's are
+# credit: wall_time, gamma: 1.0, lam: 0.95 (docs/learning.md).
+algo:
+  name: vdrl

@@ -6,9 +6,13 @@ import pydantic
 import pytest
 
 from uavmeta.config import (
+    ALGO_CONFIGS,
     Config,
     ConfigError,
+    VdrlConfig,
+    algo_defaults,
     apply_overrides,
+    config_from_dict,
     list_presets,
     load_config,
 )
@@ -141,16 +145,17 @@ def test_unknown_preset_lists_the_allowed_ones(tmp_path):
 
 
 def test_every_field_has_a_docstring():
-    for section in (Config, *(f.annotation for f in Config.model_fields.values())):
+    sections = [f.annotation for n, f in Config.model_fields.items() if n != "algo"]
+    for section in (Config, *sections, *ALGO_CONFIGS.values()):
         for name, field in section.model_fields.items():
             assert field.description, f"{section.__name__}.{name} has no docstring"
 
 
 def test_preset_extends_another_field_by_field(tmp_path):
-    cfg = load_config("paper_time_credit")
+    cfg = load_config("paper_as_written")
     base = load_config("paper")
-    assert cfg.train.team_credit == "time" and cfg.network.step_feature
-    assert cfg.world == base.world and cfg.train.gamma == base.train.gamma  # inherited
+    assert cfg.algo.credit == "step" and base.algo.credit == "wall_time"
+    assert cfg.world == base.world and cfg.train == base.train  # inherited
     loop = tmp_path / "loop.yaml"
     loop.write_text(f"extends: {loop}\n")
     with pytest.raises(ConfigError, match="extends itself"):
@@ -159,3 +164,108 @@ def test_preset_extends_another_field_by_field(tmp_path):
     bad.write_text("extends: [paper]\n")
     with pytest.raises(ConfigError, match="must be a preset name"):
         load_config(str(bad))
+
+
+# ------------------------------------------------------------------ algorithm options
+
+
+def test_paper_presets_hold_the_default_vdrl_and_the_paper_as_written():
+    paper = load_config("paper").algo
+    assert paper == VdrlConfig() == algo_defaults("vdrl")
+    assert (paper.credit, paper.gamma, paper.lam, paper.actor_advantage) == (
+        "wall_time",
+        1.0,
+        0.95,
+        None,  # an option of step credit only
+    )
+    written = load_config("paper_as_written").algo
+    assert (written.credit, written.lam, written.actor_advantage) == ("step", None, "individual")
+    assert "paper_time_credit" not in list_presets()
+    assert Config().algo == paper  # no preset: the same defaults
+
+
+@pytest.mark.parametrize("name", list(ALGO_CONFIGS))
+def test_algo_name_selects_that_algorithms_defaults(name):
+    cfg = load_config("paper", [f"algo.name={name}"])
+    assert cfg.algo == algo_defaults(name) and cfg.algo.name == name
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ["algo.credit=step"],
+        ["algo.credit=step", "algo.actor_advantage=team_share"],
+        ["algo.name=iac", "algo.estimator=gae", "algo.shared_network=false"],
+        ["algo.name=qmix", "algo.gamma=0.9"],
+        ["algo.name=greedy"],
+    ],
+)
+def test_resolved_algo_section_loads_back_equal(overrides):
+    cfg = load_config("paper", overrides)
+    assert config_from_dict(cfg.model_dump(mode="json")) == cfg
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (
+            ["algo.credit=step", "algo.lam=0.5"],
+            "algo.lam: 0.5 has no effect with credit='step' (only with credit='wall_time'); "
+            "remove it",
+        ),
+        (
+            ["algo.actor_advantage=team_share"],
+            "algo.actor_advantage: 'team_share' has no effect with credit='wall_time' "
+            "(only with credit='step'); remove it",
+        ),
+        (
+            ["algo.name=iac", "algo.lam=0.9"],
+            "algo.lam: 0.9 has no effect with estimator='td' (only with estimator='gae'); "
+            "remove it",
+        ),
+        (
+            ["algo.name=iac", "algo.credit=step"],
+            "algo.credit: an option of vdrl, not of iac "
+            "(iac's options: shared_network, estimator, gamma, lam)",
+        ),
+        (
+            ["algo.name=random", "algo.gamma=0.9"],
+            "algo.gamma: an option of vdrl, iac, qmix, not of random (random's options: none)",
+        ),
+        (
+            ["algo.name=qmix", "algo.lam=0.9"],
+            "algo.lam: an option of vdrl, iac, not of qmix (qmix's options: gamma)",
+        ),
+        (
+            ["algo.name=ppo2"],
+            "algo.name: 'ppo2' is not an algorithm; allowed: "
+            "vdrl, iac, qmix, random, greedy, stay_home",
+        ),
+        (["algo.lam=null"], "algo.lam: needs a value with credit='wall_time'"),
+        (["algo.gamma=1.5"], "algo.gamma=1.5: Input should be less than or equal to 1"),
+        (["algo.credit=time"], "algo.credit='time': Input should be 'wall_time' or 'step'"),
+        (["algo.zzz=1"], "algo.zzz: unknown field (vdrl's options: credit, gamma, lam, "),
+        (["train.team_credit=time"], "train.team_credit: unknown field"),
+        (["network.step_feature=true"], "network.step_feature: unknown field"),
+    ],
+)
+def test_options_without_effect_are_refused_by_name(overrides, message):
+    with pytest.raises(ConfigError) as err:
+        load_config("paper", overrides)
+    msg = str(err.value)
+    assert msg.startswith(message), msg
+    assert "\n" not in msg
+
+
+def test_options_without_effect_are_refused_in_python_too():
+    with pytest.raises(pydantic.ValidationError, match="lam"):
+        VdrlConfig(credit="step", lam=0.5)
+    assert VdrlConfig(credit="step").lam is None  # not applicable: null, not a default
+
+
+def test_a_preset_of_another_algorithm_refuses_vdrl_options(tmp_path):
+    p = tmp_path / "iac.yaml"
+    p.write_text("extends: paper_as_written\nalgo:\n  name: iac\n")
+    with pytest.raises(ConfigError, match=r"^algo\.credit: an option of vdrl, not of iac"):
+        load_config(str(p))

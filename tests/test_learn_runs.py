@@ -33,7 +33,7 @@ TINY = [
 
 def test_train_metrics_shapes_and_fixed_world():
     cfg = load_config("paper", TINY)
-    params, m = train_seeds(cfg, "vdrl", [0, 1])
+    params, m = train_seeds(cfg, None, [0, 1])
     assert m["G"].shape == (2, 30) and m["served"].shape == (2, 30, 2)
     assert m["v0_parts"].shape == (2, 30, 2)
     np.testing.assert_allclose(m["served"].sum(-1), m["G"], atol=1e-5)
@@ -154,43 +154,26 @@ LEARN_WORLD = [
     "train.iterations=3000",
     "train.actor_lr=3e-3",
 ]
-# The four options of docs/learning.md: the step in the state, no zero-length stays,
-# critics pinned by the individual TD error, and the learned value of the home state.
-VDRL_IDENTIFIED = [
-    "network.step_feature=true",
-    "network.exclude_stay=true",
-    "train.critic_individual_weight=1.0",
-    "train.home_value=learned",
-]
 
 
 def _share_reaching_optimum(overrides, seeds=range(10)) -> tuple[int, np.ndarray, np.ndarray]:
     cfg = load_config("paper", LEARN_WORLD + overrides)
     seeds = list(seeds)
-    params, _ = train_seeds(cfg, "vdrl", seeds)
-    g, _ = evaluate_params(cfg, "vdrl", params, seeds, 64)
+    params, _ = train_seeds(cfg, None, seeds)
+    g, _ = evaluate_params(cfg, None, params, seeds, 64)
     learned = np.asarray(g).mean(axis=1)
     best = np.array([_brute_force_optimum(cfg, k) for k in seed_keys(seeds)])
     ratio = np.where(best > 1e-9, learned / np.maximum(best, 1e-9), 1.0)  # G = 0 world
     return int((ratio >= 0.95).sum()), learned, best
 
 
-# VD-RL crediting each decision with the team reward earned after it in wall time.
-VDRL_TIME_CREDIT = [
-    "network.step_feature=true",
-    "network.exclude_stay=true",
-    "train.team_credit=time",
-]
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("variant", [VDRL_IDENTIFIED, VDRL_TIME_CREDIT], ids=["identified", "time"])
-def test_vdrl_variants_learn_a_tiny_world(variant):
+def test_default_vdrl_learns_a_tiny_world():
     """It learns: 95% of the brute-forced optimum for at least 9 of 10 seeds.
 
-    Measured on 2026-12-14: 10 of 10 for both variants (every seed reaches its optimum).
+    Measured on 2027-01-08: MEASURED_DEFAULT.
     """
-    reached, learned, best = _share_reaching_optimum(variant)
+    reached, learned, best = _share_reaching_optimum([])
     assert reached >= 9, (learned, best)
 
 
@@ -198,14 +181,14 @@ def test_vdrl_variants_learn_a_tiny_world(variant):
 @pytest.mark.xfail(
     strict=True,
     reason=(
-        "VD-RL exactly as SPEC 5 does not learn this world: fewer than 9 of 10 seeds reach 95% "
-        "of the optimum (measured 2026-12-14 at 1500 iterations: 4 of 10). docs/learning.md "
-        "explains the unidentified value split and the zero value at home. strict: if it ever "
-        "passes, this marker must go."
+        "VD-RL as the paper prints it (credit: step, preset paper_as_written) does not learn "
+        "this world: fewer than 9 of 10 seeds reach 95% of the optimum (measured 2027-01-08: "
+        "MEASURED_STEP). docs/learning.md: the per-drone advantage credits a drone with the "
+        "whole r_k. strict: if it ever passes, this marker must go."
     ),
 )
-def test_vdrl_as_specified_learns_a_tiny_world():
-    reached, learned, best = _share_reaching_optimum([])
+def test_vdrl_as_written_learns_a_tiny_world():
+    reached, learned, best = _share_reaching_optimum(["algo.credit=step"])
     assert reached >= 9, (learned, best)
 
 
@@ -222,3 +205,52 @@ def test_cli_algorithm_names_match_the_registry():
     from uavmeta.cli.learn import ALGO_NAMES
 
     assert tuple(ALGORITHMS) == ALGO_NAMES
+
+
+def test_a_name_other_than_the_configs_algorithm_takes_its_defaults_or_is_refused():
+    from uavmeta.algos.train import configured_algorithm, resolve_config
+
+    paper = load_config("paper")
+    as_iac = resolve_config(paper, "iac")
+    assert as_iac.algo.name == "iac" and as_iac.algo.estimator == "td"
+    assert as_iac.world == paper.world and paper.algo.name == "vdrl"  # not changed
+    assert resolve_config(paper, "vdrl") is paper
+    assert resolve_config(paper, None) is paper
+    with pytest.raises(ValueError, match=r"asked for 'iac'.*credit.*set algo.name=iac"):
+        resolve_config(load_config("paper_as_written"), "iac")
+    with pytest.raises(ValueError, match="unknown algorithm 'ppo2'"):
+        resolve_config(paper, "ppo2")
+    separate = load_config("paper", ["algo.name=iac", "algo.shared_network=false"])
+    assert configured_algorithm(separate).name == "iac"
+    from uavmeta.algos.networks import net_spec
+
+    spec = net_spec(separate)
+    shapes = jax.eval_shape(
+        lambda k: configured_algorithm(separate).init(k, spec), jax.random.key(0)
+    )
+    assert shapes["actor"][0]["w"].shape == (5, spec.obs_dim, 64)
+    with pytest.raises(ValueError, match="asked for 'vdrl'"):
+        make_train(separate, "vdrl")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("episodes", [1, 16, 64])
+@pytest.mark.parametrize(
+    "variant",
+    [
+        [],
+        ["algo.credit=step"],
+        ["algo.name=iac"],
+        ["algo.name=iac", "algo.shared_network=false", "algo.estimator=gae"],
+        ["algo.name=qmix"],
+    ],
+    ids=["vdrl", "vdrl_step", "iac", "iac_separate_gae", "qmix"],
+)
+def test_every_learner_trains_with_1_16_and_64_episodes_per_iteration(variant, episodes):
+    cfg = load_config("paper", TINY + variant + [f"train.episodes_per_iteration={episodes}"])
+    _, m = train_seeds(cfg, None, [0, 1], iterations=4)
+    assert m["G"].shape == (2, 4)
+    for key in ("G", "critic_loss", "actor_loss", "grad_norm"):
+        assert bool(jnp.all(jnp.isfinite(m[key]))), key
+    assert int(jnp.max(m["nonfinite"])) == 0
+    assert float(jnp.max(m["grad_norm"])) > 0.0  # it does update

@@ -14,20 +14,35 @@ from __future__ import annotations
 import math
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
 __all__ = [
+    "ALGO_CONFIGS",
+    "AlgoConfig",
     "ChannelConfig",
     "Config",
     "ConfigError",
+    "HeuristicConfig",
+    "IacConfig",
     "NetworkConfig",
+    "QmixConfig",
     "RunConfig",
     "TaskConfig",
     "TrainConfig",
+    "VdrlConfig",
     "WorldConfig",
+    "algo_defaults",
     "apply_overrides",
     "channel_constants",
     "list_presets",
@@ -132,7 +147,10 @@ class TaskConfig(_Section):
 
 
 class NetworkConfig(_Section):
-    """Actor, critic and mixer networks (SPEC section 5)."""
+    """Actor, critic and mixer networks (docs/learning.md).
+
+    Every learner sees the drone state ``[one_hot(l, C+1), tau/T, k/K]``: location,
+    time left and flights made (the mask depends on k, so the state shows it)."""
 
     actor_hidden: tuple[Annotated[int, Field(ge=1, le=4096)], ...] = (64, 64)
     """Hidden layer widths of each drone's policy MLP."""
@@ -147,17 +165,6 @@ class NetworkConfig(_Section):
     """Gain of the policy's output layer (small: a near-uniform initial policy)."""
     critic_out_scale: float = Field(1.0, gt=0, allow_inf_nan=False)
     """Gain of the value network's output layer."""
-    step_feature: bool = False
-    """Append ``k / K`` (flights made, normalised) to the SPEC state ``[one_hot(l), tau/T]``.
-    k is part of the drone's own state (SPEC 4); without it the critics cannot tell a
-    wasted step from a free one, and the team reward r_k of the other drones' k-th flights
-    rewards burning steps on short hops (measured: G falls below random's)."""
-    exclude_stay: bool = False
-    """Drop the zero-length flight to the drone's own cluster from the policy's support.
-    With the SPEC state ``[one_hot(l), tau/T]`` such a flight leaves the state unchanged, so
-    no critic can see the step it wastes, and every actor-critic learner converges to
-    stalling at one cluster until K runs out (measured: VD-RL's G falls to 0). The env's
-    mask is unchanged; home stays allowed."""
     mixer_embed: int = Field(32, ge=1, le=1024)
     """QMIX: width of the mixing layer."""
     mixer_hyper_hidden: int = Field(64, ge=1, le=4096)
@@ -165,15 +172,14 @@ class NetworkConfig(_Section):
 
 
 class TrainConfig(_Section):
-    """Training of VD-RL and its baselines (SPEC section 5)."""
+    """Training of every learner: what all of them share (docs/learning.md). The
+    algorithm and its own options are the ``algo`` section."""
 
     iterations: int = Field(2000, ge=1, le=10_000_000)
     """Number of updates; one iteration collects a batch of episodes and makes one update."""
     episodes_per_iteration: int = Field(1, ge=1, le=65536)
     """Episodes collected per update (1 in the paper); losses average over them."""
-    gamma: float = Field(0.99, ge=0, le=1)
-    """Discount factor of the TD errors and advantages."""
-    actor_lr: float = Field(3e-4, gt=0, allow_inf_nan=False)
+    actor_lr: float = Field(3e-3, gt=0, allow_inf_nan=False)
     """Initial step size alpha_a of the policy networks."""
     critic_lr: float = Field(3e-3, gt=0, allow_inf_nan=False)
     """Initial step size alpha_c of the value networks (and the QMIX mixer)."""
@@ -188,21 +194,160 @@ class TrainConfig(_Section):
     """Weight of an entropy bonus on the actors (0: none, as in the paper)."""
     eval_episodes: int = Field(100, ge=1, le=1_000_000)
     """Fresh episodes per seed used by `uavmeta evaluate` unless --episodes is given."""
-    critic_individual_weight: float = Field(0.0, ge=0, allow_inf_nan=False)
-    """VD-RL: weight of the individual TD errors ``sum_{n,k} A~_{n,k}^2`` added to the
-    critics' loss (0: eq. 11 alone, as in SPEC 5). The team TD error pins only the sum of
-    the V_n, so each drone's share, and with it its individual advantage, is arbitrary;
-    this term makes every V_n estimate the team return (docs/learning.md)."""
-    team_credit: Literal["step", "time"] = "step"
-    """VD-RL: what a drone's decision is credited with. `step` (SPEC 5): the team reward
-    r_k of everyone's k-th flights plus TD bootstrapping by step index; `time`: the team
-    reward earned after the decision in wall time (Monte Carlo, undiscounted), with the
-    critics as baselines fitted to it. `time` ignores gamma, critic_individual_weight and
-    home_value (docs/learning.md)."""
-    home_value: Literal["zero", "learned"] = "zero"
-    """VD-RL: a drone's value once home. `zero` (SPEC 5); `learned`: the critic's value of
-    the home state (location O, no time left, step k), so that going home is not charged
-    with the rewards r_k the other drones earn at later steps (docs/learning.md)."""
+
+
+# ------------------------------------------------------------------ algorithm options
+
+
+def _refuse(field: str, value: Any, message: str) -> ValidationError:
+    """A validation error located at `field` of the section being validated (the
+    section's own path is prefixed by pydantic), so the message reads ``algo.lam: ...``."""
+    return ValidationError.from_exception_data(
+        "algo",
+        [
+            InitErrorDetails(
+                type=PydanticCustomError("value_error", message), loc=(field,), input=value
+            )
+        ],
+    )
+
+
+class _AlgoSection(_Section):
+    """Options of one algorithm. `_only_with` maps an option to the (field, value) it
+    needs: elsewhere the option has no effect, so giving it is refused, and leaving it
+    out makes it null."""
+
+    _only_with: ClassVar[dict[str, tuple[str, str]]] = {}
+
+    @model_validator(mode="before")
+    @classmethod
+    def _applicable(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        out = dict(data)
+        for option, (switch, needed) in cls._only_with.items():
+            current = out.get(switch, cls.model_fields[switch].default)
+            if current == needed:
+                if option in out and out[option] is None:
+                    raise _refuse(option, None, f"needs a value with {switch}={needed!r}")
+                continue
+            if out.get(option) is not None:
+                raise _refuse(
+                    option,
+                    out[option],
+                    f"{out[option]!r} has no effect with {switch}={current!r} "
+                    f"(only with {switch}={needed!r}); remove it",
+                )
+            out[option] = None
+        return out
+
+
+class VdrlConfig(_AlgoSection):
+    """VD-RL, the paper's algorithm (docs/learning.md). By default each decision of a
+    drone is credited with the team service that lands in wall time while it is in force,
+    and its advantage is GAE(lambda) over the drone's own decisions."""
+
+    name: Literal["vdrl"] = "vdrl"
+    """The algorithm."""
+    credit: Literal["wall_time", "step"] = "wall_time"
+    """`wall_time`: decision k of drone n earns the team service of every arrival between
+    this decision and its next one; `step`: the paper's eq. 8-12 as printed (step-indexed
+    team reward r_k, one-step team TD error for the critics)."""
+    gamma: float = Field(1.0, ge=0, le=1)
+    """Discount factor per decision of the TD errors."""
+    lam: float | None = Field(0.95, ge=0, le=1)
+    """GAE lambda (credit wall_time only): 0 is the one-step TD advantage, 1 Monte Carlo."""
+    actor_advantage: Literal["individual", "team_share"] | None = "individual"
+    """credit step only: `individual` is the paper's A~_{n,k} = r_k + gamma V_n' - V_n;
+    `team_share` gives every drone A_k / N (an ablation, docs/learning.md)."""
+
+    _only_with: ClassVar[dict[str, tuple[str, str]]] = {
+        "lam": ("credit", "wall_time"),
+        "actor_advantage": ("credit", "step"),
+    }
+
+
+class IacConfig(_AlgoSection):
+    """Independent actor-critic, the paper's baseline (docs/learning.md): each drone
+    learns from its own service mu_{n,k}."""
+
+    name: Literal["iac"] = "iac"
+    """The algorithm."""
+    shared_network: bool = True
+    """true: one actor and one critic for all drones, the drone id appended to the state
+    (the paper); false: separate networks per drone."""
+    estimator: Literal["td", "gae"] = "td"
+    """`td`: one-step TD error, critic on its square (the paper); `gae`: VD-RL's estimator,
+    GAE(lambda) advantages and the critic regressing the lambda-return."""
+    gamma: float = Field(1.0, ge=0, le=1)
+    """Discount factor per decision of the TD errors."""
+    lam: float | None = Field(0.95, ge=0, le=1)
+    """GAE lambda (estimator gae only)."""
+
+    _only_with: ClassVar[dict[str, tuple[str, str]]] = {"lam": ("estimator", "gae")}
+
+
+class QmixConfig(_AlgoSection):
+    """QMIX baseline (docs/learning.md): per-drone critics mixed by a monotonic
+    hypernetwork, every actor on the team TD error divided by N."""
+
+    name: Literal["qmix"] = "qmix"
+    """The algorithm."""
+    gamma: float = Field(1.0, ge=0, le=1)
+    """Discount factor per decision of the team TD error."""
+
+
+class HeuristicConfig(_AlgoSection):
+    """A baseline that does not learn (docs/learning.md): `random` feasible actions,
+    `greedy` nearest unvisited cluster, `stay_home`."""
+
+    name: Literal["random", "greedy", "stay_home"]
+    """The algorithm."""
+
+
+AlgoConfig = VdrlConfig | IacConfig | QmixConfig | HeuristicConfig
+"""The options of one algorithm, told apart by ``name``."""
+
+ALGO_CONFIGS: dict[str, type[_AlgoSection]] = {
+    "vdrl": VdrlConfig,
+    "iac": IacConfig,
+    "qmix": QmixConfig,
+    "random": HeuristicConfig,
+    "greedy": HeuristicConfig,
+    "stay_home": HeuristicConfig,
+}
+"""Algorithm name -> its options section (one entry per algorithm)."""
+
+
+def algo_defaults(name: str) -> AlgoConfig:
+    """The default options of algorithm `name` (ConfigError if unknown)."""
+    if name not in ALGO_CONFIGS:
+        raise ConfigError(
+            f"algo.name={name!r}: unknown algorithm; allowed: {', '.join(ALGO_CONFIGS)}"
+        )
+    return ALGO_CONFIGS[name](name=name)
+
+
+def _algo_section(value: Any) -> Any:
+    """Validate a raw ``algo`` mapping as the options class its ``name`` selects (vdrl
+    when absent); options of another algorithm are refused by name."""
+    if not isinstance(value, dict):
+        return value
+    name = value.get("name", "vdrl")
+    cls = ALGO_CONFIGS.get(name) if isinstance(name, str) else None
+    if cls is None:
+        raise _refuse(
+            "name", name, f"{name!r} is not an algorithm; allowed: {', '.join(ALGO_CONFIGS)}"
+        )
+    for key in value:
+        if key not in cls.model_fields:
+            owners = [n for n, c in ALGO_CONFIGS.items() if key in c.model_fields]
+            where = (
+                f"an option of {', '.join(owners)}, not of {name}" if owners else "unknown field"
+            )
+            own = ", ".join(f for f in cls.model_fields if f != "name") or "none"
+            raise _refuse(key, value[key], f"{where} ({name}'s options: {own})")
+    return cls.model_validate({**value, "name": name})
 
 
 class RunConfig(_Section):
@@ -231,9 +376,16 @@ class Config(_Section):
     network: NetworkConfig = NetworkConfig()
     """Actor, critic and mixer networks."""
     train: TrainConfig = TrainConfig()
-    """Training of VD-RL and its baselines."""
+    """Training settings shared by every learner."""
+    algo: AlgoConfig = VdrlConfig()
+    """The algorithm and its own options (``algo.name`` selects which)."""
     run: RunConfig = RunConfig()
     """Chunking and checkpoints of long commands (never changes results)."""
+
+    @field_validator("algo", mode="wrap")
+    @classmethod
+    def _algo_by_name(cls, value: Any, handler) -> Any:
+        return handler(_algo_section(value))
 
 
 def channel_constants(channel: ChannelConfig) -> dict[str, float]:

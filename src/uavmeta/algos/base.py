@@ -32,13 +32,17 @@ class Algorithm:
     - ``init(key, spec) -> params`` (``{}`` for heuristics)
     - ``policy(spec) -> Policy`` (a static callable for `uavmeta.env.core.rollout`)
     - ``policy_params(params, env) -> Any`` (what that policy takes as its parameters)
-    - ``loss(params, exp, spec, gamma, entropy_coef) -> (loss [], aux)``, None when the
-      algorithm does not learn; aux has ``critic_loss``, ``actor_loss``, ``entropy`` []
-      and ``v0`` [] (V(S_0)), ``v0_parts`` [N] (V_n(s_{n,0})), episode means.
+    - ``loss(params, exp, spec, gamma, entropy_coef, **options) -> (loss [], aux)``, None
+      when the algorithm does not learn; aux has ``critic_loss``, ``actor_loss``,
+      ``entropy`` [] and ``v0`` [] (V(S_0)), ``v0_parts`` [N] (V_n(s_{n,0})), episode
+      means; ``options`` come from ``loss_options(cfg.algo)``.
     - ``make_update(algorithm, cfg, spec) -> Update``: how an experience becomes new
       parameters. The default, `gradient_update`, takes one optimiser step on the
       gradient of `loss`; algorithms with several epochs over minibatches (PPO) bring
       their own.
+    - ``configure(algorithm, opts) -> Algorithm``: the variant that the options section
+      `opts` (``cfg.algo``) selects, when an option changes the networks themselves
+      (IAC's ``shared_network``); None: the options change only the loss.
     """
 
     name: str
@@ -46,15 +50,21 @@ class Algorithm:
     policy: Callable[[NetSpec], Callable]
     policy_params: Callable[[Any, Any], Any]
     loss: Callable | None = None
-    loss_options: Callable[[Any], dict] = lambda train_cfg: {}
-    """``TrainConfig -> dict`` of extra keyword arguments of `loss` (algorithm options)."""
+    loss_options: Callable[[Any], dict] = lambda algo_cfg: {}
+    """``cfg.algo -> dict`` of extra keyword arguments of `loss` (algorithm options)."""
     make_update: Callable[..., Update] | None = None
     """``(algorithm, cfg, spec) -> Update``; None: `gradient_update`."""
+    configure: Callable[..., Algorithm] | None = None
+    """``(algorithm, cfg.algo) -> Algorithm``; None: the options select no other networks."""
 
     @property
     def learns(self) -> bool:
         """True when the algorithm has a loss to descend."""
         return self.loss is not None
+
+    def configured(self, opts) -> Algorithm:
+        """This algorithm as its options section `opts` (``cfg.algo``) configures it."""
+        return self.configure(self, opts) if self.configure is not None else self
 
     def updater(self, cfg, spec: NetSpec) -> Update:
         """The `Update` of this algorithm under config `cfg` (see `make_update`)."""
@@ -99,10 +109,16 @@ def make_optimizer(lr: float, tc) -> optax.GradientTransformation:
 def gradient_update(algorithm: Algorithm, cfg, spec: NetSpec) -> Update:
     """One optimiser step per experience on the gradient of ``algorithm.loss``: the
     actors with step size ``train.actor_lr``, the critics (and any mixer) with
-    ``train.critic_lr``; the schedule of `step_size` counts updates."""
+    ``train.critic_lr``; the schedule of `step_size` counts updates. The discount and
+    the loss options come from ``cfg.algo``, which must be this algorithm's section."""
     tc = cfg.train
+    if cfg.algo.name != algorithm.name:
+        raise ValueError(
+            f"algo.name: the config is for {cfg.algo.name!r}, the update for {algorithm.name!r}"
+        )
     opt_a, opt_c = make_optimizer(tc.actor_lr, tc), make_optimizer(tc.critic_lr, tc)
-    options = algorithm.loss_options(tc)
+    options = algorithm.loss_options(cfg.algo)
+    gamma = cfg.algo.gamma
 
     def init(params):
         return (opt_a.init(params["actor"]), opt_c.init(params["critic"]))
@@ -110,7 +126,7 @@ def gradient_update(algorithm: Algorithm, cfg, spec: NetSpec) -> Update:
     def apply(params, opt_state, exp, key, iteration):
         del key, iteration  # one deterministic full-batch step
         grad_fn = jax.value_and_grad(algorithm.loss, has_aux=True)
-        (_, aux), grads = grad_fn(params, exp, spec, tc.gamma, tc.entropy_coef, **options)
+        (_, aux), grads = grad_fn(params, exp, spec, gamma, tc.entropy_coef, **options)
         ua, sa = opt_a.update(grads["actor"], opt_state[0], params["actor"])
         uc, sc = opt_c.update(grads["critic"], opt_state[1], params["critic"])
         new = {
@@ -128,14 +144,14 @@ def action_log_probs(actor, exp, spec: NetSpec, shared: bool = False):
     recomputed from the recorded states, masks and actions of an `Experience` (under the
     policy's support `policy_mask`, as in the rollout)."""
     logits = actor_logits(actor, exp.obs, spec, shared)
-    logp_all = masked_log_softmax(logits, policy_mask(exp.mask, exp.location, spec.exclude_stay))
+    logp_all = masked_log_softmax(logits, policy_mask(exp.mask, exp.location))
     logp = jnp.take_along_axis(logp_all, exp.action[..., None], axis=-1)[..., 0]
     return jnp.where(exp.valid, logp, 0.0), logits
 
 
 def mean_entropy(logits, exp, spec: NetSpec) -> jax.Array:
     """Mean policy entropy (nats) over the valid decisions of an `Experience` -> []."""
-    ent = masked_entropy(logits, policy_mask(exp.mask, exp.location, spec.exclude_stay))
+    ent = masked_entropy(logits, policy_mask(exp.mask, exp.location))
     n = jnp.maximum(jnp.sum(exp.valid), 1)
     return jnp.sum(jnp.where(exp.valid, ent, 0.0)) / n
 

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 from uavmeta.env.core import DroneView
 from uavmeta.env.policies import random_feasible_policy
 
-__all__ = ["HEURISTICS", "greedy_policy", "random_feasible_policy", "stay_home_policy"]
+__all__ = ["greedy_policy", "random_feasible_policy", "stay_home_policy"]
 
 
 def greedy_policy(flight_time: jax.Array, view: DroneView, mask: jax.Array, u: jax.Array):
@@ -29,11 +29,3 @@ def stay_home_policy(params, view: DroneView, mask: jax.Array, u: jax.Array):
     """Always return home (at time 0: never take off). Deterministic: logp is 0."""
     del params, view, u
     return jnp.asarray(mask.shape[-1] - 1, jnp.int32), jnp.zeros((), jnp.float32)
-
-
-HEURISTICS = {
-    "random": random_feasible_policy,
-    "greedy": greedy_policy,
-    "stay_home": stay_home_policy,
-}
-"""Name -> policy. Params: None for random and stay_home, `env.flight_time` for greedy."""

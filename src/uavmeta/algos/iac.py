@@ -1,17 +1,32 @@
-"""IAC (baseline, SPEC section 5): independent actor-critic with one actor and one
-critic shared by all drones (the drone id appended to the state), each drone learning
-from its own reward ``mu_{n,k}`` and its own TD error
-``delta_{n,k} = mu_{n,k} + gamma V(s_{n,k+1}, n) - V(s_{n,k}, n)``."""
+"""IAC (baseline, docs/learning.md): independent actor-critic, each drone learning from
+its own reward ``mu_{n,k}``.
+
+As the paper (the defaults): one actor and one critic shared by all drones (the drone
+id appended to the state) and the one-step TD error
+``delta_{n,k} = mu_{n,k} + gamma V(s_{n,k+1}, n) - V(s_{n,k}, n)``, the critic on its
+square, the actor on delta. Two ablations (`uavmeta.config.IacConfig`): separate
+per-drone networks (``shared_network: false``, VD-RL's architecture) and VD-RL's
+estimator (``estimator: gae``: GAE(lambda) of the own-reward TD errors, the critic
+regressing the lambda-return).
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
 
 import jax
 import jax.numpy as jnp
 
+from uavmeta.algos import vdrl
 from uavmeta.algos.base import Algorithm, action_log_probs, loss_with_aux, mean_entropy
-from uavmeta.algos.losses import policy_gradient_loss, squared_loss, td_error
+from uavmeta.algos.losses import (
+    gae,
+    lambda_return_loss,
+    policy_gradient_loss,
+    squared_loss,
+    td_error,
+)
 from uavmeta.algos.networks import NetSpec, actor_policy, init_mlp, mlp_apply, with_drone_id
 
 __all__ = ["ALGO", "iac_loss", "init_params", "shared_values"]
@@ -36,21 +51,49 @@ def shared_values(critic, obs: jax.Array, valid: jax.Array, spec: NetSpec) -> ja
     return jnp.where(valid, v, 0.0)
 
 
-def iac_loss(params: dict, exp, spec: NetSpec, gamma, entropy_coef=0.0):
-    """IAC loss on an `Experience` -> (loss [], aux): ``mean_E sum_{n,k} delta^2 -
-    mean_E sum_{n,k} delta log pi - c H`` with delta a constant in the actor term."""
-    v = shared_values(params["critic"], exp.obs, exp.valid, spec)
-    delta = td_error(exp.mu, v, gamma)  # [E, N, K]
-    critic_loss = squared_loss(delta)
-    logp, logits = action_log_probs(params["actor"], exp, spec, shared=True)
-    actor_loss = policy_gradient_loss(delta, logp, exp.valid)
+def iac_loss(
+    params: dict,
+    exp,
+    spec: NetSpec,
+    gamma,
+    entropy_coef=0.0,
+    shared: bool = True,
+    estimator: str = "td",
+    lam=None,
+):
+    """IAC loss on an `Experience` -> (loss [], aux).
+
+    ``estimator="td"``: ``mean_E sum_{n,k} delta^2 - mean_E sum_{n,k} delta log pi - c H``
+    (delta a constant in the actor term); ``"gae"``: advantage ``gae(mu, V, gamma, lam)``,
+    critic on the lambda-return. `shared` selects the shared network (leaves without
+    agent axis) or per-drone ones (leaves [N, ...]), matching the parameters.
+    """
+    if shared:
+        v = shared_values(params["critic"], exp.obs, exp.valid, spec)
+    else:
+        v = vdrl.drone_values(params["critic"], exp.obs, exp.valid, spec)
+    if estimator == "td":
+        adv = td_error(exp.mu, v, gamma)  # [E, N, K]
+        critic_loss = squared_loss(adv)
+    elif estimator == "gae":
+        adv = gae(exp.mu, v, gamma, lam)
+        critic_loss = lambda_return_loss(adv, v, exp.valid)
+    else:
+        raise ValueError(f"algo.estimator: unknown value {estimator!r}; allowed: td, gae")
+    logp, logits = action_log_probs(params["actor"], exp, spec, shared=shared)
+    actor_loss = policy_gradient_loss(adv, logp, exp.valid)
     entropy = mean_entropy(logits, exp, spec)
-    return loss_with_aux(
-        critic_loss,
-        actor_loss,
-        entropy,
-        v,
-        entropy_coef,
+    return loss_with_aux(critic_loss, actor_loss, entropy, v, entropy_coef)
+
+
+def _configure(algorithm: Algorithm, opts) -> Algorithm:
+    """Separate per-drone networks (VD-RL's) when ``opts.shared_network`` is false."""
+    if opts.shared_network:
+        return algorithm
+    return dataclasses.replace(
+        algorithm,
+        init=vdrl.init_params,
+        policy=lambda spec: partial(actor_policy, (spec, False)),
     )
 
 
@@ -60,5 +103,11 @@ ALGO = Algorithm(
     policy=lambda spec: partial(actor_policy, (spec, True)),
     policy_params=lambda params, env: (params["actor"], env.mission_time),
     loss=iac_loss,
+    loss_options=lambda opts: {
+        "shared": opts.shared_network,
+        "estimator": opts.estimator,
+        "lam": opts.lam,
+    },
+    configure=_configure,
 )
-"""IAC as an `uavmeta.algos.base.Algorithm`."""
+"""IAC as an `uavmeta.algos.base.Algorithm` (options: `uavmeta.config.IacConfig`)."""

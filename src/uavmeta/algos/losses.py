@@ -1,6 +1,6 @@
 """TD errors, advantages, the QMIX mixer and the losses of every learner, once.
 
-Conventions (SPEC section 5): an experience holds E episodes of N drones over K
+Conventions (docs/learning.md): an experience holds E episodes of N drones over K
 decision steps; index k of a drone is its (k+1)-th decision, whose reward is earned on
 arriving from the flight it chose. Values are already multiplied by the validity flag
 (0 once a drone is home), and the value after the last step is 0, so
@@ -15,13 +15,15 @@ import jax.numpy as jnp
 from uavmeta.algos.networks import mlp_apply
 
 __all__ = [
+    "gae",
+    "lambda_return_loss",
     "mixer_weights",
     "next_values",
     "policy_gradient_loss",
     "qmix_mix",
     "squared_loss",
     "td_error",
-    "team_return_after",
+    "window_return",
 ]
 
 
@@ -83,17 +85,53 @@ def mixer_weights(mixer: dict, state: jax.Array, n_drones: int, embed: int, acti
     return w1, b1, w2, b2
 
 
-def team_return_after(mu: jax.Array, departure: jax.Array, arrival: jax.Array) -> jax.Array:
-    """The team reward earned after each decision, in wall time.
+def window_return(
+    mu: jax.Array, arrival: jax.Array, departure: jax.Array, valid: jax.Array
+) -> jax.Array:
+    """Wall-time credit ``R_{n,k}``: the team service that lands while decision k of
+    drone n is in force.
 
-    For decision j of drone n, made at ``departure[n, j]``: the drone's own rewards of
-    flights j, j+1, ... plus every other drone's reward ``mu[n', j']`` whose flight
-    arrives strictly after that time. mu, departure, arrival [..., N, K] (seconds;
-    rewards of unflown steps are 0) -> [..., N, K]. Undiscounted: G is a plain sum.
+    Drone n's decisions at ``departure[n, k]`` cut wall time into windows
+    ``W_{n,k} = (t_dep(n,k), t_dep(n,k+1)]``, the first closed at 0 and the last (its
+    last valid decision) open-ended. ``R_{n,k}`` sums ``mu[m, j]`` over every drone m
+    and flight j whose ``arrival[m, j]`` lies in ``W_{n,k}``; invalid decisions get 0.
+    So ``sum_k R_{n,k} = G`` for every drone n.
+
+    mu, arrival (seconds), departure (seconds), valid [..., N, K] -> [..., N, K].
+    Flights never flown must have ``mu = 0`` (their arrival time does not matter).
     """
     n, k = mu.shape[-2:]
-    later = arrival[..., None, None, :, :] > departure[..., :, :, None, None]
-    same_drone = jnp.eye(n, dtype=bool)[:, None, :, None]
-    own_later = jnp.arange(k)[:, None] <= jnp.arange(k)[None, :]  # [j, j']
-    counted = jnp.where(same_drone, own_later[None, :, None, :], later)
-    return jnp.sum(counted * mu[..., None, None, :, :], axis=(-2, -1))
+    first = jnp.arange(k) == 0
+    lo = jnp.where(first, -jnp.inf, departure)  # the first window is closed at 0
+    later_valid = jnp.concatenate([valid[..., 1:], jnp.zeros_like(valid[..., :1])], axis=-1)
+    later_dep = jnp.concatenate([departure[..., 1:], jnp.zeros_like(departure[..., :1])], axis=-1)
+    hi = jnp.where(later_valid, later_dep, jnp.inf)  # open-ended after the last decision
+    lead = mu.shape[:-2]
+    arr = arrival.reshape(*lead, 1, 1, n * k)  # every flight of every drone
+    gain = mu.reshape(*lead, 1, 1, n * k)
+    inside = (arr > lo[..., None]) & (arr <= hi[..., None])  # [..., N, K, N*K]
+    return jnp.where(valid, jnp.sum(jnp.where(inside, gain, 0.0), axis=-1), 0.0)
+
+
+def gae(reward: jax.Array, values: jax.Array, gamma, lam) -> jax.Array:
+    """Generalised advantage estimate over a drone's own decisions.
+
+    ``A_k = sum_{l >= 0} (gamma lam)^l d_{k+l}`` with the TD errors
+    ``d_k = reward_k + gamma V(s_{k+1}) - V(s_k)`` (`td_error`: the value after the
+    last step is 0, and values must be 0 after the drone's last decision). ``lam = 0``
+    is the one-step TD error, ``lam = 1`` the Monte Carlo return minus ``V(s_k)``.
+    reward, values [..., K] -> [..., K]; gamma, lam Python floats in [0, 1].
+    """
+    delta = td_error(reward, values, gamma)
+    k = delta.shape[-1]
+    lag = jnp.arange(k)[None, :] - jnp.arange(k)[:, None]  # [k, j] = j - k
+    weight = jnp.where(lag >= 0, jnp.power(gamma * lam, jnp.maximum(lag, 0)), 0.0)
+    return jnp.einsum("...j,kj->...k", delta, weight.astype(delta.dtype))
+
+
+def lambda_return_loss(advantage: jax.Array, values: jax.Array, valid: jax.Array) -> jax.Array:
+    """Critic loss regressing the lambda-return ``A + V`` held constant:
+    ``mean_E sum_{n,k} (stop_grad(A + V) - V)^2`` over valid decisions.
+    advantage, values, valid [E, N, K] -> []."""
+    target = jax.lax.stop_gradient(advantage + values)
+    return squared_loss(jnp.where(valid, target - values, 0.0))

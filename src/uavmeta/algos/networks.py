@@ -8,7 +8,7 @@ appended to its input (`with_drone_id`).
 
 The policy of every learner is `actor_policy`: a masked categorical over the C + 1
 actions whose logits come from the drone's own actor and its own state
-``[one_hot(l, C+1), tau / T]`` (SPEC section 5).
+``[one_hot(l, C+1), tau / T, k / K]`` (docs/learning.md).
 """
 
 from __future__ import annotations
@@ -34,7 +34,6 @@ __all__ = [
     "masked_entropy",
     "mlp_apply",
     "drone_state",
-    "home_state",
     "net_spec",
     "policy_mask",
     "with_drone_id",
@@ -57,14 +56,12 @@ class NetSpec:
     critic_out_scale: float
     mixer_embed: int
     mixer_hyper_hidden: int
-    exclude_stay: bool = True
-    step_feature: bool = True
-    max_steps: int = 8  # K
+    max_steps: int  # K
 
     @property
     def obs_dim(self) -> int:
-        """D = C + 2 (+1 with the step feature), the width of a drone state."""
-        return self.n_locations + 1 + int(self.step_feature)
+        """D = C + 3, the width of a drone state ``[one_hot(l, C+1), tau/T, k/K]``."""
+        return self.n_locations + 2
 
 
 def net_spec(cfg) -> NetSpec:
@@ -81,8 +78,6 @@ def net_spec(cfg) -> NetSpec:
         critic_out_scale=n.critic_out_scale,
         mixer_embed=n.mixer_embed,
         mixer_hyper_hidden=n.mixer_hyper_hidden,
-        exclude_stay=n.exclude_stay,
-        step_feature=n.step_feature,
         max_steps=cfg.world.max_steps,
     )
 
@@ -178,32 +173,20 @@ def with_drone_id(obs: jax.Array, drone: jax.Array, n_drones: int) -> jax.Array:
 
 
 def drone_state(location, departure, flights, mission_time, spec: NetSpec) -> jax.Array:
-    """Network input: ``[one_hot(l, C+1), tau/T]`` (SPEC 5, `observation`) followed by
-    ``k/K`` when ``spec.step_feature``. location, flights [...] int, departure [...] s,
-    mission_time broadcastable to [...] -> [..., D]."""
+    """Network input ``[one_hot(l, C+1), tau/T, k/K]``: `observation` followed by the
+    flights made (the mask depends on k, so the state must show it). location,
+    flights [...] int, departure [...] s, mission_time broadcastable to [...] -> [..., D]."""
     obs = observation(location, departure, mission_time, spec.n_locations)
-    if not spec.step_feature:
-        return obs
     k = jnp.asarray(flights, obs.dtype) / spec.max_steps
     return jnp.concatenate([obs, jnp.broadcast_to(k, obs.shape[:-1])[..., None]], axis=-1)
 
 
-def home_state(like: jax.Array, spec: NetSpec) -> jax.Array:
-    """States of a drone that is home, shaped like ``like [..., K, D]``: location O, no
-    time left, and ``k/K`` for step k when ``spec.step_feature``."""
-    obs = jnp.zeros_like(like).at[..., spec.n_locations - 1].set(1.0)
-    if spec.step_feature:
-        k = jnp.arange(like.shape[-2], dtype=like.dtype) / spec.max_steps
-        obs = obs.at[..., -1].set(jnp.broadcast_to(k, like.shape[:-1]))
-    return obs
-
-
-def policy_mask(mask: jax.Array, location: jax.Array, exclude_stay: bool = True) -> jax.Array:
-    """The policy's support: the env's mask [..., L] without the zero-length flight to
-    the drone's own cluster (when `exclude_stay`); location [...] int. Home (index C) is
-    never removed, so at least one action stays allowed."""
-    if not exclude_stay:
-        return mask
+def policy_mask(mask: jax.Array, location: jax.Array) -> jax.Array:
+    """The policy's support: the env's mask [..., L] without the drone's own cluster
+    (location [...] int). The amended world rule already refuses a zero-length flight to
+    the cluster a drone is at; this keeps every learner on that rule whatever the env
+    build, and is the identity where the env applies it. Home (index C) is never
+    removed, so at least one action stays allowed."""
     n_loc = mask.shape[-1]
     stay = jax.nn.one_hot(location, n_loc, dtype=bool) & (location < n_loc - 1)[..., None]
     return mask & ~stay
@@ -239,7 +222,7 @@ def actor_policy(
     else:
         mine = jax.tree.map(lambda p: p[view.drone], actor)
         logits = mlp_apply(mine, obs, spec.activation)
-    return masked_categorical(logits, policy_mask(mask, view.location, spec.exclude_stay), u)
+    return masked_categorical(logits, policy_mask(mask, view.location), u)
 
 
 def masked_entropy(logits: jax.Array, mask: jax.Array) -> jax.Array:

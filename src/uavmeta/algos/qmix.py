@@ -1,4 +1,4 @@
-"""QMIX (baseline, SPEC section 5): the VD-RL update with the sum of the drones' values
+"""QMIX (baseline, docs/learning.md): the VD-RL update with the sum of the drones' values
 replaced by a monotonic hypernetwork mixer, ``V(S_k) = Mix(V_1..V_N; S_k)``.
 
 The global state ``S_k`` is every drone's state at its k-th decision (0 once home) and

@@ -1,5 +1,9 @@
 """The training loop: ``make_train(cfg, algo) -> train(key) -> (params, metrics)``.
 
+The algorithm and its options are the config's ``algo`` section; `algo` may name
+another algorithm than ``cfg.algo.name`` only while that section holds nothing but its
+defaults, and then that algorithm runs with its own defaults (`resolve_config`).
+
 ``train`` is a pure, jittable function of one seed's key; iterations are a
 `jax.lax.scan` and seeds are ``jax.jit(jax.vmap(train))(keys)`` (`train_seeds`).
 An iteration collects ``cfg.train.episodes_per_iteration`` episodes with the current
@@ -43,12 +47,14 @@ __all__ = [
     "NONFINITE_QUANTITIES",
     "TrainState",
     "Trainer",
+    "configured_algorithm",
     "episode_envs",
     "evaluate_params",
     "get_algorithm",
     "make_optimizer",
     "make_train",
     "make_trainer",
+    "resolve_config",
     "seed_env",
     "seed_keys",
     "step_size",
@@ -73,7 +79,8 @@ ALGORITHMS: dict[str, Algorithm] = {
     "greedy": _heuristic("greedy", greedy_policy, lambda env: env.flight_time),
     "stay_home": _heuristic("stay_home", stay_home_policy, lambda env: None),
 }
-"""Name -> `Algorithm` (the learners and the heuristic baselines)."""
+"""Name -> `Algorithm` (the learners and the heuristic baselines). A new algorithm is one
+entry here and its options section in `uavmeta.config.ALGO_CONFIGS`."""
 
 
 def get_algorithm(algo: str | Algorithm) -> Algorithm:
@@ -86,6 +93,48 @@ def get_algorithm(algo: str | Algorithm) -> Algorithm:
         raise ValueError(
             f"algo: unknown algorithm {algo!r}; allowed: {', '.join(ALGORITHMS)}"
         ) from None
+
+
+def resolve_config(cfg, algo: str | Algorithm | None = None):
+    """`cfg` with its ``algo`` section set for algorithm `algo` (a new `Config`; `cfg` is
+    not changed).
+
+    None or ``cfg.algo.name``: `cfg` itself. Another name: that algorithm's default
+    options (`uavmeta.config.algo_defaults`) when ``cfg.algo`` holds only the defaults of
+    its own algorithm; otherwise ValueError, since the options set would be dropped
+    silently. An `Algorithm` whose name has no options section passes `cfg` through.
+    """
+    from uavmeta.config import ALGO_CONFIGS, algo_defaults
+
+    name = algo.name if isinstance(algo, Algorithm) else algo
+    if name is None or name == cfg.algo.name:
+        return cfg
+    if name not in ALGO_CONFIGS:
+        if isinstance(algo, Algorithm):
+            return cfg
+        get_algorithm(name)  # the registry's message names the allowed ones
+    if cfg.algo != algo_defaults(cfg.algo.name):
+        changed = {
+            k: v
+            for k, v in cfg.algo.model_dump().items()
+            if v != getattr(algo_defaults(cfg.algo.name), k)
+        }
+        raise ValueError(
+            f"algo: asked for {name!r} but the config sets {cfg.algo.name} options "
+            f"{changed}; set algo.name={name} and its own options in the config instead"
+        )
+    return cfg.model_copy(update={"algo": algo_defaults(name)})
+
+
+def configured_algorithm(cfg, algo: str | Algorithm | None = None) -> Algorithm:
+    """The `Algorithm` that trains under `cfg` for `algo` (default ``cfg.algo.name``):
+    the registry's entry configured by the options of ``resolve_config(cfg, algo).algo``
+    (for example IAC with separate networks)."""
+    cfg = resolve_config(cfg, algo)
+    algorithm = get_algorithm(algo if algo is not None else cfg.algo.name)
+    if algorithm.name != cfg.algo.name:
+        return algorithm
+    return algorithm.configured(cfg.algo)
 
 
 def seed_keys(seeds) -> jax.Array:
@@ -177,13 +226,15 @@ class Trainer:
     iterations: int  # the configured number of iterations, train.iterations
 
 
-def make_trainer(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = None) -> Trainer:
-    """Build the `Trainer` of config `cfg` and algorithm `algo` (see the module docstring).
+def make_trainer(cfg, algo: str | Algorithm | None = None, env: EnvParams | None = None) -> Trainer:
+    """Build the `Trainer` of config `cfg` and algorithm `algo` (see the module docstring;
+    default ``cfg.algo.name``; another name follows `resolve_config`).
 
     `env`: one fixed world for every seed (for example from
     `uavmeta.env.core.instance_env_params`); by default each seed's key draws its own.
     """
-    algorithm = get_algorithm(algo)
+    algorithm = configured_algorithm(cfg, algo)
+    cfg = resolve_config(cfg, algo)
     tc = cfg.train
     n_ep = tc.episodes_per_iteration
     spec: NetSpec = net_spec(cfg)
@@ -250,11 +301,14 @@ def make_trainer(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = No
 
 def make_train(
     cfg,
-    algo: str | Algorithm = "vdrl",
+    algo: str | Algorithm | None = None,
     env: EnvParams | None = None,
     iterations: int | None = None,
 ):
-    """Build ``train(key) -> (params, metrics)`` for config `cfg` and algorithm `algo`.
+    """Build ``train(key) -> (params, metrics)`` for config `cfg` and algorithm `algo`
+    (default ``cfg.algo.name``; a name other than ``cfg.algo.name`` runs that algorithm
+    with its default options if ``cfg.algo`` holds only defaults, else raises
+    ValueError: `resolve_config`).
 
     `env`: one fixed world for every seed (for example from
     `uavmeta.env.core.instance_env_params`); by default each seed's key draws its own
@@ -278,7 +332,7 @@ def make_train(
 
 def train_seeds(
     cfg,
-    algo: str | Algorithm,
+    algo: str | Algorithm | None,
     seeds,
     env: EnvParams | None = None,
     iterations: int | None = None,
@@ -293,7 +347,7 @@ def train_seeds(
 
 def evaluate_params(
     cfg,
-    algo: str | Algorithm,
+    algo: str | Algorithm | None,
     params,
     seeds,
     n_episodes: int,
@@ -308,7 +362,7 @@ def evaluate_params(
     the numbers are a pure function of (config, params, seeds, eval_seed).
     Returns (G [S, E], the episodes of the first seed as an `Episode` batch [E, ...]).
     """
-    algorithm = get_algorithm(algo)
+    algorithm = configured_algorithm(cfg, algo)
     spec = net_spec(cfg)
     policy = algorithm.policy(spec)
     resample = cfg.tasks.mode == "resample"

@@ -1,13 +1,21 @@
-"""VD-RL (paper Algorithm 1, SPEC section 5): per-drone actors and critics, value
-decomposition ``V(S_k) = sum_n V_n(s_{n,k})``.
+"""VD-RL (paper Algorithm 1): per-drone actors and critics, value decomposition
+``V(S) = sum_n V_n(s_n)`` (docs/learning.md).
 
-Per update on an experience (E episodes, N drones, K steps):
+Per update on an experience (E episodes, N drones, K decisions), by ``credit``:
 
-- team advantage ``A_k = N r_k + gamma sum_n V_n(s_{n,k+1}) - sum_n V_n(s_{n,k})``;
-  the critics descend ``sum_k A_k^2`` (full gradient through both value terms, eq. 14);
-- individual advantage ``A~_{n,k} = r_k + gamma V_n(s_{n,k+1}) - V_n(s_{n,k})``, a
-  constant, and drone n's actor ascends ``sum_k A~_{n,k} log pi_n(a_{n,k}|s_{n,k})``;
-- a drone's value is 0 once it is home (and after step K).
+- ``wall_time`` (default): decision k of drone n is credited with ``R_{n,k}``, the team
+  service landing between this decision and its next one (`window_return`; so
+  ``sum_k R_{n,k} = G`` and ``sum_n V_n(s_{n,0})`` estimates ``N G``). The advantage is
+  GAE(lambda) of ``d_{n,k} = R_{n,k} + gamma V_n(s_{n,k+1}) - V_n(s_{n,k})`` over the
+  drone's own decisions (`gae`); the critics regress the lambda-return held constant
+  (`lambda_return_loss`); drone n's actor ascends ``sum_k A~_{n,k} log pi_n``.
+- ``step`` (the paper's eq. 8-12 as printed): team advantage
+  ``A_k = N r_k + gamma sum_n V_n(s_{n,k+1}) - sum_n V_n(s_{n,k})``, the critics descend
+  ``sum_k A_k^2`` (full gradient through both value terms, eq. 14); the actors ascend
+  the individual advantage ``A~_{n,k} = r_k + gamma V_n(s_{n,k+1}) - V_n(s_{n,k})``
+  (``actor_advantage="individual"``) or ``A_k / N`` (``"team_share"``, an ablation).
+
+A drone's value is 0 once it is home (and after step K).
 """
 
 from __future__ import annotations
@@ -19,20 +27,16 @@ import jax.numpy as jnp
 
 from uavmeta.algos.base import Algorithm, action_log_probs, loss_with_aux, mean_entropy
 from uavmeta.algos.losses import (
+    gae,
+    lambda_return_loss,
     policy_gradient_loss,
     squared_loss,
     td_error,
-    team_return_after,
+    window_return,
 )
-from uavmeta.algos.networks import (
-    NetSpec,
-    actor_policy,
-    apply_stacked,
-    home_state,
-    init_stacked,
-)
+from uavmeta.algos.networks import NetSpec, actor_policy, apply_stacked, init_stacked
 
-__all__ = ["ALGO", "drone_values", "init_params", "vdrl_loss", "vdrl_terms"]
+__all__ = ["ALGO", "drone_values", "init_params", "step_credit_terms", "vdrl_loss"]
 
 
 def init_params(key: jax.Array, spec: NetSpec) -> dict:
@@ -49,25 +53,15 @@ def init_params(key: jax.Array, spec: NetSpec) -> dict:
     }
 
 
-def drone_values(
-    critic, obs: jax.Array, valid: jax.Array, spec: NetSpec, home_value: str = "zero"
-) -> jax.Array:
-    """``V_n(s_{n,k})`` [E, N, K] from per-drone critics (leaves [N, ...]).
-
-    Where the drone is home (``valid`` False) the value is 0 (``home_value="zero"``,
-    SPEC 5) or the critic's value of the home state `home_state` (``"learned"``).
-    """
-    if home_value == "learned":
-        obs = jnp.where(valid[..., None], obs, home_state(obs, spec))
-        return apply_stacked(critic, obs, spec.activation, agent_axis=1)[..., 0]
-    if home_value != "zero":
-        raise ValueError(f"train.home_value: unknown value {home_value!r}; allowed: zero, learned")
+def drone_values(critic, obs: jax.Array, valid: jax.Array, spec: NetSpec) -> jax.Array:
+    """``V_n(s_{n,k})`` [E, N, K] from per-drone critics (leaves [N, ...]); 0 where the
+    drone is home (``valid`` False)."""
     v = apply_stacked(critic, obs, spec.activation, agent_axis=1)[..., 0]
     return jnp.where(valid, v, 0.0)
 
 
-def vdrl_terms(values: jax.Array, reward: jax.Array, gamma):
-    """Team and individual advantages of VD-RL.
+def step_credit_terms(values: jax.Array, reward: jax.Array, gamma):
+    """Team and individual advantages of VD-RL as the paper prints them (eq. 10, 12).
 
     values [E, N, K] (0 where invalid), reward [E, K] team rewards r_k ->
     (team A [E, K], individual A~ [E, N, K]); ``sum_n A~_{n,k} = A_k``.
@@ -84,41 +78,38 @@ def vdrl_loss(
     spec: NetSpec,
     gamma,
     entropy_coef=0.0,
-    individual_weight=0.0,
-    home_value: str = "zero",
-    team_credit: str = "step",
+    credit: str = "wall_time",
+    lam=None,
+    actor_advantage=None,
 ):
     """VD-RL loss on an `uavmeta.algos.rollout.Experience` -> (loss [], aux dict).
 
-    ``loss = mean_E sum_k A_k^2 + w mean_E sum_{n,k} A~_{n,k}^2
-    - mean_E sum_{n,k} A~_{n,k} log pi - c H``; the actor term does not reach the critics
-    (A~ is a constant) and the critic terms do not reach the actors, so one gradient gives
-    both updates. SPEC 5 is ``w = 0`` and ``home_value="zero"``; the options are
-    `TrainConfig.critic_individual_weight` and `TrainConfig.home_value`.
+    ``loss = critic loss - mean_E sum_{n,k} A~_{n,k} log pi - c H`` (module docstring);
+    the advantage is a constant in the actor term and the critic terms do not reach the
+    actors, so one gradient gives both updates. `credit`, `lam` and `actor_advantage` are
+    the options of `uavmeta.config.VdrlConfig` (lam for wall_time, actor_advantage for
+    step; the config refuses the others).
     """
-    if team_credit == "time":
-        # Each decision is credited with the team reward earned after it in wall time;
-        # the critics regress on that return and serve as the actors' baselines.
-        v = drone_values(params["critic"], exp.obs, exp.valid, spec)
-        ret = team_return_after(exp.mu, exp.departure, exp.arrival)
-        indiv = jnp.where(exp.valid, ret - v, 0.0)
-        critic_loss = squared_loss(indiv)
-    elif team_credit == "step":
-        v = drone_values(params["critic"], exp.obs, exp.valid, spec, home_value)
-        team, indiv = vdrl_terms(v, exp.reward, gamma)
-        critic_loss = squared_loss(team) + individual_weight * squared_loss(indiv)
+    v = drone_values(params["critic"], exp.obs, exp.valid, spec)
+    if credit == "wall_time":
+        reward = window_return(exp.mu, exp.arrival, exp.departure, exp.valid)
+        adv = gae(reward, v, gamma, lam)
+        critic_loss = lambda_return_loss(adv, v, exp.valid)
+    elif credit == "step":
+        team, indiv = step_credit_terms(v, exp.reward, gamma)
+        critic_loss = squared_loss(team)
+        if actor_advantage == "individual":
+            adv = indiv
+        elif actor_advantage == "team_share":
+            adv = jnp.broadcast_to(team[:, None, :] / spec.n_drones, v.shape)
+        else:
+            raise ValueError(f"algo.actor_advantage: unknown value {actor_advantage!r}")
     else:
-        raise ValueError(f"train.team_credit: unknown value {team_credit!r}; allowed: step, time")
+        raise ValueError(f"algo.credit: unknown value {credit!r}; allowed: wall_time, step")
     logp, logits = action_log_probs(params["actor"], exp, spec)
-    actor_loss = policy_gradient_loss(indiv, logp, exp.valid)
+    actor_loss = policy_gradient_loss(adv, logp, exp.valid)
     entropy = mean_entropy(logits, exp, spec)
-    return loss_with_aux(
-        critic_loss,
-        actor_loss,
-        entropy,
-        v,
-        entropy_coef,
-    )
+    return loss_with_aux(critic_loss, actor_loss, entropy, v, entropy_coef)
 
 
 def _policy(spec: NetSpec):
@@ -131,10 +122,10 @@ ALGO = Algorithm(
     policy=_policy,
     policy_params=lambda params, env: (params["actor"], env.mission_time),
     loss=vdrl_loss,
-    loss_options=lambda tc: {
-        "individual_weight": tc.critic_individual_weight,
-        "home_value": tc.home_value,
-        "team_credit": tc.team_credit,
+    loss_options=lambda opts: {
+        "credit": opts.credit,
+        "lam": opts.lam,
+        "actor_advantage": opts.actor_advantage,
     },
 )
-"""VD-RL as an `uavmeta.algos.base.Algorithm`."""
+"""VD-RL as an `uavmeta.algos.base.Algorithm` (options: `uavmeta.config.VdrlConfig`)."""

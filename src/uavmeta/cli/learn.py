@@ -25,8 +25,13 @@ ALGO_NAMES = ("vdrl", "iac", "qmix", "random", "greedy", "stay_home")
 def train_cmd(
     out: Annotated[Path, typer.Option("--out", help="Run directory to create (runs/NAME).")],
     algo: Annotated[
-        str, typer.Option("--algo", help="vdrl, iac, qmix, random, greedy or stay_home.")
-    ] = "vdrl",
+        str | None,
+        typer.Option(
+            "--algo",
+            help="vdrl, iac, qmix, random, greedy or stay_home: sets algo.name "
+            "(default: the preset's algo.name).",
+        ),
+    ] = None,
     preset: PresetOpt = "paper",
     overrides: SetOpt = None,
     seeds: Annotated[int, typer.Option("--seeds", help="Number of seeds (worlds), vmapped.")] = 10,
@@ -47,7 +52,7 @@ def train_cmd(
     Training runs in chunks (run.chunk_iterations) with a checkpoint at most every
     run.checkpoint_seconds; Ctrl-C saves one and prints the command that resumes.
     """
-    if algo not in ALGO_NAMES:
+    if algo is not None and algo not in ALGO_NAMES:
         fail(f"--algo: unknown algorithm {algo!r}; allowed: {', '.join(ALGO_NAMES)}")
     if seeds < 1:
         fail(f"--seeds: must be at least 1, got {seeds}")
@@ -63,10 +68,11 @@ def train_cmd(
         fail(f"--out: {str(out)!r} does not exist; nothing to resume")
     if out.exists() and not force and not resume:
         fail(f"--out: {str(out)!r} exists; pass --resume to continue it or --force to replace it")
-    ov = list(overrides or [])
+    ov = ([f"algo.name={algo}"] if algo is not None else []) + list(overrides or [])
     if iterations is not None:
         ov.append(f"train.iterations={iterations}")
     cfg = load_cfg(preset, ov)
+    algo = cfg.algo.name
     from uavmeta.runner.runs import NonFiniteError, RunError, train_run
 
     argv = [a for a in sys.argv[1:] if a not in ("--resume", "--force")]

@@ -78,9 +78,9 @@ class Run:
 
 def _param_template(cfg, algo: str, seeds):
     from uavmeta.algos.networks import net_spec
-    from uavmeta.algos.train import get_algorithm, seed_keys
+    from uavmeta.algos.train import configured_algorithm, seed_keys
 
-    algorithm = get_algorithm(algo)
+    algorithm = configured_algorithm(cfg, algo)
     spec = net_spec(cfg)
     keys = seed_keys(seeds)
     return jax.eval_shape(jax.vmap(lambda k: algorithm.init(jax.random.fold_in(k, 3), spec)), keys)
@@ -195,8 +195,10 @@ def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: boo
     metrics: the metrics pytree of `uavmeta.algos.train.train_seeds` (leaves [S, I, ...]).
     Raises `RunError` when `out` exists and `force` is False. Returns the run.json doc.
     """
+    from uavmeta.algos.train import resolve_config
     from uavmeta.runner.metrics import metrics_table
 
+    cfg = resolve_config(cfg, algo)  # config.yaml records the options that ran
     out = Path(out)
     table = metrics_table(metrics, seeds)
     doc = {
@@ -251,11 +253,12 @@ def train_run(
     print how to resume (`resume_command`) and exit 130/143. A NaN or inf raises
     `NonFiniteError` after saving the last good state. Returns the run.json document.
     """
-    from uavmeta.algos.train import make_trainer, seed_keys
+    from uavmeta.algos.train import make_trainer, resolve_config, seed_keys
     from uavmeta.runner.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
     from uavmeta.runner.loop import ChunkRunner, chunk_bounds
     from uavmeta.runner.metrics import metrics_table
 
+    cfg = resolve_config(cfg, algo)  # config.yaml records the options that ran
     out = Path(out)
     seeds = [int(s) for s in seeds]
     total = int(cfg.train.iterations)
