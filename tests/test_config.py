@@ -109,7 +109,10 @@ def test_bad_value_names_field_value_and_what_is_allowed(override, field, value,
         # The right name in the wrong section, or with no section at all.
         ("world.actor_lr=0.1", "world.actor_lr: unknown field (did you mean train.actor_lr?)"),
         ("n_drones=3", "n_drones: unknown section (did you mean world.n_drones?)"),
-        ("zzz=1", "zzz: unknown section (sections: world, channel, tasks, network, train, algo, run)"),
+        (
+            "zzz=1",
+            "zzz: unknown section (sections: world, channel, tasks, network, train, algo, run)",
+        ),
         ("world.qqqq=1", "world.qqqq: unknown field (uavmeta config fields lists them)"),
     ],
 )
