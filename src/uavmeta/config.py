@@ -23,7 +23,10 @@ __all__ = [
     "ChannelConfig",
     "Config",
     "ConfigError",
+    "IPPOConfig",
+    "MAPPOConfig",
     "NetworkConfig",
+    "PPOConfig",
     "RunConfig",
     "TaskConfig",
     "TrainConfig",
@@ -203,6 +206,43 @@ class TrainConfig(_Section):
     """VD-RL: a drone's value once home. `zero` (SPEC 5); `learned`: the critic's value of
     the home state (location O, no time left, step k), so that going home is not charged
     with the rewards r_k the other drones earn at later steps (docs/learning.md)."""
+
+
+class PPOConfig(_Section):
+    """Options of the PPO learners, IPPO and MAPPO (docs/ppo.md). A member of the
+    ``algo:`` section, chosen by ``algo.name``; the options every learner shares (step
+    sizes, schedule, optimiser, entropy bonus, episodes per iteration) stay in ``train:``.
+    """
+
+    gamma: float = Field(1.0, ge=0, le=1)
+    """Discount per decision of the TD errors and GAE (1: a drone's first return is G)."""
+    lam: float = Field(0.95, ge=0, le=1)
+    """lambda of GAE over each drone's own decisions (0: one-step TD, 1: Monte Carlo)."""
+    clip: float = Field(0.2, gt=0, lt=1)
+    """epsilon of the clipped surrogate: the ratio pi/pi_old is clipped to [1-eps, 1+eps]."""
+    epochs: int = Field(4, ge=1, le=1000)
+    """Passes over one iteration's experience."""
+    minibatches: int = Field(4, ge=1, le=65536)
+    """Minibatches per epoch; each holds about 1/minibatches of every drone's decisions
+    (at most one per decision slot, so fewer when E*K is smaller)."""
+    value_clip: float | None = Field(None, gt=0, allow_inf_nan=False)
+    """Clip range of the value change per iteration in the critic loss (None: unclipped)."""
+    normalise_advantages: bool = True
+    """Normalise the advantages to mean 0, standard deviation 1 within each minibatch."""
+
+
+class IPPOConfig(PPOConfig):
+    """IPPO: per-drone actors and per-drone critics on the drone's own state."""
+
+    name: Literal["ippo"] = "ippo"
+    """The algorithm (the discriminator of the ``algo:`` section)."""
+
+
+class MAPPOConfig(PPOConfig):
+    """MAPPO: per-drone actors and one centralised critic on the global state."""
+
+    name: Literal["mappo"] = "mappo"
+    """The algorithm (the discriminator of the ``algo:`` section)."""
 
 
 class RunConfig(_Section):

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from uavmeta._pytree import pytree_dataclass
-from uavmeta.algos import iac, qmix, vdrl
+from uavmeta.algos import iac, ppo, qmix, vdrl
 from uavmeta.algos.base import Algorithm, make_optimizer, step_size
 from uavmeta.algos.heuristics import greedy_policy, random_feasible_policy, stay_home_policy
 from uavmeta.algos.networks import NetSpec, net_spec
@@ -69,6 +69,8 @@ ALGORITHMS: dict[str, Algorithm] = {
     "vdrl": vdrl.ALGO,
     "iac": iac.ALGO,
     "qmix": qmix.ALGO,
+    "ippo": ppo.IPPO,
+    "mappo": ppo.MAPPO,
     "random": _heuristic("random", random_feasible_policy, lambda env: None),
     "greedy": _heuristic("greedy", greedy_policy, lambda env: env.flight_time),
     "stay_home": _heuristic("stay_home", stay_home_policy, lambda env: None),

@@ -18,14 +18,15 @@ def plural(n: int, word: str) -> str:
     return f"{n} {word}{'' if n == 1 else 's'}"
 
 
-ALGO_NAMES = ("vdrl", "iac", "qmix", "random", "greedy", "stay_home")
+ALGO_NAMES = ("vdrl", "iac", "qmix", "ippo", "mappo", "random", "greedy", "stay_home")
 
 
 @app.command("train")
 def train_cmd(
     out: Annotated[Path, typer.Option("--out", help="Run directory to create (runs/NAME).")],
     algo: Annotated[
-        str, typer.Option("--algo", help="vdrl, iac, qmix, random, greedy or stay_home.")
+        str,
+        typer.Option("--algo", help="vdrl, iac, qmix, ippo, mappo, random, greedy or stay_home."),
     ] = "vdrl",
     preset: PresetOpt = "paper",
     overrides: SetOpt = None,
