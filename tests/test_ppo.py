@@ -265,7 +265,7 @@ def test_train_jits_vmaps_over_seeds_and_is_deterministic():
 def test_options_defaults_validation_and_reading():
     o = IPPOConfig()
     assert (o.clip, o.epochs, o.minibatches, o.gamma, o.lam) == (0.2, 4, 4, 1.0, 0.95)
-    assert o.value_clip is None and o.normalise_advantages
+    assert o.value_clip is None and o.advantage_normalisation == "batch"
     with pytest.raises(ValidationError, match="clip"):
         IPPOConfig(clip=1.5)
     with pytest.raises(ValidationError, match="epochs"):
@@ -280,3 +280,33 @@ def test_options_defaults_validation_and_reading():
         ppo.ppo_algorithm("ippo", MAPPOConfig())
     with pytest.raises(ValueError, match="unknown PPO"):
         ppo.ppo_algorithm("ppo")
+
+
+# ------------------------------------------------------------------------- it learns
+
+
+def _ppo_share_reaching_optimum(name, overrides=(), seeds=range(10)):
+    from test_learn_runs import LEARN_WORLD, _brute_force_optimum
+
+    from uavmeta.algos.train import evaluate_params, train_seeds
+
+    cfg = load_config(
+        "paper", [*LEARN_WORLD, "network.step_feature=true", "network.exclude_stay=true", *overrides]
+    )
+    seeds = list(seeds)
+    params, _ = train_seeds(cfg, name, seeds)
+    g, _ = evaluate_params(cfg, name, params, seeds, 64)
+    learned = np.asarray(g).mean(axis=1)
+    best = np.array([_brute_force_optimum(cfg, k) for k in seed_keys(seeds)])
+    ratio = np.where(best > 1e-9, learned / np.maximum(best, 1e-9), 1.0)  # G = 0 world
+    return int((ratio >= 0.95).sum()), learned, best
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ippo", "mappo"])
+def test_ppo_learns_a_tiny_world(name):
+    """95% of the brute-forced optimum (2 drones, 3 clusters, K = 3) for at least 9 of
+    10 seeds, with the options' defaults and the tiny world's step sizes."""
+    reached, learned, best = _ppo_share_reaching_optimum(name)
+    print(name, reached, learned.round(3), best.round(3))
+    assert reached >= 9, (learned, best)

@@ -227,8 +227,10 @@ class PPOConfig(_Section):
     (at most one per decision slot, so fewer when E*K is smaller)."""
     value_clip: float | None = Field(None, gt=0, allow_inf_nan=False)
     """Clip range of the value change per iteration in the critic loss (None: unclipped)."""
-    normalise_advantages: bool = True
-    """Normalise the advantages to mean 0, standard deviation 1 within each minibatch."""
+    advantage_normalisation: Literal["batch", "minibatch", "none"] = "batch"
+    """Shift and scale the advantages to mean 0, standard deviation 1 over the valid
+    decisions of the whole iteration (`batch`), of each minibatch (`minibatch`), or not
+    at all (`none`)."""
 
 
 class IPPOConfig(PPOConfig):

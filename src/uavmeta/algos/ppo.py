@@ -174,8 +174,10 @@ def _by_drone(x: jax.Array) -> jax.Array:
     return x.reshape(x.shape[0], -1, *x.shape[3:])
 
 
-def _decision_samples(exp, spec: NetSpec, central: bool, values_old, adv, ret) -> dict:
+def _decision_samples(exp, spec: NetSpec, central: bool, values_old, adv, ret, opts) -> dict:
     """Everything one decision's loss needs, leaves [N, M, ...] with M = E K."""
+    if opts.advantage_normalisation == "batch":
+        adv = normalise_advantages(adv, exp.valid)
     fields = {
         "obs": exp.obs,
         "critic_in": _critic_input(exp, spec, central),
@@ -198,7 +200,7 @@ def _samples_loss(params, batch: dict, weight, spec: NetSpec, central: bool, opt
     logp_all = masked_log_softmax(logits, support)
     logp = jnp.take_along_axis(logp_all, batch["action"][..., None], axis=-1)[..., 0]
     adv = batch["adv"]
-    if opts.normalise_advantages:
+    if opts.advantage_normalisation == "minibatch":
         adv = normalise_advantages(adv, weight)
     actor_loss = clipped_surrogate_loss(logp, batch["logp_old"], adv, weight, opts.clip)
     entropy = mean_policy_entropy(logits, support, weight)
@@ -239,14 +241,14 @@ def ppo_loss(
     current values (held constant) give the advantages and lambda-returns
     (`ppo_targets`), the old log-probabilities are ``exp.logp``. ``loss = clipped
     surrogate - entropy_coef H + value loss``; `gamma` is the discount, the other PPO
-    options (lam, clip, value_clip, normalise_advantages) come from `options` (defaults
+    options (lam, clip, value_clip, advantage_normalisation) come from `options` (defaults
     of `PPOConfig` when None). aux as every learner's (``critic_loss``, ``actor_loss``,
     ``entropy``, ``v0``, ``v0_parts``) plus ``clip_fraction`` and ``approx_kl``.
     """
     opts = options if options is not None else PPOConfig()
     values_old = jax.lax.stop_gradient(decision_values(params["critic"], exp, spec, central))
     adv, ret = ppo_targets(values_old, exp, gamma, opts.lam)
-    samples = _decision_samples(exp, spec, central, values_old, adv, ret)
+    samples = _decision_samples(exp, spec, central, values_old, adv, ret, opts)
     weight = samples["valid"].astype(jnp.float32)
     loss, aux = _samples_loss(params, samples, weight, spec, central, opts, entropy_coef)
     return loss, {**aux, **_v0_aux(values_old)}
@@ -321,7 +323,7 @@ def make_ppo_update(
         del iteration  # the optimisers count their steps
         values_old = decision_values(params["critic"], exp, spec, central)
         adv, ret = ppo_targets(values_old, exp, opts.gamma, opts.lam)
-        samples = _decision_samples(exp, spec, central, values_old, adv, ret)
+        samples = _decision_samples(exp, spec, central, values_old, adv, ret, opts)
 
         def epoch(carry, k_epoch):
             idx, weight = minibatch_indices(k_epoch, samples["valid"], n_mb)
