@@ -38,8 +38,11 @@ __all__ = [
     "ConfigError",
     "FieldRow",
     "HeuristicConfig",
+    "IPPOConfig",
     "IacConfig",
+    "MAPPOConfig",
     "NetworkConfig",
+    "PPOConfig",
     "QmixConfig",
     "RunConfig",
     "TaskConfig",
@@ -311,13 +314,54 @@ class HeuristicConfig(_AlgoSection):
     """The algorithm."""
 
 
-AlgoConfig = VdrlConfig | IacConfig | QmixConfig | HeuristicConfig
+class PPOConfig(_AlgoSection):
+    """Options of the PPO learners, IPPO and MAPPO (docs/ppo.md). A member of the
+    ``algo:`` section, chosen by ``algo.name``; the options every learner shares (step
+    sizes, schedule, optimiser, entropy bonus, episodes per iteration) stay in ``train:``.
+    """
+
+    gamma: float = Field(1.0, ge=0, le=1)
+    """Discount per decision of the TD errors and GAE (1: a drone's first return is G)."""
+    lam: float = Field(0.95, ge=0, le=1)
+    """lambda of GAE over each drone's own decisions (0: one-step TD, 1: Monte Carlo)."""
+    clip: float = Field(0.2, gt=0, lt=1)
+    """epsilon of the clipped surrogate: the ratio pi/pi_old is clipped to [1-eps, 1+eps]."""
+    epochs: int = Field(4, ge=1, le=1000)
+    """Passes over one iteration's experience."""
+    minibatches: int = Field(4, ge=1, le=65536)
+    """Minibatches per epoch; each holds about 1/minibatches of every drone's decisions
+    (at most one per decision slot, so fewer when E*K is smaller)."""
+    value_clip: float | None = Field(None, gt=0, allow_inf_nan=False)
+    """Clip range of the value change per iteration in the critic loss (None: unclipped)."""
+    advantage_normalisation: Literal["batch", "minibatch", "none"] = "batch"
+    """Shift and scale the advantages to mean 0, standard deviation 1 over the valid
+    decisions of the whole iteration (`batch`), of each minibatch (`minibatch`), or not
+    at all (`none`)."""
+
+
+class IPPOConfig(PPOConfig):
+    """IPPO: per-drone actors and per-drone critics on the drone's own state."""
+
+    name: Literal["ippo"] = "ippo"
+    """The algorithm (the discriminator of the ``algo:`` section)."""
+
+
+class MAPPOConfig(PPOConfig):
+    """MAPPO: per-drone actors and one centralised critic on the global state."""
+
+    name: Literal["mappo"] = "mappo"
+    """The algorithm (the discriminator of the ``algo:`` section)."""
+
+
+AlgoConfig = VdrlConfig | IacConfig | QmixConfig | IPPOConfig | MAPPOConfig | HeuristicConfig
 """The options of one algorithm, told apart by ``name``."""
 
 ALGO_CONFIGS: dict[str, type[_AlgoSection]] = {
     "vdrl": VdrlConfig,
     "iac": IacConfig,
     "qmix": QmixConfig,
+    "ippo": IPPOConfig,
+    "mappo": MAPPOConfig,
     "random": HeuristicConfig,
     "greedy": HeuristicConfig,
     "stay_home": HeuristicConfig,

@@ -21,7 +21,7 @@ from uavmeta.cli._app import (
     plural,
 )
 
-ALGO_NAMES = ("vdrl", "iac", "qmix", "random", "greedy", "stay_home")
+ALGO_NAMES = ("vdrl", "iac", "qmix", "ippo", "mappo", "random", "greedy", "stay_home")
 
 
 @app.command("train")
@@ -31,7 +31,7 @@ def train_cmd(
         str | None,
         typer.Option(
             "--algo",
-            help="vdrl, iac, qmix, random, greedy or stay_home: sets algo.name "
+            help="vdrl, iac, qmix, ippo, mappo, random, greedy or stay_home: sets algo.name "
             "(default: the preset's algo.name).",
         ),
     ] = None,
