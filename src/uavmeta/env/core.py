@@ -8,11 +8,11 @@ Design (see docs/rules.md for the rules themselves):
 - `rollout` runs one episode as an event-ordered `lax.scan` of exactly ``N * K``
   steps: each step takes the pending arrival with the smallest time (ties: smallest
   drone index), serves the cluster, and lets that drone decide its next flight.
+  A drone's policy sees only its own `DroneView`, so deciding as soon as the drone's
+  hover ends is the same as deciding "at" the departure time.
 - The events are module-level functions on an explicit `EnvState`: `next_drone`,
   `land` (serve an arrival), `action_mask`, `legal_action` and `dispatch` (start the
   next flight). `rollout` and the Gymnax-style `uavmeta.env.step` API both use them.
-  A drone's policy sees only its own `DroneView`, so deciding as soon as the drone's
-  hover ends is the same as deciding "at" the departure time.
 - A policy is a pure function ``policy(policy_params, view, mask, u) -> (action, logp)``
   where ``u`` in [0, 1) is the uniform reserved for that decision; the uniforms are an
   argument of the rollout, indexed by (drone, decision), so every engine and every
@@ -247,7 +247,8 @@ class EnvState:
 
 @pytree_dataclass
 class Landing:
-    """What one processed arrival did (`land`); all zeros/False when none was pending."""
+    """What one processed arrival did (`land`); ``live`` is False (and the arrival did
+    nothing) when the drone had none pending."""
 
     drone: jax.Array  # [] int32 the drone that landed
     live: jax.Array  # [] bool an arrival was pending
