@@ -23,6 +23,7 @@ __all__ = [
     "ChannelConfig",
     "Config",
     "ConfigError",
+    "MetaConfig",
     "NetworkConfig",
     "RunConfig",
     "TaskConfig",
@@ -234,6 +235,8 @@ class Config(_Section):
     """Training of VD-RL and its baselines."""
     run: RunConfig = RunConfig()
     """Chunking and checkpoints of long commands (never changes results)."""
+    meta: MetaConfig = Field(default_factory=lambda: MetaConfig())
+    """Meta-training (MAML) and its baselines (docs/meta.md)."""
 
 
 def channel_constants(channel: ChannelConfig) -> dict[str, float]:
@@ -397,3 +400,34 @@ def load_config(preset: str = "paper", overrides: list[str] | tuple[str, ...] = 
     OTHER's, field by field.
     """
     return config_from_dict(apply_overrides(_preset_tree(preset), overrides))
+
+
+# ----------------------------------------------------------------------- meta-training
+
+
+class MetaConfig(_Section):
+    """Meta-training of VD-RL by MAML (the paper's Algorithm 2; docs/meta.md)."""
+
+    tasks: int = Field(8, ge=1, le=4096)
+    """J, tasks sampled from p(Z) per meta-iteration (vmapped)."""
+    meta_iterations: int = Field(300, ge=1, le=10_000_000)
+    """Number of outer (meta) updates of the initialisation."""
+    inner_steps: int = Field(1, ge=1, le=16)
+    """Inner VD-RL steps per task, each on a fresh experience (1 in the paper)."""
+    alpha_a: float = Field(0.1, gt=0, allow_inf_nan=False)
+    """Inner SGD step size of the actors (the paper's alpha_a)."""
+    alpha_c: float = Field(0.01, gt=0, allow_inf_nan=False)
+    """Inner SGD step size of the critics (the paper's alpha_c)."""
+    beta: float = Field(1e-3, gt=0, allow_inf_nan=False)
+    """Outer step size (the paper's beta)."""
+    outer_optimizer: Literal["adam", "sgd"] = "adam"
+    """Update rule of the outer step (Adam by default)."""
+    first_order: bool = False
+    """Drop the second-derivative term of the meta-gradient (first-order MAML)."""
+    correction: Literal["none", "score"] = "none"
+    """How the meta-gradient treats the inner experience's dependence on the initial
+    parameters: `none` (plain MAML-RL, the experience is data) or `score` (adds the
+    score-function term of the post-adaptation utility, E-MAML style; docs/meta.md)."""
+
+
+Config.model_rebuild()

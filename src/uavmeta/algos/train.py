@@ -177,11 +177,21 @@ class Trainer:
     iterations: int  # the configured number of iterations, train.iterations
 
 
-def make_trainer(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = None) -> Trainer:
+def make_trainer(
+    cfg,
+    algo: str | Algorithm = "vdrl",
+    env: EnvParams | None = None,
+    *,
+    world: tuple | None = None,
+    init_params: Any = None,
+) -> Trainer:
     """Build the `Trainer` of config `cfg` and algorithm `algo` (see the module docstring).
 
     `env`: one fixed world for every seed (for example from
     `uavmeta.env.core.instance_env_params`); by default each seed's key draws its own.
+    `world`: ``(layout, task, env0)`` used instead of the seed's world, in either mode
+    (meta-learning trains on given tasks; the arrays may be traced, e.g. vmapped).
+    `init_params`: a parameter tree to start from instead of ``algorithm.init``.
     """
     algorithm = get_algorithm(algo)
     tc = cfg.train
@@ -193,12 +203,17 @@ def make_trainer(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = No
     update = algorithm.updater(cfg, spec) if algorithm.learns else None
     policy = algorithm.policy(spec)
 
-    def world(key):
+    def world_of(key):
+        if world is not None:
+            return world
         layout, task, env_fixed = seed_env(key, cfg)
         return layout, task, (env if env is not None else env_fixed)
 
     def init(key: jax.Array) -> TrainState:
-        params = algorithm.init(jax.random.fold_in(key, 3), spec)
+        if init_params is not None:
+            params = init_params
+        else:
+            params = algorithm.init(jax.random.fold_in(key, 3), spec)
         opt_state = update.init(params) if update is not None else ()
         return TrainState(
             params=params,
@@ -233,7 +248,7 @@ def make_trainer(cfg, algo: str | Algorithm = "vdrl", env: EnvParams | None = No
 
     def run(state: TrainState, n: int, limit: int | None = None):
         key = jax.random.wrap_key_data(state.key_data)
-        layout, task, env0 = world(key)
+        layout, task, env0 = world_of(key)
         body = partial(iteration, layout, task, env0, key)
         if limit is not None:
             # Past `limit` an iteration leaves the state as it is: one compiled chunk

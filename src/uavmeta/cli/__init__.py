@@ -22,4 +22,6 @@ for _optional in ("learn", "oracle"):  # command groups of later layers
         if _err.name != f"uavmeta.cli.{_optional}":
             raise
 
+from uavmeta.cli import meta  # noqa: F401  meta-train, pretrain, adapt, bench meta
+
 __all__ = ["app"]

@@ -1,0 +1,426 @@
+"""``uavmeta meta-train``, ``uavmeta pretrain``, ``uavmeta adapt`` and ``uavmeta bench meta``
+(docs/meta.md)."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from uavmeta.cli._app import PresetOpt, SetOpt, app, bench_app, fail, load_cfg
+
+OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create (runs/NAME).")]
+SeedOpt = Annotated[
+    int | None,
+    typer.Option("--seed", help="The run's seed: it names the layout and the task streams [0]."),
+]
+TasksOpt = Annotated[
+    int | None, typer.Option("--tasks", help="J, tasks per meta-iteration (meta.tasks).")
+]
+MetaItOpt = Annotated[
+    int | None,
+    typer.Option("--meta-iterations", help="M, meta-iterations (meta.meta_iterations)."),
+]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Replace an existing run.")]
+ResumeOpt = Annotated[
+    bool, typer.Option("--resume", help="Continue the run in --out from its last checkpoint.")
+]
+QuietOpt = Annotated[bool, typer.Option("--quiet", help="No progress bar.")]
+
+# Sections an adaptation from a trained initialisation may not change: they fix the
+# networks' shapes and the tasks.
+_FROZEN_SECTIONS = ("world", "channel", "tasks", "network", "meta")
+
+
+def _command_line() -> str:
+    argv = [a for a in sys.argv[1:] if a not in ("--resume", "--force")]
+    return "uavmeta " + shlex.join(argv)
+
+
+def _check_out(out: Path, force: bool, resume: bool) -> None:
+    if resume and force:
+        fail("--resume and --force: choose one (continue the run, or replace it)")
+    if out.exists() and not out.is_dir():
+        fail(f"--out: {str(out)!r} is a file, not a run directory")
+    if resume and not out.is_dir():
+        fail(f"--out: {str(out)!r} does not exist; nothing to resume")
+    if out.exists() and not force and not resume:
+        fail(f"--out: {str(out)!r} exists; pass --resume to continue it or --force to replace it")
+
+
+def _meta_cfg(preset, overrides, tasks, meta_iterations):
+    if tasks is not None and tasks < 1:
+        fail(f"--tasks: must be at least 1, got {tasks}")
+    if meta_iterations is not None and meta_iterations < 1:
+        fail(f"--meta-iterations: must be at least 1, got {meta_iterations}")
+    ov = list(overrides or [])
+    if tasks is not None:
+        ov.append(f"meta.tasks={tasks}")
+    if meta_iterations is not None:
+        ov.append(f"meta.meta_iterations={meta_iterations}")
+    return load_cfg(preset, ov), ov
+
+
+def _seed(seed: int | None) -> int:
+    seed = 0 if seed is None else seed
+    if not 0 <= seed < 2**32:
+        fail(f"--seed: must be in 0..2**32-1, got {seed}")
+    return seed
+
+
+def _run(fn, *args, **kwargs):
+    from uavmeta.runner.runs import NonFiniteError, RunError
+
+    try:
+        return fn(*args, **kwargs)
+    except RunError as err:
+        fail(str(err))
+    except NonFiniteError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise typer.Exit(code=1) from None
+
+
+def _print_meta_table(out: Path, title: str, columns: dict[str, str]) -> None:
+    """Ten rows of a run's metrics.parquet: block means of the given columns."""
+    import numpy as np
+    import pandas as pd
+    from rich.console import Console
+    from rich.table import Table
+
+    table = pd.read_parquet(out / "metrics.parquet")
+    n = len(table)
+    edges = np.unique(np.linspace(0, n, min(10, n) + 1).astype(int))
+    t = Table(title=title)
+    t.add_column("iterations", justify="right")
+    for label in columns.values():
+        t.add_column(label, justify="right")
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        block = table.iloc[a:b]
+        t.add_row(f"{a + 1}-{b}", *(f"{block[c].mean():.4f}" for c in columns))
+    Console(stderr=False).print(t)
+
+
+@app.command("meta-train")
+def meta_train_cmd(
+    out: OutOpt,
+    preset: PresetOpt = "paper",
+    overrides: SetOpt = None,
+    tasks: TasksOpt = None,
+    meta_iterations: MetaItOpt = None,
+    seed: SeedOpt = None,
+    force: ForceOpt = False,
+    resume: ResumeOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Meta-train the VD-RL initialisation by MAML (the paper's Algorithm 2).
+
+    One layout (the --seed's world), J tasks from p(Z) per meta-iteration, one inner
+    VD-RL step per task, outer step on the sum of the adapted losses. Writes init.npz,
+    tasks.npz, metrics.parquet and curves.png; Ctrl-C checkpoints and prints the resume
+    command. Settings: the meta section (uavmeta config fields; docs/meta.md).
+    """
+    _check_out(out, force, resume)
+    cfg, ov = _meta_cfg(preset, overrides, tasks, meta_iterations)
+    seed = _seed(seed)
+    from uavmeta.meta.runs import meta_train_run
+
+    command = _command_line()
+    info = {"preset": preset, "overrides": ov, "command": command}
+    doc = _run(
+        meta_train_run,
+        cfg,
+        seed,
+        out,
+        info=info,
+        force=force,
+        resume=resume,
+        progress=not quiet,
+        resume_command=command + " --resume",
+    )
+    _print_meta_table(
+        out,
+        f"meta-training, J = {cfg.meta.tasks}, {cfg.tasks.mode} mode (block means)",
+        {"meta_loss": "meta-loss", "G_inner": "G before", "G_outer": "G after"},
+    )
+    s = doc["summary"]
+    print(
+        f"meta-train: G after adaptation {s['G_outer_final']:.4f} (first 10%: "
+        f"{s['G_outer_first']:.4f}), meta-loss {s['meta_loss_final']:.4f}; "
+        f"{doc['wall_s']:.1f} s; wrote {out / 'init.npz'}"
+    )
+
+
+@app.command("pretrain")
+def pretrain_cmd(
+    out: OutOpt,
+    meta: Annotated[
+        Path | None,
+        typer.Option(
+            "--meta", help="Take config, seed, J and M from this meta-train run directory."
+        ),
+    ] = None,
+    preset: PresetOpt = "paper",
+    overrides: SetOpt = None,
+    tasks: TasksOpt = None,
+    meta_iterations: MetaItOpt = None,
+    seed: SeedOpt = None,
+    force: ForceOpt = False,
+    resume: ResumeOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Pre-train VD-RL on exactly the tasks meta-training samples (the baseline).
+
+    The same tasks in the same order and the same number of experiences: J (inner
+    steps + 1) ordinary VD-RL updates per meta-iteration. Give the meta-train run with
+    --meta, or the same --preset/--set/--tasks/--meta-iterations/--seed as it had.
+    """
+    _check_out(out, force, resume)
+    if meta is not None:
+        given = [
+            name
+            for name, v in (
+                ("--set", overrides),
+                ("--tasks", tasks),
+                ("--meta-iterations", meta_iterations),
+                ("--seed", seed),
+            )
+            if v
+        ]
+        if preset != "paper":
+            given.insert(0, "--preset")
+        if given:
+            fail(f"{given[0]}: not with --meta (the config comes from the meta-train run)")
+        from uavmeta.config import ConfigError, config_from_dict
+        from uavmeta.meta.runs import read_run_json
+        from uavmeta.runner.runs import RunError
+
+        try:
+            mdoc = read_run_json(meta, kinds=("meta-train",))
+            import yaml
+
+            cfg = config_from_dict(yaml.safe_load((meta / "config.yaml").read_text()))
+        except RunError as err:
+            fail(f"--meta: {err}")
+        except (OSError, ConfigError, ValueError) as err:
+            fail(f"--meta: {str(meta)!r} has no usable config.yaml ({err})")
+        seed_v = int(mdoc["seed"])
+        ov = list(mdoc.get("overrides", []))
+        preset = mdoc.get("preset", preset)
+    else:
+        cfg, ov = _meta_cfg(preset, overrides, tasks, meta_iterations)
+        seed_v = _seed(seed)
+    from uavmeta.meta.runs import pretrain_run
+
+    command = _command_line()
+    info = {"preset": preset, "overrides": ov, "command": command}
+    doc = _run(
+        pretrain_run,
+        cfg,
+        seed_v,
+        out,
+        info=info,
+        force=force,
+        resume=resume,
+        progress=not quiet,
+        resume_command=command + " --resume",
+    )
+    _print_meta_table(out, "pre-training (block means)", {"G": "G"})
+    s = doc["summary"]
+    print(
+        f"pretrain: {s['updates']} VD-RL updates on the meta-training tasks; G {s['G_final']:.4f}"
+        f" (first 10%: {s['G_first']:.4f}); {doc['wall_s']:.1f} s; wrote {out / 'init.npz'}"
+    )
+
+
+def _adapt_config(init: str, like: Path | None, preset, overrides, seed):
+    """(cfg, seed, init name, params or None, trained tasks or None) of `adapt`'s flags."""
+    from uavmeta.config import ConfigError, apply_overrides, config_from_dict
+    from uavmeta.meta.runs import load_init, read_run_json
+    from uavmeta.runner.checkpoints import config_differences
+    from uavmeta.runner.runs import RunError
+
+    if init == "random":
+        if like is None:
+            cfg = load_cfg(preset, overrides)
+            return cfg, _seed(seed), "random", None, None
+        source = like
+        what = "--like"
+    else:
+        if like is not None:
+            fail("--like: only with --init random (a run directory brings its own config)")
+        source = Path(init)
+        what = "--init"
+        if not source.is_dir():
+            fail(f"--init: {init!r} is neither 'random' nor a run directory")
+    if preset != "paper":
+        fail(f"--preset: not with {what} RUN (the config comes from the run)")
+    if seed is not None:
+        fail(f"--seed: not with {what} RUN (the seed comes from the run)")
+    try:
+        if init == "random":
+            doc = read_run_json(source, kinds=("meta-train", "pretrain"))
+            import yaml
+
+            base = config_from_dict(yaml.safe_load((source / "config.yaml").read_text()))
+            params, trained = None, None
+        else:
+            doc, base, params, trained = load_init(source)
+    except RunError as err:
+        fail(f"{what}: {err}")
+    except (OSError, ConfigError, ValueError) as err:
+        fail(f"{what}: {str(source)!r} has no usable config ({err})")
+    tree = base.model_dump(mode="json")
+    try:
+        cfg = config_from_dict(apply_overrides(tree, tuple(overrides or ())))
+    except ConfigError as err:
+        fail(str(err))
+    for name in config_differences(
+        {k: tree[k] for k in _FROZEN_SECTIONS},
+        {k: cfg.model_dump(mode="json")[k] for k in _FROZEN_SECTIONS},
+    ):
+        fail(f"--set {name}: fixed by the {what} run (it shapes the networks or the tasks)")
+    kind = doc["kind"]
+    name = "random" if init == "random" else ("meta" if kind == "meta-train" else "pre")
+    return cfg, int(doc["seed"]), name, params, trained
+
+
+@app.command("adapt")
+def adapt_cmd(
+    init: Annotated[
+        str,
+        typer.Option(
+            "--init", help="A meta-train or pretrain run directory, or 'random' (original VD-RL)."
+        ),
+    ],
+    out: OutOpt,
+    unseen_tasks: Annotated[
+        int, typer.Option("--unseen-tasks", help="Unseen tasks (realizations) to adapt to.")
+    ] = 20,
+    seeds: Annotated[int, typer.Option("--seeds", help="VD-RL seeds per unseen task.")] = 10,
+    iterations: Annotated[
+        int | None,
+        typer.Option("--iterations", help="I, VD-RL iterations per run (train.iterations)."),
+    ] = None,
+    like: Annotated[
+        Path | None,
+        typer.Option(
+            "--like", help="With --init random: take config and seed from this run directory."
+        ),
+    ] = None,
+    preset: PresetOpt = "paper",
+    overrides: SetOpt = None,
+    seed: SeedOpt = None,
+    oracle_seconds: Annotated[
+        float, typer.Option("--oracle-seconds", help="Oracle search time per task, seconds.")
+    ] = 30.0,
+    oracle_cache: Annotated[
+        Path | None,
+        typer.Option("--oracle-cache", help="Cached oracle results [OUT/../oracle-cache]."),
+    ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="End with one JSON line of the summary.")
+    ] = False,
+    force: ForceOpt = False,
+    resume: ResumeOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Adapt VD-RL from an initialisation to unseen tasks and measure how fast it learns.
+
+    VD-RL runs for I iterations on each unseen task (fixed mode, one realization each)
+    with --seeds seeds. Reports the convergence iteration, iterations to 95% of the
+    oracle's G, final G and G/oracle as means with 95% intervals over tasks x seeds.
+    """
+    _check_out(out, force, resume)
+    if unseen_tasks < 1:
+        fail(f"--unseen-tasks: must be at least 1, got {unseen_tasks}")
+    if seeds < 1:
+        fail(f"--seeds: must be at least 1, got {seeds}")
+    if iterations is not None and iterations < 1:
+        fail(f"--iterations: must be at least 1, got {iterations}")
+    if not oracle_seconds > 0 or oracle_seconds != oracle_seconds:
+        fail(f"--oracle-seconds: must be positive, got {oracle_seconds}")
+    ov = list(overrides or [])
+    if iterations is not None:
+        ov.append(f"train.iterations={iterations}")
+    cfg, seed_v, name, params, trained = _adapt_config(init, like, preset, ov, seed)
+    cache = oracle_cache if oracle_cache is not None else out.parent / "oracle-cache"
+    from uavmeta.meta.runs import adapt_run
+
+    command = _command_line()
+    info = {"preset": preset, "overrides": ov, "command": command, "init_source": init}
+    doc = _run(
+        adapt_run,
+        cfg,
+        seed_v,
+        out,
+        init=name,
+        init_params=params,
+        trained_tasks=trained,
+        n_tasks=unseen_tasks,
+        n_seeds=seeds,
+        oracle_seconds=oracle_seconds,
+        oracle_cache=cache,
+        info=info,
+        force=force,
+        resume=resume,
+        progress=not quiet,
+        resume_command=command + " --resume",
+    )
+    s = doc["summary"]
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"adaptation from {name}: {unseen_tasks} unseen tasks x {seeds} seeds")
+    t.add_column("quantity")
+    t.add_column("mean", justify="right")
+    t.add_column("95% CI", justify="right")
+    for key, label in (
+        ("convergence_iteration", f"convergence iteration ({s['converged']} converged)"),
+        (
+            "iterations_to_95pct_oracle",
+            f"iterations to 95% of oracle ({s['reached_95pct_oracle']} reached)",
+        ),
+        ("final_G", "final G"),
+        ("G_over_oracle", "final G / oracle G"),
+    ):
+        lo, hi = s[f"{key}_ci95"]
+        t.add_row(label, f"{s[f'{key}_mean']:.4f}", f"[{lo:.4f}, {hi:.4f}]")
+    Console().print(t)
+    print(f"adapt: {doc['wall_s']:.1f} s; oracle G (mean) {s['oracle_G_mean']:.4f}; wrote {out}")
+    if as_json:
+        keys = (
+            "init",
+            "convergence_iteration_mean",
+            "convergence_iteration_ci95",
+            "converged",
+            "iterations_to_95pct_oracle_mean",
+            "iterations_to_95pct_oracle_ci95",
+            "reached_95pct_oracle",
+            "final_G_mean",
+            "final_G_ci95",
+            "G_over_oracle_mean",
+            "G_over_oracle_ci95",
+            "oracle_G_mean",
+            "iterations",
+            "tasks",
+            "seeds",
+        )
+        print(json.dumps({k: s[k] for k in keys}))
+
+
+@bench_app.command("meta")
+def bench_meta_cmd(
+    quick: Annotated[bool, typer.Option("--quick", help="Fewer meta-iterations.")] = False,
+    preset: PresetOpt = "paper",
+    overrides: SetOpt = None,
+) -> None:
+    """Meta-iterations/s at J = 8 (one run), against VD-RL iterations/s of one seed
+    measured in the same process; a table, then one JSON line."""
+    cfg = load_cfg(preset, [*(overrides or []), "meta.tasks=8"])
+    from uavmeta.meta.bench import bench_meta
+
+    bench_meta(cfg, quick=quick)

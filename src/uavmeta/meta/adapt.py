@@ -1,0 +1,218 @@
+"""Fast adaptation to unseen tasks: VD-RL from a given initialisation, and its summary.
+
+The study runs VD-RL for I iterations (``train.iterations``) on each of T unseen tasks
+(`uavmeta.meta.tasks.unseen_tasks`) with S seeds each, from one initialisation:
+
+- ``meta``: the meta-trained parameters (`uavmeta.meta.maml`);
+- ``pre``: the pre-trained parameters (`uavmeta.meta.pretrain`);
+- ``random``: a fresh random initialisation per (task, seed) (the "original VD-RL").
+
+The T x S runs are one vmapped batch ("pairs", task-major: pair p is task p // S, seed
+p % S). Pair (t, s) draws its episodes from ``fold_in(fold_in(unseen_key(t), 2), s)``
+(and, for ``random``, its parameters from ``fold_in(that, 3)``), so the three
+initialisations see the same episodes' randomness: a paired comparison. The unseen
+tasks are always used in ``fixed`` mode, one realization each (the paper's "unseen
+environment"; the oracle is defined for one realization), whatever mode the
+initialisation was meta-trained in.
+
+Each (task, seed) curve gives a convergence iteration (`uavmeta.runner.metrics.
+convergence_iteration`; a curve that does not converge counts as I), the iterations to
+reach 95% of the oracle's G on the task (the first iteration at which the moving
+average, window 50, of G reaches it; never: I), the final G (mean of the last 10% of
+iterations) and final G / oracle G. `adaptation_summary` averages over the T x S curves
+with 95% t-intervals.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "Adapter",
+    "adaptation_config",
+    "adaptation_summary",
+    "iterations_to_target",
+    "make_adapter",
+    "oracle_lines",
+    "pair_keys",
+]
+
+
+def adaptation_config(cfg):
+    """`cfg` with ``tasks.mode = fixed``: the unseen tasks are single realizations."""
+    if cfg.tasks.mode == "fixed":
+        return cfg
+    return cfg.model_copy(update={"tasks": cfg.tasks.model_copy(update={"mode": "fixed"})})
+
+
+def pair_keys(key: jax.Array, n_tasks: int, n_seeds: int) -> jax.Array:
+    """Keys [T * S] of the adaptation runs, task-major (module docstring)."""
+    from uavmeta.meta.tasks import ADAPT_STREAM, unseen_task_keys
+
+    tk = unseen_task_keys(key, n_tasks)
+    seeds = jnp.arange(n_seeds, dtype=jnp.uint32)
+
+    def per_task(k):
+        base = jax.random.fold_in(k, ADAPT_STREAM)
+        return jax.vmap(lambda s: jax.random.fold_in(base, s))(seeds)
+
+    return jax.vmap(per_task)(tk).reshape(n_tasks * n_seeds)
+
+
+@dataclasses.dataclass(frozen=True)
+class Adapter:
+    """The adaptation runs of one study as pure, jittable functions.
+
+    - ``init(keys [P]) -> TrainState [P]`` (the initialisation given to `make_adapter`,
+      or a random one per pair when it is None);
+    - ``run(states [P], layout, tasks [P], n, limit=None) -> (states, metrics)``: `n`
+      more VD-RL iterations of every pair on its own task (a `MetaTask` batch [P]) of the
+      run's `layout`; metrics as `uavmeta.algos.train.make_trainer`'s, leaves [P, n, ...].
+    """
+
+    init: Callable
+    run: Callable
+
+
+def make_adapter(cfg, init_params=None, algo="vdrl") -> Adapter:
+    """Build the `Adapter` of config `cfg` (forced to ``fixed`` mode) starting every pair
+    from `init_params` (a parameter tree without a pair axis), or at random (None)."""
+    from uavmeta.algos.train import make_trainer
+
+    cfg = adaptation_config(cfg)
+    base = make_trainer(cfg, algo, init_params=init_params)
+
+    def init(keys):
+        return jax.vmap(base.init)(keys)
+
+    def run(states, layout, tasks, n: int, limit: int | None = None):
+        def one(st, task):
+            world = (layout, task.pattern, task.env)
+            return make_trainer(cfg, algo, world=world).run(st, n, limit)
+
+        return jax.vmap(one)(states, tasks)
+
+    return Adapter(init=init, run=run)
+
+
+def iterations_to_target(curve, target: float, window: int = 50) -> int | None:
+    """First iteration (1-based) at which the trailing moving average (window `window`)
+    of `curve` [I] reaches `target`, or None if it never does."""
+    from uavmeta.runner.metrics import moving_average
+
+    ma = moving_average(curve, window)
+    hit = np.nonzero(ma >= target)[0]
+    if hit.size == 0:
+        return None
+    return int(hit[0]) + min(window, np.asarray(curve).size)
+
+
+def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> dict:
+    """Summary of the study's learning curves.
+
+    curves [T, S, I] G per task, seed and iteration; oracle_g [T] the oracle's G of each
+    task. Returns a dict with, for each quantity, the mean and 95% t-interval over the
+    T x S curves: convergence_iteration (non-converged count as I; ``converged`` is how
+    many converged), iterations_to_95pct_oracle (never: I; ``reached_95pct_oracle``),
+    final_G (mean of the last 10% of iterations), G_over_oracle, plus tasks, seeds,
+    iterations and the per-curve values.
+    """
+    from uavmeta.runner.metrics import convergence_iteration
+    from uavmeta.stats import mean_ci95
+
+    c = np.asarray(curves, dtype=float)
+    n_t, n_s, n_i = c.shape
+    tail = max(1, int(round(0.1 * n_i)))
+    conv, reach, final, ratio = [], [], [], []
+    n_conv = n_reach = 0
+    for t in range(n_t):
+        for s in range(n_s):
+            it = convergence_iteration(c[t, s])
+            n_conv += it is not None
+            conv.append(n_i if it is None else it)
+            r = iterations_to_target(c[t, s], fraction * float(oracle_g[t]))
+            n_reach += r is not None
+            reach.append(n_i if r is None else r)
+            f = float(c[t, s, -tail:].mean())
+            final.append(f)
+            ratio.append(f / float(oracle_g[t]) if oracle_g[t] > 0 else float("nan"))
+
+    def stat(name, values):
+        m, lo, hi = mean_ci95(values)
+        return {f"{name}_mean": m, f"{name}_ci95": [lo, hi]}
+
+    return {
+        "init": init,
+        **stat("convergence_iteration", conv),
+        "converged": int(n_conv),
+        **stat("iterations_to_95pct_oracle", reach),
+        "reached_95pct_oracle": int(n_reach),
+        **stat("final_G", final),
+        **stat("G_over_oracle", ratio),
+        "oracle_G_mean": float(np.mean(oracle_g)),
+        "tasks": int(n_t),
+        "seeds": int(n_s),
+        "iterations": int(n_i),
+        "per_curve": {
+            "convergence_iteration": conv,
+            "iterations_to_95pct_oracle": reach,
+            "final_G": final,
+            "G_over_oracle": ratio,
+        },
+    }
+
+
+def _instance_digest(inst, time_limit: float) -> str:
+    from uavmeta.scenario.instance import instance_to_dict
+
+    doc = json.dumps(instance_to_dict(inst), sort_keys=True)
+    return hashlib.sha256(f"{doc}|time_limit={time_limit!r}".encode()).hexdigest()[:32]
+
+
+def oracle_lines(instances, time_limit: float, cache_dir=None, progress=None) -> list[dict]:
+    """The oracle of every instance (`uavmeta.oracle.oracle_utility`), cached.
+
+    instances: `Instance` list; cache_dir: a folder of ``<digest>.json`` files keyed by
+    the instance and `time_limit` (None: no cache); progress(i, n) after each. Returns one
+    dict per instance: utility, upper_bound, proven, method, seconds, cached.
+    """
+    from uavmeta._io import write_json_atomic
+    from uavmeta.oracle import oracle_utility
+
+    out = []
+    for i, inst in enumerate(instances):
+        path = None
+        if cache_dir is not None:
+            path = Path(cache_dir) / f"{_instance_digest(inst, time_limit)}.json"
+            if path.is_file():
+                try:
+                    doc = json.loads(path.read_text())
+                    out.append({**doc, "cached": True})
+                    if progress is not None:
+                        progress(i + 1, len(instances))
+                    continue
+                except (OSError, ValueError):
+                    pass  # a damaged cache entry is recomputed
+        res = oracle_utility(inst, time_limit=time_limit)
+        doc = {
+            "utility": float(res.utility),
+            "upper_bound": float(res.upper_bound),
+            "proven": bool(res.proven),
+            "method": res.method,
+            "seconds": float(res.seconds),
+            "time_limit": float(time_limit),
+        }
+        if path is not None:
+            write_json_atomic(doc, path)
+        out.append({**doc, "cached": False})
+        if progress is not None:
+            progress(i + 1, len(instances))
+    return out

@@ -1,0 +1,176 @@
+"""The tasks of a meta-training run: one layout, tasks drawn from p(Z), disjoint streams.
+
+A meta-training run is named by one integer seed. Its key ``jax.random.key(seed)``
+fixes the layout exactly as an ordinary training seed does (``fold_in(key, 0)``, see
+`uavmeta.algos.train`), so the run's world can be exported with ``uavmeta instance``.
+Every task is a pure function of a *task key*:
+
+- the pattern (``p_c, m_c, s_c`` per cluster) is ``sample_task(fold_in(task_key, 0))``;
+- its realization is ``sample_realization(fold_in(task_key, 1), layout, pattern)``.
+
+In ``fixed`` mode (the paper) a task *is* that one realization: every episode on it
+replays it. In ``resample`` mode a task is the pattern: every episode draws a fresh
+realization of it (`uavmeta.algos.train.episode_envs`); the stored realization then
+only serves the oracle and fingerprints.
+
+Task keys come from three streams of the run key that never meet:
+
+- training task j of meta-iteration i: ``fold_in(fold_in(fold_in(key, 20), i), j)``;
+- unseen task t of the adaptation study: ``fold_in(fold_in(key, 21), t)``;
+- the VD-RL randomness of adaptation seed s on unseen task t:
+  ``fold_in(fold_in(unseen_task_key(t), 2), s)``;
+- (not tasks) meta-iteration i's episodes use ``fold_in(fold_in(key, 22), i)``, and the
+  initial parameters ``fold_in(key, 3)`` as for a training seed.
+
+Different fold-in paths give independent keys (threefry is a pseudo-random function), so
+an unseen task coincides with a training task only with probability ~2^-64; the run
+directories store every training task's key and fingerprint and the adaptation study
+refuses to start if one of its tasks is among them (`check_unseen`).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uavmeta._pytree import pytree_dataclass
+from uavmeta.env.core import EnvParams, make_env_params
+from uavmeta.scenario import (
+    Layout,
+    Realization,
+    Task,
+    sample_layout,
+    sample_realization,
+    sample_task,
+)
+
+__all__ = [
+    "ADAPT_STREAM",
+    "TRAIN_STREAM",
+    "UNSEEN_STREAM",
+    "MetaTask",
+    "check_unseen",
+    "run_key",
+    "run_layout",
+    "task_episode_envs",
+    "task_fingerprint",
+    "task_from_key",
+    "task_instance",
+    "task_realization",
+    "training_task_keys",
+    "training_tasks",
+    "unseen_task_keys",
+    "unseen_tasks",
+]
+
+TRAIN_STREAM = 20
+"""``fold_in`` index of the training-task stream of a run key."""
+UNSEEN_STREAM = 21
+"""``fold_in`` index of the unseen-task stream of a run key (adaptation study)."""
+ADAPT_STREAM = 2
+"""``fold_in`` index, under an unseen task's key, of its adaptation seeds' keys."""
+
+
+@pytree_dataclass
+class MetaTask:
+    """One task of a run: its request pattern and one realization of it on the layout.
+
+    Vmapped, every leaf gains a leading task axis [J, ...].
+    """
+
+    pattern: Task  # request pattern, leaves [C]
+    env: EnvParams  # the realization drawn from the pattern, laid out for the env
+
+
+def run_key(seed: int) -> jax.Array:
+    """The typed PRNG key ``jax.random.key(seed)`` of a run."""
+    return jax.random.key(int(seed))
+
+
+def run_layout(key: jax.Array, cfg) -> Layout:
+    """The layout of a run: the same as an ordinary training seed's (``fold_in(key, 0)``)."""
+    return sample_layout(jax.random.fold_in(key, 0), cfg.world)
+
+
+def task_realization(task_key: jax.Array, layout: Layout, cfg) -> tuple[Task, Realization]:
+    """(pattern, realization) of a task key: ``sample_task(fold_in(task_key, 0))`` and
+    ``sample_realization(fold_in(task_key, 1), layout, pattern)``. Vmappable."""
+    pattern = sample_task(jax.random.fold_in(task_key, 0), cfg)
+    real = sample_realization(jax.random.fold_in(task_key, 1), layout, pattern, cfg)
+    return pattern, real
+
+
+def task_from_key(task_key: jax.Array, layout: Layout, cfg) -> MetaTask:
+    """The `MetaTask` of a task key (`task_realization`, laid out for the env)."""
+    pattern, real = task_realization(task_key, layout, cfg)
+    return MetaTask(pattern=pattern, env=make_env_params(layout, real, cfg))
+
+
+def task_instance(task_key: jax.Array, layout: Layout, cfg):
+    """The task's realization as an `uavmeta.scenario.instance.Instance` (for the oracle)."""
+    from uavmeta.scenario.instance import instance_from_arrays
+
+    _, real = task_realization(task_key, layout, cfg)
+    return instance_from_arrays(layout=layout, realization=real, world=cfg.world)
+
+
+def training_task_keys(key: jax.Array, iteration, n_tasks: int) -> jax.Array:
+    """Keys [J] of the J training tasks of meta-iteration `iteration` (int or [] int32)."""
+    k_i = jax.random.fold_in(jax.random.fold_in(key, TRAIN_STREAM), iteration)
+    return jax.vmap(lambda j: jax.random.fold_in(k_i, j))(jnp.arange(n_tasks, dtype=jnp.uint32))
+
+
+def training_tasks(key: jax.Array, layout: Layout, cfg, iteration, n_tasks: int) -> MetaTask:
+    """The J tasks of meta-iteration `iteration`, a `MetaTask` with leaves [J, ...]."""
+    keys = training_task_keys(key, iteration, n_tasks)
+    return jax.vmap(task_from_key, in_axes=(0, None, None))(keys, layout, cfg)
+
+
+def unseen_task_keys(key: jax.Array, n_tasks: int) -> jax.Array:
+    """Keys [T] of the first `n_tasks` unseen tasks (the adaptation study's stream)."""
+    k_u = jax.random.fold_in(key, UNSEEN_STREAM)
+    return jax.vmap(lambda t: jax.random.fold_in(k_u, t))(jnp.arange(n_tasks, dtype=jnp.uint32))
+
+
+def unseen_tasks(key: jax.Array, layout: Layout, cfg, n_tasks: int) -> MetaTask:
+    """The first `n_tasks` unseen tasks, a `MetaTask` with leaves [T, ...]."""
+    keys = unseen_task_keys(key, n_tasks)
+    return jax.vmap(task_from_key, in_axes=(0, None, None))(keys, layout, cfg)
+
+
+def task_episode_envs(k_real: jax.Array, cfg, layout: Layout, task: MetaTask, n_episodes: int):
+    """The worlds of `n_episodes` episodes on `task`: its realization (``fixed``) or fresh
+    realizations of its pattern drawn from `k_real` (``resample``, leading axis E)."""
+    from uavmeta.algos.train import episode_envs
+
+    return episode_envs(k_real, cfg, layout, task.pattern, task.env, n_episodes)
+
+
+def task_fingerprint(task: MetaTask) -> jax.Array:
+    """A number [] (float32) that tells tasks apart: a fixed weighted sum of the pattern
+    and of the countable users' request times. Equal tasks give equal fingerprints (same
+    code, same dtype); two different draws coincide with probability ~0. Vmappable."""
+    p = task.pattern
+    c = jnp.arange(1, p.activity.shape[-1] + 1, dtype=jnp.float32)
+    t = task.env.request_time
+    w = jnp.arange(1, t.size + 1, dtype=jnp.float32).reshape(t.shape) / t.size
+    times = jnp.sum(jnp.where(jnp.isfinite(t), t, 0.0) * w) / task.env.mission_time
+    pattern = jnp.sum(p.activity * c) + jnp.sum((p.peak + 0.5 * p.spread) * c) / 1e3
+    return (pattern + times).astype(jnp.float32)
+
+
+def check_unseen(unseen_keys, unseen_prints, trained_keys, trained_prints) -> None:
+    """Raise ValueError naming the first unseen task that appeared in training.
+
+    unseen_keys [T, 2] uint32 (raw key data), unseen_prints [T]; trained_keys [..., 2],
+    trained_prints [...] (e.g. [M, J] from a run's ``tasks.npz``). A task counts as seen
+    when its key or its fingerprint matches a training task's.
+    """
+    uk = np.asarray(unseen_keys, np.uint32).reshape(-1, 2)
+    tk = np.asarray(trained_keys, np.uint32).reshape(-1, 2)
+    seen_keys = {tuple(k) for k in tk.tolist()}
+    seen_prints = set(np.asarray(trained_prints, np.float32).ravel().tolist())
+    for t, (k, fp) in enumerate(zip(uk.tolist(), np.asarray(unseen_prints).tolist(), strict=True)):
+        if tuple(k) in seen_keys or np.float32(fp).item() in seen_prints:
+            raise ValueError(f"unseen task {t}: it was used in training (key {k})")
