@@ -62,7 +62,9 @@ __all__ = [
     "experience_logp",
     "inner_update",
     "make_meta_trainer",
+    "make_sample_fn",
     "meta_objective",
+    "meta_update",
     "outer_optimizer",
 ]
 
@@ -164,6 +166,15 @@ def meta_objective(params, tasks, keys: jax.Array, *, correction: str = "none", 
     return total, metrics
 
 
+def meta_update(params, opt_state, optimizer: optax.GradientTransformation, tasks, keys, **kw):
+    """One outer step: the gradient of `meta_objective` (keyword arguments `kw`) through
+    `optimizer` (step size beta). Returns (params, opt_state, metrics, meta-gradient)."""
+    grad_fn = jax.value_and_grad(meta_objective, has_aux=True)
+    (_, metrics), grads = grad_fn(params, tasks, keys, **kw)
+    updates, opt_state = optimizer.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state, metrics, grads
+
+
 def bound_loss(algorithm, cfg, spec) -> Callable:
     """``(params, exp) -> (loss, aux)``: the algorithm's loss with the config's options,
     exactly as its ordinary update calls it (`uavmeta.algos.base.gradient_update`)."""
@@ -174,6 +185,30 @@ def bound_loss(algorithm, cfg, spec) -> Callable:
         return algorithm.loss(params, exp, spec, tc.gamma, tc.entropy_coef, **options)
 
     return loss
+
+
+def make_sample_fn(cfg, algorithm, layout) -> Callable:
+    """``sample_fn(params, task, key) -> (Experience, G [])`` of `adapted_objective`:
+    ``train.episodes_per_iteration`` episodes of the algorithm's policy on a `MetaTask`
+    of `layout` (its realization, or fresh ones in ``resample`` mode) and their mean G.
+    `key` splits into the episodes' uniforms and their realizations."""
+    from uavmeta.algos.networks import net_spec
+    from uavmeta.algos.rollout import collect
+    from uavmeta.meta.tasks import task_episode_envs
+
+    spec = net_spec(cfg)
+    n_ep = cfg.train.episodes_per_iteration
+    resample = cfg.tasks.mode == "resample"
+    policy = algorithm.policy(spec)
+
+    def sample_fn(params, task, key):
+        k_roll, k_real = jax.random.split(key)
+        env_e = task_episode_envs(k_real, cfg, layout, task, n_ep)
+        pparams = algorithm.policy_params(params, task.env)
+        exp, _ = collect(policy, pparams, env_e, k_roll, n_ep, spec, batched_env=resample)
+        return exp, jnp.mean(exp.utility)
+
+    return sample_fn
 
 
 def experience_logp(params, exp, spec) -> jax.Array:
@@ -225,18 +260,14 @@ def make_meta_trainer(cfg, algo="vdrl") -> MetaTrainer:
     """Build the `MetaTrainer` of config `cfg` (sections ``meta``, ``train``, ``tasks``)
     for a learner with per-drone actors under ``params["actor"]`` (VD-RL)."""
     from uavmeta.algos.networks import net_spec
-    from uavmeta.algos.rollout import collect
     from uavmeta.algos.train import get_algorithm
-    from uavmeta.meta.tasks import run_layout, task_episode_envs, task_fingerprint, training_tasks
+    from uavmeta.meta.tasks import run_layout, task_fingerprint, training_tasks
 
     algorithm = get_algorithm(algo)
     if not algorithm.learns:
         raise ValueError(f"algo: {algorithm.name!r} does not learn; nothing to meta-train")
     mc = cfg.meta
     spec = net_spec(cfg)
-    n_ep = cfg.train.episodes_per_iteration
-    resample = cfg.tasks.mode == "resample"
-    policy = algorithm.policy(spec)
     loss_fn = bound_loss(algorithm, cfg, spec)
     outer = outer_optimizer(mc)
 
@@ -251,19 +282,16 @@ def make_meta_trainer(cfg, algo="vdrl") -> MetaTrainer:
 
     def iteration(layout, key, state: MetaState, _):
         i = state.iteration
-
-        def sample_fn(params, task, k):
-            k_roll, k_real = jax.random.split(k)
-            env_e = task_episode_envs(k_real, cfg, layout, task, n_ep)
-            pparams = algorithm.policy_params(params, task.env)
-            exp, _ = collect(policy, pparams, env_e, k_roll, n_ep, spec, batched_env=resample)
-            return exp, jnp.mean(exp.utility)
-
+        sample_fn = make_sample_fn(cfg, algorithm, layout)
         tasks = training_tasks(key, layout, cfg, i, mc.tasks)
         k_it = jax.random.fold_in(jax.random.fold_in(key, META_EPISODE_STREAM), i)
         keys = jax.random.split(k_it, mc.tasks)
-        objective = partial(
-            meta_objective,
+        params, opt_state, m, grads = meta_update(
+            state.params,
+            state.opt_state,
+            outer,
+            tasks,
+            keys,
             correction=mc.correction,
             loss_fn=loss_fn,
             sample_fn=sample_fn,
@@ -273,9 +301,6 @@ def make_meta_trainer(cfg, algo="vdrl") -> MetaTrainer:
             inner_steps=mc.inner_steps,
             first_order=mc.first_order,
         )
-        (_, m), grads = jax.value_and_grad(objective, has_aux=True)(state.params, tasks, keys)
-        updates, opt_state = outer.update(grads, state.opt_state, state.params)
-        params = optax.apply_updates(state.params, updates)
         grad_norm = optax.tree_utils.tree_norm(grads)
         params_ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(params)]))
         nonfinite = (
