@@ -30,11 +30,12 @@ def time_meta(cfg, n_meta: int, repeats: int = 2) -> dict:
     meta-iteration), both one jitted scan on one run."""
     from uavmeta.algos.train import make_trainer
     from uavmeta.meta.maml import make_meta_trainer
-    from uavmeta.meta.tasks import run_key
+    from uavmeta.meta.tasks import run_key, sample_run_layout
 
     key = run_key(0)
     mt = make_meta_trainer(cfg)
-    meta = jax.jit(lambda s: mt.run(s, n_meta))
+    layout, tasks = sample_run_layout(cfg, key), mt.tasks(key, 0, n_meta)
+    meta = jax.jit(lambda s: mt.run(s, layout, tasks))
     m_first, m_run = _timed(meta, mt.init(key), repeats)
     per = cfg.meta.tasks * (cfg.meta.inner_steps + 1)
     tr = make_trainer(cfg)

@@ -241,9 +241,13 @@ class MetaTrainer:
 
     - ``init(key) -> MetaState`` (meta-iteration 0; theta from ``fold_in(key, 3)``, the
       initialisation an ordinary training seed `key` would start from);
-    - ``run(state, n, limit=None) -> (state, metrics)``: `n` more meta-iterations (static),
-      metrics with leaves [n, ...]; iterations whose index is `limit` or more leave the
-      state unchanged (their metrics are junk).
+    - ``tasks(key, start, count) -> MetaTask [count, J]``: the training tasks of
+      meta-iterations start.., from the one compiled sampler
+      (`uavmeta.meta.tasks.sample_training_tasks`); they are data to `run`;
+    - ``run(state, layout, tasks, limit=None) -> (state, metrics)``: one meta-iteration per
+      row of `tasks` [n, J] (those of meta-iterations ``state.iteration ..``), metrics with
+      leaves [n, ...]; iterations whose index is `limit` or more leave the state unchanged
+      (their metrics are junk). `layout`: `uavmeta.meta.tasks.sample_run_layout`.
 
     metrics: meta_loss, G_inner (mean G of the experiences with theta), G_outer (mean G
     with the adapted parameters, the "meta-G"), critic_loss, actor_loss, entropy, v0
@@ -253,6 +257,7 @@ class MetaTrainer:
 
     init: Callable[[jax.Array], MetaState]
     run: Callable[..., tuple[MetaState, dict]]
+    tasks: Callable[..., Any]
     iterations: int  # meta.meta_iterations
 
 
@@ -261,7 +266,7 @@ def make_meta_trainer(cfg, algo="vdrl") -> MetaTrainer:
     for a learner with per-drone actors under ``params["actor"]`` (VD-RL)."""
     from uavmeta.algos.networks import net_spec
     from uavmeta.algos.train import get_algorithm
-    from uavmeta.meta.tasks import run_layout, task_fingerprint, training_tasks
+    from uavmeta.meta.tasks import sample_training_tasks, task_fingerprint
 
     algorithm = get_algorithm(algo)
     if not algorithm.learns:
@@ -280,10 +285,9 @@ def make_meta_trainer(cfg, algo="vdrl") -> MetaTrainer:
             iteration=jnp.zeros((), jnp.int32),
         )
 
-    def iteration(layout, key, state: MetaState, _):
+    def iteration(layout, key, state: MetaState, tasks):
         i = state.iteration
         sample_fn = make_sample_fn(cfg, algorithm, layout)
-        tasks = training_tasks(key, layout, cfg, i, mc.tasks)
         k_it = jax.random.fold_in(jax.random.fold_in(key, META_EPISODE_STREAM), i)
         keys = jax.random.split(k_it, mc.tasks)
         params, opt_state, m, grads = meta_update(
@@ -321,9 +325,8 @@ def make_meta_trainer(cfg, algo="vdrl") -> MetaTrainer:
         )
         return new, metrics
 
-    def run(state: MetaState, n: int, limit: int | None = None):
+    def run(state: MetaState, layout, tasks, limit=None):
         key = jax.random.wrap_key_data(state.key_data)
-        layout = run_layout(key, cfg)
         body = partial(iteration, layout, key)
         if limit is not None:
 
@@ -332,6 +335,9 @@ def make_meta_trainer(cfg, algo="vdrl") -> MetaTrainer:
                 keep = carry.iteration < limit
                 return jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, carry), metrics
 
-        return jax.lax.scan(body, state, None, length=int(n))
+        return jax.lax.scan(body, state, tasks)
 
-    return MetaTrainer(init=init, run=run, iterations=int(mc.meta_iterations))
+    def tasks(key: jax.Array, start: int, count: int):
+        return sample_training_tasks(cfg, key, start, count)
+
+    return MetaTrainer(init=init, run=run, tasks=tasks, iterations=int(mc.meta_iterations))

@@ -33,8 +33,10 @@ class PreTrainer:
     """Pre-training of one run as two pure, jittable functions.
 
     - ``init(key) -> TrainState`` (`uavmeta.algos.train.TrainState`, iteration 0);
-    - ``run(state, n, limit=None) -> (state, metrics)``: the VD-RL updates of `n` more
-      meta-iterations (static); `limit` counts meta-iterations as in
+    - ``tasks(key, start, count)``: the training tasks, exactly those of
+      `uavmeta.meta.maml.MetaTrainer.tasks`;
+    - ``run(state, layout, tasks, limit=None) -> (state, metrics)``: the VD-RL updates of
+      one meta-iteration per row of `tasks` [n, J]; `limit` counts meta-iterations as in
       `uavmeta.meta.maml.MetaTrainer`. metrics have leaves [n * U, ...], U =
       `updates_per_meta_iteration`, one row per VD-RL update, as `make_trainer`'s, plus
       ``task_fingerprint`` [n * U] (the task that update trained on).
@@ -42,6 +44,7 @@ class PreTrainer:
 
     init: Callable
     run: Callable
+    tasks: Callable
     iterations: int  # meta.meta_iterations
     updates_per_iteration: int  # J (inner_steps + 1)
 
@@ -49,7 +52,7 @@ class PreTrainer:
 def make_pretrainer(cfg, algo="vdrl") -> PreTrainer:
     """Build the `PreTrainer` of config `cfg` (the meta-training run it mirrors)."""
     from uavmeta.algos.train import make_trainer
-    from uavmeta.meta.tasks import run_layout, task_fingerprint, training_tasks
+    from uavmeta.meta.tasks import sample_training_tasks, task_fingerprint
 
     mc = cfg.meta
     steps = mc.inner_steps + 1
@@ -62,16 +65,12 @@ def make_pretrainer(cfg, algo="vdrl") -> PreTrainer:
         m["task_fingerprint"] = jnp.broadcast_to(task_fingerprint(task), (steps,))
         return st, m
 
-    def meta_iteration(layout, key, st, _):
-        i = st.iteration // per
-        tasks = training_tasks(key, layout, cfg, i, mc.tasks)
+    def meta_iteration(layout, st, tasks):
         st, m = jax.lax.scan(partial(on_task, layout), st, tasks)
         return st, jax.tree.map(lambda x: x.reshape(per, *x.shape[2:]), m)
 
-    def run(state, n: int, limit: int | None = None):
-        key = jax.random.wrap_key_data(state.key_data)
-        layout = run_layout(key, cfg)
-        body = partial(meta_iteration, layout, key)
+    def run(state, layout, tasks, limit=None):
+        body = partial(meta_iteration, layout)
         if limit is not None:
 
             def body(carry, x, _inner=body):
@@ -79,9 +78,17 @@ def make_pretrainer(cfg, algo="vdrl") -> PreTrainer:
                 keep = carry.iteration < limit * per
                 return jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, carry), metrics
 
-        state, m = jax.lax.scan(body, state, None, length=int(n))
+        state, m = jax.lax.scan(body, state, tasks)
+        n = jax.tree.leaves(tasks)[0].shape[0]
         return state, jax.tree.map(lambda x: x.reshape(n * per, *x.shape[2:]), m)
 
+    def tasks(key, start: int, count: int):
+        return sample_training_tasks(cfg, key, start, count)
+
     return PreTrainer(
-        init=base.init, run=run, iterations=int(mc.meta_iterations), updates_per_iteration=per
+        init=base.init,
+        run=run,
+        tasks=tasks,
+        iterations=int(mc.meta_iterations),
+        updates_per_iteration=per,
     )

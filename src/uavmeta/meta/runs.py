@@ -64,8 +64,9 @@ class Job:
     - doc: run.json entries of a new run; total: progress units (meta-iterations or
       iterations); chunk: units per jitted chunk; unit: their name;
     - init(): the initial state (a pytree of arrays);
-    - compile_advance(state) -> f: f(state) -> (state, metrics) advances one chunk
-      (units past `total` leave the state unchanged); compiled once;
+    - compile_advance(state) -> f: f(state, i0) -> (state, metrics) advances the chunk
+      that starts at unit i0 (units past `total` leave the state unchanged); compiled
+      once;
     - rows_per_unit: metric rows per unit along `axis` (metrics leaves are [rows, ...]
       with axis 0, or [P, rows, ...] with axis 1);
     - finish(state, metrics) -> (summary dict, files {name: bytes}).
@@ -308,7 +309,7 @@ def run_job(
         last_ckpt = time.monotonic()
         for i0, i1 in bounds:
             new_state, metrics = runner.call(
-                lambda st=host["state"]: jax.tree.map(np.asarray, advance(st))
+                lambda st=host["state"], i=i0: jax.tree.map(np.asarray, advance(st, i))
             )
             rows = (i1 - i0) * job.rows_per_unit
             metrics = {k: (v[:rows] if job.axis == 0 else v[:, :rows]) for k, v in metrics.items()}
@@ -449,7 +450,10 @@ def _training_task_record(cfg, seed: int, fingerprints: np.ndarray) -> bytes:
         jax.numpy.arange(m, dtype=jax.numpy.int32)
     )
     return npz_bytes(
-        {"keys": np.asarray(keys, np.uint32), "fingerprints": np.asarray(fingerprints)}
+        {
+            "keys": np.asarray(keys, np.uint32),
+            "fingerprints": np.asarray(fingerprints, np.uint32),
+        }
     )
 
 
@@ -464,16 +468,22 @@ def meta_train_run(cfg, seed: int, out, *, info=None, **kwargs) -> dict:
     import pandas as pd
 
     from uavmeta.meta.maml import make_meta_trainer
-    from uavmeta.meta.tasks import run_key
+    from uavmeta.meta.tasks import run_key, sample_run_layout
 
     trainer = make_meta_trainer(cfg)
     key = run_key(seed)
     total, chunk = trainer.iterations, cfg.run.chunk_iterations
     mc = cfg.meta
 
+    layout = sample_run_layout(cfg, key)
+
     def compile_advance(state):
-        f = jax.jit(lambda s: trainer.run(s, chunk, limit=total))
-        return f.lower(state).compile()
+        # Tasks and the limit are arguments, not constants: one compiled program for
+        # every M, fed the tasks of the one compiled sampler.
+        f = jax.jit(lambda s, lay, tk, lim: trainer.run(s, lay, tk, limit=lim))
+        example = trainer.tasks(key, 0, chunk)
+        compiled = f.lower(state, layout, example, np.int32(total)).compile()
+        return lambda s, i0: compiled(s, layout, trainer.tasks(key, i0, chunk), np.int32(total))
 
     def finish(state, m):
         n = m["meta_loss"].shape[0]
@@ -528,7 +538,7 @@ def pretrain_run(cfg, seed: int, out, *, info=None, **kwargs) -> dict:
     import pandas as pd
 
     from uavmeta.meta.pretrain import make_pretrainer
-    from uavmeta.meta.tasks import run_key
+    from uavmeta.meta.tasks import run_key, sample_run_layout
 
     pt = make_pretrainer(cfg)
     key = run_key(seed)
@@ -536,9 +546,13 @@ def pretrain_run(cfg, seed: int, out, *, info=None, **kwargs) -> dict:
     mc = cfg.meta
     steps = mc.inner_steps + 1
 
+    layout = sample_run_layout(cfg, key)
+
     def compile_advance(state):
-        f = jax.jit(lambda s: pt.run(s, chunk, limit=total))
-        return f.lower(state).compile()
+        f = jax.jit(lambda s, lay, tk, lim: pt.run(s, lay, tk, limit=lim))
+        example = pt.tasks(key, 0, chunk)
+        compiled = f.lower(state, layout, example, np.int32(total)).compile()
+        return lambda s, i0: compiled(s, layout, pt.tasks(key, i0, chunk), np.int32(total))
 
     def finish(state, m):
         n = m["G"].shape[0]
@@ -551,7 +565,7 @@ def pretrain_run(cfg, seed: int, out, *, info=None, **kwargs) -> dict:
         for name in ("G", "critic_loss", "actor_loss", "entropy", "v0", "grad_norm"):
             cols[name] = m[name].astype(np.float64)
         cols["nonfinite"] = m["nonfinite"].astype(np.int64)
-        cols["task_fingerprint"] = m["task_fingerprint"].astype(np.float64)
+        cols["task_fingerprint"] = m["task_fingerprint"].astype(np.int64)
         table = pd.DataFrame(cols)
         prints = m["task_fingerprint"].reshape(total, mc.tasks, steps)[:, :, 0]
         summary = {
@@ -637,17 +651,17 @@ def adapt_run(
     from uavmeta.meta.tasks import (
         check_unseen,
         run_key,
-        run_layout,
+        sample_run_layout,
+        sample_unseen_tasks,
         task_fingerprint,
         task_instance,
         unseen_task_keys,
-        unseen_tasks,
     )
 
     cfg_a = adaptation_config(cfg)
     key = run_key(seed)
-    layout = run_layout(key, cfg_a)
-    tasks = unseen_tasks(key, layout, cfg_a, n_tasks)
+    layout = sample_run_layout(cfg_a, key)
+    tasks = sample_unseen_tasks(cfg_a, key, n_tasks)
     ukeys = unseen_task_keys(key, n_tasks)
     if trained_tasks is not None:
         prints = jax.vmap(task_fingerprint)(tasks)
@@ -666,9 +680,9 @@ def adapt_run(
     tasks_p = jax.tree.map(lambda x: np.repeat(np.asarray(x), n_seeds, axis=0), tasks)
 
     def compile_advance(state):
-        f = jax.jit(lambda s, lay, tk: adapter.run(s, lay, tk, chunk, limit=total))
-        compiled = f.lower(state, layout, tasks_p).compile()
-        return lambda s: compiled(s, layout, tasks_p)
+        f = jax.jit(lambda s, lay, tk, lim: adapter.run(s, lay, tk, chunk, limit=lim))
+        compiled = f.lower(state, layout, tasks_p, np.int32(total)).compile()
+        return lambda s, i0: compiled(s, layout, tasks_p, np.int32(total))
 
     def finish(state, m):
         del state

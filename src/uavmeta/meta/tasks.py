@@ -26,9 +26,19 @@ Different fold-in paths give independent keys (threefry is a pseudo-random funct
 an unseen task coincides with a training task only with probability ~2^-64; the run
 directories store every training task's key and fingerprint and the adaptation study
 refuses to start if one of its tasks is among them (`check_unseen`).
+
+One compiled sampler. XLA compiles the same float arithmetic a little differently in
+different programs (measured: a realization's request times and delays differ in the
+last bit between an eager evaluation, a jitted one and one fused into the training
+loop). So the commands never sample tasks inside their training programs: the jitted
+samplers `sample_run_layout`, `sample_training_tasks` and `sample_unseen_tasks` (one
+compiled program per config) produce them, and meta-training, pre-training and the
+tests receive the very same arrays.
 """
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -53,6 +63,9 @@ __all__ = [
     "check_unseen",
     "run_key",
     "run_layout",
+    "sample_run_layout",
+    "sample_training_tasks",
+    "sample_unseen_tasks",
     "task_episode_envs",
     "task_fingerprint",
     "task_from_key",
@@ -148,29 +161,87 @@ def task_episode_envs(k_real: jax.Array, cfg, layout: Layout, task: MetaTask, n_
 
 
 def task_fingerprint(task: MetaTask) -> jax.Array:
-    """A number [] (float32) that tells tasks apart: a fixed weighted sum of the pattern
-    and of the countable users' request times. Equal tasks give equal fingerprints (same
-    code, same dtype); two different draws coincide with probability ~0. Vmappable."""
-    p = task.pattern
-    c = jnp.arange(1, p.activity.shape[-1] + 1, dtype=jnp.float32)
-    t = task.env.request_time
-    w = jnp.arange(1, t.size + 1, dtype=jnp.float32).reshape(t.shape) / t.size
-    times = jnp.sum(jnp.where(jnp.isfinite(t), t, 0.0) * w) / task.env.mission_time
-    pattern = jnp.sum(p.activity * c) + jnp.sum((p.peak + 0.5 * p.spread) * c) / 1e3
-    return (pattern + times).astype(jnp.float32)
+    """A number [] uint32 that tells tasks apart: a weighted sum, modulo 2^32, of the bit
+    patterns (as float32) of the pattern and of the request times and delays of its
+    realization. Integer sums are exact in any order, so the same task gives the same
+    fingerprint in any compiled program; two different draws coincide with probability
+    about 2^-32. Vmappable."""
+    parts = (
+        task.pattern.activity,
+        task.pattern.peak,
+        task.pattern.spread,
+        task.env.request_time,
+        task.env.delay,
+    )
+    total = jnp.zeros((), jnp.uint32)
+    for k, x in enumerate(parts):
+        bits = jax.lax.bitcast_convert_type(jnp.ravel(x).astype(jnp.float32), jnp.uint32)
+        idx = jnp.arange(bits.size, dtype=jnp.uint32)
+        weights = (idx * jnp.uint32(2654435761) + jnp.uint32(40503 * (2 * k + 1))) | 1
+        total = total + jnp.sum(bits * weights, dtype=jnp.uint32)
+    return total
 
 
 def check_unseen(unseen_keys, unseen_prints, trained_keys, trained_prints) -> None:
     """Raise ValueError naming the first unseen task that appeared in training.
 
-    unseen_keys [T, 2] uint32 (raw key data), unseen_prints [T]; trained_keys [..., 2],
-    trained_prints [...] (e.g. [M, J] from a run's ``tasks.npz``). A task counts as seen
+    unseen_keys [T, 2] uint32 (raw key data), unseen_prints [T] uint32; trained_keys
+    [..., 2], trained_prints [...] (e.g. [M, J] from a run's ``tasks.npz``). A task counts as seen
     when its key or its fingerprint matches a training task's.
     """
     uk = np.asarray(unseen_keys, np.uint32).reshape(-1, 2)
     tk = np.asarray(trained_keys, np.uint32).reshape(-1, 2)
     seen_keys = {tuple(k) for k in tk.tolist()}
-    seen_prints = set(np.asarray(trained_prints, np.float32).ravel().tolist())
-    for t, (k, fp) in enumerate(zip(uk.tolist(), np.asarray(unseen_prints).tolist(), strict=True)):
-        if tuple(k) in seen_keys or np.float32(fp).item() in seen_prints:
+    seen_prints = set(np.asarray(trained_prints, np.uint32).ravel().tolist())
+    prints = np.asarray(unseen_prints, np.uint32).ravel().tolist()
+    for t, (k, fp) in enumerate(zip(uk.tolist(), prints, strict=True)):
+        if tuple(k) in seen_keys or fp in seen_prints:
             raise ValueError(f"unseen task {t}: it was used in training (key {k})")
+
+
+# ------------------------------------------------------------- the compiled samplers
+
+
+@functools.lru_cache(maxsize=16)
+def _layout_sampler(cfg):
+    return jax.jit(lambda key_data: run_layout(jax.random.wrap_key_data(key_data), cfg))
+
+
+@functools.lru_cache(maxsize=16)
+def _task_samplers(cfg, n_tasks: int):
+    def training(key_data, layout, iteration):
+        return training_tasks(jax.random.wrap_key_data(key_data), layout, cfg, iteration, n_tasks)
+
+    def unseen(key_data, layout):
+        return unseen_tasks(jax.random.wrap_key_data(key_data), layout, cfg, n_tasks)
+
+    return jax.jit(training), jax.jit(unseen)
+
+
+def _key_data(key) -> jax.Array:
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return jax.random.key_data(key)
+    return jnp.asarray(key, jnp.uint32)
+
+
+def sample_run_layout(cfg, key) -> Layout:
+    """The run's layout (`run_layout`) from the one compiled sampler (module docstring)."""
+    return _layout_sampler(cfg)(_key_data(key))
+
+
+def sample_training_tasks(cfg, key, start: int, count: int) -> MetaTask:
+    """The ``meta.tasks`` training tasks of meta-iterations ``start .. start+count-1``
+    (`training_tasks` on `sample_run_layout`) from the one compiled sampler: a
+    `MetaTask` with leaves [count, J, ...]."""
+    one = _task_samplers(cfg, cfg.meta.tasks)[0]
+    kd = _key_data(key)
+    layout = sample_run_layout(cfg, kd)
+    batches = [one(kd, layout, np.int32(i)) for i in range(int(start), int(start) + int(count))]
+    return jax.tree.map(lambda *x: jnp.stack(x), *batches)
+
+
+def sample_unseen_tasks(cfg, key, n_tasks: int) -> MetaTask:
+    """The first `n_tasks` unseen tasks (`unseen_tasks` on `sample_run_layout`) from the
+    one compiled sampler, leaves [T, ...]."""
+    kd = _key_data(key)
+    return _task_samplers(cfg, int(n_tasks))[1](kd, sample_run_layout(cfg, kd))

@@ -1,0 +1,389 @@
+"""Meta-learning runs a user can trust: the tasks each command sees, resume after
+SIGKILL bit for bit, Ctrl-C, and refusals of bad input.
+
+The subprocess tests run the real commands on a tiny world with a checkpoint after every
+chunk; they share one persistent XLA compilation cache, so each program compiles once.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pandas as pd
+import pytest
+
+from uavmeta.config import load_config
+from uavmeta.meta.tasks import (
+    check_unseen,
+    run_key,
+    sample_training_tasks,
+    sample_unseen_tasks,
+    task_fingerprint,
+    unseen_task_keys,
+)
+
+TINY = [
+    "world.n_drones=2",
+    "world.n_clusters=3",
+    "world.users_per_cluster=4",
+    "world.max_steps=3",
+    "world.area_radius=3000.0",
+    "network.actor_hidden=[8]",
+    "network.critic_hidden=[8]",
+]
+CHUNKED = ["run.chunk_iterations=5", "run.checkpoint_seconds=0"]
+J, M = 2, 120  # tasks per meta-iteration, meta-iterations
+SEED = 4
+T, S, I = 2, 2, 150  # unseen tasks, seeds, adaptation iterations
+
+
+def _env(cache: Path) -> dict:
+    return {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(cache), "PYTHONUNBUFFERED": "1"}
+
+
+def _sets(extra=()) -> list[str]:
+    out = []
+    for s in [*TINY, *CHUNKED, *extra]:
+        out += ["--set", s]
+    return out
+
+
+def _meta_argv(out: Path, command: str = "meta-train", m: int = M) -> list[str]:
+    argv = [sys.executable, "-m", "uavmeta", command, "--tasks", str(J)]
+    argv += ["--meta-iterations", str(m), "--seed", str(SEED), "--out", str(out), "--quiet"]
+    return argv + _sets()
+
+
+def _adapt_argv(init: str, out: Path, cache: Path) -> list[str]:
+    argv = [sys.executable, "-m", "uavmeta", "adapt", "--init", init, "--out", str(out)]
+    argv += ["--unseen-tasks", str(T), "--seeds", str(S), "--iterations", str(I)]
+    argv += ["--oracle-seconds", "5", "--oracle-cache", str(cache), "--quiet", "--json"]
+    argv += ["--set", "run.chunk_iterations=10", "--set", "run.checkpoint_seconds=0"]
+    return argv
+
+
+@pytest.fixture(scope="module")
+def xla_cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("xla-cache")
+
+
+@pytest.fixture(scope="module")
+def reference_runs(tmp_path_factory, xla_cache):
+    """Uninterrupted meta-train, pretrain (--meta) and adapt (from meta) runs."""
+    base = tmp_path_factory.mktemp("ref")
+    env = _env(xla_cache)
+    for argv in (
+        _meta_argv(base / "meta"),
+        [
+            sys.executable,
+            "-m",
+            "uavmeta",
+            "pretrain",
+            "--meta",
+            str(base / "meta"),
+            "--out",
+            str(base / "pre"),
+            "--quiet",
+        ],
+        _adapt_argv(str(base / "meta"), base / "adapt", base / "oracle"),
+    ):
+        res = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=900)
+        assert res.returncode == 0, res.stderr[-3000:]
+    return base
+
+
+def _same_files(a: Path, b: Path, names) -> None:
+    for name in names:
+        if name.endswith(".parquet"):
+            pd.testing.assert_frame_equal(
+                pd.read_parquet(a / name), pd.read_parquet(b / name), check_exact=True
+            )
+        elif name.endswith(".npz"):
+            with np.load(a / name) as za, np.load(b / name) as zb:
+                assert sorted(za.files) == sorted(zb.files), name
+                for k in za.files:
+                    np.testing.assert_array_equal(za[k], zb[k], err_msg=f"{name} {k}")
+        elif name == "run.json":
+            sa = json.loads((a / name).read_text())["summary"]
+            sb = json.loads((b / name).read_text())["summary"]
+            assert sa == sb
+
+
+def _kill_then_resume(argv: list[str], out: Path, env: dict, seed: int) -> None:
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    while not (out / "checkpoint.npz").exists() and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    time.sleep(random.Random(seed).uniform(0.0, 0.3))
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    doc = json.loads((out / "run.json").read_text())  # whatever is on disk is consistent
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no temp dirs
+    if doc["status"] != "complete":
+        assert not (out / "metrics.parquet").exists()
+        res = subprocess.run([*argv, "--resume"], env=env, capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr[-3000:]
+
+
+# ------------------------------------------------------------------------- the tasks
+
+
+def test_pretraining_sees_exactly_the_meta_training_tasks(reference_runs):
+    """The same tasks in the same order and the same number of experiences: pretrain's
+    update k trains on meta-iteration k // (J (inner+1))'s task (k // (inner+1)) % J, as
+    recorded inside both jitted loops, and those are `sample_training_tasks`' tasks."""
+    meta, pre = reference_runs / "meta", reference_runs / "pre"
+    with np.load(meta / "tasks.npz") as zm, np.load(pre / "tasks.npz") as zp:
+        np.testing.assert_array_equal(zm["keys"], zp["keys"])
+        np.testing.assert_array_equal(zm["fingerprints"], zp["fingerprints"])
+        meta_prints = zm["fingerprints"]
+    assert meta_prints.shape == (M, J)
+    steps = 2  # inner_steps + 1 experiences per task
+    table = pd.read_parquet(pre / "metrics.parquet")
+    assert len(table) == M * J * steps  # as many experiences as meta-training spent
+    seq = table["task_fingerprint"].to_numpy().astype(np.uint32).reshape(M, J, steps)
+    np.testing.assert_array_equal(seq, np.repeat(meta_prints[:, :, None], steps, axis=2))
+    meta_doc = json.loads((meta / "run.json").read_text())
+    assert meta_doc["summary"]["experiences"] == len(table)
+    # ... and they are the tasks the public sampler gives, for every meta-iteration
+    cfg = load_config("paper", TINY + [f"meta.tasks={J}", f"meta.meta_iterations={M}"])
+    tasks = sample_training_tasks(cfg, run_key(SEED), 0, M)
+    want = jax.vmap(jax.vmap(task_fingerprint))(tasks)
+    np.testing.assert_array_equal(np.asarray(want), meta_prints)
+    assert len(np.unique(meta_prints)) == M * J  # every task is a fresh draw
+
+
+def test_unseen_tasks_never_appear_in_training(reference_runs):
+    cfg = load_config("paper", TINY + [f"meta.tasks={J}", f"meta.meta_iterations={M}"])
+    key = run_key(SEED)
+    n_unseen = 20
+    unseen = sample_unseen_tasks(cfg, key, n_unseen)
+    trained = sample_training_tasks(cfg, key, 0, M)
+    # no unseen realization equals any training realization, array by array
+    u_req = np.asarray(unseen.env.request_time).reshape(n_unseen, -1)
+    t_req = np.asarray(trained.env.request_time).reshape(M * J, -1)
+    u_act = np.asarray(unseen.pattern.activity).reshape(n_unseen, -1)
+    t_act = np.asarray(trained.pattern.activity).reshape(M * J, -1)
+    same_req = (u_req[:, None, :] == t_req[None, :, :]).all(-1)
+    same_pattern = (u_act[:, None, :] == t_act[None, :, :]).all(-1)
+    assert not same_req.any() and not same_pattern.any()
+    # the guard the adaptation study runs, on the run's own record ...
+    with np.load(reference_runs / "meta" / "tasks.npz") as z:
+        rec_keys, rec_prints = z["keys"], z["fingerprints"]
+    u_keys = np.asarray(jax.random.key_data(unseen_task_keys(key, n_unseen)))
+    u_prints = np.asarray(jax.vmap(task_fingerprint)(unseen))
+    check_unseen(u_keys, u_prints, rec_keys, rec_prints)
+    assert not np.isin(u_prints, rec_prints).any()
+    # ... which does refuse a task that was trained on (positive controls)
+    leaked = u_keys.copy()
+    leaked[3] = rec_keys[7, 1]
+    with pytest.raises(ValueError, match="unseen task 3: it was used in training"):
+        check_unseen(leaked, u_prints, rec_keys, rec_prints)
+    prints = u_prints.copy()
+    prints[5] = rec_prints[2, 0]
+    with pytest.raises(ValueError, match="unseen task 5"):
+        check_unseen(u_keys, prints, rec_keys, rec_prints)
+
+
+def test_adaptation_summary_and_json_line(reference_runs):
+    out = reference_runs / "adapt"
+    doc = json.loads((out / "run.json").read_text())
+    s = doc["summary"]
+    assert s["tasks"] == T and s["seeds"] == S and s["iterations"] == I and s["init"] == "meta"
+    table = pd.read_parquet(out / "metrics.parquet")
+    assert len(table) == T * S * I
+    oracle = json.loads((out / "oracle.json").read_text())
+    assert len(oracle) == T and all(o["proven"] for o in oracle)  # tiny worlds: exact
+    # the summary is the curves' (recomputed here from the table)
+    from uavmeta.meta.adapt import adaptation_summary
+
+    curves = table.sort_values(["task", "seed", "iteration"])["G"].to_numpy()
+    again = adaptation_summary(
+        curves.reshape(T, S, I), np.array([o["utility"] for o in oracle]), "meta"
+    )
+    assert again == s
+    assert 0 <= s["converged"] <= T * S
+    assert all(1 <= c <= I for c in s["per_curve"]["convergence_iteration"])
+    for f in ("curves.png", "config.yaml", "checkpoint.npz"):
+        assert (out / f).is_file(), f
+
+
+# ---------------------------------------------------------------- resume after SIGKILL
+
+
+def test_meta_train_resumes_bit_identically_after_sigkill(reference_runs, tmp_path, xla_cache):
+    out = tmp_path / "meta"
+    _kill_then_resume(_meta_argv(out), out, _env(xla_cache), 0)
+    _same_files(
+        reference_runs / "meta",
+        out,
+        ["metrics.parquet", "init.npz", "tasks.npz", "run.json"],
+    )
+
+
+def test_pretrain_resumes_bit_identically_after_sigkill(reference_runs, tmp_path, xla_cache):
+    out = tmp_path / "pre"
+    # from flags this time (the same as the meta run's): the same tasks, the same run
+    _kill_then_resume(_meta_argv(out, "pretrain"), out, _env(xla_cache), 1)
+    _same_files(
+        reference_runs / "pre", out, ["metrics.parquet", "init.npz", "tasks.npz", "run.json"]
+    )
+
+
+def test_adapt_resumes_bit_identically_after_sigkill(reference_runs, tmp_path, xla_cache):
+    out = tmp_path / "adapt"
+    argv = _adapt_argv(str(reference_runs / "meta"), out, reference_runs / "oracle")
+    _kill_then_resume(argv, out, _env(xla_cache), 2)
+    _same_files(reference_runs / "adapt", out, ["metrics.parquet", "run.json"])
+
+
+def test_adapt_from_three_initialisations_share_tasks_and_episode_keys(
+    reference_runs, tmp_path, xla_cache
+):
+    """random and pre start elsewhere but train on the same unseen tasks; a run started
+    from the meta initialisation's parameters is the meta study again, bit for bit."""
+    env = _env(xla_cache)
+    out = tmp_path / "random"
+    argv = _adapt_argv("random", out, reference_runs / "oracle")
+    argv += ["--like", str(reference_runs / "meta")]
+    res = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    last = json.loads(res.stdout.strip().splitlines()[-1])
+    for k in (
+        "init",
+        "convergence_iteration_mean",
+        "convergence_iteration_ci95",
+        "converged",
+        "iterations_to_95pct_oracle_mean",
+        "final_G_mean",
+        "final_G_ci95",
+        "G_over_oracle_mean",
+        "tasks",
+        "seeds",
+    ):
+        assert k in last, k
+    assert last["init"] == "random" and last["tasks"] == T and last["seeds"] == S
+    ref = json.loads((reference_runs / "adapt" / "oracle.json").read_text())
+    assert json.loads((out / "oracle.json").read_text()) == [
+        {**o, "cached": True} for o in ref
+    ]  # the same unseen tasks, served from the cache
+    g_meta = pd.read_parquet(reference_runs / "adapt" / "metrics.parquet")["G"]
+    g_rand = pd.read_parquet(out / "metrics.parquet")["G"]
+    assert not np.array_equal(g_meta.to_numpy(), g_rand.to_numpy())
+
+
+def test_sigint_checkpoints_and_prints_the_resume_command(tmp_path, xla_cache):
+    out = tmp_path / "meta"
+    # one compiled program serves every M (the limit is an argument), so this long run
+    # starts from the cache the reference run filled
+    argv = [a for a in _meta_argv(out, m=100_000) if a != "--quiet"]
+    proc = subprocess.Popen(argv, env=_env(xla_cache), stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 600
+    while not (out / "checkpoint.npz").exists():
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.05)
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert time.monotonic() - t0 < 10.0
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("SIGINT: stopped, checkpoint at meta-it "), last
+    assert last.endswith("--resume") and "uavmeta meta-train" in last, last
+    assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
+
+
+# ------------------------------------------------------------------------ bad input
+
+
+def _cli(args):
+    from typer.testing import CliRunner
+
+    from uavmeta.cli import app
+
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+@pytest.mark.parametrize(
+    ("args", "field"),
+    [
+        (["meta-train", "--tasks", "0"], "--tasks"),
+        (["meta-train", "--meta-iterations", "-3"], "--meta-iterations"),
+        (["meta-train", "--set", "meta.correction=dice"], "meta.correction"),
+        (["meta-train", "--set", "meta.alpha_a=-1"], "meta.alpha_a"),
+        (["meta-train", "--set", "meta.inner_steps=0"], "meta.inner_steps"),
+        (["meta-train", "--seed", "-1"], "--seed"),
+        (["pretrain", "--set", "meta.first_order=maybe"], "meta.first_order"),
+        (["adapt", "--init", "nowhere"], "--init"),
+        (["adapt", "--init", "random", "--unseen-tasks", "0"], "--unseen-tasks"),
+        (["adapt", "--init", "random", "--seeds", "0"], "--seeds"),
+        (["adapt", "--init", "random", "--oracle-seconds", "0"], "--oracle-seconds"),
+    ],
+)
+def test_bad_input_is_refused_with_one_line_naming_the_field(tmp_path, args, field):
+    out = tmp_path / "run"
+    res = _cli([*args, "--out", out])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and field in lines[0], res.output
+    assert not out.exists()
+
+
+def test_refusals_that_need_a_run_directory(reference_runs, tmp_path):
+    meta = reference_runs / "meta"
+    res = _cli(
+        ["adapt", "--init", meta, "--out", tmp_path / "a", "--set", "network.actor_hidden=[4]"]
+    )
+    assert res.exit_code == 2 and "network.actor_hidden" in res.output, res.output
+    res = _cli(["adapt", "--init", meta, "--out", tmp_path / "a", "--seed", "3"])
+    assert res.exit_code == 2 and "--seed" in res.output, res.output
+    res = _cli(["adapt", "--init", reference_runs / "adapt", "--out", tmp_path / "a"])
+    assert res.exit_code == 2 and "adapt run" in res.output, res.output
+    res = _cli(["pretrain", "--meta", meta, "--tasks", "3", "--out", tmp_path / "p"])
+    assert res.exit_code == 2 and "--tasks" in res.output, res.output
+    res = _cli(["meta-train", "--out", meta, *_sets()])
+    assert res.exit_code == 2 and "exists" in res.output, res.output
+    res = _cli(
+        [
+            "meta-train",
+            "--out",
+            meta,
+            "--resume",
+            "--tasks",
+            J,
+            "--meta-iterations",
+            M,
+            "--seed",
+            SEED,
+            *_sets(),
+        ]
+    )
+    assert res.exit_code == 2 and "already complete" in res.output, res.output
+    assert not (tmp_path / "a").exists() and not (tmp_path / "p").exists()
+    # an incomplete run is not an initialisation, and resuming it with another config fails
+    import shutil
+
+    part = tmp_path / "partial"
+    shutil.copytree(meta, part)
+    doc = json.loads((part / "run.json").read_text())
+    (part / "run.json").write_text(json.dumps({**doc, "status": "interrupted"}))
+    (part / "init.npz").unlink()
+    res = _cli(["adapt", "--init", part, "--out", tmp_path / "a"])
+    assert res.exit_code == 2 and "not complete" in res.output and "--resume" in res.output
+    args = ["meta-train", "--out", part, "--resume", "--tasks", J, "--meta-iterations", M]
+    res = _cli([*args, "--seed", SEED, *_sets(["meta.beta=0.5"])])
+    assert res.exit_code == 2 and "meta.beta" in res.output, res.output
+    res = _cli([*args, "--seed", SEED + 1, *_sets()])
+    assert res.exit_code == 2 and "seed" in res.output, res.output
