@@ -38,7 +38,7 @@ TINY = [
 # A VD-RL critic loss that is a genuine function of the critic (its regression target is
 # data, not a held-constant function of the critic), so that finite differences of its
 # value measure the meta-gradient's critic block.
-GENUINE_CRITIC = ["train.team_credit=time"]
+GENUINE_CRITIC = ["algo.lam=1.0"]  # gamma 1: the lambda-return is the Monte Carlo return
 
 
 # ------------------------------------------------------------------ quadratic toy task
@@ -117,13 +117,13 @@ def test_vdrl_inner_step_ascends_the_policy_objective_and_descends_the_critic_lo
     """One inner VD-RL step (the paper's signs mended): on the same experience, the
     critics' squared error falls and ``sum A~ log pi`` (advantages held) rises."""
     from uavmeta.algos.networks import net_spec
-    from uavmeta.algos.train import get_algorithm
+    from uavmeta.algos.train import configured_algorithm
     from uavmeta.config import load_config
     from uavmeta.meta.maml import bound_loss, make_sample_fn
     from uavmeta.meta.tasks import run_key, run_layout, training_tasks
 
     cfg = load_config("paper", TINY)
-    algorithm = get_algorithm("vdrl")
+    algorithm = configured_algorithm(cfg)
     spec = net_spec(cfg)
     key = run_key(3)
     layout = run_layout(key, cfg)
@@ -271,13 +271,13 @@ def _tiny_problem(extra=()):
     (cheap to compile).
     """
     from uavmeta.algos.networks import net_spec
-    from uavmeta.algos.train import get_algorithm
+    from uavmeta.algos.train import configured_algorithm
     from uavmeta.config import load_config
     from uavmeta.meta.maml import bound_loss, experience_logp, make_sample_fn
     from uavmeta.meta.tasks import run_key, run_layout, training_tasks
 
     cfg = load_config("paper", [*TINY, *extra])
-    algorithm = get_algorithm("vdrl")
+    algorithm = configured_algorithm(cfg)
     spec = net_spec(cfg)
     key = run_key(7)
     layout = run_layout(key, cfg)

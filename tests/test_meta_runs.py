@@ -325,6 +325,7 @@ def _cli(args):
         (["meta-train", "--set", "meta.alpha_a=-1"], "meta.alpha_a"),
         (["meta-train", "--set", "meta.inner_steps=0"], "meta.inner_steps"),
         (["meta-train", "--seed", "-1"], "--seed"),
+        (["meta-train", "--set", "algo.name=iac"], "algo.name"),
         (["pretrain", "--set", "meta.first_order=maybe"], "meta.first_order"),
         (["adapt", "--init", "nowhere"], "--init"),
         (["adapt", "--init", "random", "--unseen-tasks", "0"], "--unseen-tasks"),

@@ -10,13 +10,16 @@ from typing import Annotated
 
 import typer
 
-from uavmeta.cli._app import PresetOpt, SetOpt, app, bench_app, fail, load_cfg
-
-
-def plural(n: int, word: str) -> str:
-    """``1 seed``, ``2 seeds``."""
-    return f"{n} {word}{'' if n == 1 else 's'}"
-
+from uavmeta.cli._app import (
+    PresetOpt,
+    SetOpt,
+    app,
+    bench_app,
+    fail,
+    load_cfg,
+    output_path,
+    plural,
+)
 
 ALGO_NAMES = ("vdrl", "iac", "qmix", "random", "greedy", "stay_home")
 
@@ -25,8 +28,13 @@ ALGO_NAMES = ("vdrl", "iac", "qmix", "random", "greedy", "stay_home")
 def train_cmd(
     out: Annotated[Path, typer.Option("--out", help="Run directory to create (runs/NAME).")],
     algo: Annotated[
-        str, typer.Option("--algo", help="vdrl, iac, qmix, random, greedy or stay_home.")
-    ] = "vdrl",
+        str | None,
+        typer.Option(
+            "--algo",
+            help="vdrl, iac, qmix, random, greedy or stay_home: sets algo.name "
+            "(default: the preset's algo.name).",
+        ),
+    ] = None,
     preset: PresetOpt = "paper",
     overrides: SetOpt = None,
     seeds: Annotated[int, typer.Option("--seeds", help="Number of seeds (worlds), vmapped.")] = 10,
@@ -41,13 +49,20 @@ def train_cmd(
         typer.Option("--resume", help="Continue the run in --out from its last checkpoint."),
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    tensorboard: Annotated[
+        Path | None,
+        typer.Option(
+            "--tensorboard",
+            help="Also log the metrics to TensorBoard event files in this directory.",
+        ),
+    ] = None,
 ) -> None:
     """Train an algorithm on every seed at once and write a run directory.
 
     Training runs in chunks (run.chunk_iterations) with a checkpoint at most every
     run.checkpoint_seconds; Ctrl-C saves one and prints the command that resumes.
     """
-    if algo not in ALGO_NAMES:
+    if algo is not None and algo not in ALGO_NAMES:
         fail(f"--algo: unknown algorithm {algo!r}; allowed: {', '.join(ALGO_NAMES)}")
     if seeds < 1:
         fail(f"--seeds: must be at least 1, got {seeds}")
@@ -63,15 +78,23 @@ def train_cmd(
         fail(f"--out: {str(out)!r} does not exist; nothing to resume")
     if out.exists() and not force and not resume:
         fail(f"--out: {str(out)!r} exists; pass --resume to continue it or --force to replace it")
-    ov = list(overrides or [])
+    ov = ([f"algo.name={algo}"] if algo is not None else []) + list(overrides or [])
     if iterations is not None:
         ov.append(f"train.iterations={iterations}")
     cfg = load_cfg(preset, ov)
+    algo = cfg.algo.name
+    if not resume:
+        output_path(out, "dir", "--out", force)
     from uavmeta.runner.runs import NonFiniteError, RunError, train_run
 
     argv = [a for a in sys.argv[1:] if a not in ("--resume", "--force")]
     command = "uavmeta " + shlex.join(argv)
     info = {"preset": preset, "overrides": ov, "command": command}
+    tb = None
+    if tensorboard is not None:
+        from uavmeta.runner.tensorboard import TensorBoardLog
+
+        tb = TensorBoardLog(output_path(tensorboard, "dir", "--tensorboard", force=True))
     try:
         doc = train_run(
             cfg,
@@ -83,12 +106,16 @@ def train_cmd(
             resume=resume,
             progress=not quiet,
             resume_command=command + " --resume",
+            on_chunk=tb.log if tb is not None else None,
         )
     except RunError as err:
         fail(str(err))
     except NonFiniteError as err:
         print(f"error: {err}", file=sys.stderr)
         raise typer.Exit(code=1) from None
+    finally:
+        if tb is not None:
+            tb.close()
     s = doc["summary"]
     lo, hi = s["final_G_ci95"]
     print(
@@ -128,7 +155,7 @@ def evaluate_cmd(
     except (ValueError, KeyError, OSError) as err:
         fail(f"RUN_DIR: cannot load {str(run_dir)!r}: {err}")
     n = episodes if episodes is not None else run.cfg.train.eval_episodes
-    map_path = map_png or run_dir / "trajectories.png"
+    map_path = output_path(map_png or run_dir / "trajectories.png", "file", "--map", force=True)
     doc = evaluate_run(run, n, eval_seed=eval_seed, map_path=map_path)
     if as_json:
         print(json.dumps(doc))

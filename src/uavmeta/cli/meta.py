@@ -62,7 +62,12 @@ def _meta_cfg(preset, overrides, tasks, meta_iterations):
         ov.append(f"meta.tasks={tasks}")
     if meta_iterations is not None:
         ov.append(f"meta.meta_iterations={meta_iterations}")
-    return load_cfg(preset, ov), ov
+    cfg = load_cfg(preset, ov)
+    from uavmeta.meta.maml import META_ALGORITHMS
+
+    if cfg.algo.name not in META_ALGORITHMS:
+        fail(f"algo.name: meta-training learns {', '.join(META_ALGORITHMS)}, got {cfg.algo.name!r}")
+    return cfg, ov
 
 
 def _seed(seed: int | None) -> int:

@@ -82,7 +82,7 @@ class Adapter:
     run: Callable
 
 
-def make_adapter(cfg, init_params=None, algo="vdrl") -> Adapter:
+def make_adapter(cfg, init_params=None, algo=None) -> Adapter:
     """Build the `Adapter` of config `cfg` (forced to ``fixed`` mode) starting every pair
     from `init_params` (a parameter tree without a pair axis), or at random (None)."""
     from uavmeta.algos.train import make_trainer

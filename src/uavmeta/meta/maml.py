@@ -54,6 +54,7 @@ from uavmeta._pytree import pytree_dataclass
 
 __all__ = [
     "CORRECTIONS",
+    "META_ALGORITHMS",
     "META_EPISODE_STREAM",
     "MetaState",
     "MetaTrainer",
@@ -176,13 +177,14 @@ def meta_update(params, opt_state, optimizer: optax.GradientTransformation, task
 
 
 def bound_loss(algorithm, cfg, spec) -> Callable:
-    """``(params, exp) -> (loss, aux)``: the algorithm's loss with the config's options,
-    exactly as its ordinary update calls it (`uavmeta.algos.base.gradient_update`)."""
-    tc = cfg.train
-    options = algorithm.loss_options(tc)
+    """``(params, exp) -> (loss, aux)``: the algorithm's loss with the config's options
+    (``cfg.algo``: its discount and loss options; ``train.entropy_coef``), exactly as its
+    ordinary update calls it (`uavmeta.algos.base.gradient_update`)."""
+    options = algorithm.loss_options(cfg.algo)
+    gamma, entropy_coef = cfg.algo.gamma, cfg.train.entropy_coef
 
     def loss(params, exp):
-        return algorithm.loss(params, exp, spec, tc.gamma, tc.entropy_coef, **options)
+        return algorithm.loss(params, exp, spec, gamma, entropy_coef, **options)
 
     return loss
 
@@ -261,16 +263,22 @@ class MetaTrainer:
     iterations: int  # meta.meta_iterations
 
 
-def make_meta_trainer(cfg, algo="vdrl") -> MetaTrainer:
-    """Build the `MetaTrainer` of config `cfg` (sections ``meta``, ``train``, ``tasks``)
-    for a learner with per-drone actors under ``params["actor"]`` (VD-RL)."""
+META_ALGORITHMS = ("vdrl",)
+"""Learners that can be meta-trained: per-drone actors under ``params["actor"]``."""
+
+
+def make_meta_trainer(cfg) -> MetaTrainer:
+    """Build the `MetaTrainer` of config `cfg` (sections ``meta``, ``algo``, ``train``,
+    ``tasks``); ``algo.name`` must be one of `META_ALGORITHMS` (ValueError otherwise)."""
     from uavmeta.algos.networks import net_spec
-    from uavmeta.algos.train import get_algorithm
+    from uavmeta.algos.train import configured_algorithm
     from uavmeta.meta.tasks import sample_training_tasks, task_fingerprint
 
-    algorithm = get_algorithm(algo)
-    if not algorithm.learns:
-        raise ValueError(f"algo: {algorithm.name!r} does not learn; nothing to meta-train")
+    if cfg.algo.name not in META_ALGORITHMS:
+        raise ValueError(
+            f"algo.name: meta-training learns {', '.join(META_ALGORITHMS)}; got {cfg.algo.name!r}"
+        )
+    algorithm = configured_algorithm(cfg)
     mc = cfg.meta
     spec = net_spec(cfg)
     loss_fn = bound_loss(algorithm, cfg, spec)

@@ -49,7 +49,7 @@ class PreTrainer:
     updates_per_iteration: int  # J (inner_steps + 1)
 
 
-def make_pretrainer(cfg, algo="vdrl") -> PreTrainer:
+def make_pretrainer(cfg, algo=None) -> PreTrainer:
     """Build the `PreTrainer` of config `cfg` (the meta-training run it mirrors)."""
     from uavmeta.algos.train import make_trainer
     from uavmeta.meta.tasks import sample_training_tasks, task_fingerprint

@@ -138,7 +138,7 @@ def load_init(path) -> tuple[dict, Any, dict, dict]:
     for anything else: not a run, not complete, missing or damaged files.
     """
     from uavmeta.algos.networks import net_spec
-    from uavmeta.algos.train import get_algorithm
+    from uavmeta.algos.train import configured_algorithm
     from uavmeta.config import ConfigError, config_from_dict
 
     path = Path(path)
@@ -153,7 +153,7 @@ def load_init(path) -> tuple[dict, Any, dict, dict]:
         cfg = config_from_dict(yaml.safe_load((path / "config.yaml").read_text()))
     except (OSError, yaml.YAMLError, ConfigError) as err:
         raise RunError(f"{str(path / 'config.yaml')!r}: unusable ({err})") from None
-    algorithm = get_algorithm(doc.get("algo", "vdrl"))
+    algorithm = configured_algorithm(cfg)
     spec = net_spec(cfg)
     template = jax.eval_shape(lambda: algorithm.init(jax.random.key(0), spec))
     try:
