@@ -1,0 +1,101 @@
+"""Connecting to Ray, shared by the sweeps and the decentralised learners.
+
+Ray is an optional dependency (``pip install -e .[ray]``); nothing here imports it at
+module level, so the rest of the package works without it.
+
+Two ways to run:
+
+- no address: a local Ray instance is started for the command (``num_cpus=2``, no
+  dashboard) and stopped when it ends. It is kept on the loopback interface: Ray would
+  otherwise register the machine's first network address and talk to itself through it.
+- an address (``HOST:PORT`` of a running head, or ``auto``): the command joins that
+  cluster as a driver and leaves it running when it ends.
+
+Workers import the same uavmeta as the driver: the driver's source folder goes first on
+their ``PYTHONPATH`` (a cluster whose nodes lack it falls back to the installed
+package), and the ``JAX_*``/``XLA_*`` variables of the driver travel with them, so a
+shared ``JAX_COMPILATION_CACHE_DIR`` or ``JAX_ENABLE_X64=1`` holds in every worker.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pickle
+from collections.abc import Iterator
+from pathlib import Path
+
+__all__ = ["RayUnavailable", "ray_session", "serialized_size", "worker_env"]
+
+LOCAL_NUM_CPUS = 2
+"""CPUs of the local instance a command starts when no address is given."""
+
+
+class RayUnavailable(RuntimeError):
+    """Ray is not installed, or the cluster at the given address cannot be reached
+    (one-line message)."""
+
+
+def worker_env() -> dict[str, str]:
+    """Environment variables every Ray worker gets: ``PYTHONPATH`` with the driver's
+    uavmeta source folder first, and the driver's ``JAX_*`` and ``XLA_*`` variables."""
+    import uavmeta
+
+    src = str(Path(uavmeta.__file__).resolve().parents[1])
+    paths = [src] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env = {"PYTHONPATH": os.pathsep.join(dict.fromkeys(paths))}
+    for name, value in os.environ.items():
+        if name.startswith(("JAX_", "XLA_")):
+            env[name] = value
+    return env
+
+
+@contextlib.contextmanager
+def ray_session(address: str | None = None, num_cpus: int = LOCAL_NUM_CPUS) -> Iterator:
+    """Yield the `ray` module, connected: to a new local instance when `address` is None
+    (stopped on exit), else to the cluster at `address` (left running on exit). Inside
+    an already connected process (a test, a notebook) the connection is reused and left
+    open. Raises `RayUnavailable` when Ray is missing or the address does not answer."""
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    if address is None:
+        # Resolve "this node" to 127.0.0.1 rather than the first network interface, so
+        # that the local instance never leaves loopback. Read when ray is imported.
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    try:
+        import ray
+    except ModuleNotFoundError:
+        raise RayUnavailable(
+            "ray is not installed; install the extra: pip install -e '.[ray]'"
+        ) from None
+    if ray.is_initialized():
+        yield ray
+        return
+    import logging
+
+    options = {
+        "runtime_env": {"env_vars": worker_env()},
+        "log_to_driver": False,
+        "logging_level": logging.ERROR,
+    }
+    try:
+        if address is None:
+            ray.init(num_cpus=num_cpus, include_dashboard=False, **options)
+        else:
+            ray.init(address=address, **options)
+    except (ConnectionError, ValueError, RuntimeError) as err:
+        where = "a local Ray instance" if address is None else f"the Ray cluster at {address!r}"
+        text = " ".join(str(err).split())[:200]
+        raise RayUnavailable(f"--address: cannot connect to {where} ({text})") from None
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def serialized_size(obj) -> int:
+    """Bytes of `obj` serialized as Ray serializes task arguments and results: pickle
+    protocol 5 with numpy buffers out of band (in-band bytes + buffer bytes). Ray's own
+    framing (tens of bytes per object) is not counted."""
+    buffers: list[pickle.PickleBuffer] = []
+    data = pickle.dumps(obj, protocol=5, buffer_callback=buffers.append)
+    return len(data) + sum(b.raw().nbytes for b in buffers)

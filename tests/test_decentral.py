@@ -1,0 +1,154 @@
+"""Decentralised VD-RL: the per-drone loss is the joint loss split by drone, and N
+learners that exchange only their batches and replies train exactly as the vmapped
+trainer does (in-process here; on real Ray actors in test_ray.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+
+from uavmeta.algos import vdrl
+from uavmeta.algos.decentral import (
+    drone_batch,
+    drone_loss,
+    drone_params,
+    make_world,
+    stack_drones,
+    world_credit,
+)
+from uavmeta.algos.networks import net_spec
+from uavmeta.algos.train import train_seeds
+from uavmeta.config import load_config
+from uavmeta.runner.decentral import actor_param_count, comms_sizes, train_decentralised
+from uavmeta.runner.runs import load_run
+
+TINY = [
+    "world.n_drones=3",
+    "world.n_clusters=3",
+    "world.users_per_cluster=4",
+    "world.max_steps=3",
+    "world.area_radius=3000.0",
+    "network.actor_hidden=[8]",
+    "network.critic_hidden=[8]",
+    "train.team_credit=time",
+    "train.episodes_per_iteration=2",
+    "train.entropy_coef=0.01",
+    "train.iterations=6",
+]
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config("paper", TINY)
+
+
+def _experience(cfg, seed=0):
+    """A team's parameters and a jitted 4-episode experience of seed `seed`'s world."""
+    from uavmeta.algos.rollout import collect
+
+    spec = net_spec(cfg)
+    world = make_world(cfg)
+
+    @jax.jit
+    def build(key):
+        _, _, env0 = world.init(key)
+        params = vdrl.ALGO.init(jax.random.fold_in(key, 3), spec)
+        pparams = (params["actor"], env0.mission_time)
+        exp, _ = collect(vdrl.ALGO.policy(spec), pparams, env0, key, 4, spec)
+        return params, exp
+
+    params, exp = build(jax.random.key(seed))
+    return spec, params, exp
+
+
+def test_drone_losses_sum_to_the_joint_loss_and_give_its_gradient(cfg):
+    spec, params, exp = _experience(cfg)
+    c = cfg.train.entropy_coef
+
+    @jax.jit
+    def joint_and_split(params, exp):
+        joint = jax.value_and_grad(vdrl.vdrl_loss, has_aux=True)(
+            params, exp, spec, cfg.train.gamma, c, team_credit="time"
+        )
+        credit = world_credit(exp, cfg)
+        split = [
+            jax.value_and_grad(drone_loss, has_aux=True)(
+                drone_params(params, n), drone_batch(exp, credit, n), spec, c
+            )
+            for n in range(spec.n_drones)
+        ]
+        return joint, split
+
+    ((joint, aux), g_joint), split = joint_and_split(params, exp)
+    total = sum(loss_n for (loss_n, _), _ in split)
+    np.testing.assert_allclose(total, joint, rtol=1e-5)
+    for n, ((_, aux_n), _) in enumerate(split):
+        np.testing.assert_allclose(aux_n["v0"], aux["v0_parts"][n], rtol=1e-6)
+    g_split = stack_drones([g for _, g in split])
+    for a, b in zip(jax.tree.leaves(g_split), jax.tree.leaves(g_joint), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
+    # the credit is a team quantity: drone 0's changes when the others serve nobody
+    credit = world_credit(exp, cfg)
+    alone = dataclasses.replace(exp, mu=exp.mu.at[:, 1:].set(0.0))
+    assert not np.allclose(world_credit(alone, cfg)[:, 0], credit[:, 0])
+
+
+def test_step_credit_is_refused_by_name():
+    cfg = load_config("paper", [t for t in TINY if "team_credit" not in t])
+    with pytest.raises(ValueError, match=r"train\.team_credit='step'"):
+        make_world(cfg)
+
+
+def test_in_process_learners_match_the_vmapped_trainer(cfg, tmp_path):
+    seeds = [0, 1]
+    doc = train_decentralised(cfg, seeds, tmp_path / "run", in_process=True, progress=False)
+    params, m = train_seeds(cfg, "vdrl", seeds)
+    run = load_run(tmp_path / "run")
+    table = run.metrics.sort_values(["seed", "iteration"])
+    for name in ("G", "critic_loss", "actor_loss", "entropy", "v0", "grad_norm"):
+        np.testing.assert_allclose(
+            table[name].to_numpy().reshape(2, -1), m[name], rtol=2e-5, atol=1e-6, err_msg=name
+        )
+    np.testing.assert_allclose(
+        table[["served_0", "served_1", "served_2"]].to_numpy().reshape(2, -1, 3),
+        m["served"],
+        atol=1e-6,
+    )
+    for a, b in zip(jax.tree.leaves(run.params), jax.tree.leaves(params), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+    assert doc["decentralised"] and doc["status"] == "complete"
+
+    # what crossed the wire, per iteration: one call per drone, and the raw bytes of
+    # each part are exactly the protocol's formula
+    comms = pd.read_parquet(tmp_path / "run" / "comms.parquet")
+    assert len(comms) == cfg.train.iterations
+    spec = net_spec(cfg)
+    sizes = comms_sizes(
+        spec.n_drones,
+        cfg.train.episodes_per_iteration,
+        cfg.world.max_steps,
+        spec.obs_dim,
+        spec.n_locations,
+        actor_param_count(cfg),
+        seeds=len(seeds),
+    )
+    for part, expected in sizes.items():
+        assert (comms[f"{part}_bytes"] == expected).all(), part
+    assert (comms["messages"] == 2 * spec.n_drones).all()
+    raw_down = sizes["experience"] + sizes["credit"]
+    assert (comms["bytes_to_drones"] >= raw_down).all()
+    assert (comms["bytes_to_drones"] < raw_down + 4096 * spec.n_drones).all()
+
+
+def test_drone_batch_holds_only_its_own_trajectory(cfg):
+    _, _, exp = _experience(cfg)
+    credit = world_credit(exp, cfg)
+    b1 = drone_batch(exp, credit, 1)
+    np.testing.assert_array_equal(b1.action[:, 0], exp.action[:, 1])
+    assert b1.obs.shape[1] == 1 and b1.mask.shape[1] == 1
+    assert int(b1.team_decisions) == int(jnp.sum(exp.valid))
