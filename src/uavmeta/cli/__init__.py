@@ -14,7 +14,7 @@ from uavmeta.bench_env import host_devices
 host_devices()  # one XLA host device per core; must run before anything imports jax
 
 # Importing a command module registers its commands on `app`.
-from uavmeta.cli import bench, config, sim  # noqa: F401  bench env; config; instance, ...
+from uavmeta.cli import bench, config, scale, sim  # noqa: F401  bench env; config; sweep; ...
 from uavmeta.cli._app import app
 
 for _optional in ("learn", "oracle"):  # command groups of later layers

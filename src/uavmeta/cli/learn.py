@@ -44,6 +44,19 @@ def train_cmd(
         typer.Option("--resume", help="Continue the run in --out from its last checkpoint."),
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    decentralised: Annotated[
+        bool,
+        typer.Option(
+            "--decentralised",
+            help="VD-RL only: each drone's learner in its own Ray actor (docs/scale.md).",
+        ),
+    ] = False,
+    address: Annotated[
+        str | None,
+        typer.Option(
+            "--address", metavar="HOST:PORT", help="With --decentralised: a running Ray cluster."
+        ),
+    ] = None,
 ) -> None:
     """Train an algorithm on every seed at once and write a run directory.
 
@@ -70,6 +83,16 @@ def train_cmd(
     if iterations is not None:
         ov.append(f"train.iterations={iterations}")
     cfg = load_cfg(preset, ov)
+    from uavmeta.runner.scale import MemoryRefusal, check_memory
+
+    try:
+        check_memory(cfg, seeds, algo=algo)
+    except MemoryRefusal as err:
+        fail(str(err))
+    if decentralised:
+        return _train_decentralised(
+            cfg, algo, seeds, seed_base, out, force, resume, quiet, address, preset, ov
+        )
     if not resume:
         output_path(out, "dir", "--out", force)
     from uavmeta.runner.runs import NonFiniteError, RunError, train_run
@@ -100,6 +123,47 @@ def train_cmd(
         f"{algo}: final G {s['final_G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] over "
         f"{plural(seeds, 'seed')}; converged {s['converged_seeds']}/{seeds}; "
         f"{doc['wall_s']:.1f} s; wrote {out}"
+    )
+
+
+def _train_decentralised(
+    cfg, algo, seeds, seed_base, out, force, resume, quiet, address, preset, ov
+) -> None:
+    """`uavmeta train --decentralised`: one Ray actor per drone (docs/scale.md)."""
+    if algo != "vdrl":
+        fail(f"--decentralised: needs --algo vdrl (its loss splits by drone), got {algo!r}")
+    if resume:
+        fail("--resume: decentralised runs keep no checkpoint; rerun with --force")
+    from uavmeta.algos.decentral import check_decomposable
+    from uavmeta.runner.decentral import train_decentralised
+    from uavmeta.runner.ray_session import RayUnavailable
+
+    try:
+        check_decomposable(cfg)
+    except ValueError as err:
+        fail(str(err))
+    output_path(out, "dir", "--out", force)
+    command = "uavmeta " + shlex.join([a for a in sys.argv[1:] if a != "--force"])
+    info = {"preset": preset, "overrides": ov, "command": command}
+    try:
+        doc = train_decentralised(
+            cfg,
+            range(seed_base, seed_base + seeds),
+            out,
+            address=address,
+            info=info,
+            force=force,
+            progress=not quiet,
+        )
+    except RayUnavailable as err:
+        fail(str(err))
+    s, c = doc["summary"], doc["comms_per_iteration"]
+    lo, hi = s["final_G_ci95"]
+    print(
+        f"{algo} (decentralised, {doc['learners']} learners): final G {s['final_G_mean']:.4f} "
+        f"[95% CI {lo:.4f}, {hi:.4f}] over {plural(seeds, 'seed')}; {c['messages']:.0f} "
+        f"messages and {c['bytes_to_drones'] + c['bytes_from_drones']:,.0f} bytes per "
+        f"iteration; {doc['wall_s']:.1f} s; wrote {out}"
     )
 
 

@@ -9,7 +9,9 @@ Two ways to run:
   dashboard) and stopped when it ends. It is kept on the loopback interface: Ray would
   otherwise register the machine's first network address and talk to itself through it.
 - an address (``HOST:PORT`` of a running head, or ``auto``): the command joins that
-  cluster as a driver and leaves it running when it ends.
+  cluster as a driver and leaves it running when it ends. A head on this machine's
+  loopback (``127.0.0.1:PORT``, started with ``--node-ip-address=127.0.0.1``) is joined
+  through loopback too.
 
 Workers import the same uavmeta as the driver: the driver's source folder goes first on
 their ``PYTHONPATH`` (a cluster whose nodes lack it falls back to the installed
@@ -50,6 +52,11 @@ def worker_env() -> dict[str, str]:
     return env
 
 
+def _is_loopback(address: str) -> bool:
+    host = address.removeprefix("ray://").rsplit(":", 1)[0].strip("[]")
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
 @contextlib.contextmanager
 def ray_session(address: str | None = None, num_cpus: int = LOCAL_NUM_CPUS) -> Iterator:
     """Yield the `ray` module, connected: to a new local instance when `address` is None
@@ -57,9 +64,10 @@ def ray_session(address: str | None = None, num_cpus: int = LOCAL_NUM_CPUS) -> I
     an already connected process (a test, a notebook) the connection is reused and left
     open. Raises `RayUnavailable` when Ray is missing or the address does not answer."""
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    if address is None:
+    if address is None or _is_loopback(address):
         # Resolve "this node" to 127.0.0.1 rather than the first network interface, so
-        # that the local instance never leaves loopback. Read when ray is imported.
+        # that a local instance never leaves loopback and a driver finds a head bound to
+        # 127.0.0.1. Ray reads it when it is imported.
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     try:
         import ray

@@ -1,0 +1,273 @@
+"""``uavmeta sweep`` (grids on Ray), ``uavmeta bench scale`` (big worlds) and
+``uavmeta bench comms`` (what decentralised learners exchange); docs/scale.md."""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from uavmeta.cli._app import PresetOpt, SetOpt, app, bench_app, fail, load_cfg, output_path
+
+AddressOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--address",
+        metavar="HOST:PORT",
+        help="A running Ray cluster to use; without it a local Ray instance is started "
+        "for the command and stopped after.",
+    ),
+]
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+@app.command("sweep")
+def sweep_cmd(
+    grid_file: Annotated[
+        Path, typer.Argument(metavar="GRID.yaml", help="The grid (docs/scale.md shows one).")
+    ],
+    address: AddressOpt = None,
+    out: Annotated[
+        Path, typer.Option("--out", help="Sweep folder: cells/, results.parquet/.csv, PNG.")
+    ] = Path("runs/sweep"),
+) -> None:
+    """Train a grid (algorithms x drone counts x presets x seeds x config fields) as Ray
+    tasks, one vmapped batch of seeds per cell; merge one table and a summary PNG.
+
+    Finished cells (OUT/cells/) are skipped when the same command runs again, so an
+    interrupted sweep continues where it stopped.
+    """
+    from uavmeta.runner.ray_session import RayUnavailable
+    from uavmeta.runner.ray_sweep import SweepError, expand_cells, load_grid, run_sweep
+
+    try:
+        grid = load_grid(grid_file)
+        cells = expand_cells(grid)
+    except SweepError as err:
+        fail(str(err))
+    output_path(out, "dir", "--out", force=True)
+    if address is None:
+        from uavmeta.config import config_from_dict
+        from uavmeta.runner.scale import MemoryRefusal, check_memory, estimate_memory
+
+        largest = max(
+            cells,
+            key=lambda c: estimate_memory(config_from_dict(c.config), len(c.seeds), algo=c.algo),
+        )
+        try:
+            check_memory(config_from_dict(largest.config), len(largest.seeds), algo=largest.algo)
+        except MemoryRefusal as err:
+            fail(f"cell {largest.label()}: {err}")
+    try:
+        doc = run_sweep(grid, out, address=address, log=_stderr)
+    except RayUnavailable as err:
+        fail(str(err))
+    except KeyboardInterrupt:
+        _stderr(
+            f"interrupted: finished cells are kept in {out / 'cells'}; "
+            "run the same command again to continue"
+        )
+        raise typer.Exit(code=130) from None
+    _print_sweep(doc)
+    if doc["failed"]:
+        _stderr(f"error: {len(doc['failed'])} cell(s) failed; run the command again to retry them")
+        raise typer.Exit(code=1)
+
+
+def _print_sweep(doc: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from uavmeta.stats import G_BOUNDS, mean_ci95
+
+    table = doc["table"]
+    if table.empty:
+        return
+    view = Table(title=f"sweep: {doc['ran']} ran, {doc['skipped']} skipped ({doc['address']})")
+    for col in ("cell", "final G [95% CI]", "converged", "wall s"):
+        view.add_column(col, justify="left" if col == "cell" else "right")
+    for cell_id, grp in table.groupby("cell", sort=False):
+        m, lo, hi = mean_ci95(grp["final_G"], bounds=G_BOUNDS)
+        conv = int(grp["convergence_iteration"].notna().sum())
+        view.add_row(
+            cell_id,
+            f"{m:.3f} [{lo:.3f}, {hi:.3f}]",
+            f"{conv}/{len(grp)}",
+            f"{grp['wall_s'].iloc[0]:.1f}",
+        )
+    Console().print(view)
+    print(f"wrote {doc['results']}, {doc['csv']} and {doc['summary']}")
+
+
+@bench_app.command("scale")
+def bench_scale_cmd(
+    preset: PresetOpt = "paper",
+    overrides: SetOpt = None,
+    quick: Annotated[
+        bool,
+        typer.Option(
+            "--quick", help="Only the base world, each size at its largest, and the big world."
+        ),
+    ] = False,
+    episodes: Annotated[int, typer.Option("--episodes", help="Episodes per iteration.")] = 8,
+    iterations: Annotated[int, typer.Option("--iterations", help="Iterations timed.")] = 3,
+    png: Annotated[Path, typer.Option("--png", help="Figure to write.")] = Path(
+        "runs/bench/scale.png"
+    ),
+) -> None:
+    """Training episodes/s and memory as N, C, U and K grow one at a time from the preset
+    to N=50, C=100, U=10,000, K=20, and all at once (VD-RL, one seed). A world whose
+    estimated memory exceeds what is available is skipped, with its estimate."""
+    if episodes < 1:
+        fail(f"--episodes: must be at least 1, got {episodes}")
+    if iterations < 1:
+        fail(f"--iterations: must be at least 1, got {iterations}")
+    cfg = load_cfg(preset, list(overrides or []))
+    png = output_path(png, "file", "--png", force=True)
+    from rich.console import Console
+    from rich.table import Table
+
+    from uavmeta.runner.scale import bench_scale, plot_scale, rows_json
+
+    rows = bench_scale(cfg, quick=quick, episodes=episodes, iterations=iterations, log=_stderr)
+    view = Table(title=f"uavmeta bench scale ({preset}, 1 seed x {episodes} episodes/iteration)")
+    for col in (
+        "varied",
+        "world",
+        "episodes/s",
+        "s/iteration",
+        "estimate MiB",
+        "XLA MiB",
+        "compile s",
+    ):
+        view.add_column(col, justify="left" if col in ("varied", "world") else "right")
+    for r in rows:
+        if "skipped" in r:
+            view.add_row(
+                r["axis"],
+                r["world"],
+                "skipped",
+                "-",
+                f"{r['estimate_bytes'] / 2**20:.1f}",
+                "-",
+                "-",
+            )
+            continue
+        view.add_row(
+            r["axis"],
+            r["world"],
+            f"{r['episodes_per_s']:.1f}",
+            f"{r['iteration_s']:.3f}",
+            f"{r['estimate_bytes'] / 2**20:.1f}",
+            f"{(r['xla_bytes'] or 0) / 2**20:.1f}",
+            f"{r['compile_s']:.1f}",
+        )
+    Console().print(view)
+    plot_scale(rows, png)
+    _stderr(f"wrote {png}")
+    print(rows_json(rows))
+
+
+@bench_app.command("comms")
+def bench_comms_cmd(
+    preset: PresetOpt = "paper",
+    overrides: SetOpt = None,
+    iterations: Annotated[
+        int, typer.Option("--iterations", help="Decentralised iterations measured.")
+    ] = 3,
+    address: AddressOpt = None,
+    in_process: Annotated[
+        bool,
+        typer.Option(
+            "--in-process",
+            help="Learners as objects in this process "
+            "(every message still pickled) instead of Ray actors.",
+        ),
+    ] = False,
+) -> None:
+    """Messages and bytes per iteration of decentralised VD-RL (measured on a short run)
+    beside what QMIX and a centralised critic would need to exchange (counted)."""
+    if iterations < 1:
+        fail(f"--iterations: must be at least 1, got {iterations}")
+    cfg = load_cfg(preset, [*(overrides or []), f"train.iterations={iterations}"])
+    from uavmeta.algos.decentral import check_decomposable
+
+    try:
+        check_decomposable(cfg)
+    except ValueError as err:
+        fail(str(err))
+    from rich.console import Console
+    from rich.table import Table
+
+    from uavmeta.algos.networks import net_spec
+    from uavmeta.runner.decentral import (
+        actor_param_count,
+        comms_formulas,
+        comms_sizes,
+        train_decentralised,
+    )
+    from uavmeta.runner.ray_session import RayUnavailable
+
+    with tempfile.TemporaryDirectory(prefix="uavmeta-comms-") as tmp:
+        try:
+            doc = train_decentralised(
+                cfg, [0], Path(tmp) / "run", address=address, in_process=in_process, progress=False
+            )
+        except RayUnavailable as err:
+            fail(str(err))
+    spec = net_spec(cfg)
+    n, e, k, d = spec.n_drones, cfg.train.episodes_per_iteration, cfg.world.max_steps, spec.obs_dim
+    sizes = comms_sizes(n, e, k, d, spec.n_locations, actor_param_count(cfg))
+    shared = sizes["experience"] + sizes["policy"]
+    measured = doc["comms_per_iteration"]
+    wire = measured["bytes_to_drones"] + measured["bytes_from_drones"]
+    view = Table(
+        title=f"bytes per iteration, 1 world: N={n}, E={e}, K={k}, D={d} "
+        f"(transport: {doc['transport']})"
+    )
+    for col in (
+        "method",
+        "messages",
+        "learning signal B",
+        "formula",
+        "with simulator B",
+        "measured B",
+    ):
+        view.add_column(col, justify="left" if col in ("method", "formula") else "right")
+    rows = comms_formulas(n, e, k, d)
+    for r in rows:
+        view.add_row(
+            r["method"],
+            str(r["messages"]),
+            f"{r['bytes']:,}",
+            r["formula"],
+            f"{r['bytes'] + shared:,}",
+            f"{wire:,.0f}" if r["method"].startswith("vdrl") else "-",
+        )
+    Console().print(view)
+    print(
+        f"simulator traffic, the same for every method: own trajectories "
+        f"{sizes['experience']:,} B down, actors {sizes['policy']:,} B up; "
+        f"measured VD-RL parts: credit {measured['credit_bytes']:,.0f} B, experience "
+        f"{measured['experience_bytes']:,.0f} B, policy {measured['policy_bytes']:,.0f} B, "
+        f"metrics {measured['metrics_bytes']:,.0f} B",
+        file=sys.stderr,
+    )
+    print(
+        json.dumps(
+            {
+                "bench": "comms",
+                "formulas": rows,
+                "measured": measured,
+                "transport": doc["transport"],
+                "sizes": sizes,
+            }
+        )
+    )

@@ -1,0 +1,519 @@
+"""Sweeps: a grid of training runs (algorithms x drone counts x presets x seeds x any
+config fields) run as Ray tasks, merged into one tidy table and a summary figure.
+
+A grid file (YAML, `load_grid`; docs/scale.md shows one)::
+
+    algorithms: [vdrl, iac, greedy]   # required
+    presets: [paper]                  # default [paper]
+    n_drones: [2, 5]                  # default: the preset's
+    seeds: 4                          # a count (seeds 0..3) or a list of seeds
+    iterations: 200                   # default: the preset's train.iterations
+    set: [train.episodes_per_iteration=4]   # overrides applied to every cell
+    grid:                             # more axes: config field -> values
+      train.actor_lr: [0.001, 0.003]
+
+A cell is one (preset, algorithm, drone count, value of every extra axis); its seeds
+train together in one Ray task as a jitted, vmapped batch
+(`uavmeta.algos.train.make_train`). The driver writes each finished cell atomically to
+``OUT/cells/<cell id>/`` (cell.json, metrics.parquet), so a re-run skips every cell
+already there with the same identity (config, algorithm, seeds) and runs only the rest;
+an interrupted sweep loses only the cells in flight. Tasks return their metrics to the
+driver, so workers need no shared disk. At the end ``OUT/results.parquet`` and
+``results.csv`` hold one row per cell and seed (final G, convergence iteration, wall
+time, ...) and ``OUT/summary.png`` shows final G against the drone count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import itertools
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from uavmeta._io import write_bytes_atomic, write_json_atomic
+
+__all__ = [
+    "Cell",
+    "SweepError",
+    "SweepGrid",
+    "cell_rows",
+    "expand_cells",
+    "in_process_executor",
+    "load_grid",
+    "plot_sweep",
+    "ray_executor",
+    "run_cell",
+    "run_sweep",
+]
+
+CELLS_DIR = "cells"
+RESULTS = "results.parquet"
+
+
+class SweepError(ValueError):
+    """A grid file or grid cell that cannot be used (one-line message naming the key)."""
+
+
+class SweepGrid(BaseModel):
+    """A sweep's grid (module docstring), validated; never mutated."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=False)
+
+    algorithms: list[str] = Field(min_length=1)
+    """Algorithms to train (uavmeta train --algo names)."""
+    presets: list[str] = Field(default=["paper"], min_length=1)
+    """Presets (names or YAML files), each a base config."""
+    n_drones: list[int] | None = Field(default=None, min_length=1)
+    """Drone counts N (world.n_drones); None: the preset's."""
+    seeds: int | list[int] = 4
+    """A count S (seeds 0..S-1) or the list of seeds; every cell trains them all."""
+    iterations: int | None = Field(default=None, ge=1)
+    """train.iterations of every cell; None: the preset's."""
+    set: list[str] = []
+    """``section.field=value`` overrides applied to every cell (as --set)."""
+    grid: dict[str, list[Any]] = {}
+    """Further axes: dotted config field -> the values it takes."""
+
+    @field_validator("algorithms")
+    @classmethod
+    def _known(cls, names: list[str]) -> list[str]:
+        from uavmeta.algos.train import ALGORITHMS
+
+        for i, name in enumerate(names):
+            if name not in ALGORITHMS:
+                raise ValueError(
+                    f"[{i}]={name!r}: unknown algorithm; allowed: {', '.join(ALGORITHMS)}"
+                )
+        if len(set(names)) != len(names):
+            raise ValueError("lists an algorithm twice")
+        return names
+
+    @field_validator("seeds")
+    @classmethod
+    def _seeds(cls, seeds):
+        if isinstance(seeds, int):
+            if seeds < 1:
+                raise ValueError(f"={seeds}: a seed count must be at least 1")
+            return seeds
+        if not seeds:
+            raise ValueError("=[]: give at least one seed")
+        if any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+            raise ValueError(f"={seeds}: seeds must be distinct and non-negative")
+        return seeds
+
+    @field_validator("n_drones")
+    @classmethod
+    def _distinct_counts(cls, counts):
+        if counts is not None and len(set(counts)) != len(counts):
+            raise ValueError(f"={counts}: lists a drone count twice")
+        return counts
+
+    @field_validator("grid")
+    @classmethod
+    def _axes(cls, grid: dict[str, list[Any]]):
+        reserved = {
+            "world.n_drones": "n_drones",
+            "train.iterations": "iterations",
+            "algo.name": "algorithms",
+        }
+        for key, values in grid.items():
+            if key in reserved:
+                raise ValueError(f".{key}: use the top-level key {reserved[key]}: instead")
+            if "." not in key:
+                raise ValueError(f".{key}: expected a dotted config field (section.field)")
+            if not values:
+                raise ValueError(f".{key}: give at least one value")
+        return grid
+
+    def seed_list(self) -> list[int]:
+        """The seeds every cell trains."""
+        return list(range(self.seeds)) if isinstance(self.seeds, int) else list(self.seeds)
+
+
+def _error_line(err: ValidationError, source: str) -> str:
+    """One line naming each offending key of a grid file."""
+    parts = []
+    for e in err.errors():
+        loc = ""
+        for part in e["loc"]:
+            loc += f"[{part}]" if isinstance(part, int) else (f".{part}" if loc else str(part))
+        msg = " ".join(str(e["msg"]).split()).removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            fields = ", ".join(SweepGrid.model_fields)
+            parts.append(f"{loc}: unknown key (allowed: {fields})")
+        elif e["type"] == "missing":
+            parts.append(f"{loc}: required key missing")
+        elif msg.startswith(("[", "=", ".")):
+            parts.append(f"{loc}{msg}")
+        else:
+            parts.append(f"{loc}={e.get('input')!r}: {msg}")
+    return f"{source}: " + "; ".join(parts)
+
+
+def load_grid(path) -> SweepGrid:
+    """Read and validate a grid file; `SweepError` with one line naming the key."""
+    path = Path(path)
+    source = str(path)
+    try:
+        tree = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SweepError(f"GRID: file {source!r} does not exist") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise SweepError(f"GRID: cannot read {source!r} ({err})") from None
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise SweepError(f"{source}: not valid YAML{where}") from None
+    if not isinstance(tree, dict):
+        raise SweepError(f"{source}: expected a mapping of keys (algorithms:, seeds:, ...)")
+    try:
+        return SweepGrid.model_validate(tree)
+    except ValidationError as err:
+        raise SweepError(_error_line(err, source)) from None
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One cell of a sweep: a config, an algorithm and the seeds trained together."""
+
+    algo: str
+    preset: str
+    n_drones: int
+    axes: tuple[tuple[str, Any], ...]  # (field, value) of every extra axis
+    overrides: tuple[str, ...]  # every --set applied to the preset
+    seeds: tuple[int, ...]
+    config: dict  # the resolved config (plain JSON types)
+
+    @property
+    def id(self) -> str:
+        """Folder name: algorithm, preset, N and a hash of everything that makes the cell."""
+        identity = json.dumps(self.identity(), sort_keys=True, default=str)
+        digest = hashlib.sha256(identity.encode()).hexdigest()[:12]
+        return f"{self.algo}-{Path(self.preset).stem}-N{self.n_drones}-{digest}"
+
+    def identity(self) -> dict:
+        """What a stored cell must match to be skipped (its config without ``run``)."""
+        return {
+            "algo": self.algo,
+            "seeds": list(self.seeds),
+            "config": {k: v for k, v in self.config.items() if k != "run"},
+        }
+
+    def label(self) -> str:
+        """``vdrl paper N=2 train.actor_lr=0.001``."""
+        extra = " ".join(f"{k}={v}" for k, v in self.axes)
+        return f"{self.algo} {Path(self.preset).stem} N={self.n_drones}" + (
+            f" {extra}" if extra else ""
+        )
+
+
+def expand_cells(grid: SweepGrid) -> list[Cell]:
+    """Every cell of `grid`, each config resolved and validated (`SweepError` naming the
+    cell and the field). Order: presets, algorithms, drone counts, extra axes."""
+    from uavmeta.config import Config, ConfigError, load_config
+
+    has_algo_section = "algo" in Config.model_fields
+    axes = list(grid.grid.items())
+    cells = []
+    for preset, algo in itertools.product(grid.presets, grid.algorithms):
+        try:
+            base = load_config(preset, tuple(grid.set))
+        except ConfigError as err:
+            raise SweepError(f"presets/set: {err}") from None
+        counts = grid.n_drones or [base.world.n_drones]
+        for n, combo in itertools.product(counts, itertools.product(*(v for _, v in axes))):
+            pairs = tuple((k, v) for (k, _), v in zip(axes, combo, strict=True))
+            ov = [f"algo.name={algo}"] if has_algo_section else []
+            ov += [*grid.set, f"world.n_drones={n}"]
+            ov += [f"{k}={json.dumps(v)}" for k, v in pairs]
+            if grid.iterations is not None:
+                ov.append(f"train.iterations={grid.iterations}")
+            label = Cell(algo, preset, n, pairs, (), (), {}).label()
+            try:
+                cfg = load_config(preset, tuple(ov))
+            except ConfigError as err:
+                raise SweepError(f"cell {label}: {err}") from None
+            cells.append(
+                Cell(
+                    algo=algo,
+                    preset=preset,
+                    n_drones=n,
+                    axes=pairs,
+                    overrides=tuple(ov),
+                    seeds=tuple(grid.seed_list()),
+                    config=cfg.model_dump(mode="json"),
+                )
+            )
+    return cells
+
+
+def run_cell(algo: str, config: dict, seeds: list[int]) -> dict:
+    """Train one cell: every seed at once, ``jit(vmap(train))``, compiled then run.
+
+    Returns plain data for the driver: ``metrics`` (name -> array [S, I, ...]),
+    ``compile_s`` and ``run_s`` (seconds), ``host`` and ``pid`` of the worker and the
+    ``uavmeta`` version it ran. Runs in a Ray worker or in-process.
+    """
+    import os
+    import platform
+
+    import jax
+
+    import uavmeta
+    from uavmeta.algos.train import make_train, seed_keys
+    from uavmeta.config import config_from_dict
+
+    cfg = config_from_dict(config)
+    keys = seed_keys(seeds)
+    t0 = time.perf_counter()
+    compiled = jax.jit(jax.vmap(make_train(cfg, algo))).lower(keys).compile()
+    t1 = time.perf_counter()
+    _, metrics = jax.block_until_ready(compiled(keys))
+    t2 = time.perf_counter()
+    return {
+        "metrics": {k: np.asarray(v) for k, v in metrics.items()},
+        "compile_s": t1 - t0,
+        "run_s": t2 - t1,
+        "host": platform.node(),
+        "pid": os.getpid(),
+        "uavmeta": uavmeta.__version__,
+    }
+
+
+def cell_rows(cell: Cell, result: dict) -> list[dict]:
+    """One row per seed of a finished cell: the cell's coordinates, the seed, final G
+    (mean of the last 10% of iterations), first G (of the first 10%), convergence
+    iteration (None: not converged), iterations and the cell's times."""
+    from uavmeta.runner.metrics import convergence_iteration
+
+    g = np.asarray(result["metrics"]["G"], dtype=float)  # [S, I]
+    tail = max(1, int(round(0.1 * g.shape[1])))
+    rows = []
+    for s, seed in enumerate(cell.seeds):
+        rows.append(
+            {
+                "cell": cell.id,
+                "algo": cell.algo,
+                "preset": cell.preset,
+                "n_drones": cell.n_drones,
+                **{k: v for k, v in cell.axes},
+                "seed": int(seed),
+                "iterations": int(g.shape[1]),
+                "final_G": float(g[s, -tail:].mean()),
+                "first_G": float(g[s, :tail].mean()),
+                "convergence_iteration": convergence_iteration(g[s]),
+                "wall_s": float(result["compile_s"] + result["run_s"]),
+                "compile_s": float(result["compile_s"]),
+                "run_s": float(result["run_s"]),
+                "seeds_in_task": len(cell.seeds),
+            }
+        )
+    return rows
+
+
+def _write_cell(out: Path, cell: Cell, result: dict) -> list[dict]:
+    """Write ``out/cells/<id>/`` atomically (cell.json, metrics.parquet); return its rows."""
+    from uavmeta.runner.jobs import create_run_dir
+    from uavmeta.runner.metrics import metrics_table
+
+    rows = cell_rows(cell, result)
+    buf = io.BytesIO()
+    metrics_table(result["metrics"], cell.seeds).to_parquet(buf, index=False)
+    doc = {
+        "identity": cell.identity(),
+        "label": cell.label(),
+        "preset": cell.preset,
+        "overrides": list(cell.overrides),
+        "axes": [[k, v] for k, v in cell.axes],
+        "host": result["host"],
+        "pid": result["pid"],
+        "uavmeta": result["uavmeta"],
+        "rows": rows,
+    }
+    files = {
+        "cell.json": (json.dumps(doc, indent=1, default=str) + "\n").encode(),
+        "metrics.parquet": buf.getvalue(),
+    }
+    create_run_dir(out / CELLS_DIR / cell.id, files, force=True)
+    return rows
+
+
+def _stored_rows(out: Path, cell: Cell) -> list[dict] | None:
+    """The rows of a finished cell with the same identity, or None."""
+    path = out / CELLS_DIR / cell.id / "cell.json"
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if doc.get("identity") != json.loads(json.dumps(cell.identity(), default=str)):
+        return None
+    return doc.get("rows")
+
+
+def plot_sweep(table: pd.DataFrame, path) -> None:
+    """PNG at `path`: final G (mean and 95% interval over seeds, clipped to [0, 1])
+    against the drone count, one panel per preset, one line per algorithm and value of
+    the extra axes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from uavmeta.stats import G_BOUNDS, mean_ci95
+
+    fixed = {
+        "cell",
+        "algo",
+        "preset",
+        "n_drones",
+        "seed",
+        "iterations",
+        "final_G",
+        "first_G",
+        "convergence_iteration",
+        "wall_s",
+        "compile_s",
+        "run_s",
+        "seeds_in_task",
+    }
+    extra = [c for c in table.columns if c not in fixed]
+    presets = list(dict.fromkeys(table["preset"]))
+    fig, axes = plt.subplots(1, len(presets), figsize=(5.5 * len(presets), 3.8), squeeze=False)
+    for ax, preset in zip(axes[0], presets, strict=True):
+        part = table[table["preset"] == preset]
+        for key, grp in part.groupby(["algo", *extra], sort=False, dropna=False):
+            key = key if isinstance(key, tuple) else (key,)
+            label = " ".join(
+                [str(key[0]), *(f"{c}={v}" for c, v in zip(extra, key[1:], strict=True))]
+            )
+            xs, ms, lo, hi = [], [], [], []
+            for n, g in grp.groupby("n_drones"):
+                m, a, b = mean_ci95(g["final_G"], bounds=G_BOUNDS)
+                xs.append(n)
+                ms.append(m)
+                lo.append(m - a)
+                hi.append(b - m)
+            ax.errorbar(xs, ms, yerr=[lo, hi], marker="o", capsize=3, label=label)
+        ax.set_title(f"preset {Path(preset).stem}")
+        ax.set_xlabel("drones N")
+        ax.set_ylabel("final G (mean, 95% CI over seeds)")
+        ax.set_ylim(*G_BOUNDS)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    write_bytes_atomic(buf.getvalue(), path)
+
+
+def run_sweep(
+    grid: SweepGrid, out, *, address: str | None = None, log=print, executor=None
+) -> dict:
+    """Run every cell of `grid` not already finished in `out`, then merge.
+
+    `executor(cells)` yields ``(cell, result or exception)`` as cells finish; the
+    default, `ray_executor` of `address` (a running cluster ``HOST:PORT``, or None for a
+    local instance started and stopped for the sweep), runs them as Ray tasks;
+    `in_process_executor` runs them here, one after the other. Ray is not contacted when
+    every cell is already done. Each finished cell is written at once; a failed one is
+    reported and left for the next run. `log` receives one line per event. Returns the
+    sweep document (also ``OUT/sweep.json``, without ``table``): counts of cells ran,
+    skipped and failed, the paths written, the wall time and the merged ``table``.
+    """
+    out = Path(out)
+    cells = expand_cells(grid)
+    t0 = time.perf_counter()
+    rows: dict[str, list[dict]] = {}
+    pending = []
+    for cell in cells:
+        stored = _stored_rows(out, cell)
+        if stored is not None:
+            rows[cell.id] = stored
+        else:
+            pending.append(cell)
+    log(
+        f"sweep: {len(cells)} cells x {len(grid.seed_list())} seeds; "
+        f"{len(rows)} already done, {len(pending)} to run"
+    )
+    failed: dict[str, str] = {}
+    if pending:
+        run = executor if executor is not None else ray_executor(address)
+        for n_done, (cell, result) in enumerate(run(pending), start=1):
+            if isinstance(result, BaseException):
+                text = " ".join(str(result).split())[-300:]
+                failed[cell.id] = text
+                log(f"  [{n_done}/{len(pending)}] failed: {cell.label()}: {text}")
+                continue
+            rows[cell.id] = _write_cell(out, cell, result)
+            log(
+                f"  [{n_done}/{len(pending)}] {cell.label()}: "
+                f"compile {result['compile_s']:.1f} s, run {result['run_s']:.1f} s"
+            )
+    done = [c for c in cells if c.id in rows]
+    table = pd.DataFrame([r for c in done for r in rows[c.id]])
+    doc = {
+        "cells": len(cells),
+        "ran": len(pending) - len(failed),
+        "skipped": len(cells) - len(pending),
+        "failed": failed,
+        "address": address or "local",
+        "wall_s": time.perf_counter() - t0,
+    }
+    if not table.empty:
+        table["convergence_iteration"] = table["convergence_iteration"].astype("Int64")
+        buf = io.BytesIO()
+        table.to_parquet(buf, index=False)
+        write_bytes_atomic(buf.getvalue(), out / RESULTS)
+        write_bytes_atomic(table.to_csv(index=False).encode(), out / "results.csv")
+        plot_sweep(table, out / "summary.png")
+        doc.update(
+            results=str(out / RESULTS),
+            csv=str(out / "results.csv"),
+            summary=str(out / "summary.png"),
+        )
+    write_json_atomic({**doc, "grid": grid.model_dump()}, out / "sweep.json")
+    return {**doc, "table": table}
+
+
+def in_process_executor(cells: list[Cell]):
+    """Run `cells` one after the other in this process; yields (cell, result or error)."""
+    for cell in cells:
+        try:
+            yield cell, run_cell(cell.algo, cell.config, list(cell.seeds))
+        except Exception as err:  # reported like a failed Ray task
+            yield cell, err
+
+
+def ray_executor(address: str | None):
+    """An executor (see `run_sweep`) that runs every cell as a Ray task of one CPU on
+    the cluster at `address` (None: a local instance, started and stopped here) and
+    yields cells as they finish. Ctrl-C cancels the tasks still running."""
+    from uavmeta.runner.ray_session import ray_session
+
+    def run(cells: list[Cell]):
+        with ray_session(address) as ray:
+            task = ray.remote(num_cpus=1, max_retries=0)(run_cell)
+            refs = {task.remote(c.algo, c.config, list(c.seeds)): c for c in cells}
+            remaining = list(refs)
+            try:
+                while remaining:
+                    ready, remaining = ray.wait(remaining, num_returns=1)
+                    try:
+                        result = ray.get(ready[0])
+                    except Exception as err:  # a failed task: report it, keep the others
+                        result = err
+                    yield refs[ready[0]], result
+            finally:
+                for ref in remaining:
+                    ray.cancel(ref, force=True)
+
+    return run

@@ -1,0 +1,322 @@
+"""Big worlds: how much memory training needs (before it starts), and how throughput
+and memory grow with N, C, U and K (``uavmeta bench scale``).
+
+`estimate_memory` adds up the arrays one training iteration of every seed holds at once,
+from their shapes (`jax.eval_shape`, nothing is computed): the world (`EnvParams`, one
+per episode in ``resample`` mode), the episodes (`Episode`) and their `Experience`, the
+networks with their optimiser state and gradient, the networks' activations over the
+experience, and the learner's largest intermediate (the wall-time credit compares every
+decision with every flight: ``E (N K)^2`` entries). `check_memory` refuses, with that
+estimate in one line, a run that would not fit in the memory available now
+(`available_memory`: /proc/meminfo, and the cgroup's limit where one is set).
+
+`bench_scale` varies one size at a time from the given preset up to the big world
+(N = 50 drones, C = 100 clusters, U = 10,000 users, K = 20 steps), then all at once, and
+reports training episodes/s (rollout and update), the estimate and the memory XLA plans
+for the compiled training program (arguments + outputs + temporaries).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+__all__ = [
+    "BIG_WORLD",
+    "MemoryRefusal",
+    "available_memory",
+    "bench_scale",
+    "check_memory",
+    "estimate_memory",
+    "memory_parts",
+    "plot_scale",
+    "scale_points",
+]
+
+BIG_WORLD = {"n_drones": 50, "n_clusters": 100, "users": 10_000, "max_steps": 20}
+"""The big world of `bench_scale`: N, C, U (users in all) and K."""
+
+
+class MemoryRefusal(RuntimeError):
+    """A run whose estimated memory exceeds what is available (one-line message)."""
+
+
+def _nbytes(tree) -> int:
+    return int(sum(math.prod(x.shape) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree)))
+
+
+def memory_parts(cfg, n_seeds: int, episodes: int | None = None, algo: str = "vdrl") -> dict:
+    """The terms of `estimate_memory` in bytes, by name (all for `n_seeds` seeds):
+    ``env`` (EnvParams: one world, or one per episode in resample mode), ``episodes``
+    (Episode [E, ...]), ``experience`` (Experience [E, ...]), ``networks`` (parameters x 5:
+    parameters, two Adam moments, gradient, update), ``activations`` (each hidden layer's
+    output over the experience, kept for the backward pass, and its gradient: 2 x 4 E N K
+    sum(hidden) per network, plus the actor's logits 3 x 4 E N K L) and ``credit`` (the
+    wall-time credit's comparison of every decision with every flight, 9 E (N K)^2 bytes:
+    a bool and two float32). Heuristics have no learner terms."""
+    from uavmeta.algos.networks import net_spec
+    from uavmeta.algos.rollout import collect
+    from uavmeta.algos.train import episode_envs, get_algorithm, seed_env
+
+    algorithm = get_algorithm(algo)
+    n_ep = int(episodes if episodes is not None else cfg.train.episodes_per_iteration)
+    spec = net_spec(cfg)
+    resample = cfg.tasks.mode == "resample"
+    policy = algorithm.policy(spec)
+
+    def shapes(key):
+        layout, task, env0 = seed_env(key, cfg)
+        env_i = episode_envs(key, cfg, layout, task, env0, n_ep)
+        params = algorithm.init(key, spec)
+        pparams = algorithm.policy_params(params, env0)
+        exp, ep = collect(policy, pparams, env_i, key, n_ep, spec, batched_env=resample)
+        return env_i, ep, exp, params
+
+    env, ep, exp, params = jax.eval_shape(shapes, jax.random.key(0))
+    n, k, loc = spec.n_drones, cfg.world.max_steps, spec.n_locations
+    ek = n_ep * n * k
+    learns = algorithm.learns
+    hidden = sum(spec.actor_hidden) + sum(spec.critic_hidden)
+    parts = {
+        "env": _nbytes(env),
+        "episodes": _nbytes(ep),
+        "experience": _nbytes(exp),
+        "networks": 5 * _nbytes(params) if learns else 0,
+        "activations": (2 * 4 * ek * hidden + 3 * 4 * ek * loc) if learns else 0,
+        "credit": 9 * n_ep * (n * k) ** 2 if learns else 0,
+    }
+    return {name: int(v) * int(n_seeds) for name, v in parts.items()}
+
+
+def estimate_memory(cfg, n_seeds: int, episodes: int | None = None, algo: str = "vdrl") -> int:
+    """Bytes that training `n_seeds` seeds with `episodes` episodes per iteration (default
+    ``train.episodes_per_iteration``) holds at once: the sum of `memory_parts`. An
+    estimate from array shapes: XLA's own plan for the compiled program (reported beside
+    it by ``uavmeta bench scale``) differs by its fusions and buffer reuse."""
+    return int(sum(memory_parts(cfg, n_seeds, episodes, algo).values()))
+
+
+def available_memory() -> int:
+    """Bytes of memory available now: MemAvailable of /proc/meminfo, lowered to the
+    cgroup's remaining allowance (``memory.max - memory.current``) when a limit is set;
+    where neither is readable, the free physical pages (`os.sysconf`)."""
+    import os
+
+    avail = None
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            avail = 0
+    try:
+        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        used = int(Path("/sys/fs/cgroup/memory.current").read_text().strip())
+        if limit != "max":
+            avail = min(avail, max(0, int(limit) - used))
+    except (OSError, ValueError):
+        pass
+    return int(avail)
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:.2f} GiB"
+
+
+def world_label(cfg) -> str:
+    """``N=5, C=10, U=300, K=8``."""
+    w = cfg.world
+    return (
+        f"N={w.n_drones}, C={w.n_clusters}, U={w.n_clusters * w.users_per_cluster}, K={w.max_steps}"
+    )
+
+
+def check_memory(cfg, n_seeds: int, episodes: int | None = None, algo: str = "vdrl") -> int:
+    """The estimate of `estimate_memory`, or `MemoryRefusal` with a one-line message
+    (estimate, available, what to lower) when it exceeds `available_memory`."""
+    need = estimate_memory(cfg, n_seeds, episodes, algo)
+    have = available_memory()
+    if have and need > have:
+        n_ep = episodes if episodes is not None else cfg.train.episodes_per_iteration
+        raise MemoryRefusal(
+            f"memory: {algo} on {n_seeds} seed(s) x {n_ep} episode(s) per iteration of a "
+            f"world with {world_label(cfg)} needs about {_gib(need)} (estimate), "
+            f"{_gib(have)} available; use fewer --seeds or train.episodes_per_iteration"
+        )
+    return need
+
+
+def _with_world(cfg, **world):
+    """`cfg` with world fields replaced (``users`` sets users_per_cluster = U / C)."""
+    w = dict(world)
+    users = w.pop("users", None)
+    n_c = w.get("n_clusters", cfg.world.n_clusters)
+    if users is not None:
+        w["users_per_cluster"] = max(1, int(round(users / n_c)))
+    elif "n_clusters" in w:  # hold U fixed while C varies
+        u = cfg.world.n_clusters * cfg.world.users_per_cluster
+        w["users_per_cluster"] = max(1, int(round(u / n_c)))
+    new = cfg.world.model_copy(update=w)
+    type(new).model_validate(new.model_dump())  # bounds of config.py
+    return cfg.model_copy(update={"world": new})
+
+
+def scale_points(cfg, quick: bool = False) -> list[tuple[str, object, dict]]:
+    """(axis, value, world update) of every point of `bench_scale`: the base world, then
+    N, C, U, K varied one at a time up to `BIG_WORLD` (U held while C varies), then the
+    big world itself."""
+    w = cfg.world
+    base = {
+        "n_drones": w.n_drones,
+        "n_clusters": w.n_clusters,
+        "users": w.n_clusters * w.users_per_cluster,
+        "max_steps": w.max_steps,
+    }
+    ladders = {
+        "n_drones": [10, 20, 50] if not quick else [50],
+        "n_clusters": [25, 50, 100] if not quick else [100],
+        "users": [1000, 3000, 10_000] if not quick else [10_000],
+        "max_steps": [12, 16, 20] if not quick else [20],
+    }
+    points = [("base", "-", {})]
+    for axis, values in ladders.items():
+        for v in values:
+            if v != base[axis]:
+                points.append((axis, v, {axis: v}))
+    points.append(("big world", "-", dict(BIG_WORLD)))
+    return points
+
+
+def _measure(cfg, episodes: int, iterations: int) -> dict:
+    """Training episodes/s of VD-RL on one seed (`episodes` per iteration, a chunk of
+    `iterations` iterations compiled once, timed on its second run) and XLA's memory
+    plan of that compiled chunk."""
+    from uavmeta.algos.train import make_trainer, seed_keys
+
+    cfg = cfg.model_copy(
+        update={"train": cfg.train.model_copy(update={"episodes_per_iteration": episodes})}
+    )
+    keys = seed_keys([0])
+    trainer = make_trainer(cfg, "vdrl")
+    state = jax.jit(jax.vmap(trainer.init))(keys)
+    chunk = jax.jit(jax.vmap(lambda st: trainer.run(st, iterations)))
+    t0 = time.perf_counter()
+    compiled = chunk.lower(state).compile()
+    compile_s = time.perf_counter() - t0
+    mem = compiled.memory_analysis()
+    xla = None
+    if mem is not None:
+        xla = int(
+            mem.argument_size_in_bytes
+            + mem.output_size_in_bytes
+            - mem.alias_size_in_bytes
+            + mem.temp_size_in_bytes
+        )
+    state, _ = jax.block_until_ready(compiled(state))  # first run (warm caches)
+    t0 = time.perf_counter()
+    jax.block_until_ready(compiled(state))
+    run_s = time.perf_counter() - t0
+    return {
+        "episodes_per_s": episodes * iterations / run_s,
+        "iteration_s": run_s / iterations,
+        "compile_s": compile_s,
+        "xla_bytes": xla,
+    }
+
+
+def bench_scale(
+    cfg, quick: bool = False, episodes: int = 8, iterations: int = 3, log=print
+) -> list[dict]:
+    """Measure every point of `scale_points` (one seed, VD-RL): one dict per point with
+    axis, value, world (label), training episodes/s and seconds per iteration, compile
+    seconds,
+    estimate_bytes (`estimate_memory`) and xla_bytes (XLA's plan of the compiled
+    training chunk: arguments + outputs + temporaries). A point whose estimate exceeds
+    `available_memory` is not run; its row says so (``skipped``)."""
+    rows = []
+    have = available_memory()
+    for axis, value, update in scale_points(cfg, quick):
+        cfg_p = _with_world(cfg, **update)
+        est = estimate_memory(cfg_p, 1, episodes)
+        row = {"axis": axis, "value": value, "world": world_label(cfg_p), "estimate_bytes": est}
+        if have and est > have:
+            row["skipped"] = f"needs about {_gib(est)} (estimate), {_gib(have)} available"
+            log(f"  {row['world']}: skipped, {row['skipped']}")
+        else:
+            row.update(_measure(cfg_p, episodes, iterations))
+            log(
+                f"  {row['world']}: {row['episodes_per_s']:.1f} training episodes/s, "
+                f"estimate {_gib(est)}, XLA {_gib(row['xla_bytes'] or 0)}"
+            )
+        rows.append(row)
+    return rows
+
+
+def plot_scale(rows: list[dict], path) -> None:
+    """PNG at `path`: one panel per axis (N, C, U, K), training episodes/s (log scale,
+    left) and memory (estimate and XLA's plan, MiB, right) against the size, starting
+    from the base world."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from uavmeta._io import write_bytes_atomic
+
+    base = next(r for r in rows if r["axis"] == "base")
+    names = {
+        "n_drones": "drones N",
+        "n_clusters": "clusters C (U held)",
+        "users": "users U",
+        "max_steps": "steps K",
+    }
+    keys = {"n_drones": "N", "n_clusters": "C", "users": "U", "max_steps": "K"}
+    fig, axes = plt.subplots(1, 4, figsize=(17, 3.8))
+    for ax, (axis, label) in zip(axes, names.items(), strict=True):
+        pts = [base] + [r for r in rows if r["axis"] == axis and "skipped" not in r]
+        xs = [_world_value(r["world"], keys[axis]) for r in pts]
+        ax.plot(xs, [r["episodes_per_s"] for r in pts], "o-", label="training episodes/s")
+        ax.set_yscale("log")
+        ax.set_xlabel(label)
+        ax.set_ylabel("episodes/s (1 seed)")
+        ax.grid(alpha=0.3)
+        twin = ax.twinx()
+        twin.plot(
+            xs, [r["estimate_bytes"] / 2**20 for r in pts], "^:", color="C3", label="estimate MiB"
+        )
+        twin.plot(
+            xs, [(r["xla_bytes"] or 0) / 2**20 for r in pts], "v:", color="C4", label="XLA plan MiB"
+        )
+        twin.set_ylabel("memory (MiB)")
+        if axis == "n_drones":
+            lines = ax.get_legend_handles_labels()
+            more = twin.get_legend_handles_labels()
+            ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize=7, loc="upper right")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    write_bytes_atomic(buf.getvalue(), path)
+
+
+def _world_value(label: str, key: str) -> int:
+    """The value of `key` (N, C, U or K) in a `world_label`."""
+    parts = dict(p.split("=") for p in label.split(", "))
+    return int(parts[key])
+
+
+def rows_json(rows: list[dict]) -> str:
+    """The rows of `bench_scale` as one JSON line."""
+    return json.dumps({"bench": "scale", "points": rows}, default=str)

@@ -1,0 +1,157 @@
+"""Sweeps without a Ray cluster: grid validation (one line naming the key, exit 2), cell
+expansion, the merged table, skip-on-rerun. The same sweep on a real Ray head is in
+test_ray.py."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from uavmeta.cli import app
+from uavmeta.runner.ray_sweep import (
+    SweepError,
+    expand_cells,
+    in_process_executor,
+    load_grid,
+    run_sweep,
+)
+
+TINY_SET = [
+    "world.n_clusters=3",
+    "world.users_per_cluster=4",
+    "world.max_steps=3",
+    "world.area_radius=3000.0",
+]
+
+
+def _grid(tmp_path, name="grid.yaml", **entries) -> object:
+    path = tmp_path / name
+    path.write_text(json.dumps(entries))  # JSON is YAML
+    return path
+
+
+def _sweep(args):
+    return CliRunner().invoke(app, ["sweep", *map(str, args)])
+
+
+@pytest.mark.parametrize(
+    ("entries", "expected"),
+    [
+        ({"algorithms": ["vdrl"], "algoritms": 1}, "algoritms: unknown key"),
+        ({"algorithms": ["vdrl", "vdlr"]}, "algorithms[1]='vdlr': unknown algorithm"),
+        ({"presets": ["paper"]}, "algorithms: required key missing"),
+        ({"algorithms": ["vdrl"], "seeds": 0}, "seeds=0: a seed count must be at least 1"),
+        ({"algorithms": ["vdrl"], "seeds": [1, 1]}, "seeds=[1, 1]: seeds must be distinct"),
+        ({"algorithms": ["vdrl"], "n_drones": [2, "x"]}, "n_drones[1]='x'"),
+        (
+            {"algorithms": ["vdrl"], "grid": {"world.n_drones": [1, 2]}},
+            "grid.world.n_drones: use the top-level key n_drones: instead",
+        ),
+        ({"algorithms": ["vdrl"], "grid": {"train.actor_lr": []}}, "grid.train.actor_lr: give"),
+        (
+            {"algorithms": ["vdrl"], "set": TINY_SET, "grid": {"train.actor_lr": [0.1, -1]}},
+            "cell vdrl paper N=5 train.actor_lr=-1: train.actor_lr=-1",
+        ),
+        ({"algorithms": ["vdrl"], "presets": ["nope"]}, "unknown preset 'nope'"),
+        ({"algorithms": ["vdrl"], "set": ["world.n_droness=2"]}, "world.n_droness: unknown"),
+    ],
+)
+def test_bad_grids_exit_2_with_one_line_naming_the_key(tmp_path, entries, expected):
+    res = _sweep([_grid(tmp_path, **entries), "--out", tmp_path / "out"])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    assert expected in lines[0], lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_unreadable_grid_files(tmp_path):
+    (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    (tmp_path / "broken.yaml").write_text("algorithms: [vdrl\n")
+    for name, expected in (
+        ("missing.yaml", "does not exist"),
+        ("list.yaml", "expected a mapping"),
+        ("broken.yaml", "not valid YAML"),
+    ):
+        with pytest.raises(SweepError, match=expected):
+            load_grid(tmp_path / name)
+
+
+def test_cells_are_the_product_of_the_axes_and_ids_are_stable(tmp_path):
+    grid = load_grid(
+        _grid(
+            tmp_path,
+            algorithms=["vdrl", "greedy"],
+            n_drones=[1, 2],
+            seeds=[3, 5],
+            iterations=7,
+            set=TINY_SET,
+            grid={"network.actor_hidden": [[8], [8, 8]]},
+        )
+    )
+    cells = expand_cells(grid)
+    assert len(cells) == 2 * 2 * 2
+    assert len({c.id for c in cells}) == 8
+    assert [c.id for c in expand_cells(grid)] == [c.id for c in cells]
+    c = cells[1]
+    assert c.config["train"]["iterations"] == 7 and c.seeds == (3, 5)
+    assert c.config["network"]["actor_hidden"] == [8, 8]
+    assert c.label() == "vdrl paper N=1 network.actor_hidden=[8, 8]"
+    # the run section never changes results, so it does not change the cell
+    more = load_grid(
+        _grid(
+            tmp_path,
+            "g2.yaml",
+            algorithms=["vdrl"],
+            n_drones=[1],
+            seeds=[3, 5],
+            iterations=7,
+            set=[*TINY_SET, "run.chunk_iterations=3"],
+            grid={"network.actor_hidden": [[8]]},
+        )
+    )
+    assert expand_cells(more)[0].id == cells[0].id
+
+
+def test_sweep_merges_one_row_per_cell_and_seed_and_skips_finished_cells(tmp_path):
+    common = {"algorithms": ["greedy"], "seeds": 2, "iterations": 3, "set": TINY_SET}
+    out = tmp_path / "sweep"
+    first = load_grid(_grid(tmp_path, "a.yaml", n_drones=[1], **common))
+    doc = run_sweep(first, out, executor=in_process_executor, log=lambda _: None)
+    assert (doc["ran"], doc["skipped"]) == (1, 0)
+    stored = {p.name: (p / "cell.json").read_bytes() for p in (out / "cells").iterdir()}
+
+    seen = []
+
+    def counting(cells):
+        seen.extend(c.n_drones for c in cells)
+        yield from in_process_executor(cells)
+
+    both = load_grid(_grid(tmp_path, "b.yaml", n_drones=[1, 2], **common))
+    doc = run_sweep(both, out, executor=counting, log=lambda _: None)
+    assert seen == [2] and (doc["ran"], doc["skipped"]) == (1, 1)
+    for name, data in stored.items():  # the finished cell was not touched
+        assert (out / "cells" / name / "cell.json").read_bytes() == data
+
+    def refuse(cells):
+        raise AssertionError(f"nothing should run, got {cells}")
+
+    doc = run_sweep(both, out, executor=refuse, log=lambda _: None)
+    assert (doc["ran"], doc["skipped"]) == (0, 2)
+    table = pd.read_parquet(out / "results.parquet")
+    assert len(table) == 4 and sorted(table["n_drones"].unique()) == [1, 2]
+    for col in ("cell", "algo", "seed", "final_G", "convergence_iteration", "wall_s"):
+        assert col in table.columns
+    assert table["final_G"].between(0, 1).all()
+    # greedy on a fixed world: every iteration gives the same G, so first = final
+    assert (table["final_G"] - table["first_G"]).abs().max() < 1e-6
+    pd.testing.assert_frame_equal(
+        pd.read_csv(out / "results.csv")[["seed", "final_G"]],
+        table[["seed", "final_G"]],
+        check_dtype=False,
+    )
+    assert (out / "summary.png").stat().st_size > 1000
+    assert not [p for p in out.rglob(".*")]  # no temporary files left
