@@ -77,6 +77,13 @@ class DroneLearner:
         init, self._apply = _compiled_update(json.dumps(cfg_doc, sort_keys=True))
         self.opt_state = init(self.params)
 
+    def where(self) -> tuple[str, int]:
+        """(host name, process id) of the learner."""
+        import os
+        import platform
+
+        return platform.node(), os.getpid()
+
     def policy(self):
         """The actor the drone flies, leaves [S, 1, ...] (numpy)."""
         return jax.tree.map(np.asarray, self.params["actor"])
@@ -296,6 +303,7 @@ def train_decentralised(
     bar = None
     try:
         with _learners(address, in_process, cfg_doc, seeds, n_drones) as learners:
+            placed = learners.call("where", [()] * n_drones)
             actors = learners.call("policy", [()] * n_drones)
             setup_bytes = sum(serialized_size(a) for a in actors)
             if progress:
@@ -367,6 +375,7 @@ def train_decentralised(
         "comms_per_iteration": per_it,
         "comms_setup_bytes": int(setup_bytes),
         "transport": "in-process" if in_process else "ray",
+        "learners_at": [[host, pid] for host, pid in placed],
         "wall_s": wall,
     }
     write_json_atomic(final, out / "run.json")
