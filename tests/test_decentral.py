@@ -152,3 +152,27 @@ def test_drone_batch_holds_only_its_own_trajectory(cfg):
     np.testing.assert_array_equal(b1.action[:, 0], exp.action[:, 1])
     assert b1.obs.shape[1] == 1 and b1.mask.shape[1] == 1
     assert int(b1.team_decisions) == int(jnp.sum(exp.valid))
+
+
+def _train(args):
+    from typer.testing import CliRunner
+
+    from uavmeta.cli import app
+
+    return CliRunner().invoke(app, ["train", *map(str, args)])
+
+
+@pytest.mark.parametrize(
+    ("extra", "expected"),
+    [
+        (["--algo", "iac"], "--decentralised: needs --algo vdrl"),
+        (["--set", "train.team_credit=step"], "train.team_credit='step'"),
+    ],
+)
+def test_decentralised_cli_refusals_name_the_option(tmp_path, extra, expected):
+    args = ["--decentralised", "--seeds", 1, "--out", tmp_path / "run"]
+    args += [a for t in TINY for a in ("--set", t)] + extra
+    res = _train(args)
+    assert res.exit_code == 2, res.output
+    assert expected in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()

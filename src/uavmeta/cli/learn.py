@@ -98,7 +98,18 @@ def train_cmd(
         fail(str(err))
     if decentralised:
         return _train_decentralised(
-            cfg, algo, seeds, seed_base, out, force, resume, quiet, address, preset, ov
+            cfg,
+            algo,
+            seeds,
+            seed_base,
+            out,
+            force,
+            resume,
+            quiet,
+            address,
+            preset,
+            ov,
+            tensorboard,
         )
     if not resume:
         output_path(out, "dir", "--out", force)
@@ -143,7 +154,7 @@ def train_cmd(
 
 
 def _train_decentralised(
-    cfg, algo, seeds, seed_base, out, force, resume, quiet, address, preset, ov
+    cfg, algo, seeds, seed_base, out, force, resume, quiet, address, preset, ov, tensorboard
 ) -> None:
     """`uavmeta train --decentralised`: one Ray actor per drone (docs/scale.md)."""
     if algo != "vdrl":
@@ -152,6 +163,7 @@ def _train_decentralised(
         fail("--resume: decentralised runs keep no checkpoint; rerun with --force")
     from uavmeta.algos.decentral import check_decomposable
     from uavmeta.runner.decentral import train_decentralised
+    from uavmeta.runner.jobs import NonFiniteError
     from uavmeta.runner.ray_session import RayUnavailable
 
     try:
@@ -161,6 +173,11 @@ def _train_decentralised(
     output_path(out, "dir", "--out", force)
     command = "uavmeta " + shlex.join([a for a in sys.argv[1:] if a != "--force"])
     info = {"preset": preset, "overrides": ov, "command": command}
+    tb = None
+    if tensorboard is not None:
+        from uavmeta.runner.tensorboard import TensorBoardLog
+
+        tb = TensorBoardLog(output_path(tensorboard, "dir", "--tensorboard", force=True))
     try:
         doc = train_decentralised(
             cfg,
@@ -170,9 +187,16 @@ def _train_decentralised(
             info=info,
             force=force,
             progress=not quiet,
+            on_chunk=tb.log if tb is not None else None,
         )
     except RayUnavailable as err:
         fail(str(err))
+    except NonFiniteError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise typer.Exit(code=1) from None
+    finally:
+        if tb is not None:
+            tb.close()
     s, c = doc["summary"], doc["comms_per_iteration"]
     lo, hi = s["final_G_ci95"]
     print(

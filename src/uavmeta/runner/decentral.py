@@ -246,6 +246,7 @@ def train_decentralised(
     info: dict | None = None,
     force: bool = False,
     progress: bool = True,
+    on_chunk=None,
 ) -> dict:
     """Train VD-RL with one learner per drone and write a run directory at `out`.
 
@@ -259,6 +260,10 @@ def train_decentralised(
 
     The learners run as Ray actors (`address` as in `uavmeta.runner.ray_session`), or
     with ``in_process=True`` as objects in this process, every message still pickled.
+    ``on_chunk(metrics, i)`` is called after iteration i (0-based) with its metrics,
+    leaves [S, 1, ...], and its comms (``messages``, ``bytes_to_drones``,
+    ``bytes_from_drones``, [S, 1] with the iteration's totals), e.g.
+    `uavmeta.runner.tensorboard.TensorBoardLog.log`.
     Needs VD-RL's wall-time credit (ValueError naming the field otherwise). A NaN or inf
     raises `NonFiniteError`; Ctrl-C leaves run.json ``interrupted`` (no resume: rerun
     with --force). Returns the run.json document.
@@ -346,6 +351,18 @@ def train_decentralised(
                         "metrics_bytes": sum(_nbytes(r[1]) for r in replies),
                     }
                 )
+                if on_chunk is not None:
+                    wire = {
+                        k: comms[-1][k]
+                        for k in ("messages", "bytes_to_drones", "bytes_from_drones")
+                    }
+                    on_chunk(
+                        {
+                            **{k: np.asarray(v)[:, None] for k, v in row.items()},
+                            **{k: np.full((len(seeds), 1), float(v)) for k, v in wire.items()},
+                        },
+                        i,
+                    )
                 if bar is not None:
                     bar.update(1)
             nets = learners.call("networks", [()] * n_drones)

@@ -1,0 +1,113 @@
+"""Big worlds: the memory estimate from array shapes, the refusal before a run that
+would not fit, the big world within the config's bounds, the scale figure."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from uavmeta.algos import vdrl
+from uavmeta.algos.networks import net_spec
+from uavmeta.algos.rollout import collect
+from uavmeta.algos.train import episode_envs, seed_env
+from uavmeta.cli import app
+from uavmeta.config import load_config
+from uavmeta.runner.scale import (
+    BIG_WORLD,
+    MemoryRefusal,
+    _with_world,
+    available_memory,
+    check_memory,
+    estimate_memory,
+    memory_parts,
+    plot_scale,
+    scale_points,
+)
+
+TINY = ["world.n_drones=2", "world.n_clusters=3", "world.users_per_cluster=4",
+        "world.max_steps=3"]  # fmt: skip
+
+
+def _nbytes(tree) -> int:
+    return sum(int(np.prod(x.shape)) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree))
+
+
+@pytest.mark.parametrize("mode", ["fixed", "resample"])
+def test_estimate_counts_the_arrays_training_builds(mode):
+    cfg = load_config("paper", [*TINY, f"tasks.mode={mode}"])
+    spec = net_spec(cfg)
+    key = jax.random.key(0)
+
+    def build(key):
+        layout, task, env0 = seed_env(key, cfg)
+        env_i = episode_envs(key, cfg, layout, task, env0, 5)
+        params = vdrl.ALGO.init(key, spec)
+        pp = vdrl.ALGO.policy_params(params, env0)
+        exp, ep = collect(vdrl.ALGO.policy(spec), pp, env_i, key, 5, spec,
+                          batched_env=mode == "resample")  # fmt: skip
+        return env_i, ep, exp, params
+
+    env, ep, exp, params = jax.eval_shape(build, key)  # the shapes, nothing computed
+    parts = memory_parts(cfg, 3, 5)
+    assert parts["env"] == 3 * _nbytes(env)
+    assert parts["episodes"] == 3 * _nbytes(ep) and parts["experience"] == 3 * _nbytes(exp)
+    assert parts["networks"] == 3 * 5 * _nbytes(params)
+    n, k = 2, 3
+    assert parts["credit"] == 3 * 9 * 5 * (n * k) ** 2
+    assert estimate_memory(cfg, 3, 5) == sum(parts.values())
+    # linear in seeds; heuristics hold no networks
+    assert estimate_memory(cfg, 6, 5) == 2 * estimate_memory(cfg, 3, 5)
+    greedy = memory_parts(cfg, 3, 5, algo="greedy")
+    assert greedy["networks"] == greedy["credit"] == greedy["activations"] == 0
+
+
+def test_available_memory_is_positive_and_below_physical():
+    import os
+
+    avail = available_memory()
+    total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    assert 0 < avail <= total
+
+
+def test_a_run_that_would_not_fit_is_refused_before_it_starts(tmp_path):
+    cfg = load_config("paper", TINY)
+    assert check_memory(cfg, 1, 1) == estimate_memory(cfg, 1, 1)
+    with pytest.raises(MemoryRefusal, match=r"needs about .* GiB \(estimate\), .* available"):
+        check_memory(cfg, 10**6, 65536)
+    res = CliRunner().invoke(
+        app,
+        ["train", "--seeds", 100000, "--set", "train.episodes_per_iteration=65536",
+         "--out", tmp_path / "run", *[a for t in TINY for a in ("--set", t)]],
+    )  # fmt: skip
+    assert res.exit_code == 2 and res.stderr.startswith("error: memory: vdrl on 100000 seed(s)")
+    assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
+
+
+def test_the_big_world_is_within_the_config_bounds_and_every_axis_reaches_it():
+    cfg = load_config("paper")
+    big = _with_world(cfg, **BIG_WORLD)
+    w = big.world
+    assert (w.n_drones, w.n_clusters, w.n_clusters * w.users_per_cluster, w.max_steps) == (
+        50, 100, 10_000, 20)  # fmt: skip
+    points = scale_points(cfg)
+    for axis, target in BIG_WORLD.items():
+        assert max(v for a, v, _ in points if a == axis) == target
+    # C varies with U held at the preset's 300 users
+    c100 = _with_world(cfg, n_clusters=100).world
+    assert c100.n_clusters * c100.users_per_cluster == 300
+    assert points[0][0] == "base" and points[-1][0] == "big world"
+
+
+def test_plot_scale_draws_every_axis(tmp_path):
+    rows = [{"axis": "base", "world": "N=5, C=10, U=300, K=8", "episodes_per_s": 100.0,
+             "estimate_bytes": 2e6, "xla_bytes": 2.1e6}]  # fmt: skip
+    for axis, key in (("n_drones", "N"), ("n_clusters", "C"), ("users", "U"), ("max_steps", "K")):
+        world = {"N": 5, "C": 10, "U": 300, "K": 8, key: 50}
+        rows.append({"axis": axis, "world": ", ".join(f"{k}={v}" for k, v in world.items()),
+                     "episodes_per_s": 10.0, "estimate_bytes": 9e6, "xla_bytes": 8e6})  # fmt: skip
+    rows.append({"axis": "n_drones", "world": "N=64, C=10, U=300, K=8", "skipped": "too big",
+                 "estimate_bytes": 1e12})  # fmt: skip
+    plot_scale(rows, tmp_path / "scale.png")
+    assert (tmp_path / "scale.png").stat().st_size > 5000
