@@ -8,10 +8,14 @@ import pydantic
 import pytest
 
 from uavmeta.config import (
+    ALGO_CONFIGS,
     Config,
     ConfigError,
+    VdrlConfig,
+    algo_defaults,
     apply_overrides,
     config_fields,
+    config_from_dict,
     config_to_yaml,
     list_presets,
     load_config,
@@ -103,9 +107,12 @@ def test_bad_value_names_field_value_and_what_is_allowed(override, field, value,
         ("wrld.n_drones=3", "wrld: unknown section (did you mean world?)"),
         ("train.iteration=5", "train.iteration: unknown field (did you mean train.iterations?)"),
         # The right name in the wrong section, or with no section at all.
-        ("world.gamma=0.9", "world.gamma: unknown field (did you mean train.gamma?)"),
+        ("world.actor_lr=0.1", "world.actor_lr: unknown field (did you mean train.actor_lr?)"),
         ("n_drones=3", "n_drones: unknown section (did you mean world.n_drones?)"),
-        ("zzz=1", "zzz: unknown section (sections: world, channel, tasks, network, train)"),
+        (
+            "zzz=1",
+            "zzz: unknown section (sections: world, channel, tasks, network, train, algo, run)",
+        ),
         ("world.qqqq=1", "world.qqqq: unknown field (uavmeta config fields lists them)"),
     ],
 )
@@ -168,16 +175,17 @@ def test_unknown_preset_lists_the_allowed_ones(tmp_path):
 
 
 def test_every_field_has_a_docstring():
-    for section in (Config, *(f.annotation for f in Config.model_fields.values())):
+    sections = [f.annotation for n, f in Config.model_fields.items() if n != "algo"]
+    for section in (Config, *sections, *ALGO_CONFIGS.values()):
         for name, field in section.model_fields.items():
             assert field.description, f"{section.__name__}.{name} has no docstring"
 
 
 def test_preset_extends_another_field_by_field(tmp_path):
-    cfg = load_config("paper_time_credit")
+    cfg = load_config("paper_as_written")
     base = load_config("paper")
-    assert cfg.train.team_credit == "time" and cfg.network.step_feature
-    assert cfg.world == base.world and cfg.train.gamma == base.train.gamma  # inherited
+    assert cfg.algo.credit == "step" and base.algo.credit == "wall_time"
+    assert cfg.world == base.world and cfg.train == base.train  # inherited
     loop = tmp_path / "loop.yaml"
     loop.write_text(f"extends: {loop}\n")
     with pytest.raises(ConfigError, match="extends itself"):
@@ -202,14 +210,24 @@ def _leaves(tree: dict, prefix: str = "") -> dict:
 def test_config_fields_lists_every_field_with_its_default_and_doc():
     rows = config_fields()
     defaults = _leaves(Config().model_dump(mode="json"))
-    assert [r.name for r in rows] == list(defaults)  # every field, in declaration order
-    for r in rows:
-        assert r.default == defaults[r.name], r.name
+    # Outside `algo`, every field in declaration order; `algo` lists every algorithm's
+    # options, each marked with the algorithms it belongs to, the default's among them.
+    own = [r for r in rows if not r.name.startswith("algo.")]
+    assert [r.name for r in own] == [n for n in defaults if not n.startswith("algo.")]
+    default_algo = Config().algo.name
+    vdrl_rows = [r for r in rows if r.name == "algo.name" or r.doc.startswith(f"[{default_algo}]")]
+    assert [r.name for r in vdrl_rows] == [n for n in defaults if n.startswith("algo.")]
+    algo_rows = [r for r in rows if r.name.startswith("algo.") and r.name != "algo.name"]
+    assert {r.doc.split("]")[0] for r in algo_rows} >= {"[vdrl", "[iac", "[qmix"}
+    for r in own + vdrl_rows:
+        # options that do not apply to the default combination resolve to null
+        assert defaults[r.name] in (r.default, None), r.name
         assert r.doc and "\n" not in r.doc, r.name
-        assert r.type in ("int", "float", "bool", "str", "list[int]"), (r.name, r.type)
         # Every default passes back through --set as its JSON text.
-        if r.type != "list[int]":
+        if r.type != "list[int]" and defaults[r.name] is not None:
             load_config("paper", [f"{r.name}={json.dumps(r.default)}"])
+    for r in rows:
+        assert r.type in ("int", "float", "bool", "str", "list[int]"), (r.name, r.type)
 
 
 def test_config_fields_states_ranges_and_choices():
@@ -220,7 +238,7 @@ def test_config_fields_states_ranges_and_choices():
     assert rows["tasks.p_min"].allowed == "0 <= x <= 1"
     assert rows["channel.tx_power_dbm"].allowed == "finite"
     assert rows["channel.convention"].allowed == "one of: paper, physical"
-    assert rows["network.step_feature"].type == "bool"
+    assert rows["algo.shared_network"].type == "bool"
     assert rows["network.actor_hidden"].allowed == "a list, each 1 <= x <= 4096"
     assert rows["world.n_drones"].doc == "N, number of drone base stations."
 
@@ -242,7 +260,7 @@ def test_the_listed_ranges_are_the_ones_enforced(field, bad):
 
 
 def test_resolved_yaml_loads_back_to_the_same_config(tmp_path):
-    cfg = load_config("paper_time_credit", ["world.n_drones=3", "network.actor_hidden=[8]"])
+    cfg = load_config("paper_as_written", ["world.n_drones=3", "network.actor_hidden=[8]"])
     p = tmp_path / "resolved.yaml"
     p.write_text(config_to_yaml(cfg))
     assert load_config(str(p)) == cfg
@@ -273,3 +291,108 @@ def test_preset_that_is_a_directory_is_refused(tmp_path):
     d.mkdir()
     with pytest.raises(ConfigError, match="is a directory"):
         load_config(str(d))
+
+
+# ------------------------------------------------------------------ algorithm options
+
+
+def test_paper_presets_hold_the_default_vdrl_and_the_paper_as_written():
+    paper = load_config("paper").algo
+    assert paper == VdrlConfig() == algo_defaults("vdrl")
+    assert (paper.credit, paper.gamma, paper.lam, paper.actor_advantage) == (
+        "wall_time",
+        1.0,
+        0.95,
+        None,  # an option of step credit only
+    )
+    written = load_config("paper_as_written").algo
+    assert (written.credit, written.lam, written.actor_advantage) == ("step", None, "individual")
+    assert "paper_time_credit" not in list_presets()
+    assert Config().algo == paper  # no preset: the same defaults
+
+
+@pytest.mark.parametrize("name", list(ALGO_CONFIGS))
+def test_algo_name_selects_that_algorithms_defaults(name):
+    cfg = load_config("paper", [f"algo.name={name}"])
+    assert cfg.algo == algo_defaults(name) and cfg.algo.name == name
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ["algo.credit=step"],
+        ["algo.credit=step", "algo.actor_advantage=team_share"],
+        ["algo.name=iac", "algo.estimator=gae", "algo.shared_network=false"],
+        ["algo.name=qmix", "algo.gamma=0.9"],
+        ["algo.name=greedy"],
+    ],
+)
+def test_resolved_algo_section_loads_back_equal(overrides):
+    cfg = load_config("paper", overrides)
+    assert config_from_dict(cfg.model_dump(mode="json")) == cfg
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (
+            ["algo.credit=step", "algo.lam=0.5"],
+            "algo.lam: 0.5 has no effect with credit='step' (only with credit='wall_time'); "
+            "remove it",
+        ),
+        (
+            ["algo.actor_advantage=team_share"],
+            "algo.actor_advantage: 'team_share' has no effect with credit='wall_time' "
+            "(only with credit='step'); remove it",
+        ),
+        (
+            ["algo.name=iac", "algo.lam=0.9"],
+            "algo.lam: 0.9 has no effect with estimator='td' (only with estimator='gae'); "
+            "remove it",
+        ),
+        (
+            ["algo.name=iac", "algo.credit=step"],
+            "algo.credit: an option of vdrl, not of iac "
+            "(iac's options: shared_network, estimator, gamma, lam)",
+        ),
+        (
+            ["algo.name=random", "algo.gamma=0.9"],
+            "algo.gamma: an option of vdrl, iac, qmix, not of random (random's options: none)",
+        ),
+        (
+            ["algo.name=qmix", "algo.lam=0.9"],
+            "algo.lam: an option of vdrl, iac, not of qmix (qmix's options: gamma)",
+        ),
+        (
+            ["algo.name=ppo2"],
+            "algo.name: 'ppo2' is not an algorithm; allowed: "
+            "vdrl, iac, qmix, random, greedy, stay_home",
+        ),
+        (["algo.lam=null"], "algo.lam: needs a value with credit='wall_time'"),
+        (["algo.gamma=1.5"], "algo.gamma=1.5: Input should be less than or equal to 1"),
+        (["algo.credit=time"], "algo.credit='time': Input should be 'wall_time' or 'step'"),
+        (["algo.zzz=1"], "algo.zzz: unknown field (vdrl's options: credit, gamma, lam, "),
+        (["train.team_credit=time"], "train.team_credit: unknown field"),
+        (["network.step_feature=true"], "network.step_feature: unknown field"),
+    ],
+)
+def test_options_without_effect_are_refused_by_name(overrides, message):
+    with pytest.raises(ConfigError) as err:
+        load_config("paper", overrides)
+    msg = str(err.value)
+    assert msg.startswith(message), msg
+    assert "\n" not in msg
+
+
+def test_options_without_effect_are_refused_in_python_too():
+    with pytest.raises(pydantic.ValidationError, match="lam"):
+        VdrlConfig(credit="step", lam=0.5)
+    assert VdrlConfig(credit="step").lam is None  # not applicable: null, not a default
+
+
+def test_a_preset_of_another_algorithm_refuses_vdrl_options(tmp_path):
+    p = tmp_path / "iac.yaml"
+    p.write_text("extends: paper_as_written\nalgo:\n  name: iac\n")
+    with pytest.raises(ConfigError, match=r"^algo\.credit: an option of vdrl, not of iac"):
+        load_config(str(p))

@@ -35,7 +35,6 @@ TINY = [
     "world.area_radius=3000.0",
     "network.actor_hidden=[8]",
     "network.critic_hidden=[8]",
-    "train.team_credit=time",
     "train.episodes_per_iteration=2",
     "train.entropy_coef=0.01",
     "train.iterations=6",
@@ -72,13 +71,14 @@ def test_drone_losses_sum_to_the_joint_loss_and_give_its_gradient(cfg):
 
     @jax.jit
     def joint_and_split(params, exp):
+        a = cfg.algo
         joint = jax.value_and_grad(vdrl.vdrl_loss, has_aux=True)(
-            params, exp, spec, cfg.train.gamma, c, team_credit="time"
+            params, exp, spec, a.gamma, c, credit=a.credit, lam=a.lam
         )
         credit = world_credit(exp, cfg)
         split = [
             jax.value_and_grad(drone_loss, has_aux=True)(
-                drone_params(params, n), drone_batch(exp, credit, n), spec, c
+                drone_params(params, n), drone_batch(exp, credit, n), spec, a.gamma, a.lam, c
             )
             for n in range(spec.n_drones)
         ]
@@ -99,8 +99,8 @@ def test_drone_losses_sum_to_the_joint_loss_and_give_its_gradient(cfg):
 
 
 def test_step_credit_is_refused_by_name():
-    cfg = load_config("paper", [t for t in TINY if "team_credit" not in t])
-    with pytest.raises(ValueError, match=r"train\.team_credit='step'"):
+    cfg = load_config("paper", [*TINY, "algo.credit=step"])
+    with pytest.raises(ValueError, match=r"algo\.credit='step'"):
         make_world(cfg)
 
 
@@ -166,7 +166,7 @@ def _train(args):
     ("extra", "expected"),
     [
         (["--algo", "iac"], "--decentralised: needs --algo vdrl"),
-        (["--set", "train.team_credit=step"], "train.team_credit='step'"),
+        (["--set", "algo.credit=step"], "algo.credit='step'"),
     ],
 )
 def test_decentralised_cli_refusals_name_the_option(tmp_path, extra, expected):

@@ -159,8 +159,7 @@ def test_decentralised_learners_on_ray_match_the_vmapped_trainer(ray_head, tmp_p
     from uavmeta.config import load_config
 
     address, env = ray_head
-    overrides = [*TINY, "world.n_drones=2", "train.team_credit=time",
-                 "train.episodes_per_iteration=2"]  # fmt: skip
+    overrides = [*TINY, "world.n_drones=2", "train.episodes_per_iteration=2"]
     args = ["train", "--algo", "vdrl", "--decentralised", "--address", address, "--seeds", 2,
             "--iterations", 4, "--quiet", "--out", tmp_path / "run"]  # fmt: skip
     for o in overrides:

@@ -1,9 +1,10 @@
 """VD-RL with one learner per drone: the per-drone pieces as pure functions.
 
-With the wall-time credit, VD-RL's loss is a sum over drones of terms each of which
-depends on one drone's networks only: drone n's critic and actor losses read its own
-states, masks and actions, and the credit of its own decisions, which the world
-computes from the team's service and drone n's own departure times. So N learners,
+With the wall-time credit (docs/learning.md), VD-RL's loss is a sum over drones of terms
+each of which depends on one drone's networks only: drone n's critic and actor losses
+read its own states, masks and actions, and the credit R_{n,k} of its own decisions,
+the team service that lands between its decision k and its next one, which the world
+computes from the team's service events and drone n's own departure times. So N learners,
 each holding only its own actor and critic, that each descend their own term, make
 exactly the updates of the joint (vmapped) trainer. This module holds the pieces;
 `uavmeta.runner.decentral` runs them as separate processes (Ray actors).
@@ -32,7 +33,7 @@ import optax
 from uavmeta._pytree import pytree_dataclass
 from uavmeta.algos import vdrl
 from uavmeta.algos.base import Update, action_log_probs, make_optimizer
-from uavmeta.algos.losses import policy_gradient_loss, squared_loss, team_return_after
+from uavmeta.algos.losses import gae, lambda_return_loss, policy_gradient_loss, window_return
 from uavmeta.algos.networks import NetSpec, masked_entropy, net_spec, policy_mask
 from uavmeta.algos.rollout import Experience, collect
 from uavmeta.algos.train import episode_envs, seed_env
@@ -67,31 +68,37 @@ class DroneBatch:
     mask: jax.Array  # [E, 1, K, L] bool own allowed actions at decision k
     action: jax.Array  # [E, 1, K] int32 own action of decision k
     valid: jax.Array  # [E, 1, K] bool decision k was made (not home yet)
-    credit: jax.Array  # [E, 1, K] float32 team service credited to decision k (share of users)
+    credit: jax.Array  # [E, 1, K] float32 R_{n,k}: team service landing in decision k's window
     team_decisions: jax.Array  # [] int32 decisions made by the whole team over the E episodes
 
 
 def check_decomposable(cfg) -> None:
-    """ValueError (naming the field) unless VD-RL's loss under `cfg` splits by drone.
+    """ValueError (naming the field) unless the config's algorithm is VD-RL with a loss
+    that splits by drone.
 
     The step credit's team TD error ``sum_k (N r_k + sum_n V_n' - sum_n V_n)^2`` couples
     every drone's critic, so only the wall-time credit runs decentralised.
     """
-    credit = cfg.train.team_credit
-    if credit != "time":
+    if cfg.algo.name != "vdrl":
         raise ValueError(
-            f"train.team_credit={credit!r}: decentralised learners need the wall-time "
-            "credit 'time' (the step credit's team TD error couples every drone's critic)"
+            f"algo.name={cfg.algo.name!r}: decentralised learners are VD-RL's "
+            "(its loss splits by drone)"
+        )
+    if cfg.algo.credit != "wall_time":
+        raise ValueError(
+            f"algo.credit={cfg.algo.credit!r}: decentralised learners need the wall-time "
+            "credit 'wall_time' (the step credit's team TD error couples every drone's critic)"
         )
 
 
 def world_credit(exp: Experience, cfg) -> jax.Array:
-    """The credit of every decision [E, N, K] that the world tells each drone: the team
-    service (share of users served, any drone) that lands after the decision in wall
-    time, counting the drone's own later flights (`team_return_after`). Drone n's row
-    depends only on the team's service events and drone n's own departure times."""
+    """The credit R [E, N, K] of every decision that the world tells each drone: the
+    team service (share of users served, by any drone) landing between the decision and
+    the drone's next one (`uavmeta.algos.losses.window_return`, as `vdrl_loss` computes
+    it). Drone n's row depends only on the team's service events (arrival time and
+    amount) and drone n's own departure times; 0 for decisions not made."""
     check_decomposable(cfg)
-    return jnp.where(exp.valid, team_return_after(exp.mu, exp.departure, exp.arrival), 0.0)
+    return window_return(exp.mu, exp.arrival, exp.departure, exp.valid)
 
 
 def drone_batch(exp: Experience, credit: jax.Array, drone: int) -> DroneBatch:
@@ -121,23 +128,24 @@ def stack_drones(trees: list, axis: int = 0):
     return jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=axis), *trees)
 
 
-def drone_loss(params: dict, batch: DroneBatch, spec: NetSpec, entropy_coef=0.0):
+def drone_loss(params: dict, batch: DroneBatch, spec: NetSpec, gamma, lam, entropy_coef=0.0):
     """Drone n's share of the VD-RL loss (wall-time credit) -> (loss [], aux).
 
     params: drone n's ``{"actor", "critic"}`` with leaves [1, ...]; batch: its
-    `DroneBatch` [E, 1, K]. With ``A~_{n,k} = credit_{n,k} - V_n(s_{n,k})`` on valid
-    decisions: ``loss = mean_E sum_k A~^2 - mean_E sum_k stop_grad(A~) log pi_n
-    - c H_n / (team decisions)``, where H_n sums the entropies of drone n's decisions.
-    Summed over drones this is `uavmeta.algos.vdrl.vdrl_loss`, term by term.
+    `DroneBatch` [E, 1, K]. ``A~_{n,k}`` = GAE(gamma, lam) of
+    ``R_{n,k} + gamma V_n(s_{n,k+1}) - V_n(s_{n,k})`` over the drone's own decisions;
+    ``loss = mean_E sum_k (stop_grad(A~ + V_n) - V_n)^2 - mean_E sum_k stop_grad(A~)
+    log pi_n - c H_n / (team decisions)``, where H_n sums the entropies of drone n's
+    decisions. Summed over drones this is `uavmeta.algos.vdrl.vdrl_loss`, term by term.
     aux: critic_loss, actor_loss, entropy (drone n's share of the team's mean entropy),
     v0 (mean over episodes of V_n(s_{n,0})), all [].
     """
     v = vdrl.drone_values(params["critic"], batch.obs, batch.valid, spec)  # [E, 1, K]
-    adv = jnp.where(batch.valid, batch.credit - v, 0.0)
-    critic_loss = squared_loss(adv)
+    adv = gae(batch.credit, v, gamma, lam)
+    critic_loss = lambda_return_loss(adv, v, batch.valid)
     logp, logits = action_log_probs(params["actor"], batch, spec)
     actor_loss = policy_gradient_loss(adv, logp, batch.valid)
-    ent = masked_entropy(logits, policy_mask(batch.mask, batch.location, spec.exclude_stay))
+    ent = masked_entropy(logits, policy_mask(batch.mask, batch.location))
     entropy = jnp.sum(jnp.where(batch.valid, ent, 0.0)) / jnp.maximum(batch.team_decisions, 1)
     aux = {
         "critic_loss": critic_loss,
@@ -156,8 +164,9 @@ def _all_finite(tree) -> jax.Array:
 def drone_update(cfg, spec: NetSpec) -> Update:
     """One drone's learner: the optimiser step of `uavmeta.algos.base.gradient_update`
     (actor with ``train.actor_lr``, critic with ``train.critic_lr``, Adam or SGD, the same
-    schedule) on the gradient of `drone_loss`. Adam is element-wise, so N of these make
-    exactly the step of one Adam over the stacked networks.
+    schedule) on the gradient of `drone_loss` with ``algo.gamma`` and ``algo.lam``. Adam
+    is element-wise, so N of these make exactly the step of one Adam over the stacked
+    networks.
 
     ``apply(params, opt_state, batch, key, iteration) -> (params, opt_state, aux)``; aux
     adds to `drone_loss`'s: ``grad_sq`` [] (squared L2 norm of drone n's gradient) and
@@ -165,6 +174,7 @@ def drone_update(cfg, spec: NetSpec) -> Update:
     """
     check_decomposable(cfg)
     tc = cfg.train
+    gamma, lam = cfg.algo.gamma, cfg.algo.lam
     opt_a, opt_c = make_optimizer(tc.actor_lr, tc), make_optimizer(tc.critic_lr, tc)
 
     def init(params):
@@ -173,7 +183,7 @@ def drone_update(cfg, spec: NetSpec) -> Update:
     def apply(params, opt_state, batch, key, iteration):
         del key, iteration  # one deterministic full-batch step, as gradient_update
         grad_fn = jax.value_and_grad(drone_loss, has_aux=True)
-        (_, aux), grads = grad_fn(params, batch, spec, tc.entropy_coef)
+        (_, aux), grads = grad_fn(params, batch, spec, gamma, lam, tc.entropy_coef)
         ua, sa = opt_a.update(grads["actor"], opt_state[0], params["actor"])
         uc, sc = opt_c.update(grads["critic"], opt_state[1], params["critic"])
         new = {

@@ -51,7 +51,7 @@ def _nbytes(tree) -> int:
     return int(sum(math.prod(x.shape) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree)))
 
 
-def memory_parts(cfg, n_seeds: int, episodes: int | None = None, algo: str = "vdrl") -> dict:
+def memory_parts(cfg, n_seeds: int, episodes: int | None = None, algo: str | None = None) -> dict:
     """The terms of `estimate_memory` in bytes, by name (all for `n_seeds` seeds):
     ``env`` (EnvParams: one world, or one per episode in resample mode), ``episodes``
     (Episode [E, ...]), ``experience`` (Experience [E, ...]), ``networks`` (parameters x 5:
@@ -59,12 +59,14 @@ def memory_parts(cfg, n_seeds: int, episodes: int | None = None, algo: str = "vd
     output over the experience, kept for the backward pass, and its gradient: 2 x 4 E N K
     sum(hidden) per network, plus the actor's logits 3 x 4 E N K L) and ``credit`` (the
     wall-time credit's comparison of every decision with every flight, 9 E (N K)^2 bytes:
-    a bool and two float32). Heuristics have no learner terms."""
+    a bool and two float32). Heuristics have no learner terms. `algo` defaults to the
+    config's ``algo.name``."""
     from uavmeta.algos.networks import net_spec
     from uavmeta.algos.rollout import collect
-    from uavmeta.algos.train import episode_envs, get_algorithm, seed_env
+    from uavmeta.algos.train import configured_algorithm, episode_envs, resolve_config, seed_env
 
-    algorithm = get_algorithm(algo)
+    algorithm = configured_algorithm(cfg, algo)
+    cfg = resolve_config(cfg, algo)
     n_ep = int(episodes if episodes is not None else cfg.train.episodes_per_iteration)
     spec = net_spec(cfg)
     resample = cfg.tasks.mode == "resample"
@@ -94,7 +96,7 @@ def memory_parts(cfg, n_seeds: int, episodes: int | None = None, algo: str = "vd
     return {name: int(v) * int(n_seeds) for name, v in parts.items()}
 
 
-def estimate_memory(cfg, n_seeds: int, episodes: int | None = None, algo: str = "vdrl") -> int:
+def estimate_memory(cfg, n_seeds: int, episodes: int | None = None, algo: str | None = None) -> int:
     """Bytes that training `n_seeds` seeds with `episodes` episodes per iteration (default
     ``train.episodes_per_iteration``) holds at once: the sum of `memory_parts`. An
     estimate from array shapes: XLA's own plan for the compiled program (reported beside
@@ -144,15 +146,16 @@ def world_label(cfg) -> str:
     )
 
 
-def check_memory(cfg, n_seeds: int, episodes: int | None = None, algo: str = "vdrl") -> int:
+def check_memory(cfg, n_seeds: int, episodes: int | None = None, algo: str | None = None) -> int:
     """The estimate of `estimate_memory`, or `MemoryRefusal` with a one-line message
     (estimate, available, what to lower) when it exceeds `available_memory`."""
     need = estimate_memory(cfg, n_seeds, episodes, algo)
     have = available_memory()
     if have and need > have:
         n_ep = episodes if episodes is not None else cfg.train.episodes_per_iteration
+        name = algo or cfg.algo.name
         raise MemoryRefusal(
-            f"memory: {algo} on {n_seeds} seed(s) x {n_ep} episode(s) per iteration of a "
+            f"memory: {name} on {n_seeds} seed(s) x {n_ep} episode(s) per iteration of a "
             f"world with {world_label(cfg)} needs about {_gib(need)} (estimate), "
             f"{_gib(have)} available; use fewer --seeds or train.episodes_per_iteration"
         )
@@ -201,7 +204,8 @@ def scale_points(cfg, quick: bool = False) -> list[tuple[str, object, dict]]:
 
 
 def _measure(cfg, episodes: int, iterations: int) -> dict:
-    """Training episodes/s of VD-RL on one seed (`episodes` per iteration, a chunk of
+    """Training episodes/s of the config's algorithm (VD-RL by default) on one seed
+    (`episodes` per iteration, a chunk of
     `iterations` iterations compiled once, timed on its second run) and XLA's memory
     plan of that compiled chunk."""
     from uavmeta.algos.train import make_trainer, seed_keys
@@ -210,7 +214,7 @@ def _measure(cfg, episodes: int, iterations: int) -> dict:
         update={"train": cfg.train.model_copy(update={"episodes_per_iteration": episodes})}
     )
     keys = seed_keys([0])
-    trainer = make_trainer(cfg, "vdrl")
+    trainer = make_trainer(cfg)
     state = jax.jit(jax.vmap(trainer.init))(keys)
     chunk = jax.jit(jax.vmap(lambda st: trainer.run(st, iterations)))
     t0 = time.perf_counter()
