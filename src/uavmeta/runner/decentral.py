@@ -6,10 +6,10 @@ optimiser state, for every seed. The driver plays the world: it holds the simula
 
 1. flies the iteration's E episodes with the actors the drones last sent it;
 2. sends drone n one message, its `DroneBatch`: its own trajectory (states, masks,
-   actions, validity: what it observed and did) and the credit of each of its decisions,
-   the team service that landed after it in wall time (a share of users, which the
-   world computes from the team's service events and drone n's own departure times)
-   plus the team's decision count;
+   actions, validity: what it observed and did) and the credit R_{n,k} of each of its
+   decisions, the team service that landed between that decision and its next one (a
+   share of users, which the world computes from the team's service events and drone
+   n's own departure times), plus the team's decision count;
 3. gets one reply from each drone, computed from nothing else: its new actor (the
    policy it flies next) and its loss metrics.
 
