@@ -45,7 +45,13 @@ def sweep_cmd(
     interrupted sweep continues where it stopped.
     """
     from uavmeta.runner.ray_session import RayUnavailable
-    from uavmeta.runner.ray_sweep import SweepError, expand_cells, load_grid, run_sweep
+    from uavmeta.runner.ray_sweep import (
+        SweepError,
+        expand_cells,
+        load_grid,
+        pending_cells,
+        run_sweep,
+    )
 
     try:
         grid = load_grid(grid_file)
@@ -53,18 +59,9 @@ def sweep_cmd(
     except SweepError as err:
         fail(str(err))
     output_path(out, "dir", "--out", force=True)
-    if address is None:
-        from uavmeta.config import config_from_dict
-        from uavmeta.runner.scale import MemoryRefusal, check_memory, estimate_memory
-
-        largest = max(
-            cells,
-            key=lambda c: estimate_memory(config_from_dict(c.config), len(c.seeds), algo=c.algo),
-        )
-        try:
-            check_memory(config_from_dict(largest.config), len(largest.seeds), algo=largest.algo)
-        except MemoryRefusal as err:
-            fail(f"cell {largest.label()}: {err}")
+    todo = pending_cells(cells, out)
+    if address is None and todo:
+        _check_sweep_memory(todo)
     try:
         doc = run_sweep(grid, out, address=address, log=_stderr)
     except RayUnavailable as err:
@@ -79,6 +76,26 @@ def sweep_cmd(
     if doc["failed"]:
         _stderr(f"error: {len(doc['failed'])} cell(s) failed; run the command again to retry them")
         raise typer.Exit(code=1)
+
+
+def _check_sweep_memory(cells) -> None:
+    """`fail` when the largest cell would not fit in this machine's memory (cells with
+    the same world, networks and episodes share one estimate)."""
+    from uavmeta.config import config_from_dict
+    from uavmeta.runner.scale import MemoryRefusal, check_memory, estimate_memory
+
+    largest, need, seen = None, -1, {}
+    for cell in cells:
+        c = cell.config
+        key = json.dumps([cell.algo, c["world"], c["network"], c["train"], c["tasks"]])
+        if key not in seen:
+            seen[key] = estimate_memory(config_from_dict(c), 1, algo=cell.algo)
+        if seen[key] * len(cell.seeds) > need:
+            largest, need = cell, seen[key] * len(cell.seeds)
+    try:
+        check_memory(config_from_dict(largest.config), len(largest.seeds), algo=largest.algo)
+    except MemoryRefusal as err:
+        fail(f"cell {largest.label()}: {err}")
 
 
 def _print_sweep(doc: dict) -> None:

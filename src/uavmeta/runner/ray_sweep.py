@@ -49,6 +49,7 @@ __all__ = [
     "expand_cells",
     "in_process_executor",
     "load_grid",
+    "pending_cells",
     "plot_sweep",
     "ray_executor",
     "run_cell",
@@ -357,6 +358,11 @@ def _stored_rows(out: Path, cell: Cell) -> list[dict] | None:
     if doc.get("identity") != json.loads(json.dumps(cell.identity(), default=str)):
         return None
     return doc.get("rows")
+
+
+def pending_cells(cells: list[Cell], out) -> list[Cell]:
+    """The cells of `cells` not yet finished in the sweep folder `out`."""
+    return [c for c in cells if _stored_rows(Path(out), c) is None]
 
 
 def plot_sweep(table: pd.DataFrame, path) -> None:

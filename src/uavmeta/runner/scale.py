@@ -203,11 +203,11 @@ def scale_points(cfg, quick: bool = False) -> list[tuple[str, object, dict]]:
     return points
 
 
-def _measure(cfg, episodes: int, iterations: int) -> dict:
+def _measure(cfg, episodes: int, iterations: int, min_seconds: float = 1.0) -> dict:
     """Training episodes/s of the config's algorithm (VD-RL by default) on one seed
-    (`episodes` per iteration, a chunk of
-    `iterations` iterations compiled once, timed on its second run) and XLA's memory
-    plan of that compiled chunk."""
+    (`episodes` per iteration, a chunk of `iterations` iterations compiled once, run once
+    to warm up, then again and again for at least `min_seconds`) and XLA's memory plan
+    of that compiled chunk."""
     from uavmeta.algos.train import make_trainer, seed_keys
 
     cfg = cfg.model_copy(
@@ -230,9 +230,11 @@ def _measure(cfg, episodes: int, iterations: int) -> dict:
             + mem.temp_size_in_bytes
         )
     state, _ = jax.block_until_ready(compiled(state))  # first run (warm caches)
-    t0 = time.perf_counter()
-    jax.block_until_ready(compiled(state))
-    run_s = time.perf_counter() - t0
+    runs, t0 = 0, time.perf_counter()
+    while runs == 0 or time.perf_counter() - t0 < min_seconds:
+        jax.block_until_ready(compiled(state))  # the same chunk again: same work
+        runs += 1
+    run_s = (time.perf_counter() - t0) / runs
     return {
         "episodes_per_s": episodes * iterations / run_s,
         "iteration_s": run_s / iterations,
@@ -263,7 +265,7 @@ def bench_scale(
             row.update(_measure(cfg_p, episodes, iterations))
             log(
                 f"  {row['world']}: {row['episodes_per_s']:.1f} training episodes/s, "
-                f"estimate {_gib(est)}, XLA {_gib(row['xla_bytes'] or 0)}"
+                f"estimate {est / 2**20:.1f} MiB, XLA {(row['xla_bytes'] or 0) / 2**20:.1f} MiB"
             )
         rows.append(row)
     return rows
