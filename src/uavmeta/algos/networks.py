@@ -28,11 +28,13 @@ __all__ = [
     "NetSpec",
     "actor_logits",
     "actor_policy",
+    "actor_policy_reference",
     "apply_stacked",
     "init_mlp",
     "init_stacked",
     "masked_entropy",
     "mlp_apply",
+    "drone_logits",
     "drone_state",
     "home_state",
     "net_spec",
@@ -230,7 +232,50 @@ def actor_policy(
     ``policy_params = (actor, mission_time)``: actor leaves [N, ...] (per drone) or
     unbatched (shared, with drone id), mission_time [] seconds. Returns
     (action [] int32, logp []) sampled from the masked softmax by inverse CDF.
+    Per-drone logits come from `drone_logits`; `actor_policy_reference` is the same
+    policy written plainly.
     """
+    spec, shared = spec_shared
+    actor, mission_time = policy_params
+    obs = drone_state(view.location, view.departure, view.flights, mission_time, spec)  # [D]
+    if shared:
+        logits = mlp_apply(actor, with_drone_id(obs, view.drone, spec.n_drones), spec.activation)
+    else:
+        logits = drone_logits(actor, obs, view.drone, spec.activation)
+    return masked_categorical(logits, policy_mask(mask, view.location, spec.exclude_stay), u)
+
+
+def drone_logits(actor, obs: jax.Array, drone: jax.Array, activation: str = "tanh"):
+    """Output [D_out] of drone `drone`'s network (leaves [N, ...]) at its state obs [D].
+
+    The rollout vmaps this over episodes whose deciding drones differ. Indexing every
+    layer by a batched drone index would copy that drone's whole network per episode
+    and event (about 20 kB); only the first layer [D, H] is indexed here, and the
+    later layers of all N drones are applied to its output, one matmul against the
+    stacked weights, before the drone's row is kept. That spends N times the
+    arithmetic of those layers and runs several times faster on CPU. Equal, up to
+    float rounding, to ``mlp_apply(tree.map(lambda p: p[drone], actor), obs)``.
+    """
+    act = _ACTIVATIONS[activation]
+    first, rest = actor[0], actor[1:]
+    x = obs @ first["w"][drone] + first["b"][drone]  # [H]
+    if not rest:
+        return x
+    x = act(x)
+    for i, layer in enumerate(rest):
+        # [H] -> [N, H'] for the first of them, then [N, H] -> [N, H'] drone by drone.
+        x = jnp.einsum("d,ndh->nh" if i == 0 else "nd,ndh->nh", x, layer["w"]) + layer["b"]
+        if i < len(rest) - 1:
+            x = act(x)
+    return x[drone]
+
+
+def actor_policy_reference(
+    spec_shared: tuple[NetSpec, bool], policy_params, view: DroneView, mask: jax.Array, u: jax.Array
+):
+    """`actor_policy` written plainly: the deciding drone's network is indexed out of
+    the stacked weights and applied. Same arguments and results; the tests compare the
+    two and `uavmeta bench train` runs it as the previous design."""
     spec, shared = spec_shared
     actor, mission_time = policy_params
     obs = drone_state(view.location, view.departure, view.flights, mission_time, spec)  # [D]

@@ -7,6 +7,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from uavmeta import _random
 from uavmeta._pytree import pytree_dataclass
 from uavmeta.algos.networks import NetSpec, drone_state
 from uavmeta.env.core import EnvParams, Policy, rollout
@@ -73,7 +74,7 @@ def collect(
     """
     n_drones = env.delay.shape[-1]
     shape = (n_episodes, n_drones, env.max_steps)
-    uniforms = jax.random.uniform(key, shape, dtype=env.flight_time.dtype)
+    uniforms = _random.uniform(key, shape, dtype=env.flight_time.dtype)  # = jax.random's
     run = partial(rollout, policy, policy_params)
     env_axis = 0 if batched_env else None
     ep = jax.vmap(run, in_axes=(env_axis, 0))(env, uniforms)

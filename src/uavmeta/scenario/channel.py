@@ -6,9 +6,12 @@ serves one link, a [U, N] table or a vmapped batch of realizations.
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 
+from uavmeta import _random
 from uavmeta.config import ChannelConfig, channel_constants
 
 SPEED_OF_LIGHT = 299_792_458.0  # m/s
@@ -42,20 +45,33 @@ def link_rate(
     p_los = los_probability(theta, channel.los_a, channel.los_b)
     fspl = free_space_loss_db(d, channel.carrier_hz)
     noise = k["noise_w_per_hz"] * channel.bandwidth_hz
+    # snr = P / (N0 B 10^(h / kappa)) = exp(ln(P / (N0 B)) - h ln(10) / kappa): XLA's
+    # pow costs about ten times exp on CPU, and resample mode evaluates 2 U N of them.
+    log_snr0 = math.log(k["tx_power_w"] / noise)
+    per_db = math.log(10.0) / k["kappa"]
 
     def _rate(shadow_db):
-        snr = k["tx_power_w"] / (noise * 10.0 ** ((fspl + shadow_db) / k["kappa"]))
+        snr = jnp.exp(log_snr0 - (fspl + shadow_db) * per_db)
         return channel.bandwidth_hz * jnp.log2(1.0 + snr)
 
     return p_los * _rate(shadow_los_db) + (1.0 - p_los) * _rate(shadow_nlos_db)
 
 
 def sample_shadowing(
-    key: jax.Array, shape: tuple[int, ...], channel: ChannelConfig, dtype=jnp.float32
+    key: jax.Array,
+    shape: tuple[int, ...],
+    channel: ChannelConfig,
+    dtype=jnp.float32,
+    rng=_random,
 ) -> tuple[jax.Array, jax.Array]:
-    """Draw ``(s_LoS, s_NLoS)`` of the given shape, dB, Normal(mu_X, sigma_X^2)."""
+    """Draw ``(s_LoS, s_NLoS)`` of the given shape, dB, Normal(mu_X, sigma_X^2).
+
+    The standard normals are ``rng.normal(key, (2, *shape))``: by default
+    `uavmeta._random`, which gives ``jax.random.normal``'s numbers faster (resample mode
+    draws 2 U N of them per episode); ``rng=jax.random`` runs JAX's own code.
+    """
     k = channel_constants(channel)
-    z = jax.random.normal(key, (2, *shape), dtype=dtype)
+    z = rng.normal(key, (2, *shape), dtype=dtype)
     s_los = channel.mu_los_db + k["sigma_los_db"] * z[0]
     s_nlos = channel.mu_nlos_db + k["sigma_nlos_db"] * z[1]
     return s_los, s_nlos

@@ -5,6 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from uavmeta import _random
 from uavmeta._pytree import pytree_dataclass
 from uavmeta.config import Config
 from uavmeta.scenario.channel import sample_shadowing, user_rates
@@ -43,11 +44,16 @@ def sample_task(key: jax.Array, cfg: Config) -> Task:
     )
 
 
-def sample_realization(key: jax.Array, layout: Layout, task: Task, cfg: Config) -> Realization:
+def sample_realization(
+    key: jax.Array, layout: Layout, task: Task, cfg: Config, rng=_random
+) -> Realization:
     """Draw a realization of `task` on `layout` (SPEC section 3).
 
     ``active_u ~ Bernoulli(p_c(u))``, ``t_u ~ Normal(m_c, s_c^2)`` truncated to [0, T],
     ``b_u ~ U(b_min, b_max)``, shadowing per (u, n) as in SPEC section 2. Vmappable.
+    The draws are ``rng.uniform``, ``rng.truncated_normal`` and ``rng.normal``: by
+    default `uavmeta._random`, the numbers of `jax.random` computed faster on CPU;
+    ``rng=jax.random`` runs JAX's own code (the benchmarks' baseline).
     """
     t_max = cfg.world.mission_time
     n_u = layout.user_cluster.shape[0]
@@ -55,15 +61,15 @@ def sample_realization(key: jax.Array, layout: Layout, task: Task, cfg: Config) 
     dtype = layout.clusters.dtype
     k_a, k_t, k_b, k_s = jax.random.split(key, 4)
     c = layout.user_cluster
-    active = jax.random.uniform(k_a, (n_u,), dtype=dtype) < task.activity[c]
+    active = rng.uniform(k_a, (n_u,), dtype=dtype) < task.activity[c]
     mean, spread = task.peak[c], task.spread[c]
     lower, upper = (0.0 - mean) / spread, (t_max - mean) / spread
-    z = jax.random.truncated_normal(k_t, lower, upper, (n_u,), dtype=dtype)
+    z = rng.truncated_normal(k_t, lower, upper, (n_u,), dtype=dtype)
     request_time = jnp.clip(mean + spread * z, 0.0, t_max)
-    bits = jax.random.uniform(
+    bits = rng.uniform(
         k_b, (n_u,), dtype=dtype, minval=cfg.tasks.bits_min, maxval=cfg.tasks.bits_max
     )
-    s_los, s_nlos = sample_shadowing(k_s, (n_u, n_d), cfg.channel, dtype)
+    s_los, s_nlos = sample_shadowing(k_s, (n_u, n_d), cfg.channel, dtype, rng)
     rate = user_rates(
         layout.user_xy, c, layout.clusters, layout.altitudes, s_los, s_nlos, cfg.channel
     )
