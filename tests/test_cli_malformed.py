@@ -25,7 +25,8 @@ from uavmeta.scenario.instance import InstanceError, load_instance, parse_instan
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 RUNNER = CliRunner()
-FIELDS = {r.name: r for r in config_fields()}
+# Fields of the sections every config has (the algo.* options depend on algo.name).
+FIELDS = {r.name: r for r in config_fields() if not r.name.startswith("algo.")}
 SECTIONS = sorted({name.split(".")[0] for name in FIELDS})
 
 

@@ -359,16 +359,17 @@ def test_resolved_algo_section_loads_back_equal(overrides):
         ),
         (
             ["algo.name=random", "algo.gamma=0.9"],
-            "algo.gamma: an option of vdrl, iac, qmix, not of random (random's options: none)",
+            "algo.gamma: an option of vdrl, iac, qmix, ippo, mappo, not of random "
+            "(random's options: none)",
         ),
         (
             ["algo.name=qmix", "algo.lam=0.9"],
-            "algo.lam: an option of vdrl, iac, not of qmix (qmix's options: gamma)",
+            "algo.lam: an option of vdrl, iac, ippo, mappo, not of qmix (qmix's options: gamma)",
         ),
         (
             ["algo.name=ppo2"],
             "algo.name: 'ppo2' is not an algorithm; allowed: "
-            "vdrl, iac, qmix, random, greedy, stay_home",
+            "vdrl, iac, qmix, ippo, mappo, random, greedy, stay_home",
         ),
         (["algo.lam=null"], "algo.lam: needs a value with credit='wall_time'"),
         (["algo.gamma=1.5"], "algo.gamma=1.5: Input should be less than or equal to 1"),

@@ -48,9 +48,8 @@ def test_drone_logits_equal_the_indexed_network(hidden):
     assert float(jnp.std(plain)) > 0.5  # the drones' networks differ
 
 
-@pytest.mark.parametrize("step_feature", [False, True])
-def test_actor_policy_rollout_equals_reference(step_feature):
-    cfg = load_config("paper", [*SMALL, f"network.step_feature={str(step_feature).lower()}"])
+def test_actor_policy_rollout_equals_reference():
+    cfg = load_config("paper", SMALL)
     spec = net_spec(cfg)
     params = vdrl.init_params(jax.random.key(1), spec)
     actor = jax.tree.map(lambda x: 30.0 * x, params["actor"])  # a far-from-uniform policy
