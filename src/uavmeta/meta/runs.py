@@ -220,8 +220,9 @@ def run_job(
         load_checkpoint,
         save_checkpoint,
     )
+    from uavmeta.runner.jobs import _status_line, environment_info, signal_name
+    from uavmeta.runner.jobs import create_run_dir as _new_run_dir
     from uavmeta.runner.loop import ChunkRunner, chunk_bounds
-    from uavmeta.runner.runs import _new_run_dir, _status_line, environment_info, signal_name
 
     out = Path(out)
     total, chunk = int(job.total), int(job.chunk)
