@@ -119,7 +119,7 @@ def _print_sweep(doc: dict) -> None:
             f"{conv}/{len(grp)}",
             f"{grp['wall_s'].iloc[0]:.1f}",
         )
-    Console().print(view)
+    Console(width=140).print(view)
     print(f"wrote {doc['results']}, {doc['csv']} and {doc['summary']}")
 
 
@@ -186,7 +186,7 @@ def bench_scale_cmd(
             f"{(r['xla_bytes'] or 0) / 2**20:.1f}",
             f"{r['compile_s']:.1f}",
         )
-    Console().print(view)
+    Console(width=140).print(view)
     plot_scale(rows, png)
     _stderr(f"wrote {png}")
     print(rows_json(rows))
@@ -251,24 +251,27 @@ def bench_comms_cmd(
     )
     for col in (
         "method",
-        "messages",
-        "learning signal B",
+        "signal messages",
+        "signal B",
         "formula",
-        "with simulator B",
+        "+ simulator B",
+        "measured messages",
         "measured B",
     ):
         view.add_column(col, justify="left" if col in ("method", "formula") else "right")
     rows = comms_formulas(n, e, k, d)
     for r in rows:
+        ours = r["method"].startswith("vdrl")
         view.add_row(
             r["method"],
             str(r["messages"]),
             f"{r['bytes']:,}",
             r["formula"],
             f"{r['bytes'] + shared:,}",
-            f"{wire:,.0f}" if r["method"].startswith("vdrl") else "-",
+            f"{measured['messages']:.0f}" if ours else "-",
+            f"{wire:,.0f}" if ours else "-",
         )
-    Console().print(view)
+    Console(width=140).print(view)
     print(
         f"simulator traffic, the same for every method: own trajectories "
         f"{sizes['experience']:,} B down, actors {sizes['policy']:,} B up; "

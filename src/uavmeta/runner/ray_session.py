@@ -85,11 +85,17 @@ def ray_session(address: str | None = None, num_cpus: int = LOCAL_NUM_CPUS) -> I
         "log_to_driver": False,
         "logging_level": logging.ERROR,
     }
+    import warnings
+
     try:
-        if address is None:
-            ray.init(num_cpus=num_cpus, include_dashboard=False, **options)
-        else:
-            ray.init(address=address, **options)
+        with warnings.catch_warnings():
+            # Ray starts its processes by fork + exec, which JAX's fork warning cannot
+            # tell from a bare fork; nothing of JAX runs in the child.
+            warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called")
+            if address is None:
+                ray.init(num_cpus=num_cpus, include_dashboard=False, **options)
+            else:
+                ray.init(address=address, **options)
     except (ConnectionError, ValueError, RuntimeError) as err:
         where = "a local Ray instance" if address is None else f"the Ray cluster at {address!r}"
         text = " ".join(str(err).split())[:200]

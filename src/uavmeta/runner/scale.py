@@ -206,8 +206,8 @@ def scale_points(cfg, quick: bool = False) -> list[tuple[str, object, dict]]:
 def _measure(cfg, episodes: int, iterations: int, min_seconds: float = 1.0) -> dict:
     """Training episodes/s of the config's algorithm (VD-RL by default) on one seed
     (`episodes` per iteration, a chunk of `iterations` iterations compiled once, run once
-    to warm up, then again and again for at least `min_seconds`) and XLA's memory plan
-    of that compiled chunk."""
+    to warm up, then again and again for at least `min_seconds` and 3 runs, the fastest
+    run counted) and XLA's memory plan of that compiled chunk."""
     from uavmeta.algos.train import make_trainer, seed_keys
 
     cfg = cfg.model_copy(
@@ -230,11 +230,12 @@ def _measure(cfg, episodes: int, iterations: int, min_seconds: float = 1.0) -> d
             + mem.temp_size_in_bytes
         )
     state, _ = jax.block_until_ready(compiled(state))  # first run (warm caches)
-    runs, t0 = 0, time.perf_counter()
-    while runs == 0 or time.perf_counter() - t0 < min_seconds:
+    times, t_end = [], time.perf_counter() + min_seconds
+    while len(times) < 3 or time.perf_counter() < t_end:
+        t0 = time.perf_counter()
         jax.block_until_ready(compiled(state))  # the same chunk again: same work
-        runs += 1
-    run_s = (time.perf_counter() - t0) / runs
+        times.append(time.perf_counter() - t0)
+    run_s = min(times)  # on a shared machine the fastest run is the least disturbed
     return {
         "episodes_per_s": episodes * iterations / run_s,
         "iteration_s": run_s / iterations,
@@ -290,7 +291,8 @@ def plot_scale(rows: list[dict], path) -> None:
         "max_steps": "steps K",
     }
     keys = {"n_drones": "N", "n_clusters": "C", "users": "U", "max_steps": "K"}
-    fig, axes = plt.subplots(1, 4, figsize=(17, 3.8))
+    fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
+    fig.subplots_adjust(wspace=0.6)
     for ax, (axis, label) in zip(axes, names.items(), strict=True):
         pts = [base] + [r for r in rows if r["axis"] == axis and "skipped" not in r]
         xs = [_world_value(r["world"], keys[axis]) for r in pts]
@@ -311,6 +313,15 @@ def plot_scale(rows: list[dict], path) -> None:
             lines = ax.get_legend_handles_labels()
             more = twin.get_legend_handles_labels()
             ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize=7, loc="upper right")
+    big = [r for r in rows if r["axis"] == "big world" and "skipped" not in r]
+    if big:
+        b = big[0]
+        fig.suptitle(
+            f"big world {b['world']}: {b['episodes_per_s']:.1f} training episodes/s, "
+            f"memory {b['estimate_bytes'] / 2**20:.0f} MiB estimated, "
+            f"{(b['xla_bytes'] or 0) / 2**20:.0f} MiB planned by XLA",
+            y=1.02,
+        )
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
