@@ -373,6 +373,7 @@ def plot_sweep(table: pd.DataFrame, path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     from uavmeta.stats import G_BOUNDS, mean_ci95
 
@@ -409,6 +410,7 @@ def plot_sweep(table: pd.DataFrame, path) -> None:
                 lo.append(m - a)
                 hi.append(b - m)
             ax.errorbar(xs, ms, yerr=[lo, hi], marker="o", capsize=3, label=label)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_title(f"preset {Path(preset).stem}")
         ax.set_xlabel("drones N")
         ax.set_ylabel("final G (mean, 95% CI over seeds)")
