@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 
 from uavmeta._pytree import pytree_dataclass
-from uavmeta.algos import iac, qmix, vdrl
+from uavmeta.algos import iac, ppo, qmix, vdrl
 from uavmeta.algos.base import Algorithm, make_optimizer, step_size
 from uavmeta.algos.heuristics import greedy_policy, random_feasible_policy, stay_home_policy
 from uavmeta.algos.networks import NetSpec, net_spec
@@ -75,6 +75,8 @@ ALGORITHMS: dict[str, Algorithm] = {
     "vdrl": vdrl.ALGO,
     "iac": iac.ALGO,
     "qmix": qmix.ALGO,
+    "ippo": ppo.IPPO,
+    "mappo": ppo.MAPPO,
     "random": _heuristic("random", random_feasible_policy, lambda env: None),
     "greedy": _heuristic("greedy", greedy_policy, lambda env: env.flight_time),
     "stay_home": _heuristic("stay_home", stay_home_policy, lambda env: None),
@@ -226,12 +228,22 @@ class Trainer:
     iterations: int  # the configured number of iterations, train.iterations
 
 
-def make_trainer(cfg, algo: str | Algorithm | None = None, env: EnvParams | None = None) -> Trainer:
+def make_trainer(
+    cfg,
+    algo: str | Algorithm | None = None,
+    env: EnvParams | None = None,
+    *,
+    world: tuple | None = None,
+    init_params: Any = None,
+) -> Trainer:
     """Build the `Trainer` of config `cfg` and algorithm `algo` (see the module docstring;
     default ``cfg.algo.name``; another name follows `resolve_config`).
 
     `env`: one fixed world for every seed (for example from
     `uavmeta.env.core.instance_env_params`); by default each seed's key draws its own.
+    `world`: ``(layout, task, env0)`` used instead of the seed's world, in either mode
+    (meta-learning trains on given tasks; the arrays may be traced, e.g. vmapped).
+    `init_params`: a parameter tree to start from instead of ``algorithm.init``.
     """
     algorithm = configured_algorithm(cfg, algo)
     cfg = resolve_config(cfg, algo)
@@ -244,12 +256,17 @@ def make_trainer(cfg, algo: str | Algorithm | None = None, env: EnvParams | None
     update = algorithm.updater(cfg, spec) if algorithm.learns else None
     policy = algorithm.policy(spec)
 
-    def world(key):
+    def world_of(key):
+        if world is not None:
+            return world
         layout, task, env_fixed = seed_env(key, cfg)
         return layout, task, (env if env is not None else env_fixed)
 
     def init(key: jax.Array) -> TrainState:
-        params = algorithm.init(jax.random.fold_in(key, 3), spec)
+        if init_params is not None:
+            params = init_params
+        else:
+            params = algorithm.init(jax.random.fold_in(key, 3), spec)
         opt_state = update.init(params) if update is not None else ()
         return TrainState(
             params=params,
@@ -284,7 +301,7 @@ def make_trainer(cfg, algo: str | Algorithm | None = None, env: EnvParams | None
 
     def run(state: TrainState, n: int, limit: int | None = None):
         key = jax.random.wrap_key_data(state.key_data)
-        layout, task, env0 = world(key)
+        layout, task, env0 = world_of(key)
         body = partial(iteration, layout, task, env0, key)
         if limit is not None:
             # Past `limit` an iteration leaves the state as it is: one compiled chunk
