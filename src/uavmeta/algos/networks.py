@@ -225,7 +225,7 @@ def actor_policy(
         logits = mlp_apply(actor, with_drone_id(obs, view.drone, spec.n_drones), spec.activation)
     else:
         logits = drone_logits(actor, obs, view.drone, spec.activation)
-    return masked_categorical(logits, policy_mask(mask, view.location, spec.exclude_stay), u)
+    return masked_categorical(logits, policy_mask(mask, view.location), u)
 
 
 def drone_logits(actor, obs: jax.Array, drone: jax.Array, activation: str = "tanh"):
