@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -90,10 +91,16 @@ def _stop_head(proc: subprocess.Popen, temp_dir: str) -> None:
 
 @pytest.fixture(scope="module")
 def ray_head():
-    """(address, env) of a Ray head on 127.0.0.1, 2 CPUs, no dashboard."""
+    """(address, env) of a Ray head on 127.0.0.1, 2 CPUs, no dashboard, token
+    authentication with a token of its own (env carries its path for the clients)."""
     temp_dir = tempfile.mkdtemp(prefix="uvray-", dir="/tmp")  # short: socket paths
     port = _free_port()
-    env = {**os.environ, **RAY_ENV, "PYTHONUNBUFFERED": "1"}
+    # A token of its own, so that neither ~/.ray/auth_token nor its absence matters.
+    token = Path(temp_dir) / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    token.chmod(0o600)
+    env = {**os.environ, **RAY_ENV, "PYTHONUNBUFFERED": "1", "RAY_AUTH_MODE": "token",
+           "RAY_AUTH_TOKEN_PATH": str(token)}  # fmt: skip
     log_path = Path(temp_dir) / "head.log"
     argv = [
         _ray_exe(), "start", "--head", "--block",

@@ -11,7 +11,9 @@ Two ways to run:
 - an address (``HOST:PORT`` of a running head, or ``auto``): the command joins that
   cluster as a driver and leaves it running when it ends. A head on this machine's
   loopback (``127.0.0.1:PORT``, started with ``--node-ip-address=127.0.0.1``) is joined
-  through loopback too.
+  through loopback too, with token authentication when ``~/.ray/auth_token`` exists (as
+  ``ray start --head`` decides); elsewhere set Ray's ``RAY_AUTH_MODE=token`` (and
+  ``RAY_AUTH_TOKEN_PATH``) for a cluster that uses tokens.
 
 Workers import the same uavmeta as the driver: the driver's source folder goes first on
 their ``PYTHONPATH`` (a cluster whose nodes lack it falls back to the installed
@@ -69,6 +71,12 @@ def ray_session(address: str | None = None, num_cpus: int = LOCAL_NUM_CPUS) -> I
         # that a local instance never leaves loopback and a driver finds a head bound to
         # 127.0.0.1. Ray reads it when it is imported.
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    if address is not None and _is_loopback(address) and "RAY_AUTH_MODE" not in os.environ:
+        # `ray start --head` turns token authentication on when ~/.ray/auth_token exists
+        # (a local instance creates it), but a driver given an address does not follow;
+        # for a head on this machine, follow what the head did.
+        if (Path.home() / ".ray" / "auth_token").is_file():
+            os.environ["RAY_AUTH_MODE"] = "token"
     try:
         import ray
     except ModuleNotFoundError:
