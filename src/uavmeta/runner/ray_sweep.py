@@ -220,9 +220,8 @@ class Cell:
 def expand_cells(grid: SweepGrid) -> list[Cell]:
     """Every cell of `grid`, each config resolved and validated (`SweepError` naming the
     cell and the field). Order: presets, algorithms, drone counts, extra axes."""
-    from uavmeta.config import Config, ConfigError, load_config
+    from uavmeta.config import ConfigError, load_config
 
-    has_algo_section = "algo" in Config.model_fields
     axes = list(grid.grid.items())
     cells = []
     for preset, algo in itertools.product(grid.presets, grid.algorithms):
@@ -233,8 +232,7 @@ def expand_cells(grid: SweepGrid) -> list[Cell]:
         counts = grid.n_drones or [base.world.n_drones]
         for n, combo in itertools.product(counts, itertools.product(*(v for _, v in axes))):
             pairs = tuple((k, v) for (k, _), v in zip(axes, combo, strict=True))
-            ov = [f"algo.name={algo}"] if has_algo_section else []
-            ov += [*grid.set, f"world.n_drones={n}"]
+            ov = [f"algo.name={algo}", *grid.set, f"world.n_drones={n}"]
             ov += [f"{k}={json.dumps(v)}" for k, v in pairs]
             if grid.iterations is not None:
                 ov.append(f"train.iterations={grid.iterations}")
