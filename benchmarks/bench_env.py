@@ -1,7 +1,7 @@
 """Simulator throughput: the batched jitted rollout against the plain-Python reference.
 
 Run: ``python benchmarks/bench_env.py [--quick]`` (the same as ``uavmeta bench env``).
-Prints a table, then one JSON line with the figures and the ratio.
+Prints a table, then one JSON line with the figures and the ratios.
 """
 
 import sys

@@ -1,12 +1,12 @@
-"""VD-RL training throughput; same as ``uavmeta bench train [--quick]``.
+"""VD-RL training throughput, against the previous design in the same process.
 
-Usage: python benchmarks/bench_train.py [--quick]
+Run: ``python benchmarks/bench_train.py [--quick]`` (the same as ``uavmeta bench train``).
+Prints a table, then one JSON line with the figures and the ratio.
 """
 
 import sys
 
-from uavmeta.config import load_config
-from uavmeta.runner.bench import bench_train
+from uavmeta.cli import app
 
 if __name__ == "__main__":
-    bench_train(load_config("paper"), quick="--quick" in sys.argv[1:])
+    app(["bench", "train", *sys.argv[1:]])

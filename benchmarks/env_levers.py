@@ -9,12 +9,12 @@ each printed as a ratio against the one-core threefry baseline of the same run.
 import json
 import sys
 
-from uavmeta.bench_env import host_devices
+from uavmeta.algos.devices import host_devices
 
 host_devices()
 
 from uavmeta import load_config  # noqa: E402
-from uavmeta.bench_env import run_env_benchmark  # noqa: E402
+from uavmeta.runner.bench import env_figures  # noqa: E402
 
 
 def main(seconds: float = 6.0) -> None:
@@ -22,9 +22,7 @@ def main(seconds: float = 6.0) -> None:
     rows = {}
     for devices in (1, None):
         for prng in ("threefry2x32", "rbg"):
-            r = run_env_benchmark(
-                cfg, seconds=seconds, devices=devices, prng_impl=prng, rows=("fixed",)
-            )
+            r = env_figures(cfg, seconds=seconds, devices=devices, prng_impl=prng, rows=("fixed",))
             rows[f"{r['devices']} device(s), {prng}"] = r["jax_episodes_per_s"]
     base = rows["1 device(s), threefry2x32"]
     for name, rate in rows.items():

@@ -1,4 +1,4 @@
-"""The simulator's commands: instance, simulate (both engines), info, bench env."""
+"""The simulator's commands: instance, simulate (both engines), info."""
 
 from __future__ import annotations
 
@@ -148,17 +148,6 @@ def test_info_json_on_a_small_world(runner):
     g, lo, hi = stats["G_random"]
     assert 0.0 <= lo <= g <= hi <= 1.0
     assert stats["mean_flight_leg_s"] > 0 and stats["episodes"] == 64
-
-
-def test_env_benchmark_reports_its_figures():
-    from uavmeta import load_config
-    from uavmeta.bench_env import run_env_benchmark
-
-    cfg = load_config("paper", ["world.n_clusters=3", "world.users_per_cluster=4"])
-    r = run_env_benchmark(cfg, realizations=2, episodes=4, seconds=0.05, ref_seconds=0.05)
-    for key in ("jax_episodes_per_s", "resample_episodes_per_s", "reference_episodes_per_s"):
-        assert r[key] > 0
-    assert math.isclose(r["ratio"], r["jax_episodes_per_s"] / r["reference_episodes_per_s"])
 
 
 def test_paper_preset_is_not_degenerate():

@@ -248,26 +248,21 @@ def actor_policy(
 def drone_logits(actor, obs: jax.Array, drone: jax.Array, activation: str = "tanh"):
     """Output [D_out] of drone `drone`'s network (leaves [N, ...]) at its state obs [D].
 
-    The rollout vmaps this over episodes whose deciding drones differ. Indexing every
-    layer by a batched drone index would copy that drone's whole network per episode
-    and event (about 20 kB); only the first layer [D, H] is indexed here, and the
-    later layers of all N drones are applied to its output, one matmul against the
-    stacked weights, before the drone's row is kept. That spends N times the
-    arithmetic of those layers and runs several times faster on CPU. Equal, up to
-    float rounding, to ``mlp_apply(tree.map(lambda p: p[drone], actor), obs)``.
+    The rollout vmaps this over episodes whose deciding drones differ. Indexing the
+    weights by a batched drone index would copy that drone's whole network per episode
+    and event (about 20 kB). Instead every layer applies all N drones' weights to the
+    one input, a single matmul against the stacked weights, and keeps the drone's row
+    of the result before the activation: N times the arithmetic, no weight copies,
+    several times faster on CPU. Equal, up to float rounding, to
+    ``mlp_apply(tree.map(lambda p: p[drone], actor), obs)``.
     """
     act = _ACTIVATIONS[activation]
-    first, rest = actor[0], actor[1:]
-    x = obs @ first["w"][drone] + first["b"][drone]  # [H]
-    if not rest:
-        return x
-    x = act(x)
-    for i, layer in enumerate(rest):
-        # [H] -> [N, H'] for the first of them, then [N, H] -> [N, H'] drone by drone.
-        x = jnp.einsum("d,ndh->nh" if i == 0 else "nd,ndh->nh", x, layer["w"]) + layer["b"]
-        if i < len(rest) - 1:
+    x = obs
+    for i, layer in enumerate(actor):
+        x = (jnp.einsum("d,ndh->nh", x, layer["w"]) + layer["b"])[drone]  # [N, H] -> [H]
+        if i < len(actor) - 1:
             x = act(x)
-    return x[drone]
+    return x
 
 
 def actor_policy_reference(

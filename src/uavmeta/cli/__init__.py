@@ -7,12 +7,12 @@ message naming the offending field, key or argument; nothing is written on failu
 
 from __future__ import annotations
 
-from uavmeta.bench_env import host_devices
+from uavmeta.algos.devices import host_devices
 
-host_devices()  # one XLA host device per core; must run before anything imports jax
+host_devices()  # one XLA host device per core; must run before XLA's first computation
 
 # Importing a command module registers its commands on `app`.
-from uavmeta.cli import bench, sim  # noqa: F401  bench env; instance, simulate, info
+from uavmeta.cli import bench, sim  # noqa: F401  bench env, train; instance, simulate, info
 from uavmeta.cli._app import app
 
 for _optional in ("learn", "oracle"):  # command groups of later layers

@@ -1,55 +1,32 @@
-"""`uavmeta bench env`: the simulator's throughput (the other layers add their rows)."""
+"""`uavmeta bench env` and `uavmeta bench train`: throughput, each with a baseline run in
+the same process (implementations in `uavmeta.runner.bench`)."""
 
 from __future__ import annotations
 
-import json
 from typing import Annotated
 
 import typer
 
 from uavmeta.cli._app import PresetOpt, SetOpt, bench_app, load_cfg
 
+QuickOpt = Annotated[bool, typer.Option("--quick", help="Shorter measurement (well under 60 s).")]
+
 
 @bench_app.command("env")
-def bench_env_cmd(
-    preset: PresetOpt = "paper",
-    overrides: SetOpt = None,
-    quick: Annotated[bool, typer.Option(help="Shorter measurement (well under 60 s).")] = False,
-) -> None:
+def bench_env_cmd(preset: PresetOpt = "paper", overrides: SetOpt = None, quick: QuickOpt = False):
     """Episodes/s of the jitted batched rollout (fixed and resample) vs the reference."""
     cfg = load_cfg(preset, overrides)
-    from uavmeta.bench_env import run_env_benchmark
+    from uavmeta.runner.bench import bench_env
 
-    seconds = 2.0 if quick else 8.0
-    r = run_env_benchmark(cfg, seconds=seconds, ref_seconds=seconds)
-    from rich.console import Console
-    from rich.table import Table
+    bench_env(cfg, preset=preset, quick=quick)
 
-    table = Table(
-        title=f"uavmeta bench env ({preset}, batch {r['batch']}, {r['devices']} host device(s))"
-    )
-    for col in ("engine", "episodes/s", "vs reference", "compile s"):
-        table.add_column(col, justify="right" if col != "engine" else "left")
-    ref = r["reference_episodes_per_s"]
-    table.add_row(
-        "jax fixed (64 realizations x 64 episodes)",
-        f"{r['jax_episodes_per_s']:,.0f}",
-        f"{r['ratio']:.1f}x",
-        f"{r['compile_s']:.1f}",
-    )
-    table.add_row(
-        "jax resample (fresh realization each)",
-        f"{r['resample_episodes_per_s']:,.0f}",
-        f"{r['resample_episodes_per_s'] / ref:.1f}x",
-        f"{r['resample_compile_s']:.1f}",
-    )
-    table.add_row("reference (plain Python)", f"{ref:,.0f}", "1.0x", "-")
-    Console().print(table)
-    keys = (
-        "jax_episodes_per_s",
-        "resample_episodes_per_s",
-        "reference_episodes_per_s",
-        "ratio",
-        "compile_s",
-    )
-    typer.echo(json.dumps({k: round(r[k], 3) for k in keys}))
+
+@bench_app.command("train")
+def bench_train_cmd(preset: PresetOpt = "paper", overrides: SetOpt = None, quick: QuickOpt = False):
+    """VD-RL iterations/s (32 seeds; 1 and 64 episodes per iteration), episodes/s at
+    32 seeds x 64 episodes against the previous design, and the wall time of 10 seeds x
+    2000 iterations (compile included, then again without)."""
+    cfg = load_cfg(preset, overrides)
+    from uavmeta.runner.bench import bench_train
+
+    bench_train(cfg, quick=quick)

@@ -1,4 +1,4 @@
-"""``uavmeta train``, ``uavmeta evaluate`` and ``uavmeta bench train``."""
+"""``uavmeta train`` and ``uavmeta evaluate``."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from uavmeta.cli._app import PresetOpt, SetOpt, app, bench_app, fail, load_cfg
+from uavmeta.cli._app import PresetOpt, SetOpt, app, fail, load_cfg
 
 
 def plural(n: int, word: str) -> str:
@@ -138,17 +138,3 @@ def evaluate_cmd(
             f"{doc['algo']}: G {doc['G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] "
             f"({plural(doc['seeds'], 'seed')} x {plural(n, 'episode')}); map {map_path}"
         )
-
-
-@bench_app.command("train")
-def bench_train_cmd(
-    quick: Annotated[bool, typer.Option("--quick", help="Fewer iterations.")] = False,
-    preset: PresetOpt = "paper",
-    overrides: SetOpt = None,
-) -> None:
-    """VD-RL iterations/s (32 seeds vmapped; 1 and 64 episodes per iteration) and the wall
-    time of 10 seeds x 2000 iterations, compile included."""
-    cfg = load_cfg(preset, list(overrides or []))
-    from uavmeta.runner.bench import bench_train
-
-    bench_train(cfg, quick=quick)

@@ -1,7 +1,7 @@
-"""Measure the oracle on the issue-4 targets (not imported by the package).
+"""Measure the oracle: time, nodes, proofs and gaps on generated worlds.
 
-    python -m uavmeta.oracle.measure small --worlds 20 --time-limit 60
-    python -m uavmeta.oracle.measure paper --worlds 10 --time-limit 60
+    python benchmarks/oracle_measure.py small --worlds 20 --time-limit 60
+    python benchmarks/oracle_measure.py paper --worlds 10 --time-limit 60
 
 `small`: paper preset with N=3, C=6, K=5; `paper`: the paper preset. Seeds 0..worlds-1
 through `generate_instance`. Prints one JSON line per world, then a summary line

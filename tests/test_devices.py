@@ -1,0 +1,92 @@
+"""`uavmeta.algos.devices.over_devices`: seeds spread over host devices train as on one.
+
+The two-device check runs in a subprocess (this very file, ``-k two_devices``) with
+XLA asked for two host devices, since the device count is fixed at XLA's first use.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from uavmeta.algos.devices import host_devices, over_devices
+from uavmeta.algos.train import make_trainer, seed_keys
+from uavmeta.config import load_config
+
+TINY = [
+    "world.n_drones=2",
+    "world.n_clusters=3",
+    "world.users_per_cluster=4",
+    "world.max_steps=3",
+    "network.actor_hidden=[8]",
+    "network.critic_hidden=[8]",
+    "train.episodes_per_iteration=4",
+]
+SUBPROCESS = "UAVMETA_TEST_TWO_DEVICES"
+
+
+def _compare_with_one_device(n_seeds: int, mode: str = "fixed") -> None:
+    cfg = load_config("paper", [*TINY, f"tasks.mode={mode}"])
+    trainer = make_trainer(cfg, "vdrl")
+    state = jax.jit(jax.vmap(trainer.init))(seed_keys(range(n_seeds)))
+    run = jax.vmap(lambda s: trainer.run(s, 3))
+    one = jax.jit(run)(state)
+    spread = over_devices(run)(state)
+    for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(spread), strict=True):
+        assert a.shape == b.shape
+        if np.issubdtype(a.dtype, np.floating):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+        else:
+            np.testing.assert_array_equal(a, b)
+    metrics = one[1]
+    assert float(np.std(metrics["G"])) > 0  # seeds differ, so a shuffle would show
+
+
+def test_one_device_is_a_plain_jit():
+    # In this process the device count is whatever XLA started with; cap it at one.
+    f = over_devices(lambda x: x * 2.0, devices=1)
+    np.testing.assert_array_equal(f(np.arange(3.0)), [0.0, 2.0, 4.0])
+
+
+def test_host_devices_respects_an_existing_count(monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=3")
+    host_devices(7)
+    assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=3"
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_foo=1")
+    host_devices(7)
+    assert os.environ["XLA_FLAGS"] == "--xla_cpu_foo=1 --xla_force_host_platform_device_count=7"
+
+
+@pytest.mark.skipif(not os.environ.get(SUBPROCESS), reason="runs in the two-device subprocess")
+def test_two_devices_inner():
+    assert jax.local_device_count() == 2
+    _compare_with_one_device(3)  # padded to four seeds, two per device, the copy dropped
+    _compare_with_one_device(2, "resample")
+    with pytest.raises(ValueError, match="leading axis"):
+        over_devices(lambda x, y: x + y[:, :1])(np.zeros((4, 1)), np.zeros((3, 2)))
+
+
+def test_two_devices_give_the_one_device_results():
+    flags = re.sub(
+        r"--xla_force_host_platform_device_count=\S+", "", os.environ.get("XLA_FLAGS", "")
+    )
+    env = dict(os.environ, **{SUBPROCESS: "1"})
+    env["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count=2".strip()
+    proc = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "two_devices_inner"]
+        + [str(Path(__file__))],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        cwd=Path(__file__).parent.parent,
+    )
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
+    assert "1 passed" in proc.stdout, proc.stdout[-2000:]
