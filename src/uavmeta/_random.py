@@ -6,11 +6,13 @@ channel's shadowing terms (2 U N numbers per realization) then dominates resampl
 Here the same 20 rounds are unrolled into plain integer operations, which XLA fuses into
 one vectorised loop: the bits come out about 10x faster.
 
-Two traps remain on the way to normals. XLA fuses the integer hash into whatever
-consumes the bits, and a consumer with ``log1p`` in it (XLA's ``erf_inv``) then runs
-unvectorised, slower than before; so the hash runs inside a `jax.lax.scan` over two
-halves of the counters, whose output XLA must materialise. And XLA's ``erf_inv``
-itself costs about five times the hash because of that ``log1p``: `erf_inv` below is
+Traps remain on the way to normals. XLA fuses elementwise work into whatever consumes
+it, and some fused loops stop being vectorised: the hash with XLA's ``erf_inv`` (its
+``log1p``) runs slower than before, and the normals fused into the link rate's
+``exp`` and ``log2`` run ten times slower than either alone. So the hash and the
+transform to normals run inside a `jax.lax.scan` over a few parts of the counters,
+whose output XLA must materialise. And XLA's ``erf_inv`` itself costs about five
+times the hash because of that ``log1p``: `erf_inv` below is
 the same single-precision approximation (M. Giles, "Approximating the erfinv
 function", GPU Computing Gems, 2011; also XLA's) in Giles' original form with
 ``log((1 - x)(1 + x))``.
@@ -93,24 +95,32 @@ def _fast(key, dtype) -> jax.Array | None:
     return _threefry_data(key)
 
 
-def _bits(data: jax.Array, shape: tuple[int, ...]) -> jax.Array:
-    """``jax.random.bits`` of a key with data [2] for `shape`, uint32."""
+def _bits(data: jax.Array, shape: tuple[int, ...], finish=None) -> jax.Array:
+    """``jax.random.bits`` of a key with data [2] for `shape`, uint32; with `finish`
+    (an elementwise map of uint32 bits), ``finish(bits)``, computed next to the hash."""
     n = math.prod(shape)
     if n == 0:
-        return jnp.zeros(shape, jnp.uint32)
+        bits = jnp.zeros(shape, jnp.uint32)
+        return bits if finish is None else finish(bits)
     if n >= 2**32:
         raise ValueError(f"random_bits: {n} numbers exceed the 32-bit counter")
-    half = (n + 1) // 2
+
     # The partitionable layout hashes the 64-bit counter i (high word 0 here) of
-    # element i and keeps the xor of the two output words.
-    counters = jax.lax.iota(jnp.uint32, 2 * half).reshape(2, half)
-
-    def one_half(carry, low):
+    # element i (row-major) and keeps the xor of the two output words.
+    def hashed(carry, low):
         b1, b2 = threefry2x32(data[0], data[1], jnp.zeros_like(low), low)
-        return carry, b1 ^ b2
+        return carry, (b1 ^ b2) if finish is None else finish(b1 ^ b2)
 
-    _, out = jax.lax.scan(one_half, None, counters)  # keeps the hash in its own loop
-    return out.reshape(-1)[:n].reshape(shape)
+    # A scan's stacked output is materialised, so its body is fused with nothing
+    # outside. It runs over the leading axis when that is short (the 2 of the
+    # shadowing draws), so that its output is the result itself: a reshape after it
+    # would make a vmapped program transpose the numbers.
+    if len(shape) > 1 and 2 <= shape[0] <= 8:
+        counters = jax.lax.iota(jnp.uint32, n).reshape(shape)
+    else:
+        counters = jax.lax.iota(jnp.uint32, 2 * ((n + 1) // 2)).reshape(2, -1)
+    out = jax.lax.scan(hashed, None, counters)[1]
+    return out if out.shape == shape else out.reshape(-1)[:n].reshape(shape)
 
 
 def random_bits(key, shape: tuple[int, ...]) -> jax.Array:
@@ -150,8 +160,11 @@ def normal(key, shape: tuple[int, ...], dtype=jnp.float32) -> jax.Array:
     if data is None:
         return jax.random.normal(key, shape, dtype)
     lo = np.nextafter(np.float32(-1.0), np.float32(0.0))
-    u = _scaled(_bits(data, tuple(shape)), lo, np.float32(1.0))
-    return np.float32(np.sqrt(2.0)) * erf_inv(u)
+
+    def finish(bits):
+        return np.float32(np.sqrt(2.0)) * erf_inv(_scaled(bits, lo, np.float32(1.0)))
+
+    return _bits(data, tuple(shape), finish)
 
 
 def truncated_normal(key, lower, upper, shape: tuple[int, ...], dtype=jnp.float32):

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import resource
 import time
 from functools import partial
 
@@ -64,6 +65,12 @@ def _reference_rate(cfg, seconds: float) -> float:
         simulate(inst, uniform_feasible_decider(u))
         n += 1
     return n / (time.perf_counter() - t0)
+
+
+def _cpu_seconds() -> float:
+    """CPU seconds this process has used (user + system, every thread)."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
 
 
 def _rate(fn, make_args, batch: int, seconds: float) -> tuple[float, float]:
@@ -191,7 +198,7 @@ def bench_env(cfg, preset: str = "paper", quick: bool = False) -> dict:
             name, f"{r[rate]:,.0f}", f"{r[rate] / ref:.1f}x", f"{r[first]:.1f}" if first else "-"
         )
     table.add_row("reference (plain Python)", f"{ref:,.0f}", "1.0x", "-")
-    Console().print(table)
+    Console(width=120).print(table)
     print(
         f"resample: {r['resample_ratio']:.2f}x the jax.random draws in the same process",
         flush=True,
@@ -228,8 +235,9 @@ def time_train(
     episodes per iteration, seeds spread over `devices` host devices (None: all).
 
     The first call compiles and runs; `calls` more calls run only. Returns seconds of
-    the first call, of one later call (the fastest), iterations/s and episodes of
-    experience/s of that call (one iteration = one update of every seed).
+    the first call, of one later call (the fastest) and the CPU seconds it used (all
+    threads; on a shared machine the steadier measure of work), iterations/s and
+    episodes of experience/s of that call (one iteration = one update of every seed).
     """
     from uavmeta.algos.devices import over_devices
     from uavmeta.algos.train import make_trainer, seed_keys
@@ -240,11 +248,12 @@ def time_train(
     t0 = time.perf_counter()
     jax.block_until_ready(run(state))
     first = time.perf_counter() - t0
-    best = float("inf")
+    best, cpu = float("inf"), float("inf")
     for _ in range(calls):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu_seconds()
         jax.block_until_ready(run(state))
         best = min(best, time.perf_counter() - t0)
+        cpu = min(cpu, _cpu_seconds() - c0)
     name = algo if isinstance(algo, str) else algo.name
     return {
         "algo": name,
@@ -254,6 +263,7 @@ def time_train(
         "devices": len(jax.local_devices()[: devices or None]),
         "first_call_s": first,
         "run_s": best,
+        "cpu_s": cpu,
         "it_per_s": iterations / best,
         "episodes_per_s": n_seeds * episodes * iterations / best,
     }
@@ -289,14 +299,15 @@ def bench_train(cfg, quick: bool = False) -> dict:
     # 10 seeds x 2000 iterations as `uavmeta train` runs them today (`train_seeds`):
     # the first call compiles and runs, the second runs only.
     full_iters = 200 if quick else 2000
-    times = []
+    times, cpu = [], 0.0
     for _ in range(2):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu_seconds()
         jax.block_until_ready(train_seeds(cfg, "vdrl", range(10), iterations=full_iters))
         times.append(time.perf_counter() - t0)
+        cpu = _cpu_seconds() - c0
     table = Table(title=f"VD-RL training throughput ({jax.devices()[0].platform})")
     columns = ("design", "seeds", "episodes/it", "devices", "iterations", "first call s")
-    for col in (*columns, "run s", "it/s", "episodes/s"):
+    for col in (*columns, "run s", "cpu s", "it/s", "episodes/s"):
         table.add_column(col, justify="left" if col == "design" else "right")
     for name, r in rows:
         table.add_row(
@@ -307,6 +318,7 @@ def bench_train(cfg, quick: bool = False) -> dict:
             str(r["iterations"]),
             f"{r['first_call_s']:.2f}",
             f"{r['run_s']:.2f}",
+            f"{r['cpu_s']:.2f}",
             f"{r['it_per_s']:.1f}",
             f"{r['episodes_per_s']:,.0f}",
         )
@@ -318,15 +330,17 @@ def bench_train(cfg, quick: bool = False) -> dict:
         str(full_iters),
         f"{times[0]:.2f}",
         f"{times[1]:.2f}",
+        f"{cpu:.2f}",
         f"{full_iters / times[1]:.1f}",
         f"{10 * full_iters / times[1]:,.0f}",
     )
-    Console().print(table)
+    Console(width=140).print(table)
     base, one, best = rows[1][1], rows[2][1], rows[3][1]
     ratio = best["episodes_per_s"] / base["episodes_per_s"]
     print(
         f"32 seeds x 64 episodes: {ratio:.2f}x the previous design in the same process "
-        f"({one['episodes_per_s'] / base['episodes_per_s']:.2f}x on one device)",
+        f"({one['episodes_per_s'] / base['episodes_per_s']:.2f}x on one device; CPU seconds "
+        f"{base['cpu_s'] / best['cpu_s']:.2f}x fewer)",
         flush=True,
     )
     doc = {
@@ -344,6 +358,7 @@ def bench_train(cfg, quick: bool = False) -> dict:
         "train_baseline_episodes_per_s": base["episodes_per_s"],
         "train_one_device_episodes_per_s": one["episodes_per_s"],
         "train_ratio": ratio,
+        "train_cpu_ratio": base["cpu_s"] / best["cpu_s"],
     }
     print(json.dumps(doc))
     return doc
