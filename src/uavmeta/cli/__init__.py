@@ -9,21 +9,12 @@ argument; nothing is written on failure. Output paths are checked before any wor
 
 from __future__ import annotations
 
-from uavmeta.bench_env import host_devices
+from uavmeta.algos.devices import host_devices
 
-host_devices()  # one XLA host device per core; must run before anything imports jax
+host_devices()  # one XLA host device per core; must run before XLA's first computation
 
 # Importing a command module registers its commands on `app`.
-from uavmeta.cli import bench, config, scale, sim  # noqa: F401  bench env; config; sweep; ...
+from uavmeta.cli import bench, config, learn, meta, oracle, scale, sim  # noqa: F401
 from uavmeta.cli._app import app
-
-for _optional in ("learn", "oracle"):  # command groups of later layers
-    try:
-        __import__(f"uavmeta.cli.{_optional}")
-    except ModuleNotFoundError as _err:  # only while a layer is absent
-        if _err.name != f"uavmeta.cli.{_optional}":
-            raise
-
-from uavmeta.cli import meta  # noqa: F401  meta-train, pretrain, adapt, bench meta
 
 __all__ = ["app"]
