@@ -111,7 +111,8 @@ def test_bad_value_names_field_value_and_what_is_allowed(override, field, value,
         ("n_drones=3", "n_drones: unknown section (did you mean world.n_drones?)"),
         (
             "zzz=1",
-            "zzz: unknown section (sections: world, channel, tasks, network, train, algo, run, meta)",
+            "zzz: unknown section "
+            "(sections: world, channel, tasks, network, train, algo, run, meta)",
         ),
         ("world.qqqq=1", "world.qqqq: unknown field (uavmeta config fields lists them)"),
     ],

@@ -300,7 +300,7 @@ def test_sigint_checkpoints_and_prints_the_resume_command(tmp_path, xla_cache):
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err
     last = err.strip().splitlines()[-1]
-    assert last.startswith("SIGINT: stopped, checkpoint at meta-it "), last
+    assert last.startswith("SIGINT: stopped, checkpoint at iteration "), last
     assert last.endswith("--resume") and "uavmeta meta-train" in last, last
     assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
 

@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from uavmeta.cli._app import PresetOpt, SetOpt, app, bench_app, fail, load_cfg
+from uavmeta.cli._app import PresetOpt, SetOpt, app, bench_app, fail, load_cfg, output_path
 
 OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create (runs/NAME).")]
 SeedOpt = Annotated[
@@ -52,6 +52,12 @@ def _check_out(out: Path, force: bool, resume: bool) -> None:
         fail(f"--out: {str(out)!r} exists; pass --resume to continue it or --force to replace it")
 
 
+def _check_out_writable(out: Path, force: bool, resume: bool) -> None:
+    """After the other arguments are checked: the --out folder can be created."""
+    if not resume:
+        output_path(out, "dir", "--out", force)
+
+
 def _meta_cfg(preset, overrides, tasks, meta_iterations):
     if tasks is not None and tasks < 1:
         fail(f"--tasks: must be at least 1, got {tasks}")
@@ -78,7 +84,7 @@ def _seed(seed: int | None) -> int:
 
 
 def _run(fn, *args, **kwargs):
-    from uavmeta.runner.runs import NonFiniteError, RunError
+    from uavmeta.runner.jobs import NonFiniteError, RunError
 
     try:
         return fn(*args, **kwargs)
@@ -131,6 +137,7 @@ def meta_train_cmd(
     _check_out(out, force, resume)
     cfg, ov = _meta_cfg(preset, overrides, tasks, meta_iterations)
     seed = _seed(seed)
+    _check_out_writable(out, force, resume)
     from uavmeta.meta.runs import meta_train_run
 
     command = _command_line()
@@ -201,7 +208,7 @@ def pretrain_cmd(
             fail(f"{given[0]}: not with --meta (the config comes from the meta-train run)")
         from uavmeta.config import ConfigError, config_from_dict
         from uavmeta.meta.runs import read_run_json
-        from uavmeta.runner.runs import RunError
+        from uavmeta.runner.jobs import RunError
 
         try:
             mdoc = read_run_json(meta, kinds=("meta-train",))
@@ -218,6 +225,7 @@ def pretrain_cmd(
     else:
         cfg, ov = _meta_cfg(preset, overrides, tasks, meta_iterations)
         seed_v = _seed(seed)
+    _check_out_writable(out, force, resume)
     from uavmeta.meta.runs import pretrain_run
 
     command = _command_line()
@@ -246,7 +254,7 @@ def _adapt_config(init: str, like: Path | None, preset, overrides, seed):
     from uavmeta.config import ConfigError, apply_overrides, config_from_dict
     from uavmeta.meta.runs import load_init, read_run_json
     from uavmeta.runner.checkpoints import config_differences
-    from uavmeta.runner.runs import RunError
+    from uavmeta.runner.jobs import RunError
 
     if init == "random":
         if like is None:
@@ -353,6 +361,7 @@ def adapt_cmd(
         ov.append(f"train.iterations={iterations}")
     cfg, seed_v, name, params, trained = _adapt_config(init, like, preset, ov, seed)
     cache = oracle_cache if oracle_cache is not None else out.parent / "oracle-cache"
+    _check_out_writable(out, force, resume)
     from uavmeta.meta.runs import adapt_run
 
     command = _command_line()

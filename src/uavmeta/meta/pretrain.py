@@ -37,9 +37,9 @@ class PreTrainer:
       `uavmeta.meta.maml.MetaTrainer.tasks`;
     - ``run(state, layout, tasks, limit=None) -> (state, metrics)``: the VD-RL updates of
       one meta-iteration per row of `tasks` [n, J]; `limit` counts meta-iterations as in
-      `uavmeta.meta.maml.MetaTrainer`. metrics have leaves [n * U, ...], U =
-      `updates_per_meta_iteration`, one row per VD-RL update, as `make_trainer`'s, plus
-      ``task_fingerprint`` [n * U] (the task that update trained on).
+      `uavmeta.meta.maml.MetaTrainer`. metrics have leaves [n, U, ...], U =
+      `updates_per_meta_iteration`, one entry per VD-RL update, as `make_trainer`'s, plus
+      ``task_fingerprint`` [n, U] (the task that update trained on).
     """
 
     init: Callable
@@ -78,9 +78,7 @@ def make_pretrainer(cfg, algo=None) -> PreTrainer:
                 keep = carry.iteration < limit * per
                 return jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, carry), metrics
 
-        state, m = jax.lax.scan(body, state, tasks)
-        n = jax.tree.leaves(tasks)[0].shape[0]
-        return state, jax.tree.map(lambda x: x.reshape(n * per, *x.shape[2:]), m)
+        return jax.lax.scan(body, state, tasks)
 
     def tasks(key, start: int, count: int):
         return sample_training_tasks(cfg, key, start, count)

@@ -1,22 +1,19 @@
 """Meta-learning runs on disk: meta-training, pre-training and adaptation studies as
 checkpointed, resumable loops of jitted chunks.
 
-The three share one loop (`run_job`), the same as ``uavmeta train``'s
-(`uavmeta.runner.runs.train_run`): a run directory created atomically with
-``config.yaml`` and ``run.json`` (status ``running``), chunks of ``run.chunk_iterations``
-units run by `uavmeta.runner.loop.ChunkRunner` (progress bar, SIGINT/SIGTERM answered at
-once: checkpoint, one line with the resume command, exit 130/143), a checkpoint
-(`uavmeta.runner.checkpoints`) at most every ``run.checkpoint_seconds``, a non-finite
-guard, and at the end the final files, each written atomically, ``run.json`` last.
-Chunk boundaries are absolute and every key is a function of the absolute iteration, so
-a resumed run ends bit for bit like an uninterrupted one.
+All three go through the one driver of long commands, `uavmeta.runner.jobs.run_job`
+(run directory created atomically, chunks in a worker thread, SIGINT/SIGTERM answered at
+once with a checkpoint and one line naming the resume command, exit 130/143, the
+non-finite guard, a checkpoint at most every ``run.checkpoint_seconds``). Their tasks
+come from the one compiled sampler of `uavmeta.meta.tasks` and enter each chunk as data
+(``Job.inputs``); every key is a function of the absolute iteration, so a resumed run
+ends bit for bit like an uninterrupted one.
 
-Directories:
+Directories (besides ``run.json``, ``config.yaml`` and ``checkpoint.npz``):
 
 - meta-train: ``init.npz`` (the meta-trained initialisation, leaves named by tree path),
   ``tasks.npz`` (key data [M, J, 2] and fingerprints [M, J] of every training task),
-  ``metrics.parquet`` (one row per meta-iteration), ``curves.png`` (meta-loss and
-  meta-G);
+  ``metrics.parquet`` (one row per meta-iteration), ``curves.png`` (meta-loss, meta-G);
 - pretrain: ``init.npz``, ``tasks.npz`` (as meta-train's: the same tasks),
   ``metrics.parquet`` (one row per VD-RL update), ``curves.png``;
 - adapt: ``metrics.parquet`` (one row per task, seed and iteration), ``oracle.json``,
@@ -26,12 +23,8 @@ Directories:
 
 from __future__ import annotations
 
-import dataclasses
 import io
 import json
-import sys
-import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -39,50 +32,20 @@ import jax
 import numpy as np
 import yaml
 
-from uavmeta._io import write_bytes_atomic, write_json_atomic
-from uavmeta.runner.runs import NonFiniteError, RunError
+from uavmeta._io import write_bytes_atomic
+from uavmeta.runner.jobs import RunError
 
 __all__ = [
-    "Job",
+    "adapt_run",
+    "curve_band_png",
     "flat_params",
     "load_init",
+    "meta_curves_png",
+    "meta_train_run",
+    "pretrain_run",
     "read_run_json",
-    "run_job",
     "unflat_params",
 ]
-
-CHECKPOINT_FILE = "checkpoint.npz"
-
-
-@dataclasses.dataclass(frozen=True)
-class Job:
-    """One long command as data for `run_job`.
-
-    - kind: ``meta-train``, ``pretrain`` or ``adapt`` (checked on --resume);
-    - identity: header entries a checkpoint must match (the config without ``run``, the
-      seed, the initialisation ...);
-    - doc: run.json entries of a new run; total: progress units (meta-iterations or
-      iterations); chunk: units per jitted chunk; unit: their name;
-    - init(): the initial state (a pytree of arrays);
-    - compile_advance(state) -> f: f(state, i0) -> (state, metrics) advances the chunk
-      that starts at unit i0 (units past `total` leave the state unchanged); compiled
-      once;
-    - rows_per_unit: metric rows per unit along `axis` (metrics leaves are [rows, ...]
-      with axis 0, or [P, rows, ...] with axis 1);
-    - finish(state, metrics) -> (summary dict, files {name: bytes}).
-    """
-
-    kind: str
-    identity: dict
-    doc: dict
-    total: int
-    chunk: int
-    unit: str
-    init: Callable[[], Any]
-    compile_advance: Callable[[Any], Callable]
-    finish: Callable[[Any, dict], tuple[dict, dict]]
-    rows_per_unit: int = 1
-    axis: int = 0
 
 
 def flat_params(params) -> dict[str, np.ndarray]:
@@ -165,195 +128,6 @@ def load_init(path) -> tuple[dict, Any, dict, dict]:
         raise RunError(f"{str(path)!r}: init.npz or tasks.npz unreadable ({err})") from None
     params = unflat_params(stored, template, str(path / "init.npz"))
     return doc, cfg, params, tasks
-
-
-def _config_yaml(cfg) -> bytes:
-    return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode()
-
-
-def _concat(chunks: list[dict], axis: int) -> dict:
-    if not chunks:
-        return {}
-    return {k: np.concatenate([c[k] for c in chunks], axis=axis) for k in chunks[0]}
-
-
-def _first_nonfinite(codes: np.ndarray, job: Job, i0: int) -> str | None:
-    from uavmeta.algos.train import NONFINITE_QUANTITIES
-
-    codes = np.asarray(codes)
-    if job.axis == 1:
-        rows = np.nonzero((codes != 0).any(axis=0))[0]
-        pairs = np.nonzero(codes[:, rows[0]] != 0)[0] if rows.size else None
-    else:
-        rows = np.nonzero(codes != 0)[0]
-        pairs = None
-    if rows.size == 0:
-        return None
-    row = int(rows[0])
-    code = int(np.bitwise_or.reduce(codes[:, row] if job.axis == 1 else codes[row : row + 1]))
-    what = [q for b, q in enumerate(NONFINITE_QUANTITIES) if code & (1 << b)]
-    unit = i0 + row // job.rows_per_unit + 1
-    where = f" of run {int(pairs[0])}" if pairs is not None else ""
-    return f"non-finite {' and '.join(what)} at {job.unit} {unit}{where}"
-
-
-def run_job(
-    job: Job,
-    out,
-    cfg,
-    *,
-    resume: bool = False,
-    force: bool = False,
-    progress: bool = True,
-    resume_command: str | None = None,
-) -> dict:
-    """Run `job` in checkpointed chunks into the run directory `out` (module docstring).
-
-    New run: `out` must not exist (unless `force`). ``resume=True``: `out` must hold an
-    incomplete run of the same kind, identity and config (the ``run`` section aside).
-    Raises RunError (bad directory or checkpoint) or NonFiniteError (after saving the
-    last good state). Returns the final run.json document.
-    """
-    from uavmeta.runner.checkpoints import (
-        CheckpointError,
-        config_differences,
-        load_checkpoint,
-        save_checkpoint,
-    )
-    from uavmeta.runner.loop import ChunkRunner, chunk_bounds
-    from uavmeta.runner.runs import _new_run_dir, _status_line, environment_info, signal_name
-
-    out = Path(out)
-    total, chunk = int(job.total), int(job.chunk)
-    identity = {"kind": job.kind, **job.identity}
-    ckpt_path = out / CHECKPOINT_FILE
-
-    if resume:
-        doc = read_run_json(out, kinds=(job.kind,))
-        if doc.get("status") == "complete":
-            raise RunError(f"--resume: {str(out)!r} is already complete")
-        stored_cfg = yaml.safe_load((out / "config.yaml").read_text())
-        current = {k: v for k, v in cfg.model_dump(mode="json").items() if k != "run"}
-        diff = config_differences({k: v for k, v in stored_cfg.items() if k != "run"}, current)
-        if diff:
-            raise RunError(
-                f"--resume: {str(out)!r} was run with another config ({', '.join(diff[:3])} differ)"
-            )
-        if ckpt_path.is_file():
-            template = jax.eval_shape(job.init)
-            try:
-                _, state, metrics_np = load_checkpoint(ckpt_path, identity, template)
-            except CheckpointError as err:
-                raise RunError(str(err)) from None
-            start = int(np.asarray(metrics_np["nonfinite"]).shape[job.axis]) // job.rows_per_unit
-            chunks_done = [metrics_np] if start > 0 else []
-        else:  # interrupted before its first checkpoint: start afresh in place
-            state, start, chunks_done = None, 0, []
-    else:
-        doc = {
-            **job.doc,
-            "kind": job.kind,
-            **environment_info(),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "status": "running",
-        }
-        _new_run_dir(
-            out,
-            {
-                "config.yaml": _config_yaml(cfg),
-                "run.json": (json.dumps(doc, indent=1) + "\n").encode(),
-            },
-            force,
-        )
-        state, start, chunks_done = None, 0, []
-
-    hint = resume_command or f"uavmeta {job.kind} ... --out {out} --resume"
-    host = {"state": state, "done": start, "saved": start if state is not None else -1}
-
-    def checkpoint() -> None:
-        done = host["done"]
-        if host["state"] is None or host["saved"] == done:
-            return
-        header = {**identity, "iteration": done, "total": total, **environment_info()}
-        save_checkpoint(ckpt_path, header, host["state"], _concat(chunks_done, job.axis))
-        host["saved"] = done
-
-    bar = None
-
-    def on_stop(signum: int) -> None:
-        checkpoint()
-        done = host["done"] if host["saved"] == host["done"] else 0
-        write_json_atomic({**doc, "status": "interrupted", "iteration": done}, out / "run.json")
-        if bar is not None:
-            bar.close()
-        where = f"checkpoint at {job.unit} {done}/{total}" if done > 0 else "nothing to keep yet"
-        print(
-            f"{signal_name(signum)}: stopped, {where} in {out}; resume with: {hint}",
-            file=sys.stderr,
-        )
-
-    t_start = time.perf_counter()
-    with ChunkRunner(on_stop) as runner:
-        status = _status_line(progress, job.kind)
-        if host["state"] is None:
-            host["state"] = jax.tree.map(np.asarray, runner.call(job.init, status=status))
-        bounds = chunk_bounds(start, total, chunk)
-        if bounds:
-            advance = runner.call(job.compile_advance, host["state"], status=status)
-        if status is not None:
-            status(None)
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=total, initial=start, desc=job.kind, unit=job.unit, file=sys.stderr)
-        last_ckpt = time.monotonic()
-        for i0, i1 in bounds:
-            new_state, metrics = runner.call(
-                lambda st=host["state"], i=i0: jax.tree.map(np.asarray, advance(st, i))
-            )
-            rows = (i1 - i0) * job.rows_per_unit
-            metrics = {k: (v[:rows] if job.axis == 0 else v[:, :rows]) for k, v in metrics.items()}
-            problem = _first_nonfinite(metrics["nonfinite"], job, i0)
-            if problem is not None:
-                checkpoint()
-                if bar is not None:
-                    bar.close()
-                kept = (
-                    f"last good checkpoint: {ckpt_path} ({job.unit} {i0})"
-                    if host["saved"] == i0 and i0 > 0
-                    else "no chunk completed cleanly; nothing kept"
-                )
-                write_json_atomic({**doc, "status": "diverged", "iteration": i0}, out / "run.json")
-                raise NonFiniteError(f"{job.kind}: {problem}; {kept}")
-            host["state"] = new_state
-            chunks_done.append(metrics)
-            host["done"] = i1
-            if bar is not None:
-                bar.update(i1 - i0)
-            if time.monotonic() - last_ckpt >= cfg.run.checkpoint_seconds or i1 == total:
-                runner.call(checkpoint)
-                last_ckpt = time.monotonic()
-        if bar is not None:
-            bar.close()
-            bar = None
-        metrics_all = _concat(chunks_done, job.axis)
-        wall = time.perf_counter() - t_start
-        final = {
-            **doc,
-            "status": "complete",
-            "wall_s": wall + float(doc.get("wall_s", 0.0)) if resume else wall,
-        }
-        final.pop("iteration", None)
-
-        def write_final():
-            summary, files = job.finish(host["state"], metrics_all)
-            for name, data in files.items():
-                write_bytes_atomic(data, out / name)
-            final["summary"] = summary
-            write_json_atomic(final, out / "run.json")
-
-        runner.call(write_final)
-    return final
 
 
 # ----------------------------------------------------------------------------- plots
@@ -460,30 +234,82 @@ def _training_task_record(cfg, seed: int, fingerprints: np.ndarray) -> bytes:
 # ----------------------------------------------------------------------------- commands
 
 
-def meta_train_run(cfg, seed: int, out, *, info=None, **kwargs) -> dict:
-    """Meta-train one run (`uavmeta.meta.maml.make_meta_trainer`) into `out`.
+def _first_nonfinite(codes, i0: int, unit: str, axis: int = 0) -> str | None:
+    """Describe the first iteration (and run, for [P, n] codes) whose nonfinite code is
+    set, or None."""
+    from uavmeta.algos.train import NONFINITE_QUANTITIES
 
-    `kwargs`: resume, force, progress, resume_command of `run_job`. Returns run.json.
-    """
+    c = np.asarray(codes)
+    c = c.reshape(c.shape[0], -1) if axis == 0 else np.moveaxis(c, 1, 0).reshape(c.shape[1], -1)
+    rows = np.nonzero((c != 0).any(axis=1))[0]
+    if rows.size == 0:
+        return None
+    row = int(rows[0])
+    code = int(np.bitwise_or.reduce(c[row]))
+    what = [q for b, q in enumerate(NONFINITE_QUANTITIES) if code & (1 << b)]
+    where = f" of run {int(np.nonzero(c[row])[0][0])}" if axis == 1 else ""
+    return f"non-finite {' and '.join(what)} at {unit} {i0 + row + 1}{where}"
+
+
+def _start(out, identity: dict, info, force: bool, resume: bool, cfg, **entries) -> dict:
+    """run.json of a new run directory, created atomically (or checked, on resume)."""
+    from uavmeta.runner.jobs import create_run_dir, dumps_json, new_run_doc, open_for_resume
+
+    if resume:
+        return open_for_resume(out, identity)
+    doc = new_run_doc(identity, info, **entries)
+    files = {
+        "config.yaml": yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode(),
+        "run.json": dumps_json(doc),
+    }
+    create_run_dir(out, files, force)
+    return doc
+
+
+def meta_train_run(
+    cfg,
+    seed: int,
+    out,
+    *,
+    info=None,
+    force: bool = False,
+    resume: bool = False,
+    progress: bool = True,
+    resume_command: str | None = None,
+) -> dict:
+    """Meta-train one run (`uavmeta.meta.maml.make_meta_trainer`) into `out` (module
+    docstring). New run: `out` must not exist (unless `force`); ``resume``: continue the
+    unfinished run in `out`. Raises RunError or NonFiniteError. Returns run.json."""
     import pandas as pd
 
     from uavmeta.meta.maml import make_meta_trainer
     from uavmeta.meta.tasks import run_key, sample_run_layout
+    from uavmeta.runner.jobs import Job, run_job
 
+    out = Path(out)
     trainer = make_meta_trainer(cfg)
     key = run_key(seed)
-    total, chunk = trainer.iterations, cfg.run.chunk_iterations
+    total, chunk = trainer.iterations, int(cfg.run.chunk_iterations)
     mc = cfg.meta
-
+    identity = {
+        "kind": "meta-train",
+        "algo": cfg.algo.name,
+        "seed": int(seed),
+        "config": _identity_config(cfg),
+    }
+    doc = _start(
+        out,
+        identity,
+        info,
+        force,
+        resume,
+        cfg,
+        tasks=mc.tasks,
+        meta_iterations=total,
+        mode=cfg.tasks.mode,
+        metrics="metrics.parquet",
+    )
     layout = sample_run_layout(cfg, key)
-
-    def compile_advance(state):
-        # Tasks and the limit are arguments, not constants: one compiled program for
-        # every M, fed the tasks of the one compiled sampler.
-        f = jax.jit(lambda s, lay, tk, lim: trainer.run(s, lay, tk, limit=lim))
-        example = trainer.tasks(key, 0, chunk)
-        compiled = f.lower(state, layout, example, np.int32(total)).compile()
-        return lambda s, i0: compiled(s, layout, trainer.tasks(key, i0, chunk), np.int32(total))
 
     def finish(state, m):
         n = m["meta_loss"].shape[0]
@@ -494,14 +320,6 @@ def meta_train_run(cfg, seed: int, out, *, info=None, **kwargs) -> dict:
             cols[name] = m[name].astype(np.float64)
         cols["nonfinite"] = m["nonfinite"].astype(np.int64)
         table = pd.DataFrame(cols)
-        summary = {
-            "meta_loss_final": _tail_mean(cols["meta_loss"]),
-            "G_inner_first": float(cols["G_inner"][: max(1, n // 10)].mean()),
-            "G_inner_final": _tail_mean(cols["G_inner"]),
-            "G_outer_first": float(cols["G_outer"][: max(1, n // 10)].mean()),
-            "G_outer_final": _tail_mean(cols["G_outer"]),
-            "experiences": int(n * mc.tasks * (mc.inner_steps + 1)),
-        }
         title = f"meta-training, seed {seed}, J = {mc.tasks}, {cfg.tasks.mode} mode"
         files = {
             "metrics.parquet": _parquet(table),
@@ -509,52 +327,87 @@ def meta_train_run(cfg, seed: int, out, *, info=None, **kwargs) -> dict:
             "tasks.npz": _training_task_record(cfg, seed, m["task_fingerprint"]),
             "curves.png": meta_curves_png(table, title),
         }
-        return summary, files
+        for name, data in files.items():
+            write_bytes_atomic(data, out / name)
+        head = max(1, n // 10)
+        return {
+            "summary": {
+                "meta_loss_final": _tail_mean(cols["meta_loss"]),
+                "G_inner_first": float(cols["G_inner"][:head].mean()),
+                "G_inner_final": _tail_mean(cols["G_inner"]),
+                "G_outer_first": float(cols["G_outer"][:head].mean()),
+                "G_outer_final": _tail_mean(cols["G_outer"]),
+                "experiences": int(n * mc.tasks * (mc.inner_steps + 1)),
+            }
+        }
 
     job = Job(
-        kind="meta-train",
-        identity={"seed": int(seed), "config": _identity_config(cfg)},
-        doc={
-            "algo": "vdrl",
-            "seed": int(seed),
-            "tasks": mc.tasks,
-            "meta_iterations": total,
-            "mode": cfg.tasks.mode,
-            **(info or {}),
-        },
+        identity=identity,
         total=total,
         chunk=chunk,
-        unit="meta-it",
         init=lambda: trainer.init(key),
-        compile_advance=compile_advance,
+        # tasks and the limit are data, not constants: one program for every M
+        advance=lambda st, x: trainer.run(st, x[0], x[1], limit=x[2]),
+        inputs=lambda i0: (layout, trainer.tasks(key, i0, chunk), np.int32(total)),
+        iteration=lambda st: int(np.asarray(st.iteration)),
         finish=finish,
+        desc="meta-train",
+        unit="meta-it",
+        checkpoint_seconds=cfg.run.checkpoint_seconds,
+        metrics_axis=0,
+        check=lambda m, i0: _first_nonfinite(m["nonfinite"], i0, "meta-iteration"),
     )
-    return run_job(job, out, cfg, **kwargs)
+    return run_job(job, out, doc, resume=resume, progress=progress, resume_command=resume_command)
 
 
-def pretrain_run(cfg, seed: int, out, *, info=None, **kwargs) -> dict:
+def pretrain_run(
+    cfg,
+    seed: int,
+    out,
+    *,
+    info=None,
+    force: bool = False,
+    resume: bool = False,
+    progress: bool = True,
+    resume_command: str | None = None,
+) -> dict:
     """Pre-train (`uavmeta.meta.pretrain.make_pretrainer`) on the tasks meta-training run
-    `seed` of `cfg` samples, into `out`. `kwargs` as `meta_train_run`'s."""
+    `seed` of `cfg` samples, into `out`. Arguments as `meta_train_run`'s."""
     import pandas as pd
 
     from uavmeta.meta.pretrain import make_pretrainer
     from uavmeta.meta.tasks import run_key, sample_run_layout
+    from uavmeta.runner.jobs import Job, run_job
 
+    out = Path(out)
     pt = make_pretrainer(cfg)
     key = run_key(seed)
-    total, chunk, per = pt.iterations, cfg.run.chunk_iterations, pt.updates_per_iteration
+    total, chunk, per = pt.iterations, int(cfg.run.chunk_iterations), pt.updates_per_iteration
     mc = cfg.meta
     steps = mc.inner_steps + 1
-
+    identity = {
+        "kind": "pretrain",
+        "algo": cfg.algo.name,
+        "seed": int(seed),
+        "config": _identity_config(cfg),
+    }
+    doc = _start(
+        out,
+        identity,
+        info,
+        force,
+        resume,
+        cfg,
+        tasks=mc.tasks,
+        meta_iterations=total,
+        updates=total * per,
+        mode=cfg.tasks.mode,
+        metrics="metrics.parquet",
+    )
     layout = sample_run_layout(cfg, key)
 
-    def compile_advance(state):
-        f = jax.jit(lambda s, lay, tk, lim: pt.run(s, lay, tk, limit=lim))
-        example = pt.tasks(key, 0, chunk)
-        compiled = f.lower(state, layout, example, np.int32(total)).compile()
-        return lambda s, i0: compiled(s, layout, pt.tasks(key, i0, chunk), np.int32(total))
-
     def finish(state, m):
+        m = {k: v.reshape(-1, *v.shape[2:]) for k, v in m.items()}  # one row per update
         n = m["G"].shape[0]
         idx = np.arange(n)
         cols = {
@@ -568,12 +421,6 @@ def pretrain_run(cfg, seed: int, out, *, info=None, **kwargs) -> dict:
         cols["task_fingerprint"] = m["task_fingerprint"].astype(np.int64)
         table = pd.DataFrame(cols)
         prints = m["task_fingerprint"].reshape(total, mc.tasks, steps)[:, :, 0]
-        summary = {
-            "updates": int(n),
-            "experiences": int(n),
-            "G_first": float(cols["G"][: max(1, n // 10)].mean()),
-            "G_final": _tail_mean(cols["G"]),
-        }
         title = f"pre-training on the meta-training tasks, seed {seed}"
         files = {
             "metrics.parquet": _parquet(table),
@@ -581,29 +428,34 @@ def pretrain_run(cfg, seed: int, out, *, info=None, **kwargs) -> dict:
             "tasks.npz": _training_task_record(cfg, seed, prints),
             "curves.png": curve_band_png(cols["G"][None, :], title),
         }
-        return summary, files
+        for name, data in files.items():
+            write_bytes_atomic(data, out / name)
+        head = max(1, n // 10)
+        return {
+            "summary": {
+                "updates": int(n),
+                "experiences": int(n),
+                "G_first": float(cols["G"][:head].mean()),
+                "G_final": _tail_mean(cols["G"]),
+            }
+        }
 
     job = Job(
-        kind="pretrain",
-        identity={"seed": int(seed), "config": _identity_config(cfg)},
-        doc={
-            "algo": "vdrl",
-            "seed": int(seed),
-            "tasks": mc.tasks,
-            "meta_iterations": total,
-            "updates": total * per,
-            "mode": cfg.tasks.mode,
-            **(info or {}),
-        },
+        identity=identity,
         total=total,
         chunk=chunk,
-        unit="meta-it",
         init=lambda: pt.init(key),
-        compile_advance=compile_advance,
+        advance=lambda st, x: pt.run(st, x[0], x[1], limit=x[2]),
+        inputs=lambda i0: (layout, pt.tasks(key, i0, chunk), np.int32(total)),
+        iteration=lambda st: int(np.asarray(st.iteration)) // per,
         finish=finish,
-        rows_per_unit=per,
+        desc="pretrain",
+        unit="meta-it",
+        checkpoint_seconds=cfg.run.checkpoint_seconds,
+        metrics_axis=0,
+        check=lambda m, i0: _first_nonfinite(m["nonfinite"], i0, "meta-iteration"),
     )
-    return run_job(job, out, cfg, **kwargs)
+    return run_job(job, out, doc, resume=resume, progress=progress, resume_command=resume_command)
 
 
 def _params_digest(params) -> str:
@@ -629,14 +481,17 @@ def adapt_run(
     oracle_seconds: float = 30.0,
     oracle_cache=None,
     info=None,
-    **kwargs,
+    force: bool = False,
+    resume: bool = False,
+    progress: bool = True,
+    resume_command: str | None = None,
 ) -> dict:
     """The adaptation study (`uavmeta.meta.adapt`) from one initialisation into `out`.
 
     init: its name (``meta``, ``pre``, ``random``); init_params: its parameters (None:
     random); trained_tasks: the ``tasks.npz`` record of the run that produced them (the
     unseen tasks are checked against it: RunError if one was used in training);
-    oracle_cache: folder of cached oracle results. `kwargs` as `meta_train_run`'s.
+    oracle_cache: folder of cached oracle results. Other arguments as `meta_train_run`'s.
     Returns run.json, whose ``summary`` is `adaptation_summary`'s.
     """
     import pandas as pd
@@ -657,7 +512,9 @@ def adapt_run(
         task_instance,
         unseen_task_keys,
     )
+    from uavmeta.runner.jobs import Job, run_job
 
+    out = Path(out)
     cfg_a = adaptation_config(cfg)
     key = run_key(seed)
     layout = sample_run_layout(cfg_a, key)
@@ -674,15 +531,32 @@ def adapt_run(
             )
         except ValueError as err:
             raise RunError(f"--unseen-tasks: {err}") from None
-    total, chunk = int(cfg_a.train.iterations), cfg.run.chunk_iterations
+    total, chunk = int(cfg_a.train.iterations), int(cfg.run.chunk_iterations)
+    init_id = "random" if init_params is None else _params_digest(init_params)
+    identity = {
+        "kind": "adapt",
+        "algo": cfg_a.algo.name,
+        "seed": int(seed),
+        "init": init,
+        "init_params": init_id,
+        "unseen_tasks": int(n_tasks),
+        "seeds_per_task": int(n_seeds),
+        "config": _identity_config(cfg_a),
+    }
+    doc = _start(
+        out,
+        identity,
+        info,
+        force,
+        resume,
+        cfg_a,
+        iterations=total,
+        oracle_seconds=float(oracle_seconds),
+        metrics="metrics.parquet",
+    )
     adapter = make_adapter(cfg_a, init_params)
     keys = pair_keys(key, n_tasks, n_seeds)
     tasks_p = jax.tree.map(lambda x: np.repeat(np.asarray(x), n_seeds, axis=0), tasks)
-
-    def compile_advance(state):
-        f = jax.jit(lambda s, lay, tk, lim: adapter.run(s, lay, tk, chunk, limit=lim))
-        compiled = f.lower(state, layout, tasks_p, np.int32(total)).compile()
-        return lambda s, i0: compiled(s, layout, tasks_p, np.int32(total))
 
     def finish(state, m):
         del state
@@ -690,8 +564,7 @@ def adapt_run(
         oracle = oracle_lines(insts, oracle_seconds, cache_dir=oracle_cache)
         g_oracle = np.asarray([o["utility"] for o in oracle])
         g = np.asarray(m["G"], dtype=np.float64)  # [P, I]
-        curves = g.reshape(n_tasks, n_seeds, -1)
-        summary = adaptation_summary(curves, g_oracle, init)
+        summary = adaptation_summary(g.reshape(n_tasks, n_seeds, -1), g_oracle, init)
         p, n = g.shape
         cols = {
             "task": np.repeat(np.arange(p) // n_seeds, n),
@@ -708,36 +581,22 @@ def adapt_run(
             "oracle.json": (json.dumps(oracle_doc, indent=1) + "\n").encode(),
             "curves.png": curve_band_png(g, title, oracle=float(g_oracle.mean())),
         }
-        return summary, files
+        for name, data in files.items():
+            write_bytes_atomic(data, out / name)
+        return {"summary": summary}
 
-    init_id = "random" if init_params is None else _params_digest(init_params)
     job = Job(
-        kind="adapt",
-        identity={
-            "seed": int(seed),
-            "init": init,
-            "init_params": init_id,
-            "unseen_tasks": int(n_tasks),
-            "seeds": int(n_seeds),
-            "config": _identity_config(cfg_a),
-        },
-        doc={
-            "algo": "vdrl",
-            "init": init,
-            "init_params": init_id,
-            "seed": int(seed),
-            "unseen_tasks": int(n_tasks),
-            "seeds": int(n_seeds),
-            "iterations": total,
-            "oracle_seconds": float(oracle_seconds),
-            **(info or {}),
-        },
+        identity=identity,
         total=total,
         chunk=chunk,
-        unit="it",
         init=lambda: adapter.init(keys),
-        compile_advance=compile_advance,
+        advance=lambda st, x: adapter.run(st, x[0], x[1], chunk, limit=x[2]),
+        inputs=lambda i0: (layout, tasks_p, np.int32(total)),
+        iteration=lambda st: int(np.asarray(st.iteration).min()),
         finish=finish,
-        axis=1,
+        desc=f"adapt {init}",
+        checkpoint_seconds=cfg.run.checkpoint_seconds,
+        metrics_axis=1,
+        check=lambda m, i0: _first_nonfinite(m["nonfinite"], i0, "iteration", axis=1),
     )
-    return run_job(job, out, cfg_a, **kwargs)
+    return run_job(job, out, doc, resume=resume, progress=progress, resume_command=resume_command)

@@ -77,7 +77,10 @@ class Job:
       iteration `i0` went non-finite (None: fine);
     - ``finish(state, metrics) -> dict``: write the final files, return entries for
       run.json;
-    - ``on_chunk(metrics, i0)``: called after each good chunk (e.g. TensorBoard).
+    - ``on_chunk(metrics, i0)``: called after each good chunk (e.g. TensorBoard);
+    - ``inputs(i0) -> pytree``: data the chunk starting at iteration `i0` needs, made
+      outside the compiled program and passed as ``advance(state, inputs(i0))`` (None:
+      ``advance(state)``). Meta-learning feeds its tasks this way.
     """
 
     identity: dict
@@ -93,6 +96,7 @@ class Job:
     metrics_axis: int = 1
     check: Callable[[dict, int], str | None] | None = None
     on_chunk: Callable[[dict, int], None] | None = None
+    inputs: Callable[[int], Any] | None = None
 
 
 def environment_info() -> dict:
@@ -297,7 +301,10 @@ def run_job(
         bounds = chunk_bounds(start, job.total, job.chunk)
         if bounds:
             advance = jax.jit(job.advance)
-            compiled = runner.call(lambda: advance.lower(host["state"]).compile(), status=status)
+            first = () if job.inputs is None else (runner.call(job.inputs, bounds[0][0]),)
+            compiled = runner.call(
+                lambda: advance.lower(host["state"], *first).compile(), status=status
+            )
         if status is not None:
             status(None)
         if progress:
@@ -308,8 +315,9 @@ def run_job(
             )
         last_ckpt = time.monotonic()
         for i0, i1 in bounds:
+            args = () if job.inputs is None else (runner.call(job.inputs, i0),)
             new_state, metrics = runner.call(
-                lambda st=host["state"]: jax.tree.map(np.asarray, compiled(st))
+                lambda st=host["state"], a=args: jax.tree.map(np.asarray, compiled(st, *a))
             )
             n = i1 - i0
             metrics = {
