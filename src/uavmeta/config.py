@@ -770,7 +770,7 @@ class MetaConfig(_Section):
 
     tasks: int = Field(8, ge=1, le=4096)
     """J, tasks sampled from p(Z) per meta-iteration (vmapped)."""
-    meta_iterations: int = Field(300, ge=1, le=10_000_000)
+    meta_iterations: int = Field(2000, ge=1, le=10_000_000)
     """Number of outer (meta) updates of the initialisation."""
     inner_steps: int = Field(1, ge=1, le=16)
     """Inner VD-RL steps per task, each on a fresh experience (1 in the paper)."""
@@ -778,7 +778,7 @@ class MetaConfig(_Section):
     """Inner SGD step size of the actors (the paper's alpha_a)."""
     alpha_c: float = Field(0.01, gt=0, allow_inf_nan=False)
     """Inner SGD step size of the critics (the paper's alpha_c)."""
-    beta: float = Field(1e-3, gt=0, allow_inf_nan=False)
+    beta: float = Field(3e-3, gt=0, allow_inf_nan=False)
     """Outer step size (the paper's beta)."""
     outer_optimizer: Literal["adam", "sgd"] = "adam"
     """Update rule of the outer step (Adam by default)."""
