@@ -44,7 +44,7 @@ network:
 train:
   iterations: 2000
   episodes_per_iteration: 1  # as in the paper
-  actor_lr: 3.0e-3
+  actor_lr: 1.0e-2         # VD-RL's pick of the step-size sweep (docs/learning.md)
   critic_lr: 3.0e-3
   lr_schedule: inverse     # alpha_i = alpha_0 / (1 + i / lr_decay_iterations)
   lr_decay_iterations: 1000.0

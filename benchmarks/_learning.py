@@ -1,0 +1,103 @@
+"""Shared pieces of the learning benchmarks (quality.py, ablation.py, lr_sweep.py).
+
+`train_variant` trains one configuration on a list of seeds (all seeds vmapped in one
+jit) and summarises every seed's curve the way run directories do: final G = mean G of
+the last 10% of the iterations, convergence iteration by the rule of docs/learning.md.
+`oracle_table` returns the oracle's G of each seed's world, cached in a JSON file keyed
+by the world's config, the time limit and a digest of the oracle's source, so a rerun
+costs nothing unless one of them changes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", "/tmp/jaxcache")
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from uavmeta.config import load_config  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def train_variant(preset: str, overrides: list[str], seeds, iterations: int | None = None):
+    """Train ``load_config(preset, overrides)`` on `seeds` (its own ``algo`` section).
+
+    Returns ``{"final_G": [S], "converged": [S] (iteration or None), "wall_s": float}``,
+    the wall time including compilation.
+    """
+    from uavmeta.algos.train import train_seeds
+    from uavmeta.runner.metrics import convergence_iteration
+
+    cfg = load_config(preset, overrides)
+    t0 = time.perf_counter()
+    _, metrics = train_seeds(cfg, None, list(seeds), iterations=iterations)
+    g = np.asarray(jax.block_until_ready(metrics["G"]))  # [S, I]
+    wall = time.perf_counter() - t0
+    tail = max(1, int(round(0.1 * g.shape[1])))
+    return {
+        "final_G": [float(x) for x in g[:, -tail:].mean(axis=1)],
+        "converged": [convergence_iteration(c) for c in g],
+        "wall_s": wall,
+    }
+
+
+def _oracle_digest() -> str:
+    """sha256 of the sources the oracle's answer depends on (worlds, simulator, search)."""
+    import uavmeta
+
+    root = Path(uavmeta.__file__).resolve().parent
+    files = sorted(
+        [*root.glob("oracle/*.py"), *root.glob("scenario/*.py"), root / "env/reference.py"]
+    )
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.relative_to(root).as_posix().encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def oracle_table(preset: str, seeds, time_limit: float, cache: Path) -> dict[int, dict]:
+    """The oracle's result for each seed's world: ``{seed: {"G", "upper_bound", "proven",
+    "seconds"}}``, from `cache` where present, else computed (`uavmeta oracle --preset
+    PRESET --seed S --time-limit T` in-process) and added to it."""
+    from uavmeta.oracle import oracle_utility
+    from uavmeta.scenario.instance import generate_instance
+
+    cfg = load_config(preset)
+    world = {k: cfg.model_dump(mode="json")[k] for k in ("world", "channel", "tasks")}
+    key = hashlib.sha256(json.dumps(world, sort_keys=True).encode()).hexdigest()[:16]
+    tag = f"{key}/{_oracle_digest()}/{time_limit:g}s"
+    doc = json.loads(cache.read_text()) if cache.is_file() else {}
+    entries = doc.setdefault(tag, {})
+    out = {}
+    for s in seeds:
+        if str(s) not in entries:
+            res = oracle_utility(generate_instance(cfg, int(s)), time_limit=time_limit)
+            entries[str(s)] = {
+                "G": res.utility,
+                "upper_bound": res.upper_bound,
+                "proven": res.proven,
+                "seconds": res.seconds,
+            }
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cache.with_suffix(".tmp")
+            tmp.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+            tmp.replace(cache)
+            print(f"oracle seed {s}: G {res.utility:.4f} ({res.seconds:.0f} s)", flush=True)
+        out[int(s)] = entries[str(s)]
+    return out
+
+
+def mean_ci(values) -> str:
+    """``0.812 [0.790, 0.834]``: mean and 95% t-interval over seeds."""
+    from uavmeta.runner.metrics import mean_ci95
+
+    m, lo, hi = mean_ci95([float(v) for v in values])
+    return f"{m:.3f} [{lo:.3f}, {hi:.3f}]"

@@ -1,0 +1,97 @@
+"""The same step-size sweep for every learner, so that no algorithm wins by tuning.
+
+Run: ``python benchmarks/lr_sweep.py [--iterations 1000] [--seeds 10] [--only NAME ...]``
+
+Every learner of `LEARNERS` is trained on the `paper` preset (one episode per
+iteration, the preset's schedule) for each pair of `ACTOR_LRS` x `CRITIC_LRS`, on seeds
+100-109: worlds other than the seeds 0-9 of the quality and ablation tables, so the
+choice is not fitted to the worlds it is judged on. Prints one markdown table (mean
+final G with its 95% interval over seeds, converged seeds, wall time) and each learner's
+best pair, and writes ``benchmarks/results/lr_sweep.json`` (``--resume`` keeps the pairs
+already there). 12 runs of 10 seeds x 1000 iterations per learner.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from _learning import RESULTS, mean_ci, train_variant
+
+ACTOR_LRS = (1e-3, 3e-3, 1e-2, 3e-2)
+CRITIC_LRS = (1e-3, 3e-3, 1e-2)
+
+LEARNERS: dict[str, list[str]] = {
+    "vdrl": ["algo.name=vdrl"],
+    "iac": ["algo.name=iac"],
+    "qmix": ["algo.name=qmix"],
+}
+"""Learner -> its overrides of the `paper` preset (a new learner is one entry)."""
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--iterations", type=int, default=1000)
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--only", nargs="*", default=None, help="learners to sweep (default all)")
+    ap.add_argument(
+        "--resume", action="store_true", help="keep the pairs already in the results file"
+    )
+    args = ap.parse_args()
+    seeds = list(range(100, 100 + args.seeds))
+    out = RESULTS / "lr_sweep.json"
+    doc = json.loads(out.read_text()) if out.is_file() and args.resume else {}
+    if doc.get("iterations") != args.iterations or doc.get("seeds") != seeds:
+        doc = {}
+    doc.update({"iterations": args.iterations, "seeds": seeds, "preset": "paper"})
+    rows = doc.setdefault("rows", {})
+    names = args.only or list(LEARNERS)
+    for name in names:
+        for a in ACTOR_LRS:
+            for c in CRITIC_LRS:
+                if f"{name} {a:g} {c:g}" in rows:
+                    continue
+                ov = [*LEARNERS[name], f"train.actor_lr={a}", f"train.critic_lr={c}"]
+                r = train_variant("paper", ov, seeds, iterations=args.iterations)
+                rows[f"{name} {a:g} {c:g}"] = {"learner": name, "actor_lr": a, "critic_lr": c, **r}
+                print(
+                    f"{name:6s} actor {a:<6g} critic {c:<6g} G {mean_ci(r['final_G'])} "
+                    f"converged {sum(x is not None for x in r['converged'])}/{len(seeds)} "
+                    f"{r['wall_s']:.0f} s",
+                    flush=True,
+                )
+                RESULTS.mkdir(parents=True, exist_ok=True)
+                out.write_text(json.dumps(doc, indent=1) + "\n")
+    best = {}
+    for r in rows.values():
+        g = sum(r["final_G"]) / len(r["final_G"])
+        if r["learner"] not in best or g > best[r["learner"]][0]:
+            best[r["learner"]] = (g, r["actor_lr"], r["critic_lr"])
+    for name in best:
+        print()
+        print(f"{name}: mean final G [95% CI] (converged seeds), rows actor_lr, columns critic_lr")
+        print()
+        print("| actor_lr \\ critic_lr | " + " | ".join(f"{c:g}" for c in CRITIC_LRS) + " |")
+        print("|---" * (len(CRITIC_LRS) + 1) + "|")
+        for a in ACTOR_LRS:
+            cells = []
+            for c in CRITIC_LRS:
+                r = rows.get(f"{name} {a:g} {c:g}")
+                if r is None:
+                    cells.append("-")
+                    continue
+                conv = sum(x is not None for x in r["converged"])
+                mark = "**" if (a, c) == best[name][1:] else ""
+                cells.append(f"{mark}{mean_ci(r['final_G'])}{mark} ({conv})")
+            print(f"| {a:g} | " + " | ".join(cells) + " |")
+    print()
+    for name, (g, a, c) in best.items():
+        print(f"best {name}: train.actor_lr={a:g} train.critic_lr={c:g} (mean final G {g:.3f})")
+    doc["best"] = {
+        n: {"actor_lr": a, "critic_lr": c, "final_G": g} for n, (g, a, c) in best.items()
+    }
+    out.write_text(json.dumps(doc, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
