@@ -63,10 +63,16 @@ def _oracle_digest() -> str:
     return h.hexdigest()[:16]
 
 
-def oracle_table(preset: str, seeds, time_limit: float, cache: Path) -> dict[int, dict]:
+def oracle_table(
+    preset: str, seeds, time_limit: float, cache: Path, any_version: bool = False
+) -> dict[int, dict]:
     """The oracle's result for each seed's world: ``{seed: {"G", "upper_bound", "proven",
     "seconds"}}``, from `cache` where present, else computed (`uavmeta oracle --preset
-    PRESET --seed S --time-limit T` in-process) and added to it."""
+    PRESET --seed S --time-limit T` in-process) and added to it.
+
+    Entries are keyed by the world's config, the oracle's source digest and the time
+    limit; with `any_version`, an entry computed by other oracle sources (same world and
+    time limit) is used too, and the digest it came from is printed."""
     from uavmeta.oracle import oracle_utility
     from uavmeta.scenario.instance import generate_instance
 
@@ -78,6 +84,15 @@ def oracle_table(preset: str, seeds, time_limit: float, cache: Path) -> dict[int
     entries = doc.setdefault(tag, {})
     out = {}
     for s in seeds:
+        if str(s) not in entries and any_version:
+            for other, found in doc.items():
+                same = other.startswith(f"{key}/") and other.endswith(f"/{time_limit:g}s")
+                if same and str(s) in found:
+                    print(f"oracle seed {s}: cached by oracle sources {other.split('/')[1]}")
+                    out[int(s)] = found[str(s)]
+                    break
+            if int(s) in out:
+                continue
         if str(s) not in entries:
             res = oracle_utility(generate_instance(cfg, int(s)), time_limit=time_limit)
             entries[str(s)] = {

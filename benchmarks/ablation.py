@@ -2,9 +2,9 @@
 
 Run: ``python benchmarks/ablation.py [--iterations 2000] [--seeds 10] [--episodes 1]``
 
-Every row of `ROWS` is trained on the `paper` preset with the same step sizes and the
-same seeds 0..S-1 (so the same worlds and initial keys). Going down the main chain
-changes one thing at a time, from IAC as the paper runs it to the default VD-RL:
+Every row of `ROWS` is trained on the `paper` preset with the same step sizes
+(`COMMON`) and the same seeds 0..S-1 (so the same worlds and initial keys). Going down
+the main chain changes one thing at a time, from IAC as the paper runs it to the default VD-RL:
 
 - architecture: one shared network with the drone id -> separate networks per drone;
 - estimator: one-step TD error (critic on its square) -> GAE(0.95), critic on the
@@ -48,6 +48,10 @@ ROWS: dict[str, tuple[str, list[str]]] = {
 }
 """Row -> (description, overrides of the `paper` preset)."""
 
+COMMON = ["train.actor_lr=3e-3", "train.critic_lr=3e-3"]
+"""Step sizes of every row: IAC's pick of the sweep (benchmarks/lr_sweep.py), within 0.011
+of VD-RL's best there, so the gap is not inflated by IAC's step size."""
+
 STEPS = [
     ("architecture: shared -> separate networks", "B", "A"),
     ("estimator: one-step TD -> GAE(0.95), own credit", "C", "B"),
@@ -84,7 +88,7 @@ def main() -> None:
         if key in rows and args.resume:
             continue
         desc, ov = ROWS[key]
-        ov = [*ov, f"train.episodes_per_iteration={args.episodes}"]
+        ov = [*ov, *COMMON, f"train.episodes_per_iteration={args.episodes}"]
         rows[key] = {
             "description": desc,
             "overrides": ov,

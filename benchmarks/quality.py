@@ -11,7 +11,7 @@ same worlds (mean of the per-world ratios, and their range), the seeds that conv
 (the rule of docs/learning.md) and the wall time of the training, compilation
 included. The oracle (``uavmeta oracle --preset paper --seed S --time-limit T``) is
 cached in ``benchmarks/results/oracle_paper.json``; results go to
-``benchmarks/results/quality.json``.
+``benchmarks/results/quality.json`` (``--resume`` keeps the rows already there).
 """
 
 from __future__ import annotations
@@ -42,9 +42,21 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--oracle-seconds", type=float, default=45.0)
     ap.add_argument("--only", nargs="*", default=None, help="algorithms to run (default all)")
+    ap.add_argument(
+        "--oracle-any-version",
+        action="store_true",
+        help="use cached oracle results computed by other oracle sources (same world)",
+    )
+    ap.add_argument("--resume", action="store_true", help="keep the rows already in quality.json")
     args = ap.parse_args()
     seeds = list(range(args.seeds))
-    oracle = oracle_table("paper", seeds, args.oracle_seconds, RESULTS / "oracle_paper.json")
+    oracle = oracle_table(
+        "paper",
+        seeds,
+        args.oracle_seconds,
+        RESULTS / "oracle_paper.json",
+        any_version=args.oracle_any_version,
+    )
     best = np.array([oracle[s]["G"] for s in seeds])
     out = RESULTS / "quality.json"
     doc = json.loads(out.read_text()) if out.is_file() else {}
@@ -53,6 +65,14 @@ def main() -> None:
     for name in args.only or list(ALGORITHMS):
         for e in args.episodes[:1] if name in HEURISTICS else args.episodes:
             ov = [*ALGORITHMS[name], f"train.episodes_per_iteration={e}"]
+            old = rows.get(f"{name} E={e}")
+            if (
+                args.resume
+                and old
+                and old["overrides"] == ov
+                and old["iterations"] == args.iterations
+            ):
+                continue
             r = train_variant("paper", ov, seeds, iterations=args.iterations)
             rows[f"{name} E={e}"] = {
                 "algo": name,
