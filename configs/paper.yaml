@@ -1,4 +1,4 @@
-# The paper's scenario (Hu et al., JSAC 2021, section IV) as fixed by SPEC.md.
+# The paper's scenario (Hu et al., JSAC 2021, section IV) as fixed by docs/model.md.
 # Every field is documented in src/uavmeta/config.py; `uavmeta info --preset paper`
 # prints what this world looks like to a random policy.
 world:

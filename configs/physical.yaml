@@ -1,5 +1,5 @@
 # The paper's scenario with the usual dB-to-linear conversion (kappa = 10) and the
-# printed shadowing values read as variances (sigma = 2.9 and 5.81 dB), SPEC section 2.
+# printed shadowing values read as variances (sigma = 2.9 and 5.81 dB), docs/model.md section 2.5.
 # Everything else as in paper.yaml.
 world:
   n_drones: 5

@@ -63,7 +63,7 @@ def random_instance(
 ) -> Instance:
     """A random small world with plans; users stored cluster by cluster.
 
-    The draws are mixed so that every situation of SPEC section 4 shows up often:
+    The draws are mixed so that every situation of docs/model.md section 4 shows up often:
     reachable and unreachable clusters, mirrored clusters, inactive users, requests
     at 0 and after T, delays from well below the pass time 2 d_r / V to several T
     (hover > 0 and partial service), plans that are empty, longer than K - 1, revisit

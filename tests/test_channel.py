@@ -1,4 +1,4 @@
-"""The air-to-ground channel of SPEC section 2 against values worked out by hand.
+"""The air-to-ground channel of docs/model.md section 2 against values worked out by hand.
 
 Worked example (used by every test below): a user 150 m from its cluster centre, a
 drone at H = 200 m, so a 3-4-5 triangle:

@@ -152,7 +152,7 @@ def test_info_json_on_a_small_world(runner):
 
 
 def test_paper_preset_is_not_degenerate():
-    """Hovering and the energy mask both matter in the paper's world (issue 2)."""
+    """Hovering and the energy mask both matter in the paper's world (`uavmeta info`)."""
     from uavmeta import load_config
     from uavmeta.env.stats import scenario_statistics
 

@@ -26,7 +26,7 @@ def test_presets_load_with_the_spec_values():
     assert {"paper", "physical"} <= set(list_presets())
     cfg = load_config("paper")
     w = cfg.world
-    # SPEC section 1 defaults.
+    # docs/model.md section 1 defaults.
     assert (w.n_drones, w.n_clusters, w.users_per_cluster, w.max_steps) == (5, 10, 30, 8)
     assert (w.area_radius, w.service_radius, w.speed, w.mission_time) == (7500, 300, 30, 1200)
     assert (w.altitude_base, w.altitude_step) == (200.0, 20.0)

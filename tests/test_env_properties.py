@@ -1,4 +1,4 @@
-"""Invariants of SPEC section 4, checked by hypothesis on both engines.
+"""Invariants of docs/model.md section 4, checked by hypothesis on both engines.
 
 Each example is a random small world (`_instances.random_instance`, seeded by
 hypothesis) in one of two fixed shapes, so the jitted core compiles once per shape;

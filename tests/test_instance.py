@@ -1,4 +1,4 @@
-"""Instance files (SPEC section 7): round trips and every refusal, each naming its key."""
+"""Instance files (docs/model.md section 7): round trips and every refusal, each naming its key."""
 
 from __future__ import annotations
 
@@ -86,7 +86,7 @@ def test_round_trip_through_a_file(tmp_path):
     save_instance(inst, path)
     back = load_instance(path)
     _assert_same(inst, back)
-    # The file is plain JSON of SPEC section 7, and dict -> parse is the identity too.
+    # The file is plain JSON of docs/model.md section 7, and dict -> parse is the identity too.
     doc = json.loads(path.read_text())
     assert set(doc) == {"T", "K", "V", "d_r", "origin", "clusters", "altitudes", "users", "plans"}
     _assert_same(parse_instance(instance_to_dict(back)), inst)
@@ -128,7 +128,7 @@ REFUSALS = [
     (("K",), _DELETE, "K"),
     (("V",), _DELETE, "V"),
     (("d_r",), _DELETE, "d_r"),
-    (("origin",), _DELETE, "origin"),  # SPEC 7: only `plans` is optional
+    (("origin",), _DELETE, "origin"),  # docs/model.md section 7.1: only `plans` is optional
     (("clusters",), _DELETE, "clusters"),
     (("altitudes",), _DELETE, "altitudes"),
     (("users",), _DELETE, "users"),
@@ -250,7 +250,7 @@ def test_huge_number_in_file_is_refused_by_key(tmp_path):
     ],
 )
 def test_nan_literal_in_file_names_the_key(tmp_path, old, token, key):
-    # SPEC 7: a NaN is refused "with a one-line message that names the key".
+    # docs/model.md section 7.3: a NaN is refused "with a one-line message that names the key".
     text = json.dumps(_good())
     text = text.replace(old.replace("2.0e7", "20000000.0"), token)
     assert token in text

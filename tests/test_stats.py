@@ -18,7 +18,7 @@ def test_t_interval_matches_the_formula():
 
 
 def test_two_seeds_interval_of_g_stays_in_zero_one():
-    # The case: 2 seeds gave [-0.09, 1.38] unclipped.
+    # Two seeds of G once gave the interval [-0.09, 1.38] unclipped.
     values = [0.2, 1.0]
     m, lo, hi = mean_ci95(values)
     assert lo < 0 and hi > 1  # the raw t-interval (t = 12.7) leaves [0, 1]

@@ -72,7 +72,7 @@ class _Section(BaseModel):
 
 
 class WorldConfig(_Section):
-    """The geometry of the world and the drones (SPEC section 1)."""
+    """The geometry of the world and the drones (docs/model.md section 1)."""
 
     n_drones: int = Field(5, ge=1, le=64)
     """N, number of drone base stations."""
@@ -97,7 +97,7 @@ class WorldConfig(_Section):
 
 
 class ChannelConfig(_Section):
-    """The air-to-ground channel (SPEC section 2)."""
+    """The air-to-ground channel (docs/model.md section 2)."""
 
     convention: Literal["paper", "physical"] = "paper"
     """`paper`: kappa=20 and the printed sigmas; `physical`: kappa=10, sigmas read as variances."""
@@ -120,7 +120,7 @@ class ChannelConfig(_Section):
 
 
 class TaskConfig(_Section):
-    """The task distribution p(Z) and the training mode (SPEC section 3)."""
+    """The task distribution p(Z) and the training mode (docs/model.md section 3)."""
 
     p_min: float = Field(0.5, ge=0, le=1)
     """Lower bound of a cluster's activity probability p_c."""
@@ -442,7 +442,7 @@ class Config(_Section):
 
 
 def channel_constants(channel: ChannelConfig) -> dict[str, float]:
-    """Constants derived from the channel convention (SPEC section 2).
+    """Constants derived from the channel convention (docs/model.md section 2.5).
 
     Returns a dict with ``kappa`` (the divisor of the path loss in dB in the SNR
     exponent), ``sigma_los_db`` and ``sigma_nlos_db`` (standard deviations of the

@@ -1,4 +1,4 @@
-"""The event-driven drone world of SPEC section 4 as a jittable, vmappable rollout.
+"""The event-driven drone world of docs/model.md section 4 as a jittable, vmappable rollout.
 
 Design (see docs/rules.md for the rules themselves):
 
@@ -74,7 +74,7 @@ class EnvParams:
 
 @pytree_dataclass
 class DroneView:
-    """What a drone knows when it decides: its own state only (SPEC section 5)."""
+    """What a drone knows when it decides: its own state only (docs/model.md section 5.1)."""
 
     drone: jax.Array  # [] int32 drone index n
     location: jax.Array  # [] int32 current location l (C = depot)
@@ -122,7 +122,9 @@ def time_tolerance(mission_time):
 
 
 def observation(location: jax.Array, departure: jax.Array, mission_time, n_locations: int):
-    """Network input ``[one_hot(l, C+1), tau / T]`` with ``tau = T - t_dep`` (SPEC 5).
+    """Network input ``[one_hot(l, C+1), tau / T]`` with ``tau = T - t_dep``.
+
+    The first C + 2 numbers of the drone state of docs/model.md section 5.1.
 
     Shapes: location [...] int, departure [...] seconds -> [..., C + 2].
     """
@@ -294,7 +296,7 @@ def next_drone(state: EnvState) -> jax.Array:
 
 
 def land(env: EnvParams, state: EnvState, drone) -> tuple[EnvState, Landing]:
-    """Process the pending arrival of `drone` (docs/rules.md, SPEC 4.4).
+    """Process the pending arrival of `drone` (docs/rules.md, docs/model.md section 4.4).
 
     Ends its flight (``flights += 1``, no flight pending). At a cluster: serves the
     pending users it can (hovering at most the return slack) and marks the cluster
@@ -368,7 +370,7 @@ def dispatch(env: EnvParams, state: EnvState, drone, location, departure, action
 
 
 def rollout(policy: Policy, policy_params, env: EnvParams, uniforms: jax.Array) -> Episode:
-    """Run one episode of SPEC section 4 and return its `Episode`.
+    """Run one episode of docs/model.md section 4 and return its `Episode`.
 
     `policy` is a static callable (see `Policy`), `uniforms` [N, K] in [0, 1) are the
     random numbers of each decision. Jit and vmap freely, e.g.
@@ -500,7 +502,7 @@ def plans_array(plans, n_drones: int, width: int) -> np.ndarray:
 
 
 def episode_to_dict(episode: Episode, env: EnvParams) -> dict:
-    """The outcome document of SPEC section 7 from one (unbatched) `Episode`.
+    """The outcome document of docs/model.md section 7.2 from one (unbatched) `Episode`.
 
     Host-side (numpy); user indices are positions in the instance's user list.
     """

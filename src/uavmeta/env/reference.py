@@ -1,8 +1,8 @@
-"""The rules of SPEC section 4 in plain Python (float64), one episode at a time.
+"""The rules of docs/model.md section 4 in plain Python (float64), one episode at a time.
 
 This module is the ground truth: it is written to be read, not to be fast, and the
 jitted core (`uavmeta.env.core`) is tested against it. Read it from top to bottom
-with SPEC section 4 beside it; docs/rules.md lists the choices the spec leaves open.
+with docs/model.md section 4 beside it; docs/rules.md lists the choices the model leaves open.
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def simulate(inst: Instance, decide: Decider) -> Outcome:
         (xa, ya), (xb, yb) = points[a], points[b]
         return math.sqrt((xa - xb) ** 2 + (ya - yb) ** 2) / speed
 
-    # Users that count: active and requesting within the mission (SPEC 4.4).
+    # Users that count: active and requesting within the mission (docs/model.md section 4.4).
     countable = [
         bool(inst.active[u]) and float(inst.request_time[u]) <= big_t for u in range(inst.n_users)
     ]
@@ -179,7 +179,7 @@ def uniform_feasible_decider(uniforms: Sequence[Sequence[float]]) -> Decider:
 
 
 def outcome_to_dict(outcome: Outcome) -> dict:
-    """The outcome document of SPEC section 7."""
+    """The outcome document of docs/model.md section 7.2."""
     return {
         "G": outcome.utility,
         "r": list(outcome.reward),

@@ -1,4 +1,4 @@
-"""Oracle layer: the team-optimal joint plan of one fixed realization (SPEC section 6).
+"""Oracle layer: the team-optimal joint plan of one fixed realization (docs/model.md section 6).
 
 `oracle_utility(inst, time_limit=...)` is the entry point experiments use to draw the
 oracle line of a realization: the best joint open-loop plan found, its G, a proven upper

@@ -1,8 +1,8 @@
-"""Exact branch and bound over joint open-loop plans (SPEC section 6).
+"""Exact branch and bound over joint open-loop plans (docs/model.md section 6).
 
 In `fixed` mode a realization is deterministic, so the best joint open-loop plan (one
 cluster list per drone) is team-optimal. This module finds it by a depth-first search
-over the event-driven simulation of SPEC section 4 itself: the search replays the
+over the event-driven simulation of docs/model.md section 4 itself: the search replays the
 rules of `uavmeta.env.reference.simulate` (same float64 arithmetic, same event order:
 arrivals in increasing time, ties by drone index) and branches on a drone's decision
 at the moment the simulator asks for it. Every leaf is therefore one feasible joint
@@ -237,7 +237,7 @@ class _World:
             self.latest_offset.append(tables)
         self._service_cache: dict[tuple[int, int, int], float] = {}
 
-    # -- the rules of SPEC 4.4 on bit masks ---------------------------------------------
+    # -- the rules of docs/model.md section 4.4 on bit masks ------------------------
 
     def requested_by(self, c: int, t: float) -> int:
         """Mask of the countable users of cluster c with t_u <= t."""

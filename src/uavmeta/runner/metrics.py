@@ -27,7 +27,7 @@ def moving_average(curve, window: int = 50) -> np.ndarray:
 def convergence_iteration(
     curve, window: int = 50, tol: float = 0.02, plateau_frac: float = 0.1
 ) -> int | None:
-    """Convergence iteration of a learning curve `curve` [I] of G (SPEC section 5).
+    """Convergence iteration of a learning curve `curve` [I] of G (docs/model.md section 5.12).
 
     The plateau is the mean of the last ``plateau_frac`` of the iterations; the result is
     the first iteration (1-based) after which the moving average (window 50) stays within

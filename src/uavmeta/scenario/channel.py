@@ -1,4 +1,4 @@
-"""Air-to-ground channel (SPEC section 2; paper eq. 1-2; Al-Hourani et al. 2014).
+"""Air-to-ground channel (docs/model.md section 2; paper eq. 1-2; Al-Hourani et al. 2014).
 
 Every function is pure and elementwise over its array arguments, so the same code
 serves one link, a [U, N] table or a vmapped batch of realizations.
@@ -34,10 +34,11 @@ def link_rate(
     shadow_nlos_db: jax.Array,
     channel: ChannelConfig,
 ) -> jax.Array:
-    """Expected uplink rate ``c_un`` in bit/s (SPEC section 2), broadcasting all arguments.
+    """Expected uplink rate ``c_un`` in bit/s (docs/model.md section 2.4).
 
-    `horizontal_m` is ``||p_u - x_c(u)||`` (the drone circles above the centre),
-    `altitude_m` is ``H_n``, the shadowing terms ``s_LoS``, ``s_NLoS`` are in dB.
+    All arguments broadcast against each other. `horizontal_m` is ``||p_u - x_c(u)||``
+    (the drone circles above the centre), `altitude_m` is ``H_n``, the shadowing terms
+    ``s_LoS``, ``s_NLoS`` are in dB.
     """
     k = channel_constants(channel)
     d = jnp.sqrt(horizontal_m**2 + altitude_m**2)

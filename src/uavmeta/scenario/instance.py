@@ -1,4 +1,4 @@
-"""Instance files: the JSON interchange of SPEC section 7.
+"""Instance files: the JSON interchange of docs/model.md section 7.
 
 An `Instance` is one fully specified world (layout, realization, optional plans) in
 float64 numpy arrays. `parse_instance` validates a decoded JSON document and raises
@@ -31,7 +31,7 @@ __all__ = [
 
 
 class InstanceError(ValueError):
-    """An instance document that does not follow SPEC section 7; the message names the key."""
+    """An instance document that breaks docs/model.md section 7.3; the message names the key."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -122,7 +122,7 @@ def _list(doc: dict, key: str, name: str | None = None) -> list:
 
 
 def parse_instance(doc: Any) -> Instance:
-    """Validate a decoded JSON document (SPEC section 7) into an `Instance`."""
+    """Validate a decoded JSON document (docs/model.md section 7) into an `Instance`."""
     if not isinstance(doc, dict):
         raise InstanceError(f"document: expected a JSON object, got {type(doc).__name__}")
     mission_time = _number(doc, "T", positive=True)
@@ -239,7 +239,7 @@ def load_instance(path: str | os.PathLike) -> Instance:
 
 
 def instance_to_dict(inst: Instance) -> dict:
-    """The SPEC section 7 document of an instance (plain Python types)."""
+    """The docs/model.md section 7 document of an instance (plain Python types)."""
     doc = {
         "T": float(inst.mission_time),
         "K": int(inst.max_steps),

@@ -1,4 +1,4 @@
-"""Layout generation: cluster centres, users and drone altitudes (SPEC section 1)."""
+"""Layout generation: cluster centres, users and drone altitudes (docs/model.md section 1)."""
 
 from __future__ import annotations
 

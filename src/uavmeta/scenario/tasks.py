@@ -1,4 +1,4 @@
-"""Tasks (request patterns) and realizations (SPEC section 3)."""
+"""Tasks (request patterns) and realizations (docs/model.md section 3)."""
 
 from __future__ import annotations
 
@@ -47,10 +47,10 @@ def sample_task(key: jax.Array, cfg: Config) -> Task:
 def sample_realization(
     key: jax.Array, layout: Layout, task: Task, cfg: Config, rng=_random
 ) -> Realization:
-    """Draw a realization of `task` on `layout` (SPEC section 3).
+    """Draw a realization of `task` on `layout` (docs/model.md section 3).
 
     ``active_u ~ Bernoulli(p_c(u))``, ``t_u ~ Normal(m_c, s_c^2)`` truncated to [0, T],
-    ``b_u ~ U(b_min, b_max)``, shadowing per (u, n) as in SPEC section 2. Vmappable.
+    ``b_u ~ U(b_min, b_max)``, shadowing per (u, n) as in docs/model.md section 2.3. Vmappable.
     The draws are ``rng.uniform``, ``rng.truncated_normal`` and ``rng.normal``: by
     default `uavmeta._random`, the numbers of `jax.random` computed faster on CPU;
     ``rng=jax.random`` runs JAX's own code (the benchmarks' baseline).
