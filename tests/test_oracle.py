@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 import _instances
+from uavmeta.env.plans import random_feasible_plans
 from uavmeta.oracle import (
     anytime_search,
     branch_and_bound,
@@ -22,7 +23,6 @@ from uavmeta.oracle import (
     plan_served,
     root_upper_bound,
 )
-from uavmeta.oracle.anytime import random_feasible_plans
 from uavmeta.scenario.instance import Instance, save_instance
 
 
@@ -173,7 +173,7 @@ def test_search_beats_greedy_on_a_hand_checked_world():
 
 @pytest.mark.parametrize("seed", [3, 11])
 def test_plans_round_trip_through_both_engines(seed, tmp_path):
-    from uavmeta.cli.sim import simulate_instance
+    from uavmeta.env.plans import simulate_instance
     from uavmeta.scenario.instance import load_instance
 
     inst = tight_world(seed, 2, 3, 4)

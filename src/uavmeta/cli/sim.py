@@ -21,17 +21,6 @@ from uavmeta.cli._app import (
 )
 
 
-def _random_plans(inst, seed: int):
-    """Cluster sequences the random feasible heuristic flies on `inst` (reference engine)."""
-    import numpy as np
-
-    from uavmeta.env.reference import simulate, uniform_feasible_decider
-
-    u = np.random.default_rng(seed).random((inst.n_drones, inst.max_steps))
-    outcome = simulate(inst, uniform_feasible_decider(u))
-    return [[v.cluster for v in d.visits] for d in outcome.drones]
-
-
 @app.command("instance")
 def instance_cmd(
     output: Annotated[
@@ -60,7 +49,12 @@ def instance_cmd(
 
     inst = generate_instance(cfg, seed)
     if plans == "random":
-        inst = inst.with_plans(_random_plans(inst, seed))
+        import numpy as np
+
+        from uavmeta.env.plans import random_feasible_plans
+
+        rng = np.random.default_rng(seed)
+        inst = inst.with_plans(random_feasible_plans(inst, rng, count=1)[0])
     save_instance(inst, output)
     typer.echo(
         f"wrote {output}: {plural(inst.n_drones, 'drone')}, "
@@ -68,31 +62,6 @@ def instance_cmd(
         f"({int(inst.active.sum())} active)" + (", random plans" if plans else ""),
         err=True,
     )
-
-
-def simulate_instance(inst, engine: str = "reference") -> dict:
-    """Execute the plans of `inst` with the chosen engine; the outcome dict (docs/cli.md).
-
-    A missing ``plans`` entry means every drone stays home. The jax engine runs in
-    float64 so that both engines agree to 1e-6 s.
-    """
-    plans = inst.plans if inst.plans is not None else [()] * inst.n_drones
-    if engine == "reference":
-        from uavmeta.env.reference import outcome_to_dict, plan_decider, simulate
-
-        return outcome_to_dict(simulate(inst, plan_decider(plans)))
-    import jax
-    import jax.numpy as jnp
-
-    from uavmeta.env import episode_to_dict, instance_env_params, plan_policy, plans_array
-    from uavmeta.env import rollout as run
-
-    with jax.enable_x64(True):  # scoped: the caller's float32 default is left alone
-        env = instance_env_params(inst, jnp.float64)
-        plan_arr = jnp.asarray(plans_array(plans, inst.n_drones, inst.max_steps))
-        u = jnp.zeros((inst.n_drones, inst.max_steps), jnp.float64)
-        episode = jax.jit(run, static_argnums=0)(plan_policy, plan_arr, env, u)
-        return episode_to_dict(episode, env)
 
 
 @app.command("simulate")
@@ -103,8 +72,10 @@ def simulate_cmd(
     ),
 ) -> None:
     """Execute the plans of an instance file and print the outcome JSON."""
-    if engine not in ("jax", "reference"):
-        fail(f"--engine: unknown engine {engine!r}; allowed: jax, reference")
+    from uavmeta.env.plans import ENGINES, simulate_instance
+
+    if engine not in ENGINES:
+        fail(f"--engine: unknown engine {engine!r}; allowed: {', '.join(ENGINES)}")
     inst = load_instance_or_fail(file)
     if inst.plans is None:
         typer.echo("note: the instance has no plans; every drone stays home", err=True)

@@ -1,7 +1,8 @@
 """Env layer: the event-driven world as pure JAX functions, and its plain-Python reference.
 
 `rollout` runs whole episodes under a policy; `reset` / `step` drive the same world one
-decision at a time (Gymnax style, see docs/env.md).
+decision at a time (Gymnax style, see docs/env.md); `simulate_instance` flies the plans
+of an instance file with either engine.
 """
 
 from uavmeta.env.core import (
@@ -26,6 +27,7 @@ from uavmeta.env.core import (
     rollout,
     time_tolerance,
 )
+from uavmeta.env.plans import random_feasible_plans, simulate_instance
 from uavmeta.env.policies import (
     masked_categorical,
     masked_log_softmax,
@@ -59,9 +61,11 @@ __all__ = [
     "observe",
     "plan_policy",
     "plans_array",
+    "random_feasible_plans",
     "random_feasible_policy",
     "reset",
     "rollout",
+    "simulate_instance",
     "step",
     "time_tolerance",
 ]

@@ -24,8 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavmeta.env.core import instance_env_params, plans_array, rollout
+from uavmeta.env.plans import random_feasible_plans
 from uavmeta.env.policies import plan_policy
-from uavmeta.env.reference import simulate, uniform_feasible_decider
 from uavmeta.oracle.search import (
     OracleResult,
     _World,
@@ -35,7 +35,7 @@ from uavmeta.oracle.search import (
 )
 from uavmeta.scenario.instance import Instance
 
-__all__ = ["anytime_search", "random_feasible_plans"]
+__all__ = ["anytime_search"]
 
 
 @jax.jit
@@ -45,17 +45,6 @@ def _score(plans, env, uniforms):
         plans, env, uniforms
     )
     return ep.utility, jnp.where(ep.valid, ep.action, -1)
-
-
-def random_feasible_plans(inst: Instance, rng: np.random.Generator, count: int):
-    """`count` joint plans flown by the random feasible heuristic (reference engine), with
-    uniforms from `rng`: a list of tuples of cluster lists, one per drone."""
-    out = []
-    for _ in range(count):
-        u = rng.random((inst.n_drones, inst.max_steps))
-        flown = simulate(inst, uniform_feasible_decider(u))
-        out.append(tuple(tuple(v.cluster for v in d.visits) for d in flown.drones))
-    return out
 
 
 def _canonical(actions: np.ndarray, n_clusters: int, width: int) -> np.ndarray:
