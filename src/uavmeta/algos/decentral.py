@@ -35,8 +35,8 @@ from uavmeta.algos import vdrl
 from uavmeta.algos.base import Update, action_log_probs, make_optimizer
 from uavmeta.algos.losses import gae, lambda_return_loss, policy_gradient_loss, window_return
 from uavmeta.algos.networks import NetSpec, masked_entropy, net_spec, policy_mask
-from uavmeta.algos.rollout import Experience, collect
-from uavmeta.algos.train import episode_envs, seed_env
+from uavmeta.algos.rollout import Experience
+from uavmeta.algos.train import episode_batch, iteration_keys, seed_env
 
 __all__ = [
     "DroneBatch",
@@ -241,19 +241,16 @@ def make_world(cfg) -> World:
     spec = net_spec(cfg)
     policy = vdrl.ALGO.policy(spec)
     n_ep = cfg.train.episodes_per_iteration
-    resample = cfg.tasks.mode == "resample"
 
     def init(key):
         return seed_env(key, cfg)
 
     def step(state, key, iteration, actor):
-        layout, task, env0 = state
-        # The trainer's keys for iteration i (uavmeta.algos.train.make_trainer).
-        k_it = jax.random.fold_in(jax.random.fold_in(key, 4), iteration)
-        k_roll, k_real, _ = jax.random.split(k_it, 3)
-        env_i = episode_envs(k_real, cfg, layout, task, env0, n_ep)
-        pparams = vdrl.ALGO.policy_params({"actor": actor}, env0)
-        exp, _ = collect(policy, pparams, env_i, k_roll, n_ep, spec, batched_env=resample)
+        # The trainer's keys and episodes for iteration i (uavmeta.algos.train.make_trainer).
+        k_roll, k_real, _ = iteration_keys(key, iteration)
+        pparams = vdrl.ALGO.policy_params({"actor": actor}, state[2])
+        batch = episode_batch(cfg, state, policy, pparams, k_real, k_roll, n_ep, spec)
+        exp = batch.experience
         credit = world_credit(exp, cfg)
         batches = tuple(drone_batch(exp, credit, n) for n in range(spec.n_drones))
         metrics = {

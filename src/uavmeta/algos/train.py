@@ -45,12 +45,17 @@ from uavmeta.scenario import sample_layout, sample_realization, sample_task
 __all__ = [
     "ALGORITHMS",
     "NONFINITE_QUANTITIES",
+    "EpisodeBatch",
     "TrainState",
     "Trainer",
     "configured_algorithm",
+    "episode_batch",
     "episode_envs",
     "evaluate_params",
+    "evaluate_worlds",
+    "evaluation_keys",
     "get_algorithm",
+    "iteration_keys",
     "make_optimizer",
     "make_train",
     "make_trainer",
@@ -144,10 +149,14 @@ def seed_keys(seeds) -> jax.Array:
     return jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.uint32))
 
 
-def seed_env(key: jax.Array, cfg):
-    """(`Layout`, `Task`, `EnvParams` of the fixed realization) of one seed's key."""
+def seed_env(key: jax.Array, cfg, env: EnvParams | None = None):
+    """The world ``(Layout, Task, EnvParams of the fixed realization)`` of one seed's key
+    (module docstring). A given `env` replaces the fixed realization (one world for every
+    seed); the layout and task stay the seed's."""
     layout = sample_layout(jax.random.fold_in(key, 0), cfg.world)
     task = sample_task(jax.random.fold_in(key, 1), cfg)
+    if env is not None:
+        return layout, task, env
     real = sample_realization(jax.random.fold_in(key, 2), layout, task, cfg)
     return layout, task, make_env_params(layout, real, cfg)
 
@@ -162,6 +171,55 @@ def episode_envs(key: jax.Array, cfg, layout, task, env0: EnvParams, n_episodes:
         jax.random.split(key, n_episodes), layout, task, cfg
     )
     return jax.vmap(make_env_params, in_axes=(None, 0, None))(layout, reals, cfg)
+
+
+@pytree_dataclass
+class EpisodeBatch:
+    """One batch of E episodes: the worlds they ran in and what happened."""
+
+    envs: EnvParams  # env0 (``fixed``) or E fresh realizations, leaves [E, ...] (``resample``)
+    experience: Any  # `uavmeta.algos.rollout.Experience`, leaves [E, N, K, ...]
+    episodes: Any  # `uavmeta.env.core.Episode` batch, leaves [E, ...]
+
+
+def episode_batch(
+    cfg,
+    world: tuple,
+    policy,
+    policy_params,
+    k_real: jax.Array,
+    k_roll: jax.Array,
+    n_episodes: int,
+    spec: NetSpec,
+) -> EpisodeBatch:
+    """Build the worlds of `n_episodes` episodes and run `policy` in them.
+
+    `world` is ``(layout, task, env0)``, a seed's (`seed_env`) or a given task's. The
+    worlds are `episode_envs` drawn from `k_real` (env0 itself in ``fixed`` mode), the
+    decisions' uniforms come from `k_roll` (`uavmeta.algos.rollout.collect`).
+    `policy_params` are the algorithm's ``policy_params(params, env0)``. Training,
+    evaluation, the trajectory map and meta-training all build their episodes here.
+    """
+    layout, task, env0 = world
+    envs = episode_envs(k_real, cfg, layout, task, env0, n_episodes)
+    resample = cfg.tasks.mode == "resample"
+    exp, ep = collect(policy, policy_params, envs, k_roll, n_episodes, spec, batched_env=resample)
+    return EpisodeBatch(envs=envs, experience=exp, episodes=ep)
+
+
+def iteration_keys(key: jax.Array, iteration) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(k_roll, k_real, k_update) of training iteration `iteration` (absolute index, [] int)
+    of the seed's `key`: a split of ``fold_in(fold_in(key, 4), iteration)``."""
+    k_it = jax.random.fold_in(jax.random.fold_in(key, 4), iteration)
+    k_roll, k_real, k_upd = jax.random.split(k_it, 3)
+    return k_roll, k_real, k_upd
+
+
+def evaluation_keys(key: jax.Array, eval_seed: int = 0) -> tuple[jax.Array, jax.Array]:
+    """(k_roll, k_real) of the evaluation episodes of the seed's `key`: a split of
+    ``fold_in(key, 10**6 + eval_seed)``, a stream no training iteration uses."""
+    k_roll, k_real = jax.random.split(jax.random.fold_in(key, 10**6 + eval_seed))
+    return k_roll, k_real
 
 
 NONFINITE_QUANTITIES = ("loss", "gradient", "parameters")
@@ -257,10 +315,7 @@ def make_trainer(
     policy = algorithm.policy(spec)
 
     def world_of(key):
-        if world is not None:
-            return world
-        layout, task, env_fixed = seed_env(key, cfg)
-        return layout, task, (env if env is not None else env_fixed)
+        return world if world is not None else seed_env(key, cfg, env)
 
     def init(key: jax.Array) -> TrainState:
         if init_params is not None:
@@ -277,11 +332,10 @@ def make_trainer(
 
     def iteration(layout, task, env0, key, carry: TrainState, _):
         params, opt_state, i = carry.params, carry.opt_state, carry.iteration
-        k_it = jax.random.fold_in(jax.random.fold_in(key, 4), i)
-        k_roll, k_real, k_upd = jax.random.split(k_it, 3)
-        env_i = episode_envs(k_real, cfg, layout, task, env0, n_ep)
+        k_roll, k_real, k_upd = iteration_keys(key, i)
         pparams = algorithm.policy_params(params, env0)
-        exp, _ = collect(policy, pparams, env_i, k_roll, n_ep, spec, batched_env=resample)
+        world = (layout, task, env0)
+        exp = episode_batch(cfg, world, policy, pparams, k_real, k_roll, n_ep, spec).experience
         if update is not None:
             params, opt_state, aux = update.apply(params, opt_state, exp, k_upd, i)
             nonfinite = _nonfinite_code(aux, params)
@@ -362,6 +416,37 @@ def train_seeds(
     return jax.jit(jax.vmap(train))(seed_keys(seeds))
 
 
+def evaluate_worlds(
+    cfg,
+    algo: str | Algorithm | None,
+    params,
+    seeds,
+    n_episodes: int,
+    eval_seed: int = 0,
+    env: EnvParams | None = None,
+):
+    """Fresh episodes per seed with the given (trained) parameters, and their worlds.
+
+    params: leading seed axis S (as returned by `train_seeds`; ``{}`` for heuristics).
+    Episodes run in the seed's world (`seed_env`, the one training used: the fixed
+    realization, or a fresh one per episode in ``resample`` mode), with the keys of
+    `evaluation_keys`, so the result is a pure function of (config, params, seeds,
+    eval_seed). Returns (world ``(layout, task, env0)`` with leaves [S, ...],
+    `EpisodeBatch` with leaves [S, E, ...]).
+    """
+    algorithm = configured_algorithm(cfg, algo)
+    spec = net_spec(cfg)
+    policy = algorithm.policy(spec)
+
+    def one(key, p):
+        world = seed_env(key, cfg, env)
+        k_roll, k_real = evaluation_keys(key, eval_seed)
+        pparams = algorithm.policy_params(p, world[2])
+        return world, episode_batch(cfg, world, policy, pparams, k_real, k_roll, n_episodes, spec)
+
+    return jax.jit(jax.vmap(one))(seed_keys(seeds), params)
+
+
 def evaluate_params(
     cfg,
     algo: str | Algorithm | None,
@@ -371,35 +456,10 @@ def evaluate_params(
     eval_seed: int = 0,
     env: EnvParams | None = None,
 ):
-    """G of `n_episodes` fresh episodes per seed with the given (trained) parameters.
+    """G of `n_episodes` fresh episodes per seed with the given (trained) parameters
+    (`evaluate_worlds`, same arguments).
 
-    params: leading seed axis S (as returned by `train_seeds`; ``{}`` for heuristics).
-    Episodes run in the seed's world (the fixed realization; a fresh one per episode in
-    ``resample`` mode) with uniforms from ``fold_in(key(seed), 10**6 + eval_seed)``, so
-    the numbers are a pure function of (config, params, seeds, eval_seed).
     Returns (G [S, E], the episodes of the first seed as an `Episode` batch [E, ...]).
     """
-    algorithm = configured_algorithm(cfg, algo)
-    spec = net_spec(cfg)
-    policy = algorithm.policy(spec)
-    resample = cfg.tasks.mode == "resample"
-
-    def one(key, p):
-        layout, task, env_fixed = seed_env(key, cfg)
-        env0 = env if env is not None else env_fixed
-        k = jax.random.fold_in(key, 10**6 + eval_seed)
-        k_roll, k_real = jax.random.split(k)
-        env_e = episode_envs(k_real, cfg, layout, task, env0, n_episodes)
-        exp, ep = collect(
-            policy,
-            algorithm.policy_params(p, env0),
-            env_e,
-            k_roll,
-            n_episodes,
-            spec,
-            batched_env=resample,
-        )
-        return exp.utility, ep
-
-    g, eps = jax.jit(jax.vmap(one))(seed_keys(seeds), params)
-    return g, jax.tree.map(lambda x: x[0], eps)
+    _, batch = evaluate_worlds(cfg, algo, params, seeds, n_episodes, eval_seed, env)
+    return batch.experience.utility, jax.tree.map(lambda x: x[0], batch.episodes)

@@ -195,19 +195,17 @@ def make_sample_fn(cfg, algorithm, layout) -> Callable:
     of `layout` (its realization, or fresh ones in ``resample`` mode) and their mean G.
     `key` splits into the episodes' uniforms and their realizations."""
     from uavmeta.algos.networks import net_spec
-    from uavmeta.algos.rollout import collect
-    from uavmeta.meta.tasks import task_episode_envs
+    from uavmeta.algos.train import episode_batch
 
     spec = net_spec(cfg)
     n_ep = cfg.train.episodes_per_iteration
-    resample = cfg.tasks.mode == "resample"
     policy = algorithm.policy(spec)
 
     def sample_fn(params, task, key):
         k_roll, k_real = jax.random.split(key)
-        env_e = task_episode_envs(k_real, cfg, layout, task, n_ep)
+        world = (layout, task.pattern, task.env)
         pparams = algorithm.policy_params(params, task.env)
-        exp, _ = collect(policy, pparams, env_e, k_roll, n_ep, spec, batched_env=resample)
+        exp = episode_batch(cfg, world, policy, pparams, k_real, k_roll, n_ep, spec).experience
         return exp, jnp.mean(exp.utility)
 
     return sample_fn

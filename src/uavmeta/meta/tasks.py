@@ -10,7 +10,7 @@ Every task is a pure function of a *task key*:
 
 In ``fixed`` mode (the paper) a task *is* that one realization: every episode on it
 replays it. In ``resample`` mode a task is the pattern: every episode draws a fresh
-realization of it (`uavmeta.algos.train.episode_envs`); the stored realization then
+realization of it (`uavmeta.algos.train.episode_batch`); the stored realization then
 only serves the oracle and fingerprints.
 
 Task keys come from three streams of the run key that never meet:
@@ -66,7 +66,6 @@ __all__ = [
     "sample_run_layout",
     "sample_training_tasks",
     "sample_unseen_tasks",
-    "task_episode_envs",
     "task_fingerprint",
     "task_from_key",
     "task_instance",
@@ -150,14 +149,6 @@ def unseen_tasks(key: jax.Array, layout: Layout, cfg, n_tasks: int) -> MetaTask:
     """The first `n_tasks` unseen tasks, a `MetaTask` with leaves [T, ...]."""
     keys = unseen_task_keys(key, n_tasks)
     return jax.vmap(task_from_key, in_axes=(0, None, None))(keys, layout, cfg)
-
-
-def task_episode_envs(k_real: jax.Array, cfg, layout: Layout, task: MetaTask, n_episodes: int):
-    """The worlds of `n_episodes` episodes on `task`: its realization (``fixed``) or fresh
-    realizations of its pattern drawn from `k_real` (``resample``, leading axis E)."""
-    from uavmeta.algos.train import episode_envs
-
-    return episode_envs(k_real, cfg, layout, task.pattern, task.env, n_episodes)
 
 
 def task_fingerprint(task: MetaTask) -> jax.Array:

@@ -290,24 +290,25 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
     mean and interval are over seeds of each seed's mean G. With `map_path`, draws the
     first episode of the first seed on its map (PNG).
     """
-    from uavmeta.algos.train import evaluate_params, seed_env, seed_keys
+    from uavmeta.algos.train import evaluate_worlds
     from uavmeta.runner.metrics import mean_ci95
 
-    g, eps = evaluate_params(
+    worlds, batch = evaluate_worlds(
         run.cfg, run.algo, run.params, run.seeds, episodes, eval_seed=eval_seed
     )
-    per_seed = np.asarray(g).mean(axis=1)
+    per_seed = np.asarray(batch.experience.utility).mean(axis=1)
     m, lo, hi = mean_ci95(per_seed, bounds=G_BOUNDS)
     if map_path is not None:
         from uavmeta.runner.plots import plot_trajectories
 
-        layout, _, env = seed_env(seed_keys(run.seeds[:1])[0], run.cfg)
-        first = jax.tree.map(lambda x: x[0], eps)
+        # The first episode of the first seed, drawn on the world it ran in.
+        layout, _, env0 = jax.tree.map(lambda x: x[0], worlds)
+        first = jax.tree.map(lambda x: x[0, 0], batch.episodes)
         plot_trajectories(
             first,
             layout,
             map_path,
-            user_index=env.user_index,
+            user_index=env0.user_index,
             title=f"{run.algo}, seed {run.seeds[0]}: G = {float(first.utility):.3f}",
         )
     return {

@@ -62,23 +62,20 @@ def memory_parts(cfg, n_seeds: int, episodes: int | None = None, algo: str | Non
     a bool and two float32). Heuristics have no learner terms. `algo` defaults to the
     config's ``algo.name``."""
     from uavmeta.algos.networks import net_spec
-    from uavmeta.algos.rollout import collect
-    from uavmeta.algos.train import configured_algorithm, episode_envs, resolve_config, seed_env
+    from uavmeta.algos.train import configured_algorithm, episode_batch, resolve_config, seed_env
 
     algorithm = configured_algorithm(cfg, algo)
     cfg = resolve_config(cfg, algo)
     n_ep = int(episodes if episodes is not None else cfg.train.episodes_per_iteration)
     spec = net_spec(cfg)
-    resample = cfg.tasks.mode == "resample"
     policy = algorithm.policy(spec)
 
     def shapes(key):
-        layout, task, env0 = seed_env(key, cfg)
-        env_i = episode_envs(key, cfg, layout, task, env0, n_ep)
+        world = seed_env(key, cfg)
         params = algorithm.init(key, spec)
-        pparams = algorithm.policy_params(params, env0)
-        exp, ep = collect(policy, pparams, env_i, key, n_ep, spec, batched_env=resample)
-        return env_i, ep, exp, params
+        pparams = algorithm.policy_params(params, world[2])
+        batch = episode_batch(cfg, world, policy, pparams, key, key, n_ep, spec)
+        return batch.envs, batch.episodes, batch.experience, params
 
     env, ep, exp, params = jax.eval_shape(shapes, jax.random.key(0))
     n, k, loc = spec.n_drones, cfg.world.max_steps, spec.n_locations
