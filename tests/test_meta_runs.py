@@ -1,5 +1,5 @@
 """Meta-learning runs a user can trust: the tasks each command sees, resume after
-SIGKILL bit for bit, Ctrl-C, and refusals of bad input.
+SIGKILL bit for bit (TensorBoard logs included), Ctrl-C, and refusals of bad input.
 
 The subprocess tests run the real commands on a tiny world with a checkpoint after every
 chunk; they share one persistent XLA compilation cache, so each program compiles once.
@@ -78,24 +78,18 @@ def xla_cache(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def reference_runs(tmp_path_factory, xla_cache):
-    """Uninterrupted meta-train, pretrain (--meta) and adapt (from meta) runs."""
+    """Uninterrupted meta-train, pretrain (--meta) and adapt (from meta) runs, each with
+    --tensorboard NAME-tb beside its run directory NAME."""
     base = tmp_path_factory.mktemp("ref")
     env = _env(xla_cache)
-    for argv in (
-        _meta_argv(base / "meta"),
-        [
-            sys.executable,
-            "-m",
-            "uavmeta",
-            "pretrain",
-            "--meta",
-            str(base / "meta"),
-            "--out",
-            str(base / "pre"),
-            "--quiet",
-        ],
-        _adapt_argv(str(base / "meta"), base / "adapt", base / "oracle"),
+    pre_argv = [sys.executable, "-m", "uavmeta", "pretrain", "--meta", str(base / "meta")]
+    pre_argv += ["--out", str(base / "pre"), "--quiet"]
+    for name, argv in (
+        ("meta", _meta_argv(base / "meta")),
+        ("pre", pre_argv),
+        ("adapt", _adapt_argv(str(base / "meta"), base / "adapt", base / "oracle")),
     ):
+        argv = [*argv, "--tensorboard", str(base / f"{name}-tb")]
         res = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=900)
         assert res.returncode == 0, res.stderr[-3000:]
     return base
@@ -218,33 +212,99 @@ def test_adaptation_summary_and_json_line(reference_runs):
         assert (out / f).is_file(), f
 
 
+# ----------------------------------------------------------------------- TensorBoard
+
+
+def _scalars_match_the_table(tb: Path, run: Path, columns) -> dict:
+    """Every metric column of run/metrics.parquet is a tag of the event files in `tb`,
+    logged once per iteration with the mean over that iteration's rows; returns the
+    scalars."""
+    from uavmeta.runner.tensorboard import read_scalars
+
+    scalars = read_scalars(tb)
+    table = pd.read_parquet(run / "metrics.parquet")
+    assert sorted(scalars) == sorted(columns)
+    means = table.groupby("iteration")[list(columns)].mean()
+    for col in columns:
+        steps = [step for step, _ in scalars[col]]
+        assert sorted(steps) == list(means.index), col  # every iteration, each once
+        got = dict(scalars[col])
+        np.testing.assert_allclose(
+            [got[i] for i in means.index], means[col].to_numpy(), rtol=1e-6, err_msg=col
+        )
+    return scalars
+
+
+META_COLUMNS = ("meta_loss", "G_inner", "G_outer", "critic_loss", "actor_loss")
+META_COLUMNS += ("entropy", "v0", "grad_norm")
+UPDATE_COLUMNS = ("G", "critic_loss", "actor_loss", "entropy", "v0", "grad_norm")
+
+
+def test_tensorboard_logs_mirror_the_metrics_tables(reference_runs):
+    """Tags are the metric columns, steps the table's iterations (the meta-iteration,
+    pretrain's VD-RL update, adapt's iteration with the mean over tasks x seeds)."""
+    base = reference_runs
+    meta = _scalars_match_the_table(base / "meta-tb", base / "meta", META_COLUMNS)
+    assert len(meta["G_outer"]) == M
+    pre = _scalars_match_the_table(base / "pre-tb", base / "pre", UPDATE_COLUMNS)
+    assert len(pre["G"]) == M * J * 2
+    adapt = _scalars_match_the_table(base / "adapt-tb", base / "adapt", UPDATE_COLUMNS)
+    assert len(adapt["G"]) == I
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["meta-train", "--tasks", "2"],
+        ["pretrain", "--tasks", "2"],
+        ["adapt", "--init", "random"],
+        ["train", "--algo", "random"],
+    ],
+)
+def test_a_tensorboard_path_that_is_a_file_is_refused(tmp_path, args):
+    (tmp_path / "tb").write_text("not a folder")
+    out = tmp_path / "run"
+    res = _cli([*args, "--out", out, "--tensorboard", tmp_path / "tb", *_sets()])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and "--tensorboard" in lines[0] and "is a file" in lines[0], lines
+    assert not out.exists() and (tmp_path / "tb").read_text() == "not a folder"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tb"]
+
+
 # ---------------------------------------------------------------- resume after SIGKILL
 
 
 def test_meta_train_resumes_bit_identically_after_sigkill(reference_runs, tmp_path, xla_cache):
-    out = tmp_path / "meta"
-    _kill_then_resume(_meta_argv(out), out, _env(xla_cache), 0)
+    """... and its TensorBoard log holds every meta-iteration once: the chunks run after
+    the last checkpoint, logged before the kill, are not logged again on --resume."""
+    out, tb = tmp_path / "meta", tmp_path / "meta-tb"
+    _kill_then_resume([*_meta_argv(out), "--tensorboard", str(tb)], out, _env(xla_cache), 0)
     _same_files(
         reference_runs / "meta",
         out,
         ["metrics.parquet", "init.npz", "tasks.npz", "run.json"],
     )
+    _scalars_match_the_table(tb, out, META_COLUMNS)
 
 
 def test_pretrain_resumes_bit_identically_after_sigkill(reference_runs, tmp_path, xla_cache):
-    out = tmp_path / "pre"
+    out, tb = tmp_path / "pre", tmp_path / "pre-tb"
     # from flags this time (the same as the meta run's): the same tasks, the same run
-    _kill_then_resume(_meta_argv(out, "pretrain"), out, _env(xla_cache), 1)
+    argv = [*_meta_argv(out, "pretrain"), "--tensorboard", str(tb)]
+    _kill_then_resume(argv, out, _env(xla_cache), 1)
     _same_files(
         reference_runs / "pre", out, ["metrics.parquet", "init.npz", "tasks.npz", "run.json"]
     )
+    _scalars_match_the_table(tb, out, UPDATE_COLUMNS)
 
 
 def test_adapt_resumes_bit_identically_after_sigkill(reference_runs, tmp_path, xla_cache):
-    out = tmp_path / "adapt"
+    out, tb = tmp_path / "adapt", tmp_path / "adapt-tb"
     argv = _adapt_argv(str(reference_runs / "meta"), out, reference_runs / "oracle")
-    _kill_then_resume(argv, out, _env(xla_cache), 2)
+    _kill_then_resume([*argv, "--tensorboard", str(tb)], out, _env(xla_cache), 2)
     _same_files(reference_runs / "adapt", out, ["metrics.parquet", "run.json"])
+    _scalars_match_the_table(tb, out, UPDATE_COLUMNS)
 
 
 def test_adapt_from_three_initialisations_share_tasks_and_episode_keys(

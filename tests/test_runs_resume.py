@@ -361,6 +361,43 @@ def test_tensorboard_log_holds_the_metrics_table(tmp_path):
     assert "served/0" in scalars and "served/1" in scalars
 
 
+def test_tensorboard_resume_logs_every_step_once_and_ignores_a_cut_record(tmp_path):
+    """A run killed after logging past its last checkpoint re-runs those iterations on
+    --resume: they are not logged twice, and a record cut short by the kill is skipped."""
+    from uavmeta.runner.tensorboard import TensorBoardLog, read_scalars
+
+    def rows(first, last, scale):
+        it = np.arange(first, last + 1)
+        return pd.DataFrame(
+            {
+                "seed": np.repeat([0, 1], it.size),
+                "iteration": np.tile(it, 2),
+                "G": np.concatenate([it, it + 2]) * scale,
+                "nonfinite": 0,
+            }
+        )
+
+    tb = tmp_path / "tb"
+    with TensorBoardLog(tb) as log:
+        log.log_table(rows(1, 5, 1.0))
+    (event_file,) = tb.iterdir()
+    with event_file.open("ab") as f:
+        f.write(b"\x40\x00\x00\x00\x00\x00\x00\x00half a record")
+    assert [s for s, _ in read_scalars(tb)["G"]] == [1, 2, 3, 4, 5]
+    with TensorBoardLog(tb, resume=True) as log:  # resumed from iteration 2
+        log.log_table(rows(3, 8, 10.0))
+    g = sorted(read_scalars(tb)["G"])
+    assert sorted(read_scalars(tb)) == ["G"]  # index columns and nonfinite are not metrics
+    assert [s for s, _ in g] == [1, 2, 3, 4, 5, 6, 7, 8]
+    assert [v for _, v in g] == [2, 3, 4, 5, 6, 70, 80, 90]  # mean over the two seeds
+    with TensorBoardLog(tb) as log:  # a new run (not resuming): nothing is skipped
+        log.log_table(rows(1, 1, 100.0))
+    assert len(list(tb.iterdir())) == 3 and len(read_scalars(tb)["G"]) == 9
+    assert not (tmp_path / "never").exists()
+    TensorBoardLog(tmp_path / "never").close()  # no scalar, no file
+    assert not (tmp_path / "never").exists()
+
+
 def test_a_curve_with_nan_never_counts_as_converged():
     from uavmeta.runner.metrics import convergence_iteration
 

@@ -18,6 +18,7 @@ from uavmeta.runner.ray_sweep import (
     load_grid,
     run_sweep,
 )
+from uavmeta.runner.tensorboard import read_scalars
 
 TINY_SET = [
     "world.n_clusters=3",
@@ -119,10 +120,13 @@ def test_cells_are_the_product_of_the_axes_and_ids_are_stable(tmp_path):
 def test_sweep_merges_one_row_per_cell_and_seed_and_skips_finished_cells(tmp_path):
     common = {"algorithms": ["greedy"], "seeds": 2, "iterations": 3, "set": TINY_SET}
     out = tmp_path / "sweep"
+    tb = tmp_path / "tb"
     first = load_grid(_grid(tmp_path, "a.yaml", n_drones=[1], **common))
-    doc = run_sweep(first, out, executor=in_process_executor, log=lambda _: None)
+    doc = run_sweep(first, out, executor=in_process_executor, log=lambda _: None, tensorboard=tb)
     assert (doc["ran"], doc["skipped"]) == (1, 0)
     stored = {p.name: (p / "cell.json").read_bytes() for p in (out / "cells").iterdir()}
+    logged = {p.name: sorted(f.name for f in p.iterdir()) for p in tb.iterdir()}
+    assert sorted(logged) == sorted(stored)  # one TensorBoard run per cell, named by its id
 
     seen = []
 
@@ -131,10 +135,27 @@ def test_sweep_merges_one_row_per_cell_and_seed_and_skips_finished_cells(tmp_pat
         yield from in_process_executor(cells)
 
     both = load_grid(_grid(tmp_path, "b.yaml", n_drones=[1, 2], **common))
-    doc = run_sweep(both, out, executor=counting, log=lambda _: None)
+    doc = run_sweep(both, out, executor=counting, log=lambda _: None, tensorboard=tb)
     assert seen == [2] and (doc["ran"], doc["skipped"]) == (1, 1)
-    for name, data in stored.items():  # the finished cell was not touched
+    for name, data in stored.items():  # the finished cell was not touched (nor its log)
         assert (out / "cells" / name / "cell.json").read_bytes() == data
+        assert sorted(f.name for f in (tb / name).iterdir()) == logged[name]
+    for cell in (out / "cells").iterdir():  # each cell's log is its table, seed-averaged
+        metrics = pd.read_parquet(cell / "metrics.parquet").groupby("iteration").mean()
+        scalars = read_scalars(tb / cell.name)
+        # train's tags: per-drone columns served_n / v0_n are served/n / v0_parts/n;
+        # what greedy does not learn (losses: NaN) is not logged
+        tags = [
+            c.replace("served_", "served/").replace("v0_", "v0_parts/")
+            for c in metrics.columns
+            if c not in ("seed", "nonfinite") and metrics[c].notna().any()
+        ]
+        assert sorted(scalars) == sorted(tags) and "served/0" in tags
+        assert [s for s, _ in scalars["G"]] == [1, 2, 3]
+        assert [v for _, v in scalars["G"]] == pytest.approx(metrics["G"].to_list(), rel=1e-6)
+        assert [v for _, v in scalars["served/0"]] == pytest.approx(
+            metrics["served_0"].to_list(), rel=1e-6
+        )
 
     def refuse(cells):
         raise AssertionError(f"nothing should run, got {cells}")
@@ -155,3 +176,13 @@ def test_sweep_merges_one_row_per_cell_and_seed_and_skips_finished_cells(tmp_pat
     )
     assert (out / "summary.png").stat().st_size > 1000
     assert not [p for p in out.rglob(".*")]  # no temporary files left
+
+
+def test_a_tensorboard_path_that_is_a_file_is_refused_before_ray_starts(tmp_path):
+    grid = _grid(tmp_path, algorithms=["greedy"], seeds=1, iterations=2, set=TINY_SET)
+    (tmp_path / "tb").write_text("not a folder")
+    res = _sweep([grid, "--out", tmp_path / "out", "--tensorboard", tmp_path / "tb"])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--tensorboard" in lines[0] and "is a file" in lines[0], lines
+    assert not (tmp_path / "out").exists()

@@ -5,7 +5,9 @@ Nothing here imports jax: ``uavmeta --version`` and ``--help`` answer at once.
 
 from __future__ import annotations
 
+import contextlib
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Literal, NoReturn
 
@@ -112,6 +114,34 @@ def output_path(path: Path, kind: Literal["file", "dir"], option: str, force: bo
         return prepare_output(path, kind, option, force)
     except OutputPathError as err:
         fail(str(err))
+
+
+TensorBoardOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--tensorboard",
+        metavar="DIR",
+        help="Also log the metrics table to TensorBoard event files in DIR (docs/runs.md).",
+    ),
+]
+
+
+@contextlib.contextmanager
+def tensorboard_log(path: Path | None, resume: bool = False) -> Iterator:
+    """The `uavmeta.runner.tensorboard.TensorBoardLog` of a ``--tensorboard DIR`` option
+    (None without one), closed on exit. `fail` (exit 2) when DIR cannot be a directory;
+    nothing is written before the first scalar. With `resume`, steps already logged in
+    DIR are not logged again."""
+    if path is None:
+        yield None
+        return
+    from uavmeta.runner.tensorboard import TensorBoardLog
+
+    log = TensorBoardLog(output_path(path, "dir", "--tensorboard", force=True), resume=resume)
+    try:
+        yield log
+    finally:
+        log.close()
 
 
 def load_instance_or_fail(path: Path):

@@ -13,11 +13,13 @@ import typer
 from uavmeta.cli._app import (
     PresetOpt,
     SetOpt,
+    TensorBoardOpt,
     app,
     fail,
     load_cfg,
     output_path,
     plural,
+    tensorboard_log,
 )
 
 ALGO_NAMES = ("vdrl", "iac", "qmix", "ippo", "mappo", "random", "greedy", "stay_home")
@@ -48,13 +50,7 @@ def train_cmd(
         typer.Option("--resume", help="Continue the run in --out from its last checkpoint."),
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
-    tensorboard: Annotated[
-        Path | None,
-        typer.Option(
-            "--tensorboard",
-            help="Also log the metrics to TensorBoard event files in this directory.",
-        ),
-    ] = None,
+    tensorboard: TensorBoardOpt = None,
     decentralised: Annotated[
         bool,
         typer.Option(
@@ -123,32 +119,25 @@ def train_cmd(
     argv = [a for a in sys.argv[1:] if a not in ("--resume", "--force")]
     command = "uavmeta " + shlex.join(argv)
     info = {"preset": preset, "overrides": ov, "command": command}
-    tb = None
-    if tensorboard is not None:
-        from uavmeta.runner.tensorboard import TensorBoardLog
-
-        tb = TensorBoardLog(output_path(tensorboard, "dir", "--tensorboard", force=True))
-    try:
-        doc = train_run(
-            cfg,
-            algo,
-            range(seed_base, seed_base + seeds),
-            out,
-            info=info,
-            force=force,
-            resume=resume,
-            progress=not quiet,
-            resume_command=command + " --resume",
-            on_chunk=tb.log if tb is not None else None,
-        )
-    except RunError as err:
-        fail(str(err))
-    except NonFiniteError as err:
-        print(f"error: {err}", file=sys.stderr)
-        raise typer.Exit(code=1) from None
-    finally:
-        if tb is not None:
-            tb.close()
+    with tensorboard_log(tensorboard, resume) as tb:
+        try:
+            doc = train_run(
+                cfg,
+                algo,
+                range(seed_base, seed_base + seeds),
+                out,
+                info=info,
+                force=force,
+                resume=resume,
+                progress=not quiet,
+                resume_command=command + " --resume",
+                on_chunk=tb.log if tb is not None else None,
+            )
+        except RunError as err:
+            fail(str(err))
+        except NonFiniteError as err:
+            print(f"error: {err}", file=sys.stderr)
+            raise typer.Exit(code=1) from None
     s = doc["summary"]
     lo, hi = s["final_G_ci95"]
     print(
@@ -178,30 +167,23 @@ def _train_decentralised(
     output_path(out, "dir", "--out", force)
     command = "uavmeta " + shlex.join([a for a in sys.argv[1:] if a != "--force"])
     info = {"preset": preset, "overrides": ov, "command": command}
-    tb = None
-    if tensorboard is not None:
-        from uavmeta.runner.tensorboard import TensorBoardLog
-
-        tb = TensorBoardLog(output_path(tensorboard, "dir", "--tensorboard", force=True))
-    try:
-        doc = train_decentralised(
-            cfg,
-            range(seed_base, seed_base + seeds),
-            out,
-            address=address,
-            info=info,
-            force=force,
-            progress=not quiet,
-            on_chunk=tb.log if tb is not None else None,
-        )
-    except RayUnavailable as err:
-        fail(str(err))
-    except NonFiniteError as err:
-        print(f"error: {err}", file=sys.stderr)
-        raise typer.Exit(code=1) from None
-    finally:
-        if tb is not None:
-            tb.close()
+    with tensorboard_log(tensorboard) as tb:
+        try:
+            doc = train_decentralised(
+                cfg,
+                range(seed_base, seed_base + seeds),
+                out,
+                address=address,
+                info=info,
+                force=force,
+                progress=not quiet,
+                on_chunk=tb.log if tb is not None else None,
+            )
+        except RayUnavailable as err:
+            fail(str(err))
+        except NonFiniteError as err:
+            print(f"error: {err}", file=sys.stderr)
+            raise typer.Exit(code=1) from None
     s, c = doc["summary"], doc["comms_per_iteration"]
     lo, hi = s["final_G_ci95"]
     print(

@@ -11,7 +11,17 @@ from typing import Annotated
 
 import typer
 
-from uavmeta.cli._app import PresetOpt, SetOpt, app, bench_app, fail, load_cfg, output_path
+from uavmeta.cli._app import (
+    PresetOpt,
+    SetOpt,
+    TensorBoardOpt,
+    app,
+    bench_app,
+    fail,
+    load_cfg,
+    output_path,
+    tensorboard_log,
+)
 
 OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create (runs/NAME).")]
 SeedOpt = Annotated[
@@ -83,16 +93,24 @@ def _seed(seed: int | None) -> int:
     return seed
 
 
-def _run(fn, *args, **kwargs):
+def _run(fn, *args, tensorboard: Path | None, resume: bool, **kwargs):
+    """`fn(*args, resume=resume, on_rows=..., **kwargs)` with the --tensorboard log (each
+    chunk's rows of the metrics table) and the error convention."""
     from uavmeta.runner.jobs import NonFiniteError, RunError
 
-    try:
-        return fn(*args, **kwargs)
-    except RunError as err:
-        fail(str(err))
-    except NonFiniteError as err:
-        print(f"error: {err}", file=sys.stderr)
-        raise typer.Exit(code=1) from None
+    with tensorboard_log(tensorboard, resume) as tb:
+        try:
+            return fn(
+                *args,
+                resume=resume,
+                on_rows=tb.log_table if tb is not None else None,
+                **kwargs,
+            )
+        except RunError as err:
+            fail(str(err))
+        except NonFiniteError as err:
+            print(f"error: {err}", file=sys.stderr)
+            raise typer.Exit(code=1) from None
 
 
 def _print_meta_table(out: Path, title: str, columns: dict[str, str]) -> None:
@@ -126,6 +144,7 @@ def meta_train_cmd(
     force: ForceOpt = False,
     resume: ResumeOpt = False,
     quiet: QuietOpt = False,
+    tensorboard: TensorBoardOpt = None,
 ) -> None:
     """Meta-train the VD-RL initialisation by MAML (the paper's Algorithm 2).
 
@@ -150,6 +169,7 @@ def meta_train_cmd(
         info=info,
         force=force,
         resume=resume,
+        tensorboard=tensorboard,
         progress=not quiet,
         resume_command=command + " --resume",
     )
@@ -183,6 +203,7 @@ def pretrain_cmd(
     force: ForceOpt = False,
     resume: ResumeOpt = False,
     quiet: QuietOpt = False,
+    tensorboard: TensorBoardOpt = None,
 ) -> None:
     """Pre-train VD-RL on exactly the tasks meta-training samples (the baseline).
 
@@ -238,6 +259,7 @@ def pretrain_cmd(
         info=info,
         force=force,
         resume=resume,
+        tensorboard=tensorboard,
         progress=not quiet,
         resume_command=command + " --resume",
     )
@@ -340,6 +362,7 @@ def adapt_cmd(
     force: ForceOpt = False,
     resume: ResumeOpt = False,
     quiet: QuietOpt = False,
+    tensorboard: TensorBoardOpt = None,
 ) -> None:
     """Adapt VD-RL from an initialisation to unseen tasks and measure how fast it learns.
 
@@ -381,6 +404,7 @@ def adapt_cmd(
         info=info,
         force=force,
         resume=resume,
+        tensorboard=tensorboard,
         progress=not quiet,
         resume_command=command + " --resume",
     )

@@ -11,7 +11,16 @@ from typing import Annotated
 
 import typer
 
-from uavmeta.cli._app import PresetOpt, SetOpt, app, bench_app, fail, load_cfg, output_path
+from uavmeta.cli._app import (
+    PresetOpt,
+    SetOpt,
+    TensorBoardOpt,
+    app,
+    bench_app,
+    fail,
+    load_cfg,
+    output_path,
+)
 
 AddressOpt = Annotated[
     str | None,
@@ -37,6 +46,7 @@ def sweep_cmd(
     out: Annotated[
         Path, typer.Option("--out", help="Sweep folder: cells/, results.parquet/.csv, PNG.")
     ] = Path("runs/sweep"),
+    tensorboard: TensorBoardOpt = None,
 ) -> None:
     """Train a grid (algorithms x drone counts x presets x seeds x config fields) as Ray
     tasks, one vmapped batch of seeds per cell; merge one table and a summary PNG.
@@ -58,12 +68,14 @@ def sweep_cmd(
         cells = expand_cells(grid)
     except SweepError as err:
         fail(str(err))
+    if tensorboard is not None:
+        output_path(tensorboard, "dir", "--tensorboard", force=True)
     output_path(out, "dir", "--out", force=True)
     todo = pending_cells(cells, out)
     if address is None and todo:
         _check_sweep_memory(todo)
     try:
-        doc = run_sweep(grid, out, address=address, log=_stderr)
+        doc = run_sweep(grid, out, address=address, log=_stderr, tensorboard=tensorboard)
     except RayUnavailable as err:
         fail(str(err))
     except KeyboardInterrupt:

@@ -37,12 +37,15 @@ from uavmeta.runner.jobs import RunError
 
 __all__ = [
     "adapt_run",
+    "adapt_table",
     "curve_band_png",
     "flat_params",
     "load_init",
     "meta_curves_png",
     "meta_train_run",
+    "meta_train_table",
     "pretrain_run",
+    "pretrain_table",
     "read_run_json",
     "unflat_params",
 ]
@@ -231,6 +234,65 @@ def _training_task_record(cfg, seed: int, fingerprints: np.ndarray) -> bytes:
     )
 
 
+# ----------------------------------------------------------------------------- tables
+# One function per metrics table, used both for the whole run (metrics.parquet) and for
+# each chunk as it finishes (``on_rows``, e.g. TensorBoard), so the two never differ.
+
+
+def meta_train_table(m: dict, i0: int = 0):
+    """metrics.parquet rows of meta-iterations i0+1 .. i0+n (leaves [n] or [n, J]): one
+    row per meta-iteration, columns iteration (1-based), meta_loss, G_inner, G_outer,
+    critic_loss, actor_loss, entropy, v0, grad_norm (float64) and nonfinite (bits)."""
+    import pandas as pd
+
+    n = m["meta_loss"].shape[0]
+    cols = {"iteration": np.arange(i0 + 1, i0 + n + 1)}
+    for name in ("meta_loss", "G_inner", "G_outer", "critic_loss", "actor_loss"):
+        cols[name] = np.asarray(m[name]).astype(np.float64)
+    for name in ("entropy", "v0", "grad_norm"):
+        cols[name] = np.asarray(m[name]).astype(np.float64)
+    cols["nonfinite"] = np.asarray(m["nonfinite"]).astype(np.int64)
+    return pd.DataFrame(cols)
+
+
+def pretrain_table(m: dict, i0: int, per: int, steps: int, n_tasks: int):
+    """metrics.parquet rows of meta-iterations i0+1 .. i0+n (leaves [n, per, ...]; `per`
+    VD-RL updates per meta-iteration, `steps` per task, `n_tasks` tasks J): one row per
+    update, columns iteration (the update, 1-based), meta_iteration, task, G,
+    critic_loss, actor_loss, entropy, v0, grad_norm, nonfinite, task_fingerprint."""
+    import pandas as pd
+
+    m = {k: np.asarray(v).reshape(-1, *np.shape(v)[2:]) for k, v in m.items()}
+    idx = i0 * per + np.arange(m["G"].shape[0])
+    cols = {
+        "iteration": idx + 1,
+        "meta_iteration": idx // per + 1,
+        "task": (idx // steps) % n_tasks,
+    }
+    for name in ("G", "critic_loss", "actor_loss", "entropy", "v0", "grad_norm"):
+        cols[name] = m[name].astype(np.float64)
+    cols["nonfinite"] = m["nonfinite"].astype(np.int64)
+    cols["task_fingerprint"] = m["task_fingerprint"].astype(np.int64)
+    return pd.DataFrame(cols)
+
+
+def adapt_table(m: dict, n_seeds: int, i0: int = 0):
+    """metrics.parquet rows of iterations i0+1 .. i0+n (leaves [P, n], P = tasks x
+    `n_seeds` runs, task-major): one row per task, seed and iteration, columns task,
+    seed, iteration (1-based), G, critic_loss, actor_loss, entropy, v0, grad_norm."""
+    import pandas as pd
+
+    p, n = np.shape(m["G"])
+    cols = {
+        "task": np.repeat(np.arange(p) // n_seeds, n),
+        "seed": np.repeat(np.arange(p) % n_seeds, n),
+        "iteration": np.tile(np.arange(i0 + 1, i0 + n + 1), p),
+    }
+    for name in ("G", "critic_loss", "actor_loss", "entropy", "v0", "grad_norm"):
+        cols[name] = np.asarray(m[name], np.float64).reshape(-1)
+    return pd.DataFrame(cols)
+
+
 # ----------------------------------------------------------------------------- commands
 
 
@@ -276,11 +338,14 @@ def meta_train_run(
     resume: bool = False,
     progress: bool = True,
     resume_command: str | None = None,
+    on_rows=None,
 ) -> dict:
     """Meta-train one run (`uavmeta.meta.maml.make_meta_trainer`) into `out` (module
     docstring). New run: `out` must not exist (unless `force`); ``resume``: continue the
-    unfinished run in `out`. Raises RunError or NonFiniteError. Returns run.json."""
-    import pandas as pd
+    unfinished run in `out`. ``on_rows(table)`` is called as each chunk finishes with
+    its rows of the metrics table (`meta_train_table`), e.g.
+    `uavmeta.runner.tensorboard.TensorBoardLog.log_table`. Raises RunError or
+    NonFiniteError. Returns run.json."""
 
     from uavmeta.meta.maml import make_meta_trainer
     from uavmeta.meta.tasks import run_key, sample_run_layout
@@ -312,14 +377,9 @@ def meta_train_run(
     layout = sample_run_layout(cfg, key)
 
     def finish(state, m):
-        n = m["meta_loss"].shape[0]
-        cols = {"iteration": np.arange(1, n + 1)}
-        for name in ("meta_loss", "G_inner", "G_outer", "critic_loss", "actor_loss"):
-            cols[name] = m[name].astype(np.float64)
-        for name in ("entropy", "v0", "grad_norm"):
-            cols[name] = m[name].astype(np.float64)
-        cols["nonfinite"] = m["nonfinite"].astype(np.int64)
-        table = pd.DataFrame(cols)
+        table = meta_train_table(m)
+        cols = {name: table[name].to_numpy() for name in ("meta_loss", "G_inner", "G_outer")}
+        n = len(table)
         title = f"meta-training, seed {seed}, J = {mc.tasks}, {cfg.tasks.mode} mode"
         files = {
             "metrics.parquet": _parquet(table),
@@ -356,6 +416,7 @@ def meta_train_run(
         checkpoint_seconds=cfg.run.checkpoint_seconds,
         metrics_axis=0,
         check=lambda m, i0: _first_nonfinite(m["nonfinite"], i0, "meta-iteration"),
+        on_chunk=None if on_rows is None else lambda m, i0: on_rows(meta_train_table(m, i0)),
     )
     return run_job(job, out, doc, resume=resume, progress=progress, resume_command=resume_command)
 
@@ -370,10 +431,11 @@ def pretrain_run(
     resume: bool = False,
     progress: bool = True,
     resume_command: str | None = None,
+    on_rows=None,
 ) -> dict:
     """Pre-train (`uavmeta.meta.pretrain.make_pretrainer`) on the tasks meta-training run
-    `seed` of `cfg` samples, into `out`. Arguments as `meta_train_run`'s."""
-    import pandas as pd
+    `seed` of `cfg` samples, into `out`. Arguments as `meta_train_run`'s (the rows are
+    `pretrain_table`'s: one per VD-RL update)."""
 
     from uavmeta.meta.pretrain import make_pretrainer
     from uavmeta.meta.tasks import run_key, sample_run_layout
@@ -406,20 +468,13 @@ def pretrain_run(
     )
     layout = sample_run_layout(cfg, key)
 
+    def rows(m, i0: int = 0):
+        return pretrain_table(m, i0, per, steps, mc.tasks)
+
     def finish(state, m):
-        m = {k: v.reshape(-1, *v.shape[2:]) for k, v in m.items()}  # one row per update
-        n = m["G"].shape[0]
-        idx = np.arange(n)
-        cols = {
-            "iteration": idx + 1,
-            "meta_iteration": idx // per + 1,
-            "task": (idx // steps) % mc.tasks,
-        }
-        for name in ("G", "critic_loss", "actor_loss", "entropy", "v0", "grad_norm"):
-            cols[name] = m[name].astype(np.float64)
-        cols["nonfinite"] = m["nonfinite"].astype(np.int64)
-        cols["task_fingerprint"] = m["task_fingerprint"].astype(np.int64)
-        table = pd.DataFrame(cols)
+        table = rows(m)
+        n = len(table)
+        cols = {"G": table["G"].to_numpy()}
         prints = m["task_fingerprint"].reshape(total, mc.tasks, steps)[:, :, 0]
         title = f"pre-training on the meta-training tasks, seed {seed}"
         files = {
@@ -454,6 +509,7 @@ def pretrain_run(
         checkpoint_seconds=cfg.run.checkpoint_seconds,
         metrics_axis=0,
         check=lambda m, i0: _first_nonfinite(m["nonfinite"], i0, "meta-iteration"),
+        on_chunk=None if on_rows is None else lambda m, i0: on_rows(rows(m, i0)),
     )
     return run_job(job, out, doc, resume=resume, progress=progress, resume_command=resume_command)
 
@@ -485,16 +541,17 @@ def adapt_run(
     resume: bool = False,
     progress: bool = True,
     resume_command: str | None = None,
+    on_rows=None,
 ) -> dict:
     """The adaptation study (`uavmeta.meta.adapt`) from one initialisation into `out`.
 
     init: its name (``meta``, ``pre``, ``random``); init_params: its parameters (None:
     random); trained_tasks: the ``tasks.npz`` record of the run that produced them (the
     unseen tasks are checked against it: RunError if one was used in training);
-    oracle_cache: folder of cached oracle results. Other arguments as `meta_train_run`'s.
-    Returns run.json, whose ``summary`` is `adaptation_summary`'s.
+    oracle_cache: folder of cached oracle results. Other arguments as `meta_train_run`'s
+    (the rows are `adapt_table`'s: one per task, seed and iteration). Returns run.json,
+    whose ``summary`` is `adaptation_summary`'s.
     """
-    import pandas as pd
 
     from uavmeta.meta.adapt import (
         adaptation_config,
@@ -565,15 +622,7 @@ def adapt_run(
         g_oracle = np.asarray([o["utility"] for o in oracle])
         g = np.asarray(m["G"], dtype=np.float64)  # [P, I]
         summary = adaptation_summary(g.reshape(n_tasks, n_seeds, -1), g_oracle, init)
-        p, n = g.shape
-        cols = {
-            "task": np.repeat(np.arange(p) // n_seeds, n),
-            "seed": np.repeat(np.arange(p) % n_seeds, n),
-            "iteration": np.tile(np.arange(1, n + 1), p),
-        }
-        for name in ("G", "critic_loss", "actor_loss", "entropy", "v0", "grad_norm"):
-            cols[name] = np.asarray(m[name], np.float64).reshape(-1)
-        table = pd.DataFrame(cols)
+        table = adapt_table(m, n_seeds)
         oracle_doc = [{"task": t, **o} for t, o in enumerate(oracle)]
         title = f"adaptation from {init}: {n_tasks} unseen tasks x {n_seeds} seeds"
         files = {
@@ -598,5 +647,6 @@ def adapt_run(
         checkpoint_seconds=cfg.run.checkpoint_seconds,
         metrics_axis=1,
         check=lambda m, i0: _first_nonfinite(m["nonfinite"], i0, "iteration", axis=1),
+        on_chunk=None if on_rows is None else lambda m, i0: on_rows(adapt_table(m, n_seeds, i0)),
     )
     return run_job(job, out, doc, resume=resume, progress=progress, resume_command=resume_command)

@@ -422,7 +422,13 @@ def plot_sweep(table: pd.DataFrame, path) -> None:
 
 
 def run_sweep(
-    grid: SweepGrid, out, *, address: str | None = None, log=print, executor=None
+    grid: SweepGrid,
+    out,
+    *,
+    address: str | None = None,
+    log=print,
+    executor=None,
+    tensorboard=None,
 ) -> dict:
     """Run every cell of `grid` not already finished in `out`, then merge.
 
@@ -431,7 +437,11 @@ def run_sweep(
     local instance started and stopped for the sweep), runs them as Ray tasks;
     `in_process_executor` runs them here, one after the other. Ray is not contacted when
     every cell is already done. Each finished cell is written at once; a failed one is
-    reported and left for the next run. `log` receives one line per event. Returns the
+    reported and left for the next run. With `tensorboard` (a folder), each cell that
+    runs is also logged there as it finishes, in ``<cell id>/`` (its metrics.parquet as
+    TensorBoard scalars: `uavmeta.runner.tensorboard.TensorBoardLog.log`, the mean over
+    seeds per iteration); skipped cells were logged when they ran and are not logged
+    again. `log` receives one line per event. Returns the
     sweep document (also ``OUT/sweep.json``, without ``table``): counts of cells ran,
     skipped and failed, the paths written, the wall time and the merged ``table``.
     """
@@ -460,6 +470,11 @@ def run_sweep(
                 log(f"  [{n_done}/{len(pending)}] failed: {cell.label()}: {text}")
                 continue
             rows[cell.id] = _write_cell(out, cell, result)
+            if tensorboard is not None:
+                from uavmeta.runner.tensorboard import TensorBoardLog
+
+                with TensorBoardLog(Path(tensorboard) / cell.id, resume=True) as tb:
+                    tb.log(result["metrics"], 0)
             log(
                 f"  [{n_done}/{len(pending)}] {cell.label()}: "
                 f"compile {result['compile_s']:.1f} s, run {result['run_s']:.1f} s"

@@ -1,74 +1,139 @@
 """Optional TensorBoard logs of a run (``--tensorboard DIR``).
 
 The metrics table in the run directory stays the source of truth; these event files are
-a live view of the same numbers. One scalar per metric and iteration: the mean over
-seeds (and, for per-drone metrics such as ``served``, each drone's mean), written after
-every chunk by `uavmeta.runner.jobs.run_job`'s ``on_chunk`` hook. tensorboardX writes the
-files (no TensorFlow or PyTorch needed); view them with ``tensorboard --logdir DIR``.
+a live view of the same numbers, written as each chunk finishes. Two ways in:
+
+- `TensorBoardLog.log`: a trainer's chunk metrics (leaves [S, n] or [S, n, N]): one
+  scalar per metric and iteration, the mean over seeds (and, for per-drone metrics such
+  as ``served``, each drone's mean as ``served/n``). ``uavmeta train`` and the cells of
+  ``uavmeta sweep`` log this way.
+- `TensorBoardLog.log_table`: a chunk's rows of a metrics table: one scalar per metric
+  column (the tag is the column name) and iteration (the step), the mean over the rows
+  of that iteration (seeds, tasks). The meta-learning commands log this way.
+
+With ``resume=True`` a step already in the event files under the directory is not
+written again, so a run resumed after a hard kill (whose last chunks ran, and were
+logged, after its last checkpoint) logs every step once. tensorboardX writes the files
+(no TensorFlow or PyTorch needed); view them with ``tensorboard --logdir DIR``.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import os
+import struct
+import time
+import uuid
+from pathlib import Path
 
-__all__ = ["TensorBoardLog", "read_scalars"]
+import numpy as np
+from tensorboardX.event_file_writer import EventsWriter
+from tensorboardX.proto import event_pb2
+from tensorboardX.summary import scalar
+
+__all__ = ["INDEX_COLUMNS", "TensorBoardLog", "read_scalars"]
+
+# Columns of a metrics table that say which row it is, not what was measured.
+INDEX_COLUMNS = ("seed", "task", "iteration", "meta_iteration", "task_fingerprint")
 
 
 class TensorBoardLog:
-    """Write chunk metrics (leaves [S, n] or [S, n, N]) as scalars under ``logdir``.
+    """Scalars of a run under ``logdir`` (module docstring).
 
-    Use ``log(metrics, i0)`` as a job's ``on_chunk`` callback (iterations are 1-based
-    steps), and ``close()`` at the end. Metrics named in `skip` are not logged.
+    Use `log` or `log_table` after each chunk and `close` at the end (or use it as a
+    context manager). Metrics named in `skip` are not logged. The event file is created
+    at the first scalar, so a command refused before its first chunk leaves no trace.
+    `resume`: skip the (tag, step) pairs at or below each tag's last step already logged
+    under ``logdir``.
     """
 
-    def __init__(self, logdir, skip: tuple[str, ...] = ("nonfinite",)):
-        from tensorboardX import SummaryWriter
-
-        self.writer = SummaryWriter(logdir=str(logdir))
+    def __init__(self, logdir, skip: tuple[str, ...] = ("nonfinite",), resume: bool = False):
+        self.logdir = Path(logdir)
         self.skip = skip
+        self.writer = None
+        self.logged_through: dict[str, int] = {}
+        if resume and self.logdir.is_dir():
+            self.logged_through = {
+                tag: max(step for step, _ in points)
+                for tag, points in read_scalars(self.logdir).items()
+            }
+
+    def _add(self, tag: str, value: float, step: int) -> None:
+        if not np.isfinite(value) or step <= self.logged_through.get(tag, 0):
+            return
+        if self.writer is None:
+            # tensorboardX's synchronous writer, not its SummaryWriter: that one queues
+            # events for a thread, and its flush() does not wait for the queue, so a run
+            # killed after a checkpoint could lose steps it had logged
+            self.logdir.mkdir(parents=True, exist_ok=True)
+            # its file name holds the second and host only: a unique tail keeps a second
+            # writer in the same second (a resume, another cell) from truncating it
+            tail = f".{os.getpid()}.{uuid.uuid4().hex[:8]}"
+            self.writer = EventsWriter(str(self.logdir / "events"), tail)
+        event = event_pb2.Event(wall_time=time.time(), step=int(step))
+        event.summary.CopyFrom(scalar(tag, float(value)))
+        self.writer.write_event(event)
+
+    def _flush(self) -> None:
+        # on disk (fsync) before run_job writes the checkpoint that follows the chunk
+        if self.writer is not None:
+            self.writer.flush()
 
     def log(self, metrics: dict, i0: int) -> None:
+        """Chunk metrics (leaves [S, n] or [S, n, N]) of iterations i0+1 .. i0+n."""
         for name, values in metrics.items():
             if name in self.skip:
                 continue
             v = np.asarray(values, dtype=float)
-            if v.ndim < 2:
+            if v.ndim < 2 or not np.isfinite(v).any():
                 continue
-            mean = np.nanmean(v, axis=0) if np.isfinite(v).any() else None
-            if mean is None:
-                continue
+            mean = np.nanmean(v, axis=0)
             for off in range(v.shape[1]):
                 step = i0 + off + 1
                 if mean.ndim == 1:
-                    if np.isfinite(mean[off]):
-                        self.writer.add_scalar(name, float(mean[off]), step)
+                    self._add(name, mean[off], step)
                 else:
                     for n, x in enumerate(mean[off]):
-                        if np.isfinite(x):
-                            self.writer.add_scalar(f"{name}/{n}", float(x), step)
-        self.writer.flush()
+                        self._add(f"{name}/{n}", x, step)
+        self._flush()
+
+    def log_table(self, rows, step: str = "iteration") -> None:
+        """A chunk's rows of a metrics table (a DataFrame): every column but `step`,
+        `INDEX_COLUMNS` and `skip`, averaged over the rows of each value of `step`."""
+        cols = [c for c in rows.columns if c != step and c not in INDEX_COLUMNS + self.skip]
+        means = rows.groupby(step, sort=True)[cols].mean()
+        for it, row in means.iterrows():
+            for col in cols:
+                self._add(col, float(row[col]), int(it))
+        self._flush()
 
     def close(self) -> None:
-        self.writer.close()
+        if self.writer is not None:
+            self.writer.close()
+
+    def __enter__(self) -> TensorBoardLog:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def read_scalars(logdir) -> dict[str, list[tuple[int, float]]]:
-    """Every scalar in the event files under `logdir`: tag -> [(step, value), ...].
+    """Every scalar in the event files under `logdir`: tag -> [(step, value), ...], in
+    write order within a file, files in name order (their creation time, to the second).
 
     A small TFRecord reader (length, CRC, payload, CRC framing) over tensorboardX's own
-    protobuf, for tests and quick checks without installing TensorBoard.
+    protobuf, for tests and quick checks without installing TensorBoard. A record cut
+    short at the end of a file (a process killed while writing) is ignored, as
+    TensorBoard ignores it.
     """
-    import struct
-    from pathlib import Path
-
-    from tensorboardX.proto import event_pb2
-
     out: dict[str, list[tuple[int, float]]] = {}
     for f in sorted(Path(logdir).rglob("events.out.tfevents.*")):
         data = f.read_bytes()
         pos = 0
         while pos + 12 <= len(data):
             (length,) = struct.unpack("<Q", data[pos : pos + 8])
+            if pos + 12 + length + 4 > len(data):
+                break
             payload = data[pos + 12 : pos + 12 + length]
             pos += 12 + length + 4
             event = event_pb2.Event()
