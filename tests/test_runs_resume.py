@@ -85,13 +85,15 @@ def test_chunk_bounds_are_absolute():
 
 def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_cache):
     """SIGKILL at a random point after the first checkpoint; --resume ends with metrics and
-    parameters identical, bit for bit, to an uninterrupted run."""
+    parameters identical, bit for bit, to an uninterrupted run, and a --tensorboard log
+    holding every iteration once (those run after the checkpoint are not logged twice)."""
     env = _env(xla_cache)
     ref = tmp_path / "ref"
     subprocess.run(_train_argv(ref, 300, ["--quiet"]), env=env, check=True, capture_output=True)
     killed = tmp_path / "killed"
+    extra = ["--quiet", "--tensorboard", str(tmp_path / "tb")]
     proc = subprocess.Popen(
-        _train_argv(killed, 300, ["--quiet"]),
+        _train_argv(killed, 300, extra),
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -112,13 +114,19 @@ def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_c
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp dirs
     if doc["status"] != "complete":
         res = subprocess.run(
-            [*_train_argv(killed, 300, ["--quiet"]), "--resume"],
+            [*_train_argv(killed, 300, extra), "--resume"],
             env=env,
             capture_output=True,
             text=True,
         )
         assert res.returncode == 0, res.stderr
     _same_run_files(ref, killed)
+    from uavmeta.runner.tensorboard import read_scalars
+
+    g = read_scalars(tmp_path / "tb")["G"]
+    assert sorted(step for step, _ in g) == list(range(1, 301))
+    mean_g = pd.read_parquet(killed / "metrics.parquet").groupby("iteration")["G"].mean()
+    np.testing.assert_allclose([v for _, v in sorted(g)], mean_g.to_numpy(), rtol=1e-6)
 
 
 def test_sigint_during_compilation_and_training_saves_and_resumes(tmp_path, xla_cache):
