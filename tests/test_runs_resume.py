@@ -85,13 +85,15 @@ def test_chunk_bounds_are_absolute():
 
 def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_cache):
     """SIGKILL at a random point after the first checkpoint; --resume ends with metrics and
-    parameters identical, bit for bit, to an uninterrupted run."""
+    parameters identical, bit for bit, to an uninterrupted run, and a --tensorboard log
+    holding every iteration once (those run after the checkpoint are not logged twice)."""
     env = _env(xla_cache)
     ref = tmp_path / "ref"
     subprocess.run(_train_argv(ref, 300, ["--quiet"]), env=env, check=True, capture_output=True)
     killed = tmp_path / "killed"
+    extra = ["--quiet", "--tensorboard", str(tmp_path / "tb")]
     proc = subprocess.Popen(
-        _train_argv(killed, 300, ["--quiet"]),
+        _train_argv(killed, 300, extra),
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -112,13 +114,19 @@ def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_c
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp dirs
     if doc["status"] != "complete":
         res = subprocess.run(
-            [*_train_argv(killed, 300, ["--quiet"]), "--resume"],
+            [*_train_argv(killed, 300, extra), "--resume"],
             env=env,
             capture_output=True,
             text=True,
         )
         assert res.returncode == 0, res.stderr
     _same_run_files(ref, killed)
+    from uavmeta.runner.tensorboard import read_scalars
+
+    g = read_scalars(tmp_path / "tb")["G"]
+    assert sorted(step for step, _ in g) == list(range(1, 301))
+    mean_g = pd.read_parquet(killed / "metrics.parquet").groupby("iteration")["G"].mean()
+    np.testing.assert_allclose([v for _, v in sorted(g)], mean_g.to_numpy(), rtol=1e-6)
 
 
 def test_sigint_during_compilation_and_training_saves_and_resumes(tmp_path, xla_cache):
@@ -359,6 +367,43 @@ def test_tensorboard_log_holds_the_metrics_table(tmp_path):
     assert sorted(steps) == list(range(1, 13))
     np.testing.assert_allclose([steps[i] for i in range(1, 13)], mean_g.to_numpy(), rtol=1e-6)
     assert "served/0" in scalars and "served/1" in scalars
+
+
+def test_tensorboard_resume_logs_every_step_once_and_ignores_a_cut_record(tmp_path):
+    """A run killed after logging past its last checkpoint re-runs those iterations on
+    --resume: they are not logged twice, and a record cut short by the kill is skipped."""
+    from uavmeta.runner.tensorboard import TensorBoardLog, read_scalars
+
+    def rows(first, last, scale):
+        it = np.arange(first, last + 1)
+        return pd.DataFrame(
+            {
+                "seed": np.repeat([0, 1], it.size),
+                "iteration": np.tile(it, 2),
+                "G": np.concatenate([it, it + 2]) * scale,
+                "nonfinite": 0,
+            }
+        )
+
+    tb = tmp_path / "tb"
+    with TensorBoardLog(tb) as log:
+        log.log_table(rows(1, 5, 1.0))
+    (event_file,) = tb.iterdir()
+    with event_file.open("ab") as f:
+        f.write(b"\x40\x00\x00\x00\x00\x00\x00\x00half a record")
+    assert [s for s, _ in read_scalars(tb)["G"]] == [1, 2, 3, 4, 5]
+    with TensorBoardLog(tb, resume=True) as log:  # resumed from iteration 2
+        log.log_table(rows(3, 8, 10.0))
+    g = sorted(read_scalars(tb)["G"])
+    assert sorted(read_scalars(tb)) == ["G"]  # index columns and nonfinite are not metrics
+    assert [s for s, _ in g] == [1, 2, 3, 4, 5, 6, 7, 8]
+    assert [v for _, v in g] == [2, 3, 4, 5, 6, 70, 80, 90]  # mean over the two seeds
+    with TensorBoardLog(tb) as log:  # a new run (not resuming): nothing is skipped
+        log.log_table(rows(1, 1, 100.0))
+    assert len(list(tb.iterdir())) == 3 and len(read_scalars(tb)["G"]) == 9
+    assert not (tmp_path / "never").exists()
+    TensorBoardLog(tmp_path / "never").close()  # no scalar, no file
+    assert not (tmp_path / "never").exists()
 
 
 def test_a_curve_with_nan_never_counts_as_converged():
