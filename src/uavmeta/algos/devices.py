@@ -12,28 +12,17 @@ On CPU the devices exist only if XLA was asked for them before its first use:
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from uavmeta._host import host_devices
+
 __all__ = ["host_devices", "over_devices"]
 
 _AXIS = "seeds"
-
-
-def host_devices(n: int | None = None) -> None:
-    """Ask XLA for `n` host devices (default: the CPU count), one per core.
-
-    Takes effect only before XLA's first computation (importing jax is fine); does
-    nothing if XLA_FLAGS already sets a count.
-    """
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        n = n or os.cpu_count() or 1
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
 def _leading(tree) -> int:

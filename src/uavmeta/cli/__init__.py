@@ -9,7 +9,7 @@ argument; nothing is written on failure. Output paths are checked before any wor
 
 from __future__ import annotations
 
-from uavmeta.algos.devices import host_devices
+from uavmeta._host import host_devices
 
 host_devices()  # one XLA host device per core; must run before XLA's first computation
 
