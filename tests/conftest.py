@@ -6,11 +6,22 @@ subprocess scripts too); the fixtures here only wrap them.
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
+import os
+import tempfile
+from pathlib import Path
 
-import _instances
-from uavmeta.config import load_config
+# A persistent compilation cache shared by the xdist workers and by the CLI subprocesses
+# the tests start (they inherit the environment); set before anything imports JAX.
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR",
+    str(Path(tempfile.gettempdir()) / f"uavmeta-test-jax-cache-{os.getuid()}"),
+)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import _instances  # noqa: E402
+from uavmeta.config import load_config  # noqa: E402
 
 TINY_WORLD = (
     "world.n_drones=2",

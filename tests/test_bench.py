@@ -14,6 +14,7 @@ from uavmeta.cli import app
 TINY = ["world.n_drones=2", "world.n_clusters=3", "world.users_per_cluster=4"]
 
 
+@pytest.mark.slow  # a benchmark: compiles every design it compares (minutes)
 def test_env_benchmark_reports_its_figures():
     from uavmeta.runner.bench import env_figures
 
@@ -32,6 +33,7 @@ def test_env_benchmark_reports_its_figures():
     )
 
 
+@pytest.mark.slow  # a benchmark: compiles every design it compares (minutes)
 def test_time_train_counts_episodes_of_every_seed():
     from uavmeta.runner.bench import _previous_vdrl, time_train
 

@@ -73,6 +73,7 @@ def test_two_devices_inner():
         over_devices(lambda x, y: x + y[:, :1])(np.zeros((4, 1)), np.zeros((3, 2)))
 
 
+@pytest.mark.slow  # a two-device subprocess that compiles training twice (minutes)
 def test_two_devices_give_the_one_device_results():
     flags = re.sub(
         r"--xla_force_host_platform_device_count=\S+", "", os.environ.get("XLA_FLAGS", "")

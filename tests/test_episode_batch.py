@@ -60,7 +60,7 @@ def _seed(tree, s):
     return jax.tree.map(lambda x: x[s], tree)
 
 
-@pytest.fixture(scope="module", params=["fixed", "resample"])
+@pytest.fixture(scope="module", params=["fixed", pytest.param("resample", marks=pytest.mark.slow)])
 def cfg(request):
     return load_config("paper", [*TINY, f"tasks.mode={request.param}"])
 

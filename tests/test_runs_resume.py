@@ -207,7 +207,9 @@ def test_nonfinite_guard_names_iteration_seed_and_quantity(tmp_path, xla_cache):
         assert "nothing kept" in lines[0]
 
 
-@pytest.mark.parametrize("algo", ["vdrl", "iac", "qmix", "random"])
+@pytest.mark.parametrize(
+    "algo", ["vdrl", pytest.param("iac", marks=pytest.mark.slow), "qmix", "random"]
+)
 def test_same_seed_and_config_give_identical_metrics(algo):
     # Two separately built and compiled trainings (train_seeds builds afresh each call).
     cfg = load_config("paper", [*TINY, "train.iterations=10"])

@@ -98,7 +98,18 @@ def _episode_from_steps(records, n_drones, n_steps, n_clusters):
     return out
 
 
-@pytest.mark.parametrize("bucket", gen.BUCKETS)
+# Three shape buckets (the smallest, a middle one, the largest) by default; all eight
+# with ``pytest -m slow``: each bucket compiles anew.
+DEFAULT_BUCKETS = (0, 3, len(gen.BUCKETS) - 1)
+
+
+@pytest.mark.parametrize(
+    "bucket",
+    [
+        b if i in DEFAULT_BUCKETS else pytest.param(b, marks=pytest.mark.slow)
+        for i, b in enumerate(gen.BUCKETS)
+    ],
+)
 def test_driving_step_gives_the_rollout_episode(bucket):
     cases = gen.make_cases(bucket, PER_BUCKET)
     insts = [c.inst for c in cases]
