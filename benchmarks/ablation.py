@@ -16,7 +16,9 @@ The side rows isolate the same factors another way: the estimator with team cred
 (one-step TD vs GAE vs Monte Carlo), step-indexed against wall-time credit, and the
 paper's per-drone advantage against the shared team advantage A_k / N. Each step is
 reported as a paired difference of final G (mean and 95% t-interval over seeds of the
-per-seed differences). Results go to ``benchmarks/results/ablation_E{E}.json``.
+per-seed differences). Results go to ``benchmarks/results/ablation_E{E}.json``
+(``--resume`` keeps the rows already there); ``--markdown`` prints both tables from it
+without training anything.
 """
 
 from __future__ import annotations
@@ -67,6 +69,43 @@ STEPS = [
 """(what changes, row after, row before): paired differences after - before."""
 
 
+def ablation_markdown(doc: dict, episodes: int = 1) -> str:
+    """The ablation of `doc` (ablation_E{E}.json) as markdown: the rows (final G,
+    converged seeds), then the paired differences of `STEPS` whose two rows are there
+    (mean [95% CI] over seeds, and on how many seeds the change raised G)."""
+    rows = doc["rows"]
+    n = len(doc["seeds"])
+    lines = ["| row | variant | final G [95% CI] | converged |", "|---|---|---|---|"]
+    for key in [k for k in ROWS if k in rows]:
+        r = rows[key]
+        conv = sum(c is not None for c in r["converged"])
+        lines.append(f"| {key} | {r['description']} | {mean_ci(r['final_G'])} | {conv}/{n} |")
+    lines += [
+        "",
+        "| change | rows | paired difference of final G [95% CI] | seeds raised |",
+        "|---|---|---|---|",
+    ]
+    for what, after, before in STEPS:
+        if after in rows and before in rows:
+            diff = np.array(rows[after]["final_G"]) - np.array(rows[before]["final_G"])
+            lines.append(
+                f"| {what} | {after} - {before} | {mean_ci(diff)} | {int((diff > 0).sum())}/{n} |"
+            )
+    missing = [k for k in ROWS if k not in rows]
+    if missing:
+        lines += ["", f"Rows not yet run: {', '.join(missing)}."]
+    lines += [
+        "",
+        f"Seeds {doc['seeds'][0]}-{doc['seeds'][-1]} of the `{doc['preset']}` preset, "
+        f"E = {episodes}, {doc['iterations']} iterations, every row with "
+        f"{' '.join(COMMON)}.",
+        f"Tables: `python benchmarks/ablation.py --markdown`; rows: "
+        f"`nice -n 5 python benchmarks/ablation.py --resume"
+        f"{'' if episodes == 1 else f' --episodes {episodes}'}`.",
+    ]
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=2000)
@@ -76,19 +115,30 @@ def main() -> None:
     ap.add_argument(
         "--resume", action="store_true", help="keep the rows already in the results file"
     )
+    ap.add_argument(
+        "--markdown",
+        action="store_true",
+        help="print the tables from the results file and exit, training nothing",
+    )
     args = ap.parse_args()
-    seeds = list(range(args.seeds))
     out = RESULTS / f"ablation_E{args.episodes}.json"
+    if args.markdown:
+        print(ablation_markdown(json.loads(out.read_text()), args.episodes))
+        return
+    unknown = [k for k in args.only or [] if k not in ROWS]
+    if unknown:
+        ap.error(f"--only {unknown[0]}: unknown row; allowed: {', '.join(ROWS)}")
+    seeds = list(range(args.seeds))
     doc = json.loads(out.read_text()) if out.is_file() else {}
     if doc.get("iterations") != args.iterations or doc.get("seeds") != seeds:
         doc = {}
     doc.update({"preset": "paper", "iterations": args.iterations, "seeds": seeds})
     rows = doc.setdefault("rows", {})
     for key in args.only or list(ROWS):
-        if key in rows and args.resume:
-            continue
         desc, ov = ROWS[key]
         ov = [*ov, *COMMON, f"train.episodes_per_iteration={args.episodes}"]
+        if args.resume and key in rows and rows[key]["overrides"] == ov:
+            continue
         rows[key] = {
             "description": desc,
             "overrides": ov,
@@ -96,20 +146,11 @@ def main() -> None:
         }
         print(f"{key}: {desc}: G {mean_ci(rows[key]['final_G'])}", flush=True)
         RESULTS.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(doc, indent=1) + "\n")
+        tmp = out.with_suffix(".tmp")
+        tmp.write_text(json.dumps(doc, indent=1) + "\n")
+        tmp.replace(out)
     print()
-    print("| row | variant | final G [95% CI] | converged |")
-    print("|---|---|---|---|")
-    for key, r in rows.items():
-        conv = sum(c is not None for c in r["converged"])
-        print(f"| {key} | {r['description']} | {mean_ci(r['final_G'])} | {conv}/{len(seeds)} |")
-    print()
-    print("| change | rows | paired difference of final G [95% CI] |")
-    print("|---|---|---|")
-    for what, after, before in STEPS:
-        if after in rows and before in rows:
-            diff = np.array(rows[after]["final_G"]) - np.array(rows[before]["final_G"])
-            print(f"| {what} | {after} - {before} | {mean_ci(diff)} |")
+    print(ablation_markdown(doc, args.episodes))
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ iteration, the preset's schedule) for each pair of `ACTOR_LRS` x `CRITIC_LRS`, o
 choice is not fitted to the worlds it is judged on. Prints one markdown table (mean
 final G with its 95% interval over seeds, converged seeds, wall time) and each learner's
 best pair, and writes ``benchmarks/results/lr_sweep.json`` (``--resume`` keeps the pairs
-already there). 12 runs of 10 seeds x 1000 iterations per learner.
+already there). 12 runs of 10 seeds x 1000 iterations per learner. ``--markdown``
+prints the tables and the chosen pairs from lr_sweep.json without training anything.
 """
 
 from __future__ import annotations
@@ -29,6 +30,64 @@ LEARNERS: dict[str, list[str]] = {
 """Learner -> its overrides of the `paper` preset (a new learner is one entry)."""
 
 
+COMMAND = "nice -n 5 python benchmarks/lr_sweep.py --resume"
+"""The command that (re)computes the missing pairs of lr_sweep.json."""
+
+
+def best_pairs(rows: dict) -> dict[str, tuple[float, float, float]]:
+    """Learner -> (mean final G, actor_lr, critic_lr) of its best pair in `rows`."""
+    best: dict[str, tuple[float, float, float]] = {}
+    for r in rows.values():
+        g = sum(r["final_G"]) / len(r["final_G"])
+        if r["learner"] not in best or g > best[r["learner"]][0]:
+            best[r["learner"]] = (g, r["actor_lr"], r["critic_lr"])
+    return best
+
+
+def sweep_markdown(doc: dict) -> str:
+    """The sweep of `doc` (lr_sweep.json) as markdown: one grid per learner (rows
+    actor_lr, columns critic_lr, cells mean final G [95% CI] (converged seeds), the best
+    pair in bold), then the chosen pairs and the commands."""
+    rows = doc["rows"]
+    best = best_pairs(rows)
+    n = len(doc["seeds"])
+    lines = [
+        f"Seeds {doc['seeds'][0]}-{doc['seeds'][-1]} (worlds other than those of the "
+        f"tables above), `{doc['preset']}` preset, E = 1, {doc['iterations']} iterations; "
+        f"cells: mean final G [95% CI] (converged seeds of {n}); the best pair in bold.",
+    ]
+    for name in best:
+        lines += [
+            "",
+            f"**{name}**",
+            "",
+            "| actor_lr \\ critic_lr | " + " | ".join(f"{c:g}" for c in CRITIC_LRS) + " |",
+            "|---" * (len(CRITIC_LRS) + 1) + "|",
+        ]
+        for a in ACTOR_LRS:
+            cells = []
+            for c in CRITIC_LRS:
+                r = rows.get(f"{name} {a:g} {c:g}")
+                if r is None:
+                    cells.append("-")
+                    continue
+                conv = sum(x is not None for x in r["converged"])
+                mark = "**" if (a, c) == best[name][1:] else ""
+                cells.append(f"{mark}{mean_ci(r['final_G'])}{mark} ({conv})")
+            lines.append(f"| {a:g} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "| learner | chosen actor_lr | chosen critic_lr | mean final G on the sweep's seeds |",
+        "|---|---|---|---|",
+    ]
+    lines += [f"| {k} | {a:g} | {c:g} | {g:.3f} |" for k, (g, a, c) in best.items()]
+    lines += [
+        "",
+        f"Tables: `python benchmarks/lr_sweep.py --markdown`; pairs: `{COMMAND}`.",
+    ]
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=1000)
@@ -37,9 +96,20 @@ def main() -> None:
     ap.add_argument(
         "--resume", action="store_true", help="keep the pairs already in the results file"
     )
+    ap.add_argument(
+        "--markdown",
+        action="store_true",
+        help="print the tables from lr_sweep.json and exit, training nothing",
+    )
     args = ap.parse_args()
-    seeds = list(range(100, 100 + args.seeds))
     out = RESULTS / "lr_sweep.json"
+    if args.markdown:
+        print(sweep_markdown(json.loads(out.read_text())))
+        return
+    unknown = [n for n in args.only or [] if n not in LEARNERS]
+    if unknown:
+        ap.error(f"--only {unknown[0]}: unknown learner; allowed: {', '.join(LEARNERS)}")
+    seeds = list(range(100, 100 + args.seeds))
     doc = json.loads(out.read_text()) if out.is_file() and args.resume else {}
     if doc.get("iterations") != args.iterations or doc.get("seeds") != seeds:
         doc = {}
@@ -62,35 +132,13 @@ def main() -> None:
                 )
                 RESULTS.mkdir(parents=True, exist_ok=True)
                 out.write_text(json.dumps(doc, indent=1) + "\n")
-    best = {}
-    for r in rows.values():
-        g = sum(r["final_G"]) / len(r["final_G"])
-        if r["learner"] not in best or g > best[r["learner"]][0]:
-            best[r["learner"]] = (g, r["actor_lr"], r["critic_lr"])
-    for name in best:
-        print()
-        print(f"{name}: mean final G [95% CI] (converged seeds), rows actor_lr, columns critic_lr")
-        print()
-        print("| actor_lr \\ critic_lr | " + " | ".join(f"{c:g}" for c in CRITIC_LRS) + " |")
-        print("|---" * (len(CRITIC_LRS) + 1) + "|")
-        for a in ACTOR_LRS:
-            cells = []
-            for c in CRITIC_LRS:
-                r = rows.get(f"{name} {a:g} {c:g}")
-                if r is None:
-                    cells.append("-")
-                    continue
-                conv = sum(x is not None for x in r["converged"])
-                mark = "**" if (a, c) == best[name][1:] else ""
-                cells.append(f"{mark}{mean_ci(r['final_G'])}{mark} ({conv})")
-            print(f"| {a:g} | " + " | ".join(cells) + " |")
-    print()
-    for name, (g, a, c) in best.items():
-        print(f"best {name}: train.actor_lr={a:g} train.critic_lr={c:g} (mean final G {g:.3f})")
+    best = best_pairs(rows)
     doc["best"] = {
-        n: {"actor_lr": a, "critic_lr": c, "final_G": g} for n, (g, a, c) in best.items()
+        k: {"actor_lr": a, "critic_lr": c, "final_G": g} for k, (g, a, c) in best.items()
     }
     out.write_text(json.dumps(doc, indent=1) + "\n")
+    print()
+    print(sweep_markdown(doc))
 
 
 if __name__ == "__main__":

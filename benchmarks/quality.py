@@ -12,6 +12,10 @@ same worlds (mean of the per-world ratios, and their range), the seeds that conv
 included. The oracle (``uavmeta oracle --preset paper --seed S --time-limit T``) is
 cached in ``benchmarks/results/oracle_paper.json``; results go to
 ``benchmarks/results/quality.json`` (``--resume`` keeps the rows already there).
+
+``--markdown quality`` (the default of ``--markdown``) or ``--markdown episodes`` prints
+a table from quality.json without training anything: the quality table, or what the
+episodes per iteration E buy (final G, iterations and wall time to convergence).
 """
 
 from __future__ import annotations
@@ -34,6 +38,101 @@ ALGORITHMS: dict[str, list[str]] = {
 
 HEURISTICS = ("random", "greedy", "stay_home")
 
+RESULTS_FILE = RESULTS / "quality.json"
+COMMAND = "nice -n 5 python benchmarks/quality.py --resume --oracle-any-version"
+"""The command that (re)computes the missing rows of quality.json."""
+
+
+def _rows(doc: dict, iterations: int) -> list[dict]:
+    """The rows of `doc` with `iterations` iterations on all of its seeds, best G first."""
+    n = len(doc["seeds"])
+    same = [
+        r for r in doc["rows"].values() if r["iterations"] == iterations and len(r["final_G"]) == n
+    ]
+    return sorted(same, key=lambda r: -float(np.mean(r["final_G"])))
+
+
+def _oracle_from_cache(doc: dict) -> dict:
+    """``{"seconds", "proven"}`` of the oracle_paper.json entry whose G is `doc`'s oracle
+    G on every seed (for a quality.json written before it recorded them), else ``{}``."""
+    cache = RESULTS / "oracle_paper.json"
+    found = json.loads(cache.read_text()) if cache.is_file() else {}
+    for tag, entries in found.items():
+        got = [entries.get(str(s), {}).get("G") for s in doc["seeds"]]
+        if got == doc["oracle_G"]:
+            seconds = float(tag.rsplit("/", 1)[1].removesuffix("s"))
+            return {"seconds": seconds, "proven": [entries[str(s)]["proven"] for s in doc["seeds"]]}
+    return {}
+
+
+def quality_markdown(doc: dict, iterations: int = 2000) -> str:
+    """The quality table of `doc` (quality.json) as markdown: one row per algorithm and
+    E, best mean final G first, then the oracle's row; the commands under it."""
+    best = np.array(doc["oracle_G"])
+    n = len(doc["seeds"])
+    oracle = doc.get("oracle") or _oracle_from_cache(doc)
+    lines = [
+        "| algorithm | E | final G [95% CI] | G / oracle, mean (range over worlds) "
+        "| converged | wall s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in _rows(doc, iterations):
+        ratio = np.array(r["final_G"]) / best
+        conv = sum(c is not None for c in r["converged"])
+        lines.append(
+            f"| {r['algo']} | {r['episodes']} | {mean_ci(r['final_G'])} | "
+            f"{ratio.mean():.1%} ({ratio.min():.0%}-{ratio.max():.0%}) | "
+            f"{conv}/{n} | {r['wall_s']:.0f} |"
+        )
+    limit = f"{oracle['seconds']:g} s per world" if "seconds" in oracle else "time-limited"
+    proven = f", {sum(oracle['proven'])}/{n} proven optimal" if "proven" in oracle else ""
+    lines.append(f"| oracle ({limit}{proven}) | - | {mean_ci(best)} | 100% | - | - |")
+    lines += [
+        "",
+        f"Seeds {doc['seeds'][0]}-{doc['seeds'][-1]} of the `{doc['preset']}` preset, "
+        f"{iterations} iterations; final G = mean G of the last 10% of the iterations; "
+        "wall s = training of all seeds in one program, compilation included.",
+        f"Table: `python benchmarks/quality.py --markdown`; rows: `{COMMAND}`.",
+    ]
+    return "\n".join(lines)
+
+
+def episodes_markdown(doc: dict, iterations: int = 2000) -> str:
+    """What E episodes per iteration buy, as markdown: per learner and E, the final G,
+    the median convergence iteration and episodes, and the wall time to convergence.
+
+    The wall time to convergence of a seed is its convergence iteration times the run's
+    wall time per iteration (all seeds trained together, compilation spread over the
+    iterations, so an upper bound); the median is over the seeds that converged."""
+    n = len(doc["seeds"])
+    lines = [
+        "| algorithm | E | final G [95% CI] | converged | median iterations to "
+        "convergence | median episodes to convergence | wall s per iteration "
+        "| median wall s to convergence | wall s, 2000 iterations |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    rows = [r for r in _rows(doc, iterations) if r["algo"] not in HEURISTICS]
+    for r in sorted(rows, key=lambda r: (list(ALGORITHMS).index(r["algo"]), r["episodes"])):
+        conv = [c for c in r["converged"] if c is not None]
+        per_it = r["wall_s"] / r["iterations"]
+        if conv:
+            med = float(np.median(conv))
+            at = f"{med:.0f} | {med * r['episodes']:.0f} | {per_it:.3f} | {med * per_it:.0f}"
+        else:
+            at = f"- | - | {per_it:.3f} | -"
+        lines.append(
+            f"| {r['algo']} | {r['episodes']} | {mean_ci(r['final_G'])} | "
+            f"{len(conv)}/{n} | {at} | {r['wall_s']:.0f} |"
+        )
+    lines += [
+        "",
+        "Wall s to convergence = convergence iteration x (wall s / iterations) of the "
+        "run, 10 seeds trained together, compilation included.",
+        "Table: `python benchmarks/quality.py --markdown episodes`; rows: "
+        f"`{COMMAND} --episodes 1 16 64`.",
+    ]
+    return "\n".join(lines)
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -48,7 +147,22 @@ def main() -> None:
         help="use cached oracle results computed by other oracle sources (same world)",
     )
     ap.add_argument("--resume", action="store_true", help="keep the rows already in quality.json")
+    ap.add_argument(
+        "--markdown",
+        nargs="?",
+        const="quality",
+        choices=["quality", "episodes"],
+        help="print that table from quality.json and exit, training nothing",
+    )
     args = ap.parse_args()
+    if args.markdown:
+        doc = json.loads(RESULTS_FILE.read_text())
+        table = quality_markdown if args.markdown == "quality" else episodes_markdown
+        print(table(doc, args.iterations))
+        return
+    unknown = [n for n in args.only or [] if n not in ALGORITHMS]
+    if unknown:
+        ap.error(f"--only {unknown[0]}: unknown algorithm; allowed: {', '.join(ALGORITHMS)}")
     seeds = list(range(args.seeds))
     oracle = oracle_table(
         "paper",
@@ -58,9 +172,20 @@ def main() -> None:
         any_version=args.oracle_any_version,
     )
     best = np.array([oracle[s]["G"] for s in seeds])
-    out = RESULTS / "quality.json"
+    out = RESULTS_FILE
     doc = json.loads(out.read_text()) if out.is_file() else {}
-    doc.update({"preset": "paper", "seeds": seeds, "oracle_G": best.tolist()})
+    doc.update(
+        {
+            "preset": "paper",
+            "seeds": seeds,
+            "oracle_G": best.tolist(),
+            "oracle": {
+                "seconds": args.oracle_seconds,
+                "proven": [bool(oracle[s]["proven"]) for s in seeds],
+                "upper_bound": [oracle[s]["upper_bound"] for s in seeds],
+            },
+        }
+    )
     rows = doc.setdefault("rows", {})
     for name in args.only or list(ALGORITHMS):
         for e in args.episodes[:1] if name in HEURISTICS else args.episodes:
@@ -83,25 +208,11 @@ def main() -> None:
             }
             print(f"{name} E={e}: G {mean_ci(r['final_G'])}, {r['wall_s']:.0f} s", flush=True)
             RESULTS.mkdir(parents=True, exist_ok=True)
-            out.write_text(json.dumps(doc, indent=1) + "\n")
+            tmp = out.with_suffix(".tmp")
+            tmp.write_text(json.dumps(doc, indent=1) + "\n")
+            tmp.replace(out)
     print()
-    print(f"oracle G (time limit {args.oracle_seconds:g} s per world): {mean_ci(best)}")
-    print()
-    print("| algorithm | E | final G [95% CI] | G / oracle (range) | converged | wall s |")
-    print("|---|---|---|---|---|---|")
-    same = [
-        r
-        for r in rows.values()
-        if r["iterations"] == args.iterations and len(r["final_G"]) == len(seeds)
-    ]
-    for r in sorted(same, key=lambda r: -np.mean(r["final_G"])):
-        ratio = np.array(r["final_G"]) / best
-        conv = sum(c is not None for c in r["converged"])
-        print(
-            f"| {r['algo']} | {r['episodes']} | {mean_ci(r['final_G'])} | "
-            f"{ratio.mean():.1%} ({ratio.min():.0%}-{ratio.max():.0%}) | "
-            f"{conv}/{len(seeds)} | {r['wall_s']:.0f} |"
-        )
+    print(quality_markdown(doc, args.iterations))
 
 
 if __name__ == "__main__":
