@@ -63,6 +63,7 @@ STEPS = [
     ("estimator: one-step TD -> GAE(0.95), team wall-time credit", "D", "E"),
     ("estimator: GAE(0.95) -> Monte Carlo, team wall-time credit", "F", "D"),
     ("credit: step-indexed team A_k/N -> wall-time team, one-step TD", "E", "G"),
+    ("credit and estimator: step-indexed team A_k/N, one-step TD -> the default", "D", "G"),
     ("actor advantage: A_k/N -> per-drone A~ (the paper as written)", "H", "G"),
     ("VD-RL default - the paper as written", "D", "H"),
 ]
