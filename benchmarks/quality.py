@@ -31,6 +31,9 @@ ALGORITHMS: dict[str, list[str]] = {
     "vdrl": ["algo.name=vdrl", "train.actor_lr=1e-2", "train.critic_lr=3e-3"],
     "iac": ["algo.name=iac", "train.actor_lr=3e-3", "train.critic_lr=3e-3"],
     "qmix": ["algo.name=qmix", "train.actor_lr=1e-2", "train.critic_lr=3e-3"],
+    # Not swept yet (lr_sweep.py has no PPO rows): the step sizes of docs/ppo.md's runs.
+    "ippo": ["algo.name=ippo", "train.actor_lr=3e-4", "train.critic_lr=3e-3"],
+    "mappo": ["algo.name=mappo", "train.actor_lr=3e-4", "train.critic_lr=3e-3"],
     "random": ["algo.name=random"],
     "greedy": ["algo.name=greedy"],
 }
@@ -73,25 +76,31 @@ def quality_markdown(doc: dict, iterations: int = 2000) -> str:
     oracle = doc.get("oracle") or _oracle_from_cache(doc)
     lines = [
         "| algorithm | E | final G [95% CI] | G / oracle, mean (range over worlds) "
-        "| converged | wall s |",
-        "|---|---|---|---|---|---|",
+        "| converged | minus VD-RL, same E, paired [95% CI] | wall s |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for r in _rows(doc, iterations):
-        ratio = np.array(r["final_G"]) / best
+    rows = _rows(doc, iterations)
+    vdrl = {r["episodes"]: np.array(r["final_G"]) for r in rows if r["algo"] == "vdrl"}
+    for r in rows:
+        g = np.array(r["final_G"])
+        ratio = g / best
         conv = sum(c is not None for c in r["converged"])
+        ref = vdrl.get(r["episodes"])
+        vs = "-" if r["algo"] == "vdrl" or ref is None else mean_ci(g - ref)
         lines.append(
-            f"| {r['algo']} | {r['episodes']} | {mean_ci(r['final_G'])} | "
+            f"| {r['algo']} | {r['episodes']} | {mean_ci(g)} | "
             f"{ratio.mean():.1%} ({ratio.min():.0%}-{ratio.max():.0%}) | "
-            f"{conv}/{n} | {r['wall_s']:.0f} |"
+            f"{conv}/{n} | {vs} | {r['wall_s']:.0f} |"
         )
     limit = f"{oracle['seconds']:g} s per world" if "seconds" in oracle else "time-limited"
     proven = f", {sum(oracle['proven'])}/{n} proven optimal" if "proven" in oracle else ""
-    lines.append(f"| oracle ({limit}{proven}) | - | {mean_ci(best)} | 100% | - | - |")
+    lines.append(f"| oracle ({limit}{proven}) | - | {mean_ci(best)} | 100% | - | - | - |")
     lines += [
         "",
         f"Seeds {doc['seeds'][0]}-{doc['seeds'][-1]} of the `{doc['preset']}` preset, "
         f"{iterations} iterations; final G = mean G of the last 10% of the iterations; "
-        "wall s = training of all seeds in one program, compilation included.",
+        "wall s = training of all seeds in one program, compilation included; "
+        "minus VD-RL = per-seed difference of final G from VD-RL's row with the same E.",
         f"Table: `python benchmarks/quality.py --markdown`; rows: `{COMMAND}`.",
     ]
     return "\n".join(lines)
