@@ -14,7 +14,7 @@ from uavmeta.algos.devices import host_devices
 host_devices()  # one XLA host device per core; must run before XLA's first computation
 
 # Importing a command module registers its commands on `app`.
-from uavmeta.cli import bench, config, learn, meta, oracle, scale, sim  # noqa: F401
+from uavmeta.cli import bench, config, learn, meta, oracle, reproduce, scale, sim  # noqa: F401
 from uavmeta.cli._app import app
 
 __all__ = ["app"]

@@ -1,0 +1,98 @@
+"""``uavmeta reproduce FIGURE|all`` (docs/reproduce.md)."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from uavmeta.cli._app import app, fail, plural
+from uavmeta.reproduce.names import FIGURE_LABELS
+
+QUICK_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+"""XLA flags of ``--quick``: its programs run for seconds but compile for much longer, and
+these cut the compile time by about 40% (measured, docs/reproduce.md)."""
+
+
+def _fast_compile() -> None:
+    """Add `QUICK_XLA_FLAGS` to XLA_FLAGS (effective before XLA's first computation, which
+    has not happened when a command starts)."""
+    import os
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_backend_optimization_level" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {QUICK_XLA_FLAGS}".strip()
+
+
+@app.command("reproduce")
+def reproduce_cmd(
+    figure: Annotated[
+        str,
+        typer.Argument(
+            metavar="FIGURE|all",
+            help=f"One of {', '.join(FIGURE_LABELS)}, or all (every figure and REPORT.md).",
+        ),
+    ],
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder of the figures, REPORT.md and parts/.")
+    ] = Path("results"),
+    seeds: Annotated[
+        int | None,
+        typer.Option("--seeds", help="Seeds 0..S-1 (default: 10, or 2 with --quick)."),
+    ] = None,
+    quick: Annotated[
+        bool, typer.Option("--quick", help="Tiny budgets (small world, few iterations): for CI.")
+    ] = False,
+    resume: Annotated[
+        bool,
+        typer.Option("--resume", help="Continue interrupted parts from their checkpoints."),
+    ] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bars.")] = False,
+) -> None:
+    """Reproduce a figure of the paper (PNG with 95% bands, tidy CSV, JSON summary), or
+    all of them and REPORT.md with every claim beside our measurement.
+
+    Work is saved in parts under OUT/parts: re-running skips finished parts, and
+    --resume continues an interrupted one. Ctrl-C stops with one line, exit 130.
+    """
+    valid = [*FIGURE_LABELS, "all"]
+    if figure not in valid:
+        fail(f"FIGURE: unknown figure {figure!r}; valid: {', '.join(valid)}")
+    if seeds is not None and seeds < 1:
+        fail(f"--seeds: must be at least 1, got {seeds}")
+    if out.exists() and not out.is_dir():
+        fail(f"--out: {str(out)!r} is a file, not a directory")
+    if quick:
+        _fast_compile()
+    from uavmeta.reproduce import BUDGETS, PartError, reproduce
+    from uavmeta.runner.jobs import NonFiniteError, RunError
+
+    budget = BUDGETS["quick" if quick else "full"]
+    names = list(FIGURE_LABELS) if figure == "all" else [figure]
+    argv = [a for a in sys.argv[1:] if a != "--resume"]
+    command = "uavmeta " + shlex.join(argv) if argv else f"uavmeta reproduce {figure}"
+    try:
+        doc = reproduce(
+            names,
+            out,
+            budget=budget,
+            seeds=range(seeds) if seeds is not None else None,
+            resume=resume,
+            progress=not quiet,
+            report=figure == "all",
+            command=command,
+        )
+    except (PartError, RunError) as err:
+        fail(str(err))
+    except NonFiniteError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise typer.Exit(code=1) from None
+    what = "REPORT.md and " if figure == "all" else ""
+    print(
+        f"reproduce {figure}: wrote {what}{plural(len(names), 'figure')} to {out} "
+        f"({len(doc['ran'])} parts computed, {len(doc['loaded'])} loaded; "
+        f"{doc['wall_s']:.0f} s)"
+    )

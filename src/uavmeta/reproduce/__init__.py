@@ -1,0 +1,113 @@
+"""Reproduce the paper: one function per figure, built from shared, resumable parts,
+and a report that sets our numbers beside the paper's claims (docs/reproduce.md).
+
+`reproduce(names, out, budget=...)` computes the figures `names` (keys of `FIGURES`)
+into `out`: ``NAME.png``, ``NAME.csv`` and ``NAME.json`` per figure, the parts under
+``out/parts``, and with ``report=True`` the ablation and ``REPORT.md``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from uavmeta.reproduce.budget import BUDGETS, FULL, QUICK, Budget
+from uavmeta.reproduce.figures import FIGURES, FigureResult, write_figure
+from uavmeta.reproduce.parts import PartError, Store
+from uavmeta.reproduce.recipes import Context
+
+__all__ = [
+    "BUDGETS",
+    "FIGURES",
+    "FULL",
+    "QUICK",
+    "Budget",
+    "Context",
+    "FigureResult",
+    "PartError",
+    "Store",
+    "ablation",
+    "reproduce",
+]
+
+
+def ablation(ctx: Context) -> dict:
+    """The main chain of the ablation (`uavmeta.reproduce.studies.ABLATION_CHAIN`) on the
+    main world -> {"rows": row -> {description, final_G interval, final_G per seed},
+    "steps": the paired differences of `report.ablation_split`}."""
+    from uavmeta.reproduce.figures import _curves, _tail
+    from uavmeta.reproduce.recipes import ablation_run
+    from uavmeta.reproduce.report import ablation_split
+    from uavmeta.reproduce.stats import interval
+    from uavmeta.reproduce.studies import ABLATION_CHAIN, ABLATION_ROWS, ABLATION_STEPS
+
+    finals = {r: _tail(_curves(ablation_run(ctx, r).metrics, "G")) for r in ABLATION_CHAIN}
+    rows = {
+        r: {
+            "description": ABLATION_ROWS[r][0],
+            "final_G": interval(finals[r]),
+            "final_G_per_seed": [float(x) for x in finals[r]],
+        }
+        for r in ABLATION_CHAIN
+    }
+    return {"rows": rows, "steps": ablation_split(finals, ABLATION_STEPS, ABLATION_ROWS)}
+
+
+def reproduce(
+    names,
+    out,
+    *,
+    budget: Budget = QUICK,
+    seeds=None,
+    resume: bool = False,
+    progress: bool = True,
+    report: bool = False,
+    command: str = "uavmeta reproduce",
+) -> dict:
+    """Compute the figures `names` into `out` (module docstring).
+
+    seeds: the seeds (default ``range(budget.seeds)``); resume: continue interrupted
+    parts; report: also the ablation and REPORT.md (needs every figure). Returns
+    {"figures": name -> summary, "ran": parts computed, "loaded": parts loaded,
+    "wall_s"}. Raises `PartError` for an unusable part on disk.
+    """
+    import json
+
+    from uavmeta._io import write_json_atomic
+
+    t0 = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = tuple(int(s) for s in (range(budget.seeds) if seeds is None else seeds))
+    store = Store(out, resume=resume, resume_command=command + " --resume", progress=progress)
+    ctx = Context(store, budget, seeds)
+    summaries = {}
+    for name in names:
+        t = time.perf_counter()
+        before = len(store.ran) + len(store.loaded)
+        result = FIGURES[name][1](ctx)
+        used = (store.ran + store.loaded)[before:]
+        result.summary["wall_s"] = time.perf_counter() - t
+        result.summary["budget"] = budget.name
+        result.summary["parts"] = sorted(set(used))
+        write_figure(out, result)
+        summaries[name] = json.loads((out / f"{name}.json").read_text())
+        if progress:
+            print(f"reproduce: wrote {out / name}.png/.csv/.json", flush=True)
+    doc = {"figures": summaries, "ran": list(store.ran), "loaded": list(store.loaded)}
+    if report:
+        from uavmeta.reproduce.report import render, write_report
+
+        abl = ablation(ctx)
+        from uavmeta.reproduce.figures import _json_safe
+
+        abl = _json_safe(abl)
+        write_json_atomic(abl, out / "ablation.json")
+        wall = time.perf_counter() - t0
+        parts_s = sum(store.compute_seconds().values())
+        text = render(summaries, abl, command=command, budget=budget, wall_s=wall, parts_s=parts_s)
+        write_report(out / "REPORT.md", text)
+        doc["ablation"] = abl
+    doc["ran"], doc["loaded"] = list(store.ran), list(store.loaded)
+    doc["wall_s"] = time.perf_counter() - t0
+    return doc

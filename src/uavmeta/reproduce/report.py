@@ -1,0 +1,354 @@
+"""REPORT.md: every quantitative claim of the paper beside our measurement.
+
+`claims(summaries)` turns the figures' summaries into one `Claim` per claim of the
+paper (the numbers of its section IV and the trends of its figures meta3 and meta4),
+each judged by the rule `AGREEMENT_RULE`; `write_report` writes the table, the paper
+as written, the oracle ratio, the ablation split and the figures.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from uavmeta._io import write_bytes_atomic
+from uavmeta.reproduce.stats import interval
+
+__all__ = ["AGREEMENT_RULE", "Claim", "ablation_split", "claims", "write_report"]
+
+AGREEMENT_RULE = (
+    "**value agrees**: the paper's number lies inside our 95% confidence interval. "
+    "**direction agrees**: our whole 95% interval lies on the paper's side of zero "
+    "(a gain or speed-up the paper reports as positive is positive; a trend has the "
+    "paper's sign); `n/a` for absolute iteration counts, which have no direction. "
+    "Intervals are Student-t intervals over seeds (training) or unseen tasks "
+    "(adaptation), of paired per-seed or per-task values where two algorithms are compared."
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Claim:
+    """One claim of the paper and our measurement of it."""
+
+    text: str  # the claim, in the paper's words
+    figure: str  # our figure that measures it
+    paper: float | None  # the paper's number (fractions for percentages), None for a trend
+    ours: dict  # `interval` dict: mean, ci95, n
+    unit: str  # "%" (fractions shown as percent), "iterations" or a slope's unit
+    sign: int | None  # +1 / -1: the direction the paper reports; None: no direction
+
+    def _bounds(self) -> tuple[float, float]:
+        lo, hi = self.ours["ci95"]
+        return _num(lo), _num(hi)
+
+    def value_agrees(self) -> str:
+        lo, hi = self._bounds()
+        if self.paper is None:
+            return "n/a"
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            return "no (no interval)"
+        return "yes" if lo <= self.paper <= hi else "no"
+
+    def direction_agrees(self) -> str:
+        lo, hi = self._bounds()
+        if self.sign is None:
+            return "n/a"
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            return "no (no interval)"
+        return "yes" if (lo > 0 if self.sign > 0 else hi < 0) else "no"
+
+
+def _num(x) -> float:
+    """A summary's number as a float (JSON writes NaN as null)."""
+    return math.nan if x is None else float(x)
+
+
+def _fmt(x: float, unit: str) -> str:
+    x = _num(x)
+    if not math.isfinite(x):
+        return "nan"
+    if unit == "%":
+        return f"{100 * x:+.1f}%"
+    if unit == "iterations":
+        return f"{x:.0f}"
+    return f"{x:.4g}"
+
+
+def _ours(c: Claim) -> str:
+    lo, hi = c.ours["ci95"]
+    return (
+        f"{_fmt(c.ours['mean'], c.unit)} [{_fmt(lo, c.unit)}, {_fmt(hi, c.unit)}] (n={c.ours['n']})"
+    )
+
+
+def claims(s: dict) -> list[Claim]:
+    """The claims measured by the figure summaries `s` (figure name -> summary)."""
+    cv, mc = s["convergence"], s["meta-convergence"]
+    it, sv = s["iterations-vs-drones"], s["service-vs-drones"]
+    out = [
+        Claim("VD-RL: +53.2% service over IAC", "convergence", 0.532, cv["vdrl_over_iac"], "%", 1),
+        Claim(
+            "VD-RL: 30.6% faster convergence than QMIX",
+            "convergence",
+            0.306,
+            cv["vdrl_faster_than_qmix"],
+            "%",
+            1,
+        ),
+        Claim(
+            "VD-RL converges in about 1300 iterations",
+            "convergence",
+            1300.0,
+            cv["algorithms"]["vdrl"]["convergence_iteration"],
+            "iterations",
+            None,
+        ),
+        Claim(
+            "VD-RL as the paper writes it (step credit, eq. 8-12): +53.2% service over IAC",
+            "convergence",
+            0.532,
+            cv["as_written_over_iac"],
+            "%",
+            1,
+        ),
+        Claim(
+            "meta-trained VD-RL converges in about 700 iterations",
+            "meta-convergence",
+            700.0,
+            mc["inits"]["meta"]["convergence_iteration"],
+            "iterations",
+            None,
+        ),
+        Claim(
+            "meta-trained: 53.8% faster than the original VD-RL",
+            "meta-convergence",
+            0.538,
+            mc["meta_faster_than_random"],
+            "%",
+            1,
+        ),
+        Claim(
+            "meta-trained: 36.4% faster than the pre-trained VD-RL",
+            "meta-convergence",
+            0.364,
+            mc["meta_faster_than_pre"],
+            "%",
+            1,
+        ),
+        Claim(
+            "meta-trained: +5.6% service over the original VD-RL",
+            "service-vs-drones",
+            0.056,
+            sv["meta_over_random"],
+            "%",
+            1,
+        ),
+        Claim(
+            "meta-trained: +9.2% service over the pre-trained VD-RL",
+            "service-vs-drones",
+            0.092,
+            sv["meta_over_pre"],
+            "%",
+            1,
+        ),
+        Claim(
+            "meta-trained: +53.2% service over IAC",
+            "service-vs-drones",
+            0.532,
+            sv["meta_over_iac"],
+            "%",
+            1,
+        ),
+        Claim(
+            "meta2 (main N): meta-trained +9.2% over pre-trained",
+            "meta-convergence",
+            0.092,
+            mc["meta_over_pre"],
+            "%",
+            1,
+        ),
+        Claim(
+            "meta3: iterations to converge grow with N (meta-trained VD-RL; slope per DBS)",
+            "iterations-vs-drones",
+            None,
+            it["trend"]["meta"]["slope"],
+            "it/DBS",
+            1,
+        ),
+        Claim(
+            "meta3: ... and grow ever faster (original VD-RL; quadratic term)",
+            "iterations-vs-drones",
+            None,
+            it["trend"]["random"]["quadratic"],
+            "it/DBS^2",
+            1,
+        ),
+        Claim(
+            "meta3: IAC's iterations grow faster with N than VD-RL's (slope difference)",
+            "iterations-vs-drones",
+            None,
+            it["iac_minus_vdrl_slope"],
+            "it/DBS",
+            1,
+        ),
+        Claim(
+            "meta3: the meta-trained VD-RL's iterations grow more slowly than the original's",
+            "iterations-vs-drones",
+            None,
+            it["original_minus_meta_slope"],
+            "it/DBS",
+            1,
+        ),
+        Claim(
+            "meta3: pre-trained only slightly faster than the original (speed-up > 0)",
+            "iterations-vs-drones",
+            None,
+            it["pre_faster_than_original"],
+            "%",
+            1,
+        ),
+        Claim(
+            "meta4: served share grows with N (meta-trained; slope per DBS)",
+            "service-vs-drones",
+            None,
+            sv["trend"]["meta"]["slope"],
+            "G/DBS",
+            1,
+        ),
+        Claim(
+            "meta4: ... at a decreasing rate (meta-trained; quadratic term)",
+            "service-vs-drones",
+            None,
+            sv["trend"]["meta"]["quadratic"],
+            "G/DBS^2",
+            -1,
+        ),
+    ]
+    return out
+
+
+def ablation_split(runs: dict, steps, rows: dict) -> list[dict]:
+    """Paired differences of final G between ablation rows: runs (row -> final G per
+    seed [S]), steps ((what, after, before) triples), rows (row -> description) ->
+    one dict per step whose rows were run: change, after, before, difference interval."""
+    out = []
+    for what, after, before in steps:
+        if after in runs and before in runs:
+            d = np.asarray(runs[after]) - np.asarray(runs[before])
+            out.append({"change": what, "after": after, "before": before, **interval(d)})
+    return out
+
+
+def _iv(d: dict, digits: int = 3) -> str:
+    m, lo, hi = _num(d["mean"]), _num(d["ci95"][0]), _num(d["ci95"][1])
+    f = f"{{:.{digits}f}}"
+    if not math.isfinite(m):
+        return "nan"
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return f"{f.format(m)} [no interval]"
+    return f"{f.format(m)} [{f.format(lo)}, {f.format(hi)}]"
+
+
+def render(
+    summaries: dict,
+    ablation: dict,
+    *,
+    command: str,
+    budget,
+    wall_s: float,
+    parts_s: float,
+    figures_dir: str = ".",
+) -> str:
+    """REPORT.md text (see the module docstring). wall_s: this invocation's wall time;
+    parts_s: the sum of the parts' own computation times (they may come from earlier
+    invocations)."""
+    from uavmeta.reproduce.figures import FIGURES
+
+    cl = claims(summaries)
+    n_seeds = len(summaries["convergence"]["seeds"])
+    lines = [
+        "# Reproduction report: Hu et al., JSAC 2021",
+        "",
+        f"Made by `{command}` ({budget.name} budget, seeds 0-{n_seeds - 1}; this invocation "
+        f"took {wall_s / 60:.1f} min, the computation of its parts {parts_s / 60:.1f} min in "
+        "all, compilation included). docs/reproduce.md describes every figure, the budgets "
+        "and the parts.",
+        "",
+        "## Claims",
+        "",
+        AGREEMENT_RULE,
+        "",
+        "| claim | our figure | paper | ours: mean [95% CI] | value agrees | direction agrees |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in cl:
+        paper = _fmt(c.paper, c.unit) if c.paper is not None else "trend"
+        lines.append(
+            f"| {c.text} | [{c.figure}]({figures_dir}/{c.figure}.png) | {paper} | {_ours(c)} | "
+            f"{c.value_agrees()} | {c.direction_agrees()} |"
+        )
+    agree = sum(c.value_agrees() == "yes" for c in cl)
+    direc = sum(c.direction_agrees() == "yes" for c in cl)
+    n_val = sum(c.paper is not None for c in cl)
+    n_dir = sum(c.sign is not None for c in cl)
+    lines += [
+        "",
+        f"Values agree for {agree} of {n_val} numeric claims; directions for {direc} of {n_dir}.",
+        "",
+    ]
+    cv = summaries["convergence"]
+    lines += [
+        "## The paper as written, and every algorithm against the oracle",
+        "",
+        f"{cv['drones']} DBSs, {cv['iterations']} iterations, final G = mean G of the last 10% "
+        f"of the iterations; the oracle's G on the same worlds: {_iv(cv['oracle_G'])} "
+        "(the best plan the search found in its time limit: a lower bound on the optimum).",
+        "",
+        "| algorithm | final G [95% CI] | G / oracle [95% CI] | iterations to converge "
+        "| converged |",
+        "|---|---|---|---|---|",
+    ]
+    from uavmeta.reproduce.figures import LABELS
+
+    for k, a in sorted(cv["algorithms"].items(), key=lambda kv: -kv[1]["final_G"]["mean"]):
+        lines.append(
+            f"| {LABELS.get(k, k)} | {_iv(a['final_G'])} | {_iv(a['G_over_oracle'])} | "
+            f"{_iv(a['convergence_iteration'], 0)} | {a['converged']}/{a['final_G']['n']} |"
+        )
+    lines += [""]
+    if ablation:
+        lines += [
+            "## The VD-RL - IAC gap, split into its causes",
+            "",
+            "The main chain of the ablation (docs/learning.md), one change at a time, the same "
+            "seeds and step sizes (actor and critic 3e-3); paired differences of final G.",
+            "",
+            "| change | rows | difference of final G [95% CI] |",
+            "|---|---|---|",
+        ]
+        for r in ablation["steps"]:
+            lines.append(f"| {r['change']} | {r['after']} - {r['before']} | {_iv(r)} |")
+        lines += ["", "| row | variant | final G [95% CI] |", "|---|---|---|"]
+        for key, r in ablation["rows"].items():
+            lines.append(f"| {key} | {r['description']} | {_iv(r['final_G'])} |")
+        lines += [""]
+    lines += ["## Figures", ""]
+    for name, (label, _) in FIGURES.items():
+        lines += [
+            f"### {name} (paper: Fig. {label})",
+            "",
+            f"![{name}]({figures_dir}/{name}.png)",
+            "",
+            f"Data: [{name}.csv]({figures_dir}/{name}.csv), summary: "
+            f"[{name}.json]({figures_dir}/{name}.json).",
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def write_report(path: Path, text: str) -> None:
+    """Write REPORT.md atomically."""
+    write_bytes_atomic(text.encode(), Path(path))

@@ -1,0 +1,73 @@
+"""Summaries of the reproduction's measurements: intervals, paired ratios, trends.
+
+Every quantity is a mean with a 95% Student-t interval (`uavmeta.stats.mean_ci95`) over
+independent units (seeds, or unseen tasks), and comparisons are paired: the two
+algorithms ran on the same worlds, so the interval is that of the per-unit differences.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from uavmeta.stats import mean_ci95, t_quantile_975
+
+__all__ = ["interval", "paired_gain", "paired_speedup", "quadratic_term", "slope"]
+
+
+def interval(values) -> dict:
+    """``{"mean", "ci95": [lo, hi], "n"}`` of a sample [n] (NaN entries dropped)."""
+    x = np.asarray(values, dtype=float).ravel()
+    x = x[np.isfinite(x)]
+    m, lo, hi = mean_ci95(x)
+    return {"mean": m, "ci95": [lo, hi], "n": int(x.size)}
+
+
+def paired_gain(a, b) -> dict:
+    """Relative gain of `a` over `b`, per unit: ``a_i / b_i - 1`` [n] -> `interval`
+    (units where b_i = 0 are dropped)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return interval(np.where(b != 0, a / b - 1.0, np.nan))
+
+
+def paired_speedup(a, b) -> dict:
+    """How much faster `a` converges than `b`, per unit: ``1 - a_i / b_i`` [n] (a, b:
+    iterations to converge) -> `interval`."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return interval(np.where(b != 0, 1.0 - a / b, np.nan))
+
+
+def slope(x, y) -> dict:
+    """Least-squares slope of y on x with its 95% t-interval (n - 2 degrees of freedom):
+    ``{"mean", "ci95", "n"}``; NaN interval with fewer than 3 points or one x value."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    n = x.size
+    if n < 3 or np.ptp(x) == 0:
+        b = float(np.polyfit(x, y, 1)[0]) if n >= 2 and np.ptp(x) > 0 else math.nan
+        return {"mean": b, "ci95": [math.nan, math.nan], "n": int(n)}
+    xc = x - x.mean()
+    b = float(np.sum(xc * (y - y.mean())) / np.sum(xc**2))
+    resid = y - y.mean() - b * xc
+    se = math.sqrt(float(np.sum(resid**2)) / (n - 2) / float(np.sum(xc**2)))
+    half = t_quantile_975(n - 2) * se
+    return {"mean": b, "ci95": [b - half, b + half], "n": int(n)}
+
+
+def quadratic_term(x, y) -> dict:
+    """Coefficient c of ``y ~ a + b x + c x^2`` (least squares) with its 95% t-interval
+    (n - 3 degrees of freedom): c < 0 means y grows ever more slowly with x."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    n = x.size
+    if n < 4 or np.unique(x).size < 3:
+        return {"mean": math.nan, "ci95": [math.nan, math.nan], "n": int(n)}
+    design = np.stack([np.ones_like(x), x, x**2], axis=1)
+    beta, *_ = np.linalg.lstsq(design, y, rcond=None)
+    resid = y - design @ beta
+    s2 = float(np.sum(resid**2)) / (n - 3)
+    cov = s2 * np.linalg.inv(design.T @ design)
+    c, se = float(beta[2]), math.sqrt(max(0.0, float(cov[2, 2])))
+    half = t_quantile_975(n - 3) * se
+    return {"mean": c, "ci95": [c - half, c + half], "n": int(n)}
