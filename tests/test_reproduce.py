@@ -1,0 +1,310 @@
+"""`uavmeta reproduce`: figure names, a figure end to end in a tiny world, parts skipped
+on a rerun and refused when they do not match, resume, the report's rows and rule."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import scipy.stats
+from typer.testing import CliRunner
+
+from uavmeta.cli import app
+from uavmeta.reproduce import QUICK, PartError, reproduce
+from uavmeta.reproduce.names import FIGURE_LABELS
+from uavmeta.reproduce.report import Claim, claims, render
+from uavmeta.reproduce.stats import interval, paired_gain, paired_speedup, quadratic_term, slope
+
+TINY = dataclasses.replace(
+    QUICK,
+    name="tiny",
+    world=(
+        "world.n_drones=2",
+        "world.n_clusters=3",
+        "world.users_per_cluster=4",
+        "world.max_steps=3",
+    ),
+    iterations=20,
+    chunk=10,
+)
+"""A budget smaller than --quick: one 2-drone VD-RL run of 20 iterations."""
+
+
+def test_figure_names_match_the_figure_functions():
+    from uavmeta.reproduce import FIGURES
+
+    assert list(FIGURES) == list(FIGURE_LABELS)
+    assert len(FIGURES) == 8
+
+
+def test_unknown_figure_is_one_line_exit_2_listing_the_names(tmp_path):
+    res = CliRunner().invoke(app, ["reproduce", "fig9", "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1
+    assert lines[0].startswith("error: FIGURE: unknown figure 'fig9'")
+    for name in [*FIGURE_LABELS, "all"]:
+        assert name in lines[0]
+    assert not (tmp_path / "r").exists()
+
+
+def test_bad_seeds_and_out_file_are_refused(tmp_path):
+    res = CliRunner().invoke(app, ["reproduce", "convergence", "--seeds", "0"])
+    assert res.exit_code == 2 and "--seeds" in res.stderr
+    f = tmp_path / "file"
+    f.write_text("x")
+    res = CliRunner().invoke(app, ["reproduce", "convergence", "--out", str(f)])
+    assert res.exit_code == 2 and "--out" in res.stderr
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """value-decomposition and service-over-time in a tiny world (they share one part)."""
+    out = tmp_path_factory.mktemp("repro")
+    doc = reproduce(["value-decomposition", "service-over-time"], out, budget=TINY, progress=False)
+    return out, doc
+
+
+def test_figure_end_to_end_writes_png_csv_json(tiny_run):
+    out, doc = tiny_run
+    assert doc["ran"] == ["vdrl-N2"]  # one part, shared by both figures
+    for name in ("value-decomposition", "service-over-time"):
+        png = (out / f"{name}.png").read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n"
+        summary = json.loads((out / f"{name}.json").read_text())
+        assert summary["figure"] == name and summary["parts"] == ["vdrl-N2"]
+        assert summary["budget"] == "tiny"
+    vd = pd.read_csv(out / "value-decomposition.csv")
+    assert list(vd.columns) == [
+        "seed",
+        "iteration",
+        "G",
+        "v0",
+        "v0_0",
+        "v0_1",
+        "served_0",
+        "served_1",
+    ]
+    assert len(vd) == 2 * 20 and sorted(vd.seed.unique()) == [0, 1]
+    # V(S_0) is the sum of the drones' values, and the drones' shares sum to G
+    assert np.allclose(vd.v0, vd.v0_0 + vd.v0_1, atol=1e-5)
+    assert np.allclose(vd.G, vd.served_0 + vd.served_1, atol=1e-5)
+    st = pd.read_csv(out / "service-over-time.csv")
+    assert list(st.columns) == ["seed", "drone", "time_s", "served_share"]
+    # cumulative shares never decrease over time and start at 0
+    for _, g in st.groupby(["seed", "drone"]):
+        share = g.sort_values("time_s").served_share.to_numpy()
+        assert share[0] == 0 and np.all(np.diff(share) >= -1e-7)
+    summary = json.loads((out / "service-over-time.json").read_text())
+    team = st[st.time_s == st.time_s.max()].groupby("seed").served_share.sum()
+    assert math.isclose(summary["team_G"]["mean"], float(team.mean()), rel_tol=1e-6)
+
+
+def test_rerun_trains_nothing_and_leaves_parts_unchanged(tiny_run):
+    out, _ = tiny_run
+    part = out / "parts" / "vdrl-N2"
+    before = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in part.iterdir()}
+    doc = reproduce(["value-decomposition"], out, budget=TINY, progress=False)
+    assert doc["ran"] == [] and doc["loaded"] == ["vdrl-N2"]
+    after = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in part.iterdir()}
+    assert after == before
+
+
+def test_part_of_another_budget_is_refused_before_any_work(tiny_run):
+    out, _ = tiny_run
+    other = dataclasses.replace(TINY, iterations=30)
+    with pytest.raises(PartError, match=r"vdrl-N2: made with another configuration"):
+        reproduce(["value-decomposition"], out, budget=other, progress=False)
+
+
+def test_interrupted_part_needs_resume_and_resume_finishes_it(tmp_path, tiny_run):
+    import shutil
+
+    src, _ = tiny_run
+    out = tmp_path / "r"
+    shutil.copytree(src / "parts", out / "parts")
+    run_json = out / "parts" / "vdrl-N2" / "run.json"
+    doc = json.loads(run_json.read_text())
+    run_json.write_text(json.dumps({**doc, "status": "interrupted"}))
+    with pytest.raises(PartError, match="interrupted.*--resume"):
+        reproduce(["value-decomposition"], out, budget=TINY, progress=False)
+    res = reproduce(["value-decomposition"], out, budget=TINY, resume=True, progress=False)
+    assert res["ran"] == ["vdrl-N2"]
+    assert json.loads(run_json.read_text())["status"] == "complete"
+    a = pd.read_csv(out / "value-decomposition.csv")
+    b = pd.read_csv(src / "value-decomposition.csv")
+    pd.testing.assert_frame_equal(a, b)
+
+
+# ------------------------------------------------------------------------- statistics
+
+
+def test_interval_and_paired_comparisons():
+    iv = interval([1.0, 2.0, 3.0, float("nan")])
+    # mean 2, sd 1, t_{0.975, 2} = 4.303: half-width 4.303 / sqrt(3) = 2.484
+    assert iv["n"] == 3 and iv["mean"] == 2.0
+    assert math.isclose(iv["ci95"][1] - 2.0, 4.302653 / math.sqrt(3), rel_tol=1e-5)
+    g = paired_gain([1.5, 2.0], [1.0, 1.0])  # gains 0.5 and 1.0
+    assert math.isclose(g["mean"], 0.75)
+    sp = paired_speedup([50, 100], [100, 100])  # 1 - 0.5, 1 - 1
+    assert math.isclose(sp["mean"], 0.25)
+
+
+def test_slope_and_quadratic_term_recover_known_trends():
+    x = np.repeat(np.arange(1, 7), 3).astype(float)
+    rng = np.random.default_rng(0)
+    y = 100 + 30 * x + rng.normal(0, 1, x.size)
+    s = slope(x, y)
+    ref = scipy.stats.linregress(x, y)  # the textbook interval: slope +- t_{0.975, n-2} se
+    half = scipy.stats.t.ppf(0.975, x.size - 2) * ref.stderr
+    assert math.isclose(s["mean"], ref.slope, rel_tol=1e-9)
+    assert np.allclose(s["ci95"], [ref.slope - half, ref.slope + half], rtol=1e-9)
+    assert 29 < s["mean"] < 31
+    q = quadratic_term(x, 1 - np.exp(-x / 2) + rng.normal(0, 0.001, x.size))
+    assert q["ci95"][1] < 0  # concave: growth slows down
+    assert math.isnan(slope([1.0, 1.0, 1.0], [1.0, 2.0, 3.0])["ci95"][0])
+
+
+# ------------------------------------------------------------------------------ report
+
+
+def _iv(mean, lo, hi, n=10):
+    return {"mean": mean, "ci95": [lo, hi], "n": n}
+
+
+def _fake_summaries():
+    """Summaries with the keys the report reads; every interval 0.1 [0.05, 0.15]."""
+    x = _iv(0.1, 0.05, 0.15)
+    algo = {"final_G": x, "G_over_oracle": x, "convergence_iteration": x, "converged": 10}
+    trend = {"slope": x, "quadratic": x}
+    inits = ("meta", "pre", "random", "iac")
+    return {
+        "convergence": {
+            "seeds": list(range(10)),
+            "drones": 5,
+            "iterations": 1500,
+            "oracle_G": x,
+            "algorithms": {"vdrl": algo, "iac": algo},
+            "vdrl_over_iac": _iv(0.5, 0.4, 0.6),  # the paper's 53.2% inside
+            "as_written_over_iac": _iv(-0.5, -0.6, -0.4),
+            "vdrl_faster_than_qmix": x,
+        },
+        "meta-convergence": {
+            "inits": {k: algo for k in inits},
+            "meta_faster_than_random": x,
+            "meta_faster_than_pre": x,
+            "meta_over_pre": x,
+        },
+        "iterations-vs-drones": {
+            "trend": {k: trend for k in inits},
+            "iac_minus_vdrl_slope": x,
+            "original_minus_meta_slope": x,
+            "pre_faster_than_original": x,
+        },
+        "service-vs-drones": {
+            "trend": {k: trend for k in inits},
+            "meta_over_random": x,
+            "meta_over_pre": x,
+            "meta_over_iac": {"mean": None, "ci95": [None, None], "n": 0},  # NaN in JSON
+        },
+    }
+
+
+def test_report_has_one_row_per_claim_with_the_agreement_rule():
+    s = _fake_summaries()
+    abl = {
+        "rows": {"A": {"description": "IAC", "final_G": _iv(0.6, 0.5, 0.7)}},
+        "steps": [{"change": "total", "after": "D", "before": "A", **_iv(0.1, 0.0, 0.2)}],
+    }
+    text = render(s, abl, command="uavmeta reproduce all", budget=QUICK, wall_s=60, parts_s=50)
+    cl = claims(s)
+    for needle in ("53.2%", "30.6%", "1300", "700", "53.8%", "36.4%", "5.6%", "9.2%"):
+        assert any(needle in c.text for c in cl), needle
+    assert any("meta3" in c.text for c in cl) and any("meta4" in c.text for c in cl)
+    assert any("as the paper writes it" in c.text for c in cl)
+    table = [ln for ln in text.splitlines() if ln.startswith("| ") and "](./" in ln]
+    assert len(table) == len(cl)
+    for c in cl:
+        assert any(ln.startswith(f"| {c.text} |") for ln in table), c.text
+    rows = {c.text: c for c in cl}
+    gain = rows["VD-RL: +53.2% service over IAC"]
+    assert gain.value_agrees() == "yes" and gain.direction_agrees() == "yes"
+    written = rows[next(t for t in rows if "as the paper writes it" in t)]
+    assert written.value_agrees() == "no" and written.direction_agrees() == "no"
+    assert rows["meta-trained: +53.2% service over IAC"].value_agrees() == "no (no interval)"
+    assert "value agrees" in text and "inside our 95% confidence interval" in text
+    assert "G / oracle" in text and "split into its causes" in text
+    for name in FIGURE_LABELS:
+        assert f"![{name}](./{name}.png)" in text
+
+
+def test_claim_rule_on_a_decreasing_trend():
+    c = Claim("concave", "f", None, _iv(-0.1, -0.2, -0.01), "x", -1)
+    assert c.value_agrees() == "n/a" and c.direction_agrees() == "yes"
+    c = Claim("concave", "f", None, _iv(-0.1, -0.2, 0.01), "x", -1)
+    assert c.direction_agrees() == "no"
+
+
+# ------------------------------------------------------------------ the real command
+
+
+def _cli(args, **kw):
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src"),
+        "JAX_COMPILATION_CACHE_DIR": os.environ.get("JAX_COMPILATION_CACHE_DIR", "/tmp/jaxcache"),
+    }
+    return subprocess.Popen(
+        [sys.executable, "-m", "uavmeta", *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kw,
+    )
+
+
+@pytest.mark.slow
+def test_ctrl_c_is_one_line_exit_130_and_resume_finishes(tmp_path):
+    out = tmp_path / "r"
+    proc = _cli(["reproduce", "convergence", "--quick", "--out", str(out), "--quiet"])
+    part = out / "parts" / "vdrl-N2" / "run.json"
+    deadline = time.time() + 300
+    while not part.exists() and time.time() < deadline:
+        time.sleep(0.2)
+    assert part.exists()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    last = [ln for ln in err.splitlines() if ln.strip()][-1]
+    assert last.startswith("SIGINT: stopped") and "--resume" in last
+    assert not (out / "convergence.png").exists()
+    proc = _cli(["reproduce", "convergence", "--quick", "--out", str(out), "--quiet", "--resume"])
+    _, err = proc.communicate(timeout=900)
+    assert proc.returncode == 0, err
+    assert (out / "convergence.png").is_file()
+
+
+@pytest.mark.slow
+def test_reproduce_all_quick_writes_every_figure_and_the_report(tmp_path):
+    out = tmp_path / "r"
+    proc = _cli(["reproduce", "all", "--quick", "--out", str(out), "--quiet"])
+    _, err = proc.communicate(timeout=1200)
+    assert proc.returncode == 0, err
+    for name in FIGURE_LABELS:
+        for ext in ("png", "csv", "json"):
+            assert (out / f"{name}.{ext}").is_file()
+    text = (out / "REPORT.md").read_text()
+    summaries = {n: json.loads((out / f"{n}.json").read_text()) for n in FIGURE_LABELS}
+    for c in claims(summaries):
+        assert f"| {c.text} |" in text
