@@ -27,44 +27,13 @@ import json
 import numpy as np
 from _learning import RESULTS, mean_ci, train_variant
 
-ROWS: dict[str, tuple[str, list[str]]] = {
-    "A": ("IAC as the paper (shared network, one-step TD, own credit)", ["algo.name=iac"]),
-    "B": ("IAC, separate networks", ["algo.name=iac", "algo.shared_network=false"]),
-    "C": (
-        "IAC, separate networks, GAE(0.95)",
-        ["algo.name=iac", "algo.shared_network=false", "algo.estimator=gae"],
-    ),
-    "D": ("VD-RL default (separate, GAE(0.95), wall-time team credit)", ["algo.name=vdrl"]),
-    "E": ("VD-RL, wall-time credit, one-step TD (lam = 0)", ["algo.name=vdrl", "algo.lam=0"]),
-    "F": ("VD-RL, wall-time credit, Monte Carlo (lam = 1)", ["algo.name=vdrl", "algo.lam=1"]),
-    "G": (
-        "VD-RL, step credit (eq. 8-11), shared team advantage A_k/N",
-        ["algo.name=vdrl", "algo.credit=step", "algo.actor_advantage=team_share"],
-    ),
-    "H": (
-        "VD-RL as written (paper_as_written: step credit, per-drone A~)",
-        ["algo.name=vdrl", "algo.credit=step"],
-    ),
-}
-"""Row -> (description, overrides of the `paper` preset)."""
+from uavmeta.reproduce.studies import ABLATION_ROWS, ABLATION_STEP_SIZES, ABLATION_STEPS
 
-COMMON = ["train.actor_lr=3e-3", "train.critic_lr=3e-3"]
-"""Step sizes of every row: IAC's pick of the sweep (benchmarks/lr_sweep.py), within 0.011
-of VD-RL's best there, so the gap is not inflated by IAC's step size."""
-
-STEPS = [
-    ("architecture: shared -> separate networks", "B", "A"),
-    ("estimator: one-step TD -> GAE(0.95), own credit", "C", "B"),
-    ("credit: own -> team (wall time), GAE", "D", "C"),
-    ("total: VD-RL default - IAC as the paper", "D", "A"),
-    ("credit: own -> team (wall time), one-step TD", "E", "B"),
-    ("estimator: one-step TD -> GAE(0.95), team wall-time credit", "D", "E"),
-    ("estimator: GAE(0.95) -> Monte Carlo, team wall-time credit", "F", "D"),
-    ("credit: step-indexed team A_k/N -> wall-time team, one-step TD", "E", "G"),
-    ("actor advantage: A_k/N -> per-drone A~ (the paper as written)", "H", "G"),
-    ("VD-RL default - the paper as written", "D", "H"),
-]
-"""(what changes, row after, row before): paired differences after - before."""
+# The rows, their common step sizes and the steps live in src, shared with
+# `uavmeta reproduce` (its REPORT.md has the main chain A -> D).
+ROWS = ABLATION_ROWS
+COMMON = ABLATION_STEP_SIZES
+STEPS = ABLATION_STEPS
 
 
 def main() -> None:

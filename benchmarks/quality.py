@@ -22,11 +22,12 @@ import json
 import numpy as np
 from _learning import RESULTS, mean_ci, oracle_table, train_variant
 
-# Step sizes: each learner's best pair of the same sweep (benchmarks/lr_sweep.py).
+from uavmeta.reproduce.studies import learner_overrides
+
+# Step sizes: each learner's best pair of the same sweep (benchmarks/lr_sweep.py), kept
+# in src (`uavmeta.reproduce.studies`) and shared with `uavmeta reproduce`.
 ALGORITHMS: dict[str, list[str]] = {
-    "vdrl": ["algo.name=vdrl", "train.actor_lr=1e-2", "train.critic_lr=3e-3"],
-    "iac": ["algo.name=iac", "train.actor_lr=3e-3", "train.critic_lr=3e-3"],
-    "qmix": ["algo.name=qmix", "train.actor_lr=1e-2", "train.critic_lr=3e-3"],
+    **{name: learner_overrides(name) for name in ("vdrl", "iac", "qmix")},
     "random": ["algo.name=random"],
     "greedy": ["algo.name=greedy"],
 }

@@ -64,17 +64,18 @@ FULL = Budget(
     seeds=10,
     world=(),
     main_drones=5,
-    iterations=1500,
+    iterations=1000,
     value_start=100,
-    meta_iterations=500,
+    meta_iterations=200,
     meta_tasks=8,
-    adapt_iterations=1500,
+    adapt_iterations=800,
     early_iteration=100,
     sweep_drones=(1, 2, 3, 4, 5, 6),
-    oracle_seconds=5.0,
-    sweep_oracle_seconds=1.0,
+    oracle_seconds=3.0,
+    sweep_oracle_seconds=0.5,
     chunk=100,
 )
-"""The full reproduction (docs/reproduce.md: about 20 minutes on a 2-core machine)."""
+"""The full reproduction: 10 seeds, the paper's world; docs/reproduce.md gives the measured
+wall time and why these sizes."""
 
 BUDGETS = {"quick": QUICK, "full": FULL}
