@@ -646,8 +646,11 @@ def trajectories(ctx: Context) -> FigureResult:
             ax.scatter(users[:, 0], users[:, 1], s=2, c="0.75")
             ax.scatter(clusters[:, 0], clusters[:, 1], s=30, marker="s", c="k")
             ax.scatter([0], [0], s=80, marker="*", c="r")
+            # Drones flying the same legs would hide each other: a small offset each.
+            shift = 0.008 * float(np.ptp(np.concatenate([clusters, users]), axis=0).max())
             for dn, route in enumerate(panels[key]):
                 pts = np.array([(0.0, 0.0), *[tuple(clusters[i]) for i in route], (0.0, 0.0)])
+                pts = pts + shift * (dn - (len(panels[key]) - 1) / 2)
                 ax.plot(
                     pts[:, 0], pts[:, 1], "-o", ms=3, lw=1.2, color=cmap(dn % 10), label=_drone(dn)
                 )
