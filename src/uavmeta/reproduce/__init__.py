@@ -84,9 +84,9 @@ def reproduce(
     summaries = {}
     for name in names:
         t = time.perf_counter()
-        before = len(store.ran) + len(store.loaded)
+        before = len(store.used)
         result = FIGURES[name][1](ctx)
-        used = (store.ran + store.loaded)[before:]
+        used = store.used[before:]
         result.summary["wall_s"] = time.perf_counter() - t
         result.summary["budget"] = budget.name
         result.summary["parts"] = sorted(set(used))

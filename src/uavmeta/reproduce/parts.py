@@ -46,7 +46,8 @@ class Store:
     out: the ``--out`` folder (parts live in ``out/parts``); resume: continue interrupted
     run parts from their checkpoints; resume_command: the command line that resumes (for
     the Ctrl-C message); progress: progress bars on stderr. ``ran`` and ``loaded`` list
-    the parts computed and the parts loaded from disk by this process, in order.
+    the parts computed and the parts loaded from disk by this process, in order, once each;
+    ``used`` every request for a part.
     """
 
     out: Path
@@ -55,10 +56,18 @@ class Store:
     progress: bool = True
     ran: list[str] = dataclasses.field(default_factory=list)
     loaded: list[str] = dataclasses.field(default_factory=list)
+    used: list[str] = dataclasses.field(default_factory=list)  # every request, in order
 
     def path(self, name: str) -> Path:
         """Folder of part `name`."""
         return Path(self.out) / "parts" / name
+
+    def _loaded(self, name: str) -> None:
+        """Record (once per process) that part `name` was loaded from disk."""
+        self.used.append(name)
+        if name not in self.loaded and name not in self.ran:
+            self.loaded.append(name)
+            self._say(name, "done before, loaded")
 
     def _say(self, name: str, what: str) -> None:
         if self.progress:
@@ -101,8 +110,7 @@ class Store:
         status = self._run_status(name, cfg, expect)
         path = self.path(name)
         if status == "complete":
-            self.loaded.append(name)
-            self._say(name, "done before, loaded")
+            self._loaded(name)
             return path
         self._say(name, "resuming" if status == "incomplete" else "computing")
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -113,6 +121,7 @@ class Store:
             resume_command=self.resume_command,
         )
         self.ran.append(name)
+        self.used.append(name)
         return path
 
     def compute_seconds(self) -> dict[str, float]:
@@ -214,8 +223,7 @@ class Store:
                     f"{path}: made with another configuration ({', '.join(diff[:3])} differ); "
                     "use another --out or delete the part"
                 )
-            self.loaded.append(name)
-            self._say(name, "done before, loaded")
+            self._loaded(name)
             return path
         self._say(name, "computing")
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -231,4 +239,5 @@ class Store:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         self.ran.append(name)
+        self.used.append(name)
         return path
