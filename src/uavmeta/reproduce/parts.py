@@ -227,6 +227,8 @@ class Store:
             return path
         self._say(name, "computing")
         path.parent.mkdir(parents=True, exist_ok=True)
+        for stale in path.parent.glob(f".{name}.*.tmp"):  # left by a process stopped at once
+            shutil.rmtree(stale, ignore_errors=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".tmp", dir=path.parent))
         t0 = time.perf_counter()
         try:
