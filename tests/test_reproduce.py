@@ -203,7 +203,9 @@ def _fake_summaries():
             "inits": {k: algo for k in inits},
             "meta_faster_than_random": x,
             "meta_faster_than_pre": x,
+            "meta_over_random": x,
             "meta_over_pre": x,
+            "meta_over_iac": x,
         },
         "iterations-vs-drones": {
             "trend": {k: trend for k in inits},
@@ -241,7 +243,15 @@ def test_report_has_one_row_per_claim_with_the_agreement_rule():
     assert gain.value_agrees() == "yes" and gain.direction_agrees() == "yes"
     written = rows[next(t for t in rows if "as the paper writes it" in t)]
     assert written.value_agrees() == "no" and written.direction_agrees() == "no"
-    assert rows["meta-trained: +53.2% service over IAC"].value_agrees() == "no (no interval)"
+    assert rows["meta4 (all N): meta-trained +53.2% service over IAC"].value_agrees() == (
+        "no (no interval)"
+    )
+    assert (
+        rows[
+            "meta2: the meta-trained VD-RL's service equals the original's (gain 0)"
+        ].value_agrees()
+        == "no"
+    )
     assert "value agrees" in text and "inside our 95% confidence interval" in text
     assert "G / oracle" in text and "split into its causes" in text
     for name in FIGURE_LABELS:
