@@ -799,6 +799,7 @@ def _sweep_draw(data: pd.DataFrame, column: str, ylabel: str, title: str):
             hi = np.array([s["ci95"][1] for s in stats])
             ax.plot(ns, m, "-o", color=INIT_COLORS[init], label=INIT_LABELS[init])
             ax.fill_between(ns, lo, hi, color=INIT_COLORS[init], alpha=0.2, lw=0)
+        ax.set_xticks(sorted(data["n_drones"].unique()))
         ax.set_xlabel("number of DBSs N")
         ax.set_ylabel(ylabel)
         ax.set_title(title)
