@@ -10,15 +10,18 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from uavmeta.reproduce.budget import BUDGETS, FULL, QUICK, Budget
-from uavmeta.reproduce.figures import FIGURES, FigureResult, write_figure
-from uavmeta.reproduce.parts import PartError, Store
-from uavmeta.reproduce.recipes import Context
+from uavmeta.reproduce.names import FIGURE_LABELS
+
+if TYPE_CHECKING:
+    from uavmeta.reproduce.recipes import Context
 
 __all__ = [
     "BUDGETS",
     "FIGURES",
+    "FIGURE_LABELS",
     "FULL",
     "QUICK",
     "Budget",
@@ -29,6 +32,25 @@ __all__ = [
     "ablation",
     "reproduce",
 ]
+
+_LAZY = {
+    "FIGURES": "uavmeta.reproduce.figures",
+    "FigureResult": "uavmeta.reproduce.figures",
+    "write_figure": "uavmeta.reproduce.figures",
+    "PartError": "uavmeta.reproduce.parts",
+    "Store": "uavmeta.reproduce.parts",
+    "Context": "uavmeta.reproduce.recipes",
+}
+
+
+def __getattr__(name: str):
+    # The figures import JAX; the command line reads only the names (FIGURE_LABELS)
+    # before it has checked its arguments, so `--help` and bad input stay fast.
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'uavmeta.reproduce' has no attribute {name!r}")
 
 
 def ablation(ctx: Context) -> dict:
@@ -74,6 +96,9 @@ def reproduce(
     import json
 
     from uavmeta._io import write_json_atomic
+    from uavmeta.reproduce.figures import FIGURES, write_figure
+    from uavmeta.reproduce.parts import Store
+    from uavmeta.reproduce.recipes import Context
 
     t0 = time.perf_counter()
     out = Path(out)

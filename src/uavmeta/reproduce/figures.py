@@ -28,7 +28,6 @@ from uavmeta.reproduce.recipes import (
     META_SEED,
     Context,
     adaptation,
-    episodes,
     meta_config,
     meta_inits,
     oracle_of_seeds,
@@ -189,7 +188,10 @@ def service_over_time(ctx: Context) -> FigureResult:
     trained VD-RL: 8 fresh episodes per seed with the final policies, averaged per seed;
     a drone's share rises while it hovers over a cluster (linear over the hover)."""
     run = training(ctx, "vdrl", 2)
-    eps = episodes(run.cfg, "vdrl", run.params, run.seeds, n_episodes=8)
+    from uavmeta.algos.train import evaluate_worlds
+
+    _, batch = evaluate_worlds(run.cfg, "vdrl", run.params, run.seeds, n_episodes=8)
+    eps = jax.tree.map(np.asarray, batch.episodes)  # leaves [S, E, ...]
     horizon = float(run.cfg.world.mission_time)
     grid = np.linspace(0.0, horizon, 121)
     arr, hov = eps.arrival[..., None], np.maximum(eps.hover[..., None], 1e-6)

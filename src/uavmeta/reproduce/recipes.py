@@ -11,9 +11,6 @@ import dataclasses
 import json
 from pathlib import Path
 
-import jax
-import numpy as np
-
 from uavmeta.reproduce.budget import Budget
 from uavmeta.reproduce.parts import Store
 from uavmeta.reproduce.studies import (
@@ -175,25 +172,3 @@ def adaptation(ctx: Context, n_drones: int, init: str):
         oracle_seconds=seconds,
         oracle_cache=ctx.store.path("oracle-cache"),
     )
-
-
-def episodes(cfg, algo: str, params, seeds, n_episodes: int, eval_seed: int = 0):
-    """`n_episodes` fresh episodes of every seed's trained policy in its own world (the
-    seeds' fixed realizations): an `uavmeta.env.core.Episode` batch [S, E, ...].
-    Uniforms from ``fold_in(key(seed), 10**6 + eval_seed)`` as `evaluate_params`."""
-    from uavmeta.algos.networks import net_spec
-    from uavmeta.algos.rollout import collect
-    from uavmeta.algos.train import configured_algorithm, seed_env, seed_keys
-
-    algorithm = configured_algorithm(cfg, algo)
-    spec = net_spec(cfg)
-    policy = algorithm.policy(spec)
-
-    def one(key, p):
-        _, _, env = seed_env(key, cfg)
-        k_roll, _ = jax.random.split(jax.random.fold_in(key, 10**6 + eval_seed))
-        _, ep = collect(policy, algorithm.policy_params(p, env), env, k_roll, n_episodes, spec)
-        return ep
-
-    eps = jax.jit(jax.vmap(one))(seed_keys(seeds), params)
-    return jax.tree.map(np.asarray, eps)
