@@ -326,7 +326,7 @@ def _value_probe(ctx: Context) -> pd.DataFrame:
         state = jax.vmap(trainer.init)(seed_keys(ctx.seeds))
         # One compiled iteration serves the warm-up and the recorded window.
         step = jax.jit(jax.vmap(lambda st: trainer.run(st, 1)[0]))
-        for _ in range(start):
+        for _ in ctx.store.bar(range(start), "value probe: warm-up"):
             state = step(state)
         probe_all = jax.jit(jax.vmap(probe))
         rows = []
@@ -538,7 +538,7 @@ def _trajectory_data(ctx: Context) -> tuple[dict, dict]:
             pp = algorithm.policy_params(p, env)
             return collect(policy, pp, env, jax.random.key(12345), 1, spec)[1]
 
-        for name in ("meta", "pre"):
+        for name in ctx.store.bar(("meta", "pre"), "trajectories"):
             _, _, params, _ = load_init(inits[name])
             state = make_adapter(cfg_a, params).init(keys)
             for tag, until in (("early", early), ("final", total)):

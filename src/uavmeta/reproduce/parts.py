@@ -62,6 +62,13 @@ class Store:
         """Folder of part `name`."""
         return Path(self.out) / "parts" / name
 
+    def bar(self, iterable, desc: str, total: int | None = None):
+        """`iterable` with a progress bar on stderr (none when ``progress`` is off): the
+        parts that do not go through the long-command driver show their progress too."""
+        from tqdm import tqdm
+
+        return tqdm(iterable, desc=desc, total=total, file=sys.stderr, disable=not self.progress)
+
     def _loaded(self, name: str) -> None:
         """Record (once per process) that part `name` was loaded from disk."""
         self.used.append(name)

@@ -95,7 +95,7 @@ def oracle_of_seeds(ctx: Context, n_drones: int) -> list[dict]:
 
     def compute(folder: Path) -> None:
         rows = []
-        for s in ctx.seeds:
+        for s in ctx.store.bar(ctx.seeds, f"oracle N={n_drones}"):
             res = oracle_utility(generate_instance(cfg, int(s)), time_limit=limit)
             rows.append(
                 {
