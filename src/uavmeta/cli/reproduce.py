@@ -93,6 +93,6 @@ def reproduce_cmd(
     what = "REPORT.md and " if figure == "all" else ""
     print(
         f"reproduce {figure}: wrote {what}{plural(len(names), 'figure')} to {out} "
-        f"({len(doc['ran'])} parts computed, {len(doc['loaded'])} loaded; "
+        f"({plural(len(doc['ran']), 'part')} computed, {len(doc['loaded'])} loaded; "
         f"{doc['wall_s']:.0f} s)"
     )
