@@ -200,6 +200,7 @@ def _fake_summaries():
             "vdrl_faster_than_qmix": x,
         },
         "meta-convergence": {
+            "iterations": 600,
             "inits": {k: algo for k in inits},
             "meta_faster_than_random": x,
             "meta_faster_than_pre": x,
@@ -239,6 +240,7 @@ def test_report_has_one_row_per_claim_with_the_agreement_rule():
     for c in cl:
         assert any(ln.startswith(f"| {c.text} |") for ln in table), c.text
     rows = {c.text: c for c in cl}
+    assert "10/10 converged, the others count as 1500" in text
     gain = rows["VD-RL: +53.2% service over IAC"]
     assert gain.value_agrees() == "yes" and gain.direction_agrees() == "yes"
     written = rows[next(t for t in rows if "as the paper writes it" in t)]

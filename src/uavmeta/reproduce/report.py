@@ -25,7 +25,8 @@ AGREEMENT_RULE = (
     "(a gain or speed-up the paper reports as positive is positive; a trend has the "
     "paper's sign); `n/a` for absolute iteration counts, which have no direction. "
     "Intervals are Student-t intervals over seeds (training) or unseen tasks "
-    "(adaptation), of paired per-seed or per-task values where two algorithms are compared."
+    "(adaptation), of paired per-seed or per-task values where two algorithms are compared. "
+    "A wide interval (few seeds) agrees with many values: read both columns, and n, together."
 )
 
 
@@ -39,6 +40,7 @@ class Claim:
     ours: dict  # `interval` dict: mean, ci95, n
     unit: str  # "%" (fractions shown as percent), "iterations" or a slope's unit
     sign: int | None  # +1 / -1: the direction the paper reports; None: no direction
+    note: str = ""  # shown after our measurement (e.g. how many runs converged)
 
     def _bounds(self) -> tuple[float, float]:
         lo, hi = self.ours["ci95"]
@@ -79,9 +81,14 @@ def _fmt(x: float, unit: str) -> str:
 
 def _ours(c: Claim) -> str:
     lo, hi = c.ours["ci95"]
-    return (
-        f"{_fmt(c.ours['mean'], c.unit)} [{_fmt(lo, c.unit)}, {_fmt(hi, c.unit)}] (n={c.ours['n']})"
-    )
+    note = f"; {c.note}" if c.note else ""
+    interval_text = f"[{_fmt(lo, c.unit)}, {_fmt(hi, c.unit)}]"
+    return f"{_fmt(c.ours['mean'], c.unit)} {interval_text} (n={c.ours['n']}{note})"
+
+
+def _converged(entry: dict, horizon: int) -> str:
+    n = entry["convergence_iteration"]["n"]
+    return f"{entry['converged']}/{n} converged, the others count as {horizon}"
 
 
 def claims(s: dict) -> list[Claim]:
@@ -105,6 +112,7 @@ def claims(s: dict) -> list[Claim]:
             cv["algorithms"]["vdrl"]["convergence_iteration"],
             "iterations",
             None,
+            _converged(cv["algorithms"]["vdrl"], cv["iterations"]),
         ),
         Claim(
             "VD-RL as the paper writes it (step credit, eq. 8-12): +53.2% service over IAC",
@@ -121,6 +129,7 @@ def claims(s: dict) -> list[Claim]:
             mc["inits"]["meta"]["convergence_iteration"],
             "iterations",
             None,
+            _converged(mc["inits"]["meta"], mc["iterations"]),
         ),
         Claim(
             "meta-trained: 53.8% faster than the original VD-RL",
