@@ -57,6 +57,7 @@ def reproduce_cmd(
 
     Work is saved in parts under OUT/parts: re-running skips finished parts, and
     --resume continues an interrupted one. Ctrl-C stops with one line, exit 130.
+    docs/reproduce.md describes every figure, the budgets and the report.
     """
     valid = [*FIGURE_LABELS, "all"]
     if figure not in valid:
