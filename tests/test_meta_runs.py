@@ -288,6 +288,7 @@ def test_meta_train_resumes_bit_identically_after_sigkill(reference_runs, tmp_pa
     _scalars_match_the_table(tb, out, META_COLUMNS)
 
 
+@pytest.mark.slow  # meta-train's kill test covers the shared driver in the default suite
 def test_pretrain_resumes_bit_identically_after_sigkill(reference_runs, tmp_path, xla_cache):
     out, tb = tmp_path / "pre", tmp_path / "pre-tb"
     # from flags this time (the same as the meta run's): the same tasks, the same run
@@ -299,6 +300,7 @@ def test_pretrain_resumes_bit_identically_after_sigkill(reference_runs, tmp_path
     _scalars_match_the_table(tb, out, UPDATE_COLUMNS)
 
 
+@pytest.mark.slow  # meta-train's kill test covers the shared driver in the default suite
 def test_adapt_resumes_bit_identically_after_sigkill(reference_runs, tmp_path, xla_cache):
     out, tb = tmp_path / "adapt", tmp_path / "adapt-tb"
     argv = _adapt_argv(str(reference_runs / "meta"), out, reference_runs / "oracle")

@@ -186,8 +186,15 @@ def test_window_reward_sums_to_g_and_rollout_logp_is_the_policy():
     assert float(aux["clip_fraction"]) == 0.0
 
 
-@pytest.mark.parametrize("name", ["ippo", "mappo"])
-@pytest.mark.parametrize("episodes", [1, 16])
+@pytest.mark.parametrize(
+    "name,episodes",
+    [
+        ("ippo", 1),
+        ("mappo", 16),
+        pytest.param("ippo", 16, marks=pytest.mark.slow),
+        pytest.param("mappo", 1, marks=pytest.mark.slow),
+    ],
+)
 def test_update_changes_every_network_and_is_deterministic(name, episodes):
     cfg = load_config(
         "paper", [*TINY, f"algo.name={name}", f"train.episodes_per_iteration={episodes}"]
@@ -244,6 +251,7 @@ def test_mappo_critic_sees_the_other_drones_and_ippo_does_not():
 # ----------------------------------------------------------------------- training loop
 
 
+@pytest.mark.slow  # each learner compiles its whole training again
 def test_train_jits_vmaps_over_seeds_and_is_deterministic():
     cfg = load_config("paper", [*TINY, "train.episodes_per_iteration=2"])
     train = make_train(cfg, "mappo")

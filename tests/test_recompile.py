@@ -12,6 +12,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from uavmeta.config import load_config
 from uavmeta.env.core import instance_env_params, make_env_params, rollout
@@ -76,6 +77,7 @@ def test_new_realization_uniforms_and_weights_do_not_retrace():
     assert len(traces) == 3
 
 
+@pytest.mark.slow  # the first test covers the default suite; these add other policies and modes
 def test_new_plans_and_random_policy_do_not_retrace():
     cfg = load_config("paper", SMALL)
     env = env_batch(cfg, [0, 1, 2])
@@ -95,6 +97,7 @@ def test_new_plans_and_random_policy_do_not_retrace():
     assert len(traces_r) == 1
 
 
+@pytest.mark.slow  # the first test covers the default suite; these add other policies and modes
 def test_resample_mode_with_new_keys_does_not_retrace():
     # Realizations (and their channel draws) sampled inside the jitted function.
     cfg = load_config("paper", SMALL)

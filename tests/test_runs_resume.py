@@ -208,7 +208,13 @@ def test_nonfinite_guard_names_iteration_seed_and_quantity(tmp_path, xla_cache):
 
 
 @pytest.mark.parametrize(
-    "algo", ["vdrl", pytest.param("iac", marks=pytest.mark.slow), "qmix", "random"]
+    "algo",
+    [
+        "vdrl",
+        pytest.param("iac", marks=pytest.mark.slow),
+        pytest.param("qmix", marks=pytest.mark.slow),
+        "random",
+    ],
 )
 def test_same_seed_and_config_give_identical_metrics(algo):
     # Two separately built and compiled trainings (train_seeds builds afresh each call).

@@ -98,9 +98,9 @@ def _episode_from_steps(records, n_drones, n_steps, n_clusters):
     return out
 
 
-# Three shape buckets (the smallest, a middle one, the largest) by default; all eight
+# Two shape buckets (the smallest and the largest) by default; all eight
 # with ``pytest -m slow``: each bucket compiles anew.
-DEFAULT_BUCKETS = (0, 3, len(gen.BUCKETS) - 1)
+DEFAULT_BUCKETS = (0, len(gen.BUCKETS) - 1)
 
 
 @pytest.mark.parametrize(
