@@ -188,6 +188,8 @@ def float64_run(tmp_path_factory):
             "-m",
             "pytest",
             "-q",
+            "-n",
+            "0",  # one process: the xdist workers of addopts would only add start-up
             "-p",
             "no:cacheprovider",
             "-k",

@@ -81,7 +81,18 @@ def test_two_devices_give_the_one_device_results():
     env = dict(os.environ, **{SUBPROCESS: "1"})
     env["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count=2".strip()
     proc = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "two_devices_inner"]
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-n",
+            "0",
+            "-p",
+            "no:cacheprovider",
+            "-k",
+            "two_devices_inner",
+        ]
         + [str(Path(__file__))],
         env=env,
         capture_output=True,

@@ -430,7 +430,19 @@ def float64_run():
         pytest.skip("this process already runs in float64")
     env = dict(os.environ, JAX_ENABLE_X64="1")
     return subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "x64", __file__],
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-n",
+            "0",
+            "-p",
+            "no:cacheprovider",
+            "-k",
+            "x64",
+            __file__,
+        ],
         env=env,
         capture_output=True,
         text=True,
