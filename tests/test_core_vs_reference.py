@@ -18,9 +18,6 @@ from __future__ import annotations
 import collections
 import functools
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -28,6 +25,7 @@ import numpy as np
 import pytest
 
 import _instances as gen
+from _subproc import run_pytest
 from uavmeta.env.core import instance_env_params, rollout
 from uavmeta.env.policies import plan_policy
 from uavmeta.env.reference import plan_decider, simulate
@@ -182,26 +180,7 @@ def float64_run(tmp_path_factory):
         pytest.skip("this process already runs in float64")
     out = tmp_path_factory.mktemp("x64") / "episodes.npz"
     env = dict(os.environ, JAX_ENABLE_X64="1", **{F64_OUT: str(out)})
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pytest",
-            "-q",
-            "-n",
-            "0",  # one process: the xdist workers of addopts would only add start-up
-            "-p",
-            "no:cacheprovider",
-            "-k",
-            "x64",
-            str(Path(__file__)),
-        ],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=Path(__file__).parent.parent,
-    )
+    proc = run_pytest(__file__, "x64", env, timeout=600)
     return proc, out
 
 

@@ -8,14 +8,12 @@ from __future__ import annotations
 
 import os
 import re
-import subprocess
-import sys
-from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
+from _subproc import run_pytest
 from uavmeta.algos.devices import host_devices, over_devices
 from uavmeta.algos.train import make_trainer, seed_keys
 from uavmeta.config import load_config
@@ -80,25 +78,6 @@ def test_two_devices_give_the_one_device_results():
     )
     env = dict(os.environ, **{SUBPROCESS: "1"})
     env["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count=2".strip()
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pytest",
-            "-q",
-            "-n",
-            "0",
-            "-p",
-            "no:cacheprovider",
-            "-k",
-            "two_devices_inner",
-        ]
-        + [str(Path(__file__))],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=900,
-        cwd=Path(__file__).parent.parent,
-    )
+    proc = run_pytest(__file__, "two_devices_inner", env, timeout=900)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
     assert "1 passed" in proc.stdout, proc.stdout[-2000:]

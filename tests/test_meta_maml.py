@@ -8,10 +8,7 @@ this file re-runs itself there with ``-k x64``.
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from functools import partial
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -19,6 +16,7 @@ import numpy as np
 import optax
 import pytest
 
+from _subproc import run_pytest
 from uavmeta.meta.maml import adapted_objective, inner_update, meta_objective, meta_update
 
 X64 = bool(jax.config.read("jax_enable_x64"))
@@ -429,26 +427,7 @@ def float64_run():
     if X64:
         pytest.skip("this process already runs in float64")
     env = dict(os.environ, JAX_ENABLE_X64="1")
-    return subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pytest",
-            "-q",
-            "-n",
-            "0",
-            "-p",
-            "no:cacheprovider",
-            "-k",
-            "x64",
-            __file__,
-        ],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=900,
-        cwd=Path(__file__).parent.parent,
-    )
+    return run_pytest(__file__, "x64", env, timeout=900)
 
 
 @only_f32
