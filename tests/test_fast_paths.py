@@ -23,6 +23,7 @@ from uavmeta.algos.networks import (
     actor_policy,
     actor_policy_reference,
     drone_logits,
+    drone_table,
     init_stacked,
     mlp_apply,
     net_spec,
@@ -42,10 +43,33 @@ def test_drone_logits_equal_the_indexed_network(hidden):
     obs = jax.random.normal(jax.random.fold_in(key, 1), (64, 5))
     drones = jnp.arange(64) % 4  # a batch whose rows belong to different drones
 
-    fast = jax.jit(jax.vmap(lambda x, n: drone_logits(actor, x, n)))(obs, drones)
+    fast = jax.jit(jax.vmap(lambda x, n: drone_logits(drone_table(actor), x, n)))(obs, drones)
     plain = jax.vmap(lambda x, n: mlp_apply(jax.tree.map(lambda p: p[n], actor), x))(obs, drones)
     np.testing.assert_allclose(fast, plain, rtol=1e-5, atol=1e-5)
     assert float(jnp.std(plain)) > 0.5  # the drones' networks differ
+
+
+def test_drone_logits_with_a_seed_axis_on_the_weights():
+    # Training vmaps over seeds, so the table is built from weights [S, N, ...]; each
+    # seed must still get its own networks.
+    key = jax.random.key(5)
+    actors = jax.vmap(lambda k: init_stacked(k, 3, (4, 6, 5), "lecun_normal", 2.0))(
+        jax.random.split(key, 2)
+    )
+    obs = jax.random.normal(jax.random.fold_in(key, 1), (2, 9, 4))  # [S, E, D]
+    drones = jnp.arange(9) % 3
+
+    def fast_seed(actor, x):
+        table = drone_table(actor)
+        return jax.vmap(lambda xe, n: drone_logits(table, xe, n))(x, drones)
+
+    def plain_seed(actor, x):
+        return jax.vmap(lambda xe, n: mlp_apply(jax.tree.map(lambda p: p[n], actor), xe))(x, drones)
+
+    fast = jax.jit(jax.vmap(fast_seed))(actors, obs)
+    plain = jax.vmap(plain_seed)(actors, obs)
+    np.testing.assert_allclose(fast, plain, rtol=1e-5, atol=1e-5)
+    assert float(jnp.max(jnp.abs(plain[0] - plain[1]))) > 0.1  # the seeds' networks differ
 
 
 def test_actor_policy_rollout_equals_reference():
@@ -54,13 +78,13 @@ def test_actor_policy_rollout_equals_reference():
     params = vdrl.init_params(jax.random.key(1), spec)
     actor = jax.tree.map(lambda x: 30.0 * x, params["actor"])  # a far-from-uniform policy
     _, _, env = seed_env(jax.random.key(2), cfg)
-    pp = (actor, env.mission_time)
 
-    def run(policy):
+    def run(policy, pp):
         exp, _ = collect(partial(policy, (spec, False)), pp, env, jax.random.key(3), 32, spec)
         return exp
 
-    fast, ref = run(actor_policy), run(actor_policy_reference)
+    fast = run(actor_policy, (drone_table(actor), env.mission_time))
+    ref = run(actor_policy_reference, (actor, env.mission_time))
     np.testing.assert_array_equal(fast.action, ref.action)
     np.testing.assert_allclose(fast.logp, ref.logp, atol=1e-5)
     assert float(jnp.mean(jnp.abs(ref.logp))) > 0.1  # non-trivial log-probabilities

@@ -27,7 +27,14 @@ from uavmeta.algos.losses import (
     squared_loss,
     td_error,
 )
-from uavmeta.algos.networks import NetSpec, actor_policy, init_mlp, mlp_apply, with_drone_id
+from uavmeta.algos.networks import (
+    NetSpec,
+    actor_policy,
+    drone_policy_params,
+    init_mlp,
+    mlp_apply,
+    with_drone_id,
+)
 
 __all__ = ["ALGO", "iac_loss", "init_params", "shared_values"]
 
@@ -94,6 +101,7 @@ def _configure(algorithm: Algorithm, opts) -> Algorithm:
         algorithm,
         init=vdrl.init_params,
         policy=lambda spec: partial(actor_policy, (spec, False)),
+        policy_params=drone_policy_params,
     )
 
 

@@ -35,6 +35,8 @@ __all__ = [
     "masked_entropy",
     "mlp_apply",
     "drone_logits",
+    "drone_policy_params",
+    "drone_table",
     "drone_state",
     "net_spec",
     "policy_mask",
@@ -212,8 +214,9 @@ def actor_policy(
     """`uavmeta.env.core.Policy` of a learned actor; bind the first argument with
     `functools.partial`.
 
-    ``policy_params = (actor, mission_time)``: actor leaves [N, ...] (per drone) or
-    unbatched (shared, with drone id), mission_time [] seconds. Returns
+    ``policy_params = (actor, mission_time)``: actor is the `drone_table` of the per-drone
+    actor (`drone_policy_params`), or the shared network's layers (unbatched, with drone
+    id); mission_time [] seconds. Returns
     (action [] int32, logp []) sampled from the masked softmax by inverse CDF.
     Per-drone logits come from `drone_logits`; `actor_policy_reference` is the same
     policy written plainly.
@@ -228,32 +231,59 @@ def actor_policy(
     return masked_categorical(logits, policy_mask(mask, view.location), u)
 
 
-def drone_logits(actor, obs: jax.Array, drone: jax.Array, activation: str = "tanh"):
-    """Output [D_out] of drone `drone`'s network (leaves [N, ...]) at its state obs [D].
+def drone_table(actor) -> list[dict]:
+    """Per-drone actor layers (leaves ``w [N, D_in, H]``, ``b [N, H]``) laid out for
+    `drone_logits`: ``[{"w": [D_in, N * H], "b": [N, H]}, ...]``, every drone's weights
+    side by side, so one plain matmul applies all N networks.
+
+    Built once per iteration (the learners' ``policy_params``), outside the rollout's
+    event loop: XLA on CPU runs the equivalent in-loop ``einsum("d,ndh->nh")`` about ten
+    times slower once the weights carry a seed axis (``jit(vmap(train))``).
+    """
+    table = []
+    for layer in actor:
+        w = layer["w"]
+        n, d_in, h = w.shape[-3:]
+        w_side = jnp.swapaxes(w, -3, -2).reshape(*w.shape[:-3], d_in, n * h)
+        table.append({"w": w_side, "b": layer["b"]})
+    return table
+
+
+def drone_logits(table, obs: jax.Array, drone: jax.Array, activation: str = "tanh"):
+    """Output [D_out] of drone `drone`'s network at its state obs [D]; `table` is
+    `drone_table` of the per-drone actor.
 
     The rollout vmaps this over episodes whose deciding drones differ. Indexing the
     weights by a batched drone index would copy that drone's whole network per episode
     and event (about 20 kB). Instead every layer applies all N drones' weights to the
-    one input, a single matmul against the stacked weights, and keeps the drone's row
-    of the result before the activation: N times the arithmetic, no weight copies,
+    one input, a single matmul against the side-by-side weights, and keeps the drone's
+    row of the result before the activation: N times the arithmetic, no weight copies,
     several times faster on CPU. Equal, up to float rounding, to
     ``mlp_apply(tree.map(lambda p: p[drone], actor), obs)``.
     """
     act = _ACTIVATIONS[activation]
     x = obs
-    for i, layer in enumerate(actor):
-        x = (jnp.einsum("d,ndh->nh", x, layer["w"]) + layer["b"])[drone]  # [N, H] -> [H]
-        if i < len(actor) - 1:
+    for i, layer in enumerate(table):
+        n, h = layer["b"].shape[-2:]
+        x = ((x @ layer["w"]).reshape(n, h) + layer["b"])[drone]  # [N, H] -> [H]
+        if i < len(table) - 1:
             x = act(x)
     return x
+
+
+def drone_policy_params(params: dict, env) -> tuple:
+    """``policy_params`` of a learner with per-drone actors (``params["actor"]`` leaves
+    [N, ...]) for `actor_policy`: (`drone_table` of the actor, mission time T [] s)."""
+    return drone_table(params["actor"]), env.mission_time
 
 
 def actor_policy_reference(
     spec_shared: tuple[NetSpec, bool], policy_params, view: DroneView, mask: jax.Array, u: jax.Array
 ):
     """`actor_policy` written plainly: the deciding drone's network is indexed out of
-    the stacked weights and applied. Same arguments and results; the tests compare the
-    two and `uavmeta bench train` runs it as the previous design."""
+    the stacked weights (leaves [N, ...], not a `drone_table`) and applied. Same
+    results; the tests compare the two and `uavmeta bench train` runs it as the previous
+    design."""
     spec, shared = spec_shared
     actor, mission_time = policy_params
     obs = drone_state(view.location, view.departure, view.flights, mission_time, spec)  # [D]

@@ -40,6 +40,7 @@ from uavmeta.algos.networks import (
     NetSpec,
     actor_policy,
     apply_stacked,
+    drone_policy_params,
     init_mlp,
     init_stacked,
     mlp_apply,
@@ -351,7 +352,7 @@ def ppo_algorithm(name: str, options: PPOConfig | None = None) -> Algorithm:
         name=name,
         init=init_mappo if central else init_ippo,
         policy=lambda spec: partial(actor_policy, (spec, False)),
-        policy_params=lambda params, env: (params["actor"], env.mission_time),
+        policy_params=drone_policy_params,
         loss=partial(ppo_loss, central=central, options=loss_opts),
         make_update=partial(make_ppo_update, central=central, options=options),
     )

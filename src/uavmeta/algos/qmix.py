@@ -25,7 +25,7 @@ from uavmeta.algos.losses import (
     squared_loss,
     td_error,
 )
-from uavmeta.algos.networks import NetSpec, actor_policy, init_mlp
+from uavmeta.algos.networks import NetSpec, actor_policy, drone_policy_params, init_mlp
 
 __all__ = ["ALGO", "global_state", "init_params", "mixed_values", "qmix_loss"]
 
@@ -90,7 +90,7 @@ ALGO = Algorithm(
     name="qmix",
     init=init_params,
     policy=lambda spec: partial(actor_policy, (spec, False)),
-    policy_params=lambda params, env: (params["actor"], env.mission_time),
+    policy_params=drone_policy_params,
     loss=qmix_loss,
 )
 """QMIX as an `uavmeta.algos.base.Algorithm`."""

@@ -34,7 +34,13 @@ from uavmeta.algos.losses import (
     td_error,
     window_return,
 )
-from uavmeta.algos.networks import NetSpec, actor_policy, apply_stacked, init_stacked
+from uavmeta.algos.networks import (
+    NetSpec,
+    actor_policy,
+    apply_stacked,
+    drone_policy_params,
+    init_stacked,
+)
 
 __all__ = ["ALGO", "drone_values", "init_params", "step_credit_terms", "vdrl_loss"]
 
@@ -120,7 +126,7 @@ ALGO = Algorithm(
     name="vdrl",
     init=init_params,
     policy=_policy,
-    policy_params=lambda params, env: (params["actor"], env.mission_time),
+    policy_params=drone_policy_params,
     loss=vdrl_loss,
     loss_options=lambda opts: {
         "credit": opts.credit,

@@ -275,7 +275,9 @@ def _previous_vdrl():
     from uavmeta.algos.networks import actor_policy_reference
 
     return dataclasses.replace(
-        vdrl.ALGO, policy=lambda spec: partial(actor_policy_reference, (spec, False))
+        vdrl.ALGO,
+        policy=lambda spec: partial(actor_policy_reference, (spec, False)),
+        policy_params=lambda params, env: (params["actor"], env.mission_time),
     )
 
 
