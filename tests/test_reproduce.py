@@ -65,6 +65,8 @@ def test_bad_seeds_and_out_file_are_refused(tmp_path):
     f.write_text("x")
     res = CliRunner().invoke(app, ["reproduce", "convergence", "--out", str(f)])
     assert res.exit_code == 2 and "--out" in res.stderr
+    res = CliRunner().invoke(app, ["reproduce", "all", "--jobs", "3", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "--jobs: must be 1 or 2, got 3" in res.stderr
 
 
 @pytest.fixture(scope="module")
@@ -320,3 +322,18 @@ def test_reproduce_all_quick_writes_every_figure_and_the_report(tmp_path):
     summaries = {n: json.loads((out / f"{n}.json").read_text()) for n in FIGURE_LABELS}
     for c in claims(summaries):
         assert f"| {c.text} |" in text
+
+
+@pytest.mark.slow
+def test_two_processes_split_the_parts_and_give_the_one_process_figures(tmp_path, tiny_run):
+    # jobs=2: a second process makes value-decomposition's part while this one makes the
+    # meta-learning figure; the figure data equal the one-process run's (tiny_run).
+    out = tmp_path / "r"
+    doc = reproduce(["value-decomposition", "trajectories"], out, budget=TINY, jobs=2)
+    worker = json.loads((out / "parts" / "worker.json").read_text())
+    assert worker["ran"] == ["vdrl-N2"]
+    assert "vdrl-N2" in doc["ran"] and doc["loaded"] == []
+    assert {"meta-N2", "pre-N2"} <= set(doc["ran"])
+    one, two = tiny_run[0] / "value-decomposition.csv", out / "value-decomposition.csv"
+    assert one.read_text() == two.read_text()
+    assert (out / "trajectories.png").is_file()

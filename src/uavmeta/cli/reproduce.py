@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -51,6 +52,15 @@ def reproduce_cmd(
         typer.Option("--resume", help="Continue interrupted parts from their checkpoints."),
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bars.")] = False,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            "--jobs",
+            help="Processes computing parts at once: 1 or 2 (default: 2 when the machine "
+            "has 2 cores or more; a second process takes the training figures and the "
+            "ablation, this one the meta-learning figures).",
+        ),
+    ] = None,
 ) -> None:
     """Reproduce a figure of the paper (PNG with 95% bands, tidy CSV, JSON summary), or
     all of them and REPORT.md with every claim beside our measurement.
@@ -64,6 +74,8 @@ def reproduce_cmd(
         fail(f"FIGURE: unknown figure {figure!r}; valid: {', '.join(valid)}")
     if seeds is not None and seeds < 1:
         fail(f"--seeds: must be at least 1, got {seeds}")
+    if jobs is not None and jobs not in (1, 2):
+        fail(f"--jobs: must be 1 or 2, got {jobs}")
     if out.exists() and not out.is_dir():
         fail(f"--out: {str(out)!r} is a file, not a directory")
     if quick:
@@ -85,6 +97,7 @@ def reproduce_cmd(
             progress=not quiet,
             report=figure == "all",
             command=command,
+            jobs=jobs if jobs is not None else min(2, os.cpu_count() or 1),
         )
     except (PartError, RunError) as err:
         fail(str(err))

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from uavmeta.reproduce.budget import BUDGETS, FULL, QUICK, Budget
-from uavmeta.reproduce.names import FIGURE_LABELS
+from uavmeta.reproduce.names import FIGURE_LABELS, META_FIGURES
 
 if TYPE_CHECKING:
     from uavmeta.reproduce.recipes import Context
@@ -85,18 +85,20 @@ def reproduce(
     progress: bool = True,
     report: bool = False,
     command: str = "uavmeta reproduce",
+    jobs: int = 1,
 ) -> dict:
     """Compute the figures `names` into `out` (module docstring).
 
     seeds: the seeds (default ``range(budget.seeds)``); resume: continue interrupted
-    parts; report: also the ablation and REPORT.md (needs every figure). Returns
-    {"figures": name -> summary, "ran": parts computed, "loaded": parts loaded,
-    "wall_s"}. Raises `PartError` for an unusable part on disk.
+    parts; report: also the ablation and REPORT.md (needs every figure); jobs: 2 runs a
+    second process (`uavmeta.reproduce.worker`) that computes the parts of the figures
+    outside `META_FIGURES` (and the ablation's) while this one computes the
+    meta-learning figures; one jitted program keeps one core busy, so on 2 cores this
+    about halves the wall time. Larger values act as 2. Returns {"figures": name ->
+    summary, "ran": parts computed (by either process), "loaded": parts loaded from an
+    earlier invocation, "wall_s"}. Raises `PartError` for an unusable part on disk.
     """
-    import json
-
     from uavmeta._io import write_json_atomic
-    from uavmeta.reproduce.figures import FIGURES, write_figure
     from uavmeta.reproduce.parts import Store
     from uavmeta.reproduce.recipes import Context
 
@@ -106,19 +108,21 @@ def reproduce(
     seeds = tuple(int(s) for s in (range(budget.seeds) if seeds is None else seeds))
     store = Store(out, resume=resume, resume_command=command + " --resume", progress=progress)
     ctx = Context(store, budget, seeds)
-    summaries = {}
-    for name in names:
-        t = time.perf_counter()
-        before = len(store.used)
-        result = FIGURES[name][1](ctx)
-        used = store.used[before:]
-        result.summary["wall_s"] = time.perf_counter() - t
-        result.summary["budget"] = budget.name
-        result.summary["parts"] = sorted(set(used))
-        write_figure(out, result)
-        summaries[name] = json.loads((out / f"{name}.json").read_text())
+    names = list(names)
+    theirs = [n for n in names if n not in META_FIGURES]
+    worker = None
+    if jobs >= 2 and len(theirs) < len(names) and (theirs or report):
+        worker = _Worker(theirs, out, budget, seeds, resume, report, command)
         if progress:
-            print(f"reproduce: wrote {out / name}.png/.csv/.json", flush=True)
+            what = ", ".join(theirs) + (" and the ablation" if report else "")
+            print(f"reproduce: a second process computes {what} (log: {worker.log})", flush=True)
+    try:
+        summaries = _figures(ctx, names, theirs, worker, out, budget, progress)
+        if report and worker is not None:
+            worker.join(store)
+    finally:
+        if worker is not None:
+            worker.stop()
     doc = {"figures": summaries, "ran": list(store.ran), "loaded": list(store.loaded)}
     if report:
         from uavmeta.reproduce.report import render, write_report
@@ -130,9 +134,112 @@ def reproduce(
         write_json_atomic(abl, out / "ablation.json")
         wall = time.perf_counter() - t0
         parts_s = sum(store.compute_seconds().values())
-        text = render(summaries, abl, command=command, budget=budget, wall_s=wall, parts_s=parts_s)
+        text = render(
+            summaries,
+            abl,
+            command=command,
+            budget=budget,
+            wall_s=wall,
+            parts_s=parts_s,
+            processes=1 if worker is None else 2,
+        )
         write_report(out / "REPORT.md", text)
         doc["ablation"] = abl
     doc["ran"], doc["loaded"] = list(store.ran), list(store.loaded)
     doc["wall_s"] = time.perf_counter() - t0
     return doc
+
+
+def _figures(ctx, names, theirs, worker, out, budget, progress: bool) -> dict:
+    """Compute and write the figures `names`, the meta-learning ones first when a
+    `_Worker` computes the parts of `theirs` meanwhile (waited for before the first of
+    them). Returns name -> summary in the order of `names`."""
+    import json
+
+    from uavmeta.reproduce.figures import FIGURES, write_figure
+
+    store = ctx.store
+    order = [n for n in names if n not in theirs] + theirs if worker is not None else names
+    summaries = {}
+    for name in order:
+        if worker is not None and name in theirs:
+            worker.join(store)
+        t = time.perf_counter()
+        before = len(store.used)
+        result = FIGURES[name][1](ctx)
+        used = store.used[before:]
+        result.summary["wall_s"] = time.perf_counter() - t
+        result.summary["budget"] = budget.name
+        result.summary["parts"] = sorted(set(used))
+        write_figure(out, result)
+        summaries[name] = json.loads((out / f"{name}.json").read_text())
+        if progress:
+            print(f"reproduce: wrote {out / name}.png/.csv/.json", flush=True)
+    return {n: summaries[n] for n in names}
+
+
+class _Worker:
+    """The second process of ``jobs=2`` (`uavmeta.reproduce.worker`), its output in
+    ``out/parts/worker.log``. `join` waits for it (once) and reads the parts it made;
+    a worker that failed leaves its parts to this process, which then computes them
+    (or refuses them with the usual one-line messages). `stop` ends it if still running."""
+
+    def __init__(self, names, out: Path, budget: Budget, seeds, resume, report, command):
+        import dataclasses
+        import json
+        import os
+        import subprocess
+        import sys
+
+        parts = Path(out) / "parts"
+        parts.mkdir(parents=True, exist_ok=True)
+        self.log = parts / "worker.log"
+        self.result = parts / "worker.json"
+        self.result.unlink(missing_ok=True)
+        spec = {
+            "names": list(names),
+            "out": str(out),
+            "budget": dataclasses.asdict(budget),
+            "seeds": list(seeds),
+            "resume": bool(resume),
+            "ablation": bool(report),
+            "command": command,
+            "parent": os.getpid(),
+        }
+        with open(self.log, "w") as log:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "uavmeta.reproduce.worker", json.dumps(spec)],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+            )
+        self._joined = False
+
+    def join(self, store) -> None:
+        """Wait for the worker and credit its parts to `store` (`Store.made_elsewhere`)."""
+        import json
+        import sys
+
+        if self._joined:
+            return
+        self._joined = True
+        code = self.proc.wait()
+        if self.result.exists():
+            store.made_elsewhere.update(json.loads(self.result.read_text())["ran"])
+        if code != 0:
+            print(
+                f"reproduce: the second process stopped with exit code {code} (log: "
+                f"{self.log}); its parts are computed here",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    def stop(self) -> None:
+        import subprocess
+
+        if self.proc.poll() is None:
+            self.proc.terminate()  # SIGTERM: it checkpoints its running part and exits
+            try:
+                self.proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()

@@ -57,6 +57,9 @@ class Store:
     ran: list[str] = dataclasses.field(default_factory=list)
     loaded: list[str] = dataclasses.field(default_factory=list)
     used: list[str] = dataclasses.field(default_factory=list)  # every request, in order
+    # parts a second process computed in this invocation (`reproduce(..., jobs=2)`):
+    # loading one counts it as computed
+    made_elsewhere: set[str] = dataclasses.field(default_factory=set)
 
     def path(self, name: str) -> Path:
         """Folder of part `name`."""
@@ -72,7 +75,10 @@ class Store:
     def _loaded(self, name: str) -> None:
         """Record (once per process) that part `name` was loaded from disk."""
         self.used.append(name)
-        if name not in self.loaded and name not in self.ran:
+        if name in self.made_elsewhere and name not in self.ran:
+            self.ran.append(name)
+            self._say(name, "computed by the second process, loaded")
+        elif name not in self.loaded and name not in self.ran:
             self.loaded.append(name)
             self._say(name, "done before, loaded")
 

@@ -286,10 +286,11 @@ def render(
     wall_s: float,
     parts_s: float,
     figures_dir: str = ".",
+    processes: int = 1,
 ) -> str:
     """REPORT.md text (see the module docstring). wall_s: this invocation's wall time;
     parts_s: the sum of the parts' own computation times (they may come from earlier
-    invocations)."""
+    invocations); processes: how many processes computed parts at once."""
     from uavmeta.reproduce.figures import FIGURES
 
     cl = claims(summaries)
@@ -299,8 +300,8 @@ def render(
         "",
         f"Made by `{command}` ({budget.name} budget, seeds 0-{n_seeds - 1}; this invocation "
         f"took {wall_s / 60:.1f} min, the computation of its parts {parts_s / 60:.1f} min in "
-        "all, compilation included). docs/reproduce.md describes every figure, the budgets "
-        "and the parts.",
+        f"all, compilation included{f', in {processes} processes at once' if processes > 1 else ''}"
+        "). docs/reproduce.md describes every figure, the budgets and the parts.",
         "",
         "## Claims",
         "",
