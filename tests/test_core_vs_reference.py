@@ -8,14 +8,18 @@ bucket is one jitted ``vmap(rollout)`` call.
 - float32 (this process, the default): identical visits, served sets, masks and
   actions, G and r to 1e-5, times to 1e-2 s, on every episode whose decisions all sit
   clear of float32 precision (`_instances.analyse`); those must be >= 90 % of all.
-- float64 (a subprocess with JAX_ENABLE_X64=1, since x64 is process-global): every
-  episode, times and G to 1e-6. The subprocess re-runs this very file with ``-k x64``
-  and leaves its episodes in a .npz file, which the float32-vs-float64 test reads.
+- float64 (the core runs in a subprocess with JAX_ENABLE_X64=1, since x64 is
+  process-global): every episode, times and G to 1e-6. The subprocess re-runs this very
+  file with ``-k x64``: it runs the core only and leaves its episodes (and the float64
+  env leaves) in a .npz file; this process compares them with the reference runs it
+  already holds (the plain-Python reference is float64 anyway), and the
+  float32-vs-float64 test reads the same file.
 """
 
 from __future__ import annotations
 
 import collections
+import dataclasses
 import functools
 import os
 
@@ -79,9 +83,10 @@ def core_runs(dtype) -> dict:
     return {(b, p): gen.run_core(cs, dtype, p) for b, cs in cases().items() for p in POLICIES}
 
 
-def _mismatches(dtype, time_atol, g_atol, robust_only):
+def _mismatches(runs, time_atol, g_atol, robust_only):
+    """Mismatches of `runs` (as `core_runs` gives them) against the reference runs."""
     bad, compared = [], 0
-    for key, (ep, env) in core_runs(dtype).items():
+    for key, (ep, env) in runs.items():
         for i, (outcome, _, margin) in enumerate(reference_runs()[key]):
             if robust_only and margin < 1.0:
                 continue
@@ -131,7 +136,9 @@ def test_generated_set_covers_every_situation():
 
 @only_f32
 def test_float32_core_matches_reference():
-    bad, compared = _mismatches(jnp.float32, time_atol=1e-2, g_atol=1e-5, robust_only=True)
+    bad, compared = _mismatches(
+        core_runs(jnp.float32), time_atol=1e-2, g_atol=1e-5, robust_only=True
+    )
     total = sum(len(r) for r in reference_runs().values())
     assert compared >= 0.9 * total, f"only {compared}/{total} episodes clear of float32 noise"
     assert not bad, f"{len(bad)} of {compared} episodes differ:\n" + "\n".join(bad[:10])
@@ -159,36 +166,65 @@ def test_batched_env_build_equals_instance_env_params():
 # ----------------------------------------------------------------------------- float64
 
 
+ENV_PREFIX = "env|"  # npz keys of the float64 env leaves: env|bucket|policy|field
+
+
 @only_x64
-def test_x64_float64_core_matches_reference():
-    bad, compared = _mismatches(jnp.float64, time_atol=1e-6, g_atol=1e-6, robust_only=False)
-    assert compared == sum(len(r) for r in reference_runs().values())
-    assert not bad, f"{len(bad)} of {compared} episodes differ:\n" + "\n".join(bad[:10])
-    out = os.environ.get(F64_OUT)
-    if out:
-        arrays = {}
-        for (b, p), (ep, _) in core_runs(jnp.float64).items():
-            assert ep.arrival.dtype == np.float64
-            for f in FIELDS:
-                arrays[f"{b}|{p}|{f}"] = getattr(ep, f)
-        np.savez(out, **arrays)
+def test_x64_float64_core_runs():
+    """(subprocess) The float64 core on every case; its episodes (every field, and the
+    derived ones of FIELDS) and env leaves go to the .npz file that
+    `test_float64_core_matches_reference` compares with the reference."""
+    arrays = {}
+    for (b, p), (ep, env) in core_runs(jnp.float64).items():
+        assert ep.arrival.dtype == np.float64 and env.delay.dtype == np.float64
+        for f in {*_fields(ep), *FIELDS}:
+            arrays[f"{b}|{p}|{f}"] = np.asarray(getattr(ep, f))
+        for f in _fields(env):
+            arrays[f"{ENV_PREFIX}{b}|{p}|{f}"] = np.asarray(getattr(env, f))
+    np.savez(os.environ[F64_OUT], **arrays)
+
+
+def _fields(tree) -> list[str]:
+    return [f.name for f in dataclasses.fields(tree)]
+
+
+def float64_core_runs(path) -> dict:
+    """The subprocess's float64 core runs, rebuilt as trees like `core_runs`' ones."""
+    out = {}
+    with np.load(path) as z:
+        for (b, p), (ep32, env32) in core_runs(jnp.float32).items():
+            out[b, p] = (
+                _rebuild(ep32, z, f"{b}|{p}|"),
+                _rebuild(env32, z, f"{ENV_PREFIX}{b}|{p}|"),
+            )
+    return out
+
+
+def _rebuild(like, z, prefix: str):
+    """`like` with every field read from `z[prefix + name]` (static ints as ints)."""
+    vals = {f: z[prefix + f] for f in _fields(like)}
+    vals = {f: (v.item() if v.ndim == 0 and v.dtype.kind == "i" else v) for f, v in vals.items()}
+    return dataclasses.replace(like, **vals)
 
 
 @pytest.fixture(scope="module")
 def float64_run(tmp_path_factory):
-    if X64:
-        pytest.skip("this process already runs in float64")
     out = tmp_path_factory.mktemp("x64") / "episodes.npz"
     env = dict(os.environ, JAX_ENABLE_X64="1", **{F64_OUT: str(out)})
     proc = run_pytest(__file__, "x64", env, timeout=600)
     return proc, out
 
 
+@only_f32
 def test_float64_core_matches_reference(float64_run):
     proc, out = float64_run
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
     assert "1 passed" in proc.stdout, proc.stdout[-2000:]
     assert out.is_file()
+    runs = float64_core_runs(out)
+    bad, compared = _mismatches(runs, time_atol=1e-6, g_atol=1e-6, robust_only=False)
+    assert compared == sum(len(r) for r in reference_runs().values())
+    assert not bad, f"{len(bad)} of {compared} episodes differ:\n" + "\n".join(bad[:10])
 
 
 @only_f32
