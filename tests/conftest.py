@@ -59,3 +59,30 @@ def make_instance():
         return _instances.random_instance(rng, n_drones, n_clusters, max_steps, users_per_cluster)
 
     return make
+
+
+# The files that take longest (their `--durations` summed), heaviest first. xdist's
+# `--dist loadfile` hands files to the workers in collection order, so a heavy file left
+# to the end keeps one worker busy while the other idles; collecting the heavy files
+# first (longest-processing-time-first) lets the many small files fill in at the end.
+# (addopts' --no-loadscope-reorder keeps this order: xdist's default sorts files by their
+# number of tests, which put the few long tests of the subprocess files last.) Within a
+# file the order is unchanged; a file not named here keeps its place after them.
+HEAVY_FIRST = (
+    "test_meta_runs.py",
+    "test_runs_resume.py",
+    "test_learn_losses.py",
+    "test_ppo.py",
+    "test_learn_runs.py",
+    "test_meta_maml.py",
+    "test_core_vs_reference.py",
+    "test_decentral.py",
+    "test_reproduce.py",
+    "test_cli_sim.py",
+    "test_fast_paths.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
