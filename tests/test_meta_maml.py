@@ -260,13 +260,14 @@ def test_score_correction_uses_a_leave_one_out_baseline():
 # ------------------------------------------------------------- float64, tiny world
 
 
-def _tiny_problem(extra=()):
+def _tiny_problem(extra=(), sampled=None):
     """(theta, task, key, kwargs of `adapted_objective`) on a tiny world, float64.
 
     The experiences are collected once with the real sampler (theta's, then the adapted
     parameters'), and the kwargs' ``sample_fn`` replays them by key: they are data to
     the meta-gradient anyway, and the differentiated programs then hold no rollout
-    (cheap to compile).
+    (cheap to compile). `sampled` (the ``"_sampled"`` entry of another call's kwargs,
+    same world and seeds) replays those instead of compiling the sampler again.
     """
     from uavmeta.algos.networks import net_spec
     from uavmeta.algos.train import configured_algorithm
@@ -300,7 +301,7 @@ def _tiny_problem(extra=()):
         exp_out, g_out = kw["sample_fn"](adapted, task, k_out)
         return (exp, g), (exp_out, g_out)
 
-    inner, outer = real(params)
+    inner, outer = real(params) if sampled is None else sampled
     k_in_data = jax.random.key_data(k_in)
 
     def replay(p, t, k):
@@ -309,7 +310,8 @@ def _tiny_problem(extra=()):
         return jax.tree.map(lambda a, b: jnp.where(is_inner, a, b), inner, outer)
 
     kw = {**kw, "sample_fn": replay}
-    return params, task, t_key, {**kw, "_experiences": (inner[0], outer[0])}
+    extras = {"_experiences": (inner[0], outer[0]), "_sampled": (inner, outer)}
+    return params, task, t_key, {**kw, **extras}
 
 
 def _random_direction(params, key, block: str):
@@ -345,11 +347,19 @@ def _central_differences(f, params, directions):
 
 
 @pytest.fixture(scope="module")
-def default_loss_pieces():
+def default_problem():
+    """`_tiny_problem()`, sampled once for the module."""
+    return _tiny_problem()
+
+
+@pytest.fixture(scope="module")
+def default_loss_pieces(default_problem):
     """Everything the default-loss checks need, from one compiled program."""
-    params, task, key, kw = _tiny_problem()
+    params, task, key, kw = default_problem
+    kw = dict(kw)
     loss_fn = kw["loss_fn"]
     exp, exp_out = kw.pop("_experiences")
+    kw.pop("_sampled")
     dirs = [_random_direction(params, jax.random.key(100 + i), "actor") for i in range(3)]
 
     @jax.jit
@@ -402,11 +412,16 @@ def test_x64_first_order_differs_from_second_order_by_the_dropped_term(default_l
 
 
 @only_x64
-def test_x64_second_order_meta_gradient_matches_finite_differences_for_the_critics():
+def test_x64_second_order_meta_gradient_matches_finite_differences_for_the_critics(
+    default_problem,
+):
     """With a critic loss whose target is data, the critic block of the meta-gradient is
-    the gradient of the post-adaptation critic loss through the inner critic step."""
-    params, task, key, kw = _tiny_problem(GENUINE_CRITIC)
+    the gradient of the post-adaptation critic loss through the inner critic step.
+    (The experiences are the default problem's: lambda enters the loss only, and the
+    replayed experiences are data to the meta-gradient whichever loss adapted theta.)"""
+    params, task, key, kw = _tiny_problem(GENUINE_CRITIC, sampled=default_problem[3]["_sampled"])
     kw.pop("_experiences")
+    kw.pop("_sampled")
     dirs = [_random_direction(params, jax.random.key(200 + i), "critic") for i in range(3)]
 
     @jax.jit
