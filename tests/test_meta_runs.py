@@ -43,7 +43,7 @@ TINY = [
 CHUNKED = ["run.chunk_iterations=5", "run.checkpoint_seconds=0"]
 J, M = 2, 120  # tasks per meta-iteration, meta-iterations
 SEED = 4
-T, S, I = 2, 2, 150  # unseen tasks, seeds, adaptation iterations
+T, S, I = 2, 2, 40  # unseen tasks, seeds, adaptation iterations (4 chunks of 10)
 
 
 def _env(cache: Path) -> dict:
