@@ -46,6 +46,9 @@ TINY = [
     "network.mixer_hyper_hidden=8",
 ]
 CHUNKED = ["run.chunk_iterations=20", "run.checkpoint_seconds=0"]
+# The SIGKILL test's run: ten chunks, nine of them (well over the 0.3 s of the random
+# kill moment) still to run after the first checkpoint.
+KILL_ITERATIONS = 200
 
 
 def _env(tmp_cache: Path) -> dict:
@@ -89,11 +92,13 @@ def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_c
     holding every iteration once (those run after the checkpoint are not logged twice)."""
     env = _env(xla_cache)
     ref = tmp_path / "ref"
-    subprocess.run(_train_argv(ref, 300, ["--quiet"]), env=env, check=True, capture_output=True)
+    subprocess.run(
+        _train_argv(ref, KILL_ITERATIONS, ["--quiet"]), env=env, check=True, capture_output=True
+    )
     killed = tmp_path / "killed"
     extra = ["--quiet", "--tensorboard", str(tmp_path / "tb")]
     proc = subprocess.Popen(
-        _train_argv(killed, 300, extra),
+        _train_argv(killed, KILL_ITERATIONS, extra),
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -109,12 +114,12 @@ def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_c
     doc = json.loads((killed / "run.json").read_text())
     header = read_header(killed / "checkpoint.npz")
     if doc["status"] != "complete":
-        assert 0 < header["iteration"] <= 300
+        assert 0 < header["iteration"] <= KILL_ITERATIONS
         assert not (killed / "metrics.parquet").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp dirs
     if doc["status"] != "complete":
         res = subprocess.run(
-            [*_train_argv(killed, 300, extra), "--resume"],
+            [*_train_argv(killed, KILL_ITERATIONS, extra), "--resume"],
             env=env,
             capture_output=True,
             text=True,
@@ -124,7 +129,7 @@ def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_c
     from uavmeta.runner.tensorboard import read_scalars
 
     g = read_scalars(tmp_path / "tb")["G"]
-    assert sorted(step for step, _ in g) == list(range(1, 301))
+    assert sorted(step for step, _ in g) == list(range(1, KILL_ITERATIONS + 1))
     mean_g = pd.read_parquet(killed / "metrics.parquet").groupby("iteration")["G"].mean()
     np.testing.assert_allclose([v for _, v in sorted(g)], mean_g.to_numpy(), rtol=1e-6)
 
