@@ -39,6 +39,21 @@ TINY = [
 GENUINE_CRITIC = ["algo.lam=1.0"]  # gamma 1: the lambda-return is the Monte Carlo return
 
 
+def _layout_and_task(cfg, key):
+    """The run's layout and its first training task of meta-iteration 0, sampled by one
+    jitted program (as the samplers of `uavmeta.meta.tasks` run them): sampled eagerly,
+    op by op, their ops took longer to compile than the whole program."""
+    from uavmeta.meta.tasks import run_layout, training_tasks
+
+    @jax.jit
+    def sample(key_data):
+        k = jax.random.wrap_key_data(key_data)
+        layout = run_layout(k, cfg)
+        return layout, jax.tree.map(lambda x: x[0], training_tasks(k, layout, cfg, 0, 1))
+
+    return sample(jax.random.key_data(key))
+
+
 # ------------------------------------------------------------------ quadratic toy task
 
 
@@ -118,14 +133,13 @@ def test_vdrl_inner_step_ascends_the_policy_objective_and_descends_the_critic_lo
     from uavmeta.algos.train import configured_algorithm
     from uavmeta.config import load_config
     from uavmeta.meta.maml import bound_loss, make_sample_fn
-    from uavmeta.meta.tasks import run_key, run_layout, training_tasks
+    from uavmeta.meta.tasks import run_key
 
     cfg = load_config("paper", TINY)
     algorithm = configured_algorithm(cfg)
     spec = net_spec(cfg)
     key = run_key(3)
-    layout = run_layout(key, cfg)
-    task = jax.tree.map(lambda x: x[0], training_tasks(key, layout, cfg, 0, 1))
+    layout, task = _layout_and_task(cfg, key)
     params = algorithm.init(jax.random.fold_in(key, 3), spec)
     loss_fn = bound_loss(algorithm, cfg, spec)
     sample_fn = make_sample_fn(cfg, algorithm, layout)
@@ -267,20 +281,21 @@ def _tiny_problem(extra=(), sampled=None):
     parameters'), and the kwargs' ``sample_fn`` replays them by key: they are data to
     the meta-gradient anyway, and the differentiated programs then hold no rollout
     (cheap to compile). `sampled` (the ``"_sampled"`` entry of another call's kwargs,
-    same world and seeds) replays those instead of compiling the sampler again.
+    same world and seeds, `extra` changing the loss only) reuses that call's world and
+    replays its experiences instead of compiling the samplers again.
     """
     from uavmeta.algos.networks import net_spec
     from uavmeta.algos.train import configured_algorithm
     from uavmeta.config import load_config
     from uavmeta.meta.maml import bound_loss, experience_logp, make_sample_fn
-    from uavmeta.meta.tasks import run_key, run_layout, training_tasks
+    from uavmeta.meta.tasks import run_key
 
     cfg = load_config("paper", [*TINY, *extra])
     algorithm = configured_algorithm(cfg)
     spec = net_spec(cfg)
     key = run_key(7)
-    layout = run_layout(key, cfg)
-    task = jax.tree.map(lambda x: x[0], training_tasks(key, layout, cfg, 0, 1))
+    # `extra` changes the loss only: another call's world is this call's
+    layout, task = _layout_and_task(cfg, key) if sampled is None else sampled[2]
     params = algorithm.init(jax.random.fold_in(key, 3), spec)
     params = jax.tree.map(lambda x: x.astype(jnp.float64), params)
     kw = {
@@ -301,7 +316,7 @@ def _tiny_problem(extra=(), sampled=None):
         exp_out, g_out = kw["sample_fn"](adapted, task, k_out)
         return (exp, g), (exp_out, g_out)
 
-    inner, outer = real(params) if sampled is None else sampled
+    inner, outer = real(params) if sampled is None else sampled[:2]
     k_in_data = jax.random.key_data(k_in)
 
     def replay(p, t, k):
@@ -310,7 +325,7 @@ def _tiny_problem(extra=(), sampled=None):
         return jax.tree.map(lambda a, b: jnp.where(is_inner, a, b), inner, outer)
 
     kw = {**kw, "sample_fn": replay}
-    extras = {"_experiences": (inner[0], outer[0]), "_sampled": (inner, outer)}
+    extras = {"_experiences": (inner[0], outer[0]), "_sampled": (inner, outer, (layout, task))}
     return params, task, t_key, {**kw, **extras}
 
 
