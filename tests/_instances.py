@@ -23,6 +23,7 @@ How the generator keeps float32 runs comparable with the float64 reference:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -474,3 +475,23 @@ def analyse(inst: Instance, outcome, use_plan: bool) -> tuple[set[str], float]:
             else:
                 margin = min(margin, _margin(t1, t2))
     return found, margin
+
+
+# ------------------------------------------------------------------------ seed worlds
+
+
+def seed_env(key, cfg):
+    """`uavmeta.algos.train.seed_env(key, cfg)` as the trainer runs it: jitted (one
+    program per config, cached here and in the persistent compilation cache). Called
+    eagerly, its sampling runs op by op, and compiling those ops took longer than the
+    whole program (about 16 s against 5 s for a tiny world)."""
+    return _jitted_seed_env(cfg)(key)
+
+
+@functools.cache
+def _jitted_seed_env(cfg):
+    import jax
+
+    from uavmeta.algos.train import seed_env as world_of
+
+    return jax.jit(lambda key: world_of(key, cfg))

@@ -17,6 +17,7 @@ import pytest
 import scipy.special
 import scipy.stats
 
+from _instances import seed_env
 from uavmeta import _random
 from uavmeta.algos import vdrl
 from uavmeta.algos.networks import (
@@ -28,7 +29,6 @@ from uavmeta.algos.networks import (
     net_spec,
 )
 from uavmeta.algos.rollout import collect
-from uavmeta.algos.train import seed_env
 from uavmeta.config import channel_constants, load_config
 from uavmeta.scenario import sample_layout, sample_realization, sample_shadowing, sample_task
 

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from _instances import seed_env
 from uavmeta.algos import iac, qmix, vdrl
 from uavmeta.algos.losses import (
     gae,
@@ -23,7 +24,7 @@ from uavmeta.algos.losses import (
 )
 from uavmeta.algos.networks import net_spec, policy_mask
 from uavmeta.algos.rollout import collect
-from uavmeta.algos.train import configured_algorithm, seed_env
+from uavmeta.algos.train import configured_algorithm
 from uavmeta.config import load_config
 
 TINY = [
@@ -221,7 +222,7 @@ def test_qmix_mixer_network_is_monotonic_in_drone_values():
         agents[-1] = {**agents[-1], "b": agents[-1]["b"] + scale}
         return jnp.sum(qmix.mixed_values({**crit, "agents": agents}, exp.obs, exp.valid, spec)[0])
 
-    assert float(jax.grad(total)(0.0)) >= 0.0
+    assert float(jax.jit(jax.grad(total))(0.0)) >= 0.0  # one program, not op by op
 
 
 # ----------------------------------------------------------------- the assembled losses

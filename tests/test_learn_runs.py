@@ -10,7 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavmeta.algos.train import evaluate_params, make_train, seed_env, seed_keys, train_seeds
+from _instances import seed_env
+from uavmeta.algos.train import evaluate_params, make_train, seed_keys, train_seeds
 from uavmeta.config import load_config
 from uavmeta.env.core import plans_array, rollout
 from uavmeta.env.policies import plan_policy

@@ -12,6 +12,7 @@ import optax
 import pytest
 from pydantic import ValidationError
 
+from _instances import seed_env
 from uavmeta.algos import ppo
 from uavmeta.algos.base import make_optimizer
 from uavmeta.algos.networks import net_spec
@@ -25,7 +26,7 @@ from uavmeta.algos.ppo_losses import (
     window_team_reward,
 )
 from uavmeta.algos.rollout import collect
-from uavmeta.algos.train import ALGORITHMS, make_train, seed_env, seed_keys
+from uavmeta.algos.train import ALGORITHMS, make_train, seed_keys
 from uavmeta.config import IPPOConfig, MAPPOConfig, load_config
 
 TINY = [
@@ -176,12 +177,12 @@ def _experience(cfg, algorithm, n_episodes, seed=0):
 def test_window_reward_sums_to_g_and_rollout_logp_is_the_policy():
     cfg = load_config("paper", TINY)
     spec, params, exp = _experience(cfg, ppo.IPPO, 16)
-    r = window_team_reward(exp.mu, exp.departure, exp.arrival, exp.valid)
+    r = jax.jit(window_team_reward)(exp.mu, exp.departure, exp.arrival, exp.valid)
     # every drone's windows partition time, so each drone's credits add up to G
     np.testing.assert_allclose(r.sum(-1), np.broadcast_to(exp.utility[:, None], (16, 2)), atol=1e-5)
     assert float(exp.utility.mean()) > 0  # the check is not vacuous
     # PPO's old log-probabilities are the rollout's: at the collecting parameters rho = 1
-    _, aux = ppo.ppo_loss(params, exp, spec, 1.0)
+    _, aux = jax.jit(ppo.ppo_loss, static_argnums=2)(params, exp, spec, 1.0)  # as updates run it
     assert float(aux["approx_kl"]) == pytest.approx(0.0, abs=1e-6)
     assert float(aux["clip_fraction"]) == 0.0
 
