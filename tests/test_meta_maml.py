@@ -39,6 +39,21 @@ TINY = [
 GENUINE_CRITIC = ["algo.lam=1.0"]  # gamma 1: the lambda-return is the Monte Carlo return
 
 
+def _layout_and_task(cfg, key):
+    """The run's layout and its first training task of meta-iteration 0, sampled by one
+    jitted program (as the samplers of `uavmeta.meta.tasks` run them): sampled eagerly,
+    op by op, their ops took longer to compile than the whole program."""
+    from uavmeta.meta.tasks import run_layout, training_tasks
+
+    @jax.jit
+    def sample(key_data):
+        k = jax.random.wrap_key_data(key_data)
+        layout = run_layout(k, cfg)
+        return layout, jax.tree.map(lambda x: x[0], training_tasks(k, layout, cfg, 0, 1))
+
+    return sample(jax.random.key_data(key))
+
+
 # ------------------------------------------------------------------ quadratic toy task
 
 
@@ -118,14 +133,13 @@ def test_vdrl_inner_step_ascends_the_policy_objective_and_descends_the_critic_lo
     from uavmeta.algos.train import configured_algorithm
     from uavmeta.config import load_config
     from uavmeta.meta.maml import bound_loss, make_sample_fn
-    from uavmeta.meta.tasks import run_key, run_layout, training_tasks
+    from uavmeta.meta.tasks import run_key
 
     cfg = load_config("paper", TINY)
     algorithm = configured_algorithm(cfg)
     spec = net_spec(cfg)
     key = run_key(3)
-    layout = run_layout(key, cfg)
-    task = jax.tree.map(lambda x: x[0], training_tasks(key, layout, cfg, 0, 1))
+    layout, task = _layout_and_task(cfg, key)
     params = algorithm.init(jax.random.fold_in(key, 3), spec)
     loss_fn = bound_loss(algorithm, cfg, spec)
     sample_fn = make_sample_fn(cfg, algorithm, layout)
@@ -260,26 +274,28 @@ def test_score_correction_uses_a_leave_one_out_baseline():
 # ------------------------------------------------------------- float64, tiny world
 
 
-def _tiny_problem(extra=()):
+def _tiny_problem(extra=(), sampled=None):
     """(theta, task, key, kwargs of `adapted_objective`) on a tiny world, float64.
 
     The experiences are collected once with the real sampler (theta's, then the adapted
     parameters'), and the kwargs' ``sample_fn`` replays them by key: they are data to
     the meta-gradient anyway, and the differentiated programs then hold no rollout
-    (cheap to compile).
+    (cheap to compile). `sampled` (the ``"_sampled"`` entry of another call's kwargs,
+    same world and seeds, `extra` changing the loss only) reuses that call's world and
+    replays its experiences instead of compiling the samplers again.
     """
     from uavmeta.algos.networks import net_spec
     from uavmeta.algos.train import configured_algorithm
     from uavmeta.config import load_config
     from uavmeta.meta.maml import bound_loss, experience_logp, make_sample_fn
-    from uavmeta.meta.tasks import run_key, run_layout, training_tasks
+    from uavmeta.meta.tasks import run_key
 
     cfg = load_config("paper", [*TINY, *extra])
     algorithm = configured_algorithm(cfg)
     spec = net_spec(cfg)
     key = run_key(7)
-    layout = run_layout(key, cfg)
-    task = jax.tree.map(lambda x: x[0], training_tasks(key, layout, cfg, 0, 1))
+    # `extra` changes the loss only: another call's world is this call's
+    layout, task = _layout_and_task(cfg, key) if sampled is None else sampled[2]
     params = algorithm.init(jax.random.fold_in(key, 3), spec)
     params = jax.tree.map(lambda x: x.astype(jnp.float64), params)
     kw = {
@@ -300,7 +316,7 @@ def _tiny_problem(extra=()):
         exp_out, g_out = kw["sample_fn"](adapted, task, k_out)
         return (exp, g), (exp_out, g_out)
 
-    inner, outer = real(params)
+    inner, outer = real(params) if sampled is None else sampled[:2]
     k_in_data = jax.random.key_data(k_in)
 
     def replay(p, t, k):
@@ -309,7 +325,8 @@ def _tiny_problem(extra=()):
         return jax.tree.map(lambda a, b: jnp.where(is_inner, a, b), inner, outer)
 
     kw = {**kw, "sample_fn": replay}
-    return params, task, t_key, {**kw, "_experiences": (inner[0], outer[0])}
+    extras = {"_experiences": (inner[0], outer[0]), "_sampled": (inner, outer, (layout, task))}
+    return params, task, t_key, {**kw, **extras}
 
 
 def _random_direction(params, key, block: str):
@@ -345,11 +362,19 @@ def _central_differences(f, params, directions):
 
 
 @pytest.fixture(scope="module")
-def default_loss_pieces():
+def default_problem():
+    """`_tiny_problem()`, sampled once for the module."""
+    return _tiny_problem()
+
+
+@pytest.fixture(scope="module")
+def default_loss_pieces(default_problem):
     """Everything the default-loss checks need, from one compiled program."""
-    params, task, key, kw = _tiny_problem()
+    params, task, key, kw = default_problem
+    kw = dict(kw)
     loss_fn = kw["loss_fn"]
     exp, exp_out = kw.pop("_experiences")
+    kw.pop("_sampled")
     dirs = [_random_direction(params, jax.random.key(100 + i), "actor") for i in range(3)]
 
     @jax.jit
@@ -402,11 +427,16 @@ def test_x64_first_order_differs_from_second_order_by_the_dropped_term(default_l
 
 
 @only_x64
-def test_x64_second_order_meta_gradient_matches_finite_differences_for_the_critics():
+def test_x64_second_order_meta_gradient_matches_finite_differences_for_the_critics(
+    default_problem,
+):
     """With a critic loss whose target is data, the critic block of the meta-gradient is
-    the gradient of the post-adaptation critic loss through the inner critic step."""
-    params, task, key, kw = _tiny_problem(GENUINE_CRITIC)
+    the gradient of the post-adaptation critic loss through the inner critic step.
+    (The experiences are the default problem's: lambda enters the loss only, and the
+    replayed experiences are data to the meta-gradient whichever loss adapted theta.)"""
+    params, task, key, kw = _tiny_problem(GENUINE_CRITIC, sampled=default_problem[3]["_sampled"])
     kw.pop("_experiences")
+    kw.pop("_sampled")
     dirs = [_random_direction(params, jax.random.key(200 + i), "critic") for i in range(3)]
 
     @jax.jit
