@@ -25,6 +25,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -84,6 +85,11 @@ def save_checkpoint(path, header: dict, state, metrics: dict[str, np.ndarray]) -
         raise
 
 
+_UNREADABLE = (OSError, ValueError, EOFError, zipfile.BadZipFile, NotImplementedError, zlib.error)
+"""What a damaged .npz raises while read (NotImplementedError: zipfile on a corrupted
+version or compression field; zlib.error: a damaged compressed member)."""
+
+
 def _open(path: Path):
     try:
         data = path.read_bytes()
@@ -98,7 +104,7 @@ def _open(path: Path):
         raise
     except FileNotFoundError:
         raise CheckpointError(f"checkpoint {str(path)!r}: no such file") from None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, UnicodeDecodeError) as err:
+    except (*_UNREADABLE, UnicodeDecodeError) as err:
         raise CheckpointError(
             f"checkpoint {str(path)!r}: unreadable (truncated or not a uavmeta checkpoint: "
             f"{type(err).__name__})"
@@ -174,7 +180,7 @@ def load_checkpoint(path, expect: dict, template) -> tuple[dict, Any, dict[str, 
             }
         except CheckpointError:
             raise
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
+        except _UNREADABLE as err:
             raise CheckpointError(
                 f"{where}: unreadable (truncated: {type(err).__name__})"
             ) from None
