@@ -56,8 +56,8 @@ def reproduce_cmd(
         int | None,
         typer.Option(
             "--jobs",
-            help="Processes computing parts at once: 1 or 2 (default: 2 when the machine "
-            "has 2 cores or more; a second process takes the training figures and the "
+            help="Processes computing parts at once: 1 or 2 (default: 2 on a machine with 2 "
+            "cores or more; a second process takes the training figures and the "
             "ablation, this one the meta-learning figures).",
         ),
     ] = None,
