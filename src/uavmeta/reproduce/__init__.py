@@ -196,7 +196,7 @@ class _Worker:
         self.log = parts / "worker.log"
         self.result = parts / "worker.json"
         self.result.unlink(missing_ok=True)
-        spec = {
+        job = {
             "names": list(names),
             "out": str(out),
             "budget": dataclasses.asdict(budget),
@@ -208,7 +208,7 @@ class _Worker:
         }
         with open(self.log, "w") as log:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "uavmeta.reproduce.worker", json.dumps(spec)],
+                [sys.executable, "-m", "uavmeta.reproduce.worker", json.dumps(job)],
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,

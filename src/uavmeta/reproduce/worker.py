@@ -2,8 +2,8 @@
 that are not meta-learning figures (and, for the report, the ablation's) into the same
 output folder, while the first process computes the meta-learning figures.
 
-Started by `uavmeta.reproduce.reproduce` as ``python -m uavmeta.reproduce.worker SPEC``
-with SPEC a JSON object: names, out, budget (the `Budget` fields), seeds, resume,
+Started by `uavmeta.reproduce.reproduce` as ``python -m uavmeta.reproduce.worker JOB``
+with JOB a JSON object: names, out, budget (the `Budget` fields), seeds, resume,
 ablation, command, parent (the first process's pid). It writes ``parts/worker.json``
 (the parts it computed) and exits 0; a part it could not make is left to the first
 process, which computes (or refuses) it with the usual messages. It stops with the
@@ -33,8 +33,8 @@ def _die_with_parent(parent: int) -> None:
         sys.exit(143)
 
 
-def main(spec: dict) -> None:
-    """Compute the parts of ``spec["names"]`` (and of the ablation): the figures' data,
+def main(job: dict) -> None:
+    """Compute the parts of ``job["names"]`` (and of the ablation): the figures' data,
     not their drawings, which the first process makes from the parts."""
     from uavmeta._io import write_json_atomic
     from uavmeta.reproduce import Budget, ablation
@@ -42,22 +42,22 @@ def main(spec: dict) -> None:
     from uavmeta.reproduce.parts import Store
     from uavmeta.reproduce.recipes import Context
 
-    _die_with_parent(int(spec["parent"]))
-    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in spec["budget"].items()}
+    _die_with_parent(int(job["parent"]))
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in job["budget"].items()}
     store = Store(
-        spec["out"],
-        resume=spec["resume"],
-        resume_command=spec["command"] + " --resume",
+        job["out"],
+        resume=job["resume"],
+        resume_command=job["command"] + " --resume",
         progress=False,
     )
-    ctx = Context(store, Budget(**fields), tuple(spec["seeds"]))
-    for name in spec["names"]:
+    ctx = Context(store, Budget(**fields), tuple(job["seeds"]))
+    for name in job["names"]:
         FIGURES[name][1](ctx)
         print(f"worker: parts of {name} done", flush=True)
-    if spec["ablation"]:
+    if job["ablation"]:
         ablation(ctx)
         print("worker: parts of the ablation done", flush=True)
-    write_json_atomic({"ran": list(store.ran)}, os.path.join(spec["out"], "parts", "worker.json"))
+    write_json_atomic({"ran": list(store.ran)}, os.path.join(job["out"], "parts", "worker.json"))
 
 
 if __name__ == "__main__":
