@@ -130,6 +130,26 @@ def _curves(table: pd.DataFrame, column: str, by: str = "seed") -> np.ndarray:
     return np.stack([g[column].to_numpy(dtype=float) for _, g in t.groupby(by)])
 
 
+def _curves_table(curves: dict, name_col: str, unit_col: str, units=None) -> pd.DataFrame:
+    """G curves ``name -> [U, I]`` (one row per seed or task) as a tidy table with columns
+    name_col, unit_col (`units` [U], default 0..U-1), iteration (1..I) and G."""
+    frames = []
+    for name, c in curves.items():
+        u, i = c.shape
+        ids = np.arange(u) if units is None else np.asarray(units)
+        frames.append(
+            pd.DataFrame(
+                {
+                    name_col: name,
+                    unit_col: np.repeat(ids, i),
+                    "iteration": np.tile(np.arange(1, i + 1), u),
+                    "G": c.reshape(-1),
+                }
+            )
+        )
+    return pd.concat(frames, ignore_index=True)
+
+
 def _tail(curves, frac: float = 0.1) -> np.ndarray:
     """Mean of the last 10% of every curve [R, I] -> [R] (the runs' final G)."""
     c = np.asarray(curves, dtype=float)
@@ -423,20 +443,7 @@ def convergence(ctx: Context) -> FigureResult:
     n = ctx.budget.main_drones
     curves = convergence_runs(ctx)
     oracle = np.array([o["G"] for o in oracle_of_seeds(ctx, n)])
-    frames = []
-    for label, c in curves.items():
-        s, i = c.shape
-        frames.append(
-            pd.DataFrame(
-                {
-                    "algo": label,
-                    "seed": np.repeat(np.asarray(ctx.seeds), i),
-                    "iteration": np.tile(np.arange(1, i + 1), s),
-                    "G": c.reshape(-1),
-                }
-            )
-        )
-    data = pd.concat(frames, ignore_index=True)
+    data = _curves_table(curves, "algo", "seed", np.asarray(ctx.seeds))
     finals = {k: _tail(c) for k, c in curves.items()}
     convs = {k: _convergence(c) for k, c in curves.items()}
     per_algo = {
@@ -691,20 +698,7 @@ def meta_convergence(ctx: Context) -> FigureResult:
     IAC) adapting to unseen tasks, with the oracle line: G over iterations."""
     n = ctx.budget.main_drones
     curves, oracle = _adaptation_curves(ctx, n)
-    frames = []
-    for init, c in curves.items():
-        t, i = c.shape
-        frames.append(
-            pd.DataFrame(
-                {
-                    "init": init,
-                    "task": np.repeat(np.arange(t), i),
-                    "iteration": np.tile(np.arange(1, i + 1), t),
-                    "G": c.reshape(-1),
-                }
-            )
-        )
-    data = pd.concat(frames, ignore_index=True)
+    data = _curves_table(curves, "init", "task")
     finals = {k: _tail(c) for k, c in curves.items()}
     convs = {k: _convergence(c) for k, c in curves.items()}
     summary = {
