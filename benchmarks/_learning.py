@@ -26,11 +26,14 @@ from uavmeta.config import load_config  # noqa: E402
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def train_variant(preset: str, overrides: list[str], seeds, iterations: int | None = None):
+def train_variant(
+    preset: str, overrides: list[str], seeds, iterations: int | None = None, extra=()
+):
     """Train ``load_config(preset, overrides)`` on `seeds` (its own ``algo`` section).
 
     Returns ``{"final_G": [S], "converged": [S] (iteration or None), "wall_s": float}``,
-    the wall time including compilation.
+    the wall time including compilation, and for each metric name in `extra` (e.g.
+    ``"entropy"``) its mean over seeds and the last 10% of the iterations (a float).
     """
     from uavmeta.algos.train import train_seeds
     from uavmeta.runner.metrics import convergence_iteration
@@ -41,11 +44,14 @@ def train_variant(preset: str, overrides: list[str], seeds, iterations: int | No
     g = np.asarray(jax.block_until_ready(metrics["G"]))  # [S, I]
     wall = time.perf_counter() - t0
     tail = max(1, int(round(0.1 * g.shape[1])))
-    return {
+    out = {
         "final_G": [float(x) for x in g[:, -tail:].mean(axis=1)],
         "converged": [convergence_iteration(c) for c in g],
         "wall_s": wall,
     }
+    for name in extra:
+        out[name] = float(np.asarray(metrics[name])[:, -tail:].mean())
+    return out
 
 
 def _oracle_digest() -> str:

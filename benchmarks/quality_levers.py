@@ -1,0 +1,117 @@
+"""What moves the default VD-RL toward the oracle: one change at a time, paired.
+
+Run: ``python benchmarks/quality_levers.py [--iterations 2000] [--seeds 10] [--resume]``
+(``--markdown`` prints the table from the results file, training nothing).
+
+Each row of `LEVERS` is the `paper` preset (the default VD-RL at its swept step sizes,
+E = 1) with one change: the step-size schedule, an entropy bonus on the actors, more
+episodes per update. Every row trains on seeds 100-109, the step-size sweep's worlds, not
+the seeds 0-9 that the quality table judges on, so a lever found here can be carried
+there without being fitted to it. A row gives the mean final G (last 10% of the
+iterations) with its 95% interval over seeds, the paired difference from the default
+row on the same worlds and initial keys, the seeds it raised, the converged seeds and
+the policies' mean entropy over the last 10% of the iterations (nats per decision: near
+0 means every drone flies one fixed plan). Results go to
+``benchmarks/results/quality_levers.json``; ``--resume`` keeps the rows already there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+from _learning import RESULTS, mean_ci, train_variant
+
+LEVERS: dict[str, list[str]] = {
+    "default": [],
+    "inverse schedule, halving in 300 iterations": ["train.lr_decay_iterations=300"],
+    "inverse schedule, halving in 3000 iterations": ["train.lr_decay_iterations=3000"],
+    "constant step sizes": ["train.lr_schedule=constant"],
+    "actor_lr 2e-2, halving in 300 iterations": [
+        "train.actor_lr=2e-2",
+        "train.lr_decay_iterations=300",
+    ],
+    "entropy bonus 0.01": ["train.entropy_coef=0.01"],
+    "entropy bonus 0.03": ["train.entropy_coef=0.03"],
+    "entropy bonus 0.1": ["train.entropy_coef=0.1"],
+    "entropy bonus 0.3": ["train.entropy_coef=0.3"],
+    "E = 16": ["train.episodes_per_iteration=16"],
+    "E = 16, entropy bonus 0.1": ["train.episodes_per_iteration=16", "train.entropy_coef=0.1"],
+}
+"""Row -> its overrides of the `paper` preset (a new lever is one entry)."""
+
+RESULTS_FILE = RESULTS / "quality_levers.json"
+COMMAND = "nice -n 5 python benchmarks/quality_levers.py --resume"
+
+
+def levers_markdown(doc: dict) -> str:
+    """The rows of `doc` (quality_levers.json) as one markdown table, in `LEVERS` order."""
+    rows = doc["rows"]
+    base = np.asarray(rows["default"]["final_G"]) if "default" in rows else None
+    n = len(doc["seeds"])
+    lines = [
+        "| change to the default VD-RL | final G [95% CI] | minus default, paired [95% CI] "
+        "| seeds raised | converged | final entropy, nats |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in [k for k in LEVERS if k in rows]:
+        r = rows[name]
+        g = np.asarray(r["final_G"])
+        if name == "default" or base is None:
+            diff, raised = "-", "-"
+        else:
+            diff = mean_ci(g - base)
+            raised = f"{int(np.sum(g > base))}/{n}"
+        conv = sum(x is not None for x in r["converged"])
+        lines.append(
+            f"| {name} | {mean_ci(g)} | {diff} | {raised} | {conv}/{n} | {r['entropy']:.3f} |"
+        )
+    lines += [
+        "",
+        f"Seeds {doc['seeds'][0]}-{doc['seeds'][-1]} of the `{doc['preset']}` preset (the "
+        f"step-size sweep's worlds), {doc['iterations']} iterations, E = 1 unless stated; "
+        "final entropy = mean policy entropy over the last 10% of the iterations.",
+        f"Table: `python benchmarks/quality_levers.py --markdown`; rows: `{COMMAND}`.",
+    ]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--iterations", type=int, default=2000)
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument(
+        "--resume", action="store_true", help="keep the rows already in the results file"
+    )
+    ap.add_argument(
+        "--markdown",
+        action="store_true",
+        help="print the table from quality_levers.json and exit, training nothing",
+    )
+    args = ap.parse_args()
+    if args.markdown:
+        print(levers_markdown(json.loads(RESULTS_FILE.read_text())))
+        return
+    seeds = list(range(100, 100 + args.seeds))
+    doc = json.loads(RESULTS_FILE.read_text()) if args.resume and RESULTS_FILE.is_file() else {}
+    if doc.get("iterations") != args.iterations or doc.get("seeds") != seeds:
+        doc = {}
+    doc.update({"preset": "paper", "iterations": args.iterations, "seeds": seeds})
+    rows = doc.setdefault("rows", {})
+    for name, ov in LEVERS.items():
+        if name in rows and rows[name]["overrides"] == ov:
+            continue
+        r = train_variant("paper", ov, seeds, iterations=args.iterations, extra=("entropy",))
+        rows[name] = {"overrides": ov, **r}
+        print(f"{name}: G {mean_ci(r['final_G'])}, entropy {r['entropy']:.3f}", flush=True)
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        tmp = RESULTS_FILE.with_suffix(".tmp")
+        tmp.write_text(json.dumps(doc, indent=1) + "\n")
+        tmp.replace(RESULTS_FILE)
+    print()
+    print(levers_markdown(doc))
+
+
+if __name__ == "__main__":
+    main()
