@@ -116,6 +116,15 @@ def oracle_table(
     return out
 
 
+def save_results(path: Path, doc: dict) -> None:
+    """Write `doc` as JSON to `path` atomically (a temporary file renamed into place), so
+    an interrupted benchmark leaves the previous file or the new one, never half of one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(doc, indent=1) + "\n")
+    tmp.replace(path)
+
+
 def mean_ci(values) -> str:
     """``0.812 [0.790, 0.834]``: mean and 95% t-interval over seeds."""
     from uavmeta.runner.metrics import mean_ci95

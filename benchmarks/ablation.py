@@ -27,7 +27,7 @@ import argparse
 import json
 
 import numpy as np
-from _learning import RESULTS, mean_ci, train_variant
+from _learning import RESULTS, mean_ci, save_results, train_variant
 
 from uavmeta.reproduce.studies import ABLATION_ROWS, ABLATION_STEP_SIZES, ABLATION_STEPS
 
@@ -114,10 +114,7 @@ def main() -> None:
             **train_variant("paper", ov, seeds, args.iterations),
         }
         print(f"{key}: {desc}: G {mean_ci(rows[key]['final_G'])}", flush=True)
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_suffix(".tmp")
-        tmp.write_text(json.dumps(doc, indent=1) + "\n")
-        tmp.replace(out)
+        save_results(out, doc)
     print()
     print(ablation_markdown(doc, args.episodes))
 

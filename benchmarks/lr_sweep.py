@@ -8,7 +8,7 @@ iteration, the preset's schedule) for each pair of `ACTOR_LRS` x `CRITIC_LRS`, o
 choice is not fitted to the worlds it is judged on. Prints one markdown table (mean
 final G with its 95% interval over seeds, converged seeds, wall time) and each learner's
 best pair, and writes ``benchmarks/results/lr_sweep.json`` (``--resume`` keeps the pairs
-already there). 12 runs of 10 seeds x 1000 iterations per learner. ``--markdown``
+already there). 15 runs of 10 seeds x 1000 iterations per learner. ``--markdown``
 prints the tables and the chosen pairs from lr_sweep.json without training anything.
 """
 
@@ -17,15 +17,17 @@ from __future__ import annotations
 import argparse
 import json
 
-from _learning import RESULTS, mean_ci, train_variant
+from _learning import RESULTS, mean_ci, save_results, train_variant
 
-ACTOR_LRS = (1e-3, 3e-3, 1e-2, 3e-2)
+ACTOR_LRS = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
 CRITIC_LRS = (1e-3, 3e-3, 1e-2)
 
 LEARNERS: dict[str, list[str]] = {
     "vdrl": ["algo.name=vdrl"],
     "iac": ["algo.name=iac"],
     "qmix": ["algo.name=qmix"],
+    "ippo": ["algo.name=ippo"],
+    "mappo": ["algo.name=mappo"],
 }
 """Learner -> its overrides of the `paper` preset (a new learner is one entry)."""
 
@@ -130,13 +132,12 @@ def main() -> None:
                     f"{r['wall_s']:.0f} s",
                     flush=True,
                 )
-                RESULTS.mkdir(parents=True, exist_ok=True)
-                out.write_text(json.dumps(doc, indent=1) + "\n")
+                save_results(out, doc)
     best = best_pairs(rows)
     doc["best"] = {
         k: {"actor_lr": a, "critic_lr": c, "final_G": g} for k, (g, a, c) in best.items()
     }
-    out.write_text(json.dumps(doc, indent=1) + "\n")
+    save_results(out, doc)
     print()
     print(sweep_markdown(doc))
 

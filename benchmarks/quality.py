@@ -24,17 +24,14 @@ import argparse
 import json
 
 import numpy as np
-from _learning import RESULTS, mean_ci, oracle_table, train_variant
+from _learning import RESULTS, mean_ci, oracle_table, save_results, train_variant
 
 from uavmeta.reproduce.studies import learner_overrides
 
 # Step sizes: each learner's best pair of the same sweep (benchmarks/lr_sweep.py), kept
 # in src (`uavmeta.reproduce.studies`) and shared with `uavmeta reproduce`.
 ALGORITHMS: dict[str, list[str]] = {
-    **{name: learner_overrides(name) for name in ("vdrl", "iac", "qmix")},
-    # Not swept yet (lr_sweep.py has no PPO rows): the step sizes of docs/ppo.md's runs.
-    "ippo": ["algo.name=ippo", "train.actor_lr=3e-4", "train.critic_lr=3e-3"],
-    "mappo": ["algo.name=mappo", "train.actor_lr=3e-4", "train.critic_lr=3e-3"],
+    **{name: learner_overrides(name) for name in ("vdrl", "iac", "qmix", "ippo", "mappo")},
     "random": ["algo.name=random"],
     "greedy": ["algo.name=greedy"],
 }
@@ -217,10 +214,7 @@ def main() -> None:
                 **r,
             }
             print(f"{name} E={e}: G {mean_ci(r['final_G'])}, {r['wall_s']:.0f} s", flush=True)
-            RESULTS.mkdir(parents=True, exist_ok=True)
-            tmp = out.with_suffix(".tmp")
-            tmp.write_text(json.dumps(doc, indent=1) + "\n")
-            tmp.replace(out)
+            save_results(out, doc)
     print()
     print(quality_markdown(doc, args.iterations))
 

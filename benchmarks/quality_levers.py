@@ -21,7 +21,7 @@ import argparse
 import json
 
 import numpy as np
-from _learning import RESULTS, mean_ci, train_variant
+from _learning import RESULTS, mean_ci, save_results, train_variant
 
 LEVERS: dict[str, list[str]] = {
     "default": [],
@@ -105,10 +105,7 @@ def main() -> None:
         r = train_variant("paper", ov, seeds, iterations=args.iterations, extra=("entropy",))
         rows[name] = {"overrides": ov, **r}
         print(f"{name}: G {mean_ci(r['final_G'])}, entropy {r['entropy']:.3f}", flush=True)
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        tmp = RESULTS_FILE.with_suffix(".tmp")
-        tmp.write_text(json.dumps(doc, indent=1) + "\n")
-        tmp.replace(RESULTS_FILE)
+        save_results(RESULTS_FILE, doc)
     print()
     print(levers_markdown(doc))
 

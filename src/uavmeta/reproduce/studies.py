@@ -21,6 +21,8 @@ LEARNER_STEP_SIZES: dict[str, list[str]] = {
     "vdrl": ["train.actor_lr=1e-2", "train.critic_lr=3e-3"],
     "iac": ["train.actor_lr=3e-3", "train.critic_lr=3e-3"],
     "qmix": ["train.actor_lr=1e-2", "train.critic_lr=3e-3"],
+    "ippo": ["train.actor_lr=1e-3", "train.critic_lr=3e-3"],
+    "mappo": ["train.actor_lr=3e-4", "train.critic_lr=1e-3"],
 }
 """Algorithm -> its step-size overrides of the `paper` preset (the sweep's best pair);
 an algorithm not named here runs with the preset's."""
