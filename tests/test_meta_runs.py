@@ -450,3 +450,92 @@ def test_refusals_that_need_a_run_directory(reference_runs, tmp_path):
     assert res.exit_code == 2 and "meta.beta" in res.output, res.output
     res = _cli([*args, "--seed", SEED + 1, *_sets()])
     assert res.exit_code == 2 and "seed" in res.output, res.output
+
+
+# ------------------------------------------------------------- paired comparisons
+
+
+def _summary(init: str, per_curve: dict, tasks: int = 2, seeds: int = 3) -> dict:
+    return {"init": init, "tasks": tasks, "seeds": seeds, "iterations": 100, "per_curve": per_curve}
+
+
+def test_compare_adaptations_pairs_curve_by_curve():
+    from uavmeta.meta.adapt import COMPARED, compare_adaptations
+
+    a = {
+        "convergence_iteration": [50, 60, 70, 80, 90, 100],
+        "iterations_to_95pct_oracle": [10, 20, 30, 40, 50, 60],
+        "final_G": [0.5, 0.6, 0.7, 0.8, 0.9, 1.0],
+        "G_over_oracle": [1.0] * 6,
+    }
+    b = {
+        "convergence_iteration": [100, 100, 100, 100, 100, 100],
+        "iterations_to_95pct_oracle": [20, 20, 20, 20, 20, 20],
+        "final_G": [0.5, 0.5, 0.5, 0.5, 0.5, 0.5],
+        "G_over_oracle": [1.0] * 6,
+    }
+    cmp = compare_adaptations(_summary("meta", a), _summary("pre", b), resamples=2000)
+    assert cmp["a_init"] == "meta" and cmp["b_init"] == "pre" and cmp["curves"] == 6
+    conv = cmp["convergence_iteration"]
+    # a - b per curve: -50, -40, ..., 0 -> mean -25; ratio of means 75 / 100
+    assert conv["difference_mean"] == pytest.approx(-25.0)
+    assert conv["ratio_of_means"] == pytest.approx(0.75)
+    assert conv["a_lower"] == 5  # the last curve ties
+    lo, hi = conv["difference_ci95"]
+    assert lo < -25.0 < hi < 0.0
+    r_lo, r_hi = conv["ratio_ci95"]
+    assert r_lo < 0.75 < r_hi < 1.0
+    reach = cmp["iterations_to_95pct_oracle"]
+    assert reach["ratio_of_means"] == pytest.approx(35.0 / 20.0) and reach["a_lower"] == 1
+    same = cmp["G_over_oracle"]  # identical curves: no spread, a point interval
+    assert same["difference_ci95"] == [0.0, 0.0] and same["ratio_ci95"] == [1.0, 1.0]
+    assert set(COMPARED) <= set(cmp)
+    with pytest.raises(ValueError, match="seeds 3 against 2"):
+        compare_adaptations(_summary("meta", a), _summary("pre", b, tasks=3, seeds=2))
+
+
+def _altered_adapt_run(reference_runs: Path, out: Path, **changes) -> Path:
+    """A copy of the reference adapt run whose run.json has `changes` applied (no
+    training: the comparison reads only run.json and config.yaml)."""
+    out.mkdir()
+    for name in ("config.yaml", "run.json"):
+        (out / name).write_bytes((reference_runs / "adapt" / name).read_bytes())
+    doc = json.loads((out / "run.json").read_text())
+    for key, value in changes.items():
+        doc[key] = value
+    (out / "run.json").write_text(json.dumps(doc))
+    return out
+
+
+def test_adapt_compare_prints_the_paired_differences(reference_runs, tmp_path):
+    ref = json.loads((reference_runs / "adapt" / "run.json").read_text())
+    summary = json.loads(json.dumps(ref["summary"]))
+    summary["init"] = "random"
+    summary["per_curve"]["convergence_iteration"] = [
+        c + 10 for c in summary["per_curve"]["convergence_iteration"]
+    ]
+    other = _altered_adapt_run(reference_runs, tmp_path / "b", summary=summary, init="random")
+    res = _cli(["adapt-compare", reference_runs / "adapt", other, "--json"])
+    assert res.exit_code == 0, res.output
+    cmp = json.loads(res.output.strip().splitlines()[-1])
+    conv = cmp["convergence_iteration"]
+    assert cmp["a_init"] == "meta" and cmp["b_init"] == "random" and cmp["curves"] == T * S
+    assert conv["difference_mean"] == pytest.approx(-10.0)
+    assert conv["difference_ci95"] == pytest.approx([-10.0, -10.0])
+    assert conv["a_lower"] == T * S
+    assert cmp["final_G"]["difference_mean"] == 0.0
+
+
+def test_adapt_compare_refuses_runs_that_are_not_paired(reference_runs, tmp_path):
+    def one_line(res, *words):
+        lines = [ln for ln in res.output.strip().splitlines() if ln.strip()]
+        assert res.exit_code == 2 and len(lines) == 1, res.output
+        assert all(w in lines[0] for w in words), res.output
+
+    adapt = reference_runs / "adapt"
+    one_line(_cli(["adapt-compare", adapt, reference_runs / "meta"]), "RUN", "meta-train run")
+    one_line(_cli(["adapt-compare", adapt, tmp_path / "nowhere"]), "RUN", "no run.json")
+    seeded = _altered_adapt_run(reference_runs, tmp_path / "s", seed=SEED + 1)
+    one_line(_cli(["adapt-compare", adapt, seeded]), "RUN_B", "seed")
+    running = _altered_adapt_run(reference_runs, tmp_path / "r", status="running")
+    one_line(_cli(["adapt-compare", running, adapt]), "RUN", "not complete")

@@ -1,5 +1,5 @@
-"""``uavmeta meta-train``, ``uavmeta pretrain``, ``uavmeta adapt`` and ``uavmeta bench meta``
-(docs/meta.md)."""
+"""``uavmeta meta-train``, ``uavmeta pretrain``, ``uavmeta adapt``, ``uavmeta adapt-compare``
+and ``uavmeta bench meta`` (docs/meta.md)."""
 
 from __future__ import annotations
 
@@ -448,6 +448,80 @@ def adapt_cmd(
             "seeds",
         )
         print(json.dumps({k: s[k] for k in keys}))
+
+
+def _paired_study(path: Path) -> tuple[dict, dict]:
+    """(run.json, the sections that name the unseen tasks) of a complete adapt run."""
+    import yaml
+
+    from uavmeta.meta.runs import read_run_json
+    from uavmeta.runner.jobs import RunError
+
+    try:
+        doc = read_run_json(path, kinds=("adapt",))
+        tree = yaml.safe_load((path / "config.yaml").read_text()) or {}
+    except RunError as err:
+        fail(f"RUN: {err}")
+    except (OSError, yaml.YAMLError) as err:
+        fail(f"RUN: {str(path / 'config.yaml')!r}: unreadable ({err})")
+    if doc.get("status") != "complete" or "summary" not in doc:
+        fail(f"RUN: {str(path)!r} is not complete (status {doc.get('status')}); resume it first")
+    tasks = {k: tree.get(k) for k in ("world", "channel", "tasks")}
+    tasks.update({k: doc.get(k) for k in ("seed", "unseen_tasks", "seeds_per_task")})
+    return doc, tasks
+
+
+@app.command("adapt-compare")
+def adapt_compare_cmd(
+    run_a: Annotated[Path, typer.Argument(metavar="RUN_A", help="An adapt run directory.")],
+    run_b: Annotated[
+        Path, typer.Argument(metavar="RUN_B", help="An adapt run of the same unseen tasks.")
+    ],
+    as_json: Annotated[
+        bool, typer.Option("--json", help="End with one JSON line of the comparison.")
+    ] = False,
+) -> None:
+    """Compare two adaptation studies of the same unseen tasks and seeds, curve by curve.
+
+    For each quantity of `uavmeta adapt`: both means, the mean paired difference A - B
+    with its 95% t-interval, the ratio of the means A / B with a 95% paired bootstrap
+    interval, and on how many curves A is below B (docs/meta.md).
+    """
+    from uavmeta.meta.adapt import COMPARED, compare_adaptations
+
+    doc_a, tasks_a = _paired_study(run_a)
+    doc_b, tasks_b = _paired_study(run_b)
+    differ = [k for k in tasks_a if tasks_a[k] != tasks_b[k]]
+    if differ:
+        fail(
+            f"RUN_B: {str(run_b)!r} adapted to other unseen tasks than {str(run_a)!r} "
+            f"({', '.join(differ)} differ); compare runs of one meta-training run's tasks"
+        )
+    try:
+        cmp = compare_adaptations(doc_a["summary"], doc_b["summary"])
+    except ValueError as err:
+        fail(f"RUN_B: {err}")
+    from rich.console import Console
+    from rich.table import Table
+
+    a, b = cmp["a_init"], cmp["b_init"]
+    t = Table(title=f"{a} (A) against {b} (B): {cmp['curves']} paired curves")
+    for col in ("quantity", "A", "B", "A - B [95% CI]", "A / B [95% CI]", "A lower"):
+        t.add_column(col, justify="left" if col == "quantity" else "right")
+    for name in COMPARED:
+        q = cmp[name]
+        (lo, hi), (r_lo, r_hi) = q["difference_ci95"], q["ratio_ci95"]
+        t.add_row(
+            name,
+            f"{q['a_mean']:.4f}",
+            f"{q['b_mean']:.4f}",
+            f"{q['difference_mean']:.4f} [{lo:.4f}, {hi:.4f}]",
+            f"{q['ratio_of_means']:.3f} [{r_lo:.3f}, {r_hi:.3f}]",
+            f"{q['a_lower']}/{cmp['curves']}",
+        )
+    Console().print(t)
+    if as_json:
+        print(json.dumps(cmp))
 
 
 @bench_app.command("meta")

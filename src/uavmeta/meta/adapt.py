@@ -39,6 +39,7 @@ __all__ = [
     "Adapter",
     "adaptation_config",
     "adaptation_summary",
+    "compare_adaptations",
     "iterations_to_target",
     "make_adapter",
     "oracle_lines",
@@ -168,6 +169,68 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
             "G_over_oracle": ratio,
         },
     }
+
+
+COMPARED = (
+    "convergence_iteration",
+    "iterations_to_95pct_oracle",
+    "final_G",
+    "G_over_oracle",
+)
+"""The per-curve quantities of `adaptation_summary` that `compare_adaptations` pairs."""
+
+
+def compare_adaptations(a: dict, b: dict, resamples: int = 10_000) -> dict:
+    """Paired comparison of two adaptation studies of the same unseen tasks and seeds.
+
+    `a`, `b`: `adaptation_summary` dicts whose curves are paired (the same T x S (task,
+    seed) pairs, in the same order: studies of one meta-training run's tasks, whatever
+    the initialisation). For each quantity of `COMPARED`, returns ``{"a_mean",
+    "b_mean", "difference_mean", "difference_ci95": [lo, hi], "ratio_of_means",
+    "ratio_ci95": [lo, hi], "a_lower": count}``: the mean per-curve difference a - b
+    with its 95% t-interval over the curves, the ratio of the two means (what "a
+    converges in 60% of b's iterations" states) with a 95% paired bootstrap interval
+    (`scipy.stats.bootstrap`, BCa, `resamples` resamples of the curves, fixed seed 0),
+    and the number of curves where a's value is below b's. Also ``"curves"``,
+    ``"a_init"``, ``"b_init"``. Raises ValueError when the studies are not paired.
+    """
+    from scipy.stats import bootstrap
+
+    from uavmeta.stats import mean_ci95
+
+    shape = ("tasks", "seeds", "iterations")
+    if any(a[k] != b[k] for k in shape):
+        theirs = ", ".join(f"{k} {a[k]} against {b[k]}" for k in shape if a[k] != b[k])
+        raise ValueError(f"the studies are not paired: {theirs}")
+    out: dict = {"a_init": a["init"], "b_init": b["init"], "curves": a["tasks"] * a["seeds"]}
+    for name in COMPARED:
+        x = np.asarray(a["per_curve"][name], dtype=float)
+        y = np.asarray(b["per_curve"][name], dtype=float)
+        m, lo, hi = mean_ci95(x - y)
+        ratio = float(x.mean() / y.mean()) if y.mean() != 0 else float("nan")
+        if x.size >= 2 and np.ptp(x - y) > 0 and y.mean() != 0:
+            boot = bootstrap(
+                (x, y),
+                lambda u, v, axis=-1: np.mean(u, axis=axis) / np.mean(v, axis=axis),
+                paired=True,
+                vectorized=True,
+                n_resamples=resamples,
+                method="BCa",
+                rng=np.random.default_rng(0),
+            )
+            r_lo, r_hi = (float(v) for v in boot.confidence_interval)
+        else:  # identical curves (or one curve): no spread to resample
+            r_lo = r_hi = ratio
+        out[name] = {
+            "a_mean": float(x.mean()),
+            "b_mean": float(y.mean()),
+            "difference_mean": m,
+            "difference_ci95": [lo, hi],
+            "ratio_of_means": ratio,
+            "ratio_ci95": [r_lo, r_hi],
+            "a_lower": int(np.sum(x < y)),
+        }
+    return out
 
 
 def _instance_digest(inst, time_limit: float) -> str:
