@@ -9,9 +9,11 @@ the whole iteration as `make_train` runs it, each as a `jax.lax.scan` over itera
 inside one jit, compilation excluded. XLA's cost analysis gives the update's
 floating-point operations; dividing by its time gives the rate it runs at, printed
 against two plain float32 matmuls timed in the same process: one of the update's shapes
-without the per-(seed, drone) batch ([S E N K, 64] @ [64, 64]) and a square 1024^3. The
-last line is JSON. The defaults (16 seeds x 64 episodes) are one device's share of
-`uavmeta bench train`'s 32 seeds x 64 episodes on a 2-core machine.
+without the per-(seed, drone) batch ([S E N K, 64] @ [64, 64]) and a square 1024^3, and
+the three products of one batched layer (forward; weight gradient with the activations
+row-major, as autodiff stores them, and feature-major). The last line is JSON. The
+defaults (16 seeds x 64 episodes) are one device's share of `uavmeta bench train`'s 32
+seeds x 64 episodes on a 2-core machine.
 """
 
 from __future__ import annotations
@@ -46,6 +48,32 @@ def _matmul_gflops(rows: int, inner: int, cols: int) -> float:
     b = jax.random.normal(k2, (inner, cols))
     mm = jax.jit(lambda a, b: a @ b)
     return 2.0 * rows * inner * cols / _seconds(mm, a, b, repeats=10) / 1e9
+
+
+def _batched_gflops(batch: int, rows: int, width: int) -> dict[str, float]:
+    """GFLOP/s of the three products of a batch of dense layers [rows, width] @ [width,
+    width] (one per seed and drone): the forward product, the weight gradient with the
+    activations stored row-major ([batch, rows, width], as autodiff gets them) and the
+    same gradient with them stored feature-major ([batch, width, rows])."""
+    k1, k2, k3 = jax.random.split(jax.random.key(1), 3)
+    x = jax.random.normal(k1, (batch, rows, width))
+    g = jax.random.normal(k2, (batch, rows, width))
+    w = jax.random.normal(k3, (batch, width, width))
+    xt, gt = jnp.swapaxes(x, 1, 2).copy(), jnp.swapaxes(g, 1, 2).copy()
+    flop = 2.0 * batch * rows * width * width
+    cases = {
+        "forward": (lambda x, w: jnp.einsum("bmk,bkn->bmn", x, w), x, w),
+        "weight gradient, row-major": (lambda x, g: jnp.einsum("bmk,bmn->bkn", x, g), x, g),
+        "weight gradient, feature-major": (
+            lambda x, g: jnp.einsum("bkm,bnm->bkn", x, g),
+            xt,
+            gt,
+        ),
+    }
+    return {
+        name: flop / _seconds(jax.jit(f), a, b, repeats=10) / 1e9
+        for name, (f, a, b) in cases.items()
+    }
 
 
 def main() -> None:
@@ -98,6 +126,9 @@ def main() -> None:
     hidden = cfg.network.actor_hidden[0]
     plain = _matmul_gflops(states, hidden, hidden)
     square = _matmul_gflops(1024, 1024, 1024)
+    batched = _batched_gflops(
+        args.seeds * cfg.world.n_drones, states // (args.seeds * cfg.world.n_drones), hidden
+    )
     update_rate = flops / update_s / 1e9
     episodes = args.seeds * args.episodes
     print(f"{args.seeds} seeds x {args.episodes} episodes per iteration, one device")
@@ -110,6 +141,8 @@ def main() -> None:
     print(f"update rate      {update_rate:8.1f} GFLOP/s")
     print(f"plain matmul     {plain:8.1f} GFLOP/s ([{states}, {hidden}] @ [{hidden}, {hidden}])")
     print(f"square matmul    {square:8.1f} GFLOP/s (1024^3)")
+    for name, rate in batched.items():
+        print(f"batched {name:31s} {rate:6.1f} GFLOP/s")
     print(
         f"update at the plain matmul's rate: {1e3 * flops / plain / 1e9:.1f} ms, "
         f"at most {episodes / (flops / plain / 1e9):,.0f} episodes/s on this core "
@@ -128,6 +161,7 @@ def main() -> None:
                 "plain_matmul_gflops_per_s": plain,
                 "square_matmul_gflops_per_s": square,
                 "update_over_plain_matmul": update_rate / plain,
+                "batched_gflops_per_s": batched,
             }
         )
     )
