@@ -107,21 +107,31 @@ def oracle_table(
                 "proven": res.proven,
                 "seconds": res.seconds,
             }
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            tmp = cache.with_suffix(".tmp")
-            tmp.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
-            tmp.replace(cache)
+            save_results(cache, doc, sort_keys=True)
             print(f"oracle seed {s}: G {res.utility:.4f} ({res.seconds:.0f} s)", flush=True)
         out[int(s)] = entries[str(s)]
     return out
 
 
-def save_results(path: Path, doc: dict) -> None:
+def load_results(path: Path, keep: bool, **identity) -> dict:
+    """The results document of a benchmark that trains rows: the one in `path` when `keep`
+    is true and it was made with the same `identity` (e.g. ``iterations=2000,
+    seeds=[0, ..., 9]``), else a fresh one; `identity` and ``preset: paper`` are set in
+    it. Its rows (``doc["rows"]``) are then the ones a rerun may skip."""
+    doc = json.loads(path.read_text()) if keep and path.is_file() else {}
+    if any(doc.get(k) != v for k, v in identity.items()):
+        doc = {}
+    doc.update({**identity, "preset": "paper"})
+    doc.setdefault("rows", {})
+    return doc
+
+
+def save_results(path: Path, doc: dict, sort_keys: bool = False) -> None:
     """Write `doc` as JSON to `path` atomically (a temporary file renamed into place), so
     an interrupted benchmark leaves the previous file or the new one, never half of one."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=1) + "\n")
+    tmp.write_text(json.dumps(doc, indent=1, sort_keys=sort_keys) + "\n")
     tmp.replace(path)
 
 

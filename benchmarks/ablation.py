@@ -27,7 +27,7 @@ import argparse
 import json
 
 import numpy as np
-from _learning import RESULTS, mean_ci, save_results, train_variant
+from _learning import RESULTS, load_results, mean_ci, save_results, train_variant
 
 from uavmeta.reproduce.studies import ABLATION_ROWS, ABLATION_STEP_SIZES, ABLATION_STEPS
 
@@ -98,11 +98,9 @@ def main() -> None:
     if unknown:
         ap.error(f"--only {unknown[0]}: unknown row; allowed: {', '.join(ROWS)}")
     seeds = list(range(args.seeds))
-    doc = json.loads(out.read_text()) if out.is_file() else {}
-    if doc.get("iterations") != args.iterations or doc.get("seeds") != seeds:
-        doc = {}
-    doc.update({"preset": "paper", "iterations": args.iterations, "seeds": seeds})
-    rows = doc.setdefault("rows", {})
+    # rows of other --only selections are kept; --resume decides which rows rerun
+    doc = load_results(out, True, iterations=args.iterations, seeds=seeds)
+    rows = doc["rows"]
     for key in args.only or list(ROWS):
         desc, ov = ROWS[key]
         ov = [*ov, *COMMON, f"train.episodes_per_iteration={args.episodes}"]

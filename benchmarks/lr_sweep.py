@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from _learning import RESULTS, mean_ci, save_results, train_variant
+from _learning import RESULTS, load_results, mean_ci, save_results, train_variant
 
 ACTOR_LRS = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
 CRITIC_LRS = (1e-3, 3e-3, 1e-2)
@@ -112,11 +112,8 @@ def main() -> None:
     if unknown:
         ap.error(f"--only {unknown[0]}: unknown learner; allowed: {', '.join(LEARNERS)}")
     seeds = list(range(100, 100 + args.seeds))
-    doc = json.loads(out.read_text()) if out.is_file() and args.resume else {}
-    if doc.get("iterations") != args.iterations or doc.get("seeds") != seeds:
-        doc = {}
-    doc.update({"iterations": args.iterations, "seeds": seeds, "preset": "paper"})
-    rows = doc.setdefault("rows", {})
+    doc = load_results(out, args.resume, iterations=args.iterations, seeds=seeds)
+    rows = doc["rows"]
     names = args.only or list(LEARNERS)
     for name in names:
         for a in ACTOR_LRS:

@@ -21,7 +21,7 @@ import argparse
 import json
 
 import numpy as np
-from _learning import RESULTS, mean_ci, save_results, train_variant
+from _learning import RESULTS, load_results, mean_ci, save_results, train_variant
 
 LEVERS: dict[str, list[str]] = {
     "default": [],
@@ -94,11 +94,8 @@ def main() -> None:
         print(levers_markdown(json.loads(RESULTS_FILE.read_text())))
         return
     seeds = list(range(100, 100 + args.seeds))
-    doc = json.loads(RESULTS_FILE.read_text()) if args.resume and RESULTS_FILE.is_file() else {}
-    if doc.get("iterations") != args.iterations or doc.get("seeds") != seeds:
-        doc = {}
-    doc.update({"preset": "paper", "iterations": args.iterations, "seeds": seeds})
-    rows = doc.setdefault("rows", {})
+    doc = load_results(RESULTS_FILE, args.resume, iterations=args.iterations, seeds=seeds)
+    rows = doc["rows"]
     for name, ov in LEVERS.items():
         if name in rows and rows[name]["overrides"] == ov:
             continue

@@ -126,9 +126,9 @@ def main() -> None:
     hidden = cfg.network.actor_hidden[0]
     plain = _matmul_gflops(states, hidden, hidden)
     square = _matmul_gflops(1024, 1024, 1024)
-    batched = _batched_gflops(
-        args.seeds * cfg.world.n_drones, states // (args.seeds * cfg.world.n_drones), hidden
-    )
+    # one network per (seed, drone), each over its E K decision slots
+    networks, slots = args.seeds * cfg.world.n_drones, args.episodes * cfg.world.max_steps
+    batched = _batched_gflops(networks, slots, hidden)
     update_rate = flops / update_s / 1e9
     episodes = args.seeds * args.episodes
     print(f"{args.seeds} seeds x {args.episodes} episodes per iteration, one device")

@@ -491,11 +491,14 @@ def adapt_compare_cmd(
 
     doc_a, tasks_a = _paired_study(run_a)
     doc_b, tasks_b = _paired_study(run_b)
-    differ = [k for k in tasks_a if tasks_a[k] != tasks_b[k]]
+    from uavmeta.runner.checkpoints import config_differences
+
+    differ = config_differences(tasks_a, tasks_b)
     if differ:
         fail(
             f"RUN_B: {str(run_b)!r} adapted to other unseen tasks than {str(run_a)!r} "
-            f"({', '.join(differ)} differ); compare runs of one meta-training run's tasks"
+            f"({', '.join(differ[:3])}{' ...' if len(differ) > 3 else ''} differ); "
+            "compare runs of one meta-training run's tasks"
         )
     try:
         cmp = compare_adaptations(doc_a["summary"], doc_b["summary"])
