@@ -17,6 +17,17 @@ os.environ.setdefault(
     str(Path(tempfile.gettempdir()) / f"uavmeta-test-jax-cache-{os.getuid()}"),
 )
 
+# Cache every program, not only those that compile for over a second (JAX's default): the
+# workers and the subprocesses compile many of the same small ones.
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+
+from uavmeta._host import fast_compile  # noqa: E402  (imports no JAX)
+
+# The suite's programs run for milliseconds and compile for seconds: compile them as
+# `uavmeta reproduce --quick` does (numbers equal to rounding; every process of the suite,
+# subprocesses included, inherits the setting, so bit-for-bit checks compare like with like).
+fast_compile()
+
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 

@@ -14,10 +14,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from uavmeta.algos.train import seed_env, seed_keys
 from uavmeta.config import load_config
-from uavmeta.env.core import instance_env_params, make_env_params, rollout
+from uavmeta.env.core import make_env_params, rollout
 from uavmeta.env.policies import masked_categorical, plan_policy, random_feasible_policy
-from uavmeta.scenario.instance import generate_instance
 from uavmeta.scenario.layout import sample_layout
 from uavmeta.scenario.tasks import sample_realization, sample_task
 
@@ -43,8 +43,8 @@ def counted(policy):
 
 
 def env_batch(cfg, seeds):
-    envs = [instance_env_params(generate_instance(cfg, s)) for s in seeds]
-    return jax.tree.map(lambda *x: jnp.stack(x), *envs)
+    """EnvParams [B] of the seeds' worlds, drawn as training draws them (one program)."""
+    return jax.jit(jax.vmap(lambda key: seed_env(key, cfg)[2]))(seed_keys(seeds))
 
 
 def uniforms(key, batch, cfg):

@@ -5,7 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats as _scipy_stats
+
+# scipy.special's Student-t inverse gives scipy.stats.t.ppf's numbers; importing it costs
+# a quarter of scipy.stats' second at every command's start.
+from scipy.special import stdtrit
 
 __all__ = ["G_BOUNDS", "mean_ci95", "t_quantile_975"]
 
@@ -16,7 +19,7 @@ to it."""
 
 def t_quantile_975(df: int) -> float:
     """The 0.975 quantile of Student's t with `df` degrees of freedom (NaN if df < 1)."""
-    return float(_scipy_stats.t.ppf(0.975, df)) if df >= 1 else math.nan
+    return float(stdtrit(df, 0.975)) if df >= 1 else math.nan
 
 
 def mean_ci95(values, bounds: tuple[float, float] | None = None) -> tuple[float, float, float]:

@@ -10,22 +10,9 @@ from typing import Annotated
 
 import typer
 
+from uavmeta._host import fast_compile
 from uavmeta.cli._app import app, fail, plural
 from uavmeta.reproduce.names import FIGURE_LABELS
-
-QUICK_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
-"""XLA flags of ``--quick``: its programs run for seconds but compile for much longer, and
-these cut the compile time by about 40% (measured, docs/reproduce.md)."""
-
-
-def _fast_compile() -> None:
-    """Add `QUICK_XLA_FLAGS` to XLA_FLAGS (effective before XLA's first computation, which
-    has not happened when a command starts)."""
-    import os
-
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_backend_optimization_level" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {QUICK_XLA_FLAGS}".strip()
 
 
 @app.command("reproduce")
@@ -79,7 +66,7 @@ def reproduce_cmd(
     if out.exists() and not out.is_dir():
         fail(f"--out: {str(out)!r} is a file, not a directory")
     if quick:
-        _fast_compile()
+        fast_compile()
     from uavmeta.reproduce import BUDGETS, PartError, reproduce
     from uavmeta.runner.jobs import NonFiniteError, RunError
 

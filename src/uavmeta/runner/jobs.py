@@ -297,7 +297,10 @@ def run_job(
     with ChunkRunner(on_stop) as runner:
         status = _status_line(progress, job.desc)
         if host["state"] is None:
-            host["state"] = jax.tree.map(np.asarray, runner.call(job.init, status=status))
+            # One compiled program, not one per eager op: a run's setup would otherwise
+            # compile dozens of tiny programs (seconds on a small world).
+            state = runner.call(jax.jit(job.init), status=status)
+            host["state"] = jax.tree.map(np.asarray, state)
         bounds = chunk_bounds(start, job.total, job.chunk)
         if bounds:
             advance = jax.jit(job.advance)
