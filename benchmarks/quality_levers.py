@@ -38,6 +38,25 @@ LEVERS: dict[str, list[str]] = {
     "entropy bonus 0.3": ["train.entropy_coef=0.3"],
     "E = 16": ["train.episodes_per_iteration=16"],
     "E = 16, entropy bonus 0.1": ["train.episodes_per_iteration=16", "train.entropy_coef=0.1"],
+    "E = 64": ["train.episodes_per_iteration=64"],
+    "E = 64, entropy bonus 0.1": ["train.episodes_per_iteration=64", "train.entropy_coef=0.1"],
+    "E = 64, entropy bonus 0.03": ["train.episodes_per_iteration=64", "train.entropy_coef=0.03"],
+    "E = 64, actor_lr 3e-2": ["train.episodes_per_iteration=64", "train.actor_lr=3e-2"],
+    "E = 64, entropy bonus 0.03, lambda 1": [
+        "train.episodes_per_iteration=64",
+        "train.entropy_coef=0.03",
+        "algo.lam=1.0",
+    ],
+    "E = 64, entropy bonus 0.03, critic_lr 1e-2": [
+        "train.episodes_per_iteration=64",
+        "train.entropy_coef=0.03",
+        "train.critic_lr=1e-2",
+    ],
+    "E = 64, entropy bonus 0.03, actor_lr 3e-3": [
+        "train.episodes_per_iteration=64",
+        "train.entropy_coef=0.03",
+        "train.actor_lr=3e-3",
+    ],
 }
 """Row -> its overrides of the `paper` preset (a new lever is one entry)."""
 
