@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from _subproc import run_pytest
+from uavmeta._host import FAST_COMPILE_XLA_FLAGS, fast_compile
 from uavmeta.algos.devices import host_devices, over_devices
 from uavmeta.algos.train import make_trainer, seed_keys
 from uavmeta.config import load_config
@@ -60,6 +61,17 @@ def test_host_devices_respects_an_existing_count(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_foo=1")
     host_devices(7)
     assert os.environ["XLA_FLAGS"] == "--xla_cpu_foo=1 --xla_force_host_platform_device_count=7"
+
+
+def test_fast_compile_adds_its_flags_once_and_keeps_a_given_level(monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_foo=1")
+    fast_compile()
+    assert os.environ["XLA_FLAGS"] == f"--xla_cpu_foo=1 {FAST_COMPILE_XLA_FLAGS}"
+    fast_compile()  # a second call adds nothing
+    assert os.environ["XLA_FLAGS"] == f"--xla_cpu_foo=1 {FAST_COMPILE_XLA_FLAGS}"
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=3")
+    fast_compile()
+    assert os.environ["XLA_FLAGS"] == "--xla_backend_optimization_level=3"
 
 
 @pytest.mark.skipif(not os.environ.get(SUBPROCESS), reason="runs in the two-device subprocess")
