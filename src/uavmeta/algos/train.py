@@ -17,8 +17,10 @@ of any size, with a checkpoint between chunks, gives the same numbers bit for bi
 
 The world of a seed: unless an `EnvParams` is given, the key ``jax.random.key(seed)``
 names the layout (``fold_in(key, 0)``), the task (1) and, in ``fixed`` mode, the one
-realization that every episode replays (2), exactly as
-`uavmeta.scenario.instance.generate_instance(cfg, seed)`. In ``resample`` mode every
+realization that every episode replays (2), with the same keys and draws as
+`uavmeta.scenario.instance.generate_instance(cfg, seed)` (equal to float32 rounding, not
+bit for bit: that function runs the draws op by op, training inside one compiled
+program, and XLA rounds the two differently). In ``resample`` mode every
 episode draws a fresh realization of the seed's task. Parameters start from
 ``fold_in(key, 3)`` and the episodes' randomness from ``fold_in(key, 4)``.
 """
