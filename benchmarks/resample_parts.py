@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from functools import partial
 
 import jax
@@ -33,18 +32,15 @@ from uavmeta import _random
 from uavmeta.config import load_config
 from uavmeta.env.core import make_env_params, rollout
 from uavmeta.env.policies import random_feasible_policy
+from uavmeta.runner.bench import _rate
 from uavmeta.scenario import sample_layout, sample_realization, sample_task
 
 
 def _microseconds_per_item(fn, keys, seconds: float) -> float:
-    """Mean wall time of ``jit(vmap(fn))(keys)`` per key, in microseconds."""
-    run = jax.jit(jax.vmap(fn))
-    jax.block_until_ready(run(keys))
-    calls, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        jax.block_until_ready(run(keys))
-        calls += 1
-    return (time.perf_counter() - t0) / calls / keys.shape[0] * 1e6
+    """Mean wall time of ``jit(vmap(fn))(keys)`` per key, in microseconds (timed as `bench
+    env` times its rows, after a warm-up call)."""
+    items_per_s, _ = _rate(jax.jit(jax.vmap(fn)), lambda _: (keys,), keys.shape[0], seconds)
+    return 1e6 / items_per_s
 
 
 def main() -> None:
