@@ -24,15 +24,21 @@ def host_devices(n: int | None = None) -> None:
     Takes effect only before XLA's first computation (importing jax is fine); does
     nothing if XLA_FLAGS already sets a count.
     """
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        n = n or os.cpu_count() or 1
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+    n = n or os.cpu_count() or 1
+    _add_xla_flags(
+        "xla_force_host_platform_device_count", f"--xla_force_host_platform_device_count={n}"
+    )
 
 
 def fast_compile() -> None:
     """Add `FAST_COMPILE_XLA_FLAGS` to XLA_FLAGS, unless XLA_FLAGS already sets an
     optimisation level. Takes effect only before XLA's first computation."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_backend_optimization_level" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {FAST_COMPILE_XLA_FLAGS}".strip()
+    _add_xla_flags("xla_backend_optimization_level", FAST_COMPILE_XLA_FLAGS)
+
+
+def _add_xla_flags(setting: str, flags: str) -> None:
+    """Append `flags` to XLA_FLAGS unless XLA_FLAGS already mentions `setting` (a flag the
+    user chose wins)."""
+    current = os.environ.get("XLA_FLAGS", "")
+    if setting not in current:
+        os.environ["XLA_FLAGS"] = f"{current} {flags}".strip()
