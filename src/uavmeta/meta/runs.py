@@ -328,6 +328,85 @@ def _start(out, identity: dict, info, force: bool, resume: bool, cfg, **entries)
     return doc
 
 
+def _write_initialisation(out: Path, cfg, seed: int, table, state, fingerprints) -> None:
+    """The files every initialisation run leaves: metrics.parquet (`table`), init.npz
+    (`state.params`) and tasks.npz (the training tasks, fingerprints [M, J])."""
+    write_bytes_atomic(_parquet(table), out / "metrics.parquet")
+    write_bytes_atomic(npz_bytes(flat_params(state.params)), out / "init.npz")
+    write_bytes_atomic(_training_task_record(cfg, seed, fingerprints), out / "tasks.npz")
+
+
+def _task_training_run(
+    cfg,
+    seed: int,
+    out: Path,
+    trainer,
+    *,
+    kind: str,
+    per: int,
+    rows,
+    finish,
+    entries: dict,
+    info,
+    force: bool,
+    resume: bool,
+    progress: bool,
+    resume_command: str | None,
+    on_rows,
+) -> dict:
+    """The checkpointed loop shared by meta-training and pre-training: both advance
+    `trainer` (``init(key)``, ``tasks(key, i0, n)``, ``run(state, layout, tasks, n,
+    limit=)``) over the run's task stream, a meta-iteration of J tasks at a time.
+
+    kind: run.json's ``kind``; per: trainer iterations per meta-iteration (1 for MAML,
+    `updates_per_iteration` for pre-training); rows(m, i0): the metrics table of a
+    chunk's metrics; finish(state, m): writes the run's files and returns run.json's
+    additions; entries: run.json's fields after ``tasks`` and ``meta_iterations``."""
+    from uavmeta.meta.tasks import run_key, sample_run_layout
+    from uavmeta.runner.jobs import Job, run_job
+
+    key = run_key(seed)
+    total, chunk = trainer.iterations, int(cfg.run.chunk_iterations)
+    identity = {
+        "kind": kind,
+        "algo": cfg.algo.name,
+        "seed": int(seed),
+        "config": _identity_config(cfg),
+    }
+    doc = _start(
+        out,
+        identity,
+        info,
+        force,
+        resume,
+        cfg,
+        tasks=cfg.meta.tasks,
+        meta_iterations=total,
+        **entries,
+        mode=cfg.tasks.mode,
+        metrics="metrics.parquet",
+    )
+    layout = sample_run_layout(cfg, key)
+    job = Job(
+        identity=identity,
+        total=total,
+        chunk=chunk,
+        init=lambda: trainer.init(key),
+        # tasks and the limit are data, not constants: one program for every M
+        advance=lambda st, x: trainer.run(st, x[0], x[1], limit=x[2]),
+        inputs=lambda i0: (layout, trainer.tasks(key, i0, chunk), np.int32(total)),
+        iteration=lambda st: int(np.asarray(st.iteration)) // per,
+        finish=finish,
+        desc=kind,
+        unit="meta-it",
+        checkpoint_seconds=cfg.run.checkpoint_seconds,
+        metrics_axis=0,
+        check=lambda m, i0: _first_nonfinite(m["nonfinite"], i0, "meta-iteration"),
+        on_chunk=None if on_rows is None else lambda m, i0: on_rows(rows(m, i0)),
+    )
+    return run_job(job, out, doc, resume=resume, progress=progress, resume_command=resume_command)
+
+
 def meta_train_run(
     cfg,
     seed: int,
@@ -346,49 +425,19 @@ def meta_train_run(
     its rows of the metrics table (`meta_train_table`), e.g.
     `uavmeta.runner.tensorboard.TensorBoardLog.log_table`. Raises RunError or
     NonFiniteError. Returns run.json."""
-
     from uavmeta.meta.maml import make_meta_trainer
-    from uavmeta.meta.tasks import run_key, sample_run_layout
-    from uavmeta.runner.jobs import Job, run_job
 
     out = Path(out)
     trainer = make_meta_trainer(cfg)
-    key = run_key(seed)
-    total, chunk = trainer.iterations, int(cfg.run.chunk_iterations)
     mc = cfg.meta
-    identity = {
-        "kind": "meta-train",
-        "algo": cfg.algo.name,
-        "seed": int(seed),
-        "config": _identity_config(cfg),
-    }
-    doc = _start(
-        out,
-        identity,
-        info,
-        force,
-        resume,
-        cfg,
-        tasks=mc.tasks,
-        meta_iterations=total,
-        mode=cfg.tasks.mode,
-        metrics="metrics.parquet",
-    )
-    layout = sample_run_layout(cfg, key)
 
     def finish(state, m):
         table = meta_train_table(m)
         cols = {name: table[name].to_numpy() for name in ("meta_loss", "G_inner", "G_outer")}
         n = len(table)
         title = f"meta-training, seed {seed}, J = {mc.tasks}, {cfg.tasks.mode} mode"
-        files = {
-            "metrics.parquet": _parquet(table),
-            "init.npz": npz_bytes(flat_params(state.params)),
-            "tasks.npz": _training_task_record(cfg, seed, m["task_fingerprint"]),
-            "curves.png": meta_curves_png(table, title),
-        }
-        for name, data in files.items():
-            write_bytes_atomic(data, out / name)
+        _write_initialisation(out, cfg, seed, table, state, m["task_fingerprint"])
+        write_bytes_atomic(meta_curves_png(table, title), out / "curves.png")
         head = max(1, n // 10)
         return {
             "summary": {
@@ -401,24 +450,23 @@ def meta_train_run(
             }
         }
 
-    job = Job(
-        identity=identity,
-        total=total,
-        chunk=chunk,
-        init=lambda: trainer.init(key),
-        # tasks and the limit are data, not constants: one program for every M
-        advance=lambda st, x: trainer.run(st, x[0], x[1], limit=x[2]),
-        inputs=lambda i0: (layout, trainer.tasks(key, i0, chunk), np.int32(total)),
-        iteration=lambda st: int(np.asarray(st.iteration)),
+    return _task_training_run(
+        cfg,
+        seed,
+        out,
+        trainer,
+        kind="meta-train",
+        per=1,
+        rows=meta_train_table,
         finish=finish,
-        desc="meta-train",
-        unit="meta-it",
-        checkpoint_seconds=cfg.run.checkpoint_seconds,
-        metrics_axis=0,
-        check=lambda m, i0: _first_nonfinite(m["nonfinite"], i0, "meta-iteration"),
-        on_chunk=None if on_rows is None else lambda m, i0: on_rows(meta_train_table(m, i0)),
+        entries={},
+        info=info,
+        force=force,
+        resume=resume,
+        progress=progress,
+        resume_command=resume_command,
+        on_rows=on_rows,
     )
-    return run_job(job, out, doc, resume=resume, progress=progress, resume_command=resume_command)
 
 
 def pretrain_run(
@@ -436,37 +484,13 @@ def pretrain_run(
     """Pre-train (`uavmeta.meta.pretrain.make_pretrainer`) on the tasks meta-training run
     `seed` of `cfg` samples, into `out`. Arguments as `meta_train_run`'s (the rows are
     `pretrain_table`'s: one per VD-RL update)."""
-
     from uavmeta.meta.pretrain import make_pretrainer
-    from uavmeta.meta.tasks import run_key, sample_run_layout
-    from uavmeta.runner.jobs import Job, run_job
 
     out = Path(out)
     pt = make_pretrainer(cfg)
-    key = run_key(seed)
-    total, chunk, per = pt.iterations, int(cfg.run.chunk_iterations), pt.updates_per_iteration
+    total, per = pt.iterations, pt.updates_per_iteration
     mc = cfg.meta
     steps = mc.inner_steps + 1
-    identity = {
-        "kind": "pretrain",
-        "algo": cfg.algo.name,
-        "seed": int(seed),
-        "config": _identity_config(cfg),
-    }
-    doc = _start(
-        out,
-        identity,
-        info,
-        force,
-        resume,
-        cfg,
-        tasks=mc.tasks,
-        meta_iterations=total,
-        updates=total * per,
-        mode=cfg.tasks.mode,
-        metrics="metrics.parquet",
-    )
-    layout = sample_run_layout(cfg, key)
 
     def rows(m, i0: int = 0):
         return pretrain_table(m, i0, per, steps, mc.tasks)
@@ -477,14 +501,8 @@ def pretrain_run(
         cols = {"G": table["G"].to_numpy()}
         prints = m["task_fingerprint"].reshape(total, mc.tasks, steps)[:, :, 0]
         title = f"pre-training on the meta-training tasks, seed {seed}"
-        files = {
-            "metrics.parquet": _parquet(table),
-            "init.npz": npz_bytes(flat_params(state.params)),
-            "tasks.npz": _training_task_record(cfg, seed, prints),
-            "curves.png": curve_band_png(cols["G"][None, :], title),
-        }
-        for name, data in files.items():
-            write_bytes_atomic(data, out / name)
+        _write_initialisation(out, cfg, seed, table, state, prints)
+        write_bytes_atomic(curve_band_png(cols["G"][None, :], title), out / "curves.png")
         head = max(1, n // 10)
         return {
             "summary": {
@@ -495,23 +513,23 @@ def pretrain_run(
             }
         }
 
-    job = Job(
-        identity=identity,
-        total=total,
-        chunk=chunk,
-        init=lambda: pt.init(key),
-        advance=lambda st, x: pt.run(st, x[0], x[1], limit=x[2]),
-        inputs=lambda i0: (layout, pt.tasks(key, i0, chunk), np.int32(total)),
-        iteration=lambda st: int(np.asarray(st.iteration)) // per,
+    return _task_training_run(
+        cfg,
+        seed,
+        out,
+        pt,
+        kind="pretrain",
+        per=per,
+        rows=rows,
         finish=finish,
-        desc="pretrain",
-        unit="meta-it",
-        checkpoint_seconds=cfg.run.checkpoint_seconds,
-        metrics_axis=0,
-        check=lambda m, i0: _first_nonfinite(m["nonfinite"], i0, "meta-iteration"),
-        on_chunk=None if on_rows is None else lambda m, i0: on_rows(rows(m, i0)),
+        entries={"updates": total * per},
+        info=info,
+        force=force,
+        resume=resume,
+        progress=progress,
+        resume_command=resume_command,
+        on_rows=on_rows,
     )
-    return run_job(job, out, doc, resume=resume, progress=progress, resume_command=resume_command)
 
 
 def _params_digest(params) -> str:
