@@ -18,8 +18,9 @@ and reads their `run.json`. Runs are shared between rows where the commands are 
 same: pre-training ignores the settings of MAML's own step (`PRETRAIN_IGNORES`), and
 random initialisation depends only on the adaptation's settings. The paired
 comparisons are `uavmeta adapt-compare`'s (`uavmeta.meta.adapt.compare_adaptations`).
-Results go to ``benchmarks/results/meta_levers.json``; a run directory already
-complete under ``--out`` is kept.
+Results go to ``benchmarks/results/meta_levers.json`` (``meta_levers_20x10.json`` for
+``--tasks 20 --seeds 10``, the full study's size); a run directory already complete under
+``--out`` is kept.
 """
 
 from __future__ import annotations
@@ -80,7 +81,15 @@ PRETRAIN_IGNORES = (
 them share one pre-training run."""
 
 INITS = ("meta", "pre", "random")
-RESULTS_FILE = RESULTS / "meta_levers.json"
+
+
+def results_file(tasks: int, seeds: int) -> Path:
+    """Where the rows of a study size go: ``meta_levers.json`` for the 10 x 5 screen,
+    ``meta_levers_TxS.json`` for any other size (the full study: 20 x 10)."""
+    name = "meta_levers" if (tasks, seeds) == (10, 5) else f"meta_levers_{tasks}x{seeds}"
+    return RESULTS / f"{name}.json"
+
+
 COMMAND = "nice -n 5 python benchmarks/meta_levers.py"
 
 
@@ -158,11 +167,18 @@ def run_missing(cmds: dict, uavmeta: list[str]) -> None:
             sys.exit(f"meta_levers: {run} stopped (exit {code}); rerun to continue it")
 
 
-def summarise(cmds: dict) -> dict:
-    """The row's three summaries and its paired comparisons, from the adapt runs."""
+def summarise(cmds: dict, tasks: int, seeds: int) -> dict:
+    """The row's three summaries and its paired comparisons, from the adapt runs (which
+    must be studies of `tasks` x `seeds`)."""
     from uavmeta.meta.adapt import compare_adaptations
 
     docs = {i: json.loads((cmds[f"adapt-{i}"][0] / "run.json").read_text()) for i in INITS}
+    for i, d in docs.items():
+        if (d["unseen_tasks"], d["seeds_per_task"]) != (tasks, seeds):
+            sys.exit(
+                f"meta_levers: {cmds[f'adapt-{i}'][0]} is a study of {d['unseen_tasks']} x "
+                f"{d['seeds_per_task']}, not {tasks} x {seeds}; give another --out"
+            )
     s = {i: docs[i]["summary"] for i in INITS}
     pairs = {
         f"{a}/{b}": compare_adaptations(s[a], s[b])
@@ -232,27 +248,34 @@ def levers_markdown(doc: dict) -> str:
             f"| {ratio(mr['iterations_to_95pct_oracle'])} |"
         )
     s = doc["study"]
+    size = (
+        "" if (s["tasks"], s["seeds"]) == (10, 5) else f" --tasks {s['tasks']} --seeds {s['seeds']}"
+    )
     caption = (
         f"\n{s['tasks']} unseen tasks x {s['seeds']} seeds, {s['iterations']} adaptation "
         f"iterations, oracle {s['oracle_seconds']:g} s per task; entropy in nats per "
         "decision; ratios with 95% paired bootstrap intervals, differences with 95% "
         f"t-intervals over the curves.\nTables: `python benchmarks/meta_levers.py "
-        f"--markdown`; rows: `{COMMAND}`.\n"
+        f"--markdown{size}`; rows: `{COMMAND}{size}`.\n"
     )
     return "\n".join(a) + "\n\n" + "\n".join(b) + "\n" + caption
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, default=Path("runs/meta_levers"))
+    p.add_argument(
+        "--out", type=Path, help="run directory (default runs/meta_levers, or runs/meta_levers_TxS)"
+    )
     p.add_argument("--tasks", type=int, default=10, help="unseen tasks per study")
     p.add_argument("--seeds", type=int, default=5, help="seeds per unseen task")
     p.add_argument("--oracle-seconds", type=float, default=10.0)
     p.add_argument("--only", nargs="+", metavar="ROW", help="rows to run (default: all)")
-    p.add_argument("--markdown", action="store_true", help="print the tables and stop")
+    p.add_argument(
+        "--markdown", action="store_true", help="print the tables of this study size and stop"
+    )
     args = p.parse_args()
     if args.markdown:
-        print(levers_markdown(json.loads(RESULTS_FILE.read_text())))
+        print(levers_markdown(json.loads(results_file(args.tasks, args.seeds).read_text())))
         return
     study = {
         "tasks": args.tasks,
@@ -263,6 +286,8 @@ def main() -> None:
     unknown = sorted(set(args.only or ()) - set(LEVERS))
     if unknown:
         p.error(f"--only: unknown row(s) {unknown}; rows: {list(LEVERS)}")
+    if args.out is None:
+        args.out = Path("runs") / results_file(args.tasks, args.seeds).stem
     flags = [
         "--unseen-tasks",
         str(args.tasks),
@@ -273,7 +298,8 @@ def main() -> None:
         "--oracle-cache",
         str(args.out / "oracle-cache"),
     ]
-    doc = load_results(RESULTS_FILE, keep=True, study=study)  # another size: afresh
+    path = results_file(args.tasks, args.seeds)
+    doc = load_results(path, keep=True, study=study)
     uavmeta = [sys.executable, "-m", "uavmeta"]
     for name in args.only or LEVERS:
         cmds = lever_commands(LEVERS[name], args.out, flags)
@@ -281,10 +307,10 @@ def main() -> None:
         base = lever_commands(LEVERS[DEFAULT], args.out, flags)["meta"]
         run_missing({"meta": base}, uavmeta)
         run_missing(cmds, uavmeta)
-        row = summarise(cmds)
-        doc = load_results(RESULTS_FILE, keep=True, study=study)  # rows another run added
+        row = summarise(cmds, args.tasks, args.seeds)
+        doc = load_results(path, keep=True, study=study)  # rows another run added
         doc["rows"][name] = row
-        save_results(RESULTS_FILE, doc)
+        save_results(path, doc)
     print(levers_markdown(doc))
 
 
