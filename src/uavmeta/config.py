@@ -832,6 +832,12 @@ class MetaConfig(_Section):
     """How the meta-gradient treats the inner experience's dependence on the initial
     parameters: `none` (plain MAML-RL, the experience is data) or `score` (adds the
     score-function term of the post-adaptation utility, E-MAML style; docs/meta.md)."""
+    entropy_coef: float | None = Field(None, ge=0, le=10, allow_inf_nan=False)
+    """Entropy bonus of the VD-RL losses while the initialisation is learned (the inner
+    and outer losses of meta-training, and pre-training's updates); None: the same as
+    `train.entropy_coef`. The adaptation always uses `train.entropy_coef`, so a bonus
+    set here keeps the initialisation stochastic without changing the VD-RL that adapts
+    it (docs/meta.md)."""
 
 
 Config.model_rebuild()

@@ -62,6 +62,7 @@ __all__ = [
     "bound_loss",
     "experience_logp",
     "inner_update",
+    "learning_config",
     "make_meta_trainer",
     "make_sample_fn",
     "meta_objective",
@@ -265,13 +266,24 @@ META_ALGORITHMS = ("vdrl",)
 """Learners that can be meta-trained: per-drone actors under ``params["actor"]``."""
 
 
+def learning_config(cfg):
+    """`cfg` as meta- and pre-training use it: ``train.entropy_coef`` replaced by
+    ``meta.entropy_coef`` when that is set (`cfg` itself is not changed)."""
+    bonus = cfg.meta.entropy_coef
+    if bonus is None or bonus == cfg.train.entropy_coef:
+        return cfg
+    return cfg.model_copy(update={"train": cfg.train.model_copy(update={"entropy_coef": bonus})})
+
+
 def make_meta_trainer(cfg) -> MetaTrainer:
     """Build the `MetaTrainer` of config `cfg` (sections ``meta``, ``algo``, ``train``,
-    ``tasks``); ``algo.name`` must be one of `META_ALGORITHMS` (ValueError otherwise)."""
+    ``tasks``; the VD-RL losses with `learning_config`'s entropy bonus); ``algo.name``
+    must be one of `META_ALGORITHMS` (ValueError otherwise)."""
     from uavmeta.algos.networks import net_spec
     from uavmeta.algos.train import configured_algorithm
     from uavmeta.meta.tasks import sample_training_tasks, task_fingerprint
 
+    cfg = learning_config(cfg)
     if cfg.algo.name not in META_ALGORITHMS:
         raise ValueError(
             f"algo.name: meta-training learns {', '.join(META_ALGORITHMS)}; got {cfg.algo.name!r}"

@@ -50,10 +50,13 @@ class PreTrainer:
 
 
 def make_pretrainer(cfg, algo=None) -> PreTrainer:
-    """Build the `PreTrainer` of config `cfg` (the meta-training run it mirrors)."""
+    """Build the `PreTrainer` of config `cfg` (the meta-training run it mirrors; VD-RL
+    with `uavmeta.meta.maml.learning_config`'s entropy bonus, as meta-training's)."""
     from uavmeta.algos.train import make_trainer
+    from uavmeta.meta.maml import learning_config
     from uavmeta.meta.tasks import sample_training_tasks, task_fingerprint
 
+    cfg = learning_config(cfg)
     mc = cfg.meta
     steps = mc.inner_steps + 1
     per = updates_per_meta_iteration(cfg)
