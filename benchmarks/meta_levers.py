@@ -162,7 +162,13 @@ def run_missing(cmds: dict, uavmeta: list[str]) -> None:
         again = ["--resume"] if (run / "run.json").is_file() else ["--force"]
         full = [*uavmeta, *argv, "--out", str(run), *again, "--quiet"]
         print("+", " ".join(full[len(uavmeta) - 1 :]), flush=True)
-        code = subprocess.run(full).returncode
+        proc = subprocess.Popen(full)
+        while True:
+            try:
+                code = proc.wait()
+                break
+            except KeyboardInterrupt:  # the command got it too: let it save its checkpoint
+                continue
         if code:
             sys.exit(f"meta_levers: {run} stopped (exit {code}); rerun to continue it")
 
