@@ -176,7 +176,7 @@ def run_missing(cmds: dict, uavmeta: list[str]) -> None:
 def summarise(cmds: dict, tasks: int, seeds: int) -> dict:
     """The row's three summaries and its paired comparisons, from the adapt runs (which
     must be studies of `tasks` x `seeds`)."""
-    from uavmeta.meta.adapt import compare_adaptations
+    from uavmeta.meta.adapt import COMPARED, compare_adaptations
 
     docs = {i: json.loads((cmds[f"adapt-{i}"][0] / "run.json").read_text()) for i in INITS}
     for i, d in docs.items():
@@ -190,13 +190,10 @@ def summarise(cmds: dict, tasks: int, seeds: int) -> dict:
         f"{a}/{b}": compare_adaptations(s[a], s[b])
         for a, b in (("meta", "random"), ("meta", "pre"), ("pre", "random"))
     }
-    for p in pairs.values():
-        p.pop("curves", None)
-    keep = ("convergence_iteration", "iterations_to_95pct_oracle", "final_G", "G_over_oracle")
     out = {i: {k: v for k, v in s[i].items() if k != "per_curve"} for i in INITS}
     for i in INITS:
         out[i]["initial_entropy"] = _initial_entropy(cmds[f"adapt-{i}"][0])
-    out["pairs"] = {n: {k: p[k] for k in keep} for n, p in pairs.items()}
+    out["pairs"] = {n: {k: p[k] for k in COMPARED} for n, p in pairs.items()}
     out["commands"] = {k: " ".join(["uavmeta", *a, "--out", str(d)]) for k, (d, a) in cmds.items()}
     return out
 
