@@ -12,6 +12,7 @@ import json
 import os
 import random
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -34,6 +35,7 @@ from uavmeta.runner.checkpoints import (
     save_checkpoint,
 )
 from uavmeta.runner.loop import chunk_bounds
+from uavmeta.runner.runs import RunError, load_run
 
 TINY = [
     "world.n_drones=2",
@@ -46,8 +48,9 @@ TINY = [
     "network.mixer_hyper_hidden=8",
 ]
 CHUNKED = ["run.chunk_iterations=20", "run.checkpoint_seconds=0"]
-# The SIGKILL test's run: ten chunks, nine of them (well over the 0.3 s of the random
-# kill moment) still to run after the first checkpoint.
+# The SIGKILL test's run: ten chunks, nine of them still to run after the first
+# checkpoint. On a fast machine they can all end within the random kill moment (up to
+# 0.3 s), so the kill may land in training or in the writing of the final files.
 KILL_ITERATIONS = 200
 
 
@@ -115,7 +118,10 @@ def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_c
     header = read_header(killed / "checkpoint.npz")
     if doc["status"] != "complete":
         assert 0 < header["iteration"] <= KILL_ITERATIONS
-        assert not (killed / "metrics.parquet").exists()
+        # A kill inside `finish` can leave final files written before run.json says
+        # complete; readers must refuse such a run and name the resume command.
+        with pytest.raises(RunError, match="--resume"):
+            load_run(killed)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp dirs
     if doc["status"] != "complete":
         res = subprocess.run(
@@ -126,6 +132,25 @@ def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_c
         )
         assert res.returncode == 0, res.stderr
     _same_run_files(ref, killed)
+
+    # The narrowest window, made on purpose: every final file written, run.json not yet
+    # complete. --resume starts from the last checkpoint and ends with the same files.
+    in_finish = tmp_path / "in-finish"
+    shutil.copytree(ref, in_finish)
+    unfinished = json.loads((in_finish / "run.json").read_text())
+    unfinished.update(status="running", iteration=KILL_ITERATIONS)
+    (in_finish / "run.json").write_text(json.dumps(unfinished))
+    with pytest.raises(RunError, match="--resume"):
+        load_run(in_finish)
+    res = subprocess.run(
+        [*_train_argv(in_finish, KILL_ITERATIONS, ["--quiet"]), "--resume"],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0, res.stderr
+    assert json.loads((in_finish / "run.json").read_text())["status"] == "complete"
+    _same_run_files(ref, in_finish)
     from uavmeta.runner.tensorboard import read_scalars
 
     g = read_scalars(tmp_path / "tb")["G"]
