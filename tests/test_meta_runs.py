@@ -22,6 +22,7 @@ import pandas as pd
 import pytest
 
 from uavmeta.config import load_config
+from uavmeta.meta.runs import load_init
 from uavmeta.meta.tasks import (
     check_unseen,
     run_key,
@@ -30,6 +31,7 @@ from uavmeta.meta.tasks import (
     task_fingerprint,
     unseen_task_keys,
 )
+from uavmeta.runner.jobs import RunError
 
 TINY = [
     "world.n_drones=2",
@@ -124,7 +126,14 @@ def _kill_then_resume(argv: list[str], out: Path, env: dict, seed: int) -> None:
     doc = json.loads((out / "run.json").read_text())  # whatever is on disk is consistent
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no temp dirs
     if doc["status"] != "complete":
-        assert not (out / "metrics.parquet").exists()
+        # A kill inside `finish` may leave final files written before run.json says
+        # complete; until it is resumed, the run's readers refuse it.
+        if doc["kind"] == "adapt":
+            res = _cli(["adapt-compare", out, out])
+            assert res.exit_code == 2 and "not complete" in res.output, res.output
+        else:
+            with pytest.raises(RunError, match="--resume"):
+                load_init(out)
         res = subprocess.run([*argv, "--resume"], env=env, capture_output=True, text=True)
         assert res.returncode == 0, res.stderr[-3000:]
 
