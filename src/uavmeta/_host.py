@@ -1,12 +1,22 @@
-"""XLA's host settings, made before XLA starts: the host device count and the fast-compile
-flags (no JAX import here, so that the command line can call it first and `uavmeta
---help` stays free of JAX)."""
+"""XLA's host settings, made before XLA starts: the host device count, the fast-compile
+flags and the persistent compilation cache (no JAX import here, so that the command line
+can call it first and `uavmeta --help` stays free of JAX)."""
 
 from __future__ import annotations
 
 import os
 
-__all__ = ["FAST_COMPILE_XLA_FLAGS", "fast_compile", "host_devices"]
+__all__ = [
+    "COMPILATION_CACHE_MAX_BYTES",
+    "FAST_COMPILE_XLA_FLAGS",
+    "compilation_cache",
+    "fast_compile",
+    "host_devices",
+]
+
+COMPILATION_CACHE_MAX_BYTES = 2 * 1024**3
+"""Size bound of the command line's default compilation cache: beyond it, JAX evicts the
+least recently used programs."""
 
 FAST_COMPILE_XLA_FLAGS = (
     "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
@@ -34,6 +44,35 @@ def fast_compile() -> None:
     """Add `FAST_COMPILE_XLA_FLAGS` to XLA_FLAGS, unless XLA_FLAGS already sets an
     optimisation level. Takes effect only before XLA's first computation."""
     _add_xla_flags("xla_backend_optimization_level", FAST_COMPILE_XLA_FLAGS)
+
+
+def compilation_cache() -> str | None:
+    """Turn on JAX's persistent compilation cache in a per-user folder, unless the
+    environment already decides (docs/cli.md, Compilation cache).
+
+    A program compiled once is then loaded by later processes instead of compiled again
+    (the same executable, so the same numbers). The folder is
+    ``$XDG_CACHE_HOME/uavmeta/jax`` (default ``~/.cache/uavmeta/jax``); every program is
+    kept, however short its compile (a command's eager set-up compiles many small ones),
+    within `COMPILATION_CACHE_MAX_BYTES`. ``JAX_COMPILATION_CACHE_DIR`` set, even empty
+    (which turns the cache off), wins; so does a folder that cannot be created (no
+    cache). Returns the folder used, or None. Takes effect only before JAX's first
+    compilation.
+    """
+    if "JAX_COMPILATION_CACHE_DIR" in os.environ:
+        return os.environ["JAX_COMPILATION_CACHE_DIR"] or None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    folder = os.path.join(base, "uavmeta", "jax")
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError:
+        return None
+    if not os.access(folder, os.W_OK):
+        return None
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = folder
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(COMPILATION_CACHE_MAX_BYTES))
+    return folder
 
 
 def _add_xla_flags(setting: str, flags: str) -> None:

@@ -9,9 +9,10 @@ argument; nothing is written on failure. Output paths are checked before any wor
 
 from __future__ import annotations
 
-from uavmeta._host import host_devices
+from uavmeta._host import compilation_cache, host_devices
 
 host_devices()  # one XLA host device per core; must run before XLA's first computation
+compilation_cache()  # later runs load what earlier ones compiled (docs/cli.md)
 
 # Importing a command module registers its commands on `app`.
 from uavmeta.cli import bench, config, learn, meta, oracle, reproduce, scale, sim  # noqa: F401

@@ -1,0 +1,82 @@
+"""The command line's persistent compilation cache (`uavmeta._host.compilation_cache`):
+on by default in a per-user folder, and the environment's own setting always wins."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from uavmeta._host import COMPILATION_CACHE_MAX_BYTES, compilation_cache
+
+_CACHE_VARS = (
+    "JAX_COMPILATION_CACHE_DIR",
+    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
+    "JAX_COMPILATION_CACHE_MAX_SIZE",
+)
+
+
+@pytest.fixture
+def bare_env(monkeypatch, tmp_path):
+    for name in _CACHE_VARS:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    return tmp_path
+
+
+def test_default_folder_keeps_every_program_within_a_size_bound(bare_env):
+    folder = compilation_cache()
+    assert folder == str(bare_env / "xdg" / "uavmeta" / "jax")
+    assert os.path.isdir(folder)
+    assert os.environ["JAX_COMPILATION_CACHE_DIR"] == folder
+    assert os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] == "0"
+    assert os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"] == str(COMPILATION_CACHE_MAX_BYTES)
+
+
+def test_the_environment_wins(bare_env, monkeypatch):
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(bare_env / "mine"))
+    assert compilation_cache() == str(bare_env / "mine")
+    assert "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "")  # empty: the cache is off
+    assert compilation_cache() is None
+    assert os.environ["JAX_COMPILATION_CACHE_DIR"] == ""
+    assert not (bare_env / "xdg").exists()
+
+
+def test_a_given_size_and_compile_time_are_kept(bare_env, monkeypatch):
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_MAX_SIZE", "1000")
+    monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "2")
+    compilation_cache()
+    assert os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"] == "1000"
+    assert os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] == "2"
+
+
+def test_a_folder_that_cannot_be_made_means_no_cache(bare_env, monkeypatch):
+    (bare_env / "file").write_text("not a folder")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(bare_env / "file"))
+    assert compilation_cache() is None
+    assert "JAX_COMPILATION_CACHE_DIR" not in os.environ
+
+
+_PROGRAM = """
+import uavmeta.cli  # sets the cache up, as the command line does
+import jax, jax.numpy as jnp
+jax.jit(lambda x: jnp.sin(x) * 3.0 + 1.0)(jnp.arange(5.0)).block_until_ready()
+"""
+
+
+def test_a_second_process_loads_what_the_first_compiled(bare_env):
+    env = {k: v for k, v in os.environ.items() if k not in _CACHE_VARS}
+    env["XDG_CACHE_HOME"] = str(bare_env / "xdg")
+    folder = bare_env / "xdg" / "uavmeta" / "jax"
+
+    def entries():
+        return sorted(p.name for p in folder.iterdir() if p.name.endswith("-cache"))
+
+    subprocess.run([sys.executable, "-c", _PROGRAM], env=env, check=True, timeout=300)
+    first = entries()
+    assert first, "the first process wrote no cache entry"
+    subprocess.run([sys.executable, "-c", _PROGRAM], env=env, check=True, timeout=300)
+    assert entries() == first  # nothing compiled again
