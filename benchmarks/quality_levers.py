@@ -57,6 +57,16 @@ LEVERS: dict[str, list[str]] = {
         "train.entropy_coef=0.03",
         "train.actor_lr=3e-3",
     ],
+    "E = 64, entropy bonus 0.03, actor_lr 2e-2": [
+        "train.episodes_per_iteration=64",
+        "train.entropy_coef=0.03",
+        "train.actor_lr=2e-2",
+    ],
+    "E = 64, entropy bonus 0.03, halving in 3000 iterations": [
+        "train.episodes_per_iteration=64",
+        "train.entropy_coef=0.03",
+        "train.lr_decay_iterations=3000",
+    ],
 }
 """Row -> its overrides of the `paper` preset (a new lever is one entry)."""
 
