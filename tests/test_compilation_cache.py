@@ -35,6 +35,12 @@ def test_default_folder_keeps_every_program_within_a_size_bound(bare_env):
     assert os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"] == str(COMPILATION_CACHE_MAX_BYTES)
 
 
+def test_a_relative_xdg_cache_home_is_ignored(bare_env, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/cache")
+    monkeypatch.setenv("HOME", str(bare_env / "home"))
+    assert compilation_cache() == str(bare_env / "home" / ".cache" / "uavmeta" / "jax")
+
+
 def test_the_environment_wins(bare_env, monkeypatch):
     monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(bare_env / "mine"))
     assert compilation_cache() == str(bare_env / "mine")

@@ -52,16 +52,18 @@ def compilation_cache() -> str | None:
 
     A program compiled once is then loaded by later processes instead of compiled again
     (the same executable, so the same numbers). The folder is
-    ``$XDG_CACHE_HOME/uavmeta/jax`` (default ``~/.cache/uavmeta/jax``); every program is
-    kept, however short its compile (a command's eager set-up compiles many small ones),
-    within `COMPILATION_CACHE_MAX_BYTES`. ``JAX_COMPILATION_CACHE_DIR`` set, even empty
+    ``$XDG_CACHE_HOME/uavmeta/jax`` (``~/.cache/uavmeta/jax`` where that is unset or
+    relative); every program is kept, however short its compile (a command's eager
+    set-up compiles many small ones), within `COMPILATION_CACHE_MAX_BYTES`. ``JAX_COMPILATION_CACHE_DIR`` set, even empty
     (which turns the cache off), wins; so does a folder that cannot be created (no
     cache). Returns the folder used, or None. Takes effect only before JAX's first
     compilation.
     """
     if "JAX_COMPILATION_CACHE_DIR" in os.environ:
         return os.environ["JAX_COMPILATION_CACHE_DIR"] or None
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    base = os.environ.get("XDG_CACHE_HOME", "")
+    if not os.path.isabs(base):  # the XDG rule: a relative path is to be ignored
+        base = os.path.join(os.path.expanduser("~"), ".cache")
     folder = os.path.join(base, "uavmeta", "jax")
     try:
         os.makedirs(folder, exist_ok=True)
