@@ -54,10 +54,10 @@ def compilation_cache() -> str | None:
     (the same executable, so the same numbers). The folder is
     ``$XDG_CACHE_HOME/uavmeta/jax`` (``~/.cache/uavmeta/jax`` where that is unset or
     relative); every program is kept, however short its compile (a command's eager
-    set-up compiles many small ones), within `COMPILATION_CACHE_MAX_BYTES`. ``JAX_COMPILATION_CACHE_DIR`` set, even empty
-    (which turns the cache off), wins; so does a folder that cannot be created (no
-    cache). Returns the folder used, or None. Takes effect only before JAX's first
-    compilation.
+    set-up compiles many small ones), within `COMPILATION_CACHE_MAX_BYTES`.
+    ``JAX_COMPILATION_CACHE_DIR`` set, even empty (which turns the cache off), wins; so
+    does a folder that cannot be created (no cache). Returns the folder used, or None.
+    Takes effect only before JAX's first compilation.
     """
     if "JAX_COMPILATION_CACHE_DIR" in os.environ:
         return os.environ["JAX_COMPILATION_CACHE_DIR"] or None
