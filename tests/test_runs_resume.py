@@ -116,14 +116,13 @@ def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_c
     # Whatever was on disk is consistent: the checkpoint loads, run.json parses.
     doc = json.loads((killed / "run.json").read_text())
     header = read_header(killed / "checkpoint.npz")
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp dirs
     if doc["status"] != "complete":
         assert 0 < header["iteration"] <= KILL_ITERATIONS
         # A kill inside `finish` can leave final files written before run.json says
         # complete; readers must refuse such a run and name the resume command.
         with pytest.raises(RunError, match="--resume"):
             load_run(killed)
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp dirs
-    if doc["status"] != "complete":
         res = subprocess.run(
             [*_train_argv(killed, KILL_ITERATIONS, extra), "--resume"],
             env=env,
