@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import optax
 
 from uavmeta.algos.networks import NetSpec, actor_logits, masked_entropy, policy_mask
+from uavmeta.config import ALGO_CONFIGS
 from uavmeta.env.policies import masked_log_softmax
 
 __all__ = [
@@ -110,11 +111,20 @@ def gradient_update(algorithm: Algorithm, cfg, spec: NetSpec) -> Update:
     """One optimiser step per experience on the gradient of ``algorithm.loss``: the
     actors with step size ``train.actor_lr``, the critics (and any mixer) with
     ``train.critic_lr``; the schedule of `step_size` counts updates. The discount and
-    the loss options come from ``cfg.algo``, which must be this algorithm's section."""
+    the loss options come from ``cfg.algo``, which must be this algorithm's section when
+    the algorithm has one (`uavmeta.config.ALGO_CONFIGS`). A learner of the user's own,
+    with no section of its own, reads them from whichever learner's section the config
+    holds (VD-RL's by default; docs/extending.md)."""
     tc = cfg.train
-    if cfg.algo.name != algorithm.name:
+    if algorithm.name in ALGO_CONFIGS and cfg.algo.name != algorithm.name:
         raise ValueError(
             f"algo.name: the config is for {cfg.algo.name!r}, the update for {algorithm.name!r}"
+        )
+    if not hasattr(cfg.algo, "gamma"):
+        raise ValueError(
+            f"algo.name={cfg.algo.name!r}: {algorithm.name!r} takes its discount from the "
+            "config's algo section, and this one has no gamma; use a learner's section "
+            "(for example algo.name=vdrl)"
         )
     opt_a, opt_c = make_optimizer(tc.actor_lr, tc), make_optimizer(tc.critic_lr, tc)
     options = algorithm.loss_options(cfg.algo)

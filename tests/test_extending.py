@@ -1,0 +1,125 @@
+"""A learner of the user's own trains through the library without being registered
+(docs/extending.md), and the worked example of that page, `examples/rloo.py`, computes
+what it says."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uavmeta.algos.networks import net_spec
+from uavmeta.algos.rollout import collect
+from uavmeta.algos.train import make_train
+from uavmeta.config import load_config
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "rloo.py"
+TINY = [
+    "world.n_drones=2",
+    "world.n_clusters=3",
+    "world.users_per_cluster=4",
+    "world.max_steps=3",
+    "network.actor_hidden=[8]",
+    "network.critic_hidden=[8]",
+]
+
+
+@pytest.fixture(scope="module")
+def rloo():
+    spec = importlib.util.spec_from_file_location("rloo_example", EXAMPLE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_leave_one_out_advantage_by_hand(rloo):
+    # G = [0.2, 0.5, 0.8]: the others' means are 0.65, 0.5, 0.35, so A = [-0.45, 0, 0.45];
+    # the advantages of a batch always sum to 0.
+    adv = rloo.leave_one_out_advantage(jnp.array([0.2, 0.5, 0.8]))
+    np.testing.assert_allclose(adv, [-0.45, 0.0, 0.45], atol=1e-6)
+    g = jax.random.uniform(jax.random.key(0), (7,))
+    assert abs(float(jnp.sum(rloo.leave_one_out_advantage(g)))) < 1e-5
+
+
+def _experience(rloo, cfg, n_episodes: int):
+    from uavmeta.algos.train import seed_env
+
+    spec = net_spec(cfg)
+    params = rloo.init_params(jax.random.key(1), spec)
+    env = seed_env(jax.random.key(2), cfg)[2]
+    policy = rloo.ALGO.policy(spec)
+    exp, _ = collect(
+        policy, rloo.ALGO.policy_params(params, env), env, jax.random.key(3), n_episodes, spec
+    )
+    return spec, params, exp
+
+
+def test_the_actor_gradient_follows_the_better_episodes(rloo):
+    cfg = load_config("paper", TINY)
+    spec, params, exp = _experience(rloo, cfg, 4)
+
+    def grads(exp):
+        return jax.grad(lambda p: rloo.rloo_loss(p, exp, spec, 1.0)[0])(params)
+
+    # Equal utilities: no episode is better than the others, so no gradient at all.
+    flat = grads(dataclasses.replace(exp, utility=jnp.full_like(exp.utility, 0.5)))
+    assert all(float(jnp.max(jnp.abs(x))) == 0.0 for x in jax.tree.leaves(flat))
+    # Otherwise a small step along -gradient raises the log-probability of the best
+    # episode's actions and lowers the worst one's.
+    exp = dataclasses.replace(exp, utility=jnp.array([0.1, 0.4, 0.6, 0.9]))
+    step = jax.tree.map(lambda p, g: p - 1e-2 * g, params, grads(exp))
+
+    def episode_logp(p):
+        from uavmeta.algos.base import action_log_probs
+
+        logp, _ = action_log_probs(p["actor"], exp, spec)
+        return jnp.sum(logp, axis=(1, 2))  # [E]
+
+    change = episode_logp(step) - episode_logp(params)
+    assert float(change[3]) > 0 > float(change[0])
+
+
+def test_an_unregistered_learner_trains_through_make_train(rloo):
+    cfg = load_config("paper", [*TINY, "train.episodes_per_iteration=4"])
+    train = jax.jit(make_train(cfg, rloo.ALGO, iterations=3))
+    params, metrics = train(jax.random.key(0))
+    start = rloo.init_params(jax.random.fold_in(jax.random.key(0), 3), net_spec(cfg))
+    assert jax.tree.structure(params) == jax.tree.structure(start)
+    assert np.all(np.isfinite(metrics["G"])) and metrics["G"].shape == (3,)
+    assert np.all(metrics["nonfinite"] == 0)
+    again, metrics2 = train(jax.random.key(0))
+    np.testing.assert_array_equal(metrics["G"], metrics2["G"])
+    moved = [
+        float(jnp.max(jnp.abs(a - b)))
+        for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(start), strict=True)
+    ]
+    assert max(moved) > 0
+
+
+def test_an_unregistered_learner_needs_a_discount_in_the_config(rloo):
+    cfg = load_config("paper", [*TINY, "algo.name=random"])
+    with pytest.raises(ValueError, match="algo.name='random'.*no gamma"):
+        make_train(cfg, rloo.ALGO)
+
+
+def test_the_example_compares_with_vdrl_and_refuses_bad_flags(rloo, capsys):
+    sets = sum([["--set", o] for o in TINY], [])
+    out = rloo.main([*sets, "--seeds", "2", "--iterations", "4", "--episodes", "2"])
+    printed = capsys.readouterr().out
+    assert "rloo: final G" in printed and "vdrl: final G" in printed
+    diff = out["rloo"]["final_G"] - out["vdrl"]["final_G"]
+    assert out["difference"][0] == pytest.approx(float(np.mean(diff)))
+    for argv, message in (
+        (["--episodes", "1"], "--episodes: RLOO needs at least 2"),
+        (["--set", "train.actr_lr=1"], "did you mean train.actor_lr"),
+        (["--preset", "nope"], "unknown preset 'nope'"),
+    ):
+        with pytest.raises(SystemExit) as exit_info:
+            rloo.main(argv)
+        assert exit_info.value.code == 2
+        assert message in capsys.readouterr().err
