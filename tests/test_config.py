@@ -312,6 +312,23 @@ def test_paper_presets_hold_the_default_vdrl_and_the_paper_as_written():
     assert Config().algo == paper  # no preset: the same defaults
 
 
+@pytest.mark.parametrize("name", ["iac", "qmix", "ippo", "mappo"])
+def test_each_learners_preset_is_paper_at_its_pick_of_the_step_size_sweep(name):
+    import json
+    from pathlib import Path
+
+    sweep = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "lr_sweep.json"
+    best = json.loads(sweep.read_text())["best"][name]
+    own = load_config(f"paper_{name}")
+    assert own.algo == algo_defaults(name)
+    assert (own.train.actor_lr, own.train.critic_lr) == (best["actor_lr"], best["critic_lr"])
+    steps = f"train.actor_lr={best['actor_lr']!r}", f"train.critic_lr={best['critic_lr']!r}"
+    assert own == load_config("paper", [f"algo.name={name}", *steps])  # nothing else differs
+    from uavmeta.reproduce.studies import learner_overrides
+
+    assert own == load_config("paper", learner_overrides(name))  # what reproduce trains
+
+
 @pytest.mark.parametrize("name", list(ALGO_CONFIGS))
 def test_algo_name_selects_that_algorithms_defaults(name):
     cfg = load_config("paper", [f"algo.name={name}"])

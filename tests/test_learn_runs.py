@@ -128,6 +128,34 @@ def test_cli_train_evaluate_and_bad_input(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+def test_a_learner_at_vdrls_step_sizes_is_told_its_own_pick(tmp_path):
+    from typer.testing import CliRunner
+
+    from uavmeta.cli import app
+    from uavmeta.cli.learn import step_size_note
+
+    def note(preset, overrides):
+        return step_size_note(load_config(preset, overrides), preset, overrides)
+
+    said = note("paper", ["algo.name=ippo"])
+    assert "--preset paper_ippo (actor 0.001, critic 0.003" in said
+    assert "train.actor_lr=0.01, train.critic_lr=0.003" in said
+    assert note("paper_ippo", []) is None  # already its pick
+    assert note("paper", ["algo.name=ippo", "train.actor_lr=0.05"]) is None  # chosen
+    assert note("paper", ["algo.name=qmix"]) is None  # QMIX's pick is VD-RL's
+    assert note("paper", ["algo.name=vdrl"]) is None and note("physical", ["algo.name=iac"]) is None
+    # The command says it before any work: here the output path is refused right after.
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    args = ["train", "--algo", "mappo", "--seeds", "1", "--out", str(blocker / "run")]
+    res = CliRunner().invoke(app, [*args, *sum([["--set", s] for s in TINY], [])])
+    assert res.exit_code == 2, res.output
+    assert "note: mappo trains at VD-RL's step sizes" in res.output
+    assert "--preset paper_mappo" in res.output
+    res = CliRunner().invoke(app, [*args, "--quiet", *sum([["--set", s] for s in TINY], [])])
+    assert res.exit_code == 2 and "note:" not in res.output
+
+
 def _brute_force_optimum(cfg, key) -> float:
     """Best G over every joint open-loop plan (each drone: up to K-1 clusters)."""
     _, _, env = seed_env(key, cfg)

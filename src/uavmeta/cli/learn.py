@@ -91,6 +91,9 @@ def train_cmd(
         ov.append(f"train.iterations={iterations}")
     cfg = load_cfg(preset, ov)
     algo = cfg.algo.name
+    note = step_size_note(cfg, preset, ov)
+    if note is not None and not quiet:
+        print(note, file=sys.stderr)
     from uavmeta.runner.scale import MemoryRefusal, check_memory
 
     try:
@@ -144,6 +147,29 @@ def train_cmd(
         f"{algo}: final G {s['final_G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] over "
         f"{plural(seeds, 'seed')}; converged {s['converged_seeds']}/{seeds}; "
         f"{doc['wall_s']:.1f} s; wrote {out}"
+    )
+
+
+def step_size_note(cfg, preset: str, overrides: list[str]) -> str | None:
+    """One line for a learner about to train at step sizes other than its own pick of
+    the step-size sweep, as ``--preset paper --algo ippo`` does (the `paper` preset
+    carries VD-RL's pick; the bundled preset ``paper_<algo>`` carries each other
+    learner's). None when there is nothing to say: another preset, no ``paper_<algo>``
+    preset, step sizes set on the command line, or already the learner's pick."""
+    from uavmeta.config import list_presets, load_config
+
+    own = f"paper_{cfg.algo.name}"
+    if preset != "paper" or own not in list_presets():
+        return None
+    if any(o.startswith(("train.actor_lr=", "train.critic_lr=")) for o in overrides):
+        return None
+    pick, have = load_config(own).train, cfg.train
+    if (have.actor_lr, have.critic_lr) == (pick.actor_lr, pick.critic_lr):
+        return None
+    return (
+        f"note: {cfg.algo.name} trains at VD-RL's step sizes (train.actor_lr={have.actor_lr:g}, "
+        f"train.critic_lr={have.critic_lr:g}); its own pick of the step-size sweep is "
+        f"--preset {own} (actor {pick.actor_lr:g}, critic {pick.critic_lr:g}; docs/learning.md)"
     )
 
 
