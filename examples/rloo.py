@@ -127,4 +127,8 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    sys.exit(main() and 0)
+    try:
+        main()
+    except KeyboardInterrupt:  # nothing is written, so there is nothing to save
+        print("rloo: interrupted", file=sys.stderr)
+        sys.exit(130)
