@@ -144,16 +144,20 @@ def test_a_learner_at_vdrls_step_sizes_is_told_its_own_pick(tmp_path):
     assert note("paper", ["algo.name=ippo", "train.actor_lr=0.05"]) is None  # chosen
     assert note("paper", ["algo.name=qmix"]) is None  # QMIX's pick is VD-RL's
     assert note("paper", ["algo.name=vdrl"]) is None and note("physical", ["algo.name=iac"]) is None
-    # The command says it before any work: here the output path is refused right after.
-    blocker = tmp_path / "file"
-    blocker.write_text("")
-    args = ["train", "--algo", "mappo", "--seeds", "1", "--out", str(blocker / "run")]
-    res = CliRunner().invoke(app, [*args, *sum([["--set", s] for s in TINY], [])])
-    assert res.exit_code == 2, res.output
-    assert "note: mappo trains at VD-RL's step sizes" in res.output
-    assert "--preset paper_mappo" in res.output
-    res = CliRunner().invoke(app, [*args, "--quiet", *sum([["--set", s] for s in TINY], [])])
-    assert res.exit_code == 2 and "note:" not in res.output
+    # The command says it once the run starts; a refused command says only its error.
+    sets = sum([["--set", s] for s in TINY], [])
+    args = ["train", "--algo", "iac", "--seeds", "1", "--iterations", "2", *sets]
+    res = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "run")])
+    assert res.exit_code == 0, res.output
+    assert "note: iac trains at VD-RL's step sizes" in res.stderr
+    assert "--preset paper_iac" in res.stderr
+    res = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "quiet"), "--quiet"])
+    assert res.exit_code == 0 and "note:" not in res.output
+    res = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "run")])  # exists
+    assert res.exit_code == 2 and res.stderr.strip().splitlines() == [
+        f"error: --out: {str(tmp_path / 'run')!r} exists; pass --resume to continue it or "
+        "--force to replace it"
+    ]
 
 
 def _brute_force_optimum(cfg, key) -> float:

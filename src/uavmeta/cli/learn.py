@@ -91,9 +91,6 @@ def train_cmd(
         ov.append(f"train.iterations={iterations}")
     cfg = load_cfg(preset, ov)
     algo = cfg.algo.name
-    note = step_size_note(cfg, preset, ov)
-    if note is not None and not quiet:
-        print(note, file=sys.stderr)
     from uavmeta.runner.scale import MemoryRefusal, check_memory
 
     try:
@@ -122,6 +119,9 @@ def train_cmd(
     argv = [a for a in sys.argv[1:] if a not in ("--resume", "--force")]
     command = "uavmeta " + shlex.join(argv)
     info = {"preset": preset, "overrides": ov, "command": command}
+    note = step_size_note(cfg, preset, ov)  # after every refusal: those stay one line
+    if note is not None and not quiet:
+        print(note, file=sys.stderr)
     with tensorboard_log(tensorboard, resume) as tb:
         try:
             doc = train_run(
