@@ -88,6 +88,19 @@ def fail(message: str) -> NoReturn:
     raise typer.Exit(code=2)
 
 
+def check_run_out(out: Path, force: bool, resume: bool) -> None:
+    """`fail` unless --out suits the run: a new run needs a path that does not exist
+    (or --force), --resume an existing run directory; never both flags."""
+    if resume and force:
+        fail("--resume and --force: choose one (continue the run, or replace it)")
+    if out.exists() and not out.is_dir():
+        fail(f"--out: {str(out)!r} is a file, not a run directory")
+    if resume and not out.is_dir():
+        fail(f"--out: {str(out)!r} does not exist; nothing to resume")
+    if out.exists() and not force and not resume:
+        fail(f"--out: {str(out)!r} exists; pass --resume to continue it or --force to replace it")
+
+
 def plural(count: int, noun: str, plural_form: str | None = None) -> str:
     """``"1 seed"``, ``"2 seeds"``, ``"0 seeds"``: a count with its noun agreeing."""
     word = noun if count == 1 else (plural_form or f"{noun}s")

@@ -15,6 +15,7 @@ from uavmeta.cli._app import (
     SetOpt,
     TensorBoardOpt,
     app,
+    check_run_out,
     fail,
     load_cfg,
     output_path,
@@ -78,14 +79,7 @@ def train_cmd(
         fail(f"--seed-base: must be non-negative, got {seed_base}")
     if iterations is not None and iterations < 1:
         fail(f"--iterations: must be at least 1, got {iterations}")
-    if resume and force:
-        fail("--resume and --force: choose one (continue the run, or replace it)")
-    if out.exists() and not out.is_dir():
-        fail(f"--out: {str(out)!r} is a file, not a run directory")
-    if resume and not out.is_dir():
-        fail(f"--out: {str(out)!r} does not exist; nothing to resume")
-    if out.exists() and not force and not resume:
-        fail(f"--out: {str(out)!r} exists; pass --resume to continue it or --force to replace it")
+    check_run_out(out, force, resume)
     ov = ([f"algo.name={algo}"] if algo is not None else []) + list(overrides or [])
     if iterations is not None:
         ov.append(f"train.iterations={iterations}")

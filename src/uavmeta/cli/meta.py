@@ -17,6 +17,7 @@ from uavmeta.cli._app import (
     TensorBoardOpt,
     app,
     bench_app,
+    check_run_out,
     fail,
     load_cfg,
     output_path,
@@ -49,17 +50,6 @@ _FROZEN_SECTIONS = ("world", "channel", "tasks", "network", "meta")
 def _command_line() -> str:
     argv = [a for a in sys.argv[1:] if a not in ("--resume", "--force")]
     return "uavmeta " + shlex.join(argv)
-
-
-def _check_out(out: Path, force: bool, resume: bool) -> None:
-    if resume and force:
-        fail("--resume and --force: choose one (continue the run, or replace it)")
-    if out.exists() and not out.is_dir():
-        fail(f"--out: {str(out)!r} is a file, not a run directory")
-    if resume and not out.is_dir():
-        fail(f"--out: {str(out)!r} does not exist; nothing to resume")
-    if out.exists() and not force and not resume:
-        fail(f"--out: {str(out)!r} exists; pass --resume to continue it or --force to replace it")
 
 
 def _check_out_writable(out: Path, force: bool, resume: bool) -> None:
@@ -113,6 +103,24 @@ def _run(fn, *args, tensorboard: Path | None, resume: bool, **kwargs):
             raise typer.Exit(code=1) from None
 
 
+def _launch(fn, cfg, seed: int, out: Path, preset, ov, force, resume, tensorboard, quiet):
+    """Run `meta_train_run` or `pretrain_run` as the command line does: the run.json
+    info (preset, overrides, command), the progress bar and the resume command."""
+    command = _command_line()
+    return _run(
+        fn,
+        cfg,
+        seed,
+        out,
+        info={"preset": preset, "overrides": ov, "command": command},
+        force=force,
+        resume=resume,
+        tensorboard=tensorboard,
+        progress=not quiet,
+        resume_command=command + " --resume",
+    )
+
+
 def _print_meta_table(out: Path, title: str, columns: dict[str, str]) -> None:
     """Ten rows of a run's metrics.parquet: block means of the given columns."""
     import numpy as np
@@ -153,26 +161,13 @@ def meta_train_cmd(
     tasks.npz, metrics.parquet and curves.png; Ctrl-C checkpoints and prints the resume
     command. Settings: the meta section (uavmeta config fields; docs/meta.md).
     """
-    _check_out(out, force, resume)
+    check_run_out(out, force, resume)
     cfg, ov = _meta_cfg(preset, overrides, tasks, meta_iterations)
     seed = _seed(seed)
     _check_out_writable(out, force, resume)
     from uavmeta.meta.runs import meta_train_run
 
-    command = _command_line()
-    info = {"preset": preset, "overrides": ov, "command": command}
-    doc = _run(
-        meta_train_run,
-        cfg,
-        seed,
-        out,
-        info=info,
-        force=force,
-        resume=resume,
-        tensorboard=tensorboard,
-        progress=not quiet,
-        resume_command=command + " --resume",
-    )
+    doc = _launch(meta_train_run, cfg, seed, out, preset, ov, force, resume, tensorboard, quiet)
     _print_meta_table(
         out,
         f"meta-training, J = {cfg.meta.tasks}, {cfg.tasks.mode} mode (block means)",
@@ -211,7 +206,7 @@ def pretrain_cmd(
     steps + 1) ordinary VD-RL updates per meta-iteration. Give the meta-train run with
     --meta, or the same --preset/--set/--tasks/--meta-iterations/--seed as it had.
     """
-    _check_out(out, force, resume)
+    check_run_out(out, force, resume)
     if meta is not None:
         given = [
             name
@@ -249,20 +244,7 @@ def pretrain_cmd(
     _check_out_writable(out, force, resume)
     from uavmeta.meta.runs import pretrain_run
 
-    command = _command_line()
-    info = {"preset": preset, "overrides": ov, "command": command}
-    doc = _run(
-        pretrain_run,
-        cfg,
-        seed_v,
-        out,
-        info=info,
-        force=force,
-        resume=resume,
-        tensorboard=tensorboard,
-        progress=not quiet,
-        resume_command=command + " --resume",
-    )
+    doc = _launch(pretrain_run, cfg, seed_v, out, preset, ov, force, resume, tensorboard, quiet)
     _print_meta_table(out, "pre-training (block means)", {"G": "G"})
     s = doc["summary"]
     print(
@@ -370,7 +352,7 @@ def adapt_cmd(
     with --seeds seeds. Reports the convergence iteration, iterations to 95% of the
     oracle's G, final G and G/oracle as means with 95% intervals over tasks x seeds.
     """
-    _check_out(out, force, resume)
+    check_run_out(out, force, resume)
     if unseen_tasks < 1:
         fail(f"--unseen-tasks: must be at least 1, got {unseen_tasks}")
     if seeds < 1:
