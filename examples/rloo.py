@@ -99,8 +99,9 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     if args.episodes < 2:
         ap.error(f"--episodes: RLOO needs at least 2 episodes per iteration, got {args.episodes}")
-    if args.seeds < 1 or args.iterations < 1:
-        ap.error("--seeds and --iterations: at least 1")
+    for flag, value in (("--seeds", args.seeds), ("--iterations", args.iterations)):
+        if value < 1:
+            ap.error(f"{flag}: must be at least 1, got {value}")
     overrides = [*args.set, f"train.episodes_per_iteration={args.episodes}"]
     try:
         cfg = load_config(args.preset, overrides)
