@@ -116,6 +116,7 @@ def test_the_example_compares_with_vdrl_and_refuses_bad_flags(rloo, capsys):
     assert out["difference"][0] == pytest.approx(float(np.mean(diff)))
     for argv, message in (
         (["--episodes", "1"], "--episodes: RLOO needs at least 2"),
+        (["--seeds", "0"], "--seeds: must be at least 1, got 0"),
         (["--set", "train.actr_lr=1"], "did you mean train.actor_lr"),
         (["--preset", "nope"], "unknown preset 'nope'"),
     ):
