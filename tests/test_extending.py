@@ -124,3 +124,56 @@ def test_the_example_compares_with_vdrl_and_refuses_bad_flags(rloo, capsys):
             rloo.main(argv)
         assert exit_info.value.code == 2
         assert message in capsys.readouterr().err
+
+
+def test_the_command_line_trains_evaluates_and_resumes_a_learner_of_ones_own(tmp_path):
+    import hashlib
+    import json
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from uavmeta.algos import plugins
+    from uavmeta.cli import app
+
+    mine = tmp_path / "my_rloo.py"
+    shutil.copy(EXAMPLE, mine)
+    spec = f"{mine}:ALGO"
+    sets = sum([["--set", o] for o in [*TINY, "train.episodes_per_iteration=2"]], [])
+    run = tmp_path / "run"
+    train = ["train", "--algo", spec, "--seeds", "2", "--iterations", "4", "--quiet", *sets]
+    r = CliRunner()
+    res = r.invoke(app, [*train, "--out", str(run)])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((run / "run.json").read_text())
+    assert doc["algo"] == spec and "algo.name=" not in " ".join(doc["overrides"])
+    assert doc["algo_source_sha256"] == hashlib.sha256(mine.read_bytes()).hexdigest()
+    res = r.invoke(app, ["evaluate", str(run), "--episodes", "3", "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout.strip().splitlines()[-1])["algo"] == spec
+    # --resume continues only with the code the run started with.
+    doc["status"] = "running"
+    (run / "run.json").write_text(json.dumps(doc))
+    mine.write_text(mine.read_text() + "\n# edited\n")
+    res = r.invoke(app, [*train, "--out", str(run), "--resume"])
+    assert res.exit_code == 2 and "algo_source_sha256" in res.stderr, res.output
+    # A run whose learner no longer loads is refused with one line, naming the file.
+    mine.unlink()
+    plugins._module.cache_clear()
+    doc["status"] = "complete"
+    (run / "run.json").write_text(json.dumps(doc))
+    res = r.invoke(app, ["evaluate", str(run)])
+    assert res.exit_code == 2 and "no such file" in res.stderr, res.output
+    for bad, message in (
+        (f"{tmp_path / 'none.py'}:ALGO", "no such file"),
+        (f"{EXAMPLE}:NOPE", "has no 'NOPE'"),
+        (f"{EXAMPLE}:main", "'main' is a function, not a uavmeta.algos.base.Algorithm"),
+        ("no_such_module_anywhere:ALGO", "cannot import 'no_such_module_anywhere'"),
+        ("x.py:", "expected FILE.py:NAME or package.module:NAME"),
+    ):
+        res = r.invoke(app, ["train", "--algo", bad, "--out", str(tmp_path / "x"), *sets])
+        assert res.exit_code == 2, (bad, res.output)
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: --algo: "), res.stderr
+        assert message in res.stderr, (bad, res.stderr)
+    assert not (tmp_path / "x").exists()

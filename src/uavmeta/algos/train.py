@@ -40,6 +40,7 @@ from uavmeta.algos import iac, ppo, qmix, vdrl
 from uavmeta.algos.base import Algorithm, make_optimizer, step_size
 from uavmeta.algos.heuristics import greedy_policy, random_feasible_policy, stay_home_policy
 from uavmeta.algos.networks import NetSpec, net_spec
+from uavmeta.algos.plugins import is_spec, load_algorithm
 from uavmeta.algos.rollout import collect
 from uavmeta.env.core import EnvParams, make_env_params
 from uavmeta.scenario import sample_layout, sample_realization, sample_task
@@ -93,9 +94,13 @@ entry here and its options section in `uavmeta.config.ALGO_CONFIGS`."""
 
 
 def get_algorithm(algo: str | Algorithm) -> Algorithm:
-    """An `Algorithm` by name (see `ALGORITHMS`) or passed through; ValueError if unknown."""
+    """An `Algorithm` by name (see `ALGORITHMS`), by ``FILE.py:NAME`` or
+    ``package.module:NAME`` (a learner of the user's own, `uavmeta.algos.plugins`), or
+    passed through; ValueError if unknown."""
     if isinstance(algo, Algorithm):
         return algo
+    if is_spec(algo):
+        return load_algorithm(algo)
     try:
         return ALGORITHMS[algo]
     except KeyError:
@@ -111,10 +116,14 @@ def resolve_config(cfg, algo: str | Algorithm | None = None):
     None or ``cfg.algo.name``: `cfg` itself. Another name: that algorithm's default
     options (`uavmeta.config.algo_defaults`) when ``cfg.algo`` holds only the defaults of
     its own algorithm; otherwise ValueError, since the options set would be dropped
-    silently. An `Algorithm` whose name has no options section passes `cfg` through.
+    silently. An `Algorithm` whose name has no options section, and a learner of the
+    user's own named ``FILE.py:NAME`` (`uavmeta.algos.plugins`), pass `cfg` through.
     """
     from uavmeta.config import ALGO_CONFIGS, algo_defaults
 
+    if is_spec(algo):  # a learner of the user's own: no options section of its own
+        load_algorithm(algo)
+        return cfg
     name = algo.name if isinstance(algo, Algorithm) else algo
     if name is None or name == cfg.algo.name:
         return cfg

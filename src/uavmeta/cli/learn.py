@@ -34,7 +34,8 @@ def train_cmd(
         typer.Option(
             "--algo",
             help="vdrl, iac, qmix, ippo, mappo, random, greedy or stay_home: sets algo.name "
-            "(default: the preset's algo.name).",
+            "(default: the preset's algo.name); or FILE.py:NAME / package.module:NAME, a "
+            "learner of your own (docs/extending.md).",
         ),
     ] = None,
     preset: PresetOpt = "paper",
@@ -71,8 +72,20 @@ def train_cmd(
     Training runs in chunks (run.chunk_iterations) with a checkpoint at most every
     run.checkpoint_seconds; Ctrl-C saves one and prints the command that resumes.
     """
-    if algo is not None and algo not in ALGO_NAMES:
-        fail(f"--algo: unknown algorithm {algo!r}; allowed: {', '.join(ALGO_NAMES)}")
+    own = None  # a learner of the user's own, FILE.py:NAME or package.module:NAME
+    if algo is not None and ":" in algo:
+        from uavmeta.algos.plugins import canonical_spec, load_algorithm
+
+        try:
+            own = canonical_spec(algo)
+            load_algorithm(own)
+        except ValueError as err:
+            fail(f"--{err}")
+    elif algo is not None and algo not in ALGO_NAMES:
+        fail(
+            f"--algo: unknown algorithm {algo!r}; allowed: {', '.join(ALGO_NAMES)}, or "
+            "FILE.py:NAME for a learner of your own (docs/extending.md)"
+        )
     if seeds < 1:
         fail(f"--seeds: must be at least 1, got {seeds}")
     if seed_base < 0:
@@ -80,11 +93,12 @@ def train_cmd(
     if iterations is not None and iterations < 1:
         fail(f"--iterations: must be at least 1, got {iterations}")
     check_run_out(out, force, resume)
-    ov = ([f"algo.name={algo}"] if algo is not None else []) + list(overrides or [])
+    named = algo is not None and own is None
+    ov = ([f"algo.name={algo}"] if named else []) + list(overrides or [])
     if iterations is not None:
         ov.append(f"train.iterations={iterations}")
     cfg = load_cfg(preset, ov)
-    algo = cfg.algo.name
+    algo = own or cfg.algo.name  # your own learner reads the preset's algo section
     from uavmeta.runner.scale import MemoryRefusal, check_memory
 
     try:

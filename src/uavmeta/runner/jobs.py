@@ -169,7 +169,7 @@ def open_for_resume(out, identity: dict) -> dict:
     doc = read_run_json(out)
     if doc.get("status") == "complete":
         raise RunError(f"--resume: {str(out)!r} is already complete")
-    for key in ("kind", "algo", "seeds"):
+    for key in ("kind", "algo", "algo_source_sha256", "seeds"):
         if key in identity and key in doc and doc[key] != identity[key]:
             raise RunError(
                 f"--resume: {str(out)!r} has {key} {doc[key]!r}, this command {identity[key]!r}"

@@ -200,6 +200,7 @@ def train_run(
     resume (`resume_command`) and exit 130/143. A NaN or inf raises `NonFiniteError`
     after saving the last good state. Returns the run.json document.
     """
+    from uavmeta.algos.plugins import is_spec, source_digest
     from uavmeta.algos.train import make_trainer, resolve_config, seed_keys
     from uavmeta.runner.metrics import metrics_table
 
@@ -215,6 +216,8 @@ def train_run(
         "seeds": seeds,
         "config": {k: v for k, v in cfg_doc.items() if k != "run"},
     }
+    if is_spec(algo):  # --resume must continue with the same code
+        identity["algo_source_sha256"] = source_digest(algo)
     trainer = make_trainer(cfg, algo)
     keys = seed_keys(seeds)
 
@@ -269,7 +272,10 @@ def load_run(path) -> Run:
     seeds = tuple(int(s) for s in info["seeds"])
     mfile = path / info.get("metrics", "metrics.parquet")
     table = pd.read_parquet(mfile)
-    template = _param_template(cfg, info["algo"], seeds)
+    try:
+        template = _param_template(cfg, info["algo"], seeds)
+    except ValueError as err:  # a learner of the user's own that no longer loads
+        raise RunError(f"{str(path)!r}: {err}") from None
     with np.load(path / "params.npz") as z:
         stored = {k: z[k] for k in z.files}
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template)

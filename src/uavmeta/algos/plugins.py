@@ -1,0 +1,90 @@
+"""Learners of the user's own, named where a learner's name goes as ``FILE.py:NAME`` or
+``package.module:NAME`` (docs/extending.md): ``uavmeta train --algo examples/rloo.py:ALGO``.
+
+`load_algorithm` imports the module once per process and returns its `Algorithm`;
+`canonical_spec` makes a file's path absolute, so that a run directory names the same
+file from any working directory; `source_digest` is the sha256 of the module's source,
+which a run records so that ``--resume`` refuses to continue with other code.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+import importlib.util
+import sys
+from pathlib import Path
+
+from uavmeta.algos.base import Algorithm
+
+__all__ = ["canonical_spec", "is_spec", "load_algorithm", "source_digest"]
+
+
+def is_spec(name) -> bool:
+    """True for ``WHERE:NAME`` (a learner of the user's own), False for a library name."""
+    return isinstance(name, str) and ":" in name
+
+
+def _split(spec: str) -> tuple[str, str]:
+    where, _, attr = spec.rpartition(":")
+    if not where or not attr.isidentifier():
+        raise ValueError(f"algo: {spec!r}: expected FILE.py:NAME or package.module:NAME")
+    return where, attr
+
+
+def canonical_spec(spec: str) -> str:
+    """`spec` with a ``.py`` file's path made absolute (a module name stays as it is)."""
+    where, attr = _split(spec)
+    if where.endswith(".py"):
+        where = str(Path(where).expanduser().resolve())
+    return f"{where}:{attr}"
+
+
+@functools.cache
+def _module(where: str):
+    """The module of a spec's left side: a ``.py`` file (imported under a name derived
+    from its absolute path) or an importable module name. ValueError when it cannot be."""
+    if not where.endswith(".py"):
+        try:
+            return importlib.import_module(where)
+        except Exception as err:  # an import error or any error the module raises
+            raise ValueError(
+                f"algo: cannot import {where!r} ({type(err).__name__}: {err})"
+            ) from err
+    path = Path(where).expanduser().resolve()
+    if not path.is_file():
+        raise ValueError(f"algo: {where!r}: no such file")
+    name = "uavmeta_user_" + hashlib.sha256(str(path).encode()).hexdigest()[:16]
+    module_spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(module_spec)
+    sys.modules[name] = module  # dataclasses and pickling look modules up by name
+    try:
+        module_spec.loader.exec_module(module)
+    except Exception as err:
+        del sys.modules[name]
+        raise ValueError(f"algo: importing {where!r} failed ({type(err).__name__}: {err})") from err
+    return module
+
+
+def load_algorithm(spec: str) -> Algorithm:
+    """The `Algorithm` that ``WHERE:NAME`` names. ValueError naming the spec when the file
+    or module is missing or fails to import, has no NAME, or NAME is not an Algorithm."""
+    where, attr = _split(spec)
+    module = _module(_split(canonical_spec(spec))[0])
+    if not hasattr(module, attr):
+        raise ValueError(f"algo: {spec!r}: {where!r} has no {attr!r}")
+    algorithm = getattr(module, attr)
+    if not isinstance(algorithm, Algorithm):
+        raise ValueError(
+            f"algo: {spec!r}: {attr!r} is a {type(algorithm).__name__}, not a "
+            "uavmeta.algos.base.Algorithm"
+        )
+    return algorithm
+
+
+def source_digest(spec: str) -> str | None:
+    """sha256 (hex) of the source file of the module `spec` names (None if it has none)."""
+    module = _module(_split(canonical_spec(spec))[0])
+    file = getattr(module, "__file__", None)
+    return hashlib.sha256(Path(file).read_bytes()).hexdigest() if file else None
