@@ -68,7 +68,7 @@ def _module(where: str):
 
 
 def load_algorithm(spec: str) -> Algorithm:
-    """The `Algorithm` that ``WHERE:NAME`` names. ValueError naming the spec when the file
+    """The `Algorithm` that ``WHERE:NAME`` names. ValueError naming ``WHERE:NAME`` when the file
     or module is missing or fails to import, has no NAME, or NAME is not an Algorithm."""
     where, attr = _split(spec)
     module = _module(_split(canonical_spec(spec))[0])
