@@ -16,8 +16,6 @@ import importlib.util
 import sys
 from pathlib import Path
 
-from uavmeta.algos.base import Algorithm
-
 __all__ = ["canonical_spec", "is_spec", "load_algorithm", "source_digest"]
 
 
@@ -52,7 +50,7 @@ def _module(where: str):
             raise ValueError(
                 f"algo: cannot import {where!r} ({type(err).__name__}: {err})"
             ) from err
-    path = Path(where).expanduser().resolve()
+    path = Path(where)  # absolute: `_resolve` passes the canonical spec's file
     if not path.is_file():
         raise ValueError(f"algo: {where!r}: no such file")
     name = "uavmeta_user_" + hashlib.sha256(str(path).encode()).hexdigest()[:16]
@@ -67,11 +65,19 @@ def _module(where: str):
     return module
 
 
-def load_algorithm(spec: str) -> Algorithm:
-    """The `Algorithm` that ``WHERE:NAME`` names. ValueError naming ``WHERE:NAME`` when the file
-    or module is missing or fails to import, has no NAME, or NAME is not an Algorithm."""
-    where, attr = _split(spec)
-    module = _module(_split(canonical_spec(spec))[0])
+def _resolve(spec: str):
+    """(module, where, NAME) of a spec, its file's path made absolute."""
+    where, attr = _split(canonical_spec(spec))
+    return _module(where), where, attr
+
+
+def load_algorithm(spec: str):
+    """The `uavmeta.algos.base.Algorithm` that ``WHERE:NAME`` names. ValueError naming
+    ``WHERE:NAME`` when the file or module is missing or fails to import, has no NAME, or
+    NAME is not an Algorithm."""
+    from uavmeta.algos.base import Algorithm  # here: `is_spec` stays free of JAX
+
+    module, where, attr = _resolve(spec)
     if not hasattr(module, attr):
         raise ValueError(f"algo: {spec!r}: {where!r} has no {attr!r}")
     algorithm = getattr(module, attr)
@@ -85,6 +91,6 @@ def load_algorithm(spec: str) -> Algorithm:
 
 def source_digest(spec: str) -> str | None:
     """sha256 (hex) of the source file of the module `spec` names (None if it has none)."""
-    module = _module(_split(canonical_spec(spec))[0])
+    module = _resolve(spec)[0]
     file = getattr(module, "__file__", None)
     return hashlib.sha256(Path(file).read_bytes()).hexdigest() if file else None

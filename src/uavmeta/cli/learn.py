@@ -72,10 +72,10 @@ def train_cmd(
     Training runs in chunks (run.chunk_iterations) with a checkpoint at most every
     run.checkpoint_seconds; Ctrl-C saves one and prints the command that resumes.
     """
-    own = None  # a learner of the user's own, FILE.py:NAME or package.module:NAME
-    if algo is not None and ":" in algo:
-        from uavmeta.algos.plugins import canonical_spec, load_algorithm
+    from uavmeta.algos.plugins import canonical_spec, is_spec, load_algorithm
 
+    own = None  # a learner of the user's own, FILE.py:NAME or package.module:NAME
+    if is_spec(algo):
         try:
             own = canonical_spec(algo)
             load_algorithm(own)

@@ -258,6 +258,7 @@ def train_run(
 
 def load_run(path) -> Run:
     """Load a run directory written by `save_run` (config, metrics, parameters)."""
+    from uavmeta.algos.plugins import is_spec, load_algorithm
     from uavmeta.config import config_from_dict
 
     path = Path(path)
@@ -272,10 +273,12 @@ def load_run(path) -> Run:
     seeds = tuple(int(s) for s in info["seeds"])
     mfile = path / info.get("metrics", "metrics.parquet")
     table = pd.read_parquet(mfile)
-    try:
-        template = _param_template(cfg, info["algo"], seeds)
-    except ValueError as err:  # a learner of the user's own that no longer loads
-        raise RunError(f"{str(path)!r}: {err}") from None
+    if is_spec(info["algo"]):  # a learner of the user's own: its file must still load
+        try:
+            load_algorithm(info["algo"])
+        except ValueError as err:
+            raise RunError(f"{str(path)!r}: {err}") from None
+    template = _param_template(cfg, info["algo"], seeds)
     with np.load(path / "params.npz") as z:
         stored = {k: z[k] for k in z.files}
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
