@@ -36,20 +36,20 @@ def train_variant(
     ``"entropy"``) its mean over seeds and the last 10% of the iterations (a float).
     """
     from uavmeta.algos.train import train_seeds
-    from uavmeta.runner.metrics import convergence_iteration
+    from uavmeta.runner.metrics import convergence_iteration, tail_mean
 
     cfg = load_config(preset, overrides)
     t0 = time.perf_counter()
     _, metrics = train_seeds(cfg, None, list(seeds), iterations=iterations)
     g = np.asarray(jax.block_until_ready(metrics["G"]))  # [S, I]
     wall = time.perf_counter() - t0
-    tail = max(1, int(round(0.1 * g.shape[1])))
     out = {
-        "final_G": [float(x) for x in g[:, -tail:].mean(axis=1)],
+        "final_G": [float(x) for x in tail_mean(g)],
         "converged": [convergence_iteration(c) for c in g],
         "wall_s": wall,
     }
-    for name in extra:
+    tail = max(1, int(round(0.1 * g.shape[1])))
+    for name in extra:  # one mean over every seed's last 10%, as before
         out[name] = float(np.asarray(metrics[name])[:, -tail:].mean())
     return out
 

@@ -35,7 +35,7 @@ from uavmeta.algos.losses import policy_gradient_loss
 from uavmeta.algos.networks import actor_policy, drone_policy_params, init_stacked
 from uavmeta.algos.train import train_seeds
 from uavmeta.config import ConfigError
-from uavmeta.runner.metrics import convergence_iteration
+from uavmeta.runner.metrics import convergence_iteration, tail_mean
 from uavmeta.stats import G_BOUNDS, mean_ci95
 
 
@@ -80,9 +80,8 @@ ALGO = Algorithm(
 def summarise(g: np.ndarray) -> dict:
     """Final G (mean of the last 10% of the iterations) and convergence iteration (None:
     not converged) of every seed's curve of G [S, I]."""
-    tail = max(1, round(0.1 * g.shape[1]))
     return {
-        "final_G": g[:, -tail:].mean(axis=1),
+        "final_G": tail_mean(g),
         "converged": [convergence_iteration(c) for c in g],
     }
 

@@ -452,3 +452,14 @@ def test_a_curve_with_nan_never_counts_as_converged():
     assert convergence_iteration(flat) is None
     flat[200] = np.inf
     assert convergence_iteration(flat) is None
+
+
+def test_tail_mean_is_the_mean_of_the_last_tenth_of_each_curve():
+    from uavmeta.runner.metrics import tail_mean
+
+    # 20 iterations: the last 2; 4 iterations: round(0.4) = 0, so at least the last 1.
+    curves = np.arange(40, dtype=np.float32).reshape(2, 20)
+    np.testing.assert_array_equal(tail_mean(curves), [18.5, 38.5])
+    assert tail_mean(curves).dtype == np.float32  # the caller's dtype
+    assert float(tail_mean([1.0, 2.0, 3.0, 7.0])) == 7.0
+    assert float(tail_mean(np.arange(10.0), frac=0.5)) == 7.0  # mean of 5..9

@@ -126,12 +126,11 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
     final_G (mean of the last 10% of iterations), G_over_oracle, plus tasks, seeds,
     iterations and the per-curve values.
     """
-    from uavmeta.runner.metrics import convergence_iteration
+    from uavmeta.runner.metrics import convergence_iteration, tail_mean
     from uavmeta.stats import mean_ci95
 
     c = np.asarray(curves, dtype=float)
     n_t, n_s, n_i = c.shape
-    tail = max(1, int(round(0.1 * n_i)))
     conv, reach, final, ratio = [], [], [], []
     n_conv = n_reach = 0
     for t in range(n_t):
@@ -142,7 +141,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
             r = iterations_to_target(c[t, s], fraction * float(oracle_g[t]))
             n_reach += r is not None
             reach.append(n_i if r is None else r)
-            f = float(c[t, s, -tail:].mean())
+            f = float(tail_mean(c[t, s]))
             final.append(f)
             ratio.append(f / float(oracle_g[t]) if oracle_g[t] > 0 else float("nan"))
 

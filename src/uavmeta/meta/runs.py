@@ -207,9 +207,11 @@ def _parquet(table) -> bytes:
     return buf.getvalue()
 
 
-def _tail_mean(x, frac: float = 0.1) -> float:
-    x = np.asarray(x, dtype=float)
-    return float(x[-max(1, int(round(frac * x.size))) :].mean())
+def _tail_mean(x) -> float:
+    """`tail_mean` (the last 10%) of a metrics column, in float64."""
+    from uavmeta.runner.metrics import tail_mean
+
+    return float(tail_mean(np.asarray(x, dtype=float)))
 
 
 def _identity_config(cfg) -> dict:

@@ -13,6 +13,7 @@ __all__ = [
     "metrics_table",
     "moving_average",
     "t_quantile_975",
+    "tail_mean",
 ]
 
 
@@ -22,6 +23,16 @@ def moving_average(curve, window: int = 50) -> np.ndarray:
     window = max(1, min(window, x.size))
     c = np.cumsum(np.insert(x, 0, 0.0))
     return (c[window:] - c[:-window]) / window
+
+
+def tail_mean(curve, frac: float = 0.1):
+    """Mean of the last `frac` of the iterations (at least one) along the last axis:
+    curve [..., I] -> [...], in the curve's own dtype. With the default 10% this is a
+    run's final G (docs/model.md section 5.12) and the plateau of
+    `convergence_iteration`."""
+    x = np.asarray(curve)
+    tail = max(1, int(round(frac * x.shape[-1])))
+    return x[..., -tail:].mean(axis=-1)
 
 
 def convergence_iteration(
@@ -41,7 +52,7 @@ def convergence_iteration(
         return None  # a curve with NaN or inf never counts as converged
     n = x.size
     tail = max(1, int(round(plateau_frac * n)))
-    plateau = float(np.mean(x[-tail:]))
+    plateau = float(tail_mean(x, plateau_frac))
     ma = moving_average(x, window)
     outside = np.abs(ma - plateau) > tol * abs(plateau)
     if not outside.any():

@@ -292,7 +292,7 @@ def cell_rows(cell: Cell, result: dict) -> list[dict]:
     """One row per seed of a finished cell: the cell's coordinates, the seed, final G
     (mean of the last 10% of iterations), first G (of the first 10%), convergence
     iteration (None: not converged), iterations and the cell's times."""
-    from uavmeta.runner.metrics import convergence_iteration
+    from uavmeta.runner.metrics import convergence_iteration, tail_mean
 
     g = np.asarray(result["metrics"]["G"], dtype=float)  # [S, I]
     tail = max(1, int(round(0.1 * g.shape[1])))
@@ -307,7 +307,7 @@ def cell_rows(cell: Cell, result: dict) -> list[dict]:
                 **{k: v for k, v in cell.axes},
                 "seed": int(seed),
                 "iterations": int(g.shape[1]),
-                "final_G": float(g[s, -tail:].mean()),
+                "final_G": float(tail_mean(g[s])),
                 "first_G": float(g[s, :tail].mean()),
                 "convergence_iteration": convergence_iteration(g[s]),
                 "wall_s": float(result["compile_s"] + result["run_s"]),

@@ -90,13 +90,12 @@ def _flat_params(params) -> dict[str, np.ndarray]:
 def run_summary(table: pd.DataFrame) -> dict:
     """Final G (mean of the last 10% of iterations) and the convergence iteration of
     every seed, with their means and 95% intervals over seeds."""
-    from uavmeta.runner.metrics import convergence_iteration, mean_ci95
+    from uavmeta.runner.metrics import convergence_iteration, mean_ci95, tail_mean
 
     finals, convs = [], []
     for _, g in table.sort_values("iteration").groupby("seed"):
         curve = g["G"].to_numpy()
-        tail = max(1, int(round(0.1 * curve.size)))
-        finals.append(float(curve[-tail:].mean()))
+        finals.append(float(tail_mean(curve)))
         convs.append(convergence_iteration(curve))
     m, lo, hi = mean_ci95(finals, bounds=G_BOUNDS)
     conv = [c for c in convs if c is not None]
