@@ -42,7 +42,6 @@ from uavmeta.algos.networks import (
     apply_stacked,
     drone_policy_params,
     init_mlp,
-    init_stacked,
     mlp_apply,
     policy_mask,
     with_drone_id,
@@ -57,6 +56,7 @@ from uavmeta.algos.ppo_losses import (
     window_team_reward,
 )
 from uavmeta.algos.qmix import global_state
+from uavmeta.algos.vdrl import init_params as vdrl_init_params
 from uavmeta.config import IPPOConfig, MAPPOConfig, PPOConfig
 from uavmeta.env.policies import masked_log_softmax
 
@@ -92,17 +92,9 @@ def ppo_options(cfg, name: str) -> PPOConfig:
 
 
 def init_ippo(key: jax.Array, spec: NetSpec) -> dict:
-    """Per-drone actor (D -> L) and critic (D -> 1) MLPs, leaves [N, ...]."""
-    k_a, k_c = jax.random.split(key)
-    d, n = spec.obs_dim, spec.n_drones
-    return {
-        "actor": init_stacked(
-            k_a, n, (d, *spec.actor_hidden, spec.n_locations), spec.init, spec.actor_out_scale
-        ),
-        "critic": init_stacked(
-            k_c, n, (d, *spec.critic_hidden, 1), spec.init, spec.critic_out_scale
-        ),
-    }
+    """Per-drone actor (D -> L) and critic (D -> 1) MLPs, leaves [N, ...]: VD-RL's
+    networks (`uavmeta.algos.vdrl.init_params`), so the two start from the same weights."""
+    return vdrl_init_params(key, spec)
 
 
 def _central_dim(spec: NetSpec) -> int:
