@@ -413,6 +413,23 @@ def test_bad_input_is_refused_with_one_line_naming_the_field(tmp_path, args, fie
     assert not out.exists()
 
 
+def test_an_initialisation_folder_that_is_no_meta_run_is_refused_naming_it(tmp_path):
+    from uavmeta.meta.runs import read_run_json
+
+    with pytest.raises(RunError, match="not a run directory"):
+        read_run_json(tmp_path / "nowhere")
+    (tmp_path / "run.json").write_text("{not json")
+    with pytest.raises(RunError, match="run.json.*unreadable"):
+        read_run_json(tmp_path)
+    (tmp_path / "run.json").write_text(json.dumps({"status": "complete"}))
+    with pytest.raises(RunError, match="not a meta-learning run"):
+        read_run_json(tmp_path)
+    (tmp_path / "run.json").write_text(json.dumps({"status": "complete", "kind": "train"}))
+    with pytest.raises(RunError, match="is a train run; expected meta-train or pretrain"):
+        read_run_json(tmp_path, kinds=("meta-train", "pretrain"))
+    assert read_run_json(tmp_path)["kind"] == "train"
+
+
 def test_refusals_that_need_a_run_directory(reference_runs, tmp_path):
     meta = reference_runs / "meta"
     res = _cli(

@@ -34,6 +34,7 @@ import yaml
 
 from uavmeta._io import write_bytes_atomic
 from uavmeta.runner.jobs import RunError
+from uavmeta.runner.jobs import read_run_json as read_job_json
 
 __all__ = [
     "adapt_run",
@@ -83,14 +84,10 @@ def npz_bytes(arrays: dict) -> bytes:
 
 
 def read_run_json(path: Path, kinds=None) -> dict:
-    """run.json of a meta-learning run directory; RunError if absent or of another kind."""
-    try:
-        doc = json.loads((path / "run.json").read_text())
-    except FileNotFoundError:
-        raise RunError(f"{str(path)!r} is not a run directory (no run.json)") from None
-    except (OSError, ValueError) as err:
-        raise RunError(f"{str(path / 'run.json')!r}: unreadable ({err})") from None
-    if not isinstance(doc, dict) or "kind" not in doc:
+    """run.json of a meta-learning run directory (`uavmeta.runner.jobs.read_run_json`);
+    RunError if absent, unreadable or of another kind."""
+    doc = read_job_json(path)
+    if "kind" not in doc:
         raise RunError(f"{str(path / 'run.json')!r}: not a meta-learning run")
     if kinds is not None and doc["kind"] not in kinds:
         raise RunError(f"{str(path)!r} is a {doc['kind']} run; expected {' or '.join(kinds)}")
