@@ -53,10 +53,8 @@ def _experience(rloo, cfg, n_episodes: int):
     params = rloo.init_params(jax.random.key(1), spec)
     env = seed_env(jax.random.key(2), cfg)[2]
     policy = rloo.ALGO.policy(spec)
-    exp, _ = collect(
-        policy, rloo.ALGO.policy_params(params, env), env, jax.random.key(3), n_episodes, spec
-    )
-    return spec, params, exp
+    run = jax.jit(lambda pp, env: collect(policy, pp, env, jax.random.key(3), n_episodes, spec)[0])
+    return spec, params, run(rloo.ALGO.policy_params(params, env), env)  # one program
 
 
 def test_the_actor_gradient_follows_the_better_episodes(rloo):

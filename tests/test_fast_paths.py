@@ -79,12 +79,13 @@ def test_actor_policy_rollout_equals_reference():
     actor = jax.tree.map(lambda x: 30.0 * x, params["actor"])  # a far-from-uniform policy
     _, _, env = seed_env(jax.random.key(2), cfg)
 
-    def run(policy, pp):
+    @partial(jax.jit, static_argnums=0)  # jitted whole: eager runs it op by op, 2x slower
+    def run(policy, pp, env):
         exp, _ = collect(partial(policy, (spec, False)), pp, env, jax.random.key(3), 32, spec)
         return exp
 
-    fast = run(actor_policy, (drone_table(actor), env.mission_time))
-    ref = run(actor_policy_reference, (actor, env.mission_time))
+    fast = run(actor_policy, (drone_table(actor), env.mission_time), env)
+    ref = run(actor_policy_reference, (actor, env.mission_time), env)
     np.testing.assert_array_equal(fast.action, ref.action)
     np.testing.assert_allclose(fast.logp, ref.logp, atol=1e-5)
     assert float(jnp.mean(jnp.abs(ref.logp))) > 0.1  # non-trivial log-probabilities

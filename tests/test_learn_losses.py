@@ -233,10 +233,9 @@ def _experience(cfg, params, episodes):
     spec = net_spec(cfg)
     a = configured_algorithm(cfg)
     _, _, env = seed_env(jax.random.key(3), cfg)
-    exp, _ = collect(
-        a.policy(spec), a.policy_params(params, env), env, jax.random.key(4), episodes, spec
-    )
-    return exp
+    policy = a.policy(spec)
+    run = jax.jit(lambda pp, env: collect(policy, pp, env, jax.random.key(4), episodes, spec)[0])
+    return run(a.policy_params(params, env), env)  # one program, not op by op
 
 
 @functools.cache

@@ -163,15 +163,9 @@ def _experience(cfg, algorithm, n_episodes, seed=0):
     key = seed_keys([seed])[0]
     _, _, env = seed_env(key, cfg)
     params = algorithm.init(jax.random.fold_in(key, 3), spec)
-    exp, _ = collect(
-        algorithm.policy(spec),
-        algorithm.policy_params(params, env),
-        env,
-        jax.random.key(7),
-        n_episodes,
-        spec,
-    )
-    return spec, params, exp
+    policy = algorithm.policy(spec)
+    run = jax.jit(lambda pp, env: collect(policy, pp, env, jax.random.key(7), n_episodes, spec)[0])
+    return spec, params, run(algorithm.policy_params(params, env), env)  # one program
 
 
 def test_window_reward_sums_to_g_and_rollout_logp_is_the_policy():
