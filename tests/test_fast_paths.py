@@ -23,6 +23,8 @@ from uavmeta.algos import vdrl
 from uavmeta.algos.networks import (
     actor_policy,
     actor_policy_reference,
+    apply_stacked,
+    apply_stacked_reference,
     drone_logits,
     drone_table,
     init_stacked,
@@ -70,6 +72,30 @@ def test_drone_logits_with_a_seed_axis_on_the_weights():
     plain = jax.vmap(plain_seed)(actors, obs)
     np.testing.assert_allclose(fast, plain, rtol=1e-5, atol=1e-5)
     assert float(jnp.max(jnp.abs(plain[0] - plain[1]))) > 0.1  # the seeds' networks differ
+
+
+@pytest.mark.parametrize(("shape", "agent_axis"), [((6, 3, 4, 5), 1), ((3, 7, 5), 0), ((3, 5), 0)])
+def test_stacked_networks_equal_the_reference_in_values_and_gradients(shape, agent_axis):
+    """apply_stacked flattens each drone's rows; values and the gradients of a loss of
+    them (weights and inputs) are the plain vmap's, for the agent axis inside or first."""
+    key = jax.random.key(9)
+    layers = init_stacked(key, 3, (5, 8, 8, 2), "lecun_normal", out_scale=2.0)
+    x = jax.random.normal(jax.random.fold_in(key, 1), shape)  # 3 drones, D_in 5
+    w = jax.random.normal(jax.random.fold_in(key, 2), (*x.shape[:-1], 2))
+
+    def loss(apply, layers, x):
+        return jnp.sum(jnp.tanh(apply(layers, x, "tanh", agent_axis)) * w)
+
+    fast = jax.jit(jax.value_and_grad(partial(loss, apply_stacked), argnums=(0, 1)))
+    plain = jax.value_and_grad(partial(loss, apply_stacked_reference), argnums=(0, 1))
+    (v_f, g_f), (v_p, g_p) = fast(layers, x), plain(layers, x)
+    assert apply_stacked(layers, x, "tanh", agent_axis).shape == (*x.shape[:-1], 2)
+    np.testing.assert_allclose(v_f, v_p, rtol=1e-5)
+    for a, b in zip(jax.tree.leaves(g_f), jax.tree.leaves(g_p), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+    # the drones' networks differ: swapping two drones' inputs changes the output
+    swapped = jnp.flip(x, axis=agent_axis)
+    assert float(jnp.max(jnp.abs(fast(layers, swapped)[0] - v_f))) > 1e-3
 
 
 def test_actor_policy_rollout_equals_reference():

@@ -30,6 +30,7 @@ __all__ = [
     "actor_policy",
     "actor_policy_reference",
     "apply_stacked",
+    "apply_stacked_reference",
     "init_mlp",
     "init_stacked",
     "masked_entropy",
@@ -165,7 +166,26 @@ def apply_stacked(
     layers: list[dict], x: jax.Array, activation: str = "tanh", agent_axis: int = 0
 ) -> jax.Array:
     """Apply per-drone MLPs (leaves [N, ...]) to inputs with the agent axis at
-    `agent_axis`: ``x [..., N, ..., D_in] -> [..., N, ..., D_out]`` (same positions)."""
+    `agent_axis`: ``x [..., N, ..., D_in] -> [..., N, ..., D_out]`` (same positions).
+
+    Each drone's inputs are flattened to one row axis ``[N, R, D_in]`` first: XLA on CPU
+    runs the weight gradients, contractions over the rows, faster over one axis than over
+    several (``[E, K]`` of an experience); a VD-RL update at 64 episodes takes about 15%
+    less time (docs/learning.md, Throughput). Equal, up to float rounding, to
+    `apply_stacked_reference`.
+    """
+    xs = jnp.moveaxis(x, agent_axis, 0)
+    rows = xs.shape[1:-1]
+    flat = xs.reshape(xs.shape[0], math.prod(rows), xs.shape[-1])
+    out = jax.vmap(lambda p, xi: mlp_apply(p, xi, activation))(layers, flat)
+    return jnp.moveaxis(out.reshape(xs.shape[0], *rows, out.shape[-1]), 0, agent_axis)
+
+
+def apply_stacked_reference(
+    layers: list[dict], x: jax.Array, activation: str = "tanh", agent_axis: int = 0
+) -> jax.Array:
+    """`apply_stacked` written plainly: each drone's MLP vmapped over the agent axis, the
+    inputs' row axes as they are. Shapes as `apply_stacked`."""
     xs = jnp.moveaxis(x, agent_axis, 0)
     out = jax.vmap(lambda p, xi: mlp_apply(p, xi, activation))(layers, xs)
     return jnp.moveaxis(out, 0, agent_axis)
