@@ -61,6 +61,7 @@ def test_the_actor_gradient_follows_the_better_episodes(rloo):
     cfg = load_config("paper", TINY)
     spec, params, exp = _experience(rloo, cfg, 4)
 
+    @jax.jit  # each function below is one program, not op by op
     def grads(exp):
         return jax.grad(lambda p: rloo.rloo_loss(p, exp, spec, 1.0)[0])(params)
 
@@ -72,9 +73,10 @@ def test_the_actor_gradient_follows_the_better_episodes(rloo):
     exp = dataclasses.replace(exp, utility=jnp.array([0.1, 0.4, 0.6, 0.9]))
     step = jax.tree.map(lambda p, g: p - 1e-2 * g, params, grads(exp))
 
-    def episode_logp(p):
-        from uavmeta.algos.base import action_log_probs
+    from uavmeta.algos.base import action_log_probs
 
+    @jax.jit
+    def episode_logp(p):
         logp, _ = action_log_probs(p["actor"], exp, spec)
         return jnp.sum(logp, axis=(1, 2))  # [E]
 
