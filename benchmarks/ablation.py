@@ -28,6 +28,7 @@ import json
 
 import numpy as np
 from _learning import RESULTS, load_results, mean_ci, save_results, train_variant
+from _script import run_script
 
 from uavmeta.reproduce.studies import ABLATION_ROWS, ABLATION_STEP_SIZES, ABLATION_STEPS
 
@@ -118,4 +119,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main, "ablation", resumable=True)

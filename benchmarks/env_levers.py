@@ -9,6 +9,8 @@ each printed as a ratio against the one-core threefry baseline of the same run.
 import json
 import sys
 
+from _script import run_script
+
 from uavmeta.algos.devices import host_devices
 
 host_devices()
@@ -35,4 +37,4 @@ def main(seconds: float = 6.0) -> None:
 
 
 if __name__ == "__main__":
-    main(float(sys.argv[1]) if len(sys.argv) > 1 else 6.0)
+    run_script(lambda: main(float(sys.argv[1]) if len(sys.argv) > 1 else 6.0), "env_levers")

@@ -18,6 +18,7 @@ import argparse
 import json
 
 from _learning import RESULTS, load_results, mean_ci, save_results, train_variant
+from _script import run_script
 
 ACTOR_LRS = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
 CRITIC_LRS = (1e-3, 3e-3, 1e-2)
@@ -140,4 +141,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main, "lr_sweep", resumable=True)

@@ -14,6 +14,8 @@ import argparse
 import json
 import statistics
 
+from _script import run_script
+
 from uavmeta.config import load_config
 from uavmeta.oracle import oracle_utility
 from uavmeta.scenario.instance import generate_instance
@@ -63,4 +65,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main, "oracle_measure")

@@ -27,6 +27,7 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+from _script import run_script
 
 from uavmeta.algos import vdrl
 from uavmeta.algos.networks import actor_policy_reference, drone_state, policy_mask
@@ -88,4 +89,4 @@ def main(quick: bool) -> dict:
 
 
 if __name__ == "__main__":
-    main("--quick" in sys.argv[1:])
+    run_script(lambda: main("--quick" in sys.argv[1:]), "policy_layouts")

@@ -25,6 +25,7 @@ import json
 
 import numpy as np
 from _learning import RESULTS, mean_ci, oracle_table, save_results, train_variant
+from _script import run_script
 
 from uavmeta.reproduce.studies import learner_overrides
 
@@ -226,4 +227,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main, "quality", resumable=True)

@@ -22,6 +22,7 @@ import json
 
 import numpy as np
 from _learning import RESULTS, load_results, mean_ci, save_results, train_variant
+from _script import run_script
 
 LEVERS: dict[str, list[str]] = {
     "default": [],
@@ -137,4 +138,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main, "quality_levers", resumable=True)

@@ -27,6 +27,7 @@ import json
 from functools import partial
 
 import jax
+from _script import run_script
 
 from uavmeta import _random
 from uavmeta.config import load_config
@@ -96,4 +97,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main, "resample_parts")

@@ -28,6 +28,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+from _script import run_script
 
 from uavmeta.algos import networks, vdrl
 from uavmeta.algos.networks import net_spec
@@ -159,4 +160,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main, "stacked_layout")

@@ -24,6 +24,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+from _script import run_script
 
 from uavmeta.algos.networks import net_spec
 from uavmeta.algos.train import episode_batch, iteration_keys, make_trainer, seed_env, seed_keys
@@ -168,4 +169,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main, "update_roofline")

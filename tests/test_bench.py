@@ -60,3 +60,27 @@ def test_bench_train_quick_prints_every_cell_and_the_json_line():
     assert doc["vdrl_10seeds_run_s"] > 0
     table = "\n".join(lines[:-1])
     assert "train_seeds" in table and " - " not in table  # no empty cells
+
+
+@pytest.mark.parametrize(
+    ("resumable", "said"),
+    [(False, "it writes nothing"), (True, "rerun with --resume")],
+)
+def test_a_benchmark_script_stopped_by_ctrl_c_says_so_in_one_line(resumable, said):
+    """benchmarks/_script.run_script: Ctrl-C (KeyboardInterrupt in main) ends the script
+    with one line on stderr and exit status 130, no traceback."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    bench = Path(__file__).parent.parent / "benchmarks"
+    code = (
+        f"import sys; sys.path.insert(0, {str(bench)!r}); from _script import run_script\n"
+        "def main():\n    print('row 1 done')\n    raise KeyboardInterrupt\n"
+        f"run_script(main, 'demo', resumable={resumable})\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 130, res.stderr
+    assert res.stdout == "row 1 done\n"
+    assert res.stderr.strip().splitlines() == [res.stderr.strip()]  # one line
+    assert res.stderr.startswith("demo: interrupted; ") and said in res.stderr
