@@ -495,3 +495,20 @@ def _jitted_seed_env(cfg):
     from uavmeta.algos.train import seed_env as world_of
 
     return jax.jit(lambda key: world_of(key, cfg))
+
+
+def experience(policy, policy_params, env, key, n_episodes: int, spec):
+    """The `Experience` of `uavmeta.algos.rollout.collect(policy, policy_params, env, key,
+    n_episodes, spec)`, jitted as training runs it (one program per policy, episode count
+    and spec, cached here). Called eagerly, `collect` compiles op by op, two to three
+    times slower."""
+    return _jitted_collect(policy, n_episodes, spec)(policy_params, env, key)
+
+
+@functools.cache
+def _jitted_collect(policy, n_episodes: int, spec):
+    import jax
+
+    from uavmeta.algos.rollout import collect
+
+    return jax.jit(lambda pp, env, key: collect(policy, pp, env, key, n_episodes, spec)[0])

@@ -13,8 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from _instances import experience, seed_env
 from uavmeta.algos.networks import net_spec
-from uavmeta.algos.rollout import collect
 from uavmeta.algos.train import make_train
 from uavmeta.config import load_config
 
@@ -47,14 +47,12 @@ def test_leave_one_out_advantage_by_hand(rloo):
 
 
 def _experience(rloo, cfg, n_episodes: int):
-    from uavmeta.algos.train import seed_env
-
     spec = net_spec(cfg)
     params = rloo.init_params(jax.random.key(1), spec)
     env = seed_env(jax.random.key(2), cfg)[2]
-    policy = rloo.ALGO.policy(spec)
-    run = jax.jit(lambda pp, env: collect(policy, pp, env, jax.random.key(3), n_episodes, spec)[0])
-    return spec, params, run(rloo.ALGO.policy_params(params, env), env)  # one program
+    pp = rloo.ALGO.policy_params(params, env)
+    exp = experience(rloo.ALGO.policy(spec), pp, env, jax.random.key(3), n_episodes, spec)
+    return spec, params, exp
 
 
 def test_the_actor_gradient_follows_the_better_episodes(rloo):

@@ -17,7 +17,7 @@ import pytest
 import scipy.special
 import scipy.stats
 
-from _instances import seed_env
+from _instances import experience, seed_env
 from uavmeta import _random
 from uavmeta.algos import vdrl
 from uavmeta.algos.networks import (
@@ -31,7 +31,6 @@ from uavmeta.algos.networks import (
     mlp_apply,
     net_spec,
 )
-from uavmeta.algos.rollout import collect
 from uavmeta.config import channel_constants, load_config
 from uavmeta.scenario import sample_layout, sample_realization, sample_shadowing, sample_task
 
@@ -105,13 +104,11 @@ def test_actor_policy_rollout_equals_reference():
     actor = jax.tree.map(lambda x: 30.0 * x, params["actor"])  # a far-from-uniform policy
     _, _, env = seed_env(jax.random.key(2), cfg)
 
-    @partial(jax.jit, static_argnums=0)  # jitted whole: eager runs it op by op, 2x slower
-    def run(policy, pp, env):
-        exp, _ = collect(partial(policy, (spec, False)), pp, env, jax.random.key(3), 32, spec)
-        return exp
+    def run(policy, pp):
+        return experience(partial(policy, (spec, False)), pp, env, jax.random.key(3), 32, spec)
 
-    fast = run(actor_policy, (drone_table(actor), env.mission_time), env)
-    ref = run(actor_policy_reference, (actor, env.mission_time), env)
+    fast = run(actor_policy, (drone_table(actor), env.mission_time))
+    ref = run(actor_policy_reference, (actor, env.mission_time))
     np.testing.assert_array_equal(fast.action, ref.action)
     np.testing.assert_allclose(fast.logp, ref.logp, atol=1e-5)
     assert float(jnp.mean(jnp.abs(ref.logp))) > 0.1  # non-trivial log-probabilities

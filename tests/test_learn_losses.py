@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from _instances import seed_env
+from _instances import experience, seed_env
 from uavmeta.algos import iac, qmix, vdrl
 from uavmeta.algos.losses import (
     gae,
@@ -23,7 +23,6 @@ from uavmeta.algos.losses import (
     window_return,
 )
 from uavmeta.algos.networks import net_spec, policy_mask
-from uavmeta.algos.rollout import collect
 from uavmeta.algos.train import configured_algorithm
 from uavmeta.config import load_config
 
@@ -233,9 +232,8 @@ def _experience(cfg, params, episodes):
     spec = net_spec(cfg)
     a = configured_algorithm(cfg)
     _, _, env = seed_env(jax.random.key(3), cfg)
-    policy = a.policy(spec)
-    run = jax.jit(lambda pp, env: collect(policy, pp, env, jax.random.key(4), episodes, spec)[0])
-    return run(a.policy_params(params, env), env)  # one program, not op by op
+    pp = a.policy_params(params, env)
+    return experience(a.policy(spec), pp, env, jax.random.key(4), episodes, spec)
 
 
 @functools.cache

@@ -12,7 +12,7 @@ import optax
 import pytest
 from pydantic import ValidationError
 
-from _instances import seed_env
+from _instances import experience, seed_env
 from uavmeta.algos import ppo
 from uavmeta.algos.base import make_optimizer
 from uavmeta.algos.networks import net_spec
@@ -25,7 +25,6 @@ from uavmeta.algos.ppo_losses import (
     value_loss,
     window_team_reward,
 )
-from uavmeta.algos.rollout import collect
 from uavmeta.algos.train import ALGORITHMS, make_train, seed_keys
 from uavmeta.config import IPPOConfig, MAPPOConfig, load_config
 
@@ -163,9 +162,9 @@ def _experience(cfg, algorithm, n_episodes, seed=0):
     key = seed_keys([seed])[0]
     _, _, env = seed_env(key, cfg)
     params = algorithm.init(jax.random.fold_in(key, 3), spec)
-    policy = algorithm.policy(spec)
-    run = jax.jit(lambda pp, env: collect(policy, pp, env, jax.random.key(7), n_episodes, spec)[0])
-    return spec, params, run(algorithm.policy_params(params, env), env)  # one program
+    pp = algorithm.policy_params(params, env)
+    exp = experience(algorithm.policy(spec), pp, env, jax.random.key(7), n_episodes, spec)
+    return spec, params, exp
 
 
 def test_window_reward_sums_to_g_and_rollout_logp_is_the_policy():
