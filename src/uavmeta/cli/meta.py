@@ -103,21 +103,25 @@ def _run(fn, *args, tensorboard: Path | None, resume: bool, **kwargs):
             raise typer.Exit(code=1) from None
 
 
-def _launch(fn, cfg, seed: int, out: Path, preset, ov, force, resume, tensorboard, quiet):
-    """Run `meta_train_run` or `pretrain_run` as the command line does: the run.json
-    info (preset, overrides, command), the progress bar and the resume command."""
+def _launch(
+    fn, cfg, seed: int, out: Path, preset, ov, force, resume, tensorboard, quiet, info=None, **kw
+):
+    """Run `meta_train_run`, `pretrain_run` or `adapt_run` as the command line does: the
+    run.json info (preset, overrides, command, then the entries of `info`), the progress
+    bar and the resume command; `kw` go to `fn` as they are."""
     command = _command_line()
     return _run(
         fn,
         cfg,
         seed,
         out,
-        info={"preset": preset, "overrides": ov, "command": command},
+        info={"preset": preset, "overrides": ov, "command": command, **(info or {})},
         force=force,
         resume=resume,
         tensorboard=tensorboard,
         progress=not quiet,
         resume_command=command + " --resume",
+        **kw,
     )
 
 
@@ -369,13 +373,18 @@ def adapt_cmd(
     _check_out_writable(out, force, resume)
     from uavmeta.meta.runs import adapt_run
 
-    command = _command_line()
-    info = {"preset": preset, "overrides": ov, "command": command, "init_source": init}
-    doc = _run(
+    doc = _launch(
         adapt_run,
         cfg,
         seed_v,
         out,
+        preset,
+        ov,
+        force,
+        resume,
+        tensorboard,
+        quiet,
+        info={"init_source": init},
         init=name,
         init_params=params,
         trained_tasks=trained,
@@ -383,12 +392,6 @@ def adapt_cmd(
         n_seeds=seeds,
         oracle_seconds=oracle_seconds,
         oracle_cache=cache,
-        info=info,
-        force=force,
-        resume=resume,
-        tensorboard=tensorboard,
-        progress=not quiet,
-        resume_command=command + " --resume",
     )
     s = doc["summary"]
     from rich.console import Console
