@@ -3,7 +3,7 @@ a seed axis on the actor's weights.
 
 Run: ``python benchmarks/rollout_parts.py [--rounds 3]``.
 
-On one device (one core) and the `paper` preset at 64 episodes per iteration, each row
+On one device (one core) and the `paper` preset, each row
 rolls out 1,024 episodes of the seeds' own worlds (`episode_batch`, as an iteration of
 `make_train` does), jitted and vmapped over seeds, and prints microseconds per episode:
 
@@ -26,33 +26,24 @@ import time
 
 import jax
 import jax.numpy as jnp
+from _iteration import experience_fn, initial_state
 from _script import run_script
 
 from uavmeta.algos.heuristics import random_feasible_policy
-from uavmeta.algos.networks import net_spec
-from uavmeta.algos.train import episode_batch, iteration_keys, make_trainer, seed_env, seed_keys
+from uavmeta.algos.train import make_trainer
 from uavmeta.config import load_config
 
 EPISODES = 1024
 LAYOUTS = ((16, 64), (4, 256), (1, 1024))  # seeds x episodes per seed
 
 
-def _program(cfg, n_seeds: int, episodes: int, actor: bool):
+def _program(cfg, n_seeds: int, actor: bool):
     """(compiled rollout of every seed's episodes -> total G, its arguments)."""
     trainer = make_trainer(cfg)
-    algo, spec = trainer.algorithm, net_spec(cfg)
-    keys = seed_keys(range(n_seeds))
-    params = jax.jit(jax.vmap(trainer.init))(keys).params
-    policy = algo.policy(spec) if actor else random_feasible_policy
-
-    def total_utility(key, p):
-        world = seed_env(key, cfg)
-        k_roll, k_real, _ = iteration_keys(key, 0)
-        pp = algo.policy_params(p, world[2]) if actor else None
-        batch = episode_batch(cfg, world, policy, pp, k_real, k_roll, episodes, spec)
-        return jnp.sum(batch.experience.utility)
-
-    fn = jax.jit(jax.vmap(total_utility))
+    keys, state = initial_state(trainer, n_seeds)
+    params = state.params
+    experience = experience_fn(cfg, trainer, None if actor else random_feasible_policy)
+    fn = jax.jit(jax.vmap(lambda key, p: jnp.sum(experience(key, p, 0).utility)))
     return fn.lower(keys, params).compile(), (keys, params)
 
 
@@ -74,7 +65,7 @@ def main() -> None:
     for n_seeds, per_seed in LAYOUTS:
         cfg = load_config("paper", [f"train.episodes_per_iteration={per_seed}"])
         for actor in (True, False):
-            programs[(n_seeds, per_seed, actor)] = _program(cfg, n_seeds, per_seed, actor)
+            programs[(n_seeds, per_seed, actor)] = _program(cfg, n_seeds, actor)
     best = dict.fromkeys(programs, float("inf"))
     for _ in range(args.rounds):
         for name, (fn, fn_args) in programs.items():

@@ -28,11 +28,12 @@ import time
 
 import jax
 import jax.numpy as jnp
+from _iteration import experience_fn, initial_state
 from _script import run_script
 
 from uavmeta.algos import networks, vdrl
 from uavmeta.algos.networks import net_spec
-from uavmeta.algos.train import episode_batch, iteration_keys, make_trainer, seed_env, seed_keys
+from uavmeta.algos.train import make_trainer
 from uavmeta.config import load_config
 
 _ACT = {"tanh": jnp.tanh, "relu": jax.nn.relu, "elu": jax.nn.elu}
@@ -79,21 +80,13 @@ LAYOUTS = {
 }
 
 
-def _programs(cfg, n_seeds: int, episodes: int, iterations: int) -> tuple[dict, tuple]:
+def _programs(cfg, n_seeds: int, iterations: int) -> tuple[dict, tuple]:
     """Compiled (update, iterations) programs per layout, and their arguments."""
     trainer = make_trainer(cfg)
-    algo, spec = trainer.algorithm, net_spec(cfg)
-    policy, update = algo.policy(spec), algo.updater(cfg, spec)
-    keys = seed_keys(range(n_seeds))
-    state = jax.jit(jax.vmap(trainer.init))(keys)
-
-    def experience(key, params):
-        world = seed_env(key, cfg)
-        k_roll, k_real, _ = iteration_keys(key, 0)
-        pp = algo.policy_params(params, world[2])
-        return episode_batch(cfg, world, policy, pp, k_real, k_roll, episodes, spec).experience
-
-    exps = jax.jit(jax.vmap(experience))(keys, state.params)
+    update = trainer.algorithm.updater(cfg, net_spec(cfg))
+    keys, state = initial_state(trainer, n_seeds)
+    experience = experience_fn(cfg, trainer)
+    exps = jax.jit(jax.vmap(lambda k, p: experience(k, p, 0)))(keys, state.params)
     args = (state.params, state.opt_state, exps, keys)
     programs = {}
     for name, apply in LAYOUTS.items():
@@ -117,7 +110,7 @@ def measure(n_seeds: int, episodes: int, iterations: int, rounds: int) -> dict:
     """Best seconds per update and per training iteration of each layout, alternating
     the layouts `rounds` times (so both see the same machine load)."""
     cfg = load_config("paper", [f"train.episodes_per_iteration={episodes}"])
-    programs, (args, state) = _programs(cfg, n_seeds, episodes, iterations)
+    programs, (args, state) = _programs(cfg, n_seeds, iterations)
     best = {name: {"update_s": float("inf"), "iteration_s": float("inf")} for name in programs}
     for _ in range(rounds):
         for name, (one, run) in programs.items():

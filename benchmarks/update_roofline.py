@@ -24,10 +24,11 @@ import time
 
 import jax
 import jax.numpy as jnp
+from _iteration import experience_fn, initial_state
 from _script import run_script
 
 from uavmeta.algos.networks import net_spec
-from uavmeta.algos.train import episode_batch, iteration_keys, make_trainer, seed_env, seed_keys
+from uavmeta.algos.train import make_trainer
 from uavmeta.config import load_config
 
 
@@ -86,18 +87,9 @@ def main() -> None:
     n_it = args.iterations
     cfg = load_config("paper", [f"train.episodes_per_iteration={args.episodes}"])
     trainer = make_trainer(cfg)
-    algo, spec = trainer.algorithm, net_spec(cfg)
-    policy, update = algo.policy(spec), algo.updater(cfg, spec)
-    keys = seed_keys(range(args.seeds))
-    state = jax.jit(jax.vmap(trainer.init))(keys)
-
-    def experience(key, params, i):
-        world = seed_env(key, cfg)
-        k_roll, k_real, _ = iteration_keys(key, i)
-        pp = algo.policy_params(params, world[2])
-        batch = episode_batch(cfg, world, policy, pp, k_real, k_roll, args.episodes, spec)
-        return batch.experience
-
+    update = trainer.algorithm.updater(cfg, net_spec(cfg))
+    keys, state = initial_state(trainer, args.seeds)
+    experience = experience_fn(cfg, trainer)
     exps = jax.jit(jax.vmap(lambda k, p: experience(k, p, 0)))(keys, state.params)
 
     def rollouts(key, params):
