@@ -4,15 +4,16 @@ Run: ``python benchmarks/quality_levers.py [--iterations 2000] [--seeds 10] [--r
 (``--markdown`` prints the table from the results file, training nothing).
 
 Each row of `LEVERS` is the `paper` preset (the default VD-RL at its swept step sizes,
-E = 1) with one change: the step-size schedule, an entropy bonus on the actors, more
-episodes per update. Every row trains on seeds 100-109, the step-size sweep's worlds, not
-the seeds 0-9 that the quality table judges on, so a lever found here can be carried
-there without being fitted to it. A row gives the mean final G (last 10% of the
-iterations) with its 95% interval over seeds, the paired difference from the default
-row on the same worlds and initial keys, the seeds it raised, the converged seeds and
-the policies' mean entropy over the last 10% of the iterations (nats per decision: near
-0 means every drone flies one fixed plan). Results go to
-``benchmarks/results/quality_levers.json``; ``--resume`` keeps the rows already there.
+E = 1) with one change: the step-size schedule, GAE's lambda, the networks' width or
+activation, an entropy bonus on the actors, more episodes per update. Every row trains
+on seeds 100-109, the step-size sweep's worlds, not the seeds 0-9 that the quality table
+judges on, so a lever found here can be carried there without being fitted to it. A row
+gives the mean final G (last 10% of the iterations) with its 95% interval over seeds,
+the paired difference from the default row on the same worlds and initial keys, the
+seeds it raised, the converged seeds and the policies' mean entropy over the last 10% of
+the iterations (nats per decision: near 0 means every drone flies one fixed plan).
+Results go to ``benchmarks/results/quality_levers.json``; ``--resume`` keeps the rows
+already there.
 """
 
 from __future__ import annotations
@@ -33,6 +34,15 @@ LEVERS: dict[str, list[str]] = {
         "train.actor_lr=2e-2",
         "train.lr_decay_iterations=300",
     ],
+    "lambda 0 (one-step TD)": ["algo.lam=0.0"],
+    "lambda 0.8": ["algo.lam=0.8"],
+    "lambda 1 (Monte Carlo)": ["algo.lam=1.0"],
+    "hidden layers 32 x 32": ["network.actor_hidden=[32,32]", "network.critic_hidden=[32,32]"],
+    "hidden layers 128 x 128": [
+        "network.actor_hidden=[128,128]",
+        "network.critic_hidden=[128,128]",
+    ],
+    "relu activation": ["network.activation=relu"],
     "entropy bonus 0.01": ["train.entropy_coef=0.01"],
     "entropy bonus 0.03": ["train.entropy_coef=0.03"],
     "entropy bonus 0.1": ["train.entropy_coef=0.1"],
