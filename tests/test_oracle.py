@@ -232,6 +232,29 @@ def test_oracle_utility_proves_small_worlds(anytime_worlds):
         oracle_utility(inst, time_limit=0.0)
 
 
+def test_a_node_limit_makes_the_oracle_independent_of_the_clock():
+    """Stopped by its node limit, not by the clock, every search returns the same plan
+    whatever its time limit, and says what stopped it."""
+    inst = tight_world(12, 3, 6, 5)  # the anytime search does not reach the bound here
+    runs = [
+        anytime_search(inst, time_limit=t, batch=256, seed=2, node_limit=1024) for t in (20, 60)
+    ]
+    assert [r.stopped_by for r in runs] == ["nodes", "nodes"]
+    assert runs[0].nodes == runs[1].nodes == 1024
+    assert runs[0].plans == runs[1].plans and runs[0].utility == runs[1].utility
+    assert anytime_search(inst, time_limit=1e-6, batch=256, seed=2).stopped_by == "time"
+    exact = branch_and_bound(inst, time_limit=None)
+    assert exact.stopped_by == "proof" and exact.proven
+    cut = branch_and_bound(inst, time_limit=None, node_limit=200)
+    assert cut.stopped_by == "nodes" and not cut.proven and cut.nodes >= 200
+    both = [oracle_utility(inst, time_limit=t, node_limit=200) for t in (20.0, 60.0)]
+    assert [r.stopped_by for r in both] == ["nodes", "nodes"]
+    assert both[0].plans == both[1].plans and both[0].upper_bound == both[1].upper_bound
+    assert both[0].to_dict()["stopped_by"] == "nodes"
+    with pytest.raises(ValueError, match="node_limit"):
+        oracle_utility(inst, node_limit=0)
+
+
 # -- the command ------------------------------------------------------------------------
 
 
@@ -266,6 +289,7 @@ def test_cli_json_and_write_plan_replays(runner, tmp_path):
     assert json.loads(replay.stdout)["G"] == pytest.approx(doc["G"], abs=1e-9)
     text = runner.invoke(_app(), ["oracle", str(path), "--time-limit", "20"])
     assert text.exit_code == 0 and "proven optimal" in text.stdout
+    assert doc["stopped_by"] == "proof" and "ran to its end" in text.stdout
 
 
 @pytest.mark.parametrize(
@@ -275,6 +299,7 @@ def test_cli_json_and_write_plan_replays(runner, tmp_path):
         ([], "FILE"),
         (["FILEPATH", "--preset", "paper", "--seed", "1"], "FILE"),
         (["FILEPATH", "--time-limit", "0"], "--time-limit"),
+        (["FILEPATH", "--node-limit", "0"], "--node-limit"),
         (["FILEPATH", "--set", "world.n_drones=2"], "--set"),
         (["--preset", "paper", "--seed", "1", "--write-plan"], "--write-plan"),
         (["--preset", "paper", "--seed", "1", "--set", "world.n_drones=0"], "world.n_drones"),

@@ -21,6 +21,12 @@ from uavmeta.cli._app import (
     preset_help,
 )
 
+_STOPS = {
+    "proof": "ran to its end",
+    "nodes": "stopped by --node-limit (the same on any machine)",
+    "time": "stopped by --time-limit (depends on the machine's speed)",
+}
+
 
 def _format_text(res, source: str) -> str:
     """Readable report of an `OracleResult`."""
@@ -30,7 +36,8 @@ def _format_text(res, source: str) -> str:
         f"  G           = {res.utility:.4f}  ({res.served} of {plural(res.n_countable, 'user')})",
         f"  upper bound = {res.upper_bound:.4f}",
         f"  gap         = {100.0 * res.gap:.2f}%",
-        f"  search      = {res.method}, {plural(res.nodes, 'node')}, {res.seconds:.1f} s",
+        f"  search      = {res.method}, {plural(res.nodes, 'node')}, {res.seconds:.1f} s, "
+        f"{_STOPS[res.stopped_by]}",
         "  plans (cluster sequence per drone, then home):",
     ]
     for n, plan in enumerate(res.plans):
@@ -53,6 +60,15 @@ def oracle_cmd(
     time_limit: Annotated[
         float, typer.Option("--time-limit", help="Search budget in seconds.")
     ] = 60.0,
+    node_limit: Annotated[
+        int | None,
+        typer.Option(
+            "--node-limit",
+            help="Also stop each search after this many nodes (branch-and-bound nodes, "
+            "plans scored by the anytime search): a search that this limit stops gives "
+            "the same plan on any machine. Default: the time limit alone.",
+        ),
+    ] = None,
     exact: Annotated[
         bool | None,
         typer.Option(
@@ -74,6 +90,8 @@ def oracle_cmd(
         fail("--set: only with --preset (an instance file is fully specified)")
     if not (math.isfinite(time_limit) and time_limit > 0):
         fail(f"--time-limit: must be a positive number of seconds, got {time_limit!r}")
+    if node_limit is not None and node_limit < 1:
+        fail(f"--node-limit: must be a positive number of nodes, got {node_limit}")
     if write_plan and file is None:
         fail("--write-plan: needs an instance FILE to write the plan into")
     from uavmeta.scenario.instance import generate_instance
@@ -94,7 +112,7 @@ def oracle_cmd(
 
     from uavmeta.oracle import oracle_utility
 
-    res = oracle_utility(inst, time_limit=time_limit, exact=exact)
+    res = oracle_utility(inst, time_limit=time_limit, exact=exact, node_limit=node_limit)
     if write_plan:
         from uavmeta.scenario.instance import save_instance
 

@@ -46,13 +46,18 @@ def oracle_utility(
     time_limit: float = 60.0,
     exact: bool | None = None,
     seed: int = 0,
+    node_limit: int | None = None,
 ) -> OracleResult:
     """The oracle line of one realization: best joint plan, its G, an upper bound, the gap.
 
     inst: the realization (build one with `uavmeta.scenario.generate_instance` or
     `instance_from_arrays`). time_limit: seconds for the whole call (the first jit
     compilation of the anytime search counts). exact: run branch and bound first (None:
-    when `exact_is_practical`). seed: RNG seed of the anytime moves.
+    when `exact_is_practical`). seed: RNG seed of the anytime moves. node_limit: also
+    stop each search after this many nodes (branch-and-bound nodes, then plans scored by
+    the anytime search; None: time alone). A result whose `stopped_by` is "nodes" or
+    "proof" is the same on any machine; give a time limit that the node limit reaches
+    first to make a study reproducible.
 
     With exact search, branch and bound (the compiled kernel) gets 70% of the budget and
     returns at once if it proves the optimum; otherwise the anytime search gets the rest,
@@ -63,16 +68,23 @@ def oracle_utility(
     """
     if not time_limit > 0:
         raise ValueError(f"time_limit: must be positive, got {time_limit!r}")
+    if node_limit is not None and not (isinstance(node_limit, int) and node_limit > 0):
+        raise ValueError(f"node_limit: must be a positive integer or None, got {node_limit!r}")
     start = time.perf_counter()
     use_exact = exact_is_practical(inst) if exact is None else exact
     if not use_exact:
-        best = anytime_search(inst, time_limit=time_limit, seed=seed)
+        best = anytime_search(inst, time_limit=time_limit, seed=seed, node_limit=node_limit)
         return _with_seconds(best, time.perf_counter() - start)
-    exact_res = branch_and_bound(inst, time_limit=0.7 * time_limit)
+    exact_res = branch_and_bound(inst, time_limit=0.7 * time_limit, node_limit=node_limit)
     if exact_res.proven:
         return _with_seconds(exact_res, time.perf_counter() - start)
     left = max(1e-3, time_limit - (time.perf_counter() - start))
-    best = anytime_search(inst, time_limit=left, seed=seed, extra_plans=[exact_res.plans])
+    best = anytime_search(
+        inst, time_limit=left, seed=seed, extra_plans=[exact_res.plans], node_limit=node_limit
+    )
+    # Reproducible only if neither search was cut by the clock.
+    stops = {exact_res.stopped_by, best.stopped_by}
+    stopped_by = "time" if "time" in stops else "nodes" if "nodes" in stops else "proof"
     # Keep the better plan, and the tighter (both are valid) bound.
     top = exact_res if exact_res.served >= best.served else best
     upper = min(best.upper_bound, exact_res.upper_bound)
@@ -89,6 +101,7 @@ def oracle_utility(
         nodes=best.nodes + exact_res.nodes,
         seconds=time.perf_counter() - start,
         method="branch_and_bound+anytime",
+        stopped_by=stopped_by,
     )
 
 

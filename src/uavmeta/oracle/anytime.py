@@ -108,13 +108,18 @@ def anytime_search(
     elites: int = 64,
     seed: int = 0,
     extra_plans=(),
+    node_limit: int | None = None,
 ) -> OracleResult:
     """Best joint plan found within `time_limit` seconds, with an upper bound and the gap.
 
     batch: plans scored per jitted call; elites: population kept between batches;
     seed: host RNG seed for the moves; extra_plans: joint plans (cluster lists per drone)
-    to seed the population with. The returned G is the reference simulator's (float64);
-    `proven` is True only if G reaches the bound. `nodes` counts plans scored.
+    to seed the population with; node_limit: stop once this many plans are scored (None:
+    no limit; checked between batches, and the initial population is always scored). The
+    moves depend only on `seed`, so a search that ends by `node_limit` (or by meeting the
+    bound) returns the same plan on any machine. The returned G is the reference
+    simulator's (float64); `proven` is True only if G reaches the bound. `nodes` counts
+    plans scored.
     """
     start = time.perf_counter()
     deadline = start + time_limit
@@ -144,7 +149,11 @@ def anytime_search(
     scored = len(pool)
     elite_plans, elite_g = _select(pool, g, elites)
     target = bound_count / a
-    while time.perf_counter() < deadline and elite_g[0] < target - 1e-9:
+
+    def nodes_left() -> bool:
+        return node_limit is None or scored < node_limit
+
+    while time.perf_counter() < deadline and elite_g[0] < target - 1e-9 and nodes_left():
         parents = elite_plans[rng.integers(0, len(elite_plans), batch)]
         children = _mutate(parents, rng, n_c, elite_plans)
         if rng.random() < 0.5:  # a second move on half of the batch widens the neighbourhood
@@ -156,6 +165,10 @@ def anytime_search(
         elite_plans, elite_g = _select(
             np.concatenate([elite_plans, flown]), np.concatenate([elite_g, np.asarray(g)]), elites
         )
+    if elite_g[0] >= target - 1e-9:
+        stopped_by = "proof"
+    else:
+        stopped_by = "time" if nodes_left() else "nodes"
     # Re-score the best few in float64 by the reference and keep the best of those.
     best_plans, best_g, best_served = None, -1.0, -1
     for cand in elite_plans[: min(8, len(elite_plans))]:
@@ -176,6 +189,7 @@ def anytime_search(
         nodes=scored,
         seconds=time.perf_counter() - start,
         method="anytime",
+        stopped_by=stopped_by,
     )
 
 

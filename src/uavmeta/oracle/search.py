@@ -66,6 +66,10 @@ class OracleResult:
     nodes: search nodes explored (decisions branched on, or plans evaluated).
     seconds: wall-clock time of the search.
     method: "branch_and_bound" or "anytime".
+    stopped_by: why the search ended: "proof" (it ran to the end, or its plan met the
+    bound), "nodes" (the node limit) or "time" (the time limit). A search that ends by
+    "proof" or "nodes" gives the same result on any machine; one that ends by "time"
+    depends on the machine's speed and load.
     """
 
     plans: tuple[tuple[int, ...], ...]
@@ -78,6 +82,7 @@ class OracleResult:
     nodes: int
     seconds: float
     method: str
+    stopped_by: str = "proof"
 
     def to_dict(self) -> dict:
         """The JSON object of the `uavmeta oracle --json` command."""
@@ -92,6 +97,7 @@ class OracleResult:
             "served": self.served,
             "n_countable": self.n_countable,
             "method": self.method,
+            "stopped_by": self.stopped_by,
         }
 
 
@@ -569,6 +575,10 @@ def branch_and_bound(
         proven = ub_count <= served
     else:
         upper, proven = utility, True
+    if not aborted:
+        stopped_by = "proof"
+    else:
+        stopped_by = "nodes" if node_limit is not None and nodes >= node_limit else "time"
     return OracleResult(
         plans=plans,
         utility=utility,
@@ -580,6 +590,7 @@ def branch_and_bound(
         nodes=nodes,
         seconds=time.perf_counter() - start,
         method="branch_and_bound",
+        stopped_by=stopped_by,
     )
 
 
