@@ -402,6 +402,7 @@ def _cli(args):
         (["adapt", "--init", "random", "--unseen-tasks", "0"], "--unseen-tasks"),
         (["adapt", "--init", "random", "--seeds", "0"], "--seeds"),
         (["adapt", "--init", "random", "--oracle-seconds", "0"], "--oracle-seconds"),
+        (["adapt", "--init", "random", "--oracle-nodes", "0"], "--oracle-nodes"),
     ],
 )
 def test_bad_input_is_refused_with_one_line_naming_the_field(tmp_path, args, field):

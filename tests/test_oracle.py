@@ -255,6 +255,21 @@ def test_a_node_limit_makes_the_oracle_independent_of_the_clock():
         oracle_utility(inst, node_limit=0)
 
 
+def test_oracle_lines_are_cached_under_both_limits(tmp_path):
+    """The adaptation study's oracle cache keeps a node-limited search apart from a
+    time-limited one of the same instance, and says what stopped each."""
+    from uavmeta.meta.adapt import oracle_lines
+
+    inst = tight_world(12, 3, 6, 5)
+    first = oracle_lines([inst], 20.0, cache_dir=tmp_path, node_limit=200)[0]
+    assert (first["stopped_by"], first["node_limit"], first["cached"]) == ("nodes", 200, False)
+    again = oracle_lines([inst], 20.0, cache_dir=tmp_path, node_limit=200)[0]
+    assert again["cached"] and again["utility"] == first["utility"]
+    timed = oracle_lines([inst], 20.0, cache_dir=tmp_path)[0]
+    assert not timed["cached"] and timed["node_limit"] is None
+    assert len(list(tmp_path.iterdir())) == 2
+
+
 # -- the command ------------------------------------------------------------------------
 
 

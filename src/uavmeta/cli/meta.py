@@ -338,6 +338,15 @@ def adapt_cmd(
     oracle_seconds: Annotated[
         float, typer.Option("--oracle-seconds", help="Oracle search time per task, seconds.")
     ] = 30.0,
+    oracle_nodes: Annotated[
+        int | None,
+        typer.Option(
+            "--oracle-nodes",
+            help="Also stop each oracle search after this many nodes: with a time limit "
+            "that this limit reaches first, the oracle lines (G/oracle, iterations to 95%) "
+            "are the same on any machine (docs/oracle.md). Default: the time limit alone.",
+        ),
+    ] = None,
     oracle_cache: Annotated[
         Path | None,
         typer.Option("--oracle-cache", help="Cached oracle results [OUT/../oracle-cache]."),
@@ -365,6 +374,8 @@ def adapt_cmd(
         fail(f"--iterations: must be at least 1, got {iterations}")
     if not oracle_seconds > 0 or oracle_seconds != oracle_seconds:
         fail(f"--oracle-seconds: must be positive, got {oracle_seconds}")
+    if oracle_nodes is not None and oracle_nodes < 1:
+        fail(f"--oracle-nodes: must be a positive number of nodes, got {oracle_nodes}")
     ov = list(overrides or [])
     if iterations is not None:
         ov.append(f"train.iterations={iterations}")
@@ -391,6 +402,7 @@ def adapt_cmd(
         n_tasks=unseen_tasks,
         n_seeds=seeds,
         oracle_seconds=oracle_seconds,
+        oracle_nodes=oracle_nodes,
         oracle_cache=cache,
     )
     s = doc["summary"]

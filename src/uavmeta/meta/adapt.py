@@ -232,19 +232,27 @@ def compare_adaptations(a: dict, b: dict, resamples: int = 10_000) -> dict:
     return out
 
 
-def _instance_digest(inst, time_limit: float) -> str:
+def _instance_digest(inst, time_limit: float, node_limit: int | None = None) -> str:
     from uavmeta.scenario.instance import instance_to_dict
 
     doc = json.dumps(instance_to_dict(inst), sort_keys=True)
-    return hashlib.sha256(f"{doc}|time_limit={time_limit!r}".encode()).hexdigest()[:32]
+    limits = f"time_limit={time_limit!r}"
+    if node_limit is not None:  # without one, the key of the caches written before it
+        limits += f"|node_limit={node_limit!r}"
+    return hashlib.sha256(f"{doc}|{limits}".encode()).hexdigest()[:32]
 
 
-def oracle_lines(instances, time_limit: float, cache_dir=None, progress=None) -> list[dict]:
+def oracle_lines(
+    instances, time_limit: float, cache_dir=None, progress=None, node_limit: int | None = None
+) -> list[dict]:
     """The oracle of every instance (`uavmeta.oracle.oracle_utility`), cached.
 
-    instances: `Instance` list; cache_dir: a folder of ``<digest>.json`` files keyed by
-    the instance and `time_limit` (None: no cache); progress(i, n) after each. Returns one
-    dict per instance: utility, upper_bound, proven, method, seconds, cached.
+    instances: `Instance` list; time_limit: seconds per instance; node_limit: nodes per
+    search (None: time alone; with one that binds first, the lines are the same on any
+    machine); cache_dir: a folder of ``<digest>.json`` files keyed by the instance and
+    both limits (None: no cache); progress(i, n) after each. Returns one dict per
+    instance: utility, upper_bound, proven, method, seconds, time_limit, node_limit,
+    stopped_by, cached.
     """
     from uavmeta._io import write_json_atomic
     from uavmeta.oracle import oracle_utility
@@ -253,7 +261,7 @@ def oracle_lines(instances, time_limit: float, cache_dir=None, progress=None) ->
     for i, inst in enumerate(instances):
         path = None
         if cache_dir is not None:
-            path = Path(cache_dir) / f"{_instance_digest(inst, time_limit)}.json"
+            path = Path(cache_dir) / f"{_instance_digest(inst, time_limit, node_limit)}.json"
             if path.is_file():
                 try:
                     doc = json.loads(path.read_text())
@@ -263,7 +271,7 @@ def oracle_lines(instances, time_limit: float, cache_dir=None, progress=None) ->
                     continue
                 except (OSError, ValueError):
                     pass  # a damaged cache entry is recomputed
-        res = oracle_utility(inst, time_limit=time_limit)
+        res = oracle_utility(inst, time_limit=time_limit, node_limit=node_limit)
         doc = {
             "utility": float(res.utility),
             "upper_bound": float(res.upper_bound),
@@ -271,6 +279,8 @@ def oracle_lines(instances, time_limit: float, cache_dir=None, progress=None) ->
             "method": res.method,
             "seconds": float(res.seconds),
             "time_limit": float(time_limit),
+            "node_limit": node_limit,
+            "stopped_by": res.stopped_by,
         }
         if path is not None:
             write_json_atomic(doc, path)

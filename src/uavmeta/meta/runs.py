@@ -552,6 +552,7 @@ def adapt_run(
     n_tasks: int = 20,
     n_seeds: int = 10,
     oracle_seconds: float = 30.0,
+    oracle_nodes: int | None = None,
     oracle_cache=None,
     info=None,
     force: bool = False,
@@ -565,9 +566,10 @@ def adapt_run(
     init: its name (``meta``, ``pre``, ``random``); init_params: its parameters (None:
     random); trained_tasks: the ``tasks.npz`` record of the run that produced them (the
     unseen tasks are checked against it: RunError if one was used in training);
-    oracle_cache: folder of cached oracle results. Other arguments as `meta_train_run`'s
-    (the rows are `adapt_table`'s: one per task, seed and iteration). Returns run.json,
-    whose ``summary`` is `adaptation_summary`'s.
+    oracle_seconds, oracle_nodes: the oracle's time and node limits per unseen task
+    (`uavmeta.oracle.oracle_utility`); oracle_cache: folder of cached oracle results.
+    Other arguments as `meta_train_run`'s (the rows are `adapt_table`'s: one per task,
+    seed and iteration). Returns run.json, whose ``summary`` is `adaptation_summary`'s.
     """
 
     from uavmeta.meta.adapt import (
@@ -626,6 +628,7 @@ def adapt_run(
         cfg_a,
         iterations=total,
         oracle_seconds=float(oracle_seconds),
+        oracle_nodes=oracle_nodes,
         metrics="metrics.parquet",
     )
     adapter = make_adapter(cfg_a, init_params)
@@ -635,7 +638,9 @@ def adapt_run(
     def finish(state, m):
         del state
         insts = [task_instance(k, layout, cfg_a) for k in ukeys]
-        oracle = oracle_lines(insts, oracle_seconds, cache_dir=oracle_cache)
+        oracle = oracle_lines(
+            insts, oracle_seconds, cache_dir=oracle_cache, node_limit=oracle_nodes
+        )
         g_oracle = np.asarray([o["utility"] for o in oracle])
         g = np.asarray(m["G"], dtype=np.float64)  # [P, I]
         summary = adaptation_summary(g.reshape(n_tasks, n_seeds, -1), g_oracle, init)
