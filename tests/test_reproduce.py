@@ -112,6 +112,27 @@ def test_figure_end_to_end_writes_png_csv_json(tiny_run):
     assert math.isclose(summary["team_G"]["mean"], float(team.mean()), rel_tol=1e-6)
 
 
+def test_the_oracle_part_stops_at_its_node_limit_not_at_the_clock(tmp_path):
+    """The budget's oracle ends by proof or by its node limit, so the oracle line of a
+    figure is the same on any machine; the part records both limits."""
+    from uavmeta.reproduce import FULL
+    from uavmeta.reproduce.parts import Store
+    from uavmeta.reproduce.recipes import Context, oracle_of_seeds
+
+    for b in (QUICK, FULL):  # the node limit is what binds, with room to spare
+        assert b.oracle_nodes > 0 and b.sweep_oracle_nodes > 0
+        assert b.oracle_seconds >= 10 * b.oracle_nodes / 100_000  # >= 10x at 100k plans/s
+    # The paper's world with 3 drones: no search proves its optimum within 300 nodes (the
+    # anytime search scores its first 2048 plans whatever the limit).
+    budget = dataclasses.replace(TINY, world=(), oracle_nodes=300)
+    ctx = Context(Store(tmp_path, progress=False), budget, (0,))
+    rows = oracle_of_seeds(ctx, 3)
+    assert [r["stopped_by"] for r in rows] == ["nodes"]
+    ident = json.loads((tmp_path / "parts" / "oracle-N3" / "part.json").read_text())
+    assert ident["identity"]["node_limit"] == 300
+    assert ident["identity"]["time_limit"] == budget.oracle_seconds
+
+
 def test_rerun_trains_nothing_and_leaves_parts_unchanged(tiny_run):
     out, _ = tiny_run
     part = out / "parts" / "vdrl-N2"

@@ -3,6 +3,8 @@
 A budget fixes every size the figures use. The world is the ``paper`` preset (quick: a
 small version of it), the seeds are ``0 .. seeds-1`` (``--seeds`` changes them), and
 each figure takes its iterations from here; docs/reproduce.md says why these values.
+The oracle's searches stop at their node limits, well inside their time limits on this
+project's machine, so that its lines do not depend on the machine's speed or load.
 """
 
 from __future__ import annotations
@@ -28,7 +30,9 @@ class Budget:
     early_iteration: int  # trajectories: the early snapshot (the paper: iteration 100)
     sweep_drones: tuple[int, ...]  # N of iterations-vs-drones and service-vs-drones
     oracle_seconds: float  # oracle time limit per world of the convergence / meta figures
+    oracle_nodes: int  # ... and its node limit (reached first: the same plan on any machine)
     sweep_oracle_seconds: float  # oracle time limit per unseen task of the other N
+    sweep_oracle_nodes: int  # ... and its node limit
     chunk: int  # run.chunk_iterations (a Ctrl-C loses at most one chunk's work)
 
     def overrides(self) -> list[str]:
@@ -53,8 +57,10 @@ QUICK = Budget(
     adapt_iterations=100,
     early_iteration=20,
     sweep_drones=(1, 2),
-    oracle_seconds=1.0,
-    sweep_oracle_seconds=0.5,
+    oracle_seconds=10.0,
+    oracle_nodes=20_000,
+    sweep_oracle_seconds=5.0,
+    sweep_oracle_nodes=5_000,
     chunk=50,
 )
 """Tiny budgets for CI: every figure and REPORT.md in a few minutes; numbers mean nothing."""
@@ -71,8 +77,10 @@ FULL = Budget(
     adapt_iterations=1500,
     early_iteration=100,
     sweep_drones=(1, 2, 3, 4, 5, 6),
-    oracle_seconds=3.0,
-    sweep_oracle_seconds=0.5,
+    oracle_seconds=60.0,
+    oracle_nodes=150_000,
+    sweep_oracle_seconds=10.0,
+    sweep_oracle_nodes=25_000,
     chunk=100,
 )
 """The full reproduction: 10 seeds, the paper's world; docs/reproduce.md gives the measured

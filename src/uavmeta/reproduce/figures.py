@@ -557,7 +557,9 @@ def _trajectory_data(ctx: Context) -> tuple[dict, dict]:
                 arrays[f"{name}_{tag}_served_by"] = np.asarray(ep.served_by[0])
                 doc["G"][f"{name}_{tag}"] = float(ep.utility[0])
         inst = task_instance(unseen_task_keys(key, 1)[0], layout, cfg_a)
-        res = oracle_utility(inst, time_limit=ctx.budget.oracle_seconds)
+        res = oracle_utility(
+            inst, time_limit=ctx.budget.oracle_seconds, node_limit=ctx.budget.oracle_nodes
+        )
         doc["oracle_plans"] = [list(map(int, p)) for p in res.plans]
         doc["G"]["oracle"] = float(res.utility)
         buf = io.BytesIO()
@@ -569,6 +571,7 @@ def _trajectory_data(ctx: Context) -> tuple[dict, dict]:
         "kind": "trajectories",
         "early": early,
         "oracle_seconds": ctx.budget.oracle_seconds,
+        "oracle_nodes": ctx.budget.oracle_nodes,
         "config": {k: v for k, v in cfg.model_dump(mode="json").items() if k != "run"},
     }
     path = ctx.store.compute(f"trajectories-N{n}", ident, compute)

@@ -84,19 +84,20 @@ def ablation_run(ctx: Context, row: str):
 
 
 def oracle_of_seeds(ctx: Context, n_drones: int) -> list[dict]:
-    """Part ``oracle-N{n}``: the oracle (`uavmeta.oracle.oracle_utility`, budget's time
-    limit) of every seed's world -> one dict per seed: seed, G, upper_bound, proven,
-    seconds."""
+    """Part ``oracle-N{n}``: the oracle (`uavmeta.oracle.oracle_utility`, the budget's
+    time and node limits) of every seed's world -> one dict per seed: seed, G,
+    upper_bound, proven, seconds, stopped_by."""
     from uavmeta.oracle import oracle_utility
     from uavmeta.scenario.instance import generate_instance
 
     cfg = ctx.config([f"world.n_drones={n_drones}"])
-    limit = ctx.budget.oracle_seconds
+    limit, nodes = ctx.budget.oracle_seconds, ctx.budget.oracle_nodes
 
     def compute(folder: Path) -> None:
         rows = []
         for s in ctx.store.bar(ctx.seeds, f"oracle N={n_drones}"):
-            res = oracle_utility(generate_instance(cfg, int(s)), time_limit=limit)
+            inst = generate_instance(cfg, int(s))
+            res = oracle_utility(inst, time_limit=limit, node_limit=nodes)
             rows.append(
                 {
                     "seed": int(s),
@@ -104,6 +105,7 @@ def oracle_of_seeds(ctx: Context, n_drones: int) -> list[dict]:
                     "upper_bound": float(res.upper_bound),
                     "proven": bool(res.proven),
                     "seconds": float(res.seconds),
+                    "stopped_by": res.stopped_by,
                 }
             )
         (folder / "oracle.json").write_text(json.dumps(rows, indent=1) + "\n")
@@ -112,6 +114,7 @@ def oracle_of_seeds(ctx: Context, n_drones: int) -> list[dict]:
         "kind": "oracle",
         "seeds": list(ctx.seeds),
         "time_limit": limit,
+        "node_limit": nodes,
         "config": {k: v for k, v in cfg.model_dump(mode="json").items() if k != "run"},
     }
     path = ctx.store.compute(f"oracle-N{n_drones}", ident, compute)
@@ -159,7 +162,9 @@ def adaptation(ctx: Context, n_drones: int, init: str):
         _, _, params, trained = load_init(inits[init])
     cfg = meta_config(ctx, n_drones, learner_overrides("iac") if init == "iac" else None)
     b = ctx.budget
-    seconds = b.oracle_seconds if n_drones == b.main_drones else b.sweep_oracle_seconds
+    main = n_drones == b.main_drones
+    seconds = b.oracle_seconds if main else b.sweep_oracle_seconds
+    nodes = b.oracle_nodes if main else b.sweep_oracle_nodes
     return ctx.store.adapt(
         f"adapt-{init}-N{n_drones}",
         cfg,
@@ -170,5 +175,6 @@ def adaptation(ctx: Context, n_drones: int, init: str):
         n_tasks=len(ctx.seeds),
         n_seeds=1,
         oracle_seconds=seconds,
+        oracle_nodes=nodes,
         oracle_cache=ctx.store.path("oracle-cache"),
     )
