@@ -70,29 +70,37 @@ def _oracle_digest() -> str:
 
 
 def oracle_table(
-    preset: str, seeds, time_limit: float, cache: Path, any_version: bool = False
+    preset: str,
+    seeds,
+    time_limit: float,
+    cache: Path,
+    any_version: bool = False,
+    node_limit: int | None = None,
 ) -> dict[int, dict]:
     """The oracle's result for each seed's world: ``{seed: {"G", "upper_bound", "proven",
-    "seconds"}}``, from `cache` where present, else computed (`uavmeta oracle --preset
-    PRESET --seed S --time-limit T` in-process) and added to it.
+    "seconds"[, "nodes", "stopped_by"]}}``, from `cache` where present, else computed
+    (`uavmeta oracle --preset PRESET --seed S --time-limit T [--node-limit N]` in-process)
+    and added to it.
 
-    Entries are keyed by the world's config, the oracle's source digest and the time
-    limit; with `any_version`, an entry computed by other oracle sources (same world and
-    time limit) is used too, and the digest it came from is printed."""
+    Entries are keyed by the world's config, the oracle's source digest and the limits;
+    with `any_version`, an entry computed by other oracle sources (same world and limits)
+    is used too, and the digest it came from is printed. With a node limit that binds
+    before the time limit, an entry is the same on any machine."""
     from uavmeta.oracle import oracle_utility
     from uavmeta.scenario.instance import generate_instance
 
     cfg = load_config(preset)
     world = {k: cfg.model_dump(mode="json")[k] for k in ("world", "channel", "tasks")}
     key = hashlib.sha256(json.dumps(world, sort_keys=True).encode()).hexdigest()[:16]
-    tag = f"{key}/{_oracle_digest()}/{time_limit:g}s"
+    limits = f"{time_limit:g}s" + ("" if node_limit is None else f",{node_limit}n")
+    tag = f"{key}/{_oracle_digest()}/{limits}"
     doc = json.loads(cache.read_text()) if cache.is_file() else {}
     entries = doc.setdefault(tag, {})
     out = {}
     for s in seeds:
         if str(s) not in entries and any_version:
             for other, found in doc.items():
-                same = other.startswith(f"{key}/") and other.endswith(f"/{time_limit:g}s")
+                same = other.startswith(f"{key}/") and other.endswith(f"/{limits}")
                 if same and str(s) in found:
                     print(f"oracle seed {s}: cached by oracle sources {other.split('/')[1]}")
                     out[int(s)] = found[str(s)]
@@ -100,15 +108,22 @@ def oracle_table(
             if int(s) in out:
                 continue
         if str(s) not in entries:
-            res = oracle_utility(generate_instance(cfg, int(s)), time_limit=time_limit)
+            inst = generate_instance(cfg, int(s))
+            res = oracle_utility(inst, time_limit=time_limit, node_limit=node_limit)
             entries[str(s)] = {
                 "G": res.utility,
                 "upper_bound": res.upper_bound,
                 "proven": res.proven,
                 "seconds": res.seconds,
+                "nodes": res.nodes,
+                "stopped_by": res.stopped_by,
             }
             save_results(cache, doc, sort_keys=True)
-            print(f"oracle seed {s}: G {res.utility:.4f} ({res.seconds:.0f} s)", flush=True)
+            print(
+                f"oracle seed {s}: G {res.utility:.4f} ({res.seconds:.0f} s, "
+                f"stopped by {res.stopped_by})",
+                flush=True,
+            )
         out[int(s)] = entries[str(s)]
     return out
 

@@ -1,7 +1,7 @@
 """The quality table: every algorithm against the oracle on the same ten worlds.
 
 Run: ``python benchmarks/quality.py [--episodes 1 16] [--iterations 2000] [--seeds 10]
-[--oracle-seconds 45] [--only NAME ...]``
+[--oracle-seconds 45] [--oracle-nodes N] [--only NAME ...]``
 
 Each algorithm of `ALGORITHMS` is trained on the `paper` preset (fixed mode) on seeds
 0..S-1 for the given iterations, once per episodes-per-iteration value E (the
@@ -9,7 +9,8 @@ heuristics, which do not learn, once). A row gives the mean final G (last 10% of
 iterations) with its 95% interval over seeds, G as a share of the oracle's G on the
 same worlds (mean of the per-world ratios, and their range), the seeds that converged
 (the rule of docs/learning.md) and the wall time of the training, compilation
-included. The oracle (``uavmeta oracle --preset paper --seed S --time-limit T``) is
+included. The oracle (``uavmeta oracle --preset paper --seed S --time-limit T
+[--node-limit N]``; with a node limit that binds first, the same on any machine) is
 cached in ``benchmarks/results/oracle_paper.json``; results go to
 ``benchmarks/results/quality.json`` (``--resume`` keeps the rows already there).
 
@@ -67,7 +68,7 @@ def _oracle_from_cache(doc: dict) -> dict:
     found = json.loads(cache.read_text()) if cache.is_file() else {}
     for tag, entries in found.items():
         got = [entries.get(str(s), {}).get("G") for s in doc["seeds"]]
-        if got == doc["oracle_G"]:
+        if got == doc["oracle_G"] and tag.endswith("s"):  # a time limit alone
             seconds = float(tag.rsplit("/", 1)[1].removesuffix("s"))
             return {"seconds": seconds, "proven": [entries[str(s)]["proven"] for s in doc["seeds"]]}
     return {}
@@ -97,7 +98,10 @@ def quality_markdown(doc: dict, iterations: int = 2000) -> str:
             f"{ratio.mean():.1%} ({ratio.min():.0%}-{ratio.max():.0%}) | "
             f"{conv}/{n} | {vs} | {r['wall_s']:.0f} |"
         )
-    limit = f"{oracle['seconds']:g} s per world" if "seconds" in oracle else "time-limited"
+    if oracle.get("nodes"):
+        limit = f"{oracle['nodes']:,} plans per world"
+    else:
+        limit = f"{oracle['seconds']:g} s per world" if "seconds" in oracle else "time-limited"
     proven = f", {sum(oracle['proven'])}/{n} proven optimal" if "proven" in oracle else ""
     lines.append(f"| oracle ({limit}{proven}) | - | {mean_ci(best)} | 100% | - | - | - |")
     lines += [
@@ -154,6 +158,12 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=2000)
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--oracle-seconds", type=float, default=45.0)
+    ap.add_argument(
+        "--oracle-nodes",
+        type=int,
+        default=None,
+        help="also stop each oracle search after this many nodes (docs/oracle.md)",
+    )
     ap.add_argument("--only", nargs="*", default=None, help="algorithms to run (default all)")
     ap.add_argument(
         "--oracle-any-version",
@@ -177,6 +187,10 @@ def main() -> None:
     unknown = [n for n in args.only or [] if n not in ALGORITHMS]
     if unknown:
         ap.error(f"--only {unknown[0]}: unknown algorithm; allowed: {', '.join(ALGORITHMS)}")
+    if args.oracle_nodes is not None and args.oracle_nodes < 1:
+        ap.error(f"--oracle-nodes: must be a positive number of nodes, got {args.oracle_nodes}")
+    if not args.oracle_seconds > 0:
+        ap.error(f"--oracle-seconds: must be positive, got {args.oracle_seconds}")
     seeds = list(range(args.seeds))
     oracle = oracle_table(
         "paper",
@@ -184,6 +198,7 @@ def main() -> None:
         args.oracle_seconds,
         RESULTS / "oracle_paper.json",
         any_version=args.oracle_any_version,
+        node_limit=args.oracle_nodes,
     )
     best = np.array([oracle[s]["G"] for s in seeds])
     out = RESULTS_FILE
@@ -195,6 +210,8 @@ def main() -> None:
             "oracle_G": best.tolist(),
             "oracle": {
                 "seconds": args.oracle_seconds,
+                "nodes": args.oracle_nodes,
+                "stopped_by": [oracle[s].get("stopped_by") for s in seeds],
                 "proven": [bool(oracle[s]["proven"]) for s in seeds],
                 "upper_bound": [oracle[s]["upper_bound"] for s in seeds],
             },
