@@ -179,8 +179,13 @@ def test_interval_and_paired_comparisons():
     assert math.isclose(iv["ci95"][1] - 2.0, 4.302653 / math.sqrt(3), rel_tol=1e-5)
     g = paired_gain([1.5, 2.0], [1.0, 1.0])  # gains 0.5 and 1.0
     assert math.isclose(g["mean"], 0.75)
-    sp = paired_speedup([50, 100], [100, 100])  # 1 - 0.5, 1 - 1
-    assert math.isclose(sp["mean"], 0.25)
+    sp = paired_speedup([50, 100], [100, 100])  # 1 - 150 / 200
+    assert math.isclose(sp["mean"], 0.25) and sp["n"] == 2
+    # The ratio of the means, as "x% fewer iterations" states, not the per-unit ratios'
+    # mean (here -1.3, led by the unit where b converged within 2 iterations).
+    sp = paired_speedup([10, 400, 300], [2, 420, 320])
+    assert math.isclose(sp["mean"], 1 - 710 / 742)
+    assert sp["ci95"][0] < sp["mean"] < sp["ci95"][1]
 
 
 def test_slope_and_quadratic_term_recover_known_trends():

@@ -1,4 +1,5 @@
-"""Intervals over seeds: the Student-t interval, clipped to the bounds of G."""
+"""Intervals over seeds: the Student-t interval, clipped to the bounds of G; the paired
+bootstrap interval of a ratio of means."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from uavmeta.stats import G_BOUNDS, mean_ci95, t_quantile_975
+from uavmeta.stats import G_BOUNDS, mean_ci95, ratio_of_means_ci95, t_quantile_975
 
 
 def test_t_interval_matches_the_formula():
@@ -59,3 +60,21 @@ def test_one_value_gives_a_point_interval_and_none_gives_nan():
 def test_reversed_bounds_are_refused():
     with pytest.raises(ValueError, match="bounds"):
         mean_ci95([0.1, 0.2], bounds=(1.0, 0.0))
+
+
+def test_ratio_of_means_is_paired_and_not_led_by_one_small_denominator():
+    # Unit 0 of b converged at once: the per-unit ratios' mean (5.5) is that unit alone.
+    a, b = [10.0, 400.0, 300.0, 500.0], [1.0, 420.0, 320.0, 480.0]
+    ratio, lo, hi = ratio_of_means_ci95(a, b, resamples=2000)
+    assert ratio == pytest.approx(1210.0 / 1221.0)
+    assert np.mean(np.divide(a, b)) > 3.0
+    assert lo < ratio < hi
+    # Paired: the same shift of every pair moves the ratio, not the pairing's spread.
+    same, s_lo, s_hi = ratio_of_means_ci95([2.0, 4.0], [2.0, 4.0])
+    assert (same, s_lo, s_hi) == (1.0, 1.0, 1.0)
+    assert math.isnan(ratio_of_means_ci95([1.0], [0.0])[0])
+    assert ratio_of_means_ci95([1.0, math.nan], [2.0, 5.0])[0] == pytest.approx(0.5)
+    # The same numbers give the same interval (fixed resampling seed).
+    assert ratio_of_means_ci95(a, b, resamples=2000) == (ratio, lo, hi)
+    with pytest.raises(ValueError, match="pair"):
+        ratio_of_means_ci95([1.0, 2.0], [1.0])

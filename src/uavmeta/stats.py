@@ -10,7 +10,7 @@ import numpy as np
 # a quarter of scipy.stats' second at every command's start.
 from scipy.special import stdtrit
 
-__all__ = ["G_BOUNDS", "mean_ci95", "t_quantile_975"]
+__all__ = ["G_BOUNDS", "mean_ci95", "ratio_of_means_ci95", "t_quantile_975"]
 
 G_BOUNDS = (0.0, 1.0)
 """The range of the team utility G (a share of users served): its intervals are clipped
@@ -51,3 +51,38 @@ def mean_ci95(values, bounds: tuple[float, float] | None = None) -> tuple[float,
         if not math.isnan(m):
             lo, hi = min(max(lo, a), b), max(min(hi, b), a)
     return m, lo, hi
+
+
+def ratio_of_means_ci95(a, b, resamples: int = 10_000) -> tuple[float, float, float]:
+    """``(ratio, lo, hi)``: ``mean(a) / mean(b)`` of paired samples a, b [n] and its 95%
+    paired bootstrap interval (`scipy.stats.bootstrap`, BCa, `resamples` resamples of
+    the pairs, fixed seed 0, so the same numbers give the same interval).
+
+    What "a takes 60% of b's iterations" states. Unlike the mean of the per-pair ratios
+    ``a_i / b_i``, one pair with a small ``b_i`` cannot dominate it. Pairs with a
+    non-finite value are dropped. No pair, or ``mean(b) = 0``: NaN. Identical pairs or a
+    single pair: no spread to resample, so ``lo = hi = ratio``. Plain Python floats.
+    """
+    from scipy.stats import bootstrap
+
+    x, y = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    if x.shape != y.shape:
+        raise ValueError(f"a and b must pair up, got {x.size} and {y.size} values")
+    keep = np.isfinite(x) & np.isfinite(y)
+    x, y = x[keep], y[keep]
+    if x.size == 0 or y.mean() == 0:
+        return math.nan, math.nan, math.nan
+    ratio = float(x.mean() / y.mean())
+    if x.size < 2 or np.ptp(x - y) == 0:
+        return ratio, ratio, ratio
+    boot = bootstrap(
+        (x, y),
+        lambda u, v, axis=-1: np.mean(u, axis=axis) / np.mean(v, axis=axis),
+        paired=True,
+        vectorized=True,
+        n_resamples=resamples,
+        method="BCa",
+        rng=np.random.default_rng(0),
+    )
+    lo, hi = (float(v) for v in boot.confidence_interval)
+    return ratio, lo, hi

@@ -189,13 +189,11 @@ def compare_adaptations(a: dict, b: dict, resamples: int = 10_000) -> dict:
     "ratio_ci95": [lo, hi], "a_lower": count}``: the mean per-curve difference a - b
     with its 95% t-interval over the curves, the ratio of the two means (what "a
     converges in 60% of b's iterations" states) with a 95% paired bootstrap interval
-    (`scipy.stats.bootstrap`, BCa, `resamples` resamples of the curves, fixed seed 0),
+    (`uavmeta.stats.ratio_of_means_ci95`, `resamples` resamples of the curves),
     and the number of curves where a's value is below b's. Also ``"curves"``,
     ``"a_init"``, ``"b_init"``. Raises ValueError when the studies are not paired.
     """
-    from scipy.stats import bootstrap
-
-    from uavmeta.stats import mean_ci95
+    from uavmeta.stats import mean_ci95, ratio_of_means_ci95
 
     shape = ("tasks", "seeds", "iterations")
     if any(a[k] != b[k] for k in shape):
@@ -206,20 +204,7 @@ def compare_adaptations(a: dict, b: dict, resamples: int = 10_000) -> dict:
         x = np.asarray(a["per_curve"][name], dtype=float)
         y = np.asarray(b["per_curve"][name], dtype=float)
         m, lo, hi = mean_ci95(x - y)
-        ratio = float(x.mean() / y.mean()) if y.mean() != 0 else float("nan")
-        if x.size >= 2 and np.ptp(x - y) > 0 and y.mean() != 0:
-            boot = bootstrap(
-                (x, y),
-                lambda u, v, axis=-1: np.mean(u, axis=axis) / np.mean(v, axis=axis),
-                paired=True,
-                vectorized=True,
-                n_resamples=resamples,
-                method="BCa",
-                rng=np.random.default_rng(0),
-            )
-            r_lo, r_hi = (float(v) for v in boot.confidence_interval)
-        else:  # identical curves (or one curve): no spread to resample
-            r_lo = r_hi = ratio
+        ratio, r_lo, r_hi = ratio_of_means_ci95(x, y, resamples)
         out[name] = {
             "a_mean": float(x.mean()),
             "b_mean": float(y.mean()),

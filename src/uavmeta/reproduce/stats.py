@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from uavmeta.stats import mean_ci95, t_quantile_975
+from uavmeta.stats import mean_ci95, ratio_of_means_ci95, t_quantile_975
 
 __all__ = ["interval", "paired_gain", "paired_speedup", "quadratic_term", "slope"]
 
@@ -33,11 +33,18 @@ def paired_gain(a, b) -> dict:
 
 
 def paired_speedup(a, b) -> dict:
-    """How much faster `a` converges than `b`, per unit: ``1 - a_i / b_i`` [n] (a, b:
-    iterations to converge) -> `interval`."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return interval(np.where(b != 0, 1.0 - a / b, np.nan))
+    """How much faster `a` converges than `b`: ``1 - mean(a) / mean(b)`` (a, b [n]:
+    iterations to converge on the same units), what "x% fewer iterations" states, with
+    the 95% paired bootstrap interval of the ratio of means
+    (`uavmeta.stats.ratio_of_means_ci95`) -> ``{"mean", "ci95", "n"}``.
+
+    Not the mean of the per-unit ``1 - a_i / b_i``: one unit where `b` converges within
+    a few iterations would dominate that mean (seen: -607% [-1295%, +81%] on 10 tasks,
+    where the ratio of the means gives -29%)."""
+    a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    ratio, lo, hi = ratio_of_means_ci95(a, b)
+    n = int(np.sum(np.isfinite(a) & np.isfinite(b)))
+    return {"mean": 1.0 - ratio, "ci95": [1.0 - hi, 1.0 - lo], "n": n}
 
 
 def slope(x, y) -> dict:
