@@ -1,7 +1,7 @@
 """The quality table: every algorithm against the oracle on the same ten worlds.
 
 Run: ``python benchmarks/quality.py [--episodes 1 16] [--iterations 2000] [--seeds 10]
-[--oracle-seconds 45] [--oracle-nodes N] [--only NAME ...]``
+[--oracle-nodes 2500000] [--oracle-seconds 600] [--only NAME ...]``
 
 Each algorithm of `ALGORITHMS` is trained on the `paper` preset (fixed mode) on seeds
 0..S-1 for the given iterations, once per episodes-per-iteration value E (the
@@ -157,12 +157,13 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, nargs="+", default=[1, 16])
     ap.add_argument("--iterations", type=int, default=2000)
     ap.add_argument("--seeds", type=int, default=10)
-    ap.add_argument("--oracle-seconds", type=float, default=45.0)
+    ap.add_argument("--oracle-seconds", type=float, default=600.0)
     ap.add_argument(
         "--oracle-nodes",
         type=int,
-        default=None,
-        help="also stop each oracle search after this many nodes (docs/oracle.md)",
+        default=2_500_000,
+        help="stop each oracle search after this many nodes, so that the oracle is the same "
+        "on any machine (about 45 s per world here; docs/oracle.md)",
     )
     ap.add_argument("--only", nargs="*", default=None, help="algorithms to run (default all)")
     ap.add_argument(
