@@ -25,7 +25,9 @@ AGREEMENT_RULE = (
     "(a gain or speed-up the paper reports as positive is positive; a trend has the "
     "paper's sign); `n/a` for absolute iteration counts, which have no direction. "
     "Intervals are Student-t intervals over seeds (training) or unseen tasks "
-    "(adaptation), of paired per-seed or per-task values where two algorithms are compared. "
+    "(adaptation), of paired per-seed or per-task values where two algorithms are compared; "
+    "a speed-up ('x% faster': 1 - the ratio of the mean iterations to converge) has the "
+    "paired bootstrap interval of that ratio. "
     "A wide interval (few seeds) agrees with many values: read both columns, and n, together."
 )
 
