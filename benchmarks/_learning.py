@@ -85,7 +85,7 @@ def oracle_table(
     Entries are keyed by the world's config, the oracle's source digest and the limits;
     with `any_version`, an entry computed by other oracle sources (same world and limits)
     is used too, and the digest it came from is printed. With a node limit that binds
-    before the time limit, an entry is the same on any machine."""
+    before the time limit, an entry does not depend on the machine's load."""
     from uavmeta.oracle import oracle_utility
     from uavmeta.scenario.instance import generate_instance
 

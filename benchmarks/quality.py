@@ -10,7 +10,7 @@ iterations) with its 95% interval over seeds, G as a share of the oracle's G on 
 same worlds (mean of the per-world ratios, and their range), the seeds that converged
 (the rule of docs/learning.md) and the wall time of the training, compilation
 included. The oracle (``uavmeta oracle --preset paper --seed S --time-limit T
-[--node-limit N]``; with a node limit that binds first, the same on any machine) is
+[--node-limit N]``; with a node limit that binds first, independent of the machine's load) is
 cached in ``benchmarks/results/oracle_paper.json``; results go to
 ``benchmarks/results/quality.json`` (``--resume`` keeps the rows already there).
 
@@ -163,7 +163,7 @@ def main() -> None:
         type=int,
         default=2_500_000,
         help="stop each oracle search after this many nodes, so that the oracle is the same "
-        "on any machine (about 45 s per world here; docs/oracle.md)",
+        "however loaded the machine (about 45 s per world here; docs/oracle.md)",
     )
     ap.add_argument("--only", nargs="*", default=None, help="algorithms to run (default all)")
     ap.add_argument(

@@ -344,7 +344,7 @@ def adapt_cmd(
             "--oracle-nodes",
             help="Also stop each oracle search after this many nodes: with a time limit "
             "that this limit reaches first, the oracle lines (G/oracle, iterations to 95%) "
-            "are the same on any machine (docs/oracle.md). Default: the time limit alone.",
+            "do not depend on the machine's load (docs/oracle.md). Default: the time limit alone.",
         ),
     ] = None,
     oracle_cache: Annotated[

@@ -23,7 +23,7 @@ from uavmeta.cli._app import (
 
 _STOPS = {
     "proof": "ran to its end",
-    "nodes": "stopped by --node-limit (the same on any machine)",
+    "nodes": "stopped by --node-limit (the same however loaded the machine)",
     "time": "stopped by --time-limit (depends on the machine's speed)",
 }
 
@@ -66,7 +66,7 @@ def oracle_cmd(
             "--node-limit",
             help="Also stop each search after this many nodes (branch-and-bound nodes, "
             "plans scored by the anytime search): a search that this limit stops gives "
-            "the same plan on any machine. Default: the time limit alone.",
+            "the same plan however fast or loaded the machine. Default: the time limit alone.",
         ),
     ] = None,
     exact: Annotated[

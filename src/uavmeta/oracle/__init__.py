@@ -56,8 +56,8 @@ def oracle_utility(
     when `exact_is_practical`). seed: RNG seed of the anytime moves. node_limit: also
     stop each search after this many nodes (branch-and-bound nodes, then plans scored by
     the anytime search; None: time alone). A result whose `stopped_by` is "nodes" or
-    "proof" is the same on any machine; give a time limit that the node limit reaches
-    first to make a study reproducible.
+    "proof" does not depend on the machine's speed or load; give a time limit that the
+    node limit reaches first to make a study reproducible.
 
     With exact search, branch and bound (the compiled kernel) gets 70% of the budget and
     returns at once if it proves the optimum; otherwise the anytime search gets the rest,

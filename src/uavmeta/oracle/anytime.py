@@ -117,9 +117,9 @@ def anytime_search(
     to seed the population with; node_limit: stop once this many plans are scored (None:
     no limit; checked between batches, and the initial population is always scored). The
     moves depend only on `seed`, so a search that ends by `node_limit` (or by meeting the
-    bound) returns the same plan on any machine. The returned G is the reference
-    simulator's (float64); `proven` is True only if G reaches the bound. `nodes` counts
-    plans scored.
+    bound) returns the same plan however fast or loaded the machine is. The returned G is
+    the reference simulator's (float64); `proven` is True only if G reaches the bound.
+    `nodes` counts plans scored.
     """
     start = time.perf_counter()
     deadline = start + time_limit

@@ -68,8 +68,10 @@ class OracleResult:
     method: "branch_and_bound" or "anytime".
     stopped_by: why the search ended: "proof" (it ran to the end, or its plan met the
     bound), "nodes" (the node limit) or "time" (the time limit). A search that ends by
-    "proof" or "nodes" gives the same result on any machine; one that ends by "time"
-    depends on the machine's speed and load.
+    "proof" or "nodes" gives the same result however fast or loaded the machine (the
+    same software on the same kind of CPU: another XLA version or CPU may round the
+    anytime search's float32 scores differently); one that ends by "time" depends on
+    the machine's speed and load.
     """
 
     plans: tuple[tuple[int, ...], ...]

@@ -30,7 +30,7 @@ class Budget:
     early_iteration: int  # trajectories: the early snapshot (the paper: iteration 100)
     sweep_drones: tuple[int, ...]  # N of iterations-vs-drones and service-vs-drones
     oracle_seconds: float  # oracle time limit per world of the convergence / meta figures
-    oracle_nodes: int  # ... and its node limit (reached first: the same plan on any machine)
+    oracle_nodes: int  # ... and its node limit (reached first: the same plan however loaded)
     sweep_oracle_seconds: float  # oracle time limit per unseen task of the other N
     sweep_oracle_nodes: int  # ... and its node limit
     chunk: int  # run.chunk_iterations (a Ctrl-C loses at most one chunk's work)
