@@ -38,9 +38,10 @@ def paired_speedup(a, b) -> dict:
     the 95% paired bootstrap interval of the ratio of means
     (`uavmeta.stats.ratio_of_means_ci95`) -> ``{"mean", "ci95", "n"}``.
 
-    Not the mean of the per-unit ``1 - a_i / b_i``: one unit where `b` converges within
-    a few iterations would dominate that mean (seen: -607% [-1295%, +81%] on 10 tasks,
-    where the ratio of the means gives -29%)."""
+    Not the mean of the per-unit ``1 - a_i / b_i``: the units where `b` converges at once
+    dominate that mean (seen on 10 tasks: b converged at iteration 50, the earliest the
+    rule allows, on 6 of them, where a took up to 1500; that mean was -607% [-1295%,
+    +81%], the ratio of the means -29%)."""
     a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
     ratio, lo, hi = ratio_of_means_ci95(a, b)
     n = int(np.sum(np.isfinite(a) & np.isfinite(b)))
