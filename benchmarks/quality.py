@@ -188,7 +188,7 @@ def main() -> None:
     unknown = [n for n in args.only or [] if n not in ALGORITHMS]
     if unknown:
         ap.error(f"--only {unknown[0]}: unknown algorithm; allowed: {', '.join(ALGORITHMS)}")
-    if args.oracle_nodes is not None and args.oracle_nodes < 1:
+    if args.oracle_nodes < 1:
         ap.error(f"--oracle-nodes: must be a positive number of nodes, got {args.oracle_nodes}")
     if not args.oracle_seconds > 0:
         ap.error(f"--oracle-seconds: must be positive, got {args.oracle_seconds}")

@@ -233,8 +233,8 @@ def oracle_lines(
     """The oracle of every instance (`uavmeta.oracle.oracle_utility`), cached.
 
     instances: `Instance` list; time_limit: seconds per instance; node_limit: nodes per
-    search (None: time alone; with one that binds first, the lines are the same on any
-    machine); cache_dir: a folder of ``<digest>.json`` files keyed by the instance and
+    search (None: time alone; with one that binds first, the lines do not depend on the
+    machine's load); cache_dir: a folder of ``<digest>.json`` files keyed by the instance and
     both limits (None: no cache); progress(i, n) after each. Returns one dict per
     instance: utility, upper_bound, proven, method, seconds, time_limit, node_limit,
     stopped_by, cached.

@@ -84,7 +84,7 @@ class OracleResult:
     nodes: int
     seconds: float
     method: str
-    stopped_by: str = "proof"
+    stopped_by: str
 
     def to_dict(self) -> dict:
         """The JSON object of the `uavmeta oracle --json` command."""
