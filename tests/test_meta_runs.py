@@ -521,6 +521,40 @@ def test_compare_adaptations_pairs_curve_by_curve():
         compare_adaptations(_summary("meta", a), _summary("pre", b, tasks=3, seeds=2))
 
 
+def test_compare_adaptation_groups_pools_the_curves_and_keeps_each_pair():
+    from uavmeta.meta.adapt import COMPARED, compare_adaptation_groups, compare_adaptations
+
+    def curves(conv, final):
+        return {
+            "convergence_iteration": conv,
+            "iterations_to_95pct_oracle": [100] * 6,
+            "final_G": final,
+            "G_over_oracle": [1.0] * 6,
+        }
+
+    # Layout 1: A converges in about half of B's iterations; layout 2: in as many.
+    p1 = (_summary("meta", curves([50, 55, 60, 65, 70, 75], [0.8] * 6)),
+          _summary("random", curves([100, 120, 110, 130, 100, 150], [0.7] * 6)))  # fmt: skip
+    p2 = (_summary("meta", curves([100] * 6, [0.6, 0.7] * 3)),
+          _summary("random", curves([100] * 6, [0.7] * 6)))  # fmt: skip
+    cmp = compare_adaptation_groups([p1, p2], resamples=1000)
+    assert cmp["pairs"] == 2 and cmp["curves"] == 12 and cmp["a_init"] == "meta"
+    conv = cmp["convergence_iteration"]
+    assert conv["ratio_of_means"] == pytest.approx((375 + 600) / (710 + 600))
+    assert conv["a_mean"] == pytest.approx(975 / 12) and conv["a_lower"] == 6
+    # The spread between the layouts is in the interval: from one's 0.53 to the other's 1.
+    r_lo, r_hi = conv["ratio_ci95"]
+    assert r_lo <= 0.55 and r_hi >= 0.99
+    final = cmp["final_G"]
+    assert final["difference_mean"] == pytest.approx((6 * 0.1 - 3 * 0.1) / 12)
+    assert cmp["per_pair"][0] == compare_adaptations(*p1, resamples=1000)
+    assert set(COMPARED) <= set(cmp)
+    with pytest.raises(ValueError, match="different initialisations: meta against pre"):
+        compare_adaptation_groups([p1, (p2[0], {**p2[1], "init": "pre"})])
+    with pytest.raises(ValueError, match="pair 2: the studies are not paired"):
+        compare_adaptation_groups([p1, (p2[0], {**p2[1], "seeds": 2})])
+
+
 def _altered_adapt_run(reference_runs: Path, out: Path, **changes) -> Path:
     """A copy of the reference adapt run whose run.json has `changes` applied (no
     training: the comparison reads only run.json and config.yaml)."""
@@ -551,6 +585,40 @@ def test_adapt_compare_prints_the_paired_differences(reference_runs, tmp_path):
     assert conv["difference_ci95"] == pytest.approx([-10.0, -10.0])
     assert conv["a_lower"] == T * S
     assert cmp["final_G"]["difference_mean"] == 0.0
+
+
+def test_adapt_compare_pools_pairs_of_other_meta_training_runs(reference_runs, tmp_path):
+    ref = json.loads((reference_runs / "adapt" / "run.json").read_text())
+
+    def study(name, seed, init, shift):
+        summary = json.loads(json.dumps(ref["summary"]))
+        summary["init"] = init
+        pc = summary["per_curve"]["convergence_iteration"]
+        summary["per_curve"]["convergence_iteration"] = [c + shift for c in pc]
+        return _altered_adapt_run(
+            reference_runs, tmp_path / name, summary=summary, init=init, seed=seed
+        )
+
+    runs = [study("a0", SEED, "meta", 0), study("b0", SEED, "random", 10),
+            study("a1", SEED + 1, "meta", 0), study("b1", SEED + 1, "random", 30)]  # fmt: skip
+    res = _cli(["adapt-compare", *runs, "--json"])
+    assert res.exit_code == 0, res.output
+    assert "2 pairs of studies pooled" in res.output and "each pair alone" in res.output
+    cmp = json.loads(res.output.strip().splitlines()[-1])
+    conv = cmp["convergence_iteration"]
+    assert cmp["pairs"] == 2 and cmp["curves"] == 2 * T * S
+    assert conv["difference_mean"] == pytest.approx(-20.0)
+    assert [p["convergence_iteration"]["difference_mean"] for p in cmp["per_pair"]] == (
+        pytest.approx([-10.0, -30.0])
+    )
+    lines = lambda r: [ln for ln in r.output.strip().splitlines() if ln.strip()]  # noqa: E731
+    odd = _cli(["adapt-compare", *runs[:3]])
+    assert odd.exit_code == 2 and len(lines(odd)) == 1 and "in pairs" in odd.output, odd.output
+    twice = _cli(["adapt-compare", *runs[:2], *runs[:2]])
+    assert twice.exit_code == 2 and len(lines(twice)) == 1, twice.output
+    assert "RUN_A (pair 2)" in twice.output and "same unseen tasks" in twice.output
+    mixed = _cli(["adapt-compare", *runs[:2], runs[3], runs[2]])
+    assert mixed.exit_code == 2 and "different initialisations" in mixed.output, mixed.output
 
 
 def test_adapt_compare_refuses_runs_that_are_not_paired(reference_runs, tmp_path):

@@ -1,5 +1,5 @@
 """Intervals over seeds: the Student-t interval, clipped to the bounds of G; the paired
-bootstrap interval of a ratio of means."""
+bootstrap interval of a ratio of means; the two-stage bootstrap of grouped pairs."""
 
 from __future__ import annotations
 
@@ -8,7 +8,13 @@ import math
 import numpy as np
 import pytest
 
-from uavmeta.stats import G_BOUNDS, mean_ci95, ratio_of_means_ci95, t_quantile_975
+from uavmeta.stats import (
+    G_BOUNDS,
+    cluster_bootstrap_ci95,
+    mean_ci95,
+    ratio_of_means_ci95,
+    t_quantile_975,
+)
 
 
 def test_t_interval_matches_the_formula():
@@ -78,3 +84,33 @@ def test_ratio_of_means_is_paired_and_not_led_by_one_small_denominator():
     assert ratio_of_means_ci95(a, b, resamples=2000) == (ratio, lo, hi)
     with pytest.raises(ValueError, match="pair"):
         ratio_of_means_ci95([1.0, 2.0], [1.0])
+
+
+def _ratio(u, v):
+    return np.mean(u) / np.mean(v)
+
+
+def test_cluster_bootstrap_carries_the_spread_between_groups():
+    # Two groups of 50 pairs: a is about 1 in one, 3 in the other, with little spread
+    # inside each. Pooled pairs alone look like a precise ratio near 2; the groups say
+    # that a second group could as well have been like either.
+    rng = np.random.default_rng(1)
+    groups = [(1.0 + 0.01 * rng.standard_normal(50), np.ones(50)),
+              (3.0 + 0.01 * rng.standard_normal(50), np.ones(50))]  # fmt: skip
+    x, y = np.concatenate([g[0] for g in groups]), np.concatenate([g[1] for g in groups])
+    _, p_lo, p_hi = ratio_of_means_ci95(x, y, resamples=2000)
+    lo, hi = cluster_bootstrap_ci95(_ratio, groups, resamples=2000)
+    assert lo < 1.1 and hi > 2.9  # from all-first-group to all-second-group draws
+    assert p_lo > 1.7 and p_hi < 2.3
+    assert cluster_bootstrap_ci95(_ratio, groups, resamples=2000) == (lo, hi)  # fixed seed
+    # One group: a plain bootstrap of its pairs, near the ratio's own interval.
+    one_lo, one_hi = cluster_bootstrap_ci95(_ratio, groups[:1], resamples=2000)
+    assert 0.99 < one_lo < 1.0 < one_hi < 1.01
+    # Non-finite pairs are dropped; a group with none left is dropped.
+    nan_group = (np.array([math.nan, math.nan]), np.array([1.0, 1.0]))
+    assert cluster_bootstrap_ci95(_ratio, [groups[0], nan_group], resamples=500) == (
+        cluster_bootstrap_ci95(_ratio, [groups[0]], resamples=500)
+    )
+    assert all(math.isnan(v) for v in cluster_bootstrap_ci95(_ratio, [nan_group]))
+    with pytest.raises(ValueError, match="pair"):
+        cluster_bootstrap_ci95(_ratio, [(np.ones(2), np.ones(3))])

@@ -10,7 +10,13 @@ import numpy as np
 # a quarter of scipy.stats' second at every command's start.
 from scipy.special import stdtrit
 
-__all__ = ["G_BOUNDS", "mean_ci95", "ratio_of_means_ci95", "t_quantile_975"]
+__all__ = [
+    "G_BOUNDS",
+    "cluster_bootstrap_ci95",
+    "mean_ci95",
+    "ratio_of_means_ci95",
+    "t_quantile_975",
+]
 
 G_BOUNDS = (0.0, 1.0)
 """The range of the team utility G (a share of users served): its intervals are clipped
@@ -86,3 +92,49 @@ def ratio_of_means_ci95(a, b, resamples: int = 10_000) -> tuple[float, float, fl
     )
     lo, hi = (float(v) for v in boot.confidence_interval)
     return ratio, lo, hi
+
+
+def cluster_bootstrap_ci95(
+    stat, groups, resamples: int = 10_000, seed: int = 0
+) -> tuple[float, float]:
+    """``(lo, hi)``: the 95% percentile interval of ``stat(x, y)`` over a two-stage
+    bootstrap of paired samples that come in groups.
+
+    groups: a list of G pairs ``(x_g, y_g)``, each of paired arrays [n_g] (non-finite
+    pairs dropped). Each of `resamples` resamples draws G groups with replacement, then
+    within every drawn group n_g of its pairs with replacement, and evaluates
+    ``stat(x, y)`` (two 1-D arrays -> float) on the pooled draw. For samples that share
+    something within a group (the adaptations of one meta-training run: its
+    initialisation is one draw, whatever the number of curves), this interval carries
+    the spread between groups, which a bootstrap of the pooled pairs leaves out; with
+    few groups it is wide, which is what few groups say. Resampling both stages
+    slightly overstates the within-group part (conservative). Fixed `seed`: the same
+    data give the same interval. A group left empty by the filter is dropped; no group
+    left: NaN. Plain Python floats.
+    """
+    clean = []
+    for x, y in groups:
+        x, y = np.asarray(x, dtype=float).ravel(), np.asarray(y, dtype=float).ravel()
+        if x.shape != y.shape:
+            raise ValueError(f"a group's samples must pair up, got {x.size} and {y.size} values")
+        keep = np.isfinite(x) & np.isfinite(y)
+        if keep.any():
+            clean.append((x[keep], y[keep]))
+    if not clean:
+        return math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    n_groups = len(clean)
+    values = np.empty(resamples)
+    for r in range(resamples):
+        xs, ys = [], []
+        for g in rng.integers(n_groups, size=n_groups):
+            x, y = clean[g]
+            idx = rng.integers(x.size, size=x.size)
+            xs.append(x[idx])
+            ys.append(y[idx])
+        values[r] = stat(np.concatenate(xs), np.concatenate(ys))
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return math.nan, math.nan
+    lo, hi = np.percentile(values, [2.5, 97.5])
+    return float(lo), float(hi)

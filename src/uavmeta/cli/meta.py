@@ -470,9 +470,14 @@ def _paired_study(path: Path) -> tuple[dict, dict]:
 
 @app.command("adapt-compare")
 def adapt_compare_cmd(
-    run_a: Annotated[Path, typer.Argument(metavar="RUN_A", help="An adapt run directory.")],
-    run_b: Annotated[
-        Path, typer.Argument(metavar="RUN_B", help="An adapt run of the same unseen tasks.")
+    runs: Annotated[
+        list[Path],
+        typer.Argument(
+            metavar="RUN_A RUN_B [RUN_A RUN_B ...]",
+            help="Adapt run directories in pairs: A, then B of the same unseen tasks; "
+            "one pair per meta-training run (layout) to pool several.",
+            show_default=False,
+        ),
     ],
     as_json: Annotated[
         bool, typer.Option("--json", help="End with one JSON line of the comparison.")
@@ -482,30 +487,55 @@ def adapt_compare_cmd(
 
     For each quantity of `uavmeta adapt`: both means, the mean paired difference A - B
     with its 95% t-interval, the ratio of the means A / B with a 95% paired bootstrap
-    interval, and on how many curves A is below B (docs/meta.md).
+    interval, and on how many curves A is below B (docs/meta.md). With several pairs
+    (e.g. meta against random for each of three meta-training seeds:
+    runs/L{0,1,2}/adapt-{meta,random}), the curves are pooled and the intervals come
+    from a bootstrap of the pairs, then of the curves within each, so that they carry
+    how much one meta-training run differs from another; each pair is shown too.
     """
-    from uavmeta.meta.adapt import COMPARED, compare_adaptations
-
-    doc_a, tasks_a = _paired_study(run_a)
-    doc_b, tasks_b = _paired_study(run_b)
+    from uavmeta.meta.adapt import COMPARED, compare_adaptation_groups, compare_adaptations
     from uavmeta.runner.checkpoints import config_differences
 
-    differ = config_differences(tasks_a, tasks_b)
-    if differ:
+    if len(runs) % 2:
         fail(
-            f"RUN_B: {str(run_b)!r} adapted to other unseen tasks than {str(run_a)!r} "
-            f"({', '.join(differ[:3])}{' ...' if len(differ) > 3 else ''} differ); "
-            "compare runs of one meta-training run's tasks"
+            f"RUN_B: {len(runs)} run directories given; they come in pairs (RUN_A RUN_B, "
+            "then RUN_A RUN_B of another meta-training run)"
         )
+    pairs, studies = [], []
+    for k in range(0, len(runs), 2):
+        run_a, run_b = runs[k], runs[k + 1]
+        which = f" (pair {k // 2 + 1})" if len(runs) > 2 else ""
+        doc_a, tasks_a = _paired_study(run_a)
+        doc_b, tasks_b = _paired_study(run_b)
+        differ = config_differences(tasks_a, tasks_b)
+        if differ:
+            fail(
+                f"RUN_B{which}: {str(run_b)!r} adapted to other unseen tasks than "
+                f"{str(run_a)!r} ({', '.join(differ[:3])}{' ...' if len(differ) > 3 else ''} "
+                "differ); compare runs of one meta-training run's tasks"
+            )
+        for j, (seen, seen_a) in enumerate(studies):
+            if not config_differences(seen, tasks_a):
+                fail(
+                    f"RUN_A{which}: {str(run_a)!r} adapted to the same unseen tasks as "
+                    f"{str(seen_a)!r} (pair {j + 1}); pool pairs of different "
+                    "meta-training runs (another --seed)"
+                )
+        studies.append((tasks_a, run_a))
+        pairs.append((doc_a["summary"], doc_b["summary"]))
     try:
-        cmp = compare_adaptations(doc_a["summary"], doc_b["summary"])
+        if len(pairs) == 1:
+            cmp = compare_adaptations(*pairs[0])
+        else:
+            cmp = compare_adaptation_groups(pairs)
     except ValueError as err:
         fail(f"RUN_B: {err}")
     from rich.console import Console
     from rich.table import Table
 
     a, b = cmp["a_init"], cmp["b_init"]
-    t = Table(title=f"{a} (A) against {b} (B): {cmp['curves']} paired curves")
+    pooled = f", {cmp['pairs']} pairs of studies pooled" if len(pairs) > 1 else ""
+    t = Table(title=f"{a} (A) against {b} (B): {cmp['curves']} paired curves{pooled}")
     for col in ("quantity", "A", "B", "A - B [95% CI]", "A / B [95% CI]", "A lower"):
         t.add_column(col, justify="left" if col == "quantity" else "right")
     for name in COMPARED:
@@ -519,7 +549,26 @@ def adapt_compare_cmd(
             f"{q['ratio_of_means']:.3f} [{r_lo:.3f}, {r_hi:.3f}]",
             f"{q['a_lower']}/{cmp['curves']}",
         )
-    Console().print(t)
+    console = Console()
+    console.print(t)
+    if len(pairs) > 1:
+        console.print(f"intervals: {cmp['interval']}")
+        per = Table(title="each pair alone (paired intervals over its curves)")
+        per.add_column("pair", justify="right")
+        per.add_column("RUN_A")
+        for name in COMPARED:
+            per.add_column(f"{name}, {'A - B' if 'G' in name else 'A / B'}", justify="right")
+        for k, c in enumerate(cmp["per_pair"]):
+            cells = []
+            for name in COMPARED:
+                q = c[name]
+                if "G" in name:
+                    (lo, hi), v = q["difference_ci95"], q["difference_mean"]
+                else:
+                    (lo, hi), v = q["ratio_ci95"], q["ratio_of_means"]
+                cells.append(f"{v:.3f} [{lo:.3f}, {hi:.3f}]")
+            per.add_row(str(k + 1), str(runs[2 * k]), *cells)
+        console.print(per)
     if as_json:
         print(json.dumps(cmp))
 

@@ -39,6 +39,7 @@ __all__ = [
     "Adapter",
     "adaptation_config",
     "adaptation_summary",
+    "compare_adaptation_groups",
     "compare_adaptations",
     "iterations_to_target",
     "make_adapter",
@@ -214,6 +215,72 @@ def compare_adaptations(a: dict, b: dict, resamples: int = 10_000) -> dict:
             "ratio_ci95": [r_lo, r_hi],
             "a_lower": int(np.sum(x < y)),
         }
+    return out
+
+
+def compare_adaptation_groups(pairs, resamples: int = 10_000) -> dict:
+    """Paired comparison pooled over several pairs of adaptation studies.
+
+    pairs: a list of ``(a, b)`` `adaptation_summary` dicts, each pair paired as
+    `compare_adaptations` asks (typically one pair per meta-training run, that is per
+    layout and its tasks). Every curve of one pair shares that pair's initialisations,
+    so the curves are grouped, and one meta-training run is a sample of one however many
+    curves adapt from it. Returns, for each quantity of `COMPARED`, the same fields as
+    `compare_adaptations` over all curves pooled (``a_mean``, ``b_mean``,
+    ``difference_mean``, ``ratio_of_means``, ``a_lower``), with both intervals from
+    `uavmeta.stats.cluster_bootstrap_ci95` (pairs of studies, then curves within each):
+    they carry the spread between meta-training runs. Also ``"a_init"``, ``"b_init"``,
+    ``"curves"`` (all of them), ``"pairs"`` (how many), ``"interval"`` (how the
+    intervals were made) and ``"per_pair"``: `compare_adaptations` of each pair alone.
+    Raises ValueError when a pair is not paired, or the pairs compare different
+    initialisations (``meta`` against ``random`` in one, ``pre`` in another).
+    """
+    from uavmeta.stats import cluster_bootstrap_ci95
+
+    if not pairs:
+        raise ValueError("no pair of studies to compare")
+    per_pair = []
+    for i, (a, b) in enumerate(pairs):
+        try:
+            per_pair.append(compare_adaptations(a, b, resamples))
+        except ValueError as err:
+            raise ValueError(f"pair {i + 1}: {err}") from None
+    inits = {(c["a_init"], c["b_init"]) for c in per_pair}
+    if len(inits) > 1:
+        theirs = ", ".join(f"{x} against {y}" for x, y in sorted(inits))
+        raise ValueError(f"the pairs compare different initialisations: {theirs}")
+    out: dict = {
+        "a_init": per_pair[0]["a_init"],
+        "b_init": per_pair[0]["b_init"],
+        "curves": sum(c["curves"] for c in per_pair),
+        "pairs": len(pairs),
+        "interval": "two-stage bootstrap: pairs of studies, then curves within each",
+    }
+    for name in COMPARED:
+        groups = [
+            (np.asarray(a["per_curve"][name], float), np.asarray(b["per_curve"][name], float))
+            for a, b in pairs
+        ]
+        x, y = np.concatenate([g[0] for g in groups]), np.concatenate([g[1] for g in groups])
+        keep = np.isfinite(x) & np.isfinite(y)
+        xk, yk = x[keep], y[keep]
+        ratio = float(xk.mean() / yk.mean()) if xk.size and yk.mean() != 0 else float("nan")
+        d_lo, d_hi = cluster_bootstrap_ci95(lambda u, v: np.mean(u - v), groups, resamples)
+        r_lo, r_hi = cluster_bootstrap_ci95(
+            lambda u, v: np.mean(u) / np.mean(v) if np.mean(v) != 0 else np.nan,
+            groups,
+            resamples,
+        )
+        out[name] = {
+            "a_mean": float(xk.mean()) if xk.size else float("nan"),
+            "b_mean": float(yk.mean()) if yk.size else float("nan"),
+            "difference_mean": float(np.mean(xk - yk)) if xk.size else float("nan"),
+            "difference_ci95": [d_lo, d_hi],
+            "ratio_of_means": ratio,
+            "ratio_ci95": [r_lo, r_hi],
+            "a_lower": int(np.sum(x < y)),
+        }
+    out["per_pair"] = per_pair
     return out
 
 
