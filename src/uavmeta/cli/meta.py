@@ -473,9 +473,10 @@ def adapt_compare_cmd(
     runs: Annotated[
         list[Path],
         typer.Argument(
-            metavar="RUN_A RUN_B [RUN_A RUN_B ...]",
-            help="Adapt run directories in pairs: A, then B of the same unseen tasks; "
-            "one pair per meta-training run (layout) to pool several.",
+            metavar="RUN",
+            help="Adapt run directories in pairs, RUN_A RUN_B: A, then B of the same "
+            "unseen tasks; more pairs (RUN_A RUN_B RUN_A RUN_B ...), one per "
+            "meta-training run, are pooled.",
             show_default=False,
         ),
     ],
