@@ -28,11 +28,11 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 from _learning import RESULTS, load_results, save_results
+from _meta import INITS, ci, initial_entropy, run_missing
 
 BONUS = "train.entropy_coef"
 
@@ -79,8 +79,6 @@ PRETRAIN_IGNORES = (
 )
 """Fields of the MAML step that pre-training never reads: rows that differ only in
 them share one pre-training run."""
-
-INITS = ("meta", "pre", "random")
 
 
 def results_file(tasks: int, seeds: int) -> Path:
@@ -145,34 +143,6 @@ def lever_commands(lever: dict[str, list[str]], out: Path, study: list[str]) -> 
     return cmds
 
 
-def _complete(run: Path) -> bool:
-    try:
-        return json.loads((run / "run.json").read_text()).get("status") == "complete"
-    except (OSError, ValueError):
-        return False
-
-
-def run_missing(cmds: dict, uavmeta: list[str]) -> None:
-    """Run each command whose directory is not a complete run: an interrupted one is
-    resumed from its checkpoint, anything else in its place replaced. A failed command
-    (or Ctrl-C, after the command has saved its checkpoint) ends the benchmark."""
-    for run, argv in cmds.values():
-        if _complete(run):
-            continue
-        again = ["--resume"] if (run / "run.json").is_file() else ["--force"]
-        full = [*uavmeta, *argv, "--out", str(run), *again, "--quiet"]
-        print("+", " ".join(full[len(uavmeta) - 1 :]), flush=True)
-        proc = subprocess.Popen(full)
-        while True:
-            try:
-                code = proc.wait()
-                break
-            except KeyboardInterrupt:  # the command got it too: let it save its checkpoint
-                continue
-        if code:
-            sys.exit(f"meta_levers: {run} stopped (exit {code}); rerun to continue it")
-
-
 def summarise(cmds: dict, tasks: int, seeds: int) -> dict:
     """The row's three summaries and its paired comparisons, from the adapt runs (which
     must be studies of `tasks` x `seeds`)."""
@@ -192,22 +162,10 @@ def summarise(cmds: dict, tasks: int, seeds: int) -> dict:
     }
     out = {i: {k: v for k, v in s[i].items() if k != "per_curve"} for i in INITS}
     for i in INITS:
-        out[i]["initial_entropy"] = _initial_entropy(cmds[f"adapt-{i}"][0])
+        out[i]["initial_entropy"] = initial_entropy(cmds[f"adapt-{i}"][0])
     out["pairs"] = {n: {k: p[k] for k in COMPARED} for n, p in pairs.items()}
     out["commands"] = {k: " ".join(["uavmeta", *a, "--out", str(d)]) for k, (d, a) in cmds.items()}
     return out
-
-
-def _initial_entropy(run: Path) -> float:
-    """Mean policy entropy (nats per decision) over the study's first iteration."""
-    import pandas as pd
-
-    m = pd.read_parquet(run / "metrics.parquet", columns=["iteration", "entropy"])
-    return float(m.loc[m.iteration == m.iteration.min(), "entropy"].mean())
-
-
-def _ci(lo_hi, fmt="{:.3f}") -> str:
-    return "[" + ", ".join(fmt.format(v) for v in lo_hi) + "]"
 
 
 def levers_markdown(doc: dict) -> str:
@@ -225,9 +183,9 @@ def levers_markdown(doc: dict) -> str:
             a.append(
                 f"| {name if i == 'meta' else ''} | {i} | {r['initial_entropy']:.3f} "
                 f"| {r['convergence_iteration_mean']:.0f} "
-                f"{_ci(r['convergence_iteration_ci95'], '{:.0f}')} ({r['converged']}) "
+                f"{ci(r['convergence_iteration_ci95'], '{:.0f}')} ({r['converged']}) "
                 f"| {r['iterations_to_95pct_oracle_mean']:.0f} ({r['reached_95pct_oracle']}) "
-                f"| {r['final_G_mean']:.3f} {_ci(r['final_G_ci95'])} "
+                f"| {r['final_G_mean']:.3f} {ci(r['final_G_ci95'])} "
                 f"| {r['G_over_oracle_mean']:.3f} |"
             )
     b = [
@@ -241,13 +199,13 @@ def levers_markdown(doc: dict) -> str:
         mr, mp = p["meta/random"], p["meta/pre"]
 
         def ratio(q):
-            return f"{q['ratio_of_means']:.2f} {_ci(q['ratio_ci95'], '{:.2f}')}"
+            return f"{q['ratio_of_means']:.2f} {ci(q['ratio_ci95'], '{:.2f}')}"
 
         d = mr["final_G"]
         b.append(
             f"| {name} | {ratio(mr['convergence_iteration'])} "
             f"| {ratio(mp['convergence_iteration'])} "
-            f"| {d['difference_mean']:+.3f} {_ci(d['difference_ci95'], '{:+.3f}')} "
+            f"| {d['difference_mean']:+.3f} {ci(d['difference_ci95'], '{:+.3f}')} "
             f"| {ratio(mr['iterations_to_95pct_oracle'])} |"
         )
     s = doc["study"]
@@ -308,8 +266,8 @@ def main() -> None:
         cmds = lever_commands(LEVERS[name], args.out, flags)
         # random initialisation takes the default meta-training run's config (--like)
         base = lever_commands(LEVERS[DEFAULT], args.out, flags)["meta"]
-        run_missing({"meta": base}, uavmeta)
-        run_missing(cmds, uavmeta)
+        run_missing({"meta": base}, uavmeta, "meta_levers")
+        run_missing(cmds, uavmeta, "meta_levers")
         row = summarise(cmds, args.tasks, args.seeds)
         doc = load_results(path, keep=True, study=study)  # rows another run added
         doc["rows"][name] = row

@@ -1,0 +1,198 @@
+"""The full-size adaptation study at several meta-training seeds, each alone and pooled.
+
+Run: ``python benchmarks/meta_seeds.py [--meta-seeds 0 1 2] [--tasks 20] [--seeds 10]
+[--oracle-nodes 550000] [--out runs/meta_seeds]`` (runs what is missing, then prints
+the tables; ``--markdown`` prints them from the results file, running nothing).
+
+One meta-training run is one draw: its layout (the run's seed), its tasks, and where
+MAML and pre-training happen to settle. An adaptation study from it pairs T x S curves,
+and its intervals say how well those curves pin down *that* run's initialisations, not
+how another seed's would do. For every seed L of ``--meta-seeds`` this runs the paper's
+setting with the CLI's defaults, in ``OUT/L<L>/``:
+
+    uavmeta meta-train --preset paper --seed L --out meta
+    uavmeta pretrain --meta meta --out pre
+    uavmeta adapt --init meta|pre --out adapt-meta|adapt-pre   (and the oracle flags)
+    uavmeta adapt --init random --like meta --out adapt-random
+
+then compares meta against random, meta against pre-trained and pre-trained against
+random within each seed (`uavmeta.meta.adapt.compare_adaptations`) and over all seeds
+pooled (`compare_adaptation_groups`: intervals from a bootstrap of the seeds, then of
+the curves; what `uavmeta adapt-compare OUT/L{0,1,2}/adapt-{meta,random}` prints). The
+oracle stops at ``--oracle-nodes`` plans per task (600 s cap), so its lines do not
+depend on the machine's load. A complete run directory is kept, an interrupted one
+resumed. Results go to ``benchmarks/results/meta_seeds.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from _learning import RESULTS, load_results, save_results
+from _meta import INITS, ci, initial_entropy, run_missing
+from _script import run_script
+
+RESULTS_FILE = RESULTS / "meta_seeds.json"
+COMMAND = "nice -n 5 python benchmarks/meta_seeds.py"
+PAIRS = (("meta", "random"), ("meta", "pre"), ("pre", "random"))
+"""The comparisons (A, B) of every seed, and pooled."""
+
+
+def seed_commands(seed: int, out: Path, study: list[str]) -> dict:
+    """{'meta'|'pre'|'adapt-<init>': (run directory, argv)} of meta-training seed `seed`."""
+    d = out / f"L{seed}"
+    return {
+        "meta": (d / "meta", ["meta-train", "--preset", "paper", "--seed", str(seed)]),
+        "pre": (d / "pre", ["pretrain", "--meta", str(d / "meta")]),
+        "adapt-meta": (d / "adapt-meta", ["adapt", "--init", str(d / "meta"), *study]),
+        "adapt-pre": (d / "adapt-pre", ["adapt", "--init", str(d / "pre"), *study]),
+        "adapt-random": (
+            d / "adapt-random",
+            ["adapt", "--init", "random", "--like", str(d / "meta"), *study],
+        ),
+    }
+
+
+def _summaries(cmds: dict, tasks: int, seeds: int) -> dict:
+    """{init: adaptation summary} of one seed's adapt runs, checked to be T x S studies."""
+    out = {}
+    for i in INITS:
+        run = cmds[f"adapt-{i}"][0]
+        doc = json.loads((run / "run.json").read_text())
+        if (doc["unseen_tasks"], doc["seeds_per_task"]) != (tasks, seeds):
+            sys.exit(
+                f"meta_seeds: {run} is a study of {doc['unseen_tasks']} x "
+                f"{doc['seeds_per_task']}, not {tasks} x {seeds}; give another --out"
+            )
+        out[i] = doc["summary"]
+    return out
+
+
+def summarise(per_seed: dict[int, dict], entropies: dict[int, dict]) -> dict:
+    """The results document's rows: each seed's summaries and comparisons, and the
+    comparisons pooled over the seeds."""
+    from uavmeta.meta.adapt import COMPARED, compare_adaptation_groups, compare_adaptations
+
+    def slim(cmp: dict) -> dict:
+        return {k: cmp[k] for k in COMPARED}
+
+    rows = {}
+    for seed, s in per_seed.items():
+        rows[str(seed)] = {
+            **{
+                i: {
+                    **{k: v for k, v in s[i].items() if k != "per_curve"},
+                    "initial_entropy": entropies[seed][i],
+                }
+                for i in INITS
+            },
+            "pairs": {f"{a}/{b}": slim(compare_adaptations(s[a], s[b])) for a, b in PAIRS},
+        }
+    pooled = {}
+    for a, b in PAIRS:
+        groups = [(s[a], s[b]) for s in per_seed.values()]
+        cmp = compare_adaptation_groups(groups) if len(groups) > 1 else None
+        if cmp is not None:
+            pooled[f"{a}/{b}"] = {**slim(cmp), "interval": cmp["interval"]}
+    return {"seeds": rows, "pooled": pooled}
+
+
+def _ratio(q: dict) -> str:
+    return f"{q['ratio_of_means']:.2f} {ci(q['ratio_ci95'], '{:.2f}')}"
+
+
+def seeds_markdown(doc: dict) -> str:
+    """Two markdown tables: every initialisation of every seed, then the paired targets
+    by seed and pooled."""
+    rows, pooled, s = doc["rows"]["seeds"], doc["rows"]["pooled"], doc["study"]
+    a = [
+        "| meta-training seed | init | entropy at start | convergence iteration (converged) "
+        "| iterations to 95% of oracle (reached) | final G [95% CI] | G / oracle |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for seed, r in rows.items():
+        for i in INITS:
+            q = r[i]
+            a.append(
+                f"| {seed if i == 'meta' else ''} | {i} | {q['initial_entropy']:.3f} "
+                f"| {q['convergence_iteration_mean']:.0f} "
+                f"{ci(q['convergence_iteration_ci95'], '{:.0f}')} ({q['converged']}) "
+                f"| {q['iterations_to_95pct_oracle_mean']:.0f} ({q['reached_95pct_oracle']}) "
+                f"| {q['final_G_mean']:.3f} {ci(q['final_G_ci95'])} "
+                f"| {q['G_over_oracle_mean']:.3f} |"
+            )
+    b = [
+        "| meta-training seed | convergence, meta / random (target <= 0.50) "
+        "| convergence, meta / pre (target <= 0.64) "
+        "| final G, meta - random (target: not below 0) | to 95% of oracle, meta / pre |",
+        "|---|---|---|---|---|",
+    ]
+    lines = [(seed, r["pairs"]) for seed, r in rows.items()]
+    if pooled:
+        lines.append((f"pooled ({len(rows)} seeds)", pooled))
+    for name, p in lines:
+        mr, mp = p["meta/random"], p["meta/pre"]
+        d = mr["final_G"]
+        b.append(
+            f"| {name} | {_ratio(mr['convergence_iteration'])} "
+            f"| {_ratio(mp['convergence_iteration'])} "
+            f"| {d['difference_mean']:+.3f} {ci(d['difference_ci95'], '{:+.3f}')} "
+            f"| {_ratio(mp['iterations_to_95pct_oracle'])} |"
+        )
+    caption = (
+        f"\n{s['tasks']} unseen tasks x {s['seeds']} seeds per meta-training seed, "
+        f"{s['iterations']} adaptation iterations, oracle {s['oracle_nodes']:,} plans per "
+        "task; entropy in nats per decision. A seed's ratios have 95% paired bootstrap "
+        "intervals over its curves and its differences 95% t-intervals; the pooled row's "
+        "intervals come from a bootstrap of the seeds, then of the curves within each.\n"
+        f"Tables: `python benchmarks/meta_seeds.py --markdown`; rows: `{COMMAND}`.\n"
+    )
+    return "\n".join(a) + "\n\n" + "\n".join(b) + "\n" + caption
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, default=Path("runs/meta_seeds"), help="run directory")
+    p.add_argument("--meta-seeds", type=int, nargs="+", default=[0, 1, 2], metavar="L")
+    p.add_argument("--tasks", type=int, default=20, help="unseen tasks per study")
+    p.add_argument("--seeds", type=int, default=10, help="seeds per unseen task")
+    p.add_argument("--oracle-nodes", type=int, default=550_000, help="plans per oracle search")
+    p.add_argument("--markdown", action="store_true", help="print the tables from the results file")
+    args = p.parse_args()
+    if args.markdown:
+        print(seeds_markdown(json.loads(RESULTS_FILE.read_text())))
+        return
+    for name in ("tasks", "seeds", "oracle_nodes"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')}: must be at least 1, got {getattr(args, name)}")
+    if len(set(args.meta_seeds)) != len(args.meta_seeds):
+        p.error(f"--meta-seeds: each seed once, got {args.meta_seeds}")
+    study = {
+        "tasks": args.tasks,
+        "seeds": args.seeds,
+        "iterations": 2000,
+        "oracle_nodes": args.oracle_nodes,
+        "oracle_seconds": 600.0,
+    }
+    flags = ["--unseen-tasks", str(args.tasks), "--seeds", str(args.seeds)]
+    flags += ["--oracle-seconds", str(study["oracle_seconds"])]
+    flags += ["--oracle-nodes", str(args.oracle_nodes)]
+    uavmeta = [sys.executable, "-m", "uavmeta"]
+    per_seed, entropies = {}, {}
+    for seed in args.meta_seeds:
+        cmds = seed_commands(seed, args.out, flags)
+        run_missing(cmds, uavmeta, "meta_seeds")
+        per_seed[seed] = _summaries(cmds, args.tasks, args.seeds)
+        entropies[seed] = {i: initial_entropy(cmds[f"adapt-{i}"][0]) for i in INITS}
+    doc = load_results(RESULTS_FILE, keep=False, study=study)
+    doc["rows"] = summarise(per_seed, entropies)
+    doc["meta_seeds"] = list(args.meta_seeds)
+    save_results(RESULTS_FILE, doc)
+    print(seeds_markdown(doc))
+
+
+if __name__ == "__main__":
+    run_script(main, "meta_seeds", resumable=True)
