@@ -261,8 +261,28 @@ def test_run_records_versions_platform_and_config(tmp_path):
     doc = train_run(cfg, "random", [0], tmp_path / "r", progress=False)
     assert doc["versions"]["jax"] and doc["versions"]["numpy"]
     assert doc["platform"]["python"] and doc["platform"]["machine"]
+    assert set(doc["platform"]["cpu"]) == {"model", "family", "model_id", "isa"}
     stored = (tmp_path / "r" / "config.yaml").read_text()
     assert "checkpoint_seconds" in stored and "n_drones: 2" in stored
+
+
+def test_cpu_info_reads_the_first_processor_and_the_features_xla_uses(tmp_path):
+    from uavmeta._host import cpu_info
+
+    text = (
+        "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 25\nmodel\t\t: 17\n"
+        "model name\t: AMD EPYC 9354\nflags\t\t: fpu sse4_2 avx avx2 fma avx512f\n\n"
+        "processor\t: 1\nmodel name\t: another\nflags\t\t: fpu\n"
+    )
+    (tmp_path / "cpuinfo").write_text(text)
+    info = cpu_info(str(tmp_path / "cpuinfo"))
+    assert info == {
+        "model": "AMD EPYC 9354",
+        "family": "25",
+        "model_id": "17",
+        "isa": ["sse4_2", "avx", "avx2", "fma", "avx512f"],
+    }
+    assert cpu_info(str(tmp_path / "missing"))["isa"] == []
 
 
 # ----------------------------------------------------------------- refusals on --resume

@@ -10,6 +10,7 @@ __all__ = [
     "COMPILATION_CACHE_MAX_BYTES",
     "FAST_COMPILE_XLA_FLAGS",
     "compilation_cache",
+    "cpu_info",
     "fast_compile",
     "host_devices",
 ]
@@ -26,6 +27,41 @@ FAST_COMPILE_XLA_FLAGS = (
 agree with the default build's to rounding, not bit for bit (measured: a 30-iteration
 training run's parameters differ by up to 1e-5 relative), so results that are compared
 bit for bit must all come from one setting."""
+
+
+_XLA_ISA_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_bf16", "amx_tile")
+"""CPU features that decide which vector code XLA emits (hence its float rounding)."""
+
+
+def cpu_info(cpuinfo: str = "/proc/cpuinfo") -> dict:
+    """The host CPU as far as it moves XLA's numbers: ``{"model": str | None, "family":
+    str | None, "model_id": str | None, "isa": [feature, ...]}`` (`_XLA_ISA_FLAGS` the
+    CPU has). Read from Linux's `cpuinfo` (first processor); elsewhere the model is
+    `platform.processor()` and the rest None / empty.
+
+    The same seed, config and software give the same numbers bit for bit on one kind of
+    CPU, not across kinds: XLA compiles for the CPU it runs on, and wider vectors sum in
+    another order. Run records keep this so that two runs can be told apart.
+    """
+    fields: dict[str, str] = {}
+    try:
+        with open(cpuinfo, encoding="utf-8", errors="replace") as f:
+            for line in f:
+                if not line.strip():
+                    break  # the first processor's block is enough
+                key, _, value = line.partition(":")
+                fields.setdefault(key.strip(), value.strip())
+    except OSError:
+        import platform
+
+        return {"model": platform.processor() or None, "family": None, "model_id": None, "isa": []}
+    flags = set(fields.get("flags", "").split())
+    return {
+        "model": fields.get("model name"),
+        "family": fields.get("cpu family"),
+        "model_id": fields.get("model"),
+        "isa": [f for f in _XLA_ISA_FLAGS if f in flags],
+    }
 
 
 def host_devices(n: int | None = None) -> None:

@@ -35,6 +35,7 @@ import jax
 import numpy as np
 import yaml
 
+from uavmeta._host import cpu_info
 from uavmeta._io import umask_mode, write_json_atomic
 
 __all__ = [
@@ -116,6 +117,7 @@ def environment_info() -> dict:
             "system": platform.platform(),
             "machine": platform.machine(),
             "cpus": os.cpu_count(),
+            "cpu": cpu_info(),
             "jax_devices": [str(d) for d in jax.devices()],
         },
     }
