@@ -163,6 +163,8 @@ def main() -> None:
     p.add_argument("--markdown", action="store_true", help="print the tables from the results file")
     args = p.parse_args()
     if args.markdown:
+        if not RESULTS_FILE.is_file():
+            p.error(f"--markdown: no results yet ({RESULTS_FILE}); run without it first")
         print(seeds_markdown(json.loads(RESULTS_FILE.read_text())))
         return
     for name in ("tasks", "seeds", "oracle_nodes"):
