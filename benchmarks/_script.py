@@ -1,5 +1,5 @@
-"""How a benchmark script ends on Ctrl-C: one line on stderr and exit status 130, not a
-traceback."""
+"""How a benchmark script ends on Ctrl-C (one line on stderr and exit status 130) or when
+its reader goes away (``... --markdown | head``: quietly), not with a traceback."""
 
 from __future__ import annotations
 
@@ -16,6 +16,12 @@ def run_script(main: Callable[[], object], name: str, resumable: bool = False) -
     nothing."""
     try:
         main()
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # The reader closed the pipe: what it wanted is printed. Point stdout at devnull
+        # so that the interpreter's own flush at exit does not raise again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(1)
     except KeyboardInterrupt:
         kept = (
             "the rows already written are kept; rerun with --resume to go on"

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from _learning import RESULTS, load_results, save_results
 from _meta import INITS, ci, initial_entropy, run_missing
+from _script import run_script
 
 BONUS = "train.entropy_coef"
 
@@ -276,4 +277,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main, "meta_levers", resumable=True)
