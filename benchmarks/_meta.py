@@ -42,6 +42,22 @@ def run_missing(cmds: dict, uavmeta: list[str], name: str) -> None:
             sys.exit(f"{name}: {run} stopped (exit {code}); rerun to continue it")
 
 
+def study_summaries(runs: dict[str, Path], tasks: int, seeds: int, name: str) -> dict:
+    """{init: `adaptation_summary`} of the adapt runs `runs` ({init: run directory}),
+    each checked to be a study of `tasks` x `seeds` (else benchmark `name` ends with one
+    line)."""
+    out = {}
+    for init, run in runs.items():
+        doc = json.loads((run / "run.json").read_text())
+        if (doc["unseen_tasks"], doc["seeds_per_task"]) != (tasks, seeds):
+            sys.exit(
+                f"{name}: {run} is a study of {doc['unseen_tasks']} x "
+                f"{doc['seeds_per_task']}, not {tasks} x {seeds}; give another --out"
+            )
+        out[init] = doc["summary"]
+    return out
+
+
 def initial_entropy(run: Path) -> float:
     """Mean policy entropy (nats per decision) over an adapt run's first iteration."""
     import pandas as pd
@@ -53,3 +69,22 @@ def initial_entropy(run: Path) -> float:
 def ci(lo_hi, fmt="{:.3f}") -> str:
     """``[lo, hi]`` formatted with `fmt`."""
     return "[" + ", ".join(fmt.format(v) for v in lo_hi) + "]"
+
+
+def ratio(q: dict) -> str:
+    """``0.77 [0.60, 0.96]``: a compared quantity's ratio of means and its interval."""
+    return f"{q['ratio_of_means']:.2f} {ci(q['ratio_ci95'], '{:.2f}')}"
+
+
+def init_row(label: str, init: str, r: dict) -> str:
+    """One markdown row of an initialisation's summary `r` (with ``initial_entropy``):
+    label, init, entropy at start, convergence iteration (converged), iterations to 95%
+    of the oracle (reached), final G [95% CI], G / oracle."""
+    return (
+        f"| {label} | {init} | {r['initial_entropy']:.3f} "
+        f"| {r['convergence_iteration_mean']:.0f} "
+        f"{ci(r['convergence_iteration_ci95'], '{:.0f}')} ({r['converged']}) "
+        f"| {r['iterations_to_95pct_oracle_mean']:.0f} ({r['reached_95pct_oracle']}) "
+        f"| {r['final_G_mean']:.3f} {ci(r['final_G_ci95'])} "
+        f"| {r['G_over_oracle_mean']:.3f} |"
+    )

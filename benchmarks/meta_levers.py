@@ -32,7 +32,7 @@ import sys
 from pathlib import Path
 
 from _learning import RESULTS, load_results, save_results
-from _meta import INITS, ci, initial_entropy, run_missing
+from _meta import INITS, ci, init_row, initial_entropy, ratio, run_missing, study_summaries
 from _script import run_script
 
 BONUS = "train.entropy_coef"
@@ -149,14 +149,8 @@ def summarise(cmds: dict, tasks: int, seeds: int) -> dict:
     must be studies of `tasks` x `seeds`)."""
     from uavmeta.meta.adapt import COMPARED, compare_adaptations
 
-    docs = {i: json.loads((cmds[f"adapt-{i}"][0] / "run.json").read_text()) for i in INITS}
-    for i, d in docs.items():
-        if (d["unseen_tasks"], d["seeds_per_task"]) != (tasks, seeds):
-            sys.exit(
-                f"meta_levers: {cmds[f'adapt-{i}'][0]} is a study of {d['unseen_tasks']} x "
-                f"{d['seeds_per_task']}, not {tasks} x {seeds}; give another --out"
-            )
-    s = {i: docs[i]["summary"] for i in INITS}
+    runs = {i: cmds[f"adapt-{i}"][0] for i in INITS}
+    s = study_summaries(runs, tasks, seeds, "meta_levers")
     pairs = {
         f"{a}/{b}": compare_adaptations(s[a], s[b])
         for a, b in (("meta", "random"), ("meta", "pre"), ("pre", "random"))
@@ -181,14 +175,7 @@ def levers_markdown(doc: dict) -> str:
     for name in names:
         for i in INITS:
             r = rows[name][i]
-            a.append(
-                f"| {name if i == 'meta' else ''} | {i} | {r['initial_entropy']:.3f} "
-                f"| {r['convergence_iteration_mean']:.0f} "
-                f"{ci(r['convergence_iteration_ci95'], '{:.0f}')} ({r['converged']}) "
-                f"| {r['iterations_to_95pct_oracle_mean']:.0f} ({r['reached_95pct_oracle']}) "
-                f"| {r['final_G_mean']:.3f} {ci(r['final_G_ci95'])} "
-                f"| {r['G_over_oracle_mean']:.3f} |"
-            )
+            a.append(init_row(name if i == "meta" else "", i, r))
     b = [
         "| row | convergence, meta / random (target <= 0.50) | convergence, meta / pre "
         "(target <= 0.64) | final G, meta - random (target: not below 0) "
@@ -198,9 +185,6 @@ def levers_markdown(doc: dict) -> str:
     for name in names:
         p = rows[name]["pairs"]
         mr, mp = p["meta/random"], p["meta/pre"]
-
-        def ratio(q):
-            return f"{q['ratio_of_means']:.2f} {ci(q['ratio_ci95'], '{:.2f}')}"
 
         d = mr["final_G"]
         b.append(

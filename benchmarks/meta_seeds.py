@@ -32,7 +32,7 @@ import sys
 from pathlib import Path
 
 from _learning import RESULTS, load_results, save_results
-from _meta import INITS, ci, initial_entropy, run_missing
+from _meta import INITS, ci, init_row, initial_entropy, ratio, run_missing, study_summaries
 from _script import run_script
 
 RESULTS_FILE = RESULTS / "meta_seeds.json"
@@ -56,21 +56,6 @@ def seed_commands(seed: int, out: Path, study: list[str]) -> dict:
     }
 
 
-def _summaries(cmds: dict, tasks: int, seeds: int) -> dict:
-    """{init: adaptation summary} of one seed's adapt runs, checked to be T x S studies."""
-    out = {}
-    for i in INITS:
-        run = cmds[f"adapt-{i}"][0]
-        doc = json.loads((run / "run.json").read_text())
-        if (doc["unseen_tasks"], doc["seeds_per_task"]) != (tasks, seeds):
-            sys.exit(
-                f"meta_seeds: {run} is a study of {doc['unseen_tasks']} x "
-                f"{doc['seeds_per_task']}, not {tasks} x {seeds}; give another --out"
-            )
-        out[i] = doc["summary"]
-    return out
-
-
 def summarise(per_seed: dict[int, dict], entropies: dict[int, dict]) -> dict:
     """The results document's rows: each seed's summaries and comparisons, and the
     comparisons pooled over the seeds."""
@@ -92,16 +77,11 @@ def summarise(per_seed: dict[int, dict], entropies: dict[int, dict]) -> dict:
             "pairs": {f"{a}/{b}": slim(compare_adaptations(s[a], s[b])) for a, b in PAIRS},
         }
     pooled = {}
-    for a, b in PAIRS:
-        groups = [(s[a], s[b]) for s in per_seed.values()]
-        cmp = compare_adaptation_groups(groups) if len(groups) > 1 else None
-        if cmp is not None:
+    if len(per_seed) > 1:
+        for a, b in PAIRS:
+            cmp = compare_adaptation_groups([(s[a], s[b]) for s in per_seed.values()])
             pooled[f"{a}/{b}"] = {**slim(cmp), "interval": cmp["interval"]}
     return {"seeds": rows, "pooled": pooled}
-
-
-def _ratio(q: dict) -> str:
-    return f"{q['ratio_of_means']:.2f} {ci(q['ratio_ci95'], '{:.2f}')}"
 
 
 def seeds_markdown(doc: dict) -> str:
@@ -115,15 +95,7 @@ def seeds_markdown(doc: dict) -> str:
     ]
     for seed, r in rows.items():
         for i in INITS:
-            q = r[i]
-            a.append(
-                f"| {seed if i == 'meta' else ''} | {i} | {q['initial_entropy']:.3f} "
-                f"| {q['convergence_iteration_mean']:.0f} "
-                f"{ci(q['convergence_iteration_ci95'], '{:.0f}')} ({q['converged']}) "
-                f"| {q['iterations_to_95pct_oracle_mean']:.0f} ({q['reached_95pct_oracle']}) "
-                f"| {q['final_G_mean']:.3f} {ci(q['final_G_ci95'])} "
-                f"| {q['G_over_oracle_mean']:.3f} |"
-            )
+            a.append(init_row(seed if i == "meta" else "", i, r[i]))
     b = [
         "| meta-training seed | convergence, meta / random (target <= 0.50) "
         "| convergence, meta / pre (target <= 0.64) "
@@ -137,10 +109,10 @@ def seeds_markdown(doc: dict) -> str:
         mr, mp = p["meta/random"], p["meta/pre"]
         d = mr["final_G"]
         b.append(
-            f"| {name} | {_ratio(mr['convergence_iteration'])} "
-            f"| {_ratio(mp['convergence_iteration'])} "
+            f"| {name} | {ratio(mr['convergence_iteration'])} "
+            f"| {ratio(mp['convergence_iteration'])} "
             f"| {d['difference_mean']:+.3f} {ci(d['difference_ci95'], '{:+.3f}')} "
-            f"| {_ratio(mp['iterations_to_95pct_oracle'])} |"
+            f"| {ratio(mp['iterations_to_95pct_oracle'])} |"
         )
     caption = (
         f"\n{s['tasks']} unseen tasks x {s['seeds']} seeds per meta-training seed, "
@@ -187,7 +159,8 @@ def main() -> None:
     for seed in args.meta_seeds:
         cmds = seed_commands(seed, args.out, flags)
         run_missing(cmds, uavmeta, "meta_seeds")
-        per_seed[seed] = _summaries(cmds, args.tasks, args.seeds)
+        runs = {i: cmds[f"adapt-{i}"][0] for i in INITS}
+        per_seed[seed] = study_summaries(runs, args.tasks, args.seeds, "meta_seeds")
         entropies[seed] = {i: initial_entropy(cmds[f"adapt-{i}"][0]) for i in INITS}
     doc = load_results(RESULTS_FILE, keep=False, study=study)
     doc["rows"] = summarise(per_seed, entropies)
