@@ -557,13 +557,16 @@ def adapt_compare_cmd(
         per = Table(title="each pair alone (paired intervals over its curves)")
         per.add_column("pair", justify="right")
         per.add_column("RUN_A")
+        # G is never near zero, so it compares by difference; iteration counts by ratio.
+        by_difference = ("final_G", "G_over_oracle")
         for name in COMPARED:
-            per.add_column(f"{name}, {'A - B' if 'G' in name else 'A / B'}", justify="right")
+            how = "A - B" if name in by_difference else "A / B"
+            per.add_column(f"{name}, {how}", justify="right")
         for k, c in enumerate(cmp["per_pair"]):
             cells = []
             for name in COMPARED:
                 q = c[name]
-                if "G" in name:
+                if name in by_difference:
                     (lo, hi), v = q["difference_ci95"], q["difference_mean"]
                 else:
                     (lo, hi), v = q["ratio_ci95"], q["ratio_of_means"]
