@@ -4,6 +4,7 @@ can call it first and `uavmeta --help` stays free of JAX)."""
 
 from __future__ import annotations
 
+import functools
 import os
 
 __all__ = [
@@ -33,6 +34,7 @@ _XLA_ISA_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_bf16", "amx
 """CPU features that decide which vector code XLA emits (hence its float rounding)."""
 
 
+@functools.cache  # the CPU does not change under a process; checkpoints ask again
 def cpu_info(cpuinfo: str = "/proc/cpuinfo") -> dict:
     """The host CPU as far as it moves XLA's numbers: ``{"model": str | None, "family":
     str | None, "model_id": str | None, "isa": [feature, ...]}`` (`_XLA_ISA_FLAGS` the
@@ -41,7 +43,8 @@ def cpu_info(cpuinfo: str = "/proc/cpuinfo") -> dict:
 
     The same seed, config and software give the same numbers bit for bit on one kind of
     CPU, not across kinds: XLA compiles for the CPU it runs on, and wider vectors sum in
-    another order. Run records keep this so that two runs can be told apart.
+    another order. Run records keep this so that two runs can be told apart. Read once
+    per path and process: the dict is shared, so callers copy it before changing it.
     """
     fields: dict[str, str] = {}
     try:
