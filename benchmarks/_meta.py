@@ -88,3 +88,17 @@ def init_row(label: str, init: str, r: dict) -> str:
         f"| {r['final_G_mean']:.3f} {ci(r['final_G_ci95'])} "
         f"| {r['G_over_oracle_mean']:.3f} |"
     )
+
+
+def targets_row(label: str, pairs: dict, reach: str) -> str:
+    """One markdown row of Issue 9's targets from `pairs` ({"meta/random": comparison,
+    "meta/pre": ...}): the two convergence ratios, final G meta - random, and the ratio
+    of iterations to 95% of the oracle of pair `reach`."""
+    mr, mp = pairs["meta/random"], pairs["meta/pre"]
+    d = mr["final_G"]
+    return (
+        f"| {label} | {ratio(mr['convergence_iteration'])} "
+        f"| {ratio(mp['convergence_iteration'])} "
+        f"| {d['difference_mean']:+.3f} {ci(d['difference_ci95'], '{:+.3f}')} "
+        f"| {ratio(pairs[reach]['iterations_to_95pct_oracle'])} |"
+    )

@@ -32,7 +32,7 @@ import sys
 from pathlib import Path
 
 from _learning import RESULTS, load_results, save_results
-from _meta import INITS, ci, init_row, initial_entropy, ratio, run_missing, study_summaries
+from _meta import INITS, init_row, initial_entropy, run_missing, study_summaries, targets_row
 from _script import run_script
 
 BONUS = "train.entropy_coef"
@@ -182,17 +182,7 @@ def levers_markdown(doc: dict) -> str:
         "| to 95% of oracle, meta / random |",
         "|---|---|---|---|---|",
     ]
-    for name in names:
-        p = rows[name]["pairs"]
-        mr, mp = p["meta/random"], p["meta/pre"]
-
-        d = mr["final_G"]
-        b.append(
-            f"| {name} | {ratio(mr['convergence_iteration'])} "
-            f"| {ratio(mp['convergence_iteration'])} "
-            f"| {d['difference_mean']:+.3f} {ci(d['difference_ci95'], '{:+.3f}')} "
-            f"| {ratio(mr['iterations_to_95pct_oracle'])} |"
-        )
+    b += [targets_row(name, rows[name]["pairs"], reach="meta/random") for name in names]
     s = doc["study"]
     size = (
         "" if (s["tasks"], s["seeds"]) == (10, 5) else f" --tasks {s['tasks']} --seeds {s['seeds']}"

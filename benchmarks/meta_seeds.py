@@ -32,7 +32,7 @@ import sys
 from pathlib import Path
 
 from _learning import RESULTS, load_results, save_results
-from _meta import INITS, ci, init_row, initial_entropy, ratio, run_missing, study_summaries
+from _meta import INITS, init_row, initial_entropy, run_missing, study_summaries, targets_row
 from _script import run_script
 
 RESULTS_FILE = RESULTS / "meta_seeds.json"
@@ -105,15 +105,7 @@ def seeds_markdown(doc: dict) -> str:
     lines = [(seed, r["pairs"]) for seed, r in rows.items()]
     if pooled:
         lines.append((f"pooled ({len(rows)} seeds)", pooled))
-    for name, p in lines:
-        mr, mp = p["meta/random"], p["meta/pre"]
-        d = mr["final_G"]
-        b.append(
-            f"| {name} | {ratio(mr['convergence_iteration'])} "
-            f"| {ratio(mp['convergence_iteration'])} "
-            f"| {d['difference_mean']:+.3f} {ci(d['difference_ci95'], '{:+.3f}')} "
-            f"| {ratio(mp['iterations_to_95pct_oracle'])} |"
-        )
+    b += [targets_row(name, p, reach="meta/pre") for name, p in lines]
     caption = (
         f"\n{s['tasks']} unseen tasks x {s['seeds']} seeds per meta-training seed, "
         f"{s['iterations']} adaptation iterations, oracle {s['oracle_nodes']:,} plans per "
