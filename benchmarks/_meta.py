@@ -91,7 +91,7 @@ def init_row(label: str, init: str, r: dict) -> str:
 
 
 def targets_row(label: str, pairs: dict, reach: str) -> str:
-    """One markdown row of Issue 9's targets from `pairs` ({"meta/random": comparison,
+    """One markdown row of the meta-learning targets from `pairs` ({"meta/random": comparison,
     "meta/pre": ...}): the two convergence ratios, final G meta - random, and the ratio
     of iterations to 95% of the oracle of pair `reach`."""
     mr, mp = pairs["meta/random"], pairs["meta/pre"]
