@@ -8,6 +8,7 @@ chunk; they share one persistent XLA compilation cache, so each program compiles
 from __future__ import annotations
 
 import json
+import math
 import os
 import random
 import signal
@@ -553,6 +554,30 @@ def test_compare_adaptation_groups_pools_the_curves_and_keeps_each_pair():
         compare_adaptation_groups([p1, (p2[0], {**p2[1], "init": "pre"})])
     with pytest.raises(ValueError, match="pair 2: the studies are not paired"):
         compare_adaptation_groups([p1, (p2[0], {**p2[1], "seeds": 2})])
+
+
+def test_single_and_pooled_comparisons_leave_out_the_same_non_finite_curves():
+    from uavmeta.meta.adapt import compare_adaptation_groups, compare_adaptations
+
+    def curves(ratio):
+        return {
+            "convergence_iteration": [100] * 6,
+            "iterations_to_95pct_oracle": [100] * 6,
+            "final_G": [0.5] * 6,
+            "G_over_oracle": ratio,
+        }
+
+    # Curve 3's task has oracle G 0 (G / oracle NaN in study a); curve 6's is inf in b.
+    a = _summary("meta", curves([0.9, 0.8, math.nan, 0.9, 0.8, 0.9]))
+    b = _summary("random", curves([1.0, 1.0, 1.0, 0.7, 1.0, math.inf]))
+    one = compare_adaptations(a, b, resamples=500)["G_over_oracle"]
+    pooled = compare_adaptation_groups([(a, b)], resamples=500)["G_over_oracle"]
+    assert one["a_mean"] == pytest.approx(3.4 / 4) and one["b_mean"] == pytest.approx(3.7 / 4)
+    assert one["difference_mean"] == pytest.approx(-0.3 / 4)
+    assert one["ratio_of_means"] == pytest.approx(3.4 / 3.7) and one["a_lower"] == 3
+    for key in ("a_mean", "b_mean", "difference_mean", "ratio_of_means", "a_lower"):
+        assert pooled[key] == pytest.approx(one[key]), key
+    assert all(math.isfinite(v) for v in one["difference_ci95"] + pooled["difference_ci95"])
 
 
 def _altered_adapt_run(reference_runs: Path, out: Path, **changes) -> Path:

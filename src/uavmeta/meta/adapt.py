@@ -180,6 +180,18 @@ COMPARED = (
 """The per-curve quantities of `adaptation_summary` that `compare_adaptations` pairs."""
 
 
+def _finite_pairs(a, b) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs of per-curve values a, b [n] where both are finite, as float arrays."""
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    keep = np.isfinite(x) & np.isfinite(y)
+    return x[keep], y[keep]
+
+
+def _mean(values: np.ndarray) -> float:
+    """The mean of `values`, NaN when there is none (no warning)."""
+    return float(values.mean()) if values.size else float("nan")
+
+
 def compare_adaptations(a: dict, b: dict, resamples: int = 10_000) -> dict:
     """Paired comparison of two adaptation studies of the same unseen tasks and seeds.
 
@@ -191,8 +203,11 @@ def compare_adaptations(a: dict, b: dict, resamples: int = 10_000) -> dict:
     with its 95% t-interval over the curves, the ratio of the two means (what "a
     converges in 60% of b's iterations" states) with a 95% paired bootstrap interval
     (`uavmeta.stats.ratio_of_means_ci95`, `resamples` resamples of the curves),
-    and the number of curves where a's value is below b's. Also ``"curves"``,
-    ``"a_init"``, ``"b_init"``. Raises ValueError when the studies are not paired.
+    and the number of curves where a's value is below b's. A curve with a non-finite
+    value of a quantity in either study (G / oracle on a task whose oracle G is 0) is
+    left out of that quantity, as `compare_adaptation_groups` leaves it out. Also
+    ``"curves"``, ``"a_init"``, ``"b_init"``. Raises ValueError when the studies are not
+    paired.
     """
     from uavmeta.stats import mean_ci95, ratio_of_means_ci95
 
@@ -202,13 +217,12 @@ def compare_adaptations(a: dict, b: dict, resamples: int = 10_000) -> dict:
         raise ValueError(f"the studies are not paired: {theirs}")
     out: dict = {"a_init": a["init"], "b_init": b["init"], "curves": a["tasks"] * a["seeds"]}
     for name in COMPARED:
-        x = np.asarray(a["per_curve"][name], dtype=float)
-        y = np.asarray(b["per_curve"][name], dtype=float)
+        x, y = _finite_pairs(a["per_curve"][name], b["per_curve"][name])
         m, lo, hi = mean_ci95(x - y)
         ratio, r_lo, r_hi = ratio_of_means_ci95(x, y, resamples)
         out[name] = {
-            "a_mean": float(x.mean()),
-            "b_mean": float(y.mean()),
+            "a_mean": _mean(x),
+            "b_mean": _mean(y),
             "difference_mean": m,
             "difference_ci95": [lo, hi],
             "ratio_of_means": ratio,
@@ -261,9 +275,9 @@ def compare_adaptation_groups(pairs, resamples: int = 10_000) -> dict:
             (np.asarray(a["per_curve"][name], float), np.asarray(b["per_curve"][name], float))
             for a, b in pairs
         ]
-        x, y = np.concatenate([g[0] for g in groups]), np.concatenate([g[1] for g in groups])
-        keep = np.isfinite(x) & np.isfinite(y)
-        xk, yk = x[keep], y[keep]
+        xk, yk = _finite_pairs(
+            np.concatenate([g[0] for g in groups]), np.concatenate([g[1] for g in groups])
+        )
         ratio = float(xk.mean() / yk.mean()) if xk.size and yk.mean() != 0 else float("nan")
         d_lo, d_hi = cluster_bootstrap_ci95(lambda u, v: np.mean(u - v), groups, resamples)
         r_lo, r_hi = cluster_bootstrap_ci95(
@@ -272,13 +286,13 @@ def compare_adaptation_groups(pairs, resamples: int = 10_000) -> dict:
             resamples,
         )
         out[name] = {
-            "a_mean": float(xk.mean()) if xk.size else float("nan"),
-            "b_mean": float(yk.mean()) if yk.size else float("nan"),
-            "difference_mean": float(np.mean(xk - yk)) if xk.size else float("nan"),
+            "a_mean": _mean(xk),
+            "b_mean": _mean(yk),
+            "difference_mean": _mean(xk - yk),
             "difference_ci95": [d_lo, d_hi],
             "ratio_of_means": ratio,
             "ratio_ci95": [r_lo, r_hi],
-            "a_lower": int(np.sum(x < y)),
+            "a_lower": int(np.sum(xk < yk)),
         }
     out["per_pair"] = per_pair
     return out
