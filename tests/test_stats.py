@@ -11,6 +11,7 @@ import pytest
 from uavmeta.stats import (
     G_BOUNDS,
     cluster_bootstrap_ci95,
+    finite_pairs,
     mean_ci95,
     ratio_of_means_ci95,
     t_quantile_975,
@@ -114,3 +115,13 @@ def test_cluster_bootstrap_carries_the_spread_between_groups():
     assert all(math.isnan(v) for v in cluster_bootstrap_ci95(_ratio, [nan_group]))
     with pytest.raises(ValueError, match="pair"):
         cluster_bootstrap_ci95(_ratio, [(np.ones(2), np.ones(3))])
+    with pytest.raises(ValueError, match="group 2: a and b must pair up, got 2 and 3"):
+        cluster_bootstrap_ci95(_ratio, [groups[0], (np.ones(2), np.ones(3))])
+
+
+def test_finite_pairs_drops_a_pair_when_either_value_is_not_finite():
+    x, y = finite_pairs([[1, math.nan], [3, 4]], [5.0, 6.0, -math.inf, 8.0])
+    assert x.tolist() == [1.0, 4.0] and y.tolist() == [5.0, 8.0]
+    assert x.dtype == y.dtype == np.float64
+    with pytest.raises(ValueError, match="got 2 and 1 values"):
+        finite_pairs([1, 2], [3])

@@ -13,6 +13,7 @@ from scipy.special import stdtrit
 __all__ = [
     "G_BOUNDS",
     "cluster_bootstrap_ci95",
+    "finite_pairs",
     "mean_ci95",
     "ratio_of_means_ci95",
     "t_quantile_975",
@@ -59,6 +60,17 @@ def mean_ci95(values, bounds: tuple[float, float] | None = None) -> tuple[float,
     return m, lo, hi
 
 
+def finite_pairs(a, b) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, y)``: the paired samples a, b [n] (any shape, flattened) as float arrays,
+    without the pairs where either value is non-finite. Raises ValueError when a and b
+    do not pair up (different sizes)."""
+    x, y = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    if x.shape != y.shape:
+        raise ValueError(f"a and b must pair up, got {x.size} and {y.size} values")
+    keep = np.isfinite(x) & np.isfinite(y)
+    return x[keep], y[keep]
+
+
 def ratio_of_means_ci95(a, b, resamples: int = 10_000) -> tuple[float, float, float]:
     """``(ratio, lo, hi)``: ``mean(a) / mean(b)`` of paired samples a, b [n] and its 95%
     paired bootstrap interval (`scipy.stats.bootstrap`, BCa, `resamples` resamples of
@@ -71,11 +83,7 @@ def ratio_of_means_ci95(a, b, resamples: int = 10_000) -> tuple[float, float, fl
     """
     from scipy.stats import bootstrap
 
-    x, y = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
-    if x.shape != y.shape:
-        raise ValueError(f"a and b must pair up, got {x.size} and {y.size} values")
-    keep = np.isfinite(x) & np.isfinite(y)
-    x, y = x[keep], y[keep]
+    x, y = finite_pairs(a, b)
     if x.size == 0 or y.mean() == 0:
         return math.nan, math.nan, math.nan
     ratio = float(x.mean() / y.mean())
@@ -113,13 +121,13 @@ def cluster_bootstrap_ci95(
     left: NaN. Plain Python floats.
     """
     clean = []
-    for x, y in groups:
-        x, y = np.asarray(x, dtype=float).ravel(), np.asarray(y, dtype=float).ravel()
-        if x.shape != y.shape:
-            raise ValueError(f"a group's samples must pair up, got {x.size} and {y.size} values")
-        keep = np.isfinite(x) & np.isfinite(y)
-        if keep.any():
-            clean.append((x[keep], y[keep]))
+    for i, (x, y) in enumerate(groups):
+        try:
+            x, y = finite_pairs(x, y)
+        except ValueError as err:
+            raise ValueError(f"group {i + 1}: {err}") from None
+        if x.size:
+            clean.append((x, y))
     if not clean:
         return math.nan, math.nan
     rng = np.random.default_rng(seed)

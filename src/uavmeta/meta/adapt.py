@@ -180,13 +180,6 @@ COMPARED = (
 """The per-curve quantities of `adaptation_summary` that `compare_adaptations` pairs."""
 
 
-def _finite_pairs(a, b) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs of per-curve values a, b [n] where both are finite, as float arrays."""
-    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    keep = np.isfinite(x) & np.isfinite(y)
-    return x[keep], y[keep]
-
-
 def _mean(values: np.ndarray) -> float:
     """The mean of `values`, NaN when there is none (no warning)."""
     return float(values.mean()) if values.size else float("nan")
@@ -209,7 +202,7 @@ def compare_adaptations(a: dict, b: dict, resamples: int = 10_000) -> dict:
     ``"curves"``, ``"a_init"``, ``"b_init"``. Raises ValueError when the studies are not
     paired.
     """
-    from uavmeta.stats import mean_ci95, ratio_of_means_ci95
+    from uavmeta.stats import finite_pairs, mean_ci95, ratio_of_means_ci95
 
     shape = ("tasks", "seeds", "iterations")
     if any(a[k] != b[k] for k in shape):
@@ -217,7 +210,7 @@ def compare_adaptations(a: dict, b: dict, resamples: int = 10_000) -> dict:
         raise ValueError(f"the studies are not paired: {theirs}")
     out: dict = {"a_init": a["init"], "b_init": b["init"], "curves": a["tasks"] * a["seeds"]}
     for name in COMPARED:
-        x, y = _finite_pairs(a["per_curve"][name], b["per_curve"][name])
+        x, y = finite_pairs(a["per_curve"][name], b["per_curve"][name])
         m, lo, hi = mean_ci95(x - y)
         ratio, r_lo, r_hi = ratio_of_means_ci95(x, y, resamples)
         out[name] = {
@@ -249,7 +242,7 @@ def compare_adaptation_groups(pairs, resamples: int = 10_000) -> dict:
     Raises ValueError when a pair is not paired, or the pairs compare different
     initialisations (``meta`` against ``random`` in one, ``pre`` in another).
     """
-    from uavmeta.stats import cluster_bootstrap_ci95
+    from uavmeta.stats import cluster_bootstrap_ci95, finite_pairs
 
     if not pairs:
         raise ValueError("no pair of studies to compare")
@@ -275,7 +268,7 @@ def compare_adaptation_groups(pairs, resamples: int = 10_000) -> dict:
             (np.asarray(a["per_curve"][name], float), np.asarray(b["per_curve"][name], float))
             for a, b in pairs
         ]
-        xk, yk = _finite_pairs(
+        xk, yk = finite_pairs(
             np.concatenate([g[0] for g in groups]), np.concatenate([g[1] for g in groups])
         )
         ratio = float(xk.mean() / yk.mean()) if xk.size and yk.mean() != 0 else float("nan")

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from uavmeta.stats import mean_ci95, ratio_of_means_ci95, t_quantile_975
+from uavmeta.stats import finite_pairs, mean_ci95, ratio_of_means_ci95, t_quantile_975
 
 __all__ = ["interval", "paired_gain", "paired_speedup", "quadratic_term", "slope"]
 
@@ -42,9 +42,8 @@ def paired_speedup(a, b) -> dict:
     dominate that mean (seen on 10 tasks: b converged at iteration 50, the earliest the
     rule allows, on 6 of them, where a took up to 1500; that mean was -607% [-1295%,
     +81%], the ratio of the means -29%)."""
-    a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
     ratio, lo, hi = ratio_of_means_ci95(a, b)
-    n = int(np.sum(np.isfinite(a) & np.isfinite(b)))
+    n = finite_pairs(a, b)[0].size
     return {"mean": 1.0 - ratio, "ci95": [1.0 - hi, 1.0 - lo], "n": n}
 
 
