@@ -78,6 +78,18 @@ LEVERS: dict[str, list[str]] = {
         "train.entropy_coef=0.03",
         "train.lr_decay_iterations=3000",
     ],
+    "E = 64, entropy bonus 0.03, hidden layers 32 x 32": [
+        "train.episodes_per_iteration=64",
+        "train.entropy_coef=0.03",
+        "network.actor_hidden=[32,32]",
+        "network.critic_hidden=[32,32]",
+    ],
+    "E = 64, entropy bonus 0.03, lambda 0.8": [
+        "train.episodes_per_iteration=64",
+        "train.entropy_coef=0.03",
+        "algo.lam=0.8",
+    ],
+    "E = 64, entropy bonus 0.05": ["train.episodes_per_iteration=64", "train.entropy_coef=0.05"],
 }
 """Row -> its overrides of the `paper` preset (a new lever is one entry)."""
 
