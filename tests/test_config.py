@@ -415,3 +415,24 @@ def test_a_preset_of_another_algorithm_refuses_vdrl_options(tmp_path):
     p.write_text("extends: paper_as_written\nalgo:\n  name: iac\n")
     with pytest.raises(ConfigError, match=r"^algo\.credit: an option of vdrl, not of iac"):
         load_config(str(p))
+
+
+def test_a_config_file_that_is_damaged_is_named_with_its_problem(tmp_path):
+    from uavmeta.config import ConfigError, config_from_file, config_to_yaml, read_config_tree
+
+    path = tmp_path / "config.yaml"
+    cfg = load_config("paper")
+    path.write_text(config_to_yaml(cfg))
+    assert config_from_file(path) == cfg
+    for text, problem in (
+        ("world: [", "not valid YAML"),
+        ("- 1\n- 2\n", "expected a mapping of sections"),
+        ("world:\n  n_drones: 0\n", "world.n_drones"),
+    ):
+        path.write_text(text)
+        with pytest.raises(ConfigError, match=f"config.yaml': .*{problem}"):
+            config_from_file(path)
+    path.write_text("")
+    assert read_config_tree(path) == {}
+    with pytest.raises(ConfigError, match="no such file"):
+        read_config_tree(tmp_path / "none.yaml")

@@ -1,15 +1,18 @@
-"""File output: atomic writes with the umask's mode, and the checks of output paths."""
+"""File input and output: atomic writes with the umask's mode, the checks of output paths,
+and reading damaged .npz archives."""
 
 from __future__ import annotations
 
 import os
 import stat
 
+import numpy as np
 import pytest
 
 from uavmeta._io import (
     OutputPathError,
     prepare_output,
+    read_npz,
     umask_mode,
     write_bytes_atomic,
     write_json_atomic,
@@ -117,3 +120,20 @@ def test_prepare_output_refuses_an_unwritable_directory(tmp_path):
             prepare_output(locked / "new" / "x.json", "file", "-o", force=True)
     finally:
         locked.chmod(0o755)
+
+
+def test_read_npz_reads_every_array_and_names_a_damaged_file(tmp_path):
+    good = tmp_path / "a.npz"
+    np.savez(good, x=np.arange(3), y=np.ones((2, 2)))
+    arrays = read_npz(good)
+    assert sorted(arrays) == ["x", "y"] and arrays["x"].tolist() == [0, 1, 2]
+    data = good.read_bytes()
+    for name, content in (("cut.npz", data[: len(data) // 2]), ("text.npz", b"not a zip")):
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(ValueError, match=f"{name}': unreadable"):
+            read_npz(tmp_path / name)
+    np.save(tmp_path / "one.npy", np.zeros(2))
+    with pytest.raises(ValueError, match="not an .npz archive"):
+        read_npz(tmp_path / "one.npy")
+    with pytest.raises(ValueError, match="no such file"):
+        read_npz(tmp_path / "none.npz")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import shutil
 
 import jax
 import jax.numpy as jnp
@@ -126,6 +127,14 @@ def test_cli_train_evaluate_and_bad_input(tmp_path):
         assert res.exit_code == 2, (bad, res.output)
         assert name in res.output
     assert not (tmp_path / "x").exists()
+    # A damaged copy of the run: one line naming the file, not the zipfile/YAML error.
+    for damaged, damage in (("params.npz", b"PK\x03\x04 cut"), ("config.yaml", b"world: [")):
+        copy = tmp_path / f"bad-{damaged}"
+        shutil.copytree(out, copy)
+        (copy / damaged).write_bytes(damage)
+        res = r.invoke(app, ["evaluate", str(copy)])
+        assert res.exit_code == 2, (damaged, res.output)
+        assert f"{damaged}': " in res.output and "Traceback" not in res.output
 
 
 def test_a_learner_at_vdrls_step_sizes_is_told_its_own_pick(tmp_path):

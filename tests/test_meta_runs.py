@@ -11,6 +11,7 @@ import json
 import math
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -478,6 +479,20 @@ def test_refusals_that_need_a_run_directory(reference_runs, tmp_path):
     assert res.exit_code == 2 and "meta.beta" in res.output, res.output
     res = _cli([*args, "--seed", SEED + 1, *_sets()])
     assert res.exit_code == 2 and "seed" in res.output, res.output
+
+
+def test_damaged_or_wrong_kind_runs_are_refused_in_one_line(reference_runs, tmp_path):
+    meta = tmp_path / "meta"
+    shutil.copytree(reference_runs / "meta", meta)
+    (meta / "init.npz").write_bytes((meta / "init.npz").read_bytes()[:100])
+    res = _cli(["adapt", "--init", meta, "--out", tmp_path / "a"])
+    assert res.exit_code == 2 and "init.npz': unreadable" in res.output, res.output
+    (meta / "config.yaml").write_text("meta: [")
+    res = _cli(["adapt", "--init", "random", "--like", meta, "--out", tmp_path / "a"])
+    assert res.exit_code == 2 and "config.yaml': not valid YAML" in res.output, res.output
+    res = _cli(["evaluate", reference_runs / "meta"])
+    assert res.exit_code == 2 and "is a meta-train run; expected a train run" in res.output
+    assert not (tmp_path / "a").exists()
 
 
 # ------------------------------------------------------------- paired comparisons

@@ -1,9 +1,11 @@
-"""File output: atomic writes, permission bits from the umask, checks of output paths.
+"""File input and output: atomic writes, permission bits from the umask, checks of
+output paths, and reading .npz archives that may be damaged.
 
 A crash or a bad value never leaves a half-written file (`write_bytes_atomic`), files
-get the permission bits the user's umask gives like any other file (`umask_mode`), and
-an output path given on the command line is checked before any work is done
-(`prepare_output`).
+get the permission bits the user's umask gives like any other file (`umask_mode`), an
+output path given on the command line is checked before any work is done
+(`prepare_output`), and a truncated or foreign .npz gives one error naming the file
+(`read_npz`).
 """
 
 from __future__ import annotations
@@ -12,12 +14,16 @@ import json
 import os
 import sys
 import tempfile
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Literal
 
 __all__ = [
+    "NPZ_UNREADABLE",
     "OutputPathError",
     "prepare_output",
+    "read_npz",
     "umask_mode",
     "write_bytes_atomic",
     "write_json_atomic",
@@ -26,6 +32,39 @@ __all__ = [
 
 class OutputPathError(ValueError):
     """An output path that cannot be used; the message names the option and the value."""
+
+
+NPZ_UNREADABLE = (
+    OSError,
+    ValueError,
+    EOFError,
+    zipfile.BadZipFile,
+    NotImplementedError,
+    zlib.error,
+)
+"""What numpy raises on reading a damaged .npz (NotImplementedError: zipfile on a
+corrupted version or compression field; zlib.error: a damaged compressed member)."""
+
+
+def read_npz(path: str | os.PathLike) -> dict:
+    """Every array of the .npz archive at `path`, read at once: ``{name: np.ndarray}``.
+
+    No pickled objects are loaded. ValueError naming the file when it is missing,
+    truncated or not an .npz archive, instead of the zipfile or zlib error underneath.
+    """
+    import numpy as np
+
+    try:
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise ValueError("a single .npy array, not an .npz archive")
+        with z:
+            return {name: z[name] for name in z.files}
+    except FileNotFoundError:
+        raise ValueError(f"{str(path)!r}: no such file") from None
+    except NPZ_UNREADABLE as err:
+        why = str(err) if type(err) is ValueError else type(err).__name__
+        raise ValueError(f"{str(path)!r}: unreadable (truncated or not an .npz: {why})") from None
 
 
 def _current_umask() -> int:

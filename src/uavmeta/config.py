@@ -54,10 +54,13 @@ __all__ = [
     "apply_overrides",
     "channel_constants",
     "config_fields",
+    "config_from_dict",
+    "config_from_file",
     "config_to_yaml",
     "list_presets",
     "load_config",
     "preset_path",
+    "read_config_tree",
 ]
 
 
@@ -754,6 +757,39 @@ def config_from_dict(tree: dict[str, Any]) -> Config:
         raise ConfigError("config: nested too deeply (a YAML alias refers to itself?)") from None
 
 
+def read_config_tree(path: str | Path) -> dict[str, Any]:
+    """The raw tree of a config file, such as a run directory's ``config.yaml``.
+
+    An empty file gives ``{}``. `ConfigError` naming the file when it cannot be read, is
+    not valid YAML (with the line) or does not hold a mapping of sections.
+    """
+    path = Path(path)
+    try:
+        tree = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{str(path)!r}: no such file") from None
+    except OSError as err:
+        raise ConfigError(f"{str(path)!r}: cannot read ({err.strerror})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{str(path)!r}: not a text file (not UTF-8)") from None
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{str(path)!r}: not valid YAML ({_yaml_problem(err)})") from None
+    if tree is None:
+        return {}
+    if not isinstance(tree, dict):
+        raise ConfigError(f"{str(path)!r}: expected a mapping of sections")
+    return tree
+
+
+def config_from_file(path: str | Path) -> Config:
+    """`config_from_dict` of `read_config_tree(path)`; `ConfigError` naming the file."""
+    tree = read_config_tree(path)
+    try:
+        return config_from_dict(tree)
+    except ConfigError as err:
+        raise ConfigError(f"{str(path)!r}: {err}") from None
+
+
 def _merge(base: dict, top: dict) -> dict:
     """`top` laid over `base`, section by section (a new dict; neither is changed)."""
     out = dict(base)
@@ -779,16 +815,9 @@ def _preset_tree(preset: str, chain: tuple[str, ...] = ()) -> dict[str, Any]:
     if str(path) in chain:
         raise ConfigError(f"preset {str(path)!r}: extends itself (through {list(chain)})")
     try:
-        tree = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as err:
-        raise ConfigError(f"preset {str(path)!r}: cannot read ({err.strerror})") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"preset {str(path)!r}: not a text file (not UTF-8)") from None
-    except yaml.YAMLError as err:
-        raise ConfigError(f"preset {str(path)!r}: not valid YAML ({_yaml_problem(err)})") from None
-    tree = {} if tree is None else tree
-    if not isinstance(tree, dict):
-        raise ConfigError(f"preset {str(path)!r}: expected a mapping of sections")
+        tree = read_config_tree(path)
+    except ConfigError as err:
+        raise ConfigError(f"preset {err}") from None
     parent = tree.pop("extends", None)
     if parent is None:
         return tree

@@ -226,19 +226,15 @@ def pretrain_cmd(
             given.insert(0, "--preset")
         if given:
             fail(f"{given[0]}: not with --meta (the config comes from the meta-train run)")
-        from uavmeta.config import ConfigError, config_from_dict
+        from uavmeta.config import ConfigError, config_from_file
         from uavmeta.meta.runs import read_run_json
         from uavmeta.runner.jobs import RunError
 
         try:
             mdoc = read_run_json(meta, kinds=("meta-train",))
-            import yaml
-
-            cfg = config_from_dict(yaml.safe_load((meta / "config.yaml").read_text()))
-        except RunError as err:
+            cfg = config_from_file(meta / "config.yaml")
+        except (RunError, ConfigError) as err:
             fail(f"--meta: {err}")
-        except (OSError, ConfigError, ValueError) as err:
-            fail(f"--meta: {str(meta)!r} has no usable config.yaml ({err})")
         seed_v = int(mdoc["seed"])
         ov = list(mdoc.get("overrides", []))
         preset = mdoc.get("preset", preset)
@@ -259,7 +255,7 @@ def pretrain_cmd(
 
 def _adapt_config(init: str, like: Path | None, preset, overrides, seed):
     """(cfg, seed, init name, params or None, trained tasks or None) of `adapt`'s flags."""
-    from uavmeta.config import ConfigError, apply_overrides, config_from_dict
+    from uavmeta.config import ConfigError, apply_overrides, config_from_dict, config_from_file
     from uavmeta.meta.runs import load_init, read_run_json
     from uavmeta.runner.checkpoints import config_differences
     from uavmeta.runner.jobs import RunError
@@ -284,16 +280,12 @@ def _adapt_config(init: str, like: Path | None, preset, overrides, seed):
     try:
         if init == "random":
             doc = read_run_json(source, kinds=("meta-train", "pretrain"))
-            import yaml
-
-            base = config_from_dict(yaml.safe_load((source / "config.yaml").read_text()))
+            base = config_from_file(source / "config.yaml")
             params, trained = None, None
         else:
             doc, base, params, trained = load_init(source)
-    except RunError as err:
+    except (RunError, ConfigError) as err:
         fail(f"{what}: {err}")
-    except (OSError, ConfigError, ValueError) as err:
-        fail(f"{what}: {str(source)!r} has no usable config ({err})")
     tree = base.model_dump(mode="json")
     try:
         cfg = config_from_dict(apply_overrides(tree, tuple(overrides or ())))
@@ -449,18 +441,15 @@ def adapt_cmd(
 
 def _paired_study(path: Path) -> tuple[dict, dict]:
     """(run.json, the sections that name the unseen tasks) of a complete adapt run."""
-    import yaml
-
+    from uavmeta.config import ConfigError, read_config_tree
     from uavmeta.meta.runs import read_run_json
     from uavmeta.runner.jobs import RunError
 
     try:
         doc = read_run_json(path, kinds=("adapt",))
-        tree = yaml.safe_load((path / "config.yaml").read_text()) or {}
-    except RunError as err:
+        tree = read_config_tree(path / "config.yaml")
+    except (RunError, ConfigError) as err:
         fail(f"RUN: {err}")
-    except (OSError, yaml.YAMLError) as err:
-        fail(f"RUN: {str(path / 'config.yaml')!r}: unreadable ({err})")
     if doc.get("status") != "complete" or "summary" not in doc:
         fail(f"RUN: {str(path)!r} is not complete (status {doc.get('status')}); resume it first")
     tasks = {k: tree.get(k) for k in ("world", "channel", "tasks")}

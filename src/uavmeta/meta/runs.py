@@ -32,7 +32,7 @@ import jax
 import numpy as np
 import yaml
 
-from uavmeta._io import write_bytes_atomic
+from uavmeta._io import read_npz, write_bytes_atomic
 from uavmeta.runner.jobs import RunError
 from uavmeta.runner.jobs import read_run_json as read_job_json
 
@@ -102,7 +102,7 @@ def load_init(path) -> tuple[dict, Any, dict, dict]:
     """
     from uavmeta.algos.networks import net_spec
     from uavmeta.algos.train import configured_algorithm
-    from uavmeta.config import ConfigError, config_from_dict
+    from uavmeta.config import ConfigError, config_from_file
 
     path = Path(path)
     doc = read_run_json(path, kinds=("meta-train", "pretrain"))
@@ -113,19 +113,21 @@ def load_init(path) -> tuple[dict, Any, dict, dict]:
             f"resume it with: {cmd} --resume"
         )
     try:
-        cfg = config_from_dict(yaml.safe_load((path / "config.yaml").read_text()))
-    except (OSError, yaml.YAMLError, ConfigError) as err:
-        raise RunError(f"{str(path / 'config.yaml')!r}: unusable ({err})") from None
+        cfg = config_from_file(path / "config.yaml")
+    except ConfigError as err:
+        raise RunError(str(err)) from None
     algorithm = configured_algorithm(cfg)
     spec = net_spec(cfg)
     template = jax.eval_shape(lambda: algorithm.init(jax.random.key(0), spec))
     try:
-        with np.load(path / "init.npz") as z:
-            stored = {k: z[k] for k in z.files}
-        with np.load(path / "tasks.npz") as z:
-            tasks = {"keys": z["keys"], "fingerprints": z["fingerprints"]}
-    except (OSError, ValueError, KeyError) as err:
-        raise RunError(f"{str(path)!r}: init.npz or tasks.npz unreadable ({err})") from None
+        stored = read_npz(path / "init.npz")
+        arrays = read_npz(path / "tasks.npz")
+    except ValueError as err:
+        raise RunError(str(err)) from None
+    missing = [name for name in ("keys", "fingerprints") if name not in arrays]
+    if missing:
+        raise RunError(f"{str(path / 'tasks.npz')!r}: no array {missing[0]!r}")
+    tasks = {"keys": arrays["keys"], "fingerprints": arrays["fingerprints"]}
     params = unflat_params(stored, template, str(path / "init.npz"))
     return doc, cfg, params, tasks
 

@@ -20,7 +20,7 @@ import jax
 import numpy as np
 import pandas as pd
 
-from uavmeta._io import write_bytes_atomic
+from uavmeta._io import read_npz, write_bytes_atomic
 from uavmeta.reproduce.names import FIGURE_LABELS
 from uavmeta.reproduce.recipes import (
     CONVERGENCE_ALGOS,
@@ -575,9 +575,7 @@ def _trajectory_data(ctx: Context) -> tuple[dict, dict]:
         "config": {k: v for k, v in cfg.model_dump(mode="json").items() if k != "run"},
     }
     path = ctx.store.compute(f"trajectories-N{n}", ident, compute)
-    with np.load(path / "trajectories.npz") as z:
-        arrays = {k: z[k] for k in z.files}
-    return arrays, json.loads((path / "trajectories.json").read_text())
+    return read_npz(path / "trajectories.npz"), json.loads((path / "trajectories.json").read_text())
 
 
 def _routes(action, valid, n_clusters: int) -> list[list[int]]:

@@ -22,9 +22,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import yaml
-
 from uavmeta._io import umask_mode, write_json_atomic
+from uavmeta.config import read_config_tree
 
 __all__ = ["PartError", "Store"]
 
@@ -98,8 +97,8 @@ class Store:
             return "missing"
         try:
             doc = json.loads((path / "run.json").read_text())
-            stored = yaml.safe_load((path / "config.yaml").read_text()) or {}
-        except (OSError, ValueError, yaml.YAMLError) as err:
+            stored = read_config_tree(path / "config.yaml")
+        except (OSError, ValueError) as err:  # ConfigError is a ValueError
             raise PartError(f"{path}: unreadable part ({err}); delete it to recompute") from None
         stored = {k: v for k, v in stored.items() if k != "run"}
         diff = config_differences(stored, _config_doc(cfg))

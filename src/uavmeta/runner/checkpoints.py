@@ -24,15 +24,13 @@ import io
 import json
 import os
 import tempfile
-import zipfile
-import zlib
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
 
-from uavmeta._io import umask_mode
+from uavmeta._io import NPZ_UNREADABLE, umask_mode
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -85,11 +83,6 @@ def save_checkpoint(path, header: dict, state, metrics: dict[str, np.ndarray]) -
         raise
 
 
-_UNREADABLE = (OSError, ValueError, EOFError, zipfile.BadZipFile, NotImplementedError, zlib.error)
-"""What a damaged .npz raises while read (NotImplementedError: zipfile on a corrupted
-version or compression field; zlib.error: a damaged compressed member)."""
-
-
 def _open(path: Path):
     try:
         data = path.read_bytes()
@@ -104,7 +97,7 @@ def _open(path: Path):
         raise
     except FileNotFoundError:
         raise CheckpointError(f"checkpoint {str(path)!r}: no such file") from None
-    except (*_UNREADABLE, UnicodeDecodeError) as err:
+    except (*NPZ_UNREADABLE, UnicodeDecodeError) as err:
         raise CheckpointError(
             f"checkpoint {str(path)!r}: unreadable (truncated or not a uavmeta checkpoint: "
             f"{type(err).__name__})"
@@ -180,7 +173,7 @@ def load_checkpoint(path, expect: dict, template) -> tuple[dict, Any, dict[str, 
             }
         except CheckpointError:
             raise
-        except _UNREADABLE as err:
+        except NPZ_UNREADABLE as err:
             raise CheckpointError(
                 f"{where}: unreadable (truncated: {type(err).__name__})"
             ) from None

@@ -33,7 +33,6 @@ from typing import Any
 
 import jax
 import numpy as np
-import yaml
 
 from uavmeta._host import cpu_info
 from uavmeta._io import umask_mode, write_json_atomic
@@ -165,6 +164,7 @@ def read_run_json(path) -> dict:
 def open_for_resume(out, identity: dict) -> dict:
     """Check that `out` is an unfinished run of `identity` (kind, config without its
     ``run`` section); return its run.json. `RunError` naming what differs."""
+    from uavmeta.config import ConfigError, read_config_tree
     from uavmeta.runner.checkpoints import config_differences
 
     out = Path(out)
@@ -177,9 +177,9 @@ def open_for_resume(out, identity: dict) -> dict:
                 f"--resume: {str(out)!r} has {key} {doc[key]!r}, this command {identity[key]!r}"
             )
     try:
-        stored = yaml.safe_load((out / "config.yaml").read_text()) or {}
-    except (OSError, yaml.YAMLError) as err:
-        raise RunError(f"--resume: {str(out / 'config.yaml')!r} unreadable ({err})") from None
+        stored = read_config_tree(out / "config.yaml")
+    except ConfigError as err:
+        raise RunError(f"--resume: {err}") from None
     stored = {k: v for k, v in stored.items() if k != "run"}
     diff = config_differences(stored, identity.get("config", {}))
     if diff:

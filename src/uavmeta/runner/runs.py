@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from uavmeta._io import write_bytes_atomic, write_json_atomic
+from uavmeta._io import read_npz, write_bytes_atomic, write_json_atomic
 from uavmeta.runner.jobs import (
     Job,
     NonFiniteError,
@@ -258,17 +258,22 @@ def train_run(
 def load_run(path) -> Run:
     """Load a run directory written by `save_run` (config, metrics, parameters)."""
     from uavmeta.algos.plugins import is_spec, load_algorithm
-    from uavmeta.config import config_from_dict
+    from uavmeta.config import ConfigError, config_from_file
 
     path = Path(path)
     info = read_run_json(path)
+    if info.get("kind", "train") != "train":
+        raise RunError(f"{str(path)!r} is a {info['kind']} run; expected a train run")
     status = info.get("status", "complete")
     if status != "complete":
         cmd = info.get("command") or "uavmeta train ..."
         raise RunError(
             f"{str(path)!r} is not complete (status {status}); resume it with: {cmd} --resume"
         )
-    cfg = config_from_dict(yaml.safe_load((path / "config.yaml").read_text()))
+    try:
+        cfg = config_from_file(path / "config.yaml")
+    except ConfigError as err:
+        raise RunError(str(err)) from None
     seeds = tuple(int(s) for s in info["seeds"])
     mfile = path / info.get("metrics", "metrics.parquet")
     table = pd.read_parquet(mfile)
@@ -278,8 +283,10 @@ def load_run(path) -> Run:
         except ValueError as err:
             raise RunError(f"{str(path)!r}: {err}") from None
     template = _param_template(cfg, info["algo"], seeds)
-    with np.load(path / "params.npz") as z:
-        stored = {k: z[k] for k in z.files}
+    try:
+        stored = read_npz(path / "params.npz")
+    except ValueError as err:
+        raise RunError(str(err)) from None
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
     values = []
     for p, leaf in leaves:
