@@ -45,6 +45,9 @@ def test_preset_by_yaml_path(tmp_path):
     cfg = load_config(str(p))
     assert cfg.world.n_drones == 2
     assert cfg.world.n_clusters == 10  # unspecified fields keep their defaults
+    p.write_text("extends: papr\nworld:\n  n_drones: 2\n")
+    with pytest.raises(ConfigError, match=r"mine.yaml': extends: unknown preset 'papr'"):
+        load_config(str(p))
 
 
 def test_overrides_parse_yaml_scalars():
@@ -436,3 +439,20 @@ def test_a_config_file_that_is_damaged_is_named_with_its_problem(tmp_path):
     assert read_config_tree(path) == {}
     with pytest.raises(ConfigError, match="no such file"):
         read_config_tree(tmp_path / "none.yaml")
+
+
+@pytest.mark.parametrize(
+    "override",
+    ["world.n_drones=yes", "world.max_steps=on", "train.actor_lr=true", "algo.lam=false",
+     "network.actor_hidden=[true,64]"],
+)  # fmt: skip
+def test_a_boolean_is_refused_where_a_number_is_expected(override):
+    from uavmeta.config import ConfigError
+
+    field = override.split("=")[0]
+    with pytest.raises(ConfigError, match=rf"{field}: expected a number, got the boolean"):
+        load_config("paper", [override])
+
+
+def test_booleans_stay_valid_for_boolean_fields():
+    assert load_config("paper", ["meta.first_order=true"]).meta.first_order is True

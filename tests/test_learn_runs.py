@@ -122,6 +122,7 @@ def test_cli_train_evaluate_and_bad_input(tmp_path):
         (["train", "--out", str(out)], "--out"),
         (["evaluate", str(tmp_path / "none")], "RUN_DIR"),
         (["evaluate", str(out), "--episodes", "0"], "--episodes"),
+        (["train", "--address", "h:1", "--out", str(tmp_path / "x")], "--address"),
     ):
         res = r.invoke(app, bad)
         assert res.exit_code == 2, (bad, res.output)

@@ -367,6 +367,44 @@ def test_complete_run_is_not_resumed_and_incomplete_is_not_loaded(interrupted_ru
         load_run(run)
     res = _cli(["evaluate", str(run)])
     assert res.exit_code == 2 and "--resume" in res.output
+    # The resume command names the directory where the run is now, not where it was made.
+    doc = json.loads((run / "run.json").read_text())
+    old_cmd = "uavmeta train --seeds 2 --out runs/old --set 'train.actor_lr=0.01'"
+    (run / "run.json").write_text(json.dumps({**doc, "command": old_cmd}))
+    with pytest.raises(RunError) as err:
+        load_run(run)
+    assert f"--out {run} --set train.actor_lr=0.01 --resume" in str(err.value)
+    assert "runs/old" not in str(err.value)
+
+
+def test_stored_resume_command_points_at_the_run_where_it_is_now():
+    from uavmeta.runner.jobs import stored_resume_command
+
+    doc = {"kind": "train", "command": "uavmeta train --out=a/b --seeds 2 --set 'x=1 2'"}
+    assert stored_resume_command(doc, Path("c d")) == (
+        "uavmeta train --out 'c d' --seeds 2 --set 'x=1 2' --resume"
+    )
+    doc = {"kind": "meta-train", "command": "uavmeta meta-train --out a --tasks 2"}
+    assert stored_resume_command(doc, Path("z")) == "uavmeta meta-train --out z --tasks 2 --resume"
+    assert stored_resume_command({"kind": "adapt"}, Path("z")) == (
+        "uavmeta adapt ... --out z --resume"
+    )
+
+
+def test_resume_refuses_a_run_whose_checkpoint_was_lost(interrupted_run):
+    base, _ = interrupted_run
+    run = _incomplete_copy(base, "lost")
+    (run / "checkpoint.npz").unlink()
+    doc = json.loads((run / "run.json").read_text())
+    (run / "run.json").write_text(json.dumps({**doc, "iteration": 10}))
+    res = _cli(_resume_args(run))
+    assert res.exit_code == 2, res.output
+    assert "stopped at iteration 10/20" in res.output and "checkpoint.npz is missing" in res.output
+    assert not (run / "metrics.parquet").exists()
+    # Stopped before its first checkpoint: nothing is lost, so resuming starts at 0.
+    (run / "run.json").write_text(json.dumps({**doc, "iteration": 0}))
+    res = _cli(_resume_args(run))
+    assert res.exit_code == 0 and (run / "metrics.parquet").is_file(), res.output
 
 
 @settings(

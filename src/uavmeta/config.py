@@ -68,10 +68,37 @@ class ConfigError(ValueError):
     """A configuration value, preset or override that cannot be used."""
 
 
+def _holds_numbers(annotation: Any) -> bool:
+    """Whether a field's annotation is a number, or a number or None, or a tuple of them
+    (not a boolean: pydantic would take ``True`` for the number 1)."""
+    if annotation in (int, float):
+        return True
+    args = typing.get_args(annotation)
+    if typing.get_origin(annotation) is Annotated:
+        return _holds_numbers(args[0])
+    return bool(args) and bool not in args and any(_holds_numbers(a) for a in args)
+
+
 class _Section(BaseModel):
     model_config = ConfigDict(
         frozen=True, extra="forbid", use_attribute_docstrings=True, strict=False
     )
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_boolean_for_a_number(cls, value: Any, info) -> Any:
+        # YAML reads true/false, yes/no and on/off as booleans, which pydantic would turn
+        # into 1 and 0: `--set world.n_drones=yes` must be refused, not give one drone.
+        values = value if isinstance(value, list | tuple) else (value,)
+        if any(isinstance(v, bool) for v in values):
+            field = cls.model_fields.get(info.field_name)
+            if field is not None and _holds_numbers(field.annotation):
+                word = next(str(v).lower() for v in values if isinstance(v, bool))
+                raise ValueError(
+                    f"expected a number, got the boolean {word} (YAML reads true/false, "
+                    "yes/no and on/off as booleans)"
+                )
+        return value
 
 
 class WorldConfig(_Section):
@@ -823,6 +850,11 @@ def _preset_tree(preset: str, chain: tuple[str, ...] = ()) -> dict[str, Any]:
         return tree
     if not isinstance(parent, str):
         raise ConfigError(f"preset {str(path)!r}: extends={parent!r} must be a preset name")
+    try:
+        preset_path(parent)
+    except ConfigError as err:  # name the file whose `extends:` is wrong
+        why = str(err).removeprefix("preset: ")
+        raise ConfigError(f"preset {str(path)!r}: extends: {why}") from None
     return _merge(_preset_tree(parent, (*chain, str(path))), tree)
 
 

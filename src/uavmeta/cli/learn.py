@@ -51,7 +51,9 @@ def train_cmd(
         bool,
         typer.Option("--resume", help="Continue the run in --out from its last checkpoint."),
     ] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", help="No progress bar, and no note on step sizes.")
+    ] = False,
     tensorboard: TensorBoardOpt = None,
     decentralised: Annotated[
         bool,
@@ -92,6 +94,8 @@ def train_cmd(
         fail(f"--seed-base: must be non-negative, got {seed_base}")
     if iterations is not None and iterations < 1:
         fail(f"--iterations: must be at least 1, got {iterations}")
+    if address is not None and not decentralised:
+        fail(f"--address {address}: only with --decentralised (a Ray cluster for its learners)")
     check_run_out(out, force, resume)
     named = algo is not None and own is None
     ov = ([f"algo.name={algo}"] if named else []) + list(overrides or [])

@@ -33,7 +33,7 @@ import numpy as np
 import yaml
 
 from uavmeta._io import read_npz, write_bytes_atomic
-from uavmeta.runner.jobs import RunError
+from uavmeta.runner.jobs import RunError, stored_resume_command
 from uavmeta.runner.jobs import read_run_json as read_job_json
 
 __all__ = [
@@ -107,10 +107,9 @@ def load_init(path) -> tuple[dict, Any, dict, dict]:
     path = Path(path)
     doc = read_run_json(path, kinds=("meta-train", "pretrain"))
     if doc.get("status") != "complete":
-        cmd = doc.get("command") or f"uavmeta {doc['kind']} ..."
         raise RunError(
             f"{str(path)!r} is not complete (status {doc.get('status')}); "
-            f"resume it with: {cmd} --resume"
+            f"resume it with: {stored_resume_command(doc, path)}"
         )
     try:
         cfg = config_from_file(path / "config.yaml")

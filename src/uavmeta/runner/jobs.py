@@ -47,6 +47,7 @@ __all__ = [
     "open_for_resume",
     "run_job",
     "signal_name",
+    "stored_resume_command",
 ]
 
 CHECKPOINT_FILE = "checkpoint.npz"
@@ -161,6 +162,37 @@ def read_run_json(path) -> dict:
     return doc
 
 
+def stored_resume_command(doc: dict, path) -> str:
+    """The command that resumes the run directory `path`, from its run.json `doc`.
+
+    `doc["command"]` is the command line that created the run; its ``--out`` names the
+    directory the run had then, so ``--out`` is set to `path`, where the run is now (it
+    may have been moved or copied), and ``--resume`` added. Without a stored command:
+    ``uavmeta KIND ... --out PATH --resume``.
+    """
+    import shlex
+
+    command = doc.get("command")
+    try:
+        argv = shlex.split(command) if command else []
+    except ValueError:  # an unbalanced quote in a hand-edited run.json
+        argv = []
+    if not argv:
+        return f"uavmeta {doc.get('kind', 'train')} ... --out {shlex.quote(str(path))} --resume"
+    out = []
+    it = iter(argv)
+    for arg in it:
+        if arg == "--out":
+            next(it, None)
+        elif not arg.startswith("--out="):
+            out.append(arg)
+            continue
+        out += ["--out", str(path)]
+    if "--out" not in out:
+        out += ["--out", str(path)]
+    return shlex.join(out) + " --resume"
+
+
 def open_for_resume(out, identity: dict) -> dict:
     """Check that `out` is an unfinished run of `identity` (kind, config without its
     ``run`` section); return its run.json. `RunError` naming what differs."""
@@ -250,6 +282,13 @@ def run_job(
     chunks_done: list[dict] = []
     host: dict[str, Any] = {"state": None}
     start = 0
+    stopped_at = int(doc.get("iteration") or 0) if resume else 0
+    if stopped_at > 0 and not ckpt_path.is_file():
+        raise RunError(
+            f"--resume: {str(out)!r} stopped at iteration {stopped_at}/{job.total}, but its "
+            f"{CHECKPOINT_FILE} is missing; to start it again from iteration 0, delete the "
+            "directory or pass --force instead of --resume"
+        )
     if resume and ckpt_path.is_file():
         try:
             if load_state is not None:

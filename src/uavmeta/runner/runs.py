@@ -43,6 +43,7 @@ from uavmeta.runner.jobs import (
     open_for_resume,
     read_run_json,
     run_job,
+    stored_resume_command,
 )
 from uavmeta.stats import G_BOUNDS
 
@@ -266,9 +267,9 @@ def load_run(path) -> Run:
         raise RunError(f"{str(path)!r} is a {info['kind']} run; expected a train run")
     status = info.get("status", "complete")
     if status != "complete":
-        cmd = info.get("command") or "uavmeta train ..."
         raise RunError(
-            f"{str(path)!r} is not complete (status {status}); resume it with: {cmd} --resume"
+            f"{str(path)!r} is not complete (status {status}); resume it with: "
+            + stored_resume_command(info, path)
         )
     try:
         cfg = config_from_file(path / "config.yaml")
