@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 import itertools
 import json
+import os
 
 import numpy as np
 import pytest
@@ -346,3 +347,57 @@ def test_paper_world_anytime_has_an_honest_gap(paper_config):
     assert res.utility <= res.upper_bound + 1e-12
     assert res.served >= plan_served(inst, greedy_plans(inst))[1]
     assert 0.0 <= res.gap < 1.0
+
+
+@pytest.mark.parametrize("search", ["kernel", "python", "anytime", "oracle_utility"])
+def test_a_stop_request_ends_the_search_with_its_best_plan_and_an_honest_bound(search):
+    inst = tight_world(12, 3, 6, 5)
+    optimum = branch_and_bound(inst, time_limit=None).served
+    calls = []
+
+    def stop() -> bool:
+        calls.append(1)
+        return True
+
+    res = {
+        "kernel": lambda: branch_and_bound(inst, time_limit=None, should_stop=stop),
+        "python": lambda: branch_and_bound(inst, time_limit=None, compiled=False, should_stop=stop),
+        "anytime": lambda: anytime_search(inst, time_limit=60, batch=256, should_stop=stop),
+        "oracle_utility": lambda: oracle_utility(inst, time_limit=60, should_stop=stop),
+    }[search]()
+    assert calls and res.stopped_by == "interrupt" and res.to_dict()["stopped_by"] == "interrupt"
+    assert not res.proven and res.served < optimum <= round(res.upper_bound * res.n_countable)
+    assert plan_served(inst, res.plans) == (res.utility, res.served)
+    assert res.served >= plan_served(inst, greedy_plans(inst))[1]
+
+
+def test_ctrl_c_in_the_oracle_command_prints_the_best_plan_so_far(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    argv = [sys.executable, "-m", "uavmeta", "oracle", "--preset", "paper", "--seed", "3"]
+    proc = subprocess.Popen(
+        [*argv, "--time-limit", "300", "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    try:
+        lines = []  # until the search has begun (its handler is then in place)
+        while not lines or "searching" not in lines[-1]:
+            lines.append(proc.stderr.readline())
+            assert lines[-1], "".join(lines)  # the command ended before its search
+        assert "Ctrl-C" in lines[-1]
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    doc = json.loads(out.strip().splitlines()[-1])
+    assert doc["stopped_by"] == "interrupt" and doc["proven"] is False
+    assert len(doc["plans"]) == 5 and 0 < doc["G"] <= doc["upper_bound"]
+    assert "SIGINT: stopped after" in err and "best found so far" in err
+    assert not list(tmp_path.iterdir())  # nothing written

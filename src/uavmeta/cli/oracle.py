@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import signal
+import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated
 
@@ -25,7 +29,38 @@ _STOPS = {
     "proof": "ran to its end",
     "nodes": "stopped by --node-limit (the same however loaded the machine)",
     "time": "stopped by --time-limit (depends on the machine's speed)",
+    "interrupt": "stopped by Ctrl-C (or SIGTERM)",
 }
+
+
+@contextlib.contextmanager
+def _stop_requests() -> Iterator[Callable[[], int | None]]:
+    """While open, SIGINT and SIGTERM ask the search to stop with its best plan instead
+    of ending the process; yields a function returning the signal received (or None). A
+    second signal ends the process at once (the handler that was there before)."""
+    got: list[int] = []
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def handler(signum, frame):
+        if got:  # asked twice: stop now
+            previous = before[signal.Signals(signum)]
+            if callable(previous):
+                previous(signum, frame)
+            raise KeyboardInterrupt
+        got.append(signum)
+        print(
+            f"\n{signal.Signals(signum).name}: stopping the search (again to quit now)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    for s in before:
+        signal.signal(s, handler)
+    try:
+        yield lambda: got[0] if got else None
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
 
 
 def _format_text(res, source: str) -> str:
@@ -112,7 +147,20 @@ def oracle_cmd(
 
     from uavmeta.oracle import oracle_utility
 
-    res = oracle_utility(inst, time_limit=time_limit, exact=exact, node_limit=node_limit)
+    with _stop_requests() as stopped:
+        limits = f"{time_limit:g} s" + (f" or {node_limit} nodes" if node_limit else "")
+        print(
+            f"oracle: searching for up to {limits} (Ctrl-C stops it with the best plan so far)",
+            file=sys.stderr,
+            flush=True,
+        )
+        res = oracle_utility(
+            inst,
+            time_limit=time_limit,
+            exact=exact,
+            node_limit=node_limit,
+            should_stop=lambda: stopped() is not None,
+        )
     if write_plan:
         from uavmeta.scenario.instance import save_instance
 
@@ -123,3 +171,11 @@ def oracle_cmd(
         typer.echo(_format_text(res, source))
         if write_plan:
             typer.echo(f"  plan written to {file}")
+    if res.stopped_by == "interrupt":  # the best plan so far is printed: exit as stopped
+        signum = stopped() or signal.SIGINT
+        print(
+            f"{signal.Signals(signum).name}: stopped after {res.seconds:.1f} s; the plan "
+            "above is the best found so far",
+            file=sys.stderr,
+        )
+        raise typer.Exit(128 + signum)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 
 from uavmeta.oracle.anytime import anytime_search
 from uavmeta.oracle.search import (
@@ -47,6 +48,7 @@ def oracle_utility(
     exact: bool | None = None,
     seed: int = 0,
     node_limit: int | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> OracleResult:
     """The oracle line of one realization: best joint plan, its G, an upper bound, the gap.
 
@@ -57,7 +59,9 @@ def oracle_utility(
     stop each search after this many nodes (branch-and-bound nodes, then plans scored by
     the anytime search; None: time alone). A result whose `stopped_by` is "nodes" or
     "proof" does not depend on the machine's speed or load; give a time limit that the
-    node limit reaches first to make a study reproducible.
+    node limit reaches first to make a study reproducible. should_stop: asked every few
+    tenths of a second; True ends the call with the best plan so far and ``stopped_by``
+    "interrupt" (how `uavmeta oracle` answers Ctrl-C).
 
     With exact search, branch and bound (the compiled kernel) gets 70% of the budget and
     returns at once if it proves the optimum; otherwise the anytime search gets the rest,
@@ -73,18 +77,27 @@ def oracle_utility(
     start = time.perf_counter()
     use_exact = exact_is_practical(inst) if exact is None else exact
     if not use_exact:
-        best = anytime_search(inst, time_limit=time_limit, seed=seed, node_limit=node_limit)
+        best = anytime_search(
+            inst, time_limit=time_limit, seed=seed, node_limit=node_limit, should_stop=should_stop
+        )
         return _with_seconds(best, time.perf_counter() - start)
-    exact_res = branch_and_bound(inst, time_limit=0.7 * time_limit, node_limit=node_limit)
-    if exact_res.proven:
+    exact_res = branch_and_bound(
+        inst, time_limit=0.7 * time_limit, node_limit=node_limit, should_stop=should_stop
+    )
+    if exact_res.proven or exact_res.stopped_by == "interrupt":
         return _with_seconds(exact_res, time.perf_counter() - start)
     left = max(1e-3, time_limit - (time.perf_counter() - start))
     best = anytime_search(
-        inst, time_limit=left, seed=seed, extra_plans=[exact_res.plans], node_limit=node_limit
+        inst,
+        time_limit=left,
+        seed=seed,
+        extra_plans=[exact_res.plans],
+        node_limit=node_limit,
+        should_stop=should_stop,
     )
-    # Reproducible only if neither search was cut by the clock.
+    # Reproducible only if neither search was cut by the clock (or by an interrupt).
     stops = {exact_res.stopped_by, best.stopped_by}
-    stopped_by = "time" if "time" in stops else "nodes" if "nodes" in stops else "proof"
+    stopped_by = next((s for s in ("interrupt", "time", "nodes") if s in stops), "proof")
     # Keep the better plan, and the tighter (both are valid) bound.
     top = exact_res if exact_res.served >= best.served else best
     upper = min(best.upper_bound, exact_res.upper_bound)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import time
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -109,6 +110,7 @@ def anytime_search(
     seed: int = 0,
     extra_plans=(),
     node_limit: int | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> OracleResult:
     """Best joint plan found within `time_limit` seconds, with an upper bound and the gap.
 
@@ -119,7 +121,8 @@ def anytime_search(
     moves depend only on `seed`, so a search that ends by `node_limit` (or by meeting the
     bound) returns the same plan however fast or loaded the machine is. The returned G is
     the reference simulator's (float64); `proven` is True only if G reaches the bound.
-    `nodes` counts plans scored.
+    `nodes` counts plans scored. should_stop: asked between batches; True ends the
+    search as a limit would (``stopped_by`` "interrupt").
     """
     start = time.perf_counter()
     deadline = start + time_limit
@@ -153,7 +156,11 @@ def anytime_search(
     def nodes_left() -> bool:
         return node_limit is None or scored < node_limit
 
+    interrupted = False
     while time.perf_counter() < deadline and elite_g[0] < target - 1e-9 and nodes_left():
+        if should_stop is not None and should_stop():
+            interrupted = True
+            break
         parents = elite_plans[rng.integers(0, len(elite_plans), batch)]
         children = _mutate(parents, rng, n_c, elite_plans)
         if rng.random() < 0.5:  # a second move on half of the batch widens the neighbourhood
@@ -167,6 +174,8 @@ def anytime_search(
         )
     if elite_g[0] >= target - 1e-9:
         stopped_by = "proof"
+    elif interrupted:
+        stopped_by = "interrupt"
     else:
         stopped_by = "time" if nodes_left() else "nodes"
     # Re-score the best few in float64 by the reference and keep the best of those.

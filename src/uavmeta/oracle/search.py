@@ -36,7 +36,7 @@ import bisect
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -67,7 +67,8 @@ class OracleResult:
     seconds: wall-clock time of the search.
     method: "branch_and_bound" or "anytime".
     stopped_by: why the search ended: "proof" (it ran to the end, or its plan met the
-    bound), "nodes" (the node limit) or "time" (the time limit). A search that ends by
+    bound), "nodes" (the node limit), "time" (the time limit) or "interrupt" (its
+    `should_stop` said so: Ctrl-C in `uavmeta oracle`). A search that ends by
     "proof" or "nodes" gives the same result however fast or loaded the machine (the
     same software on the same kind of CPU: another XLA version or CPU may round the
     anytime search's float32 scores differently); one that ends by "time" depends on
@@ -423,11 +424,19 @@ def greedy_plans(inst: Instance) -> tuple[tuple[int, ...], ...]:
 class _Search:
     """Depth-first branch and bound; state is mutated in place and undone on return."""
 
-    def __init__(self, world: _World, deadline: float, node_limit: int | None):
+    def __init__(
+        self,
+        world: _World,
+        deadline: float,
+        node_limit: int | None,
+        should_stop: Callable[[], bool] | None = None,
+    ):
         w = world
         self.w = w
         self.deadline = deadline
         self.node_limit = node_limit
+        self.should_stop = should_stop
+        self.interrupted = False
         n_d = w.n_drones
         self.served = [0] * w.n_clusters
         self.n_served = 0
@@ -448,7 +457,12 @@ class _Search:
     def _out_of_budget(self) -> bool:
         if self.node_limit is not None and self.nodes >= self.node_limit:
             return True
-        return (self.nodes & 1023) == 0 and time.perf_counter() > self.deadline
+        if (self.nodes & 1023) != 0:
+            return False
+        if self.should_stop is not None and self.should_stop():
+            self.interrupted = True
+            return True
+        return time.perf_counter() > self.deadline
 
     def _advance(self) -> None:
         """Process events until some drone must decide, then branch on its decision."""
@@ -533,6 +547,7 @@ def branch_and_bound(
     node_limit: int | None = None,
     incumbents: Sequence[Sequence[Sequence[int]]] = (),
     compiled: bool = True,
+    should_stop: Callable[[], bool] | None = None,
 ) -> OracleResult:
     """The team-optimal joint open-loop plan of `inst` by exact branch and bound.
 
@@ -544,12 +559,14 @@ def branch_and_bound(
     pure Python: the root bound).
     compiled: run the numba kernel (`uavmeta.oracle.kernel`, the same search about 30x
     faster); False, or a cluster with more than `kernel.MAX_USERS` countable users, runs
-    the pure-Python `_Search`.
+    the pure-Python `_Search`. should_stop: asked every few tenths of a second; True
+    ends the search as a limit would, with the best plan so far (``stopped_by`` is
+    "interrupt").
     """
     start = time.perf_counter()
     w = _World(inst)
     deadline = math.inf if time_limit is None else start + time_limit
-    search = _Search(w, deadline, node_limit)
+    search = _Search(w, deadline, node_limit, should_stop)
     # Incumbents, scored by the reference simulator (the ground truth).
     candidates = [greedy_plans(inst), *(tuple(tuple(p) for p in x) for x in incumbents)]
     for plans in candidates:
@@ -560,10 +577,10 @@ def branch_and_bound(
     if tables is None:  # a cluster with more users than an int64 mask holds
         search.run()
         best_plans, nodes, aborted = search.best_plans, search.nodes, search.aborted
-        open_bound = w.root_bound()
+        open_bound, interrupted = w.root_bound(), search.interrupted
     else:
-        best_plans, nodes, aborted, open_bound = _run_kernel(
-            w, tables, search.best, search.best_plans, deadline, node_limit
+        best_plans, nodes, aborted, open_bound, interrupted = _run_kernel(
+            w, tables, search.best, search.best_plans, deadline, node_limit, should_stop
         )
     plans = best_plans
     utility, served = plan_served(inst, plans)
@@ -579,6 +596,8 @@ def branch_and_bound(
         upper, proven = utility, True
     if not aborted:
         stopped_by = "proof"
+    elif interrupted:
+        stopped_by = "interrupt"
     else:
         stopped_by = "nodes" if node_limit is not None and nodes >= node_limit else "time"
     return OracleResult(
@@ -646,10 +665,12 @@ def _run_kernel(
     best_plans: tuple[tuple[int, ...], ...],
     deadline: float,
     node_limit: int | None,
-) -> tuple[tuple[tuple[int, ...], ...], int, bool, int]:
+    should_stop: Callable[[], bool] | None = None,
+) -> tuple[tuple[tuple[int, ...], ...], int, bool, int, bool]:
     """Run the compiled search from incumbent `best` users (`best_plans`) until it ends,
-    `deadline` (perf_counter s) or `node_limit` nodes: (best plans, nodes, aborted, upper
-    bound in users on the optimum: the best of the open children's bounds if aborted)."""
+    `deadline` (perf_counter s), `node_limit` nodes or `should_stop()`: (best plans,
+    nodes, aborted, upper bound in users on the optimum: the best of the open children's
+    bounds if aborted, interrupted: whether `should_stop` ended it)."""
     from uavmeta.oracle import kernel
 
     n_c, n_d, big_k = w.n_clusters, w.n_drones, w.K
@@ -674,10 +695,13 @@ def _run_kernel(
     scratch_i = np.zeros((5, width), np.int64)
     scratch_b = np.zeros(n_c, np.bool_)
     limit = -1 if node_limit is None else int(node_limit)
-    chunk, status = 1 << 14, kernel.PAUSED
+    chunk, status, interrupted, started = 1 << 14, kernel.PAUSED, False, False
     t = tables
     while True:
-        tick = time.perf_counter()
+        if should_stop is not None and should_stop():
+            interrupted = True
+            break
+        tick, started = time.perf_counter(), True
         status = kernel.dfs(
             t["n_c"], t["n_d"], t["big_k"], t["big_t"], t["tol"], t["pass_time"],
             t["flight"], t["home"], t["req"], t["count"], t["delay"], t["neg_tau"],
@@ -703,4 +727,6 @@ def _run_kernel(
         for lv in range(int(stats[0]) + 1):
             for j in range(int(next_child[lv]), int(n_children[lv])):
                 open_bound = max(open_bound, int(child_ub[lv, j]))
-    return best_plans, int(stats[1]), status != kernel.DONE, open_bound
+    if not started:  # stopped before the first chunk: the root's bound is all there is
+        open_bound = max(open_bound, w.root_bound())
+    return best_plans, int(stats[1]), status != kernel.DONE, open_bound, interrupted
