@@ -27,7 +27,9 @@ from uavmeta.cli._app import (
 OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create (runs/NAME).")]
 SeedOpt = Annotated[
     int | None,
-    typer.Option("--seed", help="The run's seed: it names the layout and the task streams [0]."),
+    typer.Option(
+        "--seed", help="The run's seed: it names the layout and the task streams (default: 0)."
+    ),
 ]
 TasksOpt = Annotated[
     int | None, typer.Option("--tasks", help="J, tasks per meta-iteration (meta.tasks).")
