@@ -14,6 +14,7 @@ import hashlib
 import json
 import os
 import time
+from datetime import UTC, datetime
 from pathlib import Path
 
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", "/tmp/jaxcache")
@@ -31,10 +32,13 @@ def train_variant(
 ):
     """Train ``load_config(preset, overrides)`` on `seeds` (its own ``algo`` section).
 
-    Returns ``{"final_G": [S], "converged": [S] (iteration or None), "wall_s": float}``,
-    the wall time including compilation, and for each metric name in `extra` (e.g.
+    Returns ``{"final_G": [S], "converged": [S] (iteration or None), "wall_s": float,
+    "trained_utc": str, "cpu": dict}``: the wall time including compilation, when the
+    run ended, and the CPU it ran on (`uavmeta._host.cpu_info`: the same code gives
+    other numbers on another kind of CPU); and for each metric name in `extra` (e.g.
     ``"entropy"``) its mean over seeds and the last 10% of the iterations (a float).
     """
+    from uavmeta._host import cpu_info
     from uavmeta.algos.train import train_seeds
     from uavmeta.runner.metrics import convergence_iteration, tail_mean
 
@@ -47,6 +51,8 @@ def train_variant(
         "final_G": [float(x) for x in tail_mean(g)],
         "converged": [convergence_iteration(c) for c in g],
         "wall_s": wall,
+        "trained_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "cpu": dict(cpu_info()),
     }
     tail = max(1, int(round(0.1 * g.shape[1])))
     for name in extra:  # one mean over every seed's last 10%, as before

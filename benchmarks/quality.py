@@ -34,10 +34,12 @@ from uavmeta.reproduce.studies import learner_overrides
 # in src (`uavmeta.reproduce.studies`) and shared with `uavmeta reproduce`.
 ALGORITHMS: dict[str, list[str]] = {
     **{name: learner_overrides(name) for name in ("vdrl", "iac", "qmix", "ippo", "mappo")},
-    # The one lever of benchmarks/quality_levers.py that, with E = 64, moved VD-RL most on
-    # the sweep's worlds; IPPO gets the same bonus so that neither wins by it alone.
+    # The lever of benchmarks/quality_levers.py that, with E = 64, moved VD-RL most on the
+    # sweep's worlds, at the two strengths screened there (0.05 after 0.03); IPPO gets the
+    # same bonus so that neither wins by it alone.
     **{
-        f"{name}, entropy 0.03": [*learner_overrides(name), "train.entropy_coef=0.03"]
+        f"{name}, entropy {coef}": [*learner_overrides(name), f"train.entropy_coef={coef}"]
+        for coef in ("0.03", "0.05")
         for name in ("vdrl", "ippo")
     },
     "random": ["algo.name=random"],
