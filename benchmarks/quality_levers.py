@@ -90,6 +90,7 @@ LEVERS: dict[str, list[str]] = {
         "algo.lam=0.8",
     ],
     "E = 64, entropy bonus 0.05": ["train.episodes_per_iteration=64", "train.entropy_coef=0.05"],
+    "E = 16, entropy bonus 0.05": ["train.episodes_per_iteration=16", "train.entropy_coef=0.05"],
 }
 """Row -> its overrides of the `paper` preset (a new lever is one entry)."""
 
