@@ -157,7 +157,7 @@ def summarise(cmds: dict, tasks: int, seeds: int) -> dict:
     }
     out = {i: {k: v for k, v in s[i].items() if k != "per_curve"} for i in INITS}
     for i in INITS:
-        out[i]["initial_entropy"] = initial_entropy(cmds[f"adapt-{i}"][0])
+        out[i]["initial_entropy"] = initial_entropy(runs[i])
     out["pairs"] = {n: {k: p[k] for k in COMPARED} for n, p in pairs.items()}
     out["commands"] = {k: " ".join(["uavmeta", *a, "--out", str(d)]) for k, (d, a) in cmds.items()}
     return out

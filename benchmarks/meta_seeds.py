@@ -153,7 +153,7 @@ def main() -> None:
         run_missing(cmds, uavmeta, "meta_seeds")
         runs = {i: cmds[f"adapt-{i}"][0] for i in INITS}
         per_seed[seed] = study_summaries(runs, args.tasks, args.seeds, "meta_seeds")
-        entropies[seed] = {i: initial_entropy(cmds[f"adapt-{i}"][0]) for i in INITS}
+        entropies[seed] = {i: initial_entropy(run) for i, run in runs.items()}
     doc = load_results(RESULTS_FILE, keep=False, study=study)
     doc["rows"] = summarise(per_seed, entropies)
     doc["meta_seeds"] = list(args.meta_seeds)
