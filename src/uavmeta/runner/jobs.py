@@ -182,12 +182,12 @@ def stored_resume_command(doc: dict, path) -> str:
     out = []
     it = iter(argv)
     for arg in it:
-        if arg == "--out":
-            next(it, None)
-        elif not arg.startswith("--out="):
+        if arg == "--out" or arg.startswith("--out="):
+            if arg == "--out":
+                next(it, None)  # the old directory
+            out += ["--out", str(path)]
+        else:
             out.append(arg)
-            continue
-        out += ["--out", str(path)]
     if "--out" not in out:
         out += ["--out", str(path)]
     return shlex.join(out) + " --resume"
