@@ -3,6 +3,8 @@ and reading damaged .npz archives."""
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import stat
 
@@ -13,6 +15,7 @@ from uavmeta._io import (
     OutputPathError,
     prepare_output,
     read_npz,
+    to_json,
     umask_mode,
     write_bytes_atomic,
     write_json_atomic,
@@ -137,3 +140,22 @@ def test_read_npz_reads_every_array_and_names_a_damaged_file(tmp_path):
         read_npz(tmp_path / "one.npy")
     with pytest.raises(ValueError, match="no such file"):
         read_npz(tmp_path / "none.npz")
+
+
+def _refuse_constant(name):
+    raise ValueError(f"not strict JSON: {name}")
+
+
+def test_json_is_strict_with_null_for_values_that_are_not_finite(tmp_path):
+    doc = {
+        "mean": float("nan"),
+        "ci95": (float("-inf"), np.float32(0.5)),
+        "n": np.int64(3),
+        "x": np.float64(math.inf),
+        4: [1.5, None],
+    }
+    want = {"mean": None, "ci95": [None, 0.5], "n": 3, "x": None, "4": [1.5, None]}
+    assert json.loads(to_json(doc), parse_constant=_refuse_constant) == want
+    write_json_atomic(doc, tmp_path / "d.json")
+    text = (tmp_path / "d.json").read_text()
+    assert json.loads(text, parse_constant=_refuse_constant) == want and text.endswith("}\n")

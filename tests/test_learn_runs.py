@@ -73,12 +73,20 @@ def test_convergence_and_ci_helpers():
     assert m == 2.0 and hi - m == pytest.approx(4.303 / np.sqrt(3), rel=1e-3)
 
 
+def _refuse_constant(name):
+    raise ValueError(f"not strict JSON: {name}")
+
+
 def test_saved_run_reloads_and_evaluates_to_the_same_numbers(tmp_path):
     cfg = load_config("paper", TINY)
     out = tmp_path / "run"
     doc = train_run(cfg, "vdrl", [3, 4], out, progress=False)
     for f in ("run.json", "config.yaml", "metrics.parquet", "params.npz", "curve.png"):
         assert (out / f).is_file(), f
+    # strict JSON: with no seed converged the mean convergence iteration is null, not NaN
+    on_disk = json.loads((out / "run.json").read_text(), parse_constant=_refuse_constant)
+    assert doc["summary"]["converged_seeds"] == 0  # 30 iterations: too short to settle
+    assert on_disk["summary"]["convergence_mean"] is None
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp left
     run = load_run(out)
     assert run.algo == "vdrl" and run.seeds == (3, 4) and len(run.metrics) == 2 * 30

@@ -4,13 +4,16 @@ output paths, and reading .npz archives that may be damaged.
 A crash or a bad value never leaves a half-written file (`write_bytes_atomic`), files
 get the permission bits the user's umask gives like any other file (`umask_mode`), an
 output path given on the command line is checked before any work is done
-(`prepare_output`), and a truncated or foreign .npz gives one error naming the file
-(`read_npz`).
+(`prepare_output`), a truncated or foreign .npz gives one error naming the file
+(`read_npz`), and every JSON the package writes is strict JSON (`to_json`: a value that
+is not finite, such as the mean convergence iteration of a run where no seed converged,
+is written as ``null``, never as the ``NaN`` that strict parsers refuse).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import tempfile
@@ -23,7 +26,9 @@ __all__ = [
     "NPZ_UNREADABLE",
     "OutputPathError",
     "prepare_output",
+    "json_safe",
     "read_npz",
+    "to_json",
     "umask_mode",
     "write_bytes_atomic",
     "write_json_atomic",
@@ -108,9 +113,29 @@ def write_bytes_atomic(data: bytes, path: str | os.PathLike) -> None:
         raise
 
 
+def json_safe(x: Any) -> Any:
+    """`x` with every non-finite float made ``None`` and NumPy scalars made Python's
+    (dicts, lists and tuples walked; dict keys made strings; tuples become lists)."""
+    if isinstance(x, dict):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [json_safe(v) for v in x]
+    if hasattr(x, "item") and getattr(x, "shape", None) == ():  # NumPy or JAX scalar
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def to_json(doc: Any, indent: int | None = None, default: Any = None) -> str:
+    """`doc` as strict JSON (RFC 8259): non-finite floats become ``null`` (`json_safe`),
+    so any parser reads it; `indent` and `default` as in `json.dumps`."""
+    return json.dumps(json_safe(doc), indent=indent, default=default, allow_nan=False)
+
+
 def write_json_atomic(doc: Any, path: str | os.PathLike) -> None:
-    """Write `doc` as indented JSON (with a trailing newline) atomically."""
-    write_bytes_atomic((json.dumps(doc, indent=1) + "\n").encode(), path)
+    """Write `doc` as indented strict JSON (`to_json`, trailing newline) atomically."""
+    write_bytes_atomic((to_json(doc, indent=1) + "\n").encode(), path)
 
 
 def _kind_of(path: Path) -> str:

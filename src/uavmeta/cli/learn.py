@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import shlex
 import sys
 from pathlib import Path
@@ -10,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from uavmeta._io import to_json
 from uavmeta.cli._app import (
     PresetOpt,
     SetOpt,
@@ -265,7 +265,7 @@ def evaluate_cmd(
     map_path = output_path(map_png or run_dir / "trajectories.png", "file", "--map", force=True)
     doc = evaluate_run(run, n, eval_seed=eval_seed, map_path=map_path)
     if as_json:
-        print(json.dumps(doc))
+        print(to_json(doc))
     else:
         lo, hi = doc["G_ci95"]
         print(

@@ -3,7 +3,6 @@ and ``uavmeta bench meta`` (docs/meta.md)."""
 
 from __future__ import annotations
 
-import json
 import shlex
 import sys
 from pathlib import Path
@@ -11,6 +10,7 @@ from typing import Annotated
 
 import typer
 
+from uavmeta._io import to_json
 from uavmeta.cli._app import (
     PresetOpt,
     SetOpt,
@@ -438,7 +438,7 @@ def adapt_cmd(
             "tasks",
             "seeds",
         )
-        print(json.dumps({k: s[k] for k in keys}))
+        print(to_json({k: s[k] for k in keys}))
 
 
 def _paired_study(path: Path) -> tuple[dict, dict]:
@@ -565,7 +565,7 @@ def adapt_compare_cmd(
             per.add_row(str(k + 1), str(runs[2 * k]), *cells)
         console.print(per)
     if as_json:
-        print(json.dumps(cmp))
+        print(to_json(cmp))
 
 
 @bench_app.command("meta")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import signal
 import sys
@@ -13,6 +12,7 @@ from typing import Annotated
 
 import typer
 
+from uavmeta._io import to_json
 from uavmeta.cli._app import (
     PRESET_METAVAR,
     SetOpt,
@@ -166,7 +166,7 @@ def oracle_cmd(
 
         save_instance(inst.with_plans(res.plans), file)
     if as_json:
-        typer.echo(json.dumps(res.to_dict()))
+        typer.echo(to_json(res.to_dict()))
     else:
         typer.echo(_format_text(res, source))
         if write_plan:

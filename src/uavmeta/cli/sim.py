@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
+from uavmeta._io import to_json
 from uavmeta.cli._app import (
     PresetOpt,
     SetOpt,
@@ -79,7 +79,7 @@ def simulate_cmd(
     inst = load_instance_or_fail(file)
     if inst.plans is None:
         typer.echo("note: the instance has no plans; every drone stays home", err=True)
-    typer.echo(json.dumps(simulate_instance(inst, engine)))
+    typer.echo(to_json(simulate_instance(inst, engine)))
 
 
 @app.command("info")
@@ -100,7 +100,7 @@ def info_cmd(
 
     stats = scenario_statistics(cfg, episodes, seed)
     if as_json:
-        typer.echo(json.dumps(stats))
+        typer.echo(to_json(stats))
         return
     from rich.console import Console
     from rich.table import Table

@@ -3,10 +3,11 @@ against VD-RL iterations/s of one seed measured in the same process."""
 
 from __future__ import annotations
 
-import json
 import time
 
 import jax
+
+from uavmeta._io import to_json
 
 __all__ = ["bench_meta", "time_meta"]
 
@@ -91,5 +92,5 @@ def bench_meta(cfg, quick: bool = False) -> dict:
         "vdrl_it_per_s": so["vdrl_it_per_s"],
         "meta_vs_same_experiences_vdrl": so["meta_vs_same_experiences_vdrl"],
     }
-    print(json.dumps(doc))
+    print(to_json(doc))
     return doc

@@ -24,7 +24,6 @@ Directories (besides ``run.json``, ``config.yaml`` and ``checkpoint.npz``):
 from __future__ import annotations
 
 import io
-import json
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +31,7 @@ import jax
 import numpy as np
 import yaml
 
-from uavmeta._io import read_npz, write_bytes_atomic
+from uavmeta._io import read_npz, to_json, write_bytes_atomic
 from uavmeta.runner.jobs import RunError, stored_resume_command
 from uavmeta.runner.jobs import read_run_json as read_job_json
 
@@ -650,7 +649,7 @@ def adapt_run(
         title = f"adaptation from {init}: {n_tasks} unseen tasks x {n_seeds} seeds"
         files = {
             "metrics.parquet": _parquet(table),
-            "oracle.json": (json.dumps(oracle_doc, indent=1) + "\n").encode(),
+            "oracle.json": (to_json(oracle_doc, indent=1) + "\n").encode(),
             "curves.png": curve_band_png(g, title, oracle=float(g_oracle.mean())),
         }
         for name, data in files.items():

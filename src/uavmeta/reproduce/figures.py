@@ -20,7 +20,7 @@ import jax
 import numpy as np
 import pandas as pd
 
-from uavmeta._io import read_npz, write_bytes_atomic
+from uavmeta._io import read_npz, to_json, write_bytes_atomic, write_json_atomic
 from uavmeta.reproduce.names import FIGURE_LABELS
 from uavmeta.reproduce.recipes import (
     CONVERGENCE_ALGOS,
@@ -63,24 +63,12 @@ def _plt():
     return _figure()
 
 
-def _json_safe(x):
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def write_figure(out: Path, result: FigureResult) -> dict[str, Path]:
     """Write ``OUT/NAME.csv``, ``NAME.json`` and ``NAME.png`` (each atomically)."""
     out = Path(out)
     paths = {ext: out / f"{result.name}.{ext}" for ext in ("csv", "json", "png")}
     write_bytes_atomic(result.data.to_csv(index=False).encode(), paths["csv"])
-    doc = json.dumps(_json_safe({"figure": result.name, **result.summary}), indent=1)
+    doc = to_json({"figure": result.name, **result.summary}, indent=1)
     write_bytes_atomic((doc + "\n").encode(), paths["json"])
     plt = _plt()
     fig = result.draw()
@@ -565,7 +553,7 @@ def _trajectory_data(ctx: Context) -> tuple[dict, dict]:
         buf = io.BytesIO()
         np.savez(buf, **arrays)
         (folder / "trajectories.npz").write_bytes(buf.getvalue())
-        (folder / "trajectories.json").write_text(json.dumps(doc, indent=1) + "\n")
+        write_json_atomic(doc, folder / "trajectories.json")
 
     ident = {
         "kind": "trajectories",

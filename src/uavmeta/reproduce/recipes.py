@@ -11,6 +11,7 @@ import dataclasses
 import json
 from pathlib import Path
 
+from uavmeta._io import write_json_atomic
 from uavmeta.reproduce.budget import Budget
 from uavmeta.reproduce.parts import Store
 from uavmeta.reproduce.studies import (
@@ -108,7 +109,7 @@ def oracle_of_seeds(ctx: Context, n_drones: int) -> list[dict]:
                     "stopped_by": res.stopped_by,
                 }
             )
-        (folder / "oracle.json").write_text(json.dumps(rows, indent=1) + "\n")
+        write_json_atomic(rows, folder / "oracle.json")
 
     ident = {
         "kind": "oracle",

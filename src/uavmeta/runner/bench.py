@@ -26,7 +26,6 @@ one per core; the command line does so at start-up).
 from __future__ import annotations
 
 import dataclasses
-import json
 import resource
 import time
 from functools import partial
@@ -34,6 +33,8 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from uavmeta._io import to_json
 
 __all__ = ["bench_env", "bench_train", "env_figures", "mlp_policy", "time_train"]
 
@@ -212,7 +213,7 @@ def bench_env(cfg, preset: str = "paper", quick: bool = False) -> dict:
         "ratio",
         "compile_s",
     )
-    print(json.dumps({k: round(r[k], 3) for k in keys} | {"devices": r["devices"]}))
+    print(to_json({k: round(r[k], 3) for k in keys} | {"devices": r["devices"]}))
     return r
 
 
@@ -362,5 +363,5 @@ def bench_train(cfg, quick: bool = False) -> dict:
         "train_ratio": ratio,
         "train_cpu_ratio": base["cpu_s"] / best["cpu_s"],
     }
-    print(json.dumps(doc))
+    print(to_json(doc))
     return doc

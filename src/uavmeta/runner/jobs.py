@@ -35,7 +35,7 @@ import jax
 import numpy as np
 
 from uavmeta._host import cpu_info
-from uavmeta._io import umask_mode, write_json_atomic
+from uavmeta._io import to_json, umask_mode, write_json_atomic
 
 __all__ = [
     "Job",
@@ -417,5 +417,5 @@ def new_run_doc(identity: dict, info: dict | None, **entries) -> dict:
 
 
 def dumps_json(doc: dict) -> bytes:
-    """run.json bytes (indented, trailing newline)."""
-    return (json.dumps(doc, indent=1) + "\n").encode()
+    """run.json bytes (indented strict JSON, `uavmeta._io.to_json`; trailing newline)."""
+    return (to_json(doc, indent=1) + "\n").encode()
