@@ -200,6 +200,23 @@ def test_preset_extends_another_field_by_field(tmp_path):
         load_config(str(bad))
 
 
+def test_a_relative_extends_is_read_beside_the_file_that_names_it(tmp_path, monkeypatch):
+    folder = tmp_path / "presets"
+    (folder / "sub").mkdir(parents=True)
+    (folder / "base.yaml").write_text("extends: paper\nworld:\n  n_drones: 2\n")
+    (folder / "sub" / "mine.yaml").write_text("extends: ../base.yaml\ntrain:\n  actor_lr: 0.002\n")
+    monkeypatch.chdir(tmp_path)  # neither file is in the working directory
+    cfg = load_config(str(folder / "sub" / "mine.yaml"))
+    assert cfg.world.n_drones == 2 and cfg.train.actor_lr == 0.002
+    (folder / "a.yaml").write_text("extends: ./b.yaml\n")
+    (folder / "b.yaml").write_text("extends: presets/a.yaml\n")  # from presets/: missing
+    with pytest.raises(ConfigError, match=r"b.yaml': extends: file '.*presets/presets/a.yaml'"):
+        load_config("presets/a.yaml")
+    (folder / "b.yaml").write_text("extends: a.yaml\n")
+    with pytest.raises(ConfigError, match="extends itself"):
+        load_config("presets/a.yaml")
+
+
 def _leaves(tree: dict, prefix: str = "") -> dict:
     """Dotted name -> value of a nested dict."""
     out = {}

@@ -146,7 +146,7 @@ def test_cli_train_evaluate_and_bad_input(tmp_path):
         assert f"{damaged}': " in res.output and "Traceback" not in res.output
 
 
-def test_a_learner_at_vdrls_step_sizes_is_told_its_own_pick(tmp_path):
+def test_a_learner_at_vdrls_step_sizes_is_told_its_own_pick(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
     from uavmeta.cli import app
@@ -176,6 +176,20 @@ def test_a_learner_at_vdrls_step_sizes_is_told_its_own_pick(tmp_path):
         f"error: --out: {str(tmp_path / 'run')!r} exists; pass --resume to continue it or "
         "--force to replace it"
     ]
+    # --force replaces a run directory, never a folder of the user's nor the working one
+    res = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "run"), "--force", "--quiet"])
+    assert res.exit_code == 0, res.output
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    res = CliRunner().invoke(app, [*args, "--out", str(mine), "--force"])
+    assert res.exit_code == 2 and "is not a run directory" in res.stderr, res.output
+    assert (mine / "notes.txt").read_text() == "keep me" and len(list(mine.iterdir())) == 1
+    monkeypatch.chdir(tmp_path / "run")
+    for here in (".", "", ".."):
+        res = CliRunner().invoke(app, [*args, "--out", here, "--force"])
+        assert res.exit_code == 2 and "working directory" in res.stderr, (here, res.output)
+    assert (tmp_path / "run" / "run.json").is_file() and (mine / "notes.txt").is_file()
 
 
 def _brute_force_optimum(cfg, key) -> float:

@@ -512,16 +512,23 @@ def list_presets() -> list[str]:
     return sorted(names)
 
 
-def preset_path(name: str) -> Path:
-    """Path of a preset given by name (``paper``) or as a path to a YAML file."""
+def preset_path(name: str, relative_to: Path | None = None) -> Path:
+    """Path of a preset given by name (``paper``) or as a path to a YAML file.
+
+    A relative file path is taken from `relative_to` (a folder) where one is given,
+    as an ``extends:`` is read from the folder of the file that holds it; from the
+    working directory otherwise.
+    """
     if not name or "\0" in name:
         raise ConfigError(f"preset: {name!r} is not a preset name or a file name")
     candidate = Path(name)
     if candidate.suffix in (".yaml", ".yml"):
+        if relative_to is not None and not candidate.is_absolute():
+            candidate = relative_to / candidate
         if candidate.is_dir():
-            raise ConfigError(f"preset: {name!r} is a directory, not a YAML file")
+            raise ConfigError(f"preset: {str(candidate)!r} is a directory, not a YAML file")
         if not candidate.is_file():
-            raise ConfigError(f"preset: file {name!r} does not exist")
+            raise ConfigError(f"preset: file {str(candidate)!r} does not exist")
         return candidate
     for d in _preset_dirs():
         p = d / f"{name}.yaml"
@@ -836,10 +843,13 @@ def _yaml_problem(err: yaml.YAMLError) -> str:
     return " ".join(str(problem).split()) + where
 
 
-def _preset_tree(preset: str, chain: tuple[str, ...] = ()) -> dict[str, Any]:
-    """The raw tree of a preset; ``extends: NAME`` lays it over another preset."""
-    path = preset_path(preset)
-    if str(path) in chain:
+def _preset_tree(
+    preset: str, chain: tuple[str, ...] = (), relative_to: Path | None = None
+) -> dict[str, Any]:
+    """The raw tree of a preset; ``extends: NAME`` lays it over another preset (a
+    relative ``extends: FILE.yaml`` is found beside the file that names it)."""
+    path = preset_path(preset, relative_to)
+    if str(path.resolve()) in chain:
         raise ConfigError(f"preset {str(path)!r}: extends itself (through {list(chain)})")
     try:
         tree = read_config_tree(path)
@@ -851,18 +861,19 @@ def _preset_tree(preset: str, chain: tuple[str, ...] = ()) -> dict[str, Any]:
     if not isinstance(parent, str):
         raise ConfigError(f"preset {str(path)!r}: extends={parent!r} must be a preset name")
     try:
-        preset_path(parent)
+        preset_path(parent, path.parent)
     except ConfigError as err:  # name the file whose `extends:` is wrong
         why = str(err).removeprefix("preset: ")
         raise ConfigError(f"preset {str(path)!r}: extends: {why}") from None
-    return _merge(_preset_tree(parent, (*chain, str(path))), tree)
+    return _merge(_preset_tree(parent, (*chain, str(path.resolve())), path.parent), tree)
 
 
 def load_config(preset: str = "paper", overrides: list[str] | tuple[str, ...] = ()) -> Config:
     """Build a validated `Config` from a preset name (or YAML path) and overrides.
 
     A preset may start with ``extends: OTHER``: its sections are then laid over
-    OTHER's, field by field.
+    OTHER's, field by field (OTHER a preset name, or a YAML file found from the folder
+    of the file that extends it).
     """
     return config_from_dict(apply_overrides(_preset_tree(preset), overrides))
 

@@ -123,11 +123,38 @@ def environment_info() -> dict:
     }
 
 
+RUN_MARKERS = ("run.json", "cell.json")
+"""Files of which one is in every directory `create_run_dir` writes (a run; a sweep cell)."""
+
+
+def replace_refusal(out: Path) -> str | None:
+    """Why the existing directory `out` must not be deleted to make room for a new run,
+    or None: `--force` replaces an empty directory or one this package wrote (it holds a
+    `RUN_MARKERS` file), never the working directory or a folder above it."""
+    try:
+        here = Path.cwd().resolve()
+    except OSError:  # the working directory was deleted: nothing of it to protect
+        here = None
+    target = out.resolve()
+    if here is not None and (target == here or target in here.parents):
+        return "is the working directory or a folder above it; name a new folder"
+    names = {p.name for p in out.iterdir()}
+    if names and not names.intersection(RUN_MARKERS):
+        return (
+            "holds files but no run.json, so it is not a run directory, and --force "
+            "replaces only a run directory; name a new folder"
+        )
+    return None
+
+
 def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
     """Create the directory `out` holding `files` atomically: a temporary sibling renamed
-    into place. An existing `out` is replaced only when `force` (`RunError` otherwise).
-    Modes follow the user's umask."""
+    into place. An existing `out` is replaced only when `force`, and only a run directory
+    (`replace_refusal`); `RunError` otherwise, before anything is written. Modes follow
+    the user's umask."""
     out = Path(out)
+    if out.is_dir() and force and (why := replace_refusal(out)):
+        raise RunError(f"--out: {str(out)!r} {why}")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:

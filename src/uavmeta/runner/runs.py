@@ -156,7 +156,9 @@ def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: boo
         "status": "complete",
         "summary": run_summary(table),
     }
-    create_run_dir(out, {"config.yaml": _config_yaml(cfg)}, force)
+    # run.json from the start (not yet complete), so that the directory is a run's
+    running = dumps_json({**doc, "status": "running"})
+    create_run_dir(out, {"config.yaml": _config_yaml(cfg), "run.json": running}, force)
     _final_files(out, cfg, algo, seeds, params, table)
     write_json_atomic(doc, out / "run.json")
     return doc
