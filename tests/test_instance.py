@@ -175,9 +175,13 @@ REFUSALS = [
     (("plans", 0, 1), 2, "plans[0][1]"),
     (("plans", 1), [-1], "plans[1][0]"),
     (("plans", 1), [True], "plans[1][0]"),
-    # K: an integer >= 1
+    # K: an integer in 1..64 (a K of a billion would allocate [N, K] arrays without end)
     (("K",), 2.5, "K"),
     (("K",), 0, "K"),
+    (("K",), 65, "K"),
+    (("K",), 10**9, "K"),
+    (("clusters",), [[0.0, 0.0]] * 257, "clusters"),
+    (("altitudes",), [100.0] * 65, "altitudes"),
     (("K",), -3, "K"),
     (("K",), True, "K"),
     (("K",), "8", "K"),

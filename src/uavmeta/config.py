@@ -101,12 +101,20 @@ class _Section(BaseModel):
         return value
 
 
+MAX_DRONES = 64
+"""Most drones a world may have (N), in a config and in an instance file alike."""
+MAX_CLUSTERS = 256
+"""Most clusters a world may have (C)."""
+MAX_STEPS = 64
+"""Most flights a drone may make (K): arrays of every episode carry a K axis."""
+
+
 class WorldConfig(_Section):
     """The geometry of the world and the drones (docs/model.md section 1)."""
 
-    n_drones: int = Field(5, ge=1, le=64)
+    n_drones: int = Field(5, ge=1, le=MAX_DRONES)
     """N, number of drone base stations."""
-    n_clusters: int = Field(10, ge=1, le=256)
+    n_clusters: int = Field(10, ge=1, le=MAX_CLUSTERS)
     """C, number of user clusters."""
     users_per_cluster: int = Field(30, ge=1, le=4096)
     """Users per cluster (U = C * users_per_cluster)."""
@@ -122,7 +130,7 @@ class WorldConfig(_Section):
     """V, flight speed of every drone, m/s."""
     mission_time: float = Field(1200.0, gt=0, allow_inf_nan=False)
     """T, mission length, seconds: every drone must be home by then."""
-    max_steps: int = Field(8, ge=1, le=64)
+    max_steps: int = Field(8, ge=1, le=MAX_STEPS)
     """K, maximum number of flights per drone (at most K-1 cluster visits)."""
 
 

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from uavmeta._io import write_json_atomic
+from uavmeta.config import MAX_CLUSTERS, MAX_DRONES, MAX_STEPS
 
 __all__ = [
     "Instance",
@@ -131,22 +132,24 @@ def parse_instance(doc: Any) -> Instance:
     k = doc["K"]
     if isinstance(k, bool) or not isinstance(k, int | float) or not _as_float(k).is_integer():
         raise InstanceError(f"K: expected an integer, got {k!r}")
-    if k < 1:
-        raise InstanceError(f"K: must be >= 1, got {k!r}")
+    if not 1 <= k <= MAX_STEPS:
+        raise InstanceError(f"K: must be in 1..{MAX_STEPS}, got {k!r}")
     speed = _number(doc, "V", positive=True)
     service_radius = _number(doc, "d_r", positive=True)
     if "origin" not in doc:
         raise InstanceError("origin: missing")
     origin = _point(doc["origin"], "origin")
     clusters = [_point(p, f"clusters[{i}]") for i, p in enumerate(_list(doc, "clusters"))]
-    if not clusters:
-        raise InstanceError("clusters: at least one cluster is required")
+    if not 1 <= len(clusters) <= MAX_CLUSTERS:
+        raise InstanceError(f"clusters: 1 to {MAX_CLUSTERS} are allowed, got {len(clusters)}")
     altitudes = []
     alt_list = _list(doc, "altitudes")
     for i in range(len(alt_list)):
         altitudes.append(_number({"h": alt_list[i]}, "h", f"altitudes[{i}]", positive=True))
-    if not altitudes:
-        raise InstanceError("altitudes: at least one drone is required")
+    if not 1 <= len(altitudes) <= MAX_DRONES:
+        raise InstanceError(
+            f"altitudes: one per drone, 1 to {MAX_DRONES} drones, got {len(altitudes)}"
+        )
     n_c, n_d = len(clusters), len(altitudes)
 
     users = _list(doc, "users")
