@@ -14,6 +14,7 @@ import string
 import tempfile
 from pathlib import Path
 
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -393,3 +394,48 @@ def test_any_override_is_a_config_or_a_config_error(override):
         load_config("paper", [override])
     except ConfigError as err:
         assert "\n" not in str(err)
+
+
+SEED_REFUSALS = [
+    (["train", "--algo", "random", "--seeds", "2", "--seed-base", str(2**32 - 1)], "--seed-base"),
+    (["train", "--algo", "random", "--seed-base", str(2**32)], "--seed-base"),
+    (["instance", "-o", "{out}/w.json", "--seed", str(2**32)], "--seed"),
+    (["instance", "-o", "{out}/w.json", "--seed", str(2**70)], "--seed"),
+    (["info", "--seed", "-1"], "--seed"),
+    (["oracle", "--preset", "paper", "--seed", str(2**32)], "--seed"),
+    (["meta-train", "--seed", str(2**32)], "--seed"),
+]
+
+
+@pytest.mark.parametrize(
+    ("args", "option"), SEED_REFUSALS, ids=[a[0] + a[-1] for a, _ in SEED_REFUSALS]
+)
+def test_seeds_outside_32_bits_are_refused_not_wrapped(tmp_path, args, option):
+    # 2**32 would make the same PRNG key as seed 0 (a silent repeat) or overflow
+    args = [a.replace("{out}", str(tmp_path)) for a in args]
+    if args[0] in ("train", "meta-train"):
+        args += ["--out", str(tmp_path / "run")]
+    res = RUNNER.invoke(app, args)
+    _assert_refused(res, [], tmp_path)
+    assert res.stderr.startswith(f"error: {option}: ") and "2**32-1" in res.stderr
+
+
+def test_seed_keys_refuses_seeds_outside_32_bits():
+    from uavmeta.algos.train import seed_keys
+
+    assert seed_keys([0, 2**32 - 1]).shape == (2,)
+    for bad in ([2**32], [-1], [1.5]):
+        with pytest.raises(ValueError, match="seeds: each must be an integer"):
+            seed_keys(bad)
+
+
+def test_adapt_checks_its_oracle_options_before_any_work(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    base = ["adapt", "--init", "random", "--out", str(tmp_path / "run")]
+    for extra, said in (
+        (["--oracle-cache", str(tmp_path / "notes.txt")], "--oracle-cache"),
+        (["--oracle-seconds", "inf"], "--oracle-seconds"),
+    ):
+        res = RUNNER.invoke(app, [*base, *extra])
+        _assert_refused(res, ["notes.txt"], tmp_path)
+        assert res.stderr.startswith(f"error: {said}"), res.stderr

@@ -34,6 +34,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from uavmeta._pytree import pytree_dataclass
 from uavmeta.algos import iac, ppo, qmix, vdrl
@@ -156,8 +157,13 @@ def configured_algorithm(cfg, algo: str | Algorithm | None = None) -> Algorithm:
 
 
 def seed_keys(seeds) -> jax.Array:
-    """Typed PRNG keys ``jax.random.key(s)`` for the integer seeds [S] -> [S]."""
-    return jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.uint32))
+    """Typed PRNG keys ``jax.random.key(s)`` for the integer seeds [S] -> [S]; a seed
+    outside 0..2**32-1 is a `ValueError` (it would wrap around or overflow)."""
+    values = np.asarray(seeds)
+    integral = values.dtype.kind in "iu"
+    if values.size and not (integral and values.min() >= 0 and values.max() < 2**32):
+        raise ValueError(f"seeds: each must be an integer in 0..2**32-1, got {seeds!r}")
+    return jax.vmap(jax.random.key)(jnp.asarray(values, jnp.uint32))
 
 
 def seed_env(key: jax.Array, cfg, env: EnvParams | None = None):

@@ -88,6 +88,21 @@ def fail(message: str) -> NoReturn:
     raise typer.Exit(code=2)
 
 
+SEED_LIMIT = 2**32
+"""Seeds are 0..2**32-1: a seed becomes a 32-bit PRNG key, so a larger one would wrap
+around (2**32 would give seed 0's world) or overflow."""
+
+
+def check_seed(option: str, seed: int, count: int = 1) -> int:
+    """`fail` unless seeds ``seed .. seed + count - 1`` all lie in 0..2**32-1; return
+    `seed`. option: the flag named in the message (``--seed``, ``--seed-base``)."""
+    if not 0 <= seed < SEED_LIMIT:
+        fail(f"{option}: must be in 0..2**32-1, got {seed}")
+    if seed + count > SEED_LIMIT:
+        fail(f"{option}: {seed} with {count} seeds runs past the last seed, 2**32-1")
+    return seed
+
+
 def check_run_out(out: Path, force: bool, resume: bool) -> None:
     """`fail` unless --out suits the run: a new run needs a path that does not exist
     (or --force), --resume an existing run directory; never both flags."""

@@ -16,6 +16,7 @@ from uavmeta.cli._app import (
     TensorBoardOpt,
     app,
     check_run_out,
+    check_seed,
     fail,
     load_cfg,
     output_path,
@@ -90,8 +91,7 @@ def train_cmd(
         )
     if seeds < 1:
         fail(f"--seeds: must be at least 1, got {seeds}")
-    if seed_base < 0:
-        fail(f"--seed-base: must be non-negative, got {seed_base}")
+    check_seed("--seed-base", seed_base, seeds)
     if iterations is not None and iterations < 1:
         fail(f"--iterations: must be at least 1, got {iterations}")
     if address is not None and not decentralised:
@@ -253,6 +253,7 @@ def evaluate_cmd(
         fail(f"RUN_DIR: {str(run_dir)!r} is not a run directory (no run.json)")
     if episodes is not None and episodes < 1:
         fail(f"--episodes: must be at least 1, got {episodes}")
+    check_seed("--eval-seed", eval_seed)
     from uavmeta.runner.runs import RunError
 
     try:

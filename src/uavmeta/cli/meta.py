@@ -3,6 +3,7 @@ and ``uavmeta bench meta`` (docs/meta.md)."""
 
 from __future__ import annotations
 
+import math
 import shlex
 import sys
 from pathlib import Path
@@ -18,6 +19,7 @@ from uavmeta.cli._app import (
     app,
     bench_app,
     check_run_out,
+    check_seed,
     fail,
     load_cfg,
     output_path,
@@ -79,10 +81,7 @@ def _meta_cfg(preset, overrides, tasks, meta_iterations):
 
 
 def _seed(seed: int | None) -> int:
-    seed = 0 if seed is None else seed
-    if not 0 <= seed < 2**32:
-        fail(f"--seed: must be in 0..2**32-1, got {seed}")
-    return seed
+    return check_seed("--seed", 0 if seed is None else seed)
 
 
 def _run(fn, *args, tensorboard: Path | None, resume: bool, **kwargs):
@@ -366,8 +365,8 @@ def adapt_cmd(
         fail(f"--seeds: must be at least 1, got {seeds}")
     if iterations is not None and iterations < 1:
         fail(f"--iterations: must be at least 1, got {iterations}")
-    if not oracle_seconds > 0 or oracle_seconds != oracle_seconds:
-        fail(f"--oracle-seconds: must be positive, got {oracle_seconds}")
+    if not (math.isfinite(oracle_seconds) and oracle_seconds > 0):
+        fail(f"--oracle-seconds: must be a positive number of seconds, got {oracle_seconds!r}")
     if oracle_nodes is not None and oracle_nodes < 1:
         fail(f"--oracle-nodes: must be a positive number of nodes, got {oracle_nodes}")
     ov = list(overrides or [])
@@ -376,6 +375,7 @@ def adapt_cmd(
     cfg, seed_v, name, params, trained = _adapt_config(init, like, preset, ov, seed)
     cache = oracle_cache if oracle_cache is not None else out.parent / "oracle-cache"
     _check_out_writable(out, force, resume)
+    output_path(cache, "dir", "--oracle-cache", force=True)  # a folder that is added to
     from uavmeta.meta.runs import adapt_run
 
     doc = _launch(

@@ -17,6 +17,7 @@ from uavmeta.cli._app import (
     PRESET_METAVAR,
     SetOpt,
     app,
+    check_seed,
     fail,
     load_cfg,
     load_instance_or_fail,
@@ -139,8 +140,7 @@ def oracle_cmd(
     else:
         if seed is None:
             fail("--seed: required with --preset")
-        if seed < 0:
-            fail(f"--seed: must be non-negative, got {seed}")
+        check_seed("--seed", seed)
         cfg = load_cfg(preset or "paper", overrides)
         inst = generate_instance(cfg, seed)
         source = f"preset {preset} seed {seed}"

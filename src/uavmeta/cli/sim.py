@@ -13,6 +13,7 @@ from uavmeta.cli._app import (
     PresetOpt,
     SetOpt,
     app,
+    check_seed,
     fail,
     load_cfg,
     load_instance_or_fail,
@@ -42,8 +43,7 @@ def instance_cmd(
     cfg = load_cfg(preset, overrides)
     if plans not in (None, "random"):
         fail(f"--plans: unknown value {plans!r}; allowed: random")
-    if seed < 0:
-        fail(f"--seed: must be non-negative, got {seed}")
+    check_seed("--seed", seed)
     output_path(output, "file", "-o", force=True)
     from uavmeta.scenario.instance import generate_instance, save_instance
 
@@ -96,6 +96,7 @@ def info_cmd(
     cfg = load_cfg(preset, overrides)
     if episodes < 2:
         fail(f"--episodes: need at least 2, got {episodes}")
+    check_seed("--seed", seed)
     from uavmeta.env.stats import scenario_statistics
 
     stats = scenario_statistics(cfg, episodes, seed)
