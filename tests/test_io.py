@@ -111,6 +111,13 @@ def test_prepare_output_refuses_a_parent_that_is_a_file(tmp_path):
     assert not (tmp_path / "plain" / "deeper").exists()
 
 
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs Linux's /proc")
+def test_prepare_output_refuses_a_directory_that_takes_no_files_even_for_root():
+    # os.access says /proc is writable to root; creating a file there fails
+    with pytest.raises(OutputPathError, match="cannot write in directory '/proc'"):
+        prepare_output("/proc/x.json", "file", "-o", force=True)
+
+
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes anywhere")
 def test_prepare_output_refuses_an_unwritable_directory(tmp_path):
     locked = tmp_path / "locked"

@@ -188,4 +188,12 @@ def prepare_output(
         print(f"note: created directory {parent}", file=sys.stderr)
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputPathError(f"{value}: directory {str(parent)!r} is not writable")
+    try:  # access() says yes to root everywhere, /proc included: try the real thing
+        fd, probe_file = tempfile.mkstemp(dir=parent, prefix=f".{p.name}.", suffix=".probe")
+    except OSError as err:
+        raise OutputPathError(
+            f"{value}: cannot write in directory {str(parent)!r} ({err.strerror})"
+        ) from None
+    os.close(fd)
+    os.unlink(probe_file)
     return p
