@@ -120,6 +120,18 @@ def test_config_show_unknown_field_suggests_the_name(runner, tmp_path):
     _refused(res, "wrld: unknown section (did you mean world?)")
 
 
+def test_the_error_examples_of_docs_cli_are_what_the_commands_print(runner):
+    doc = (Path(__file__).parents[1] / "docs" / "cli.md").read_text()
+    block = doc.split("A name that is not a field is refused")[1].split("```")[1]
+    lines = [line for line in block.splitlines() if line.strip()]
+    examples = list(zip(lines[0::2], lines[1::2], strict=True))
+    assert len(examples) >= 2
+    for command, printed in examples:
+        args = command.removeprefix("$ uavmeta ").split()
+        res = runner.invoke(app, args)
+        assert res.exit_code == 2 and res.stderr.strip() == printed, (command, res.stderr)
+
+
 def test_config_fields_lists_every_field(runner):
     res = runner.invoke(app, ["config", "fields"])
     assert res.exit_code == 0
