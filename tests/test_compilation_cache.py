@@ -51,6 +51,16 @@ def test_the_environment_wins(bare_env, monkeypatch):
     assert not (bare_env / "xdg").exists()
 
 
+def test_a_file_given_as_the_folder_turns_the_cache_off_with_one_note(
+    bare_env, monkeypatch, capsys
+):
+    (bare_env / "file").write_text("not a folder")
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(bare_env / "file"))
+    assert compilation_cache() is None
+    assert os.environ["JAX_COMPILATION_CACHE_DIR"] == ""  # JAX's own warning never comes
+    assert capsys.readouterr().err.count("is not a folder; compiling without the cache") == 1
+
+
 def test_a_given_size_and_compile_time_are_kept(bare_env, monkeypatch):
     monkeypatch.setenv("JAX_COMPILATION_CACHE_MAX_SIZE", "1000")
     monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "2")

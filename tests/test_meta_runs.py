@@ -445,6 +445,15 @@ def test_refusals_that_need_a_run_directory(reference_runs, tmp_path):
     assert res.exit_code == 2 and "adapt run" in res.output, res.output
     res = _cli(["pretrain", "--meta", meta, "--tasks", "3", "--out", tmp_path / "p"])
     assert res.exit_code == 2 and "--tasks" in res.output, res.output
+    stopped = tmp_path / "stopped-meta"  # an interrupted meta-train run: said, not refused
+    stopped.mkdir()
+    (stopped / "config.yaml").write_bytes((meta / "config.yaml").read_bytes())
+    doc = json.loads((meta / "run.json").read_text())
+    (stopped / "run.json").write_text(json.dumps({**doc, "status": "interrupted"}))
+    (tmp_path / "afile").write_text("")
+    res = _cli(["pretrain", "--meta", stopped, "--out", tmp_path / "afile" / "p"])  # refused
+    assert "note: --meta" in res.stderr and "is interrupted" in res.stderr, res.output
+    assert res.exit_code == 2 and "--out" in res.stderr.splitlines()[-1], res.output
     res = _cli(["meta-train", "--out", meta, *_sets()])
     assert res.exit_code == 2 and "exists" in res.output, res.output
     res = _cli(
@@ -670,6 +679,8 @@ def test_adapt_compare_refuses_runs_that_are_not_paired(reference_runs, tmp_path
     adapt = reference_runs / "adapt"
     one_line(_cli(["adapt-compare", adapt, reference_runs / "meta"]), "RUN", "meta-train run")
     one_line(_cli(["adapt-compare", adapt, tmp_path / "nowhere"]), "RUN", "no run.json")
+    one_line(_cli(["adapt-compare", adapt, adapt]), "RUN_B", "is RUN_A itself")
+    one_line(_cli(["evaluate", adapt]), "RUN_DIR", "is an adapt run; expected a train run")
     seeded = _altered_adapt_run(reference_runs, tmp_path / "s", seed=SEED + 1)
     one_line(_cli(["adapt-compare", adapt, seeded]), "RUN_B", "seed")
     running = _altered_adapt_run(reference_runs, tmp_path / "r", status="running")

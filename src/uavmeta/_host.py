@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import os
+import sys
 
 __all__ = [
     "COMPILATION_CACHE_MAX_BYTES",
@@ -94,12 +95,23 @@ def compilation_cache() -> str | None:
     ``$XDG_CACHE_HOME/uavmeta/jax`` (``~/.cache/uavmeta/jax`` where that is unset or
     relative); every program is kept, however short its compile (a command's eager
     set-up compiles many small ones), within `COMPILATION_CACHE_MAX_BYTES`.
-    ``JAX_COMPILATION_CACHE_DIR`` set, even empty (which turns the cache off), wins; so
-    does a folder that cannot be created (no cache). Returns the folder used, or None.
+    ``JAX_COMPILATION_CACHE_DIR`` set, even empty (which turns the cache off), wins
+    (set to a file, it is turned off with one note on stderr); so does a folder that
+    cannot be created (no cache). Returns the folder used, or None.
     Takes effect only before JAX's first compilation.
     """
     if "JAX_COMPILATION_CACHE_DIR" in os.environ:
-        return os.environ["JAX_COMPILATION_CACHE_DIR"] or None
+        chosen = os.environ["JAX_COMPILATION_CACHE_DIR"]
+        if chosen and os.path.exists(chosen) and not os.path.isdir(chosen):
+            # JAX would warn at every compile; say it once, in our words, and go without
+            print(
+                f"note: JAX_COMPILATION_CACHE_DIR={chosen!r} is not a folder; "
+                "compiling without the cache",
+                file=sys.stderr,
+            )
+            os.environ["JAX_COMPILATION_CACHE_DIR"] = ""
+            return None
+        return chosen or None
     base = os.environ.get("XDG_CACHE_HOME", "")
     if not os.path.isabs(base):  # the XDG rule: a relative path is to be ignored
         base = os.path.join(os.path.expanduser("~"), ".cache")

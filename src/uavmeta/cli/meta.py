@@ -236,6 +236,12 @@ def pretrain_cmd(
             cfg = config_from_file(meta / "config.yaml")
         except (RunError, ConfigError) as err:
             fail(f"--meta: {err}")
+        if mdoc.get("status") != "complete":
+            print(
+                f"note: --meta {str(meta)!r} is {mdoc.get('status')}; pre-training takes "
+                f"the tasks of all {cfg.meta.meta_iterations} of its meta-iterations",
+                file=sys.stderr,
+            )
         seed_v = int(mdoc["seed"])
         ov = list(mdoc.get("overrides", []))
         preset = mdoc.get("preset", preset)
@@ -499,6 +505,8 @@ def adapt_compare_cmd(
         which = f" (pair {k // 2 + 1})" if len(runs) > 2 else ""
         doc_a, tasks_a = _paired_study(run_a)
         doc_b, tasks_b = _paired_study(run_b)
+        if run_a.resolve() == run_b.resolve():
+            fail(f"RUN_B{which}: {str(run_b)!r} is RUN_A itself; compare two studies")
         differ = config_differences(tasks_a, tasks_b)
         if differ:
             fail(

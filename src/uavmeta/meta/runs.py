@@ -32,7 +32,7 @@ import numpy as np
 import yaml
 
 from uavmeta._io import read_npz, to_json, write_bytes_atomic
-from uavmeta.runner.jobs import RunError, stored_resume_command
+from uavmeta.runner.jobs import RunError, stored_resume_command, with_article
 from uavmeta.runner.jobs import read_run_json as read_job_json
 
 __all__ = [
@@ -89,7 +89,9 @@ def read_run_json(path: Path, kinds=None) -> dict:
     if "kind" not in doc:
         raise RunError(f"{str(path / 'run.json')!r}: not a meta-learning run")
     if kinds is not None and doc["kind"] not in kinds:
-        raise RunError(f"{str(path)!r} is a {doc['kind']} run; expected {' or '.join(kinds)}")
+        raise RunError(
+            f"{str(path)!r} is {with_article(doc['kind'])} run; expected {' or '.join(kinds)}"
+        )
     return doc
 
 

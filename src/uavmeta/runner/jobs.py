@@ -175,6 +175,11 @@ def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
         raise
 
 
+def with_article(kind: str) -> str:
+    """``a train``, ``an adapt``: a run kind with its English article, for messages."""
+    return ("an " if kind[:1].lower() in "aeiou" else "a ") + kind
+
+
 def read_run_json(path) -> dict:
     """run.json of a run directory; `RunError` naming the problem."""
     path = Path(path)

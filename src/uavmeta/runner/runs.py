@@ -44,6 +44,7 @@ from uavmeta.runner.jobs import (
     read_run_json,
     run_job,
     stored_resume_command,
+    with_article,
 )
 from uavmeta.stats import G_BOUNDS
 
@@ -266,7 +267,7 @@ def load_run(path) -> Run:
     path = Path(path)
     info = read_run_json(path)
     if info.get("kind", "train") != "train":
-        raise RunError(f"{str(path)!r} is a {info['kind']} run; expected a train run")
+        raise RunError(f"{str(path)!r} is {with_article(info['kind'])} run; expected a train run")
     status = info.get("status", "complete")
     if status != "complete":
         raise RunError(
