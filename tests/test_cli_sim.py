@@ -49,6 +49,22 @@ def test_instance_is_reproducible_and_plans_are_feasible(runner, tmp_path):
     # Random plans are the clusters the random feasible policy flew: all are executed.
     assert [[v["cluster"] for v in d["visits"]] for d in out["drones"]] == doc["plans"]
     assert out["G"] > 0
+    assert "note:" not in res.stderr  # flown as written: nothing to say
+
+
+def test_simulate_says_which_plans_were_cut_short(runner, tmp_path):
+    path = tmp_path / "w.json"
+    runner.invoke(app, ["instance", "--seed", "1", "-o", str(path), *SMALL])
+    doc = json.loads(path.read_text())
+    doc["plans"] = [[1, 1, 2], [0, 3], []]  # drone 0 names the cluster it is at again
+    path.write_text(json.dumps(doc))
+    res = runner.invoke(app, ["simulate", str(path)])
+    assert res.exit_code == 0, res.output
+    flown = [[v["cluster"] for v in d["visits"]] for d in json.loads(res.stdout)["drones"]]
+    assert flown[0] == [1] and flown[2] == []
+    notes = [line for line in res.stderr.splitlines() if line.startswith("note: drone")]
+    assert notes[0].startswith("note: drone 0 flew 1 of the 3 clusters of its plan ([1] of")
+    assert not any(n.startswith("note: drone 2") for n in notes)  # an empty plan is kept
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

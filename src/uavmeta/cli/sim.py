@@ -79,7 +79,18 @@ def simulate_cmd(
     inst = load_instance_or_fail(file)
     if inst.plans is None:
         typer.echo("note: the instance has no plans; every drone stays home", err=True)
-    typer.echo(to_json(simulate_instance(inst, engine)))
+    outcome = simulate_instance(inst, engine)
+    plans = inst.plans if inst.plans is not None else [()] * inst.n_drones
+    for n, (plan, drone) in enumerate(zip(plans, outcome["drones"], strict=True)):
+        flown = [v["cluster"] for v in drone["visits"]]
+        if flown != list(plan):  # a step the rules refuse sends the drone home
+            typer.echo(
+                f"note: drone {n} flew {len(flown)} of the {len(plan)} clusters of its plan "
+                f"({flown} of {list(plan)}); at the first step the rules refuse (a masked "
+                "cluster, the one it is at, or past K-1 visits) it flew home (docs/rules.md)",
+                err=True,
+            )
+    typer.echo(to_json(outcome))
 
 
 @app.command("info")
