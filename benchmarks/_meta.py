@@ -54,8 +54,17 @@ def study_summaries(runs: dict[str, Path], tasks: int, seeds: int, name: str) ->
                 f"{name}: {run} is a study of {doc['unseen_tasks']} x "
                 f"{doc['seeds_per_task']}, not {tasks} x {seeds}; give another --out"
             )
-        out[init] = doc["summary"]
+        out[init] = _nan_for_null(doc["summary"])
     return out
+
+
+def _nan_for_null(x):
+    """run.json writes a number that does not exist as null; the tables print it as nan."""
+    if isinstance(x, dict):
+        return {k: _nan_for_null(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_nan_for_null(v) for v in x]
+    return float("nan") if x is None else x
 
 
 def initial_entropy(run: Path) -> float:
