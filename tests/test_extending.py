@@ -175,3 +175,19 @@ def test_the_command_line_trains_evaluates_and_resumes_a_learner_of_ones_own(tmp
         assert len(lines) == 1 and lines[0].startswith("error: --algo: "), res.stderr
         assert message in res.stderr, (bad, res.stderr)
     assert not (tmp_path / "x").exists()
+
+
+def test_the_command_line_refuses_a_learner_the_config_cannot_train(tmp_path):
+    from typer.testing import CliRunner
+
+    from uavmeta.cli import app
+
+    out = tmp_path / "new" / "run"
+    sets = sum([["--set", o] for o in [*TINY, "algo.name=random"]], [])
+    argv = ["train", "--algo", f"{EXAMPLE}:ALGO", "--seeds", "2", "--iterations", "5"]
+    res = CliRunner().invoke(app, [*argv, *sets, "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: algo.name='random'"), res.stderr
+    assert "no gamma" in lines[0]
+    assert not (tmp_path / "new").exists()  # not even the parent folder

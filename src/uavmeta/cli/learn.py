@@ -103,6 +103,7 @@ def train_cmd(
         ov.append(f"train.iterations={iterations}")
     cfg = load_cfg(preset, ov)
     algo = own or cfg.algo.name  # your own learner reads the preset's algo section
+    check_learner(cfg, algo)
     from uavmeta.runner.scale import MemoryRefusal, check_memory
 
     try:
@@ -160,6 +161,18 @@ def train_cmd(
         f"{plural(seeds, 'seed')}; converged {s['converged_seeds']}/{seeds}; "
         f"{doc['wall_s']:.1f} s; wrote {out}"
     )
+
+
+def check_learner(cfg, algo: str) -> None:
+    """`fail` when learner `algo` cannot train under `cfg`: building its trainer is cheap
+    (no compilation), and any ValueError it raises names the config field at fault (your
+    own learner under a heuristic's algo section has no discount, for example)."""
+    from uavmeta.algos.train import make_trainer
+
+    try:
+        make_trainer(cfg, algo)
+    except ValueError as err:
+        fail(str(err))
 
 
 def step_size_note(cfg, preset: str, overrides: list[str]) -> str | None:
