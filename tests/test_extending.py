@@ -191,3 +191,26 @@ def test_the_command_line_refuses_a_learner_the_config_cannot_train(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("error: algo.name='random'"), res.stderr
     assert "no gamma" in lines[0]
     assert not (tmp_path / "new").exists()  # not even the parent folder
+
+
+def test_a_learner_file_that_exits_on_import_is_refused_in_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from uavmeta.algos import plugins
+    from uavmeta.cli import app
+
+    for n, body in enumerate(("raise SystemExit(0)", "import sys\nsys.exit(3)")):
+        mine = tmp_path / f"exits{n}.py"
+        mine.write_text(body + "\n")
+        out = tmp_path / "x"
+        res = CliRunner().invoke(app, ["train", "--algo", f"{mine}:ALGO", "--out", str(out)])
+        assert res.exit_code == 2, (body, res.output)
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: --algo: importing"), res.stderr
+        assert "SystemExit" in lines[0] and str(mine) in lines[0]
+        assert not out.exists()
+    # Ctrl-C while importing still stops the command.
+    mine = tmp_path / "interrupted.py"
+    mine.write_text("raise KeyboardInterrupt\n")
+    with pytest.raises(KeyboardInterrupt):
+        plugins.load_algorithm(f"{mine}:ALGO")

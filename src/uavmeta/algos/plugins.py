@@ -42,11 +42,12 @@ def canonical_spec(spec: str) -> str:
 @functools.cache
 def _module(where: str):
     """The module of a spec's left side: a ``.py`` file (imported under a name derived
-    from its absolute path) or an importable module name. ValueError when it cannot be."""
+    from its absolute path) or an importable module name. ValueError when it cannot be,
+    also when importing it raises SystemExit; KeyboardInterrupt propagates."""
     if not where.endswith(".py"):
         try:
             return importlib.import_module(where)
-        except Exception as err:  # an import error or any error the module raises
+        except (Exception, SystemExit) as err:  # any error, or an exit, while importing
             raise ValueError(
                 f"algo: cannot import {where!r} ({type(err).__name__}: {err})"
             ) from err
@@ -59,7 +60,7 @@ def _module(where: str):
     sys.modules[name] = module  # dataclasses and pickling look modules up by name
     try:
         module_spec.loader.exec_module(module)
-    except Exception as err:
+    except (Exception, SystemExit) as err:  # sys.exit() in a learner file ends no command
         del sys.modules[name]
         raise ValueError(f"algo: importing {where!r} failed ({type(err).__name__}: {err})") from err
     return module
