@@ -154,7 +154,11 @@ def test_the_command_line_trains_evaluates_and_resumes_a_learner_of_ones_own(tmp
     (run / "run.json").write_text(json.dumps(doc))
     mine.write_text(mine.read_text() + "\n# edited\n")
     res = r.invoke(app, [*train, "--out", str(run), "--resume"])
-    assert res.exit_code == 2 and "algo_source_sha256" in res.stderr, res.output
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --resume: "), res.stderr
+    assert f"learner's source file {str(mine)!r} has changed" in lines[0]
+    assert "cannot resume" in lines[0]
     # A run whose learner no longer loads is refused with one line, naming the file.
     mine.unlink()
     plugins._module.cache_clear()
