@@ -151,6 +151,15 @@ def test_info_json_on_a_small_world(runner):
     assert stats["mean_flight_leg_s"] > 0 and stats["episodes"] == 64
 
 
+def test_info_clips_the_interval_of_G_to_0_1(runner):
+    # One drone, one cluster, 10 episodes: G is often 0, so the t-interval dips below 0.
+    tiny = ["--set", "world.n_drones=1", "--set", "world.n_clusters=1"]
+    res = runner.invoke(app, ["info", "--episodes", "10", "--json", *tiny])
+    assert res.exit_code == 0, res.output
+    g, lo, hi = json.loads(res.stdout)["G_random"]
+    assert 0.0 <= lo <= g <= hi <= 1.0 and lo == 0.0
+
+
 def test_paper_preset_is_not_degenerate():
     """Hovering and the energy mask both matter in the paper's world (`uavmeta info`)."""
     from uavmeta import load_config

@@ -23,7 +23,14 @@ from uavmeta.cli import app
 from uavmeta.reproduce import QUICK, PartError, reproduce
 from uavmeta.reproduce.names import FIGURE_LABELS
 from uavmeta.reproduce.report import Claim, claims, render
-from uavmeta.reproduce.stats import interval, paired_gain, paired_speedup, quadratic_term, slope
+from uavmeta.reproduce.stats import (
+    interval,
+    paired_gain,
+    paired_speedup,
+    quadratic_term,
+    share_interval,
+    slope,
+)
 
 TINY = dataclasses.replace(
     QUICK,
@@ -110,6 +117,11 @@ def test_figure_end_to_end_writes_png_csv_json(tiny_run):
     summary = json.loads((out / "service-over-time.json").read_text())
     team = st[st.time_s == st.time_s.max()].groupby("seed").served_share.sum()
     assert math.isclose(summary["team_G"]["mean"], float(team.mean()), rel_tol=1e-6)
+    # Shares of users lie in [0, 1], and so do their intervals (2 seeds: t = 12.7).
+    vds = json.loads((out / "value-decomposition.json").read_text())
+    shares = [summary["team_G"], *summary["final_share"].values(), vds["final_G"]]
+    for iv in [*shares, *vds["final_served"].values()]:
+        assert 0.0 <= iv["ci95"][0] <= iv["mean"] <= iv["ci95"][1] <= 1.0, iv
 
 
 def test_the_oracle_part_stops_at_its_node_limit_not_at_the_clock(tmp_path):
@@ -177,6 +189,10 @@ def test_interval_and_paired_comparisons():
     # mean 2, sd 1, t_{0.975, 2} = 4.303: half-width 4.303 / sqrt(3) = 2.484
     assert iv["n"] == 3 and iv["mean"] == 2.0
     assert math.isclose(iv["ci95"][1] - 2.0, 4.302653 / math.sqrt(3), rel_tol=1e-5)
+    # A share's interval is clipped to [0, 1]; the mean is not moved.
+    sh = share_interval([0.0, 0.05, 0.9])
+    assert sh["ci95"] == [0.0, 1.0] and math.isclose(sh["mean"], 0.95 / 3)
+    assert interval([0.0, 0.05, 0.9])["ci95"][0] < 0
     g = paired_gain([1.5, 2.0], [1.0, 1.0])  # gains 0.5 and 1.0
     assert math.isclose(g["mean"], 0.75)
     sp = paired_speedup([50, 100], [100, 100])  # 1 - 150 / 200

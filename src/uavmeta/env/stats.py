@@ -15,7 +15,7 @@ import numpy as np
 from uavmeta.env.core import make_env_params, rollout
 from uavmeta.env.policies import random_feasible_policy
 from uavmeta.scenario import sample_layout, sample_realization, sample_task
-from uavmeta.stats import mean_ci95
+from uavmeta.stats import G_BOUNDS, mean_ci95
 
 __all__ = ["scenario_statistics"]
 
@@ -64,7 +64,7 @@ def scenario_statistics(cfg, n_episodes: int = 2000, seed: int = 0) -> dict:
     # own is always masked, and every cluster is once k = K-1).
     own = np.arange(n_c) == ep.location[..., None]  # [..., C]
     masked = valid & before_k & ~np.all(ep.mask[..., :n_c] | own, axis=-1)
-    g_mean, g_lo, g_hi = mean_ci95(ep.utility)
+    g_mean, g_lo, g_hi = mean_ci95(ep.utility, bounds=G_BOUNDS)
     return {
         "episodes": int(n_episodes),
         "mean_flight_leg_s": float(leg[moving].mean()) if moving.any() else 0.0,

@@ -60,14 +60,14 @@ def ablation(ctx: Context) -> dict:
     from uavmeta.reproduce.figures import _curves, _tail
     from uavmeta.reproduce.recipes import ablation_run
     from uavmeta.reproduce.report import ablation_split
-    from uavmeta.reproduce.stats import interval
+    from uavmeta.reproduce.stats import share_interval
     from uavmeta.reproduce.studies import ABLATION_CHAIN, ABLATION_ROWS, ABLATION_STEPS
 
     finals = {r: _tail(_curves(ablation_run(ctx, r).metrics, "G")) for r in ABLATION_CHAIN}
     rows = {
         r: {
             "description": ABLATION_ROWS[r][0],
-            "final_G": interval(finals[r]),
+            "final_G": share_interval(finals[r]),
             "final_G_per_seed": [float(x) for x in finals[r]],
         }
         for r in ABLATION_CHAIN

@@ -38,8 +38,10 @@ from uavmeta.reproduce.stats import (
     paired_gain,
     paired_speedup,
     quadratic_term,
+    share_interval,
     slope,
 )
+from uavmeta.stats import G_BOUNDS
 
 __all__ = ["FIGURES", "FigureResult", "write_figure"]
 
@@ -225,8 +227,8 @@ def service_over_time(ctx: Context) -> FigureResult:
         "drones": n,
         "seeds": list(run.seeds),
         "episodes_per_seed": 8,
-        "final_share": {_drone(i): interval(share[:, i, -1]) for i in range(n)},
-        "team_G": interval(share[:, :, -1].sum(1)),
+        "final_share": {_drone(i): share_interval(share[:, i, -1]) for i in range(n)},
+        "team_G": share_interval(share[:, :, -1].sum(1)),
         "first_arrival_s": {_drone(i): interval(np.nanmean(first[..., i], 1)) for i in range(n)},
         "second_arrival_s": {_drone(i): interval(np.nanmean(second[..., i], 1)) for i in range(n)},
     }
@@ -271,8 +273,8 @@ def value_decomposition(ctx: Context) -> FigureResult:
         "iterations": int(v0.shape[1]),
         "final_V_S0": interval(_tail(v0)),
         "final_V_parts": {_drone(i): interval(_tail(parts[i])) for i in range(n)},
-        "final_G": interval(_tail(g)),
-        "final_served": {_drone(i): interval(_tail(served[i])) for i in range(n)},
+        "final_G": share_interval(_tail(g)),
+        "final_served": {_drone(i): share_interval(_tail(served[i])) for i in range(n)},
         "corr_V_S0_G": interval(corr),
         "max_abs_V_minus_sum_of_parts": float(np.max(np.abs(v0 - sum(parts)))),
         "note": "with the wall-time credit each V_n(s_n0) estimates G, so V(S_0) estimates N G",
@@ -392,7 +394,7 @@ def value_within_iterations(ctx: Context) -> FigureResult:
         "V1_s0": interval(v1[:, ::k].mean(1)),
         "V2_s0": interval(v2[:, ::k].mean(1)),
         "V2_minus_V1_s0": interval((v2[:, ::k] - v1[:, ::k]).mean(1)),
-        "share_of_iterations_V_S0_rises": interval(rises),
+        "share_of_iterations_V_S0_rises": share_interval(rises),
     }
 
     def draw():
@@ -436,7 +438,7 @@ def convergence(ctx: Context) -> FigureResult:
     convs = {k: _convergence(c) for k, c in curves.items()}
     per_algo = {
         k: {
-            "final_G": interval(finals[k]),
+            "final_G": share_interval(finals[k]),
             "G_over_oracle": interval(finals[k] / oracle),
             "convergence_iteration": interval(convs[k][0]),
             "converged": int(convs[k][1]),
@@ -448,7 +450,7 @@ def convergence(ctx: Context) -> FigureResult:
         "drones": n,
         "seeds": list(ctx.seeds),
         "iterations": int(next(iter(curves.values())).shape[1]),
-        "oracle_G": interval(oracle),
+        "oracle_G": share_interval(oracle),
         "algorithms": per_algo,
         "vdrl_over_iac": paired_gain(finals["vdrl"], finals["iac"]),
         "as_written_over_iac": paired_gain(finals["as_written"], finals["iac"]),
@@ -695,10 +697,10 @@ def meta_convergence(ctx: Context) -> FigureResult:
         "drones": n,
         "unseen_tasks": int(oracle.size),
         "iterations": int(curves["meta"].shape[1]),
-        "oracle_G": interval(oracle),
+        "oracle_G": share_interval(oracle),
         "inits": {
             k: {
-                "final_G": interval(finals[k]),
+                "final_G": share_interval(finals[k]),
                 "G_over_oracle": interval(finals[k] / oracle),
                 "convergence_iteration": interval(convs[k][0]),
                 "converged": int(convs[k][1]),
@@ -756,9 +758,13 @@ def drone_sweep(ctx: Context) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _per_n(data: pd.DataFrame, column: str) -> dict:
+def _per_n(data: pd.DataFrame, column: str, bounds=None) -> dict:
+    """init -> N -> `interval` of `column` over the tasks (clipped to `bounds`)."""
     return {
-        init: {str(n): interval(g[column]) for n, g in data[data.algo == init].groupby("n_drones")}
+        init: {
+            str(n): interval(g[column], bounds)
+            for n, g in data[data.algo == init].groupby("n_drones")
+        }
         for init in META_INITS
     }
 
@@ -771,14 +777,14 @@ def _paired(data: pd.DataFrame, column: str, a: str, b: str) -> np.ndarray:
     return pa.to_numpy(float), pb.to_numpy(float)
 
 
-def _sweep_draw(data: pd.DataFrame, column: str, ylabel: str, title: str):
+def _sweep_draw(data: pd.DataFrame, column: str, ylabel: str, title: str, bounds=None):
     def draw():
         plt = _plt()
         fig, ax = plt.subplots(figsize=(6.4, 4))
         for init in META_INITS:
             d = data[data.algo == init]
             ns = sorted(d["n_drones"].unique())
-            stats = [interval(d[d.n_drones == n][column]) for n in ns]
+            stats = [interval(d[d.n_drones == n][column], bounds) for n in ns]
             m = np.array([s["mean"] for s in stats])
             lo = np.array([s["ci95"][0] for s in stats])
             hi = np.array([s["ci95"][1] for s in stats])
@@ -844,7 +850,7 @@ def service_vs_drones(ctx: Context) -> FigureResult:
     summary = {
         "paper_figure": "meta4",
         "drones": list(ctx.budget.sweep_drones),
-        "final_G": _per_n(data, col),
+        "final_G": _per_n(data, col, G_BOUNDS),
         "trend": {
             init: {
                 "slope": slope(data[data.algo == init].n_drones, data[data.algo == init][col]),
@@ -860,7 +866,11 @@ def service_vs_drones(ctx: Context) -> FigureResult:
         "note": "paired over (N, unseen task)",
     }
     draw = _sweep_draw(
-        data, col, "final served share G", "Served share on unseen tasks vs number of DBSs"
+        data,
+        col,
+        "final served share G",
+        "Served share on unseen tasks vs number of DBSs",
+        G_BOUNDS,
     )
     return FigureResult("service-vs-drones", data, summary, draw)
 

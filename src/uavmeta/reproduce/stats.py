@@ -11,17 +11,39 @@ import math
 
 import numpy as np
 
-from uavmeta.stats import finite_pairs, mean_ci95, ratio_of_means_ci95, t_quantile_975
+from uavmeta.stats import (
+    G_BOUNDS,
+    finite_pairs,
+    mean_ci95,
+    ratio_of_means_ci95,
+    t_quantile_975,
+)
 
-__all__ = ["interval", "paired_gain", "paired_speedup", "quadratic_term", "slope"]
+__all__ = [
+    "interval",
+    "paired_gain",
+    "paired_speedup",
+    "quadratic_term",
+    "share_interval",
+    "slope",
+]
 
 
-def interval(values) -> dict:
-    """``{"mean", "ci95": [lo, hi], "n"}`` of a sample [n] (NaN entries dropped)."""
+def interval(values, bounds: tuple[float, float] | None = None) -> dict:
+    """``{"mean", "ci95": [lo, hi], "n"}`` of a sample [n] (NaN entries dropped); with
+    `bounds` the interval is clipped to them (`uavmeta.stats.G_BOUNDS` for a share of
+    users, whose mean cannot leave [0, 1]: `share_interval`)."""
     x = np.asarray(values, dtype=float).ravel()
     x = x[np.isfinite(x)]
-    m, lo, hi = mean_ci95(x)
+    m, lo, hi = mean_ci95(x, bounds=bounds)
     return {"mean": m, "ci95": [lo, hi], "n": int(x.size)}
+
+
+def share_interval(values) -> dict:
+    """`interval` of a quantity in [0, 1] (G, a drone's served share, a share of
+    iterations), clipped to `uavmeta.stats.G_BOUNDS`: few seeds give a t-interval wider
+    than the range, and values outside it are impossible, not uncertain."""
+    return interval(values, bounds=G_BOUNDS)
 
 
 def paired_gain(a, b) -> dict:
