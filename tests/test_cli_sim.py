@@ -160,6 +160,39 @@ def test_info_clips_the_interval_of_G_to_0_1(runner):
     assert 0.0 <= lo <= g <= hi <= 1.0 and lo == 0.0
 
 
+def test_info_on_a_world_without_flights_says_why_and_averages_nothing(runner):
+    # T = 1 s: no round trip fits, every drone stays home and the mask removes every
+    # cluster; the warning says so instead of calling the mask unimportant.
+    argv = ["info", "--episodes", "10", "--set", "world.mission_time=1"]
+    res = runner.invoke(app, argv)
+    assert res.exit_code == 0, res.output
+    row = next(line for line in res.stdout.splitlines() if "mean flight leg" in line)
+    assert "n/a" in row and "0.0" not in row
+    warning = res.stderr.strip().splitlines()
+    assert len(warning) == 1 and warning[0].startswith("warning: degenerate preset"), res.stderr
+    assert "100.0% of decisions" in warning[0] and "hardly matters" not in warning[0]
+    res = runner.invoke(app, [*argv, "--json"])
+    stats = json.loads(res.stdout)
+    assert stats["mean_flight_leg_s"] is None and stats["mean_hover_s"] is None
+
+
+def test_degenerate_reasons_name_the_side_of_the_range():
+    from uavmeta.env.stats import degenerate_reasons
+
+    def reasons(hover, masked):
+        return degenerate_reasons(
+            {"share_visits_hovering": hover, "share_decisions_energy_masked": masked}
+        )
+
+    assert reasons(0.5, 0.5) == []
+    (low,) = reasons(0.5, 0.01)
+    assert "1.0% of decisions" in low and "hardly matters" in low
+    (high,) = reasons(0.5, 1.0)
+    assert "100.0%" in high and "hardly matters" not in high
+    assert "almost every visit hovers" in reasons(0.99, 0.5)[0]
+    assert "never happens" in reasons(float("nan"), 0.5)[0]
+
+
 def test_paper_preset_is_not_degenerate():
     """Hovering and the energy mask both matter in the paper's world (`uavmeta info`)."""
     from uavmeta import load_config

@@ -105,6 +105,9 @@ def info_cmd(
     from rich.console import Console
     from rich.table import Table
 
+    def shown(value: float, fmt: str, unit: str = "") -> str:
+        return "n/a" if math.isnan(value) else format(value, fmt) + unit  # a mean over nothing
+
     g, lo, hi = stats["G_random"]
     table = Table(
         title=f"preset {preset}: {plural(episodes, 'random-feasible episode')}, fresh worlds"
@@ -112,10 +115,10 @@ def info_cmd(
     table.add_column("statistic")
     table.add_column("value", justify="right")
     rows = [
-        ("mean flight leg (distinct locations)", f"{stats['mean_flight_leg_s']:.1f} s"),
-        ("share of zero-length flights (stay)", f"{stats['share_zero_length_flights']:.1%}"),
-        ("mean hover per visit", f"{stats['mean_hover_s']:.1f} s"),
-        ("share of visits with hover > 0", f"{stats['share_visits_hovering']:.1%}"),
+        ("mean flight leg (distinct locations)", shown(stats["mean_flight_leg_s"], ".1f", " s")),
+        ("share of zero-length flights (stay)", shown(stats["share_zero_length_flights"], ".1%")),
+        ("mean hover per visit", shown(stats["mean_hover_s"], ".1f", " s")),
+        ("share of visits with hover > 0", shown(stats["share_visits_hovering"], ".1%")),
         (
             "decisions where the energy mask removes a cluster",
             f"{stats['share_decisions_energy_masked']:.1%}",
@@ -126,13 +129,8 @@ def info_cmd(
     for name, value in rows:
         table.add_row(name, value)
     Console().print(table)
-    degenerate = [
-        n
-        for n, v in (
-            ("hovering", stats["share_visits_hovering"]),
-            ("energy mask", stats["share_decisions_energy_masked"]),
-        )
-        if not (0.05 <= v <= 0.95) or math.isnan(v)
-    ]
-    if degenerate:
-        typer.echo(f"warning: degenerate preset, {', '.join(degenerate)} hardly matters", err=True)
+    from uavmeta.env.stats import degenerate_reasons
+
+    reasons = degenerate_reasons(stats)
+    if reasons:
+        typer.echo(f"warning: degenerate preset: {'; '.join(reasons)}", err=True)

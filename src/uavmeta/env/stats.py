@@ -7,6 +7,7 @@ routing puzzle without the trade-offs of the paper.
 
 from __future__ import annotations
 
+import math
 from functools import partial
 
 import jax
@@ -17,7 +18,7 @@ from uavmeta.env.policies import random_feasible_policy
 from uavmeta.scenario import sample_layout, sample_realization, sample_task
 from uavmeta.stats import G_BOUNDS, mean_ci95
 
-__all__ = ["scenario_statistics"]
+__all__ = ["degenerate_reasons", "scenario_statistics"]
 
 
 @partial(jax.jit, static_argnums=(1, 2))
@@ -36,11 +37,44 @@ def _random_episodes(key, cfg, n_episodes: int):
     return jax.lax.map(one, jax.random.split(key, n_episodes), batch_size=256)
 
 
+def _mean(values) -> float:
+    """The mean of `values`, NaN when there are none: a mean over no flights is no 0."""
+    return float(np.mean(values)) if np.size(values) else float("nan")
+
+
+def degenerate_reasons(stats: dict, margin: float = 0.05) -> list[str]:
+    """Why the world of `stats` (`scenario_statistics`) lacks the paper's trade-offs, one
+    phrase per reason (empty: none): hovering or the energy mask at a share within
+    `margin` of 0 or of 1, or not measurable (no visit)."""
+    reasons = []
+    hover, masked = stats["share_visits_hovering"], stats["share_decisions_energy_masked"]
+    if math.isnan(hover):
+        reasons.append("no drone visits a cluster, so hovering never happens")
+    elif hover < margin:
+        reasons.append(f"hardly any visit hovers ({hover:.1%}), so hovering hardly matters")
+    elif hover > 1 - margin:
+        reasons.append(f"almost every visit hovers ({hover:.1%}), so hovering is no choice")
+    if math.isnan(masked):
+        reasons.append("no decision to mask")
+    elif masked < margin:
+        reasons.append(
+            f"the energy mask removes a cluster at {masked:.1%} of decisions, so it hardly matters"
+        )
+    elif masked > 1 - margin:
+        reasons.append(
+            f"the energy mask removes a cluster at {masked:.1%} of decisions, so the time "
+            "budget leaves hardly any choice"
+        )
+    return reasons
+
+
 def scenario_statistics(cfg, n_episodes: int = 2000, seed: int = 0) -> dict:
     """Statistics over `n_episodes` random-feasible episodes, each in a fresh world.
 
     Returns a dict: ``mean_flight_leg_s`` (flights between distinct locations),
-    ``mean_hover_s`` (over cluster visits), ``share_visits_hovering`` (hover > 0),
+    ``mean_hover_s`` (over cluster visits), ``share_visits_hovering`` (hover > 0;
+    these three and ``share_zero_length_flights`` are NaN, null in JSON, when there was
+    no flight or visit to average over),
     ``share_decisions_energy_masked`` (decisions with k < K-1 where the time budget
     removes at least one cluster besides the drone's own), ``mean_active_users`` (A),
     ``G_random`` as
@@ -67,12 +101,10 @@ def scenario_statistics(cfg, n_episodes: int = 2000, seed: int = 0) -> dict:
     g_mean, g_lo, g_hi = mean_ci95(ep.utility, bounds=G_BOUNDS)
     return {
         "episodes": int(n_episodes),
-        "mean_flight_leg_s": float(leg[moving].mean()) if moving.any() else 0.0,
-        "share_zero_length_flights": float((flights & ~moving).sum() / max(1, flights.sum())),
-        "mean_hover_s": float(ep.hover[to_cluster].mean()) if to_cluster.any() else 0.0,
-        "share_visits_hovering": float((ep.hover[to_cluster] > 0).mean())
-        if to_cluster.any()
-        else 0.0,
+        "mean_flight_leg_s": _mean(leg[moving]),
+        "share_zero_length_flights": _mean(~moving[flights]),
+        "mean_hover_s": _mean(ep.hover[to_cluster]),
+        "share_visits_hovering": _mean(ep.hover[to_cluster] > 0),
         "share_decisions_energy_masked": float(masked.sum() / max(1, (valid & before_k).sum())),
         "mean_active_users": float(np.asarray(n_countable).mean()),
         "G_random": [g_mean, g_lo, g_hi],
