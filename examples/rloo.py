@@ -86,10 +86,24 @@ def summarise(g: np.ndarray) -> dict:
     }
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the uavmeta CLI's error convention: one ``error: ...`` line on
+    stderr and exit code 2 (argparse prints the usage lines too), and no abbreviated
+    options (``--seed 2`` would silently mean ``--seeds 2``)."""
+
+    def __init__(self, **kwargs):
+        super().__init__(allow_abbrev=False, **kwargs)
+
+    def error(self, message: str):
+        """Print `message` as one ``error:`` line and exit with code 2."""
+        print(f"error: {' '.join(str(message).splitlines())}", file=sys.stderr)
+        sys.exit(2)
+
+
 def main(argv: list[str] | None = None) -> dict:
     """Train RLOO and the default VD-RL on the same seeds and print their comparison.
     Returns ``{"rloo": summary, "vdrl": summary, "difference": (mean, lo, hi)}``."""
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="paper", help="preset name or YAML file")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     ap.add_argument("--seeds", type=int, default=10, help="seeds 0 .. S-1 (default 10)")

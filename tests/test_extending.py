@@ -117,11 +117,15 @@ def test_the_example_compares_with_vdrl_and_refuses_bad_flags(rloo, capsys):
         (["--seeds", "0"], "--seeds: must be at least 1, got 0"),
         (["--set", "train.actr_lr=1"], "did you mean train.actor_lr"),
         (["--preset", "nope"], "unknown preset 'nope'"),
+        (["--seeds", "two"], "argument --seeds: invalid int value: 'two'"),
+        (["--seed", "2"], "unrecognized arguments: --seed 2"),  # no abbreviations
     ):
         with pytest.raises(SystemExit) as exit_info:
             rloo.main(argv)
         assert exit_info.value.code == 2
-        assert message in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and len(err.strip().splitlines()) == 1, err
+        assert message in err
 
 
 def test_the_command_line_trains_evaluates_and_resumes_a_learner_of_ones_own(tmp_path):
