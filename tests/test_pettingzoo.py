@@ -84,3 +84,17 @@ def test_bad_arguments_are_refused():
         raw_env(overrides=TINY, reward="selfish")
     with pytest.raises(ConfigError, match="world.n_drone"):
         raw_env(overrides=["world.n_drone=3"])
+    # One string is one override, not one per character.
+    assert raw_env(overrides="world.n_drones=2").possible_agents == ["drone_0", "drone_1"]
+    with pytest.raises(TypeError, match="overrides"):
+        raw_env(overrides=3)
+    with pytest.raises(TypeError, match="overrides"):
+        raw_env(overrides=["world.n_drones=2", 3])
+    # A seed is an integer world in 0..2**32-1, here and in reset.
+    for bad in (1.5, -1, 2**32, True, "1"):
+        with pytest.raises(ValueError, match="seed"):
+            raw_env(overrides=TINY, seed=bad)
+    assert raw_env(overrides=TINY, seed=np.int64(2**32 - 1))._world_seed == 2**32 - 1
+    e = env(overrides=TINY)
+    with pytest.raises(ValueError, match="seed"):
+        e.reset(seed=2.5)

@@ -3,11 +3,13 @@
 ``env(**kwargs)`` is the wrapped environment (PettingZoo's order-enforcing wrapper),
 ``raw_env(**kwargs)`` the bare one. Keyword arguments:
 
-- ``preset`` (``"paper"``), ``overrides`` (``["world.n_drones=3", ...]``): the config,
-  as on the command line (see ``uavmeta config fields``);
-- ``seed`` (0): the world. Seed s is the world of ``uavmeta instance --seed s`` and of
-  training seed s: layout ``fold_in(key(s), 0)``, task 1, realization 2.
-  ``reset(seed=s)`` switches to world s. In ``fixed`` mode every reset replays the
+- ``preset`` (``"paper"``), ``overrides`` (``["world.n_drones=3", ...]``, or one
+  string for one override): the config, as on the command line (see ``uavmeta config
+  fields``);
+- ``seed`` (0): the world, an integer in 0..2**32-1 (ValueError otherwise). Seed s is
+  the world of ``uavmeta instance --seed s`` and of training seed s: layout
+  ``fold_in(key(s), 0)``, task 1, realization 2. ``reset(seed=s)`` switches to world s
+  (the same check). In ``fixed`` mode every reset replays the
   world's realization; in ``resample`` mode every reset draws a fresh realization of
   its task (episode e uses ``fold_in(key(s), 1000 + e)``);
 - ``reward`` (``"team"``): ``"team"`` gives every drone still deciding the team service
@@ -33,6 +35,7 @@ The rules are those of the JAX core, which this adapter calls through the jitted
 from __future__ import annotations
 
 import functools
+import operator
 
 import jax
 import jax.numpy as jnp
@@ -49,6 +52,38 @@ from uavmeta.scenario.layout import sample_layout
 from uavmeta.scenario.tasks import sample_realization, sample_task
 
 __all__ = ["UavmetaAEC", "env", "raw_env"]
+
+
+def _world_seed(seed) -> int:
+    """`seed` as a world seed: an integer (Python or NumPy, not a bool) in 0..2**32-1,
+    the seeds of ``uavmeta instance --seed``; ValueError naming ``seed`` otherwise (1.5
+    would silently become world 1, and -1 is no seed of the command line)."""
+    try:
+        if isinstance(seed, bool):
+            raise TypeError
+        value = operator.index(seed)
+    except TypeError:
+        raise ValueError(f"seed: expected an integer in 0..2**32-1, got {seed!r}") from None
+    if not 0 <= value < 2**32:
+        raise ValueError(f"seed: must be in 0..2**32-1, got {value}")
+    return value
+
+
+def _overrides(overrides) -> tuple[str, ...]:
+    """`overrides` as a tuple of ``section.field=value`` strings; a single string is one
+    override (iterating it would give one override per character). TypeError naming
+    ``overrides`` for anything but a string or an iterable of strings."""
+    if isinstance(overrides, str):
+        return (overrides,)
+    try:
+        items = tuple(overrides)
+    except TypeError:
+        items = None
+    if items is None or not all(isinstance(o, str) for o in items):
+        raise TypeError(
+            f"overrides: expected a list of 'section.field=value' strings, got {overrides!r}"
+        )
+    return items
 
 
 @functools.cache
@@ -84,7 +119,8 @@ class UavmetaAEC(AECEnv):
             raise ValueError(f"reward: {reward!r} is not one of 'team', 'individual'")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: {render_mode!r} is not None or 'rgb_array'")
-        self.cfg = load_config(preset, tuple(overrides))
+        world_seed = _world_seed(seed)
+        self.cfg = load_config(preset, _overrides(overrides))
         self.reward_mode = reward
         self.render_mode = render_mode
         w = self.cfg.world
@@ -99,7 +135,7 @@ class UavmetaAEC(AECEnv):
         )
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: spaces.Discrete(w.n_clusters + 1) for a in self.possible_agents}
-        self._world_seed = int(seed)
+        self._world_seed = world_seed
         self._episode = 0
         self._world = None
 
@@ -132,7 +168,7 @@ class UavmetaAEC(AECEnv):
     def reset(self, seed: int | None = None, options: dict | None = None) -> None:
         """Start an episode (world `seed` if given; see the module docstring)."""
         if seed is not None:
-            self._world_seed, self._episode = int(seed), 0
+            self._world_seed, self._episode = _world_seed(seed), 0
         self.layout, self.params = self._make_world()
         self._episode += 1
         reset_fn, _ = _jitted()
