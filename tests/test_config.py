@@ -19,6 +19,7 @@ from uavmeta.config import (
     config_to_yaml,
     list_presets,
     load_config,
+    read_config_tree,
 )
 
 
@@ -305,6 +306,33 @@ def test_malformed_preset_files_give_one_line(tmp_path, content, needle):
         load_config(str(p))
     msg = str(err.value)
     assert needle in msg and "\n" not in msg, msg
+
+
+@pytest.mark.parametrize(
+    ("content", "needle"),
+    [
+        ("extends: paper\nworld:\n  n_drones: 2\nworld:\n  n_drones: 3\n", "'world' on line 4"),
+        ("extends: paper\nextends: minimal\n", "'extends' on line 2 (first on line 1)"),
+        ("world:\n  n_drones: 2\n  n_drones: 4\n", "'n_drones' on line 3 (first on line 2)"),
+        ("world: {n_drones: 2, n_drones: 4}\n", "duplicate key 'n_drones' on line 1"),
+    ],
+)
+def test_a_key_given_twice_in_a_preset_file_is_refused(tmp_path, content, needle):
+    # PyYAML keeps the last of two equal keys; the first would be lost without a word.
+    p = tmp_path / "twice.yaml"
+    p.write_text(content)
+    with pytest.raises(ConfigError) as err:
+        load_config(str(p))
+    msg = str(err.value)
+    assert "duplicate key" in msg and needle in msg, msg
+    assert "\n" not in msg and str(p) in msg
+
+
+def test_yaml_merge_keys_may_still_be_overridden(tmp_path):
+    p = tmp_path / "merge.yaml"
+    p.write_text("base: &b {n_drones: 2, n_clusters: 4}\nworld:\n  <<: *b\n  n_drones: 3\n")
+    tree = read_config_tree(p)
+    assert tree["world"] == {"n_drones": 3, "n_clusters": 4}
 
 
 def test_preset_that_is_a_directory_is_refused(tmp_path):

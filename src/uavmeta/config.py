@@ -799,15 +799,50 @@ def config_from_dict(tree: dict[str, Any]) -> Config:
         raise ConfigError("config: nested too deeply (a YAML alias refers to itself?)") from None
 
 
+class _DuplicateKey(yaml.constructor.ConstructorError):
+    """A key given twice in one YAML mapping (`_UniqueKeyLoader`)."""
+
+    def __init__(self, key, line: int, first: int):
+        super().__init__(problem=f"duplicate key {key!r}")
+        self.key, self.line, self.first = key, line, first
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a key given twice in one mapping: PyYAML keeps the
+    last, so a second ``world:`` section or ``extends:`` line would silently win."""
+
+    def construct_mapping(self, node, deep=False):
+        """The mapping of `node`; `_DuplicateKey` (1-based lines) for a repeated key."""
+        if isinstance(node, yaml.MappingNode):
+            seen: dict = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue  # `<<: *alias` may be overridden by the keys beside it
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    if key in seen:
+                        raise _DuplicateKey(key, key_node.start_mark.line + 1, seen[key] + 1)
+                    seen[key] = key_node.start_mark.line
+                except TypeError:  # an unhashable key: the base class says so
+                    continue
+        return super().construct_mapping(node, deep)
+
+
 def read_config_tree(path: str | Path) -> dict[str, Any]:
     """The raw tree of a config file, such as a run directory's ``config.yaml``.
 
     An empty file gives ``{}``. `ConfigError` naming the file when it cannot be read, is
-    not valid YAML (with the line) or does not hold a mapping of sections.
+    not valid YAML (with the line), gives a key twice in one mapping (two ``world:``
+    sections, say; naming the key and both lines) or does not hold a mapping of sections.
     """
     path = Path(path)
     try:
-        tree = yaml.safe_load(path.read_text(encoding="utf-8"))
+        tree = yaml.load(path.read_text(encoding="utf-8"), Loader=_UniqueKeyLoader)
+    except _DuplicateKey as err:
+        raise ConfigError(
+            f"{str(path)!r}: duplicate key {err.key!r} on line {err.line} (first on line "
+            f"{err.first}); give each key once, the later one would silently replace it"
+        ) from None
     except FileNotFoundError:
         raise ConfigError(f"{str(path)!r}: no such file") from None
     except OSError as err:
