@@ -117,11 +117,15 @@ def test_the_example_compares_with_vdrl_and_refuses_bad_flags(rloo, capsys):
         (["--seeds", "0"], "--seeds: must be at least 1, got 0"),
         (["--set", "train.actr_lr=1"], "did you mean train.actor_lr"),
         (["--preset", "nope"], "unknown preset 'nope'"),
+        (["--seeds", "two"], "argument --seeds: invalid int value: 'two'"),
+        (["--seed", "2"], "unrecognized arguments: --seed 2"),  # no abbreviations
     ):
         with pytest.raises(SystemExit) as exit_info:
             rloo.main(argv)
         assert exit_info.value.code == 2
-        assert message in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and len(err.strip().splitlines()) == 1, err
+        assert message in err
 
 
 def test_the_command_line_trains_evaluates_and_resumes_a_learner_of_ones_own(tmp_path):
@@ -154,7 +158,11 @@ def test_the_command_line_trains_evaluates_and_resumes_a_learner_of_ones_own(tmp
     (run / "run.json").write_text(json.dumps(doc))
     mine.write_text(mine.read_text() + "\n# edited\n")
     res = r.invoke(app, [*train, "--out", str(run), "--resume"])
-    assert res.exit_code == 2 and "algo_source_sha256" in res.stderr, res.output
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --resume: "), res.stderr
+    assert f"learner's source file {str(mine)!r} has changed" in lines[0]
+    assert "cannot resume" in lines[0]
     # A run whose learner no longer loads is refused with one line, naming the file.
     mine.unlink()
     plugins._module.cache_clear()
@@ -175,3 +183,42 @@ def test_the_command_line_trains_evaluates_and_resumes_a_learner_of_ones_own(tmp
         assert len(lines) == 1 and lines[0].startswith("error: --algo: "), res.stderr
         assert message in res.stderr, (bad, res.stderr)
     assert not (tmp_path / "x").exists()
+
+
+def test_the_command_line_refuses_a_learner_the_config_cannot_train(tmp_path):
+    from typer.testing import CliRunner
+
+    from uavmeta.cli import app
+
+    out = tmp_path / "new" / "run"
+    sets = sum([["--set", o] for o in [*TINY, "algo.name=random"]], [])
+    argv = ["train", "--algo", f"{EXAMPLE}:ALGO", "--seeds", "2", "--iterations", "5"]
+    res = CliRunner().invoke(app, [*argv, *sets, "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: algo.name='random'"), res.stderr
+    assert "no gamma" in lines[0]
+    assert not (tmp_path / "new").exists()  # not even the parent folder
+
+
+def test_a_learner_file_that_exits_on_import_is_refused_in_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from uavmeta.algos import plugins
+    from uavmeta.cli import app
+
+    for n, body in enumerate(("raise SystemExit(0)", "import sys\nsys.exit(3)")):
+        mine = tmp_path / f"exits{n}.py"
+        mine.write_text(body + "\n")
+        out = tmp_path / "x"
+        res = CliRunner().invoke(app, ["train", "--algo", f"{mine}:ALGO", "--out", str(out)])
+        assert res.exit_code == 2, (body, res.output)
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: --algo: importing"), res.stderr
+        assert "SystemExit" in lines[0] and str(mine) in lines[0]
+        assert not out.exists()
+    # Ctrl-C while importing still stops the command.
+    mine = tmp_path / "interrupted.py"
+    mine.write_text("raise KeyboardInterrupt\n")
+    with pytest.raises(KeyboardInterrupt):
+        plugins.load_algorithm(f"{mine}:ALGO")

@@ -16,7 +16,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
-__all__ = ["canonical_spec", "is_spec", "load_algorithm", "source_digest"]
+__all__ = ["canonical_spec", "is_spec", "load_algorithm", "source_digest", "source_file"]
 
 
 def is_spec(name) -> bool:
@@ -42,11 +42,12 @@ def canonical_spec(spec: str) -> str:
 @functools.cache
 def _module(where: str):
     """The module of a spec's left side: a ``.py`` file (imported under a name derived
-    from its absolute path) or an importable module name. ValueError when it cannot be."""
+    from its absolute path) or an importable module name. ValueError when it cannot be,
+    also when importing it raises SystemExit; KeyboardInterrupt propagates."""
     if not where.endswith(".py"):
         try:
             return importlib.import_module(where)
-        except Exception as err:  # an import error or any error the module raises
+        except (Exception, SystemExit) as err:  # any error, or an exit, while importing
             raise ValueError(
                 f"algo: cannot import {where!r} ({type(err).__name__}: {err})"
             ) from err
@@ -59,7 +60,7 @@ def _module(where: str):
     sys.modules[name] = module  # dataclasses and pickling look modules up by name
     try:
         module_spec.loader.exec_module(module)
-    except Exception as err:
+    except (Exception, SystemExit) as err:  # sys.exit() in a learner file ends no command
         del sys.modules[name]
         raise ValueError(f"algo: importing {where!r} failed ({type(err).__name__}: {err})") from err
     return module
@@ -89,8 +90,12 @@ def load_algorithm(spec: str):
     return algorithm
 
 
+def source_file(spec: str) -> str | None:
+    """The source file of the module `spec` names (None if it has none)."""
+    return getattr(_resolve(spec)[0], "__file__", None)
+
+
 def source_digest(spec: str) -> str | None:
     """sha256 (hex) of the source file of the module `spec` names (None if it has none)."""
-    module = _resolve(spec)[0]
-    file = getattr(module, "__file__", None)
+    file = source_file(spec)
     return hashlib.sha256(Path(file).read_bytes()).hexdigest() if file else None
