@@ -58,6 +58,11 @@ def _sweep(args):
         ),
         ({"algorithms": ["vdrl"], "presets": ["nope"]}, "unknown preset 'nope'"),
         ({"algorithms": ["vdrl"], "set": ["world.n_droness=2"]}, "world.n_droness: unknown"),
+        # YAML booleans are not numbers (pydantic alone would read them as 1)
+        ({"algorithms": ["vdrl"], "iterations": True}, "iterations=true: expected a number"),
+        ({"algorithms": ["vdrl"], "seeds": True}, "seeds=true: expected a number"),
+        ({"algorithms": ["vdrl"], "seeds": [0, False]}, "seeds[1]=false: expected a number"),
+        ({"algorithms": ["vdrl"], "n_drones": [True]}, "n_drones[0]=true: expected a number"),
     ],
 )
 def test_bad_grids_exit_2_with_one_line_naming_the_key(tmp_path, entries, expected):

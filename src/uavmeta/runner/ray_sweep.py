@@ -84,6 +84,21 @@ class SweepGrid(BaseModel):
     grid: dict[str, list[Any]] = {}
     """Further axes: dotted config field -> the values it takes."""
 
+    @field_validator("n_drones", "seeds", "iterations", mode="before")
+    @classmethod
+    def _no_boolean_for_a_number(cls, value: Any) -> Any:
+        # YAML reads yes/no, true/false and on/off as booleans, which pydantic would take
+        # for 1 and 0: `iterations: yes` must be refused (as presets and --set are).
+        values = value if isinstance(value, list | tuple) else (value,)
+        for i, v in enumerate(values):
+            if isinstance(v, bool):
+                at = f"[{i}]" if value is not v else ""
+                raise ValueError(
+                    f"{at}={str(v).lower()}: expected a number, got a boolean (YAML reads "
+                    "true/false, yes/no and on/off as booleans)"
+                )
+        return value
+
     @field_validator("algorithms")
     @classmethod
     def _known(cls, names: list[str]) -> list[str]:
