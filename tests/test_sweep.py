@@ -191,3 +191,16 @@ def test_a_tensorboard_path_that_is_a_file_is_refused_before_ray_starts(tmp_path
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "--tensorboard" in lines[0] and "is a file" in lines[0], lines
     assert not (tmp_path / "out").exists()
+
+
+def test_an_out_that_is_a_run_directory_is_refused(tmp_path):
+    grid = _grid(tmp_path, algorithms=["greedy"], seeds=1, iterations=2, set=TINY_SET)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "run.json").write_text('{"kind": "train", "status": "complete"}')
+    res = _sweep([grid, "--out", run])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --out "), lines
+    assert "is a run directory" in lines[0] and str(run) in lines[0], lines
+    assert sorted(p.name for p in run.iterdir()) == ["run.json"]

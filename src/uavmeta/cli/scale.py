@@ -71,6 +71,13 @@ def sweep_cmd(
     if tensorboard is not None:
         output_path(tensorboard, "dir", "--tensorboard", force=True)
     output_path(out, "dir", "--out", force=True)
+    if (out / "run.json").exists():
+        # A sweep adds to its own folder (sweep.json, cells/); its files must not mix
+        # into a train or meta-train run, which `evaluate` and `--resume` read.
+        fail(
+            f"--out {str(out)!r}: is a run directory (it holds run.json), not a sweep "
+            "folder; name a new folder or an earlier sweep's"
+        )
     todo = pending_cells(cells, out)
     if address is None and todo:
         _check_sweep_memory(todo)
