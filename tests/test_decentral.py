@@ -176,3 +176,26 @@ def test_decentralised_cli_refusals_name_the_option(tmp_path, extra, expected):
     assert res.exit_code == 2, res.output
     assert expected in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
+
+
+def test_evaluate_of_an_unfinished_decentralised_run_suggests_force_not_resume(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from uavmeta.cli import app
+
+    run = tmp_path / "run"
+    run.mkdir()
+    doc = {
+        "kind": "train",
+        "status": "interrupted",
+        "decentralised": True,
+        "command": "uavmeta train --algo vdrl --decentralised --out old",
+    }
+    (run / "run.json").write_text(json.dumps(doc))
+    res = CliRunner().invoke(app, ["evaluate", str(run)])
+    assert res.exit_code == 2, res.output
+    line = res.stderr.strip()
+    assert "--resume" not in line, line
+    assert line.endswith(f"uavmeta train --algo vdrl --decentralised --out {run} --force"), line

@@ -189,13 +189,14 @@ def read_run_json(path) -> dict:
     return doc
 
 
-def stored_resume_command(doc: dict, path) -> str:
+def stored_resume_command(doc: dict, path, flag: str = "--resume") -> str:
     """The command that resumes the run directory `path`, from its run.json `doc`.
 
     `doc["command"]` is the command line that created the run; its ``--out`` names the
     directory the run had then, so ``--out`` is set to `path`, where the run is now (it
-    may have been moved or copied), and ``--resume`` added. Without a stored command:
-    ``uavmeta KIND ... --out PATH --resume``.
+    may have been moved or copied), and `flag` added (``--force``: the command that runs
+    it again from the start, for a run that keeps no checkpoint). Without a stored
+    command: ``uavmeta KIND ... --out PATH --resume``.
     """
     import shlex
 
@@ -205,7 +206,7 @@ def stored_resume_command(doc: dict, path) -> str:
     except ValueError:  # an unbalanced quote in a hand-edited run.json
         argv = []
     if not argv:
-        return f"uavmeta {doc.get('kind', 'train')} ... --out {shlex.quote(str(path))} --resume"
+        return f"uavmeta {doc.get('kind', 'train')} ... --out {shlex.quote(str(path))} {flag}"
     out = []
     it = iter(argv)
     for arg in it:
@@ -217,7 +218,7 @@ def stored_resume_command(doc: dict, path) -> str:
             out.append(arg)
     if "--out" not in out:
         out += ["--out", str(path)]
-    return shlex.join(out) + " --resume"
+    return shlex.join(out) + f" {flag}"
 
 
 def open_for_resume(out, identity: dict) -> dict:

@@ -268,6 +268,12 @@ def load_run(path) -> Run:
     if info.get("kind", "train") != "train":
         raise RunError(f"{str(path)!r} is a {info['kind']} run; expected a train run")
     status = info.get("status", "complete")
+    if status != "complete" and info.get("decentralised"):
+        # decentralised runs keep no checkpoint: --resume is refused, only a rerun helps
+        raise RunError(
+            f"{str(path)!r} is not complete (status {status}) and a decentralised run "
+            "cannot be resumed; run it again with: " + stored_resume_command(info, path, "--force")
+        )
     if status != "complete":
         raise RunError(
             f"{str(path)!r} is not complete (status {status}); resume it with: "
