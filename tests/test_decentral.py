@@ -178,6 +178,21 @@ def test_decentralised_cli_refusals_name_the_option(tmp_path, extra, expected):
     assert not (tmp_path / "run").exists()
 
 
+def test_an_unreachable_address_is_refused_before_anything_is_written(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a local port where nothing listens
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    args = ["--decentralised", "--address", f"127.0.0.1:{port}", "--seeds", 1]
+    args += [a for t in TINY for a in ("--set", t)] + ["--out", tmp_path / "runs" / "addr"]
+    res = _train(args)
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: --address '127.0.0.1:{port}': ")
+    assert not (tmp_path / "runs").exists()
+
+
 def test_evaluate_of_an_unfinished_decentralised_run_suggests_force_not_resume(tmp_path):
     import json
 

@@ -204,3 +204,65 @@ def test_an_out_that_is_a_run_directory_is_refused(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("error: --out "), lines
     assert "is a run directory" in lines[0] and str(run) in lines[0], lines
     assert sorted(p.name for p in run.iterdir()) == ["run.json"]
+
+
+def _unused_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_an_address_where_nothing_listens_is_refused_at_once(tmp_path):
+    grid = _grid(tmp_path, algorithms=["greedy"], seeds=1, iterations=2, set=TINY_SET)
+    address = f"127.0.0.1:{_unused_port()}"
+    res = _sweep([grid, "--address", address, "--out", tmp_path / "runs" / "out"])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: --address '{address}': "), lines
+    assert not (tmp_path / "runs").exists()
+
+
+def test_a_stopped_sweep_shuts_its_executor_and_prints_the_command_that_continues(
+    tmp_path, monkeypatch
+):
+    import itertools
+    import os
+    import signal
+    import sys
+    import time
+
+    from uavmeta.runner import ray_sweep
+
+    closed = []
+
+    def stopping_executor(address):
+        def run(cells):
+            try:
+                yield from itertools.islice(in_process_executor(cells), 1)
+                os.kill(os.getpid(), signal.SIGINT)  # as Ctrl-C while the second runs
+                time.sleep(10)
+                raise AssertionError("the signal did not stop the sweep")
+            finally:
+                closed.append(address)  # where ray_session shuts Ray down
+
+        return run
+
+    grid = _grid(
+        tmp_path, algorithms=["greedy"], n_drones=[1, 2], seeds=1, iterations=2, set=TINY_SET
+    )
+    out = tmp_path / "out"
+    monkeypatch.setattr(ray_sweep, "ray_executor", stopping_executor)
+    monkeypatch.setattr(sys, "argv", ["uavmeta", "sweep", str(grid), "--out", str(out)])
+    before = signal.getsignal(signal.SIGINT)
+    res = _sweep([grid, "--out", out])
+    assert res.exit_code == 130, res.output
+    assert closed == [None]
+    last = res.stderr.strip().splitlines()[-1]
+    assert last == (
+        f"SIGINT: stopped, 1/2 cells finished in {out / 'cells'}; "
+        f"continue with: uavmeta sweep {grid} --out {out}"
+    ), last
+    assert len(list((out / "cells").iterdir())) == 1
+    assert signal.getsignal(signal.SIGINT) is before  # the handler was put back

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shlex
+import signal
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -195,30 +196,48 @@ def _train_decentralised(
         fail("--resume: decentralised runs keep no checkpoint; rerun with --force")
     from uavmeta.algos.decentral import check_decomposable
     from uavmeta.runner.decentral import train_decentralised
-    from uavmeta.runner.jobs import NonFiniteError
-    from uavmeta.runner.ray_session import RayUnavailable
+    from uavmeta.runner.jobs import NonFiniteError, RunError, read_run_json
+    from uavmeta.runner.ray_session import RayUnavailable, check_address
 
     try:
         check_decomposable(cfg)
-    except ValueError as err:
+        check_address(address)  # Ray itself would retry for minutes
+    except (ValueError, RayUnavailable) as err:
         fail(str(err))
     output_path(out, "dir", "--out", force)
     command = "uavmeta " + shlex.join([a for a in sys.argv[1:] if a != "--force"])
     info = {"preset": preset, "overrides": ov, "command": command}
+    from uavmeta.runner.jobs import signal_name
+    from uavmeta.runner.loop import stop_raises
+
     with tensorboard_log(tensorboard) as tb:
         try:
-            doc = train_decentralised(
-                cfg,
-                range(seed_base, seed_base + seeds),
-                out,
-                address=address,
-                info=info,
-                force=force,
-                progress=not quiet,
-                on_chunk=tb.log if tb is not None else None,
-            )
-        except RayUnavailable as err:
+            with stop_raises() as stop:  # a signal unwinds: run.json marked, Ray shut down
+                doc = train_decentralised(
+                    cfg,
+                    range(seed_base, seed_base + seeds),
+                    out,
+                    address=address,
+                    info=info,
+                    force=force,
+                    progress=not quiet,
+                    on_chunk=tb.log if tb is not None else None,
+                )
+        except (RayUnavailable, RunError) as err:
             fail(str(err))
+        except KeyboardInterrupt:
+            signum = stop.signum or signal.SIGINT
+            try:
+                marked = read_run_json(out).get("status") == "interrupted"
+            except RunError:
+                marked = False
+            where = f"{out} is marked interrupted" if marked else "no run directory yet"
+            print(
+                f"{signal_name(signum)}: stopped, {where}; decentralised runs keep no "
+                f"checkpoint, so start it again with: {command} --force",
+                file=sys.stderr,
+            )
+            raise typer.Exit(code=128 + signum) from None
         except NonFiniteError as err:
             print(f"error: {err}", file=sys.stderr)
             raise typer.Exit(code=1) from None

@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import json
+import shlex
+import signal
 import sys
 import tempfile
 from pathlib import Path
@@ -54,7 +56,7 @@ def sweep_cmd(
     Finished cells (OUT/cells/) are skipped when the same command runs again, so an
     interrupted sweep continues where it stopped.
     """
-    from uavmeta.runner.ray_session import RayUnavailable
+    from uavmeta.runner.ray_session import RayUnavailable, check_address
     from uavmeta.runner.ray_sweep import (
         SweepError,
         expand_cells,
@@ -66,7 +68,8 @@ def sweep_cmd(
     try:
         grid = load_grid(grid_file)
         cells = expand_cells(grid)
-    except SweepError as err:
+        check_address(address)  # before anything is written; Ray would retry for minutes
+    except (SweepError, RayUnavailable) as err:
         fail(str(err))
     if tensorboard is not None:
         output_path(tensorboard, "dir", "--tensorboard", force=True)
@@ -81,16 +84,25 @@ def sweep_cmd(
     todo = pending_cells(cells, out)
     if address is None and todo:
         _check_sweep_memory(todo)
+    from uavmeta.runner.jobs import signal_name
+    from uavmeta.runner.loop import stop_raises
+
+    stop = None
     try:
-        doc = run_sweep(grid, out, address=address, log=_stderr, tensorboard=tensorboard)
+        with stop_raises() as stop:  # a signal unwinds: tasks cancelled, local Ray shut down
+            doc = run_sweep(grid, out, address=address, log=_stderr, tensorboard=tensorboard)
     except RayUnavailable as err:
         fail(str(err))
     except KeyboardInterrupt:
+        signum = (stop.signum if stop is not None else None) or signal.SIGINT
+        kept = len(cells) - len(pending_cells(cells, out))
+        # the same command skips the finished cells (sweep.json need not exist yet)
+        command = "uavmeta " + shlex.join(sys.argv[1:])
         _stderr(
-            f"interrupted: finished cells are kept in {out / 'cells'}; "
-            "run the same command again to continue"
+            f"{signal_name(signum)}: stopped, {kept}/{len(cells)} cells finished in "
+            f"{out / 'cells'}; continue with: {command}"
         )
-        raise typer.Exit(code=130) from None
+        raise typer.Exit(code=128 + signum) from None
     _print_sweep(doc)
     if doc["failed"]:
         _stderr(f"error: {len(doc['failed'])} cell(s) failed; run the command again to retry them")

@@ -38,7 +38,14 @@ import numpy as np
 import pandas as pd
 
 from uavmeta._io import write_bytes_atomic, write_json_atomic
-from uavmeta.runner.jobs import NonFiniteError, create_run_dir, dumps_json, new_run_doc
+from uavmeta.runner.jobs import (
+    NonFiniteError,
+    RunError,
+    create_run_dir,
+    dumps_json,
+    new_run_doc,
+    replace_refusal,
+)
 from uavmeta.runner.ray_session import ray_session, serialized_size
 
 __all__ = [
@@ -264,6 +271,9 @@ def train_decentralised(
     leaves [S, 1, ...], and its comms (``messages``, ``bytes_to_drones``,
     ``bytes_from_drones``, [S, 1] with the iteration's totals), e.g.
     `uavmeta.runner.tensorboard.TensorBoardLog.log`.
+    The run directory is created once the learners are up, so a cluster that cannot be
+    reached (`uavmeta.runner.ray_session.RayUnavailable`) leaves nothing; an `out` that
+    `--force` may not replace raises `uavmeta.runner.jobs.RunError` before Ray starts.
     Needs VD-RL's wall-time credit (ValueError naming the field otherwise). A NaN or inf
     raises `NonFiniteError`; Ctrl-C leaves run.json ``interrupted`` (no resume: rerun
     with --force). Returns the run.json document.
@@ -297,7 +307,9 @@ def train_decentralised(
         decentralised=True,
         learners=n_drones,
     )
-    create_run_dir(out, {"config.yaml": _config_yaml(cfg), "run.json": dumps_json(doc)}, force)
+    if out.is_dir() and force and (why := replace_refusal(out)):
+        raise RunError(f"--out: {str(out)!r} {why}")
+    files = {"config.yaml": _config_yaml(cfg), "run.json": dumps_json(doc)}
 
     world = make_world(cfg)
     keys = seed_keys(seeds)
@@ -306,8 +318,13 @@ def train_decentralised(
     t_start = time.perf_counter()
     rows, comms = [], []
     bar = None
+    created = False
     try:
         with _learners(address, in_process, cfg_doc, seeds, n_drones) as learners:
+            # Only now, with the learners up: a cluster that does not answer, or a stop
+            # while Ray starts, leaves no run directory marked running.
+            create_run_dir(out, files, force)
+            created = True
             placed = learners.call("where", [()] * n_drones)
             actors = learners.call("policy", [()] * n_drones)
             setup_bytes = sum(serialized_size(a) for a in actors)
@@ -367,7 +384,8 @@ def train_decentralised(
                     bar.update(1)
             nets = learners.call("networks", [()] * n_drones)
     except KeyboardInterrupt:
-        write_json_atomic({**doc, "status": "interrupted"}, out / "run.json")
+        if created:
+            write_json_atomic({**doc, "status": "interrupted"}, out / "run.json")
         raise
     finally:
         if bar is not None:

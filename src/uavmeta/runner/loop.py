@@ -8,22 +8,75 @@ SIGTERM. A signal is answered within a fraction of a second, compilation include
 command's ``on_stop`` saves the last completed state and the process exits with
 128 + the signal number (130 for Ctrl-C) without waiting for XLA.
 
-`ChunkRunner` is shared by training, meta-training, adaptation, sweeps and figure
-regeneration.
+`ChunkRunner` is shared by training, meta-training, adaptation and figure regeneration.
+Commands whose driver only waits on Ray (sweeps, decentralised training) use
+`stop_raises` instead: a signal becomes an exception, so Ray is shut down on the way
+out.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
-__all__ = ["ChunkRunner", "chunk_bounds"]
+__all__ = ["ChunkRunner", "StopSignal", "Stopped", "chunk_bounds", "stop_raises"]
+
+
+class Stopped(KeyboardInterrupt):
+    """SIGINT or SIGTERM that arrived inside `stop_raises`; `signum` says which."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+class StopSignal:
+    """What `stop_raises` yields: ``signum``, the signal that arrived, or None."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+
+@contextlib.contextmanager
+def stop_raises() -> Iterator[StopSignal]:
+    """While inside, SIGINT and SIGTERM raise `Stopped` in the main thread instead of
+    ending the process at once, so the ``finally`` blocks on the way out run (Ray tasks
+    cancelled, a local Ray instance shut down) before the command prints its line.
+
+    Read the signal from the yielded `StopSignal`, not from the exception: a signal that
+    lands inside a Ray call comes out as a plain KeyboardInterrupt. The first signal puts
+    the previous handlers back, so a second one stops at once. Ray replaces the SIGTERM
+    handler when it connects; `uavmeta.runner.ray_session` puts this one back (it
+    carries ``keep_over_ray_init``). Outside the main thread signals are left alone."""
+    stop = StopSignal()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    old = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore() -> None:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+    def handler(signum, frame):  # noqa: ARG001
+        restore()
+        stop.signum = signum
+        raise Stopped(signum)
+
+    handler.keep_over_ray_init = True
+    for sig in old:
+        signal.signal(sig, handler)
+    try:
+        yield stop
+    finally:
+        restore()
 
 
 def chunk_bounds(start: int, total: int, chunk: int) -> list[tuple[int, int]]:

@@ -29,10 +29,13 @@ import pickle
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["RayUnavailable", "ray_session", "serialized_size", "worker_env"]
+__all__ = ["RayUnavailable", "check_address", "ray_session", "serialized_size", "worker_env"]
 
 LOCAL_NUM_CPUS = 2
 """CPUs of the local instance a command starts when no address is given."""
+
+CONNECT_TIMEOUT_S = 5.0
+"""Seconds `check_address` waits for a cluster's head to accept a connection."""
 
 
 class RayUnavailable(RuntimeError):
@@ -52,6 +55,33 @@ def worker_env() -> dict[str, str]:
         if name.startswith(("JAX_", "XLA_")):
             env[name] = value
     return env
+
+
+def check_address(address: str | None, timeout: float = CONNECT_TIMEOUT_S) -> None:
+    """Raise `RayUnavailable` (one line naming ``--address`` and the value) unless the
+    head at `address` (``HOST:PORT`` or ``ray://HOST:PORT``) accepts a TCP connection
+    within `timeout` seconds. None, ``auto`` and an address without a port are left to
+    Ray. ``ray.init`` has no timeout of its own: given a port where nothing listens it
+    retries for minutes, deaf to SIGTERM."""
+    import socket
+
+    if address is None:
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return
+    host = host.strip("[]")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as err:  # refused, unknown host, timed out, no route
+        if isinstance(err, TimeoutError):
+            why = f"no answer within {timeout:g} s"
+        else:
+            why = err.strerror or str(err)
+        raise RayUnavailable(
+            f"--address {address!r}: cannot reach a Ray head there ({why}); start one "
+            "with `ray start --head` or check HOST:PORT"
+        ) from None
 
 
 def _is_loopback(address: str) -> bool:
@@ -77,6 +107,7 @@ def ray_session(address: str | None = None, num_cpus: int = LOCAL_NUM_CPUS) -> I
         # for a head on this machine, follow what the head did.
         if (Path.home() / ".ray" / "auth_token").is_file():
             os.environ["RAY_AUTH_MODE"] = "token"
+    check_address(address)
     try:
         import ray
     except ModuleNotFoundError:
@@ -93,8 +124,12 @@ def ray_session(address: str | None = None, num_cpus: int = LOCAL_NUM_CPUS) -> I
         "log_to_driver": False,
         "logging_level": logging.ERROR,
     }
+    import signal
+    import threading
     import warnings
 
+    main = threading.current_thread() is threading.main_thread()
+    before = signal.getsignal(signal.SIGTERM) if main else None
     try:
         with warnings.catch_warnings():
             # Ray starts its processes by fork + exec, which JAX's fork warning cannot
@@ -105,9 +140,18 @@ def ray_session(address: str | None = None, num_cpus: int = LOCAL_NUM_CPUS) -> I
             else:
                 ray.init(address=address, **options)
     except (ConnectionError, ValueError, RuntimeError) as err:
+        ray.shutdown()
         where = "a local Ray instance" if address is None else f"the Ray cluster at {address!r}"
         text = " ".join(str(err).split())[:200]
         raise RayUnavailable(f"--address: cannot connect to {where} ({text})") from None
+    except BaseException:  # a stop while Ray starts: stop what it started so far
+        ray.shutdown()
+        raise
+    finally:
+        # ray.init installs its own SIGTERM handler (sys.exit); a command's handler
+        # that shuts Ray down and says how to continue (`loop.stop_raises`) wins.
+        if getattr(before, "keep_over_ray_init", False):
+            signal.signal(signal.SIGTERM, before)
     try:
         yield ray
     finally:

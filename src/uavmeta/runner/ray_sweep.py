@@ -542,7 +542,10 @@ def ray_executor(address: str | None):
             remaining = list(refs)
             try:
                 while remaining:
-                    ready, remaining = ray.wait(remaining, num_returns=1)
+                    # a bounded wait returns to Python often, so a signal is answered
+                    ready, remaining = ray.wait(remaining, num_returns=1, timeout=0.5)
+                    if not ready:
+                        continue
                     try:
                         result = ray.get(ready[0])
                     except Exception as err:  # a failed task: report it, keep the others
