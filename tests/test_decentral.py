@@ -176,3 +176,41 @@ def test_decentralised_cli_refusals_name_the_option(tmp_path, extra, expected):
     assert res.exit_code == 2, res.output
     assert expected in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
+
+
+def test_an_unreachable_address_is_refused_before_anything_is_written(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a local port where nothing listens
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    args = ["--decentralised", "--address", f"127.0.0.1:{port}", "--seeds", 1]
+    args += [a for t in TINY for a in ("--set", t)] + ["--out", tmp_path / "runs" / "addr"]
+    res = _train(args)
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: --address '127.0.0.1:{port}': ")
+    assert not (tmp_path / "runs").exists()
+
+
+def test_evaluate_of_an_unfinished_decentralised_run_suggests_force_not_resume(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from uavmeta.cli import app
+
+    run = tmp_path / "run"
+    run.mkdir()
+    doc = {
+        "kind": "train",
+        "status": "interrupted",
+        "decentralised": True,
+        "command": "uavmeta train --algo vdrl --decentralised --out old",
+    }
+    (run / "run.json").write_text(json.dumps(doc))
+    res = CliRunner().invoke(app, ["evaluate", str(run)])
+    assert res.exit_code == 2, res.output
+    line = res.stderr.strip()
+    assert "--resume" not in line, line
+    assert line.endswith(f"uavmeta train --algo vdrl --decentralised --out {run} --force"), line

@@ -84,6 +84,21 @@ class SweepGrid(BaseModel):
     grid: dict[str, list[Any]] = {}
     """Further axes: dotted config field -> the values it takes."""
 
+    @field_validator("n_drones", "seeds", "iterations", mode="before")
+    @classmethod
+    def _no_boolean_for_a_number(cls, value: Any) -> Any:
+        # YAML reads yes/no, true/false and on/off as booleans, which pydantic would take
+        # for 1 and 0: `iterations: yes` must be refused (as presets and --set are).
+        values = value if isinstance(value, list | tuple) else (value,)
+        for i, v in enumerate(values):
+            if isinstance(v, bool):
+                at = f"[{i}]" if value is not v else ""
+                raise ValueError(
+                    f"{at}={str(v).lower()}: expected a number, got a boolean (YAML reads "
+                    "true/false, yes/no and on/off as booleans)"
+                )
+        return value
+
     @field_validator("algorithms")
     @classmethod
     def _known(cls, names: list[str]) -> list[str]:
@@ -527,7 +542,10 @@ def ray_executor(address: str | None):
             remaining = list(refs)
             try:
                 while remaining:
-                    ready, remaining = ray.wait(remaining, num_returns=1)
+                    # a bounded wait returns to Python often, so a signal is answered
+                    ready, remaining = ray.wait(remaining, num_returns=1, timeout=0.5)
+                    if not ready:
+                        continue
                     try:
                         result = ray.get(ready[0])
                     except Exception as err:  # a failed task: report it, keep the others
