@@ -77,10 +77,12 @@ def test_bad_grids_exit_2_with_one_line_naming_the_key(tmp_path, entries, expect
 def test_unreadable_grid_files(tmp_path):
     (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
     (tmp_path / "broken.yaml").write_text("algorithms: [vdrl\n")
+    (tmp_path / "twice.yaml").write_text("algorithms: [vdrl]\nseeds: 2\nseeds: 5\n")
     for name, expected in (
         ("missing.yaml", "does not exist"),
         ("list.yaml", "expected a mapping"),
         ("broken.yaml", "not valid YAML"),
+        ("twice.yaml", "duplicate key 'seeds' on line 3 \\(first on line 2\\)"),
     ):
         with pytest.raises(SweepError, match=expected):
             load_grid(tmp_path / name)

@@ -799,7 +799,7 @@ def config_from_dict(tree: dict[str, Any]) -> Config:
         raise ConfigError("config: nested too deeply (a YAML alias refers to itself?)") from None
 
 
-class _DuplicateKey(yaml.constructor.ConstructorError):
+class DuplicateKeyError(yaml.constructor.ConstructorError):
     """A key given twice in one YAML mapping (`_UniqueKeyLoader`)."""
 
     def __init__(self, key, line: int, first: int):
@@ -812,7 +812,7 @@ class _UniqueKeyLoader(yaml.SafeLoader):
     last, so a second ``world:`` section or ``extends:`` line would silently win."""
 
     def construct_mapping(self, node, deep=False):
-        """The mapping of `node`; `_DuplicateKey` (1-based lines) for a repeated key."""
+        """The mapping of `node`; `DuplicateKeyError` (1-based lines) for a repeated key."""
         if isinstance(node, yaml.MappingNode):
             seen: dict = {}
             for key_node, _ in node.value:
@@ -821,11 +821,18 @@ class _UniqueKeyLoader(yaml.SafeLoader):
                 key = self.construct_object(key_node, deep=True)
                 try:
                     if key in seen:
-                        raise _DuplicateKey(key, key_node.start_mark.line + 1, seen[key] + 1)
+                        raise DuplicateKeyError(key, key_node.start_mark.line + 1, seen[key] + 1)
                     seen[key] = key_node.start_mark.line
                 except TypeError:  # an unhashable key: the base class says so
                     continue
         return super().construct_mapping(node, deep)
+
+
+def load_yaml_unique(text: str) -> Any:
+    """`yaml.safe_load` of `text`, but a key given twice in one mapping raises
+    `DuplicateKeyError` (with ``key``, ``line`` and ``first``, 1-based) instead of the
+    last one silently winning. Other problems raise `yaml.YAMLError` as usual."""
+    return yaml.load(text, Loader=_UniqueKeyLoader)
 
 
 def read_config_tree(path: str | Path) -> dict[str, Any]:
@@ -837,8 +844,8 @@ def read_config_tree(path: str | Path) -> dict[str, Any]:
     """
     path = Path(path)
     try:
-        tree = yaml.load(path.read_text(encoding="utf-8"), Loader=_UniqueKeyLoader)
-    except _DuplicateKey as err:
+        tree = load_yaml_unique(path.read_text(encoding="utf-8"))
+    except DuplicateKeyError as err:
         raise ConfigError(
             f"{str(path)!r}: duplicate key {err.key!r} on line {err.line} (first on line "
             f"{err.first}); give each key once, the later one would silently replace it"

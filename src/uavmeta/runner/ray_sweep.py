@@ -177,10 +177,17 @@ def _error_line(err: ValidationError, source: str) -> str:
 
 def load_grid(path) -> SweepGrid:
     """Read and validate a grid file; `SweepError` with one line naming the key."""
+    from uavmeta.config import DuplicateKeyError, load_yaml_unique
+
     path = Path(path)
     source = str(path)
     try:
-        tree = yaml.safe_load(path.read_text(encoding="utf-8"))
+        tree = load_yaml_unique(path.read_text(encoding="utf-8"))
+    except DuplicateKeyError as err:
+        raise SweepError(
+            f"{source}: duplicate key {err.key!r} on line {err.line} (first on line "
+            f"{err.first}); give each key once"
+        ) from None
     except FileNotFoundError:
         raise SweepError(f"GRID: file {source!r} does not exist") from None
     except (OSError, UnicodeDecodeError) as err:
