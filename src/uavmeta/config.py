@@ -806,6 +806,13 @@ class DuplicateKeyError(yaml.constructor.ConstructorError):
         super().__init__(problem=f"duplicate key {key!r}")
         self.key, self.line, self.first = key, line, first
 
+    def describe(self) -> str:
+        """``duplicate key 'seeds' on line 3 (first on line 2); give each key once``."""
+        return (
+            f"duplicate key {self.key!r} on line {self.line} (first on line {self.first}); "
+            "give each key once"
+        )
+
 
 class _UniqueKeyLoader(yaml.SafeLoader):
     """PyYAML's safe loader, refusing a key given twice in one mapping: PyYAML keeps the
@@ -847,8 +854,7 @@ def read_config_tree(path: str | Path) -> dict[str, Any]:
         tree = load_yaml_unique(path.read_text(encoding="utf-8"))
     except DuplicateKeyError as err:
         raise ConfigError(
-            f"{str(path)!r}: duplicate key {err.key!r} on line {err.line} (first on line "
-            f"{err.first}); give each key once, the later one would silently replace it"
+            f"{str(path)!r}: {err.describe()}, the later one would silently replace it"
         ) from None
     except FileNotFoundError:
         raise ConfigError(f"{str(path)!r}: no such file") from None

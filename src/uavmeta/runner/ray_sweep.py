@@ -184,10 +184,7 @@ def load_grid(path) -> SweepGrid:
     try:
         tree = load_yaml_unique(path.read_text(encoding="utf-8"))
     except DuplicateKeyError as err:
-        raise SweepError(
-            f"{source}: duplicate key {err.key!r} on line {err.line} (first on line "
-            f"{err.first}); give each key once"
-        ) from None
+        raise SweepError(f"{source}: {err.describe()}") from None
     except FileNotFoundError:
         raise SweepError(f"GRID: file {source!r} does not exist") from None
     except (OSError, UnicodeDecodeError) as err:
