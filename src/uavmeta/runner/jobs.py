@@ -238,6 +238,15 @@ def open_for_resume(out, identity: dict) -> dict:
         raise RunError(f"--resume: {str(out)!r} is already complete")
     for key in ("kind", "algo", "algo_source_sha256", "seeds"):
         if key in identity and key in doc and doc[key] != identity[key]:
+            if key == "algo_source_sha256":  # two digests alone say neither which nor why
+                file = str(identity.get("algo", "")).rpartition(":")[0]
+                raise RunError(
+                    f"--resume: {str(out)!r}: the learner's source file {file!r} has changed "
+                    f"since the run started (sha256 {doc[key][:12]}... then, "
+                    f"{identity[key][:12]}... now), so the run cannot resume and end as an "
+                    "uninterrupted run would; restore the file, or start the run again with "
+                    "--force"
+                )
             raise RunError(
                 f"--resume: {str(out)!r} has {key} {doc[key]!r}, this command {identity[key]!r}"
             )

@@ -178,28 +178,6 @@ def _first_nonfinite(codes: np.ndarray, seeds, i0: int) -> str | None:
     return f"non-finite {' and '.join(what)} at iteration {i0 + off + 1} of seed {seeds[s_idx]}"
 
 
-def _check_same_source(out: Path, identity: dict) -> None:
-    """`RunError` in words when the unfinished run in `out` is of the same learner of the
-    user's own, but its source file has changed since the run started: the digests alone
-    (what `open_for_resume` would show) do not say which file or why it matters."""
-    from uavmeta.algos.plugins import source_file
-
-    if "algo_source_sha256" not in identity:
-        return
-    doc = read_run_json(out)
-    then, now = doc.get("algo_source_sha256"), identity["algo_source_sha256"]
-    if doc.get("status") == "complete" or None in (then, now) or then == now:
-        return  # open_for_resume says what else is wrong, if anything
-    if doc.get("kind") != identity["kind"] or doc.get("algo") != identity["algo"]:
-        return
-    raise RunError(
-        f"--resume: {str(out)!r}: the learner's source file {source_file(identity['algo'])!r} "
-        f"has changed since the run started (sha256 {then[:12]}... then, {now[:12]}... now), "
-        "so the run cannot resume and end as an uninterrupted run would; restore the file, "
-        "or start the run again with --force"
-    )
-
-
 def train_run(
     cfg,
     algo: str,
@@ -247,7 +225,6 @@ def train_run(
     keys = seed_keys(seeds)
 
     if resume:
-        _check_same_source(out, identity)
         doc = open_for_resume(out, identity)
     else:
         doc = new_run_doc(
