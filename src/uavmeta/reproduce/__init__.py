@@ -98,7 +98,7 @@ def reproduce(
     summary, "ran": parts computed (by either process), "loaded": parts loaded from an
     earlier invocation, "wall_s"}. Raises `PartError` for an unusable part on disk.
     """
-    from uavmeta._io import write_json_atomic
+    from uavmeta._io import json_safe, write_json_atomic
     from uavmeta.reproduce.parts import Store
     from uavmeta.reproduce.recipes import Context
 
@@ -128,9 +128,7 @@ def reproduce(
         from uavmeta.reproduce.report import render, write_report
 
         abl = ablation(ctx)
-        from uavmeta.reproduce.figures import _json_safe
-
-        abl = _json_safe(abl)
+        abl = json_safe(abl)  # the report reads the ablation as its JSON file holds it
         write_json_atomic(abl, out / "ablation.json")
         wall = time.perf_counter() - t0
         parts_s = sum(store.compute_seconds().values())
