@@ -84,6 +84,22 @@ def test_version(runner):
     assert uavmeta.__version__ == importlib.metadata.version("uavmeta")
 
 
+def test_the_entry_point_loads_nothing_heavy_before_its_signal_handlers():
+    # Ctrl-C while pydantic or JAX load must get the one-line answer, not a traceback
+    script = (
+        "import sys, signal\n"
+        "import uavmeta._entry\n"
+        "print(sorted(m for m in ('pydantic', 'jax', 'yaml', 'typer') if m in sys.modules))\n"
+        "from uavmeta import Config, load_config\n"
+        "print(load_config().world.n_drones, Config.__name__)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(SRC)}
+    out = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True
+    ).stdout.splitlines()
+    assert out == ["[]", "5 Config"], out
+
+
 def test_version_and_help_do_not_import_jax():
     script = (
         "import sys\n"

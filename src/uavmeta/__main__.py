@@ -1,5 +1,5 @@
 """``python -m uavmeta`` runs the command line."""
 
-from uavmeta.cli._entry import main
+from uavmeta._entry import main
 
 main()

@@ -7,6 +7,9 @@ checkpoint first (`uavmeta.runner.loop.ChunkRunner`) and restore this one afterw
 this covers the moments before and after them (imports, parsing, loading a config).
 Every file the CLI writes goes to a temporary name first and is renamed into place, so
 stopping at once never leaves a half-written file under its real name.
+
+It lives outside `uavmeta.cli`, whose package imports the whole Typer app (and pydantic
+with the config): importing it first would leave those 0.4 s without the handlers.
 """
 
 from __future__ import annotations
