@@ -445,15 +445,24 @@ def test_refusals_that_need_a_run_directory(reference_runs, tmp_path):
     assert res.exit_code == 2 and "adapt run" in res.output, res.output
     res = _cli(["pretrain", "--meta", meta, "--tasks", "3", "--out", tmp_path / "p"])
     assert res.exit_code == 2 and "--tasks" in res.output, res.output
-    stopped = tmp_path / "stopped-meta"  # an interrupted meta-train run: said, not refused
+    stopped = tmp_path / "stopped-meta"  # an interrupted meta-train run, as --init has it
     stopped.mkdir()
     (stopped / "config.yaml").write_bytes((meta / "config.yaml").read_bytes())
     doc = json.loads((meta / "run.json").read_text())
     (stopped / "run.json").write_text(json.dumps({**doc, "status": "interrupted"}))
-    (tmp_path / "afile").write_text("")
-    res = _cli(["pretrain", "--meta", stopped, "--out", tmp_path / "afile" / "p"])  # refused
-    assert "note: --meta" in res.stderr and "is interrupted" in res.stderr, res.output
-    assert res.exit_code == 2 and "--out" in res.stderr.splitlines()[-1], res.output
+    res = _cli(["pretrain", "--meta", stopped, "--out", tmp_path / "p"])
+    assert res.exit_code == 2 and res.stderr.count("\n") == 1, res.output
+    assert "--meta: " in res.stderr and "is not complete (status interrupted)" in res.stderr
+    assert f"--out {stopped} " in res.stderr and res.stderr.rstrip().endswith("--resume")
+    assert not (tmp_path / "p").exists()
+    # adapt runs VD-RL, and a run fixes every section but train and run
+    for args, said in (
+        (["--init", "random", "--set", "algo.name=qmix"], "algo.name: adaptation runs vdrl"),
+        (["--init", meta, "--set", "algo.lam=0.5"], "--set algo.lam=0.5: not with --init RUN"),
+        (["--init", meta, "--set", "meta.beta=0.1"], "which fixes every section but train"),
+    ):
+        res = _cli(["adapt", *args, "--out", tmp_path / "a"])
+        assert res.exit_code == 2 and said in res.stderr, (args, res.output)
     res = _cli(["meta-train", "--out", meta, *_sets()])
     assert res.exit_code == 2 and "exists" in res.output, res.output
     res = _cli(

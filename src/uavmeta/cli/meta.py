@@ -48,7 +48,8 @@ QuietOpt = Annotated[bool, typer.Option("--quiet", help="No progress bar.")]
 
 # Sections an adaptation from a trained initialisation may not change: they fix the
 # networks' shapes and the tasks.
-_FROZEN_SECTIONS = ("world", "channel", "tasks", "network", "meta")
+ADAPT_MAY_SET = ("train", "run")
+"""The sections `adapt --init RUN` (or `--like RUN`) may change: the run fixes the rest."""
 
 
 def _command_line() -> str:
@@ -228,20 +229,14 @@ def pretrain_cmd(
         if given:
             fail(f"{given[0]}: not with --meta (the config comes from the meta-train run)")
         from uavmeta.config import ConfigError, config_from_file
-        from uavmeta.meta.runs import read_run_json
+        from uavmeta.meta.runs import read_complete_run_json
         from uavmeta.runner.jobs import RunError
 
-        try:
-            mdoc = read_run_json(meta, kinds=("meta-train",))
+        try:  # complete, as --init wants it: pre-training is the meta-train run's twin
+            mdoc = read_complete_run_json(meta, kinds=("meta-train",))
             cfg = config_from_file(meta / "config.yaml")
         except (RunError, ConfigError) as err:
             fail(f"--meta: {err}")
-        if mdoc.get("status") != "complete":
-            print(
-                f"note: --meta {str(meta)!r} is {mdoc.get('status')}; pre-training takes "
-                f"the tasks of all {cfg.meta.meta_iterations} of its meta-iterations",
-                file=sys.stderr,
-            )
         seed_v = int(mdoc["seed"])
         ov = list(mdoc.get("overrides", []))
         preset = mdoc.get("preset", preset)
@@ -260,16 +255,28 @@ def pretrain_cmd(
     )
 
 
+def _adapted_learner(cfg):
+    """`cfg` when its learner is one an initialisation is meta-trained for (VD-RL);
+    `fail` otherwise: `adapt --init random` is the original VD-RL, not another learner."""
+    from uavmeta.meta.maml import META_ALGORITHMS
+
+    if cfg.algo.name not in META_ALGORITHMS:
+        fail(
+            f"algo.name: adaptation runs {', '.join(META_ALGORITHMS)} (the learner the "
+            f"initialisations are for), got {cfg.algo.name!r}"
+        )
+    return cfg
+
+
 def _adapt_config(init: str, like: Path | None, preset, overrides, seed):
     """(cfg, seed, init name, params or None, trained tasks or None) of `adapt`'s flags."""
     from uavmeta.config import ConfigError, apply_overrides, config_from_dict, config_from_file
     from uavmeta.meta.runs import load_init, read_run_json
-    from uavmeta.runner.checkpoints import config_differences
     from uavmeta.runner.jobs import RunError
 
     if init == "random":
         if like is None:
-            cfg = load_cfg(preset, overrides)
+            cfg = _adapted_learner(load_cfg(preset, overrides))
             return cfg, _seed(seed), "random", None, None
         source = like
         what = "--like"
@@ -293,16 +300,17 @@ def _adapt_config(init: str, like: Path | None, preset, overrides, seed):
             doc, base, params, trained = load_init(source)
     except (RunError, ConfigError) as err:
         fail(f"{what}: {err}")
+    for item in overrides or ():
+        if item.split("=", 1)[0].split(".", 1)[0].strip() not in ADAPT_MAY_SET:
+            fail(
+                f"--set {item}: not with {what} RUN, which fixes every section but "
+                f"{' and '.join(ADAPT_MAY_SET)} (the learner, its networks and the tasks)"
+            )
     tree = base.model_dump(mode="json")
     try:
         cfg = config_from_dict(apply_overrides(tree, tuple(overrides or ())))
     except ConfigError as err:
         fail(str(err))
-    for name in config_differences(
-        {k: tree[k] for k in _FROZEN_SECTIONS},
-        {k: cfg.model_dump(mode="json")[k] for k in _FROZEN_SECTIONS},
-    ):
-        fail(f"--set {name}: fixed by the {what} run (it shapes the networks or the tasks)")
     kind = doc["kind"]
     name = "random" if init == "random" else ("meta" if kind == "meta-train" else "pre")
     return cfg, int(doc["seed"]), name, params, trained

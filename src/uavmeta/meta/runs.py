@@ -46,6 +46,7 @@ __all__ = [
     "meta_train_table",
     "pretrain_run",
     "pretrain_table",
+    "read_complete_run_json",
     "read_run_json",
     "unflat_params",
 ]
@@ -82,6 +83,18 @@ def npz_bytes(arrays: dict) -> bytes:
     return buf.getvalue()
 
 
+def read_complete_run_json(path: Path, kinds) -> dict:
+    """`read_run_json` of a run that must be complete: RunError naming the command that
+    resumes it otherwise (where the run is now, `stored_resume_command`)."""
+    doc = read_run_json(path, kinds=kinds)
+    if doc.get("status") != "complete":
+        raise RunError(
+            f"{str(path)!r} is not complete (status {doc.get('status')}); "
+            f"resume it with: {stored_resume_command(doc, path)}"
+        )
+    return doc
+
+
 def read_run_json(path: Path, kinds=None) -> dict:
     """run.json of a meta-learning run directory (`uavmeta.runner.jobs.read_run_json`);
     RunError if absent, unreadable or of another kind."""
@@ -106,12 +119,7 @@ def load_init(path) -> tuple[dict, Any, dict, dict]:
     from uavmeta.config import ConfigError, config_from_file
 
     path = Path(path)
-    doc = read_run_json(path, kinds=("meta-train", "pretrain"))
-    if doc.get("status") != "complete":
-        raise RunError(
-            f"{str(path)!r} is not complete (status {doc.get('status')}); "
-            f"resume it with: {stored_resume_command(doc, path)}"
-        )
+    doc = read_complete_run_json(path, kinds=("meta-train", "pretrain"))
     try:
         cfg = config_from_file(path / "config.yaml")
     except ConfigError as err:
