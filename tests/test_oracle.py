@@ -252,6 +252,10 @@ def test_a_node_limit_makes_the_oracle_independent_of_the_clock():
     assert [r.stopped_by for r in both] == ["nodes", "nodes"]
     assert both[0].plans == both[1].plans and both[0].upper_bound == both[1].upper_bound
     assert both[0].to_dict()["stopped_by"] == "nodes"
+    # cut by its node limit, yet the anytime search met the bound: the answer is proven
+    met = oracle_utility(tight_world(1, 2, 3, 3), time_limit=20.0, node_limit=3)
+    assert met.method == "branch_and_bound+anytime" and met.proven
+    assert met.stopped_by == "proof" and met.gap == 0.0
     with pytest.raises(ValueError, match="node_limit"):
         oracle_utility(inst, node_limit=0)
 

@@ -95,14 +95,16 @@ def oracle_utility(
         node_limit=node_limit,
         should_stop=should_stop,
     )
-    # Reproducible only if neither search was cut by the clock (or by an interrupt).
-    stops = {exact_res.stopped_by, best.stopped_by}
-    stopped_by = next((s for s in ("interrupt", "time", "nodes") if s in stops), "proof")
     # Keep the better plan, and the tighter (both are valid) bound.
     top = exact_res if exact_res.served >= best.served else best
     upper = min(best.upper_bound, exact_res.upper_bound)
     upper = max(upper, top.utility)
     proven = upper <= top.utility
+    # A plan that meets the bound is the answer however the searches ended ("proof", as
+    # for one search); otherwise reproducible only if neither was cut by the clock.
+    stops = {exact_res.stopped_by, best.stopped_by}
+    limits = ("interrupt", "time", "nodes")
+    stopped_by = "proof" if proven else next((s for s in limits if s in stops), "proof")
     return OracleResult(
         plans=top.plans,
         utility=top.utility,
