@@ -148,6 +148,26 @@ def test_the_error_examples_of_docs_cli_are_what_the_commands_print(runner):
         assert res.exit_code == 2 and res.stderr.strip() == printed, (command, res.stderr)
 
 
+def test_every_config_field_the_docs_name_exists():
+    # a renamed field (train.gamma became algo.gamma) must not live on in the docs
+    import re
+
+    names = {r.name for r in config_fields()}
+    sections = "|".join(sorted({n.split(".")[0] for n in names}))
+    dotted = re.compile(rf"(?<![\w./])((?:{sections})\.[a-z_]+)\b")
+    files = "md json npz yaml png csv parquet".split()  # run.json, meta.md: files
+    wrong_on_purpose = {"world.gamma", "world.n_drone"}  # docs/cli.md's error examples
+    root = Path(__file__).parents[1]
+    stale = [
+        f"{doc.relative_to(root)}:{i}: {name}"
+        for doc in [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+        for i, line in enumerate(doc.read_text().splitlines(), 1)
+        for name in dotted.findall(line)
+        if name not in names and name.split(".")[1] not in files and name not in wrong_on_purpose
+    ]
+    assert not stale, "\n".join(stale)
+
+
 def test_config_fields_lists_every_field(runner):
     res = runner.invoke(app, ["config", "fields"])
     assert res.exit_code == 0
