@@ -233,7 +233,18 @@ def test_nonfinite_guard_names_iteration_seed_and_quantity(tmp_path, xla_cache):
                     assert np.all(np.isfinite(z[k])), k
         assert read_header(out / "checkpoint.npz")["iteration"] == iteration - 1
     else:
-        assert "nothing kept" in lines[0]
+        assert (
+            "no iteration completed cleanly (the checkpoint holds the initial state)" in (lines[0])
+        )
+    # evaluate says it diverged; a resume would only diverge again
+    res = subprocess.run(
+        [sys.executable, "-m", "uavmeta", "evaluate", str(out)],
+        env=_env(xla_cache),
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 2 and "diverged at iteration" in res.stderr, res.stderr
+    assert "--force" in res.stderr and "--resume" not in res.stderr
 
 
 @pytest.mark.parametrize(

@@ -417,7 +417,7 @@ def run_job(
                 kept = (
                     f"last good checkpoint: {ckpt_path} (iteration {i0})"
                     if saved["iteration"] == i0 and i0 > 0
-                    else "no iteration completed cleanly; nothing kept"
+                    else "no iteration completed cleanly (the checkpoint holds the initial state)"
                 )
                 write_json_atomic({**doc, "status": "diverged", "iteration": i0}, out / "run.json")
                 raise NonFiniteError(f"{job.identity.get('kind', 'run')}: {problem}; {kept}")

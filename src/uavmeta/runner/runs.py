@@ -275,6 +275,11 @@ def load_run(path) -> Run:
             f"{str(path)!r} is not complete (status {status}) and a decentralised run "
             "cannot be resumed; run it again with: " + stored_resume_command(info, path, "--force")
         )
+    if status == "diverged":  # resuming would diverge again, bit for bit
+        raise RunError(
+            f"{str(path)!r} diverged at iteration {info.get('iteration', '?')} (a non-finite "
+            "value; docs/runs.md); train it again with smaller step sizes and --force"
+        )
     if status != "complete":
         raise RunError(
             f"{str(path)!r} is not complete (status {status}); resume it with: "
