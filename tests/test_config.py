@@ -501,3 +501,14 @@ def test_a_boolean_is_refused_where_a_number_is_expected(override):
 
 def test_booleans_stay_valid_for_boolean_fields():
     assert load_config("paper", ["meta.first_order=true"]).meta.first_order is True
+
+
+@pytest.mark.parametrize(
+    "override", ["meta.first_order=1", "meta.first_order=0", "meta.first_order=x"]
+)
+def test_a_number_or_word_is_refused_where_a_boolean_is_expected(override):
+    # the mirror of the rule above: pydantic would take 1 for true and 0 for false
+    from uavmeta.config import ConfigError
+
+    with pytest.raises(ConfigError, match=r"meta.first_order: expected true or false, got"):
+        load_config("paper", [override])

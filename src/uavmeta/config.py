@@ -98,7 +98,19 @@ class _Section(BaseModel):
                     f"expected a number, got the boolean {word} (YAML reads true/false, "
                     "yes/no and on/off as booleans)"
                 )
+        field = cls.model_fields.get(info.field_name)
+        if field is not None and _holds_booleans(field.annotation):
+            if value is not None and not isinstance(value, bool):  # pydantic takes 1 as True
+                raise ValueError(f"expected true or false, got {value!r}")
         return value
+
+
+def _holds_booleans(annotation: Any) -> bool:
+    """Whether a field's annotation is a boolean, or a boolean or None."""
+    return annotation is bool or (
+        bool in typing.get_args(annotation)
+        and all(a in (bool, type(None)) for a in typing.get_args(annotation))
+    )
 
 
 MAX_DRONES = 64
