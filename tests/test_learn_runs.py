@@ -144,6 +144,11 @@ def test_cli_train_evaluate_and_bad_input(tmp_path):
         res = r.invoke(app, ["evaluate", str(copy)])
         assert res.exit_code == 2, (damaged, res.output)
         assert f"{damaged}': " in res.output and "Traceback" not in res.output
+    copy = tmp_path / "no-metrics"
+    shutil.copytree(out, copy)
+    (copy / "metrics.parquet").unlink()
+    res = r.invoke(app, ["evaluate", str(copy)])
+    assert res.exit_code == 2 and "metrics.parquet' is missing" in res.stderr, res.output
 
 
 def test_a_learner_at_vdrls_step_sizes_is_told_its_own_pick(tmp_path, monkeypatch):

@@ -292,6 +292,9 @@ def evaluate_cmd(
         run = load_run(run_dir)
     except RunError as err:
         fail(f"RUN_DIR: {err}")
+    except FileNotFoundError as err:  # pyarrow's says only the path
+        missing = err.filename or (err.args[-1] if err.args else "a file")
+        fail(f"RUN_DIR: cannot load {str(run_dir)!r}: {str(missing)!r} is missing")
     except (ValueError, KeyError, OSError) as err:
         fail(f"RUN_DIR: cannot load {str(run_dir)!r}: {err}")
     n = episodes if episodes is not None else run.cfg.train.eval_episodes

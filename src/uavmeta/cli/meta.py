@@ -23,6 +23,7 @@ from uavmeta.cli._app import (
     fail,
     load_cfg,
     output_path,
+    plural,
     tensorboard_log,
 )
 
@@ -500,11 +501,12 @@ def adapt_compare_cmd(
     how much one meta-training run differs from another; each pair is shown too.
     """
     from uavmeta.meta.adapt import COMPARED, compare_adaptation_groups, compare_adaptations
-    from uavmeta.runner.checkpoints import config_differences
+    from uavmeta.runner.checkpoints import config_differences, differ_phrase
 
     if len(runs) % 2:
         fail(
-            f"RUN_B: {len(runs)} run directories given; they come in pairs (RUN_A RUN_B, "
+            f"RUN_B: {plural(len(runs), 'run directory', 'run directories')} given; they come "
+            "in pairs (RUN_A RUN_B, "
             "then RUN_A RUN_B of another meta-training run)"
         )
     pairs, studies = [], []
@@ -519,8 +521,8 @@ def adapt_compare_cmd(
         if differ:
             fail(
                 f"RUN_B{which}: {str(run_b)!r} adapted to other unseen tasks than "
-                f"{str(run_a)!r} ({', '.join(differ[:3])}{' ...' if len(differ) > 3 else ''} "
-                "differ); compare runs of one meta-training run's tasks"
+                f"{str(run_a)!r} ({differ_phrase(differ)}); compare runs of one "
+                "meta-training run's tasks"
             )
         for j, (seen, seen_a) in enumerate(studies):
             if not config_differences(seen, tasks_a):

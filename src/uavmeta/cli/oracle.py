@@ -121,7 +121,7 @@ def oracle_cmd(
     if file is not None and (preset is not None or seed is not None):
         fail("FILE: give either an instance FILE or --preset/--seed, not both")
     if file is None and preset is None and seed is None:
-        fail("FILE: give an instance FILE, or --preset and --seed")
+        fail("FILE: give an instance FILE, or --seed S for world S of --preset (default paper)")
     if file is not None and overrides:
         fail("--set: only with --preset (an instance file is fully specified)")
     if not (math.isfinite(time_limit) and time_limit > 0):

@@ -90,7 +90,7 @@ class Store:
     def _run_status(self, name: str, cfg, expect: dict) -> str:
         """``missing``, ``complete`` or ``incomplete`` for a run-directory part; PartError
         if it was made with another config or identity."""
-        from uavmeta.runner.checkpoints import config_differences
+        from uavmeta.runner.checkpoints import config_differences, differ_phrase
 
         path = self.path(name)
         if not path.exists():
@@ -104,9 +104,8 @@ class Store:
         diff = config_differences(stored, _config_doc(cfg))
         diff += [k for k, v in expect.items() if doc.get(k) != v]
         if diff:
-            shown = ", ".join(diff[:3]) + (" ..." if len(diff) > 3 else "")
             raise PartError(
-                f"{path}: made with another configuration ({shown} differ); "
+                f"{path}: made with another configuration ({differ_phrase(diff)}); "
                 "use another --out or delete the part"
             )
         if doc.get("status") == "complete":
@@ -216,6 +215,8 @@ class Store:
         folder; renamed to OUT/parts/NAME when `fn` returns. `identity` (JSON-able) is
         stored with it: a part on disk with another identity is refused (PartError).
         Returns the part's folder."""
+        from uavmeta.runner.checkpoints import differ_phrase
+
         path = self.path(name)
         ident = json.loads(json.dumps(identity))
         if path.exists():
@@ -232,7 +233,7 @@ class Store:
                     if ident.get(k) != doc.get("identity", {}).get(k)
                 )
                 raise PartError(
-                    f"{path}: made with another configuration ({', '.join(diff[:3])} differ); "
+                    f"{path}: made with another configuration ({differ_phrase(diff)}); "
                     "use another --out or delete the part"
                 )
             self._loaded(name)

@@ -117,6 +117,13 @@ def read_header(path) -> dict:
     return header
 
 
+def differ_phrase(names: list[str], most: int = 3) -> str:
+    """``train.actor_lr differs`` or ``a, b, c ... differ``: the first `most` of the
+    dotted `names` (non-empty) as a message says them."""
+    shown = ", ".join(names[:most]) + (" ..." if len(names) > most else "")
+    return f"{shown} {'differs' if len(names) == 1 else 'differ'}"
+
+
 def config_differences(stored: Any, current: Any, prefix: str = "") -> list[str]:
     """Dotted names whose values differ between two plain config trees (dicts)."""
     if isinstance(stored, dict) and isinstance(current, dict):
@@ -150,8 +157,9 @@ def load_checkpoint(path, expect: dict, template) -> tuple[dict, Any, dict[str, 
             if key == "config":
                 diff = config_differences(got if isinstance(got, dict) else {}, want)
                 if diff:
-                    shown = ", ".join(diff[:3]) + (" ..." if len(diff) > 3 else "")
-                    raise CheckpointError(f"{where}: written with another config ({shown} differ)")
+                    raise CheckpointError(
+                        f"{where}: written with another config ({differ_phrase(diff)})"
+                    )
             elif got != want:
                 raise CheckpointError(f"{where}: {key} is {got!r}, this run has {want!r}")
         leaves, treedef = jax.tree_util.tree_flatten_with_path(template)

@@ -230,7 +230,7 @@ def open_for_resume(out, identity: dict) -> dict:
     """Check that `out` is an unfinished run of `identity` (kind, config without its
     ``run`` section); return its run.json. `RunError` naming what differs."""
     from uavmeta.config import ConfigError, read_config_tree
-    from uavmeta.runner.checkpoints import config_differences
+    from uavmeta.runner.checkpoints import config_differences, differ_phrase
 
     out = Path(out)
     doc = read_run_json(out)
@@ -257,8 +257,9 @@ def open_for_resume(out, identity: dict) -> dict:
     stored = {k: v for k, v in stored.items() if k != "run"}
     diff = config_differences(stored, identity.get("config", {}))
     if diff:
-        shown = ", ".join(diff[:3]) + (" ..." if len(diff) > 3 else "")
-        raise RunError(f"--resume: {str(out)!r} was run with another config ({shown} differ)")
+        raise RunError(
+            f"--resume: {str(out)!r} was run with another config ({differ_phrase(diff)})"
+        )
     return doc
 
 
