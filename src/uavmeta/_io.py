@@ -26,6 +26,7 @@ __all__ = [
     "NPZ_UNREADABLE",
     "OutputPathError",
     "prepare_output",
+    "json_bytes",
     "json_safe",
     "read_npz",
     "to_json",
@@ -133,9 +134,15 @@ def to_json(doc: Any, indent: int | None = None, default: Any = None) -> str:
     return json.dumps(json_safe(doc), indent=indent, default=default, allow_nan=False)
 
 
+def json_bytes(doc: Any, default: Any = None) -> bytes:
+    """`doc` as the bytes of a JSON file: indented strict JSON (`to_json`), a trailing
+    newline; `default` as in `json.dumps`."""
+    return (to_json(doc, indent=1, default=default) + "\n").encode()
+
+
 def write_json_atomic(doc: Any, path: str | os.PathLike) -> None:
-    """Write `doc` as indented strict JSON (`to_json`, trailing newline) atomically."""
-    write_bytes_atomic((to_json(doc, indent=1) + "\n").encode(), path)
+    """Write `doc` as a JSON file (`json_bytes`) atomically."""
+    write_bytes_atomic(json_bytes(doc), path)
 
 
 def _kind_of(path: Path) -> str:

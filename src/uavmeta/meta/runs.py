@@ -31,7 +31,7 @@ import jax
 import numpy as np
 import yaml
 
-from uavmeta._io import read_npz, to_json, write_bytes_atomic
+from uavmeta._io import json_bytes, read_npz, write_bytes_atomic
 from uavmeta.runner.jobs import RunError, stored_resume_command, with_article
 from uavmeta.runner.jobs import read_run_json as read_job_json
 
@@ -324,14 +324,14 @@ def _first_nonfinite(codes, i0: int, unit: str, axis: int = 0) -> str | None:
 
 def _start(out, identity: dict, info, force: bool, resume: bool, cfg, **entries) -> dict:
     """run.json of a new run directory, created atomically (or checked, on resume)."""
-    from uavmeta.runner.jobs import create_run_dir, dumps_json, new_run_doc, open_for_resume
+    from uavmeta.runner.jobs import create_run_dir, new_run_doc, open_for_resume
 
     if resume:
         return open_for_resume(out, identity)
     doc = new_run_doc(identity, info, **entries)
     files = {
         "config.yaml": yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode(),
-        "run.json": dumps_json(doc),
+        "run.json": json_bytes(doc),
     }
     create_run_dir(out, files, force)
     return doc
@@ -659,7 +659,7 @@ def adapt_run(
         title = f"adaptation from {init}: {n_tasks} unseen tasks x {n_seeds} seeds"
         files = {
             "metrics.parquet": _parquet(table),
-            "oracle.json": (to_json(oracle_doc, indent=1) + "\n").encode(),
+            "oracle.json": json_bytes(oracle_doc),
             "curves.png": curve_band_png(g, title, oracle=float(g_oracle.mean())),
         }
         for name, data in files.items():

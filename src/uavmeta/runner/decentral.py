@@ -37,14 +37,12 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from uavmeta._io import write_bytes_atomic, write_json_atomic
+from uavmeta._io import json_bytes, write_bytes_atomic, write_json_atomic
 from uavmeta.runner.jobs import (
     NonFiniteError,
-    RunError,
+    check_replaceable,
     create_run_dir,
-    dumps_json,
     new_run_doc,
-    replace_refusal,
 )
 from uavmeta.runner.ray_session import ray_session, serialized_size
 
@@ -307,9 +305,8 @@ def train_decentralised(
         decentralised=True,
         learners=n_drones,
     )
-    if out.is_dir() and force and (why := replace_refusal(out)):
-        raise RunError(f"--out: {str(out)!r} {why}")
-    files = {"config.yaml": _config_yaml(cfg), "run.json": dumps_json(doc)}
+    check_replaceable(out, force)  # before Ray starts; create_run_dir comes after it
+    files = {"config.yaml": _config_yaml(cfg), "run.json": json_bytes(doc)}
 
     world = make_world(cfg)
     keys = seed_keys(seeds)

@@ -35,7 +35,7 @@ import jax
 import numpy as np
 
 from uavmeta._host import cpu_info
-from uavmeta._io import to_json, umask_mode, write_json_atomic
+from uavmeta._io import umask_mode, write_json_atomic
 
 __all__ = [
     "Job",
@@ -127,6 +127,16 @@ RUN_MARKERS = ("run.json", "cell.json")
 """Files of which one is in every directory `create_run_dir` writes (a run; a sweep cell)."""
 
 
+def check_replaceable(out, force: bool) -> None:
+    """`RunError` when `create_run_dir(out, ..., force)` would have to delete a directory
+    that is not its to delete (`replace_refusal`); call it before work that should not
+    start for nothing. Nothing to say when `out` does not exist or `force` is off (then
+    `create_run_dir` refuses an existing `out` by itself)."""
+    out = Path(out)
+    if out.is_dir() and force and (why := replace_refusal(out)):
+        raise RunError(f"--out: {str(out)!r} {why}")
+
+
 def replace_refusal(out: Path) -> str | None:
     """Why the existing directory `out` must not be deleted to make room for a new run,
     or None: `--force` replaces an empty directory or one this package wrote (it holds a
@@ -153,8 +163,7 @@ def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
     (`replace_refusal`); `RunError` otherwise, before anything is written. Modes follow
     the user's umask."""
     out = Path(out)
-    if out.is_dir() and force and (why := replace_refusal(out)):
-        raise RunError(f"--out: {str(out)!r} {why}")
+    check_replaceable(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
@@ -457,8 +466,3 @@ def new_run_doc(identity: dict, info: dict | None, **entries) -> dict:
         **(info or {}),
         "status": "running",
     }
-
-
-def dumps_json(doc: dict) -> bytes:
-    """run.json bytes (indented strict JSON, `uavmeta._io.to_json`; trailing newline)."""
-    return (to_json(doc, indent=1) + "\n").encode()

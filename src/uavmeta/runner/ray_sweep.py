@@ -39,7 +39,7 @@ import pandas as pd
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from uavmeta._io import to_json, write_bytes_atomic, write_json_atomic
+from uavmeta._io import json_bytes, write_bytes_atomic, write_json_atomic
 
 __all__ = [
     "Cell",
@@ -358,7 +358,7 @@ def _write_cell(out: Path, cell: Cell, result: dict) -> list[dict]:
         "rows": rows,
     }
     files = {
-        "cell.json": (to_json(doc, indent=1, default=str) + "\n").encode(),
+        "cell.json": json_bytes(doc, default=str),
         "metrics.parquet": buf.getvalue(),
     }
     create_run_dir(out / CELLS_DIR / cell.id, files, force=True)

@@ -31,13 +31,12 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from uavmeta._io import read_npz, write_bytes_atomic, write_json_atomic
+from uavmeta._io import json_bytes, read_npz, write_bytes_atomic, write_json_atomic
 from uavmeta.runner.jobs import (
     Job,
     NonFiniteError,
     RunError,
     create_run_dir,
-    dumps_json,
     environment_info,
     new_run_doc,
     open_for_resume,
@@ -158,7 +157,7 @@ def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: boo
         "summary": run_summary(table),
     }
     # run.json from the start (not yet complete), so that the directory is a run's
-    running = dumps_json({**doc, "status": "running"})
+    running = json_bytes({**doc, "status": "running"})
     create_run_dir(out, {"config.yaml": _config_yaml(cfg), "run.json": running}, force)
     _final_files(out, cfg, algo, seeds, params, table)
     write_json_atomic(doc, out / "run.json")
@@ -235,7 +234,7 @@ def train_run(
             mode=cfg.tasks.mode,
             metrics="metrics.parquet",
         )
-        files = {"config.yaml": _config_yaml(cfg), "run.json": dumps_json(doc)}
+        files = {"config.yaml": _config_yaml(cfg), "run.json": json_bytes(doc)}
         create_run_dir(out, files, force)
 
     def finish(state, metrics) -> dict:
