@@ -79,6 +79,20 @@ def _holds_numbers(annotation: Any) -> bool:
     return bool(args) and bool not in args and any(_holds_numbers(a) for a in args)
 
 
+YAML_BOOLEANS = "YAML reads true/false, yes/no and on/off as booleans"
+
+
+def first_boolean(value: Any) -> tuple[str, str] | None:
+    """``(where, word)`` of the first boolean in `value`, a scalar or a list or tuple of
+    them: where is ``""`` for the scalar itself or ``"[i]"``, word ``true`` or
+    ``false``; None when there is none. Pydantic would take a boolean for 1 or 0."""
+    values = value if isinstance(value, list | tuple) else (value,)
+    for i, v in enumerate(values):
+        if isinstance(v, bool):
+            return ("" if v is value else f"[{i}]"), str(v).lower()
+    return None
+
+
 class _Section(BaseModel):
     model_config = ConfigDict(
         frozen=True, extra="forbid", use_attribute_docstrings=True, strict=False
@@ -86,22 +100,16 @@ class _Section(BaseModel):
 
     @field_validator("*", mode="before")
     @classmethod
-    def _no_boolean_for_a_number(cls, value: Any, info) -> Any:
-        # YAML reads true/false, yes/no and on/off as booleans, which pydantic would turn
-        # into 1 and 0: `--set world.n_drones=yes` must be refused, not give one drone.
-        values = value if isinstance(value, list | tuple) else (value,)
-        if any(isinstance(v, bool) for v in values):
-            field = cls.model_fields.get(info.field_name)
-            if field is not None and _holds_numbers(field.annotation):
-                word = next(str(v).lower() for v in values if isinstance(v, bool))
-                raise ValueError(
-                    f"expected a number, got the boolean {word} (YAML reads true/false, "
-                    "yes/no and on/off as booleans)"
-                )
+    def _booleans_and_numbers_apart(cls, value: Any, info) -> Any:
+        # `--set world.n_drones=yes` must be refused, not give one drone, and
+        # `--set meta.first_order=1` refused, not taken for true.
         field = cls.model_fields.get(info.field_name)
-        if field is not None and _holds_booleans(field.annotation):
-            if value is not None and not isinstance(value, bool):  # pydantic takes 1 as True
-                raise ValueError(f"expected true or false, got {value!r}")
+        if field is None:
+            return value
+        if _holds_numbers(field.annotation) and (found := first_boolean(value)):
+            raise ValueError(f"expected a number, got the boolean {found[1]} ({YAML_BOOLEANS})")
+        if _holds_booleans(field.annotation) and not isinstance(value, bool | None):
+            raise ValueError(f"expected true or false, got {value!r}")
         return value
 
 

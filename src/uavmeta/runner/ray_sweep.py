@@ -87,16 +87,12 @@ class SweepGrid(BaseModel):
     @field_validator("n_drones", "seeds", "iterations", mode="before")
     @classmethod
     def _no_boolean_for_a_number(cls, value: Any) -> Any:
-        # YAML reads yes/no, true/false and on/off as booleans, which pydantic would take
-        # for 1 and 0: `iterations: yes` must be refused (as presets and --set are).
-        values = value if isinstance(value, list | tuple) else (value,)
-        for i, v in enumerate(values):
-            if isinstance(v, bool):
-                at = f"[{i}]" if value is not v else ""
-                raise ValueError(
-                    f"{at}={str(v).lower()}: expected a number, got a boolean (YAML reads "
-                    "true/false, yes/no and on/off as booleans)"
-                )
+        # `iterations: yes` must be refused, as presets and --set refuse it
+        from uavmeta.config import YAML_BOOLEANS, first_boolean
+
+        if found := first_boolean(value):
+            where, word = found
+            raise ValueError(f"{where}={word}: expected a number, got a boolean ({YAML_BOOLEANS})")
         return value
 
     @field_validator("algorithms")
