@@ -16,7 +16,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
-__all__ = ["canonical_spec", "is_spec", "load_algorithm", "source_digest", "source_file"]
+__all__ = ["canonical_spec", "is_spec", "load_algorithm", "source_digest"]
 
 
 def is_spec(name) -> bool:
@@ -90,12 +90,7 @@ def load_algorithm(spec: str):
     return algorithm
 
 
-def source_file(spec: str) -> str | None:
-    """The source file of the module `spec` names (None if it has none)."""
-    return getattr(_resolve(spec)[0], "__file__", None)
-
-
 def source_digest(spec: str) -> str | None:
     """sha256 (hex) of the source file of the module `spec` names (None if it has none)."""
-    file = source_file(spec)
+    file = getattr(_resolve(spec)[0], "__file__", None)
     return hashlib.sha256(Path(file).read_bytes()).hexdigest() if file else None

@@ -209,7 +209,7 @@ def _train_decentralised(
         fail("--resume: decentralised runs keep no checkpoint; rerun with --force")
     from uavmeta.algos.decentral import check_decomposable
     from uavmeta.runner.decentral import train_decentralised
-    from uavmeta.runner.jobs import NonFiniteError, RunError, read_run_json
+    from uavmeta.runner.jobs import NonFiniteError, RunError, read_run_json, signal_name
     from uavmeta.runner.ray_session import RayUnavailable, check_address
 
     try:
@@ -220,7 +220,6 @@ def _train_decentralised(
     output_path(out, "dir", "--out", force)
     command = "uavmeta " + shlex.join([a for a in sys.argv[1:] if a != "--force"])
     info = {"preset": preset, "overrides": ov, "command": command}
-    from uavmeta.runner.jobs import signal_name
     from uavmeta.runner.loop import stop_raises
 
     with tensorboard_log(tensorboard) as tb:
@@ -292,9 +291,6 @@ def evaluate_cmd(
         run = load_run(run_dir)
     except RunError as err:
         fail(f"RUN_DIR: {err}")
-    except FileNotFoundError as err:  # pyarrow's says only the path
-        missing = err.filename or (err.args[-1] if err.args else "a file")
-        fail(f"RUN_DIR: cannot load {str(run_dir)!r}: {str(missing)!r} is missing")
     except (ValueError, KeyError, OSError) as err:
         fail(f"RUN_DIR: cannot load {str(run_dir)!r}: {err}")
     n = episodes if episodes is not None else run.cfg.train.eval_episodes

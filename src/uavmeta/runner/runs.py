@@ -290,6 +290,8 @@ def load_run(path) -> Run:
         raise RunError(str(err)) from None
     seeds = tuple(int(s) for s in info["seeds"])
     mfile = path / info.get("metrics", "metrics.parquet")
+    if not mfile.is_file():  # pyarrow's error would say only the path
+        raise RunError(f"{str(path)!r}: {str(mfile)!r} is missing")
     table = pd.read_parquet(mfile)
     if is_spec(info["algo"]):  # a learner of the user's own: its file must still load
         try:
