@@ -84,6 +84,14 @@ def test_version(runner):
     assert uavmeta.__version__ == importlib.metadata.version("uavmeta")
 
 
+def _fresh_python(script: str) -> str:
+    """stdout of `script` in a new interpreter (nothing imported yet) on this source."""
+    env = {**os.environ, "PYTHONPATH": str(SRC)}
+    return subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True
+    ).stdout
+
+
 def test_the_entry_point_loads_nothing_heavy_before_its_signal_handlers():
     # Ctrl-C while pydantic or JAX load must get the one-line answer, not a traceback
     script = (
@@ -93,10 +101,7 @@ def test_the_entry_point_loads_nothing_heavy_before_its_signal_handlers():
         "from uavmeta import Config, load_config\n"
         "print(load_config().world.n_drones, Config.__name__)\n"
     )
-    env = {**os.environ, "PYTHONPATH": str(SRC)}
-    out = subprocess.run(
-        [sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True
-    ).stdout.splitlines()
+    out = _fresh_python(script).splitlines()
     assert out == ["[]", "5 Config"], out
 
 
@@ -111,10 +116,7 @@ def test_version_and_help_do_not_import_jax():
         "        assert e.code in (0, None), e.code\n"
         "print('JAX', 'jax' in sys.modules)\n"
     )
-    env = {**os.environ, "PYTHONPATH": str(SRC)}
-    out = subprocess.run(
-        [sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True
-    ).stdout
+    out = _fresh_python(script)
     assert out.startswith("uavmeta ") and out.rstrip().endswith("JAX False"), out
 
 
