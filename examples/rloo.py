@@ -107,26 +107,39 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--preset", default="paper", help="preset name or YAML file")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     ap.add_argument("--seeds", type=int, default=10, help="seeds 0 .. S-1 (default 10)")
-    ap.add_argument("--iterations", type=int, default=2000)
-    ap.add_argument("--episodes", type=int, default=16, help="E, episodes per iteration")
+    ap.add_argument(
+        "--iterations", type=int, default=None, help="default: the config's train.iterations"
+    )
+    ap.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="E, episodes per iteration (default: the config's train.episodes_per_iteration "
+        "when it is at least 2, else 16)",
+    )
     args = ap.parse_args(argv)
-    if args.episodes < 2:
-        ap.error(f"--episodes: RLOO needs at least 2 episodes per iteration, got {args.episodes}")
     for flag, value in (("--seeds", args.seeds), ("--iterations", args.iterations)):
-        if value < 1:
+        if value is not None and value < 1:
             ap.error(f"{flag}: must be at least 1, got {value}")
-    overrides = [*args.set, f"train.episodes_per_iteration={args.episodes}"]
     try:
-        cfg = load_config(args.preset, overrides)
+        cfg = load_config(args.preset, args.set)
+        episodes = args.episodes
+        if episodes is None:  # the paper's E = 1 is no choice for a leave-one-out baseline
+            episodes = cfg.train.episodes_per_iteration
+            episodes = episodes if episodes >= 2 else 16
+        if episodes < 2:
+            ap.error(f"--episodes: RLOO needs at least 2 episodes per iteration, got {episodes}")
+        cfg = load_config(args.preset, [*args.set, f"train.episodes_per_iteration={episodes}"])
     except (ConfigError, OSError) as err:
         ap.error(str(err))
+    iterations = args.iterations if args.iterations is not None else cfg.train.iterations
     if cfg.algo.name != "vdrl":
         ap.error(f"--preset: compares against VD-RL, but its algo.name is {cfg.algo.name!r}")
     seeds = list(range(args.seeds))
     out: dict = {}
     for name, algo in (("rloo", ALGO), ("vdrl", "vdrl")):
         t0 = time.perf_counter()
-        _, metrics = train_seeds(cfg, algo, seeds, iterations=args.iterations)
+        _, metrics = train_seeds(cfg, algo, seeds, iterations=iterations)
         out[name] = summarise(np.asarray(jax.block_until_ready(metrics["G"])))
         mean, lo, hi = mean_ci95(out[name]["final_G"], G_BOUNDS)
         done = sum(c is not None for c in out[name]["converged"])

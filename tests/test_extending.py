@@ -112,8 +112,25 @@ def test_the_example_compares_with_vdrl_and_refuses_bad_flags(rloo, capsys):
     assert "rloo: final G" in printed and "vdrl: final G" in printed
     diff = out["rloo"]["final_G"] - out["vdrl"]["final_G"]
     assert out["difference"][0] == pytest.approx(float(np.mean(diff)))
+    # E and the iterations come from the config unless their flags are given.
+    seen = []
+
+    def spy(cfg, algo, seeds, iterations=None):
+        seen.append((cfg.train.episodes_per_iteration, iterations))
+        return train_seeds(cfg, algo, seeds, iterations=iterations)
+
+    train_seeds = rloo.train_seeds
+    rloo.train_seeds = spy
+    try:
+        rloo.main([*sets, "--seeds", "1", "--set", "train.episodes_per_iteration=3",
+                   "--set", "train.iterations=2"])  # fmt: skip
+        rloo.main([*sets, "--seeds", "1", "--set", "train.iterations=2", "--episodes", "4"])
+    finally:
+        rloo.train_seeds = train_seeds
+    assert seen == [(3, 2), (3, 2), (4, 2), (4, 2)]
     for argv, message in (
         (["--episodes", "1"], "--episodes: RLOO needs at least 2"),
+        (["--set", "train.episodes_per_iteration=1", "--episodes", "1"], "RLOO needs at least 2"),
         (["--seeds", "0"], "--seeds: must be at least 1, got 0"),
         (["--set", "train.actr_lr=1"], "did you mean train.actor_lr"),
         (["--preset", "nope"], "unknown preset 'nope'"),
@@ -222,3 +239,72 @@ def test_a_learner_file_that_exits_on_import_is_refused_in_one_line(tmp_path):
     mine.write_text("raise KeyboardInterrupt\n")
     with pytest.raises(KeyboardInterrupt):
         plugins.load_algorithm(f"{mine}:ALGO")
+
+
+def test_an_algorithm_with_a_field_that_is_no_function_is_refused_where_it_is_built():
+    from uavmeta.algos import vdrl
+    from uavmeta.algos.base import Algorithm
+
+    ok = dict(init=vdrl.ALGO.init, policy=vdrl.ALGO.policy, policy_params=vdrl.ALGO.policy_params)
+    with pytest.raises(TypeError, match="Algorithm.name: expected a non-empty string, got 3"):
+        Algorithm(name=3, **ok)
+    with pytest.raises(TypeError, match="Algorithm 'x': init must be a function, got str"):
+        Algorithm(name="x", **{**ok, "init": "not a function"})
+    with pytest.raises(TypeError, match="'x': loss must be a function or None, got int"):
+        Algorithm(name="x", **ok, loss=42)
+    assert dataclasses.replace(vdrl.ALGO, name="mine").learns
+
+
+BROKEN_LEARNERS = """
+from uavmeta.algos import vdrl
+import dataclasses
+
+def _scalar_loss(*args, **kwargs):
+    return vdrl.ALGO.loss(*args, **kwargs)[0]
+
+def _no_critic(key, spec):
+    return {"actor": vdrl.ALGO.init(key, spec)["actor"]}
+
+def _no_v0(*args, **kwargs):
+    loss, aux = vdrl.ALGO.loss(*args, **kwargs)
+    return loss, {k: v for k, v in aux.items() if k != "v0"}
+
+def _raises(*args, **kwargs):
+    raise ValueError("my own bug")
+
+NOAUX = dataclasses.replace(vdrl.ALGO, name="noaux", loss=_scalar_loss)
+NOCRITIC = dataclasses.replace(vdrl.ALGO, name="nocritic", init=_no_critic)
+NOV0 = dataclasses.replace(vdrl.ALGO, name="nov0", loss=_no_v0)
+RAISES = dataclasses.replace(vdrl.ALGO, name="raises", loss=_raises)
+"""
+
+
+def test_a_learner_that_breaks_its_contract_is_named_in_one_line_before_a_run_exists(tmp_path):
+    from typer.testing import CliRunner
+
+    from uavmeta.cli import app
+
+    mine = tmp_path / "broken.py"
+    mine.write_text(BROKEN_LEARNERS)
+    sets = sum([["--set", o] for o in TINY], [])
+    for name, message in (
+        ("NOAUX", "loss must return (loss [], aux dict), got one array of shape ()"),
+        ("NOCRITIC", "init must return a dict with 'actor' and 'critic'"),
+        ("NOV0", "its update's aux lacks v0"),
+        ("RAISES", f"ValueError: my own bug (at {mine}:16 in _raises)"),
+    ):
+        out = tmp_path / name
+        argv = ["train", "--algo", f"{mine}:{name}", "--seeds", "1", "--iterations", "2"]
+        res = CliRunner().invoke(app, [*argv, *sets, "--out", str(out)])
+        assert res.exit_code == 2, (name, res.output)
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1, (name, res.stderr)
+        assert lines[0].startswith(f"error: --algo {mine}:{name}: one training iteration fails")
+        assert message in lines[0], (name, lines[0])
+        assert not out.exists()
+
+
+def test_make_train_names_an_algo_that_is_neither_a_name_nor_an_algorithm():
+    cfg = load_config("paper", TINY)
+    with pytest.raises(TypeError, match="algo: expected a learner's name .*, got a dict"):
+        make_train(cfg, {"name": "vdrl"})

@@ -58,6 +58,25 @@ class Algorithm:
     configure: Callable[..., Algorithm] | None = None
     """``(algorithm, cfg.algo) -> Algorithm``; None: the options select no other networks."""
 
+    def __post_init__(self) -> None:
+        # A learner of the user's own is built in their file: a wrong field is named
+        # there, when the file is imported, not met as "object is not callable" later.
+        if not isinstance(self.name, str) or not self.name:
+            raise TypeError(f"Algorithm.name: expected a non-empty string, got {self.name!r}")
+        for field in ("init", "policy", "policy_params", "loss_options"):
+            if not callable(getattr(self, field)):
+                raise TypeError(
+                    f"Algorithm {self.name!r}: {field} must be a function, got "
+                    f"{type(getattr(self, field)).__name__}"
+                )
+        for field in ("loss", "make_update", "configure"):
+            value = getattr(self, field)
+            if value is not None and not callable(value):
+                raise TypeError(
+                    f"Algorithm {self.name!r}: {field} must be a function or None, got "
+                    f"{type(value).__name__}"
+                )
+
     @property
     def learns(self) -> bool:
         """True when the algorithm has a loss to descend."""
@@ -117,8 +136,12 @@ def gradient_update(algorithm: Algorithm, cfg, spec: NetSpec) -> Update:
     holds (VD-RL's by default; docs/extending.md)."""
     tc = cfg.train
     if algorithm.name in ALGO_CONFIGS and cfg.algo.name != algorithm.name:
+        # A learner of the user's own named like a library learner lands here too.
         raise ValueError(
-            f"algo.name: the config is for {cfg.algo.name!r}, the update for {algorithm.name!r}"
+            f"algo.name: the config's options section is {cfg.algo.name!r}'s, but the "
+            f"learner is named {algorithm.name!r}, a library learner's name, and reads "
+            f"that learner's section: set algo.name={algorithm.name}, or give a learner "
+            "of your own a name of its own"
         )
     if not hasattr(cfg.algo, "gamma"):
         raise ValueError(
@@ -131,11 +154,30 @@ def gradient_update(algorithm: Algorithm, cfg, spec: NetSpec) -> Update:
     gamma = cfg.algo.gamma
 
     def init(params):
+        if not (isinstance(params, dict) and {"actor", "critic"} <= params.keys()):
+            have = sorted(params) if isinstance(params, dict) else type(params).__name__
+            raise TypeError(
+                f"algo {algorithm.name!r}: init must return a dict with 'actor' and 'critic' "
+                f"(each has its own step size), got {have}"
+            )
         return (opt_a.init(params["actor"]), opt_c.init(params["critic"]))
+
+    def checked_loss(*args, **kwargs):
+        out = algorithm.loss(*args, **kwargs)
+        if not (isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], dict)):
+            raise TypeError(
+                f"algo {algorithm.name!r}: loss must return (loss [], aux dict), got "
+                + (
+                    f"one array of shape {out.shape}"
+                    if hasattr(out, "shape")
+                    else type(out).__name__
+                )
+            )
+        return out
 
     def apply(params, opt_state, exp, key, iteration):
         del key, iteration  # one deterministic full-batch step
-        grad_fn = jax.value_and_grad(algorithm.loss, has_aux=True)
+        grad_fn = jax.value_and_grad(checked_loss, has_aux=True)
         (_, aux), grads = grad_fn(params, exp, spec, gamma, tc.entropy_coef, **options)
         ua, sa = opt_a.update(grads["actor"], opt_state[0], params["actor"])
         uc, sc = opt_c.update(grads["critic"], opt_state[1], params["critic"])

@@ -122,6 +122,11 @@ def resolve_config(cfg, algo: str | Algorithm | None = None):
     """
     from uavmeta.config import ALGO_CONFIGS, algo_defaults
 
+    if algo is not None and not isinstance(algo, str | Algorithm):
+        raise TypeError(
+            f"algo: expected a learner's name or a uavmeta.algos.base.Algorithm, got a "
+            f"{type(algo).__name__}"
+        )
     if is_spec(algo):  # a learner of the user's own: no options section of its own
         load_algorithm(algo)
         return cfg
@@ -256,6 +261,18 @@ def _nan_aux(n_drones: int) -> dict:
     }
 
 
+def _check_update_aux(name: str, aux, n_drones: int) -> None:
+    """TypeError, while tracing, when an update's aux lacks what the metrics record."""
+    want = _nan_aux(n_drones)
+    missing = sorted(set(want) - set(aux)) if isinstance(aux, dict) else sorted(want)
+    if missing:
+        raise TypeError(
+            f"algo {name!r}: its update's aux lacks {', '.join(missing)} (the loss's aux "
+            "reports critic_loss, actor_loss, entropy, v0 [] and v0_parts [N]: "
+            "uavmeta.algos.base.loss_with_aux builds them)"
+        )
+
+
 def _all_finite(tree) -> jax.Array:
     leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]
     return jnp.all(jnp.stack(leaves)) if leaves else jnp.asarray(True)
@@ -355,6 +372,7 @@ def make_trainer(
         exp = episode_batch(cfg, world, policy, pparams, k_real, k_roll, n_ep, spec).experience
         if update is not None:
             params, opt_state, aux = update.apply(params, opt_state, exp, k_upd, i)
+            _check_update_aux(algorithm.name, aux, spec.n_drones)
             nonfinite = _nonfinite_code(aux, params)
         else:
             aux = _nan_aux(spec.n_drones)

@@ -165,15 +165,54 @@ def train_cmd(
 
 
 def check_learner(cfg, algo: str) -> None:
-    """`fail` when learner `algo` cannot train under `cfg`: building its trainer is cheap
-    (no compilation), and any ValueError it raises names the config field at fault (your
-    own learner under a heuristic's algo section has no discount, for example)."""
+    """`fail` when learner `algo` cannot train under `cfg`, before anything is written.
+
+    Building its trainer is cheap (no compilation), and any ValueError it raises names
+    the config field at fault (your own learner under a heuristic's algo section has no
+    discount, for example). A learner of the user's own is also traced through one
+    training iteration (about a second, no compilation): a function that returns the
+    wrong thing is named in one line, with the line of the user's file it came from.
+    """
+    from uavmeta.algos.plugins import is_spec
     from uavmeta.algos.train import make_trainer
 
     try:
-        make_trainer(cfg, algo)
+        trainer = make_trainer(cfg, algo)
     except ValueError as err:
         fail(str(err))
+    if not is_spec(algo):
+        return
+    import jax
+
+    try:
+        jax.eval_shape(lambda k: trainer.run(trainer.init(k), 1), jax.random.key(0))
+    except Exception as err:  # the user's code may raise anything while it is traced
+        fail(
+            f"--algo {algo}: one training iteration fails: {_one_line(err)}{_user_frame(err, algo)}"
+        )
+
+
+def _one_line(err: BaseException) -> str:
+    """``Type: message``, the message's first line only (JAX appends paragraphs)."""
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
+
+
+def _user_frame(err: BaseException, algo: str) -> str:
+    """`` (at FILE:LINE in FUNC)`` for the innermost frame of the learner's own file."""
+    import traceback
+
+    file = algo.rpartition(":")[0]
+    if not file.endswith(".py"):
+        return ""
+    from pathlib import Path
+
+    mine = [
+        f
+        for f in traceback.extract_tb(err.__traceback__)
+        if Path(f.filename).resolve() == Path(file).resolve()
+    ]
+    return f" (at {mine[-1].filename}:{mine[-1].lineno} in {mine[-1].name})" if mine else ""
 
 
 def step_size_note(cfg, preset: str, overrides: list[str]) -> str | None:
