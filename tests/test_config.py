@@ -512,3 +512,21 @@ def test_a_number_or_word_is_refused_where_a_boolean_is_expected(override):
 
     with pytest.raises(ConfigError, match=r"meta.first_order: expected true or false, got"):
         load_config("paper", [override])
+
+
+def test_one_string_of_overrides_is_one_override_and_other_types_are_named():
+    from uavmeta.config import as_overrides
+
+    assert load_config("paper", "world.n_drones=3").world.n_drones == 3
+    assert as_overrides(("a.b=1", "c.d=2")) == ("a.b=1", "c.d=2")
+    with pytest.raises(TypeError, match="overrides: expected a list of 'section.field=value'"):
+        load_config("paper", 3)
+    with pytest.raises(TypeError, match="overrides: expected a list"):
+        load_config("paper", ["world.n_drones=3", None])
+
+
+def test_an_empty_preset_file_is_refused_not_read_as_the_defaults(tmp_path):
+    empty = tmp_path / "mine.yaml"
+    empty.write_text("# to do\n")
+    with pytest.raises(ConfigError, match="mine.yaml': empty; a preset names what it changes"):
+        load_config(str(empty))

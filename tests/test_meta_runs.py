@@ -425,7 +425,7 @@ def test_an_initialisation_folder_that_is_no_meta_run_is_refused_naming_it(tmp_p
     with pytest.raises(RunError, match="run.json.*unreadable"):
         read_run_json(tmp_path)
     (tmp_path / "run.json").write_text(json.dumps({"status": "complete"}))
-    with pytest.raises(RunError, match="not a meta-learning run"):
+    with pytest.raises(RunError, match="run.json': the entry 'kind' is missing"):
         read_run_json(tmp_path)
     (tmp_path / "run.json").write_text(json.dumps({"status": "complete", "kind": "train"}))
     with pytest.raises(RunError, match="is a train run; expected meta-train or pretrain"):
@@ -455,6 +455,21 @@ def test_refusals_that_need_a_run_directory(reference_runs, tmp_path):
     assert "--meta: " in res.stderr and "is not complete (status interrupted)" in res.stderr
     assert f"--out {stopped} " in res.stderr and res.stderr.rstrip().endswith("--resume")
     assert not (tmp_path / "p").exists()
+    # A meta-train run whose config.yaml no longer matches its tasks is refused, by
+    # pretrain --meta (it would pre-train on other tasks) and adapt --init alike.
+    edited = tmp_path / "edited-meta"
+    shutil.copytree(meta, edited)
+    text = (edited / "config.yaml").read_text()
+    (edited / "config.yaml").write_text(text.replace(f"tasks: {J}\n", "tasks: 3\n", 1))
+    assert (edited / "config.yaml").read_text() != text
+    for argv in (["pretrain", "--meta", edited], ["adapt", "--init", edited]):
+        res = _cli([*argv, "--out", tmp_path / "p"])
+        assert res.exit_code == 2 and res.stderr.count("\n") == 1, res.output
+        assert "config.yaml says meta.meta_iterations=" in res.stderr, res.stderr
+        assert "meta.tasks=3, but run.json has" in res.stderr and f"{J} tasks" in res.stderr
+        assert not (tmp_path / "p").exists()
+    res = _cli(["pretrain", "--meta", meta, "--set", "train.actor_lr=1", "--out", tmp_path / "p"])
+    assert res.exit_code == 2 and "only run.* may be set" in res.stderr, res.output
     # adapt runs VD-RL, and a run fixes every section but train and run
     for args, said in (
         (["--init", "random", "--set", "algo.name=qmix"], "algo.name: adaptation runs vdrl"),
@@ -483,8 +498,6 @@ def test_refusals_that_need_a_run_directory(reference_runs, tmp_path):
     assert res.exit_code == 2 and "already complete" in res.output, res.output
     assert not (tmp_path / "a").exists() and not (tmp_path / "p").exists()
     # an incomplete run is not an initialisation, and resuming it with another config fails
-    import shutil
-
     part = tmp_path / "partial"
     shutil.copytree(meta, part)
     doc = json.loads((part / "run.json").read_text())
@@ -694,3 +707,4 @@ def test_adapt_compare_refuses_runs_that_are_not_paired(reference_runs, tmp_path
     one_line(_cli(["adapt-compare", adapt, seeded]), "RUN_B", "seed")
     running = _altered_adapt_run(reference_runs, tmp_path / "r", status="running")
     one_line(_cli(["adapt-compare", running, adapt]), "RUN", "not complete")
+

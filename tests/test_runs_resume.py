@@ -243,7 +243,8 @@ def test_nonfinite_guard_names_iteration_seed_and_quantity(tmp_path, xla_cache):
         capture_output=True,
         text=True,
     )
-    assert res.returncode == 2 and "diverged at iteration" in res.stderr, res.stderr
+    assert res.returncode == 2, res.stderr
+    assert "diverged: a non-finite value after iteration" in res.stderr, res.stderr
     assert "--force" in res.stderr and "--resume" not in res.stderr
 
 
@@ -386,6 +387,182 @@ def test_complete_run_is_not_resumed_and_incomplete_is_not_loaded(interrupted_ru
         load_run(run)
     assert f"--out {run} --set train.actor_lr=0.01 --resume" in str(err.value)
     assert "runs/old" not in str(err.value)
+
+
+def _edited_copy(base: Path, name: str, edit_doc=None, config_text=None) -> Path:
+    dst = base / name
+    shutil.copytree(base / "done", dst)
+    if edit_doc is not None:
+        doc = json.loads((dst / "run.json").read_text())
+        edit_doc(doc)
+        (dst / "run.json").write_text(json.dumps(doc))
+    if config_text is not None:
+        (dst / "config.yaml").write_text(config_text)
+    return dst
+
+
+def test_a_hand_edited_run_json_or_config_is_refused_naming_the_file_and_entry(interrupted_run):
+    from uavmeta.runner.runs import RunError, load_run
+
+    base, _ = interrupted_run
+    cases = {
+        "seeds_int": (lambda d: d.update(seeds=2), "'seeds' must be a non-empty list of integers"),
+        "kind_list": (lambda d: d.update(kind=[1]), "'kind' must be a string, got [1]"),
+        "metrics_int": (lambda d: d.update(metrics=3), "'metrics' must be a file name"),
+        "metrics_up": (lambda d: d.update(metrics="../x.parquet"), "'metrics' must be a file"),
+        "status": (lambda d: d.update(status="done"), "'status' must be one of running"),
+        "no_seeds": (lambda d: d.pop("seeds"), "the entry 'seeds' is missing"),
+    }
+    for name, (edit, message) in cases.items():
+        run = _edited_copy(base, name, edit)
+        with pytest.raises(RunError, match=re.escape(message)) as err:
+            load_run(run)
+        assert str(run / "run.json") in str(err.value), name
+        res = _cli(["evaluate", str(run)])
+        assert res.exit_code == 2, (name, res.output)
+        assert res.stderr.count("\n") == 1 and message in res.stderr, (name, res.stderr)
+    # One seed more in run.json than params.npz holds: the message says which disagree.
+    run = _edited_copy(base, "three_seeds", lambda d: d.update(seeds=[0, 1, 2]))
+    with pytest.raises(
+        RunError,
+        match=r"params.npz'.* has shape \[2, .*, but the run's "
+        r"config.yaml and run.json \(3 seeds\) call for \[3, ",
+    ):
+        load_run(run)
+    # Parameters that are not finite are damage: a run that diverged is marked so.
+    run = _edited_copy(base, "nan_params")
+    arrays = dict(np.load(run / "params.npz"))
+    arrays = {k: np.full_like(v, np.nan) if v.dtype.kind == "f" else v for k, v in arrays.items()}
+    np.savez(run / "params.npz", **arrays)
+    with pytest.raises(RunError, match="params.npz': leaf .* holds NaN or inf"):
+        load_run(run)
+    # An emptied config.yaml is damage, not the default config.
+    run = _edited_copy(base, "empty_config", config_text="")
+    with pytest.raises(RunError, match="config.yaml': empty"):
+        load_run(run)
+    res = _cli(_resume_args(_incomplete_copy(base, "empty_resume")))
+    assert res.exit_code == 0, res.output  # the copy's config.yaml is intact
+    run = _incomplete_copy(base, "empty_config_resume")
+    (run / "config.yaml").write_text("")
+    res = _cli(_resume_args(run))
+    assert res.exit_code == 2 and "config.yaml': empty" in res.stderr, res.output
+
+
+def test_a_run_that_fails_says_so_in_run_json(tmp_path):
+    """An error that is neither a stop nor a divergence (here a full disk while the
+    final files are written) leaves run.json ``failed`` with the error, not ``running``."""
+    import jax.numpy as jnp
+
+    from uavmeta.runner.jobs import Job, create_run_dir, new_run_doc, run_job
+
+    def full_disk(state, metrics):
+        raise OSError(28, "No space left on device")
+
+    job = Job(
+        identity={"kind": "train"},
+        total=4,
+        chunk=2,
+        init=lambda: {"i": jnp.zeros((), jnp.int32)},
+        advance=lambda st, end: ({"i": jnp.minimum(st["i"] + 2, end)}, {"x": jnp.zeros((1, 2))}),
+        iteration=lambda st: int(st["i"]),
+        finish=full_disk,
+    )
+    doc = new_run_doc(job.identity, None, algo="vdrl", seeds=[0])
+    out = tmp_path / "run"
+    create_run_dir(out, {"run.json": json.dumps(doc).encode()}, force=False)
+    with pytest.raises(OSError, match="No space"):
+        run_job(job, out, doc, resume=False, progress=False)
+    stored = json.loads((out / "run.json").read_text())
+    assert stored["status"] == "failed", stored
+    assert stored["error"] == "OSError: [Errno 28] No space left on device"
+    assert stored["iteration"] == 4  # the checkpoint of the last chunk is there to resume
+
+
+def _counting_job(chunk: int, total: int, on_chunk=None):
+    """A Job whose metrics row j records the iteration that made it, as a scan of
+    `chunk` steps that stop at the chunk's end, like the trainers' ``limit``."""
+    import jax
+    import jax.numpy as jnp
+
+    from uavmeta.runner.jobs import Job
+
+    def advance(st, end):
+        def step(i, _):
+            return jnp.where(i < end, i + 1, i), i
+
+        i, rows = jax.lax.scan(step, st["i"], None, length=chunk)
+        return {"i": i}, {"it": rows[None, :]}
+
+    return Job(
+        identity={"kind": "train", "total": total},
+        total=total,
+        chunk=chunk,
+        init=lambda: {"i": jnp.zeros((), jnp.int32)},
+        advance=advance,
+        iteration=lambda st: int(st["i"]),
+        finish=lambda st, m: {"rows": np.asarray(m["it"])[0].tolist()},
+        checkpoint_seconds=0.0,
+        on_chunk=on_chunk,
+    )
+
+
+def test_a_resume_with_another_chunk_length_labels_every_row_right(tmp_path):
+    """The first chunk of a run resumed with another ``run.chunk_iterations`` starts off
+    the grid of the new length; it must stop at the grid, not run a whole chunk."""
+    from uavmeta.runner.jobs import create_run_dir, new_run_doc, run_job
+
+    class Failure(Exception):
+        pass
+
+    def fail_after_six(metrics, i0):
+        if i0 == 3:
+            raise Failure("stopped after iteration 6")
+
+    out = tmp_path / "run"
+    job = _counting_job(3, 10, on_chunk=fail_after_six)
+    doc = new_run_doc(job.identity, None, algo="vdrl", seeds=[0])
+    create_run_dir(out, {"run.json": json.dumps(doc).encode()}, force=False)
+    with pytest.raises(Failure):
+        run_job(job, out, doc, resume=False, progress=False)
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["status"] == "failed" and doc["iteration"] == 3  # checkpoint before on_chunk
+    final = run_job(_counting_job(4, 10), out, doc, resume=True, progress=False)
+    assert final["rows"] == list(range(10)), final["rows"]
+
+
+def test_a_run_directory_in_use_is_neither_replaced_nor_resumed_by_another_process(tmp_path):
+    """Process A holds its run directory (as a training run does from creation to its
+    end); a second command's --force or --resume on it is refused, and once A is gone
+    (SIGKILL included) the directory is free again."""
+    import json as _json
+
+    from uavmeta.runner.jobs import RunError, create_run_dir, run_dir_lock
+
+    out = tmp_path / "run"
+    holder = (
+        "import sys, time\n"
+        "from uavmeta.runner.jobs import create_run_dir\n"
+        f'create_run_dir({str(out)!r}, {{\'run.json\': b\'{{"status": "running", '
+        f'"kind": "train", "algo": "vdrl", "seeds": [0]}}\'}})\n'
+        "print('ready', flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", holder], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        with pytest.raises(RunError, match="in use by another uavmeta process"):
+            create_run_dir(out, {"run.json": b"{}"}, force=True)
+        with pytest.raises(RunError, match="in use by another uavmeta process"):
+            with run_dir_lock(out):
+                pass
+        assert _json.loads((out / "run.json").read_text())["status"] == "running"
+    finally:
+        proc.kill()
+        proc.wait()
+    with run_dir_lock(out):  # the kernel released the killed process's lock
+        pass
+    create_run_dir(out, {"run.json": b"{}"}, force=True)
+    assert (out / "run.json").read_bytes() == b"{}"
 
 
 def test_stored_resume_command_points_at_the_run_where_it_is_now():

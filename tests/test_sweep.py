@@ -11,6 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from uavmeta.cli import app
+from uavmeta.runner.jobs import LOCK_FILE
 from uavmeta.runner.ray_sweep import (
     SweepError,
     expand_cells,
@@ -182,7 +183,7 @@ def test_sweep_merges_one_row_per_cell_and_seed_and_skips_finished_cells(tmp_pat
         check_dtype=False,
     )
     assert (out / "summary.png").stat().st_size > 1000
-    assert not [p for p in out.rglob(".*")]  # no temporary files left
+    assert not [p for p in out.rglob(".*") if p.name != LOCK_FILE]  # no temporary files left
 
 
 def test_a_tensorboard_path_that_is_a_file_is_refused_before_ray_starts(tmp_path):

@@ -52,6 +52,7 @@ __all__ = [
     "WorldConfig",
     "algo_defaults",
     "apply_overrides",
+    "as_overrides",
     "channel_constants",
     "config_fields",
     "config_from_dict",
@@ -774,8 +775,26 @@ def _set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
+def as_overrides(overrides) -> tuple[str, ...]:
+    """`overrides` as a tuple of ``section.field=value`` strings; a single string is one
+    override (iterating it would give one override per character). TypeError naming
+    ``overrides`` for anything but a string or an iterable of strings."""
+    if isinstance(overrides, str):
+        return (overrides,)
+    try:
+        items = tuple(overrides)
+    except TypeError:
+        items = None
+    if items is None or not all(isinstance(o, str) for o in items):
+        raise TypeError(
+            f"overrides: expected a list of 'section.field=value' strings, got {overrides!r}"
+        )
+    return items
+
+
 def apply_overrides(tree: dict[str, Any], overrides: list[str] | tuple[str, ...]) -> dict[str, Any]:
-    """Return a copy of a raw config tree with ``section.field=value`` overrides applied.
+    """Return a copy of a raw config tree with ``section.field=value`` overrides applied
+    (`overrides` as `as_overrides` reads it: one string is one override).
 
     Values are parsed as YAML scalars (``3`` is an int, ``1e9`` a float, ``paper`` a
     string). Raises `ConfigError` for a malformed override.
@@ -783,7 +802,7 @@ def apply_overrides(tree: dict[str, Any], overrides: list[str] | tuple[str, ...]
     import copy
 
     out = copy.deepcopy(tree)
-    for item in overrides:
+    for item in as_overrides(overrides):
         key, sep, raw = item.partition("=")
         key = key.strip()
         if not sep or not key or any(not p for p in key.split(".")):
@@ -862,10 +881,12 @@ def load_yaml_unique(text: str) -> Any:
     return yaml.load(text, Loader=_UniqueKeyLoader)
 
 
-def read_config_tree(path: str | Path) -> dict[str, Any]:
+def read_config_tree(path: str | Path, run_dir: bool = False) -> dict[str, Any]:
     """The raw tree of a config file, such as a run directory's ``config.yaml``.
 
-    An empty file gives ``{}``. `ConfigError` naming the file when it cannot be read, is
+    An empty file gives ``{}``, except with `run_dir` (the file is a run directory's
+    ``config.yaml``, which the package writes with every field: an empty one is damaged,
+    not the defaults). `ConfigError` naming the file when it cannot be read, is
     not valid YAML (with the line), gives a key twice in one mapping (two ``world:``
     sections, say; naming the key and both lines) or does not hold a mapping of sections.
     """
@@ -884,6 +905,11 @@ def read_config_tree(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{str(path)!r}: not a text file (not UTF-8)") from None
     except yaml.YAMLError as err:
         raise ConfigError(f"{str(path)!r}: not valid YAML ({_yaml_problem(err)})") from None
+    if tree is None and run_dir:
+        raise ConfigError(
+            f"{str(path)!r}: empty; a run's config.yaml holds every field of the config it "
+            "ran with (the file is damaged)"
+        )
     if tree is None:
         return {}
     if not isinstance(tree, dict):
@@ -891,9 +917,10 @@ def read_config_tree(path: str | Path) -> dict[str, Any]:
     return tree
 
 
-def config_from_file(path: str | Path) -> Config:
-    """`config_from_dict` of `read_config_tree(path)`; `ConfigError` naming the file."""
-    tree = read_config_tree(path)
+def config_from_file(path: str | Path, run_dir: bool = False) -> Config:
+    """`config_from_dict` of `read_config_tree(path, run_dir)`; `ConfigError` naming the
+    file."""
+    tree = read_config_tree(path, run_dir)
     try:
         return config_from_dict(tree)
     except ConfigError as err:
@@ -931,6 +958,11 @@ def _preset_tree(
         tree = read_config_tree(path)
     except ConfigError as err:
         raise ConfigError(f"preset {err}") from None
+    if not tree:  # a wrong path to a placeholder, say: not a silent default config
+        raise ConfigError(
+            f"preset {str(path)!r}: empty; a preset names what it changes, after "
+            "`extends: paper` for the paper's world (docs/extending.md)"
+        )
     parent = tree.pop("extends", None)
     if parent is None:
         return tree

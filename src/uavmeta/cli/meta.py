@@ -215,10 +215,12 @@ def pretrain_cmd(
     """
     check_run_out(out, force, resume)
     if meta is not None:
+        # The run section never changes a result: it may be set; nothing else may.
+        run_ov = [o for o in overrides or () if o.split("=", 1)[0].strip().startswith("run.")]
         given = [
             name
             for name, v in (
-                ("--set", overrides),
+                ("--set", [o for o in overrides or () if o not in run_ov]),
                 ("--tasks", tasks),
                 ("--meta-iterations", meta_iterations),
                 ("--seed", seed),
@@ -228,18 +230,22 @@ def pretrain_cmd(
         if preset != "paper":
             given.insert(0, "--preset")
         if given:
-            fail(f"{given[0]}: not with --meta (the config comes from the meta-train run)")
-        from uavmeta.config import ConfigError, config_from_file
-        from uavmeta.meta.runs import read_complete_run_json
+            fail(
+                f"{given[0]}: not with --meta (the config comes from the meta-train run; "
+                "only run.* may be set)"
+            )
+        from uavmeta.config import ConfigError, apply_overrides, config_from_dict
+        from uavmeta.meta.runs import load_init, read_complete_run_json
         from uavmeta.runner.jobs import RunError
 
-        try:  # complete, as --init wants it: pre-training is the meta-train run's twin
+        try:  # complete and whole, as --init wants it: pre-training is its twin
             mdoc = read_complete_run_json(meta, kinds=("meta-train",))
-            cfg = config_from_file(meta / "config.yaml")
+            _, cfg, _, _ = load_init(meta)
+            cfg = config_from_dict(apply_overrides(cfg.model_dump(mode="json"), run_ov))
         except (RunError, ConfigError) as err:
             fail(f"--meta: {err}")
         seed_v = int(mdoc["seed"])
-        ov = list(mdoc.get("overrides", []))
+        ov = [*mdoc.get("overrides", []), *run_ov]
         preset = mdoc.get("preset", preset)
     else:
         cfg, ov = _meta_cfg(preset, overrides, tasks, meta_iterations)
@@ -295,7 +301,7 @@ def _adapt_config(init: str, like: Path | None, preset, overrides, seed):
     try:
         if init == "random":
             doc = read_run_json(source, kinds=("meta-train", "pretrain"))
-            base = config_from_file(source / "config.yaml")
+            base = config_from_file(source / "config.yaml", run_dir=True)
             params, trained = None, None
         else:
             doc, base, params, trained = load_init(source)
@@ -464,7 +470,7 @@ def _paired_study(path: Path) -> tuple[dict, dict]:
 
     try:
         doc = read_run_json(path, kinds=("adapt",))
-        tree = read_config_tree(path / "config.yaml")
+        tree = read_config_tree(path / "config.yaml", run_dir=True)
     except (RunError, ConfigError) as err:
         fail(f"RUN: {err}")
     if doc.get("status") != "complete" or "summary" not in doc:

@@ -69,36 +69,37 @@ def _world_seed(seed) -> int:
     return value
 
 
-def _overrides(overrides) -> tuple[str, ...]:
-    """`overrides` as a tuple of ``section.field=value`` strings; a single string is one
-    override (iterating it would give one override per character). TypeError naming
-    ``overrides`` for anything but a string or an iterable of strings."""
-    if isinstance(overrides, str):
-        return (overrides,)
-    try:
-        items = tuple(overrides)
-    except TypeError:
-        items = None
-    if items is None or not all(isinstance(o, str) for o in items):
-        raise TypeError(
-            f"overrides: expected a list of 'section.field=value' strings, got {overrides!r}"
-        )
-    return items
-
-
 @functools.cache
 def _jitted():
     return jax.jit(env_reset), jax.jit(env_step)
 
 
-def env(**kwargs) -> AECEnv:
-    """The wrapped AEC environment (order enforcing); see the module docstring."""
-    return wrappers.OrderEnforcingWrapper(raw_env(**kwargs))
+def env(
+    preset: str = "paper",
+    overrides: list[str] | tuple[str, ...] | str = (),
+    seed: int = 0,
+    reward: str = "team",
+    render_mode: str | None = None,
+) -> AECEnv:
+    """The AEC environment wrapped in PettingZoo's order enforcing wrapper.
+
+    `preset` and `overrides` (``section.field=value`` strings; one string is one
+    override) give the config; `seed` (0..2**32-1) the world, as training seed s;
+    `reward` ``"team"`` or ``"individual"``; `render_mode` None or ``"rgb_array"``.
+    The module docstring says what each means, and what agents observe and do.
+    """
+    return wrappers.OrderEnforcingWrapper(raw_env(preset, overrides, seed, reward, render_mode))
 
 
-def raw_env(**kwargs) -> UavmetaAEC:
-    """The bare AEC environment; see the module docstring."""
-    return UavmetaAEC(**kwargs)
+def raw_env(
+    preset: str = "paper",
+    overrides: list[str] | tuple[str, ...] | str = (),
+    seed: int = 0,
+    reward: str = "team",
+    render_mode: str | None = None,
+) -> UavmetaAEC:
+    """The bare AEC environment, with the arguments of `env`."""
+    return UavmetaAEC(preset, overrides, seed, reward, render_mode)
 
 
 class UavmetaAEC(AECEnv):
@@ -109,7 +110,7 @@ class UavmetaAEC(AECEnv):
     def __init__(
         self,
         preset: str = "paper",
-        overrides: list[str] | tuple[str, ...] = (),
+        overrides: list[str] | tuple[str, ...] | str = (),
         seed: int = 0,
         reward: str = "team",
         render_mode: str | None = None,
@@ -120,7 +121,7 @@ class UavmetaAEC(AECEnv):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: {render_mode!r} is not None or 'rgb_array'")
         world_seed = _world_seed(seed)
-        self.cfg = load_config(preset, _overrides(overrides))
+        self.cfg = load_config(preset, overrides)
         self.reward_mode = reward
         self.render_mode = render_mode
         w = self.cfg.world

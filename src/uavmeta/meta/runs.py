@@ -32,14 +32,20 @@ import numpy as np
 import yaml
 
 from uavmeta._io import json_bytes, read_npz, write_bytes_atomic
-from uavmeta.runner.jobs import RunError, stored_resume_command, with_article
+from uavmeta.runner.jobs import (
+    RunError,
+    flat_params,
+    require_entries,
+    stored_resume_command,
+    unflat_params,
+    with_article,
+)
 from uavmeta.runner.jobs import read_run_json as read_job_json
 
 __all__ = [
     "adapt_run",
     "adapt_table",
     "curve_band_png",
-    "flat_params",
     "load_init",
     "meta_curves_png",
     "meta_train_run",
@@ -48,32 +54,7 @@ __all__ = [
     "pretrain_table",
     "read_complete_run_json",
     "read_run_json",
-    "unflat_params",
 ]
-
-
-def flat_params(params) -> dict[str, np.ndarray]:
-    """Parameter leaves named by their tree path (the ``params.npz`` convention)."""
-    leaves = jax.tree_util.tree_flatten_with_path(params)[0]
-    return {jax.tree_util.keystr(path): np.asarray(x) for path, x in leaves}
-
-
-def unflat_params(stored: dict, template, where: str):
-    """The tree of `template` (e.g. ``jax.eval_shape`` output) filled from `stored`
-    (`flat_params` names); RunError naming the first missing or misshapen leaf."""
-    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
-    values = []
-    for p, leaf in leaves:
-        name = jax.tree_util.keystr(p)
-        if name not in stored:
-            raise RunError(f"{where}: leaf {name} missing")
-        if tuple(stored[name].shape) != tuple(leaf.shape):
-            raise RunError(
-                f"{where}: leaf {name} has shape {list(stored[name].shape)}, "
-                f"this config needs {list(leaf.shape)}"
-            )
-        values.append(np.asarray(stored[name], dtype=leaf.dtype))
-    return jax.tree_util.tree_unflatten(treedef, values)
 
 
 def npz_bytes(arrays: dict) -> bytes:
@@ -98,13 +79,13 @@ def read_complete_run_json(path: Path, kinds) -> dict:
 def read_run_json(path: Path, kinds=None) -> dict:
     """run.json of a meta-learning run directory (`uavmeta.runner.jobs.read_run_json`);
     RunError if absent, unreadable or of another kind."""
-    doc = read_job_json(path)
-    if "kind" not in doc:
-        raise RunError(f"{str(path / 'run.json')!r}: not a meta-learning run")
+    doc = read_job_json(path)  # it has a kind
     if kinds is not None and doc["kind"] not in kinds:
         raise RunError(
             f"{str(path)!r} is {with_article(doc['kind'])} run; expected {' or '.join(kinds)}"
         )
+    if doc["kind"] in ("meta-train", "pretrain"):
+        require_entries(doc, path, ("seed",))
     return doc
 
 
@@ -121,7 +102,7 @@ def load_init(path) -> tuple[dict, Any, dict, dict]:
     path = Path(path)
     doc = read_complete_run_json(path, kinds=("meta-train", "pretrain"))
     try:
-        cfg = config_from_file(path / "config.yaml")
+        cfg = config_from_file(path / "config.yaml", run_dir=True)
     except ConfigError as err:
         raise RunError(str(err)) from None
     algorithm = configured_algorithm(cfg)
@@ -136,8 +117,34 @@ def load_init(path) -> tuple[dict, Any, dict, dict]:
     if missing:
         raise RunError(f"{str(path / 'tasks.npz')!r}: no array {missing[0]!r}")
     tasks = {"keys": arrays["keys"], "fingerprints": arrays["fingerprints"]}
-    params = unflat_params(stored, template, str(path / "init.npz"))
+    _check_task_record(path, doc, cfg, tasks)
+    params = unflat_params(
+        stored, template, str(path / "init.npz"), "the run's config.yaml calls for"
+    )
     return doc, cfg, params, tasks
+
+
+def _check_task_record(path: Path, doc: dict, cfg, tasks: dict) -> None:
+    """RunError unless run.json, config.yaml and tasks.npz of a meta-learning run agree
+    on its J tasks per meta-iteration and M meta-iterations (an edited or mixed-up file
+    would make its twin, pre-training, see other tasks than it did)."""
+    m, j = cfg.meta.meta_iterations, cfg.meta.tasks
+    found = {
+        "run.json": f"{doc.get('meta_iterations', m)} meta-iterations of "
+        f"{doc.get('tasks', j)} tasks",
+        "tasks.npz": f"keys of shape {list(np.shape(tasks['keys']))} and fingerprints of "
+        f"shape {list(np.shape(tasks['fingerprints']))}",
+    }
+    expect = {
+        "run.json": f"{m} meta-iterations of {j} tasks",
+        "tasks.npz": f"keys of shape {[m, j, 2]} and fingerprints of shape {[m, j]}",
+    }
+    for name in found:
+        if found[name] != expect[name]:
+            raise RunError(
+                f"{str(path)!r}: config.yaml says meta.meta_iterations={m} and meta.tasks={j},"
+                f" but {name} has {found[name]}; the run's files do not belong together"
+            )
 
 
 # ----------------------------------------------------------------------------- plots
@@ -401,9 +408,9 @@ def _task_training_run(
         total=total,
         chunk=chunk,
         init=lambda: trainer.init(key),
-        # tasks and the limit are data, not constants: one program for every M
-        advance=lambda st, x: trainer.run(st, x[0], x[1], limit=x[2]),
-        inputs=lambda i0: (layout, trainer.tasks(key, i0, chunk), np.int32(total)),
+        # tasks and the chunk's end are data, not constants: one program for every M
+        advance=lambda st, end, x: trainer.run(st, x[0], x[1], limit=end),
+        inputs=lambda i0: (layout, trainer.tasks(key, i0, chunk)),
         iteration=lambda st: int(np.asarray(st.iteration)) // per,
         finish=finish,
         desc=kind,
@@ -671,8 +678,8 @@ def adapt_run(
         total=total,
         chunk=chunk,
         init=lambda: adapter.init(keys),
-        advance=lambda st, x: adapter.run(st, x[0], x[1], chunk, limit=x[2]),
-        inputs=lambda i0: (layout, tasks_p, np.int32(total)),
+        advance=lambda st, end, x: adapter.run(st, x[0], x[1], chunk, limit=end),
+        inputs=lambda i0: (layout, tasks_p),
         iteration=lambda st: int(np.asarray(st.iteration).min()),
         finish=finish,
         desc=f"adapt {init}",

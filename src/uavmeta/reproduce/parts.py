@@ -97,7 +97,7 @@ class Store:
             return "missing"
         try:
             doc = json.loads((path / "run.json").read_text())
-            stored = read_config_tree(path / "config.yaml")
+            stored = read_config_tree(path / "config.yaml", run_dir=True)
         except (OSError, ValueError) as err:  # ConfigError is a ValueError
             raise PartError(f"{path}: unreadable part ({err}); delete it to recompute") from None
         stored = {k: v for k, v in stored.items() if k != "run"}

@@ -320,7 +320,7 @@ def train_decentralised(
         with _learners(address, in_process, cfg_doc, seeds, n_drones) as learners:
             # Only now, with the learners up: a cluster that does not answer, or a stop
             # while Ray starts, leaves no run directory marked running.
-            create_run_dir(out, files, force)
+            create_run_dir(out, files, force)  # and holds its lock while this process runs
             created = True
             placed = learners.call("where", [()] * n_drones)
             actors = learners.call("policy", [()] * n_drones)

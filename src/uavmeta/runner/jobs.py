@@ -19,7 +19,9 @@ chunk, how to finish) and `run_job` does the rest:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import json
 import os
 import platform
@@ -44,10 +46,14 @@ __all__ = [
     "concat_metrics",
     "create_run_dir",
     "environment_info",
+    "flat_params",
     "open_for_resume",
+    "require_entries",
+    "run_dir_lock",
     "run_job",
     "signal_name",
     "stored_resume_command",
+    "unflat_params",
 ]
 
 CHECKPOINT_FILE = "checkpoint.npz"
@@ -69,10 +75,12 @@ class Job:
       ``kind``; ``config`` is compared field by field and named in the refusal);
     - ``total``: iterations in all; ``chunk``: iterations per jitted chunk;
     - ``init() -> state``: the state at iteration 0 (a pytree of arrays);
-    - ``advance(state) -> (state, metrics)``: one chunk of exactly ``chunk`` iterations,
-      where iterations past ``total`` leave the state unchanged (metrics leaves have the
-      chunk axis at ``metrics_axis``, junk past ``total``) — jitted, it is lowered and
-      compiled once;
+    - ``advance(state, end) -> (state, metrics)``: one chunk of ``chunk`` iterations,
+      where iterations from ``end`` on (an int32 [] passed as data) leave the state
+      unchanged (metrics leaves have the chunk axis at ``metrics_axis``, junk from
+      ``end`` on) — jitted, it is lowered and compiled once. ``end`` is the chunk's end:
+      ``total`` for the last one, and less than ``start + chunk`` for the first chunk of
+      a run resumed with another chunk length;
     - ``iteration(state) -> int``: iterations completed;
     - ``check(metrics, i0) -> str | None``: a message when a chunk starting at
       iteration `i0` went non-finite (None: fine);
@@ -80,15 +88,15 @@ class Job:
       run.json;
     - ``on_chunk(metrics, i0)``: called after each good chunk (e.g. TensorBoard);
     - ``inputs(i0) -> pytree``: data the chunk starting at iteration `i0` needs, made
-      outside the compiled program and passed as ``advance(state, inputs(i0))`` (None:
-      ``advance(state)``). Meta-learning feeds its tasks this way.
+      outside the compiled program and passed as ``advance(state, end, inputs(i0))``
+      (None: ``advance(state, end)``). Meta-learning feeds its tasks this way.
     """
 
     identity: dict
     total: int
     chunk: int
     init: Callable[[], Any]
-    advance: Callable[[Any], tuple[Any, dict]]
+    advance: Callable[..., tuple[Any, dict]]
     iteration: Callable[[Any], int]
     finish: Callable[[Any, dict], dict]
     desc: str = "run"
@@ -148,6 +156,10 @@ def replace_refusal(out: Path) -> str | None:
     target = out.resolve()
     if here is not None and (target == here or target in here.parents):
         return "is the working directory or a folder above it; name a new folder"
+    if _in_use(out):
+        return (
+            "is in use by another uavmeta process; --force replaces a run only once it has stopped"
+        )
     names = {p.name for p in out.iterdir()}
     if names and not names.intersection(RUN_MARKERS):
         return (
@@ -155,6 +167,72 @@ def replace_refusal(out: Path) -> str | None:
             "replaces only a run directory; name a new folder"
         )
     return None
+
+
+LOCK_FILE = ".lock"
+# Run directories whose lock this process holds: (st_dev, st_ino) of the lock file -> fd.
+# By inode, so that the lock taken in a new run's temporary directory is still known as
+# ours once that directory has been renamed into place.
+_HELD_LOCKS: dict[tuple[int, int], int] = {}
+
+
+def _lock_key(fd: int) -> tuple[int, int]:
+    st = os.fstat(fd)
+    return st.st_dev, st.st_ino
+
+
+def _in_use(out: Path) -> bool:
+    """True when another process holds the lock of run directory `out` (`run_dir_lock`)."""
+    try:
+        fd = os.open(out / LOCK_FILE, os.O_RDONLY)
+    except OSError:
+        return False  # no lock file: an older run, or nobody ever ran here
+    try:
+        if _lock_key(fd) in _HELD_LOCKS:
+            return False
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(fd)
+
+
+def _take_lock(out: Path) -> tuple[int, int]:
+    """Lock run directory `out` for this process (re-entrant); RunError when another
+    process holds it. Returns the lock's key in `_HELD_LOCKS`."""
+    fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT, umask_mode("file"))
+    key = _lock_key(fd)
+    if key in _HELD_LOCKS:
+        os.close(fd)
+        return key
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise RunError(
+            f"--out: {str(out)!r} is in use by another uavmeta process; wait for it to end "
+            "or name another folder"
+        ) from None
+    _HELD_LOCKS[key] = fd
+    return key
+
+
+@contextlib.contextmanager
+def run_dir_lock(out):
+    """Hold the run directory `out` while the block runs: an exclusive ``flock`` on its
+    ``.lock`` file, which the kernel drops when the process ends, SIGKILL included.
+    A second process that would resume, replace (``--force``) or write into `out`
+    meanwhile is refused (RunError) instead of mixing its files with this one's."""
+    key = _take_lock(Path(out))
+    try:
+        yield
+    finally:
+        fd = _HELD_LOCKS.pop(key, None)
+        if fd is not None:
+            os.close(fd)  # closing the last descriptor releases the lock
 
 
 def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
@@ -166,20 +244,29 @@ def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
     check_replaceable(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    lock = None
     try:
         for name, data in files.items():
             (tmp / name).write_bytes(data)
             (tmp / name).chmod(umask_mode("file"))
         tmp.chmod(umask_mode("dir"))
+        lock = _take_lock(tmp)  # held from the first moment the run directory exists
         if out.exists():
             if not force:
                 raise RunError(f"--out: {str(out)!r} exists; pass --force to replace it")
             if out.is_dir():
+                if _in_use(out):
+                    raise RunError(
+                        f"--out: {str(out)!r} is in use by another uavmeta process; --force "
+                        "replaces a run only once it has stopped"
+                    )
                 shutil.rmtree(out)
             else:
                 out.unlink()
         os.replace(tmp, out)
     except BaseException:
+        if lock is not None and (fd := _HELD_LOCKS.pop(lock, None)) is not None:
+            os.close(fd)
         shutil.rmtree(tmp, ignore_errors=True)
         raise
 
@@ -200,7 +287,100 @@ def read_run_json(path) -> dict:
         raise RunError(f"{str(path / 'run.json')!r}: unreadable ({err})") from None
     if not isinstance(doc, dict) or "status" not in doc:
         raise RunError(f"{str(path / 'run.json')!r}: not a uavmeta run.json")
+    _check_run_doc(doc, path / "run.json")
     return doc
+
+
+RUN_STATUSES = ("running", "interrupted", "diverged", "failed", "complete")
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _is_relative_file(v) -> bool:
+    if not isinstance(v, str) or v == "":
+        return False
+    return not Path(v).is_absolute() and ".." not in Path(v).parts
+
+
+# The entries of run.json that the package reads back: what each must be. A run.json
+# edited by hand (or damaged) is refused naming the entry, not met by a TypeError deep
+# in a reader.
+_RUN_JSON_ENTRIES = {
+    "kind": (lambda v: isinstance(v, str), "a string"),
+    "status": (lambda v: v in RUN_STATUSES, "one of " + ", ".join(RUN_STATUSES)),
+    "algo": (lambda v: isinstance(v, str) and v != "", "a learner's name"),
+    "seeds": (
+        lambda v: isinstance(v, list) and len(v) > 0 and all(_is_int(s) for s in v),
+        "a non-empty list of integers",
+    ),
+    "seed": (_is_int, "an integer"),
+    "iteration": (_is_int, "an integer"),
+    "metrics": (_is_relative_file, "a file name inside the run directory"),
+    "command": (lambda v: isinstance(v, str), "a string"),
+    "preset": (lambda v: isinstance(v, str), "a string"),
+    "overrides": (
+        lambda v: isinstance(v, list) and all(isinstance(s, str) for s in v),
+        "a list of strings",
+    ),
+    "summary": (lambda v: isinstance(v, dict), "a mapping"),
+    "decentralised": (lambda v: isinstance(v, bool), "true or false"),
+    "wall_s": (_is_number, "a number"),
+    "wall_s_before_resume": (_is_number, "a number"),
+}
+
+
+def _check_run_doc(doc: dict, file: Path) -> None:
+    """RunError naming the first entry of run.json `doc` of the wrong type
+    (`_RUN_JSON_ENTRIES`), or its missing ``kind``."""
+    for key, (ok, what) in _RUN_JSON_ENTRIES.items():
+        if key in doc and not ok(doc[key]):
+            raise RunError(f"{str(file)!r}: {key!r} must be {what}, got {doc[key]!r}")
+    if "kind" not in doc:
+        raise RunError(f"{str(file)!r}: the entry 'kind' is missing")
+
+
+def require_entries(doc: dict, path, keys) -> None:
+    """RunError naming the first of `keys` that run.json `doc` of run directory `path`
+    lacks (its readers call it for the entries they index)."""
+    for key in keys:
+        if key not in doc:
+            raise RunError(f"{str(Path(path) / 'run.json')!r}: the entry {key!r} is missing")
+
+
+def flat_params(params) -> dict[str, np.ndarray]:
+    """Parameter leaves named by their tree path (the ``params.npz`` convention)."""
+    leaves = jax.tree_util.tree_flatten_with_path(params)[0]
+    return {jax.tree_util.keystr(path): np.asarray(x) for path, x in leaves}
+
+
+def unflat_params(stored: dict, template, where: str, source: str = "this config needs"):
+    """The tree of `template` (e.g. ``jax.eval_shape`` output) filled from `stored`
+    (`flat_params` names); RunError naming the first missing, misshapen or non-finite
+    leaf, where it was read (`where`) and what asks for its shape (`source`, a subject
+    and verb)."""
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    values = []
+    for p, leaf in leaves:
+        name = jax.tree_util.keystr(p)
+        if name not in stored:
+            raise RunError(f"{where}: leaf {name} missing; {source} it")
+        if tuple(stored[name].shape) != tuple(leaf.shape):
+            raise RunError(
+                f"{where}: leaf {name} has shape {list(stored[name].shape)}, but "
+                f"{source} {list(leaf.shape)}"
+            )
+        value = np.asarray(stored[name], dtype=leaf.dtype)
+        if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+            # saved parameters are finite (the guard stops a run first): this is damage
+            raise RunError(f"{where}: leaf {name} holds NaN or inf")
+        values.append(value)
+    return jax.tree_util.tree_unflatten(treedef, values)
 
 
 def stored_resume_command(doc: dict, path, flag: str = "--resume") -> str:
@@ -260,7 +440,7 @@ def open_for_resume(out, identity: dict) -> dict:
                 f"--resume: {str(out)!r} has {key} {doc[key]!r}, this command {identity[key]!r}"
             )
     try:
-        stored = read_config_tree(out / "config.yaml")
+        stored = read_config_tree(out / "config.yaml", run_dir=True)
     except ConfigError as err:
         raise RunError(f"--resume: {err}") from None
     stored = {k: v for k, v in stored.items() if k != "run"}
@@ -387,7 +567,7 @@ def run_job(
         )
 
     t_start = time.perf_counter()
-    with ChunkRunner(on_stop) as runner:
+    with run_dir_lock(out), _failure_marked(doc, out, saved), ChunkRunner(on_stop) as runner:
         status = _status_line(progress, job.desc)
         if host["state"] is None:
             # One compiled program, not one per eager op: a run's setup would otherwise
@@ -397,7 +577,8 @@ def run_job(
         bounds = chunk_bounds(start, job.total, job.chunk)
         if bounds:
             advance = jax.jit(job.advance)
-            first = () if job.inputs is None else (runner.call(job.inputs, bounds[0][0]),)
+            i0, i1 = bounds[0]
+            first = (np.int32(i1),) + (() if job.inputs is None else (runner.call(job.inputs, i0),))
             compiled = runner.call(
                 lambda: advance.lower(host["state"], *first).compile(), status=status
             )
@@ -411,7 +592,9 @@ def run_job(
             )
         last_ckpt = time.monotonic()
         for i0, i1 in bounds:
-            args = () if job.inputs is None else (runner.call(job.inputs, i0),)
+            # The chunk's end is data: a chunk that starts off the grid of multiples
+            # of `chunk` (a resume with another chunk length) stops where it should.
+            args = (np.int32(i1),) + (() if job.inputs is None else (runner.call(job.inputs, i0),))
             new_state, metrics = runner.call(
                 lambda st=host["state"], a=args: jax.tree.map(np.asarray, compiled(st, *a))
             )
@@ -453,6 +636,33 @@ def run_job(
         final.pop("wall_s_before_resume", None)
         runner.call(write_json_atomic, final, out / "run.json")
     return final
+
+
+@contextlib.contextmanager
+def _failure_marked(doc: dict, out: Path, saved: dict):
+    """Marks run.json ``status: failed`` when the block raises anything but a stop, a
+    divergence (run.json says so already) or a refusal: a full disk or a bug in a
+    learner, that would otherwise leave the run "running" ever after."""
+    try:
+        yield
+    except (NonFiniteError, RunError):
+        raise
+    except Exception as err:
+        _mark_failed(doc, out, err, max(saved["iteration"], 0))
+        raise
+
+
+def _mark_failed(doc: dict, out: Path, err: Exception, iteration: int) -> None:
+    """run.json says ``status: failed``, with the error's first line and the iteration
+    of the last checkpoint, if it can still be written."""
+    line = (str(err).strip().splitlines() or [""])[0][:300]
+    failed = {**doc, "status": "failed", "error": f"{type(err).__name__}: {line}"}
+    if iteration > 0:
+        failed["iteration"] = iteration
+    try:
+        write_json_atomic(failed, out / "run.json")
+    except OSError:
+        pass  # the disk that failed the run may refuse this too; the error still shows
 
 
 def new_run_doc(identity: dict, info: dict | None, **entries) -> dict:

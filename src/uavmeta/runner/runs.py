@@ -38,11 +38,15 @@ from uavmeta.runner.jobs import (
     RunError,
     create_run_dir,
     environment_info,
+    flat_params,
     new_run_doc,
     open_for_resume,
     read_run_json,
+    require_entries,
+    run_dir_lock,
     run_job,
     stored_resume_command,
+    unflat_params,
     with_article,
 )
 from uavmeta.stats import G_BOUNDS
@@ -83,11 +87,6 @@ def _param_template(cfg, algo: str, seeds):
     return jax.eval_shape(jax.vmap(lambda k: algorithm.init(jax.random.fold_in(k, 3), spec)), keys)
 
 
-def _flat_params(params) -> dict[str, np.ndarray]:
-    leaves = jax.tree_util.tree_flatten_with_path(params)[0]
-    return {jax.tree_util.keystr(path): np.asarray(x) for path, x in leaves}
-
-
 def run_summary(table: pd.DataFrame) -> dict:
     """Final G (mean of the last 10% of iterations) and the convergence iteration of
     every seed, with their means and 95% intervals over seeds."""
@@ -126,7 +125,7 @@ def _final_files(out: Path, cfg, algo: str, seeds, params, table) -> None:
     table.to_parquet(buf, index=False)
     write_bytes_atomic(buf.getvalue(), out / "metrics.parquet")
     buf = io.BytesIO()
-    np.savez(buf, **_flat_params(params))
+    np.savez(buf, **flat_params(params))
     write_bytes_atomic(buf.getvalue(), out / "params.npz")
     n = len(list(seeds))
     plot_learning_curve(table, out / "curve.png", title=f"{algo}, {n} seed{'s' if n != 1 else ''}")
@@ -159,8 +158,9 @@ def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: boo
     # run.json from the start (not yet complete), so that the directory is a run's
     running = json_bytes({**doc, "status": "running"})
     create_run_dir(out, {"config.yaml": _config_yaml(cfg), "run.json": running}, force)
-    _final_files(out, cfg, algo, seeds, params, table)
-    write_json_atomic(doc, out / "run.json")
+    with run_dir_lock(out):  # taken by create_run_dir; released once the files are in
+        _final_files(out, cfg, algo, seeds, params, table)
+        write_json_atomic(doc, out / "run.json")
     return doc
 
 
@@ -247,7 +247,7 @@ def train_run(
         total=total,
         chunk=chunk,
         init=lambda: jax.vmap(trainer.init)(keys),
-        advance=jax.vmap(lambda st: trainer.run(st, chunk, limit=total)),
+        advance=jax.vmap(lambda st, end: trainer.run(st, chunk, limit=end), in_axes=(0, None)),
         iteration=lambda st: int(np.asarray(st.iteration).min()),
         finish=finish,
         desc=f"train {algo}",
@@ -276,16 +276,18 @@ def load_run(path) -> Run:
         )
     if status == "diverged":  # resuming would diverge again, bit for bit
         raise RunError(
-            f"{str(path)!r} diverged at iteration {info.get('iteration', '?')} (a non-finite "
-            "value; docs/runs.md); train it again with smaller step sizes and --force"
+            f"{str(path)!r} diverged: a non-finite value after iteration "
+            f"{info.get('iteration', '?')}, its last good checkpoint (docs/runs.md); train it "
+            "again with smaller step sizes and --force"
         )
     if status != "complete":
         raise RunError(
             f"{str(path)!r} is not complete (status {status}); resume it with: "
             + stored_resume_command(info, path)
         )
+    require_entries(info, path, ("algo", "seeds"))
     try:
-        cfg = config_from_file(path / "config.yaml")
+        cfg = config_from_file(path / "config.yaml", run_dir=True)
     except ConfigError as err:
         raise RunError(str(err)) from None
     seeds = tuple(int(s) for s in info["seeds"])
@@ -303,14 +305,8 @@ def load_run(path) -> Run:
         stored = read_npz(path / "params.npz")
     except ValueError as err:
         raise RunError(str(err)) from None
-    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
-    values = []
-    for p, leaf in leaves:
-        name = jax.tree_util.keystr(p)
-        if name not in stored or stored[name].shape != leaf.shape:
-            raise ValueError(f"params.npz: leaf {name} missing or of the wrong shape")
-        values.append(stored[name])
-    params = jax.tree_util.tree_unflatten(treedef, values)
+    made = f"the run's config.yaml and run.json ({len(seeds)} seeds) call for"
+    params = unflat_params(stored, template, repr(str(path / "params.npz")), made)
     return Run(path, cfg, info["algo"], seeds, params, table, info)
 
 
