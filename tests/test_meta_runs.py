@@ -708,3 +708,16 @@ def test_adapt_compare_refuses_runs_that_are_not_paired(reference_runs, tmp_path
     running = _altered_adapt_run(reference_runs, tmp_path / "r", status="running")
     one_line(_cli(["adapt-compare", running, adapt]), "RUN", "not complete")
 
+
+def test_adaptation_intervals_stay_within_what_each_quantity_can_be():
+    """Two curves, one settling at once and one never: the t-intervals reach far past
+    0..I and [0, 1]; the summary clips them there."""
+    from uavmeta.meta.adapt import adaptation_summary
+
+    flat = np.full(200, 0.8)
+    rising = np.linspace(0.0, 0.99, 200)
+    s = adaptation_summary(np.stack([flat, rising])[:, None, :], np.array([0.8, 1.0]), "x")
+    lo, hi = s["convergence_iteration_ci95"]
+    assert 0.0 <= lo < s["convergence_iteration_mean"] < hi <= 200.0, s
+    assert 0.0 <= s["final_G_ci95"][0] and s["final_G_ci95"][1] <= 1.0
+    assert s["G_over_oracle_ci95"][0] >= 0.0

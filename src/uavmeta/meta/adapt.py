@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -128,7 +129,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
     iterations and the per-curve values.
     """
     from uavmeta.runner.metrics import convergence_iteration, tail_mean
-    from uavmeta.stats import mean_ci95
+    from uavmeta.stats import G_BOUNDS, mean_ci95
 
     c = np.asarray(curves, dtype=float)
     n_t, n_s, n_i = c.shape
@@ -146,18 +147,20 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
             final.append(f)
             ratio.append(f / float(oracle_g[t]) if oracle_g[t] > 0 else float("nan"))
 
-    def stat(name, values):
-        m, lo, hi = mean_ci95(values)
+    def stat(name, values, bounds):
+        # clipped to what the quantity can be: few curves give t-intervals past it
+        m, lo, hi = mean_ci95(values, bounds)
         return {f"{name}_mean": m, f"{name}_ci95": [lo, hi]}
 
+    counts = (0.0, float(n_i))
     return {
         "init": init,
-        **stat("convergence_iteration", conv),
+        **stat("convergence_iteration", conv, counts),
         "converged": int(n_conv),
-        **stat("iterations_to_95pct_oracle", reach),
+        **stat("iterations_to_95pct_oracle", reach, counts),
         "reached_95pct_oracle": int(n_reach),
-        **stat("final_G", final),
-        **stat("G_over_oracle", ratio),
+        **stat("final_G", final, G_BOUNDS),
+        **stat("G_over_oracle", ratio, (0.0, math.inf)),
         "oracle_G_mean": float(np.mean(oracle_g)),
         "tasks": int(n_t),
         "seeds": int(n_s),

@@ -34,10 +34,12 @@ from uavmeta.reproduce.recipes import (
     training,
 )
 from uavmeta.reproduce.stats import (
+    count_interval,
     interval,
     paired_gain,
     paired_speedup,
     quadratic_term,
+    ratio_interval,
     share_interval,
     slope,
 )
@@ -275,7 +277,7 @@ def value_decomposition(ctx: Context) -> FigureResult:
         "final_V_parts": {_drone(i): interval(_tail(parts[i])) for i in range(n)},
         "final_G": share_interval(_tail(g)),
         "final_served": {_drone(i): share_interval(_tail(served[i])) for i in range(n)},
-        "corr_V_S0_G": interval(corr),
+        "corr_V_S0_G": interval(corr, bounds=(-1.0, 1.0)),
         "max_abs_V_minus_sum_of_parts": float(np.max(np.abs(v0 - sum(parts)))),
         "note": "with the wall-time credit each V_n(s_n0) estimates G, so V(S_0) estimates N G",
     }
@@ -439,8 +441,8 @@ def convergence(ctx: Context) -> FigureResult:
     per_algo = {
         k: {
             "final_G": share_interval(finals[k]),
-            "G_over_oracle": interval(finals[k] / oracle),
-            "convergence_iteration": interval(convs[k][0]),
+            "G_over_oracle": ratio_interval(finals[k] / oracle),
+            "convergence_iteration": count_interval(convs[k][0], curves[k].shape[1]),
             "converged": int(convs[k][1]),
         }
         for k in curves
@@ -701,8 +703,8 @@ def meta_convergence(ctx: Context) -> FigureResult:
         "inits": {
             k: {
                 "final_G": share_interval(finals[k]),
-                "G_over_oracle": interval(finals[k] / oracle),
-                "convergence_iteration": interval(convs[k][0]),
+                "G_over_oracle": ratio_interval(finals[k] / oracle),
+                "convergence_iteration": count_interval(convs[k][0], curves[k].shape[1]),
                 "converged": int(convs[k][1]),
             }
             for k in curves

@@ -20,10 +20,12 @@ from uavmeta.stats import (
 )
 
 __all__ = [
+    "count_interval",
     "interval",
     "paired_gain",
     "paired_speedup",
     "quadratic_term",
+    "ratio_interval",
     "share_interval",
     "slope",
 ]
@@ -44,6 +46,18 @@ def share_interval(values) -> dict:
     iterations), clipped to `uavmeta.stats.G_BOUNDS`: few seeds give a t-interval wider
     than the range, and values outside it are impossible, not uncertain."""
     return interval(values, bounds=G_BOUNDS)
+
+
+def ratio_interval(values) -> dict:
+    """`interval` of a ratio of non-negative quantities (G / oracle G), clipped below at
+    0: a G can exceed a best-found oracle's, so there is no upper bound."""
+    return interval(values, bounds=(0.0, math.inf))
+
+
+def count_interval(values, most: int) -> dict:
+    """`interval` of a count in 0..`most` (a convergence iteration, with `most`
+    iterations in all), clipped to that range."""
+    return interval(values, bounds=(0.0, float(most)))
 
 
 def paired_gain(a, b) -> dict:
