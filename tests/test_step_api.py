@@ -169,6 +169,10 @@ def test_masked_and_out_of_range_actions_send_the_drone_home():
     )
     assert bool(done) and int(obs["drone"]) == inst.n_drones
     assert not np.asarray(obs["action_mask"][:n_c]).any() and bool(obs["action_mask"][n_c])
+    # A float action (probabilities, a forgotten argmax) is refused, not truncated.
+    obs, state = reset(KEY, env)
+    with pytest.raises(TypeError, match="action: expected an integer.*got float32"):
+        jstep(KEY, state, np.float32(1.7), env)
 
 
 def test_observation_is_the_drone_state_and_the_mask():

@@ -1,8 +1,11 @@
 """uavmeta: trajectories of cooperating drone base stations by multi-agent RL and meta-learning.
 
 Reference implementation of Hu, Chen, Saad, Poor and Cui, "Distributed Multi-agent Meta
-Learning for Trajectory Design in Wireless Drone Networks", IEEE JSAC 2021. The public
-API is re-exported here; see README.md and docs/ for the layers.
+Learning for Trajectory Design in Wireless Drone Networks", IEEE JSAC 2021. The config
+API (`Config`, `ConfigError`, `load_config`) is re-exported here; the rest lives in its
+layer: `uavmeta.env` (the simulator's reset/step), `uavmeta.algos.train` (`make_train`,
+`train_seeds`), `uavmeta.algos.base` (`Algorithm`), `uavmeta.meta`, `uavmeta.oracle`
+(README.md and docs/ say which does what).
 """
 
 from __future__ import annotations

@@ -17,19 +17,32 @@ __all__ = ["Experience", "collect", "experience_from_episodes"]
 
 @pytree_dataclass
 class Experience:
-    """E episodes of N drones over K decision steps (step j = the (j+1)-th decision)."""
+    """E episodes of N drones over K decision steps (step j = the (j+1)-th decision).
 
-    obs: jax.Array  # [E, N, K, D] state s_{n,j} = [one_hot(l, C+1), tau/T, k/K] (0 if invalid)
-    location: jax.Array  # [E, N, K] int32 location l at decision j (C where invalid)
-    mask: jax.Array  # [E, N, K, L] bool allowed actions
-    action: jax.Array  # [E, N, K] int32 chosen action (C where invalid)
-    logp: jax.Array  # [E, N, K] log-probability under the behaviour policy (not differentiable)
-    valid: jax.Array  # [E, N, K] bool the decision was made (drone not home yet)
-    mu: jax.Array  # [E, N, K] individual service rate mu_{n, j+1}
-    reward: jax.Array  # [E, K] team reward r_k = sum_n mu_{n,k}
-    utility: jax.Array  # [E] G = sum_k r_k
-    departure: jax.Array  # [E, N, K] decision time t_dep of step j, seconds (0 if invalid)
-    arrival: jax.Array  # [E, N, K] arrival time of flight j, seconds (0 if none)
+    - ``obs`` [E, N, K, D]: state s_{n,j} = [one_hot(l, C+1), tau/T, k/K] (0 if invalid)
+    - ``location`` [E, N, K] int32: location l at decision j (C where invalid)
+    - ``mask`` [E, N, K, L] bool: allowed actions (L = C + 1)
+    - ``action`` [E, N, K] int32: chosen action (C where invalid)
+    - ``logp`` [E, N, K]: log-probability under the behaviour policy (not differentiable)
+    - ``valid`` [E, N, K] bool: the decision was made (drone not home yet)
+    - ``mu`` [E, N, K]: individual service rate mu_{n, j+1}, a share of the users
+    - ``reward`` [E, K]: team reward r_k = sum_n mu_{n,k}
+    - ``utility`` [E]: G = sum_k r_k, in [0, 1]
+    - ``departure`` [E, N, K]: decision time t_dep of step j, seconds (0 if invalid)
+    - ``arrival`` [E, N, K]: arrival time of flight j, seconds (0 if none)
+    """
+
+    obs: jax.Array
+    location: jax.Array
+    mask: jax.Array
+    action: jax.Array
+    logp: jax.Array
+    valid: jax.Array
+    mu: jax.Array
+    reward: jax.Array
+    utility: jax.Array
+    departure: jax.Array
+    arrival: jax.Array
 
 
 def experience_from_episodes(ep, mission_time, spec: NetSpec) -> Experience:

@@ -162,6 +162,12 @@ def step(
       int32 users served in this step}``.
     """
     del key
+    action = jnp.asarray(action)
+    if not jnp.issubdtype(action.dtype, jnp.integer):  # at trace time: costs nothing
+        raise TypeError(
+            f"action: expected an integer, a cluster 0..C-1 or C (home), got {action.dtype}"
+            " (an argmax or a sample of the policy, not its probabilities)"
+        )
     n_clusters, _, n_drones = params.delay.shape
     finished = state.actor >= n_drones
     n = jnp.minimum(state.actor, n_drones - 1)
