@@ -166,3 +166,16 @@ def test_json_is_strict_with_null_for_values_that_are_not_finite(tmp_path):
     write_json_atomic(doc, tmp_path / "d.json")
     text = (tmp_path / "d.json").read_text()
     assert json.loads(text, parse_constant=_refuse_constant) == want and text.endswith("}\n")
+
+
+def test_a_name_of_the_longest_legal_length_is_written_and_a_longer_path_is_named(tmp_path):
+    from uavmeta.runner.jobs import create_run_dir
+
+    longest = "r" * 255  # the file system's limit; temporary names must stay within it
+    run = prepare_output(tmp_path / longest, "dir", "--out", force=False)
+    create_run_dir(run, {"run.json": b"{}"})
+    write_json_atomic({"a": 1}, run / ("f" * 250 + ".json"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == [longest]
+    too_long = tmp_path.joinpath(*["d" * 200] * 30, "x.json")  # past PATH_MAX
+    with pytest.raises(OutputPathError, match="-o '.*': File name too long"):
+        prepare_output(too_long, "file", "-o", force=False)

@@ -29,6 +29,7 @@ __all__ = [
     "json_bytes",
     "json_safe",
     "read_npz",
+    "temp_prefix",
     "to_json",
     "umask_mode",
     "write_bytes_atomic",
@@ -50,6 +51,13 @@ NPZ_UNREADABLE = (
 )
 """What numpy raises on reading a damaged .npz (NotImplementedError: zipfile on a
 corrupted version or compression field; zlib.error: a damaged compressed member)."""
+
+
+def temp_prefix(name: str) -> str:
+    """The prefix of a temporary sibling of the file or folder `name`: ``.NAME.`` with
+    NAME cut to 64 characters, so that the temporary name of a 255-character name (the
+    file system's limit) is still a legal name."""
+    return f".{name[:64]}."
 
 
 def read_npz(path: str | os.PathLike) -> dict:
@@ -101,7 +109,7 @@ def write_bytes_atomic(data: bytes, path: str | os.PathLike) -> None:
     with `prepare_output`)."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=temp_prefix(p.name), suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             os.fchmod(fh.fileno(), umask_mode("file"))
@@ -168,6 +176,13 @@ def prepare_output(
     """
     p = Path(path)
     value = f"{option} {str(p)!r}"
+    try:
+        return _prepare_output(p, value, kind, force)
+    except OSError as err:  # a path the system cannot even look up (too long, say)
+        raise OutputPathError(f"{value}: {err.strerror or err}") from None
+
+
+def _prepare_output(p: Path, value: str, kind: str, force: bool) -> Path:
     want = "directory" if kind == "dir" else "file"
     if p.exists() or p.is_symlink():
         if not p.exists():
@@ -196,7 +211,7 @@ def prepare_output(
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputPathError(f"{value}: directory {str(parent)!r} is not writable")
     try:  # access() says yes to root everywhere, /proc included: try the real thing
-        fd, probe_file = tempfile.mkstemp(dir=parent, prefix=f".{p.name}.", suffix=".probe")
+        fd, probe_file = tempfile.mkstemp(dir=parent, prefix=temp_prefix(p.name), suffix=".probe")
     except OSError as err:
         raise OutputPathError(
             f"{value}: cannot write in directory {str(parent)!r} ({err.strerror})"

@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from uavmeta._io import umask_mode, write_json_atomic
+from uavmeta._io import temp_prefix, umask_mode, write_json_atomic
 from uavmeta.config import read_config_tree
 
 __all__ = ["PartError", "Store"]
@@ -240,9 +240,10 @@ class Store:
             return path
         self._say(name, "computing")
         path.parent.mkdir(parents=True, exist_ok=True)
-        for stale in path.parent.glob(f".{name}.*.tmp"):  # left by a process stopped at once
+        # left by a process stopped at once
+        for stale in path.parent.glob(f"{temp_prefix(name)}*.tmp"):
             shutil.rmtree(stale, ignore_errors=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".tmp", dir=path.parent))
+        tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(name), suffix=".tmp", dir=path.parent))
         t0 = time.perf_counter()
         try:
             fn(tmp)

@@ -30,7 +30,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from uavmeta._io import NPZ_UNREADABLE, umask_mode
+from uavmeta._io import NPZ_UNREADABLE, temp_prefix, umask_mode
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -65,7 +65,7 @@ def save_checkpoint(path, header: dict, state, metrics: dict[str, np.ndarray]) -
     arrays = {"__header__": np.frombuffer(json.dumps(doc).encode(), dtype=np.uint8)}
     arrays.update({f"state/{k}": v for k, v in _flatten(state).items()})
     arrays.update({f"metrics/{k}": np.asarray(v) for k, v in metrics.items()})
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temp_prefix(path.name), suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, **arrays)

@@ -37,7 +37,7 @@ import jax
 import numpy as np
 
 from uavmeta._host import cpu_info
-from uavmeta._io import umask_mode, write_json_atomic
+from uavmeta._io import temp_prefix, umask_mode, write_json_atomic
 
 __all__ = [
     "Job",
@@ -243,7 +243,7 @@ def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
     out = Path(out)
     check_replaceable(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(out.name), suffix=".tmp", dir=out.parent))
     lock = None
     try:
         for name, data in files.items():
