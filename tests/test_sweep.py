@@ -184,6 +184,12 @@ def test_sweep_merges_one_row_per_cell_and_seed_and_skips_finished_cells(tmp_pat
     )
     assert (out / "summary.png").stat().st_size > 1000
     assert not [p for p in out.rglob(".*") if p.name != LOCK_FILE]  # no temporary files left
+    # A cell whose table was lost (or cut short) is not finished: it runs again.
+    cell = sorted((out / "cells").iterdir())[0]
+    (cell / "metrics.parquet").write_bytes((cell / "metrics.parquet").read_bytes()[:100])
+    doc = run_sweep(both, out, executor=in_process_executor, log=lambda _: None)
+    assert (doc["ran"], doc["skipped"]) == (1, 1)
+    assert len(pd.read_parquet(cell / "metrics.parquet")) == 2 * 3  # seeds x iterations
 
 
 def test_a_tensorboard_path_that_is_a_file_is_refused_before_ray_starts(tmp_path):

@@ -370,6 +370,10 @@ def _stored_rows(out: Path, cell: Cell) -> list[dict] | None:
         return None
     if doc.get("identity") != json.loads(json.dumps(cell.identity(), default=str)):
         return None
+    try:  # a cell is finished with both of its files: a lost table means running it again
+        pd.read_parquet(path.parent / "metrics.parquet", columns=[])
+    except Exception:  # noqa: BLE001 - missing, truncated or not Parquet: pyarrow's many errors
+        return None
     return doc.get("rows")
 
 
