@@ -656,6 +656,10 @@ def test_adapt_compare_prints_the_paired_differences(reference_runs, tmp_path):
     assert conv["difference_ci95"] == pytest.approx([-10.0, -10.0])
     assert conv["a_lower"] == T * S
     assert cmp["final_G"]["difference_mean"] == 0.0
+    # A complete run whose summary is gone says so (it said "not complete (status complete)").
+    bare = _altered_adapt_run(reference_runs, tmp_path / "c", summary={}, init="random")
+    res = _cli(["adapt-compare", reference_runs / "adapt", bare])
+    assert res.exit_code == 2 and "says complete but holds no summary" in res.stderr, res.output
 
 
 def test_adapt_compare_pools_pairs_of_other_meta_training_runs(reference_runs, tmp_path):

@@ -473,8 +473,13 @@ def _paired_study(path: Path) -> tuple[dict, dict]:
         tree = read_config_tree(path / "config.yaml", run_dir=True)
     except (RunError, ConfigError) as err:
         fail(f"RUN: {err}")
-    if doc.get("status") != "complete" or "summary" not in doc:
+    if doc.get("status") != "complete":
         fail(f"RUN: {str(path)!r} is not complete (status {doc.get('status')}); resume it first")
+    if "summary" not in doc or "per_curve" not in doc["summary"]:
+        fail(
+            f"RUN: {str(path / 'run.json')!r} says complete but holds no summary of the "
+            "curves (the file was edited or cut short); run the study again with --force"
+        )
     tasks = {k: tree.get(k) for k in ("world", "channel", "tasks")}
     tasks.update({k: doc.get(k) for k in ("seed", "unseen_tasks", "seeds_per_task")})
     return doc, tasks
