@@ -536,7 +536,7 @@ def test_a_run_directory_in_use_is_neither_replaced_nor_resumed_by_another_proce
     (SIGKILL included) the directory is free again."""
     import json as _json
 
-    from uavmeta.runner.jobs import RunError, create_run_dir, run_dir_lock
+    from uavmeta.runner.jobs import RunError, create_run_dir, release_run_dir, run_dir_lock
 
     out = tmp_path / "run"
     holder = (
@@ -563,6 +563,19 @@ def test_a_run_directory_in_use_is_neither_replaced_nor_resumed_by_another_proce
         pass
     create_run_dir(out, {"run.json": b"{}"}, force=True)
     assert (out / "run.json").read_bytes() == b"{}"
+    assert _in_use_elsewhere(out)  # this process holds it from its creation ...
+    release_run_dir(out)
+    assert not _in_use_elsewhere(out)  # ... until it lets go
+
+
+def _in_use_elsewhere(out: Path) -> bool:
+    """Whether another process finds run directory `out` in use (a fresh interpreter)."""
+    code = (
+        "import pathlib; from uavmeta.runner.jobs import _in_use; "
+        f"print(_in_use(pathlib.Path({str(out)!r})))"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return res.stdout.strip() == "True"
 
 
 def test_stored_resume_command_points_at_the_run_where_it_is_now():

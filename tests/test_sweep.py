@@ -11,6 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from uavmeta.cli import app
+from uavmeta.runner import jobs
 from uavmeta.runner.jobs import LOCK_FILE
 from uavmeta.runner.ray_sweep import (
     SweepError,
@@ -184,6 +185,9 @@ def test_sweep_merges_one_row_per_cell_and_seed_and_skips_finished_cells(tmp_pat
     )
     assert (out / "summary.png").stat().st_size > 1000
     assert not [p for p in out.rglob(".*") if p.name != LOCK_FILE]  # no temporary files left
+    for cell in (out / "cells").iterdir():  # written whole: no lock is held on a cell
+        with open(cell / LOCK_FILE) as f:
+            assert jobs._lock_key(f.fileno()) not in jobs._HELD_LOCKS
     # A cell whose table was lost (or cut short) is not finished: it runs again.
     cell = sorted((out / "cells").iterdir())[0]
     (cell / "metrics.parquet").write_bytes((cell / "metrics.parquet").read_bytes()[:100])

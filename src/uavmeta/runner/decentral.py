@@ -43,6 +43,7 @@ from uavmeta.runner.jobs import (
     check_replaceable,
     create_run_dir,
     new_run_doc,
+    release_run_dir,
 )
 from uavmeta.runner.ray_session import ray_session, serialized_size
 
@@ -320,7 +321,7 @@ def train_decentralised(
         with _learners(address, in_process, cfg_doc, seeds, n_drones) as learners:
             # Only now, with the learners up: a cluster that does not answer, or a stop
             # while Ray starts, leaves no run directory marked running.
-            create_run_dir(out, files, force)  # and holds its lock while this process runs
+            create_run_dir(out, files, force)  # and holds its lock until the run ends
             created = True
             placed = learners.call("where", [()] * n_drones)
             actors = learners.call("policy", [()] * n_drones)
@@ -411,6 +412,7 @@ def train_decentralised(
         "wall_s": wall,
     }
     write_json_atomic(final, out / "run.json")
+    release_run_dir(out)
     return final
 
 

@@ -48,6 +48,7 @@ __all__ = [
     "environment_info",
     "flat_params",
     "open_for_resume",
+    "release_run_dir",
     "require_entries",
     "run_dir_lock",
     "run_job",
@@ -230,9 +231,28 @@ def run_dir_lock(out):
     try:
         yield
     finally:
-        fd = _HELD_LOCKS.pop(key, None)
-        if fd is not None:
-            os.close(fd)  # closing the last descriptor releases the lock
+        _release(key)
+
+
+def _release(key: tuple[int, int]) -> None:
+    fd = _HELD_LOCKS.pop(key, None)
+    if fd is not None:
+        os.close(fd)  # closing the last descriptor releases the lock
+
+
+def release_run_dir(out) -> None:
+    """Let go of the lock this process holds on run directory `out` (`create_run_dir`
+    takes it, so that no other process can step in before the run starts); for a
+    directory written whole, with no `run_job` to follow."""
+    try:
+        fd = os.open(Path(out) / LOCK_FILE, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        key = _lock_key(fd)
+    finally:
+        os.close(fd)
+    _release(key)
 
 
 def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
@@ -265,8 +285,8 @@ def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
                 out.unlink()
         os.replace(tmp, out)
     except BaseException:
-        if lock is not None and (fd := _HELD_LOCKS.pop(lock, None)) is not None:
-            os.close(fd)
+        if lock is not None:
+            _release(lock)
         shutil.rmtree(tmp, ignore_errors=True)
         raise
 

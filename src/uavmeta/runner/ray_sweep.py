@@ -336,7 +336,7 @@ def cell_rows(cell: Cell, result: dict) -> list[dict]:
 
 def _write_cell(out: Path, cell: Cell, result: dict) -> list[dict]:
     """Write ``out/cells/<id>/`` atomically (cell.json, metrics.parquet); return its rows."""
-    from uavmeta.runner.jobs import create_run_dir
+    from uavmeta.runner.jobs import create_run_dir, release_run_dir
     from uavmeta.runner.metrics import metrics_table
 
     rows = cell_rows(cell, result)
@@ -358,6 +358,7 @@ def _write_cell(out: Path, cell: Cell, result: dict) -> list[dict]:
         "metrics.parquet": buf.getvalue(),
     }
     create_run_dir(out / CELLS_DIR / cell.id, files, force=True)
+    release_run_dir(out / CELLS_DIR / cell.id)  # written whole: a grid's cells hold no fds
     return rows
 
 

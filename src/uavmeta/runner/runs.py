@@ -42,8 +42,8 @@ from uavmeta.runner.jobs import (
     new_run_doc,
     open_for_resume,
     read_run_json,
+    release_run_dir,
     require_entries,
-    run_dir_lock,
     run_job,
     stored_resume_command,
     unflat_params,
@@ -158,9 +158,11 @@ def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: boo
     # run.json from the start (not yet complete), so that the directory is a run's
     running = json_bytes({**doc, "status": "running"})
     create_run_dir(out, {"config.yaml": _config_yaml(cfg), "run.json": running}, force)
-    with run_dir_lock(out):  # taken by create_run_dir; released once the files are in
+    try:
         _final_files(out, cfg, algo, seeds, params, table)
         write_json_atomic(doc, out / "run.json")
+    finally:
+        release_run_dir(out)  # create_run_dir took its lock
     return doc
 
 
