@@ -421,12 +421,19 @@ def test_a_hand_edited_run_json_or_config_is_refused_naming_the_file_and_entry(i
         res = _cli(["evaluate", str(run)])
         assert res.exit_code == 2, (name, res.output)
         assert res.stderr.count("\n") == 1 and message in res.stderr, (name, res.stderr)
-    # One seed more in run.json than params.npz holds: the message says which disagree.
-    run = _edited_copy(base, "three_seeds", lambda d: d.update(seeds=[0, 1, 2]))
+    # Other seeds in run.json than the run trained: they would name other worlds.
+    run = _edited_copy(base, "other_seeds", lambda d: d.update(seeds=[5, 6]))
+    with pytest.raises(RunError, match=r"holds the seeds \[0, 1\], run.json lists \[5, 6\]"):
+        load_run(run)
+    # Networks in config.yaml that params.npz does not hold: the message says which disagree.
+    text = (base / "done" / "config.yaml").read_text()
+    wider = text.replace("actor_hidden:\n  - 16\n", "actor_hidden:\n  - 17\n", 1)
+    assert wider != text
+    run = _edited_copy(base, "wider", config_text=wider)
     with pytest.raises(
         RunError,
-        match=r"params.npz'.* has shape \[2, .*, but the run's "
-        r"config.yaml and run.json \(3 seeds\) call for \[3, ",
+        match=r"params.npz'.* has shape \[2, .*16\], but the run's "
+        r"config.yaml and run.json \(2 seeds\) call for \[2, .*17\]",
     ):
         load_run(run)
     # Parameters that are not finite are damage: a run that diverged is marked so.

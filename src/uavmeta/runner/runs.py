@@ -297,6 +297,12 @@ def load_run(path) -> Run:
     if not mfile.is_file():  # pyarrow's error would say only the path
         raise RunError(f"{str(path)!r}: {str(mfile)!r} is missing")
     table = pd.read_parquet(mfile)
+    trained = sorted(int(s) for s in pd.unique(table["seed"])) if "seed" in table else None
+    if trained is not None and trained != sorted(seeds):  # params.npz does not say
+        raise RunError(
+            f"{str(mfile)!r} holds the seeds {trained}, run.json lists {list(seeds)}: "
+            "the run's files do not belong together"
+        )
     if is_spec(info["algo"]):  # a learner of the user's own: its file must still load
         try:
             load_algorithm(info["algo"])
