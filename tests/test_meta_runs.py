@@ -425,7 +425,7 @@ def test_an_initialisation_folder_that_is_no_meta_run_is_refused_naming_it(tmp_p
     with pytest.raises(RunError, match="run.json.*unreadable"):
         read_run_json(tmp_path)
     (tmp_path / "run.json").write_text(json.dumps({"status": "complete"}))
-    with pytest.raises(RunError, match="run.json': the entry 'kind' is missing"):
+    with pytest.raises(RunError, match="not a meta-learning run"):
         read_run_json(tmp_path)
     (tmp_path / "run.json").write_text(json.dumps({"status": "complete", "kind": "train"}))
     with pytest.raises(RunError, match="is a train run; expected meta-train or pretrain"):

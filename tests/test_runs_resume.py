@@ -585,6 +585,47 @@ def _in_use_elsewhere(out: Path) -> bool:
     return res.stdout.strip() == "True"
 
 
+def test_a_run_saved_from_memory_loads_and_evaluates_also_without_a_kind(tmp_path):
+    """save_run after train_seeds writes a run that load_run reads back; a run.json of
+    a train run without ``kind`` (save_run wrote none before 2026-12-21) still loads."""
+    from uavmeta.runner.jobs import release_run_dir
+    from uavmeta.runner.runs import evaluate_run, load_run, save_run
+
+    cfg = load_config("paper", [*TINY, "train.iterations=3"])
+    params, metrics = train_seeds(cfg, "vdrl", [0, 1])
+    out = tmp_path / "saved"
+    save_run(out, cfg, "vdrl", [0, 1], params, metrics, info={})
+    run = load_run(out)
+    assert run.seeds == (0, 1) and evaluate_run(run, episodes=2)["seeds"] == 2
+    doc = json.loads((out / "run.json").read_text())
+    del doc["kind"]
+    (out / "run.json").write_text(json.dumps(doc))
+    assert load_run(out).algo == "vdrl"
+    # A directory that holds only the package's .lock (``rm runs/x/*`` keeps dot-files)
+    # is as empty as --force needs.
+    for f in out.iterdir():
+        if f.name != ".lock":
+            f.unlink()
+    release_run_dir(out)
+    save_run(out, cfg, "vdrl", [0, 1], params, metrics, info={}, force=True)
+    assert load_run(out).seeds == (0, 1)
+
+
+def test_the_error_line_of_a_failure_names_its_cause():
+    from uavmeta.runner.jobs import error_line
+
+    assert error_line(OSError(28, "No space left on device")) == (
+        "OSError: [Errno 28] No space left on device"
+    )
+    from_callback = RuntimeError(
+        "INTERNAL: CpuCallback error calling callback: Traceback (most recent call last):\n"
+        '  File "mine.py", line 3, in f\n    raise RuntimeError("my bug")\n'
+        "RuntimeError: my bug\n"
+    )
+    assert error_line(from_callback) == "RuntimeError: my bug"
+    assert error_line(ValueError()) == "ValueError"
+
+
 def test_stored_resume_command_points_at_the_run_where_it_is_now():
     from uavmeta.runner.jobs import stored_resume_command
 

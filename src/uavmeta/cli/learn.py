@@ -184,18 +184,13 @@ def check_learner(cfg, algo: str) -> None:
         return
     import jax
 
+    from uavmeta.runner.jobs import error_line
+
     try:
         jax.eval_shape(lambda k: trainer.run(trainer.init(k), 1), jax.random.key(0))
     except Exception as err:  # the user's code may raise anything while it is traced
-        fail(
-            f"--algo {algo}: one training iteration fails: {_one_line(err)}{_user_frame(err, algo)}"
-        )
-
-
-def _one_line(err: BaseException) -> str:
-    """``Type: message``, the message's first line only (JAX appends paragraphs)."""
-    text = str(err).strip().splitlines()
-    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
+        where = _user_frame(err, algo)
+        fail(f"--algo {algo}: one training iteration fails: {error_line(err)}{where}")
 
 
 def _user_frame(err: BaseException, algo: str) -> str:

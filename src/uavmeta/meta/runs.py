@@ -79,7 +79,9 @@ def read_complete_run_json(path: Path, kinds) -> dict:
 def read_run_json(path: Path, kinds=None) -> dict:
     """run.json of a meta-learning run directory (`uavmeta.runner.jobs.read_run_json`);
     RunError if absent, unreadable or of another kind."""
-    doc = read_job_json(path)  # it has a kind
+    doc = read_job_json(path)
+    if "kind" not in doc:
+        raise RunError(f"{str(path / 'run.json')!r}: not a meta-learning run")
     if kinds is not None and doc["kind"] not in kinds:
         raise RunError(
             f"{str(path)!r} is {with_article(doc['kind'])} run; expected {' or '.join(kinds)}"

@@ -161,7 +161,7 @@ def replace_refusal(out: Path) -> str | None:
         return (
             "is in use by another uavmeta process; --force replaces a run only once it has stopped"
         )
-    names = {p.name for p in out.iterdir()}
+    names = {p.name for p in out.iterdir()} - {LOCK_FILE}  # the package's own marker
     if names and not names.intersection(RUN_MARKERS):
         return (
             "holds files but no run.json, so it is not a run directory, and --force "
@@ -357,12 +357,11 @@ _RUN_JSON_ENTRIES = {
 
 def _check_run_doc(doc: dict, file: Path) -> None:
     """RunError naming the first entry of run.json `doc` of the wrong type
-    (`_RUN_JSON_ENTRIES`), or its missing ``kind``."""
+    (`_RUN_JSON_ENTRIES`). A missing ``kind`` is a train run's (`save_run` wrote none
+    before 2026-12-21)."""
     for key, (ok, what) in _RUN_JSON_ENTRIES.items():
         if key in doc and not ok(doc[key]):
             raise RunError(f"{str(file)!r}: {key!r} must be {what}, got {doc[key]!r}")
-    if "kind" not in doc:
-        raise RunError(f"{str(file)!r}: the entry 'kind' is missing")
 
 
 def require_entries(doc: dict, path, keys) -> None:
@@ -587,7 +586,7 @@ def run_job(
         )
 
     t_start = time.perf_counter()
-    with run_dir_lock(out), _failure_marked(doc, out, saved), ChunkRunner(on_stop) as runner:
+    with run_dir_lock(out), _failure_marked(doc, out, saved, hint), ChunkRunner(on_stop) as runner:
         status = _status_line(progress, job.desc)
         if host["state"] is None:
             # One compiled program, not one per eager op: a run's setup would otherwise
@@ -658,8 +657,20 @@ def run_job(
     return final
 
 
+def error_line(err: BaseException) -> str:
+    """``Type: message`` of `err` on one line (at most 300 characters). An error from
+    inside compiled code (a host callback's) carries a whole Python traceback in its
+    message, whose last line names the cause: that line is kept, not the first."""
+    lines = [line.strip() for line in str(err).strip().splitlines() if line.strip()]
+    if not lines:
+        return type(err).__name__
+    if len(lines) > 1 and any("Traceback (most recent call" in line for line in lines):
+        return lines[-1][:300]
+    return f"{type(err).__name__}: {lines[0]}"[:300]
+
+
 @contextlib.contextmanager
-def _failure_marked(doc: dict, out: Path, saved: dict):
+def _failure_marked(doc: dict, out: Path, saved: dict, hint: str):
     """Marks run.json ``status: failed`` when the block raises anything but a stop, a
     divergence (run.json says so already) or a refusal: a full disk or a bug in a
     learner, that would otherwise leave the run "running" ever after."""
@@ -668,15 +679,21 @@ def _failure_marked(doc: dict, out: Path, saved: dict):
     except (NonFiniteError, RunError):
         raise
     except Exception as err:
-        _mark_failed(doc, out, err, max(saved["iteration"], 0))
+        it = max(saved["iteration"], 0)
+        _mark_failed(doc, out, err, it)
+        print(
+            f"error: {doc.get('kind', 'run')} failed ({error_line(err)}); run.json marks "
+            f"{str(out)!r} failed with its last checkpoint at iteration {it}; once the cause "
+            f"is gone, resume with: {hint}",
+            file=sys.stderr,
+        )
         raise
 
 
 def _mark_failed(doc: dict, out: Path, err: Exception, iteration: int) -> None:
     """run.json says ``status: failed``, with the error's first line and the iteration
     of the last checkpoint, if it can still be written."""
-    line = (str(err).strip().splitlines() or [""])[0][:300]
-    failed = {**doc, "status": "failed", "error": f"{type(err).__name__}: {line}"}
+    failed = {**doc, "status": "failed", "error": error_line(err)}
     if iteration > 0:
         failed["iteration"] = iteration
     try:

@@ -144,6 +144,7 @@ def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: boo
     out = Path(out)
     table = metrics_table(metrics, seeds)
     doc = {
+        "kind": "train",
         "algo": algo,
         "seeds": [int(s) for s in seeds],
         "iterations": int(table["iteration"].max()),
