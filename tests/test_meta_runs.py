@@ -725,3 +725,9 @@ def test_adaptation_intervals_stay_within_what_each_quantity_can_be():
     assert 0.0 <= lo < s["convergence_iteration_mean"] < hi <= 200.0, s
     assert 0.0 <= s["final_G_ci95"][0] and s["final_G_ci95"][1] <= 1.0
     assert s["G_over_oracle_ci95"][0] >= 0.0
+    from uavmeta.meta.adapt import compare_adaptations
+
+    swapped = adaptation_summary(np.stack([rising, flat])[:, None, :], np.array([0.8, 1.0]), "y")
+    diff = compare_adaptations(s, swapped, resamples=200)["convergence_iteration"]
+    lo, hi = diff["difference_ci95"]
+    assert -200.0 <= lo < diff["difference_mean"] < hi <= 200.0, diff  # differences of 0..I

@@ -84,14 +84,14 @@ def sweep_cmd(
     todo = pending_cells(cells, out)
     if address is None and todo:
         _check_sweep_memory(todo)
-    from uavmeta.runner.jobs import signal_name
+    from uavmeta.runner.jobs import RunError, signal_name
     from uavmeta.runner.loop import stop_raises
 
     stop = None
     try:
         with stop_raises() as stop:  # a signal unwinds: tasks cancelled, local Ray shut down
             doc = run_sweep(grid, out, address=address, log=_stderr, tensorboard=tensorboard)
-    except RayUnavailable as err:
+    except (RayUnavailable, RunError) as err:  # RunError: another sweep runs in `out`
         fail(str(err))
     except KeyboardInterrupt:
         signum = (stop.signum if stop is not None else None) or signal.SIGINT

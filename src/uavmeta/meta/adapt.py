@@ -212,9 +212,13 @@ def compare_adaptations(a: dict, b: dict, resamples: int = 10_000) -> dict:
         theirs = ", ".join(f"{k} {a[k]} against {b[k]}" for k in shape if a[k] != b[k])
         raise ValueError(f"the studies are not paired: {theirs}")
     out: dict = {"a_init": a["init"], "b_init": b["init"], "curves": a["tasks"] * a["seeds"]}
+    n_i = float(a["iterations"])
+    # what a difference can be: of iteration counts in 0..I, of G in [0, 1]
+    spans = {"convergence_iteration": n_i, "iterations_to_95pct_oracle": n_i, "final_G": 1.0}
     for name in COMPARED:
         x, y = finite_pairs(a["per_curve"][name], b["per_curve"][name])
-        m, lo, hi = mean_ci95(x - y)
+        span = spans.get(name)
+        m, lo, hi = mean_ci95(x - y, None if span is None else (-span, span))
         ratio, r_lo, r_hi = ratio_of_means_ci95(x, y, resamples)
         out[name] = {
             "a_mean": _mean(x),

@@ -465,7 +465,15 @@ def run_sweep(
     sweep document (also ``OUT/sweep.json``, without ``table``): counts of cells ran,
     skipped and failed, the paths written, the wall time and the merged ``table``.
     """
+    from uavmeta.runner.jobs import run_dir_lock
+
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with run_dir_lock(out):  # a second sweep on `out` would train and write every cell again
+        return _run_sweep(grid, out, address, executor, log, tensorboard)
+
+
+def _run_sweep(grid, out: Path, address, executor, log, tensorboard) -> dict:
     cells = expand_cells(grid)
     t0 = time.perf_counter()
     rows: dict[str, list[dict]] = {}
