@@ -563,6 +563,10 @@ def test_a_run_directory_in_use_is_neither_replaced_nor_resumed_by_another_proce
             with run_dir_lock(out):
                 pass
         assert _json.loads((out / "run.json").read_text())["status"] == "running"
+        from uavmeta.runner.runs import load_run  # evaluate's reader: wait, not --resume
+
+        with pytest.raises(RunError, match="is still training in another process; wait"):
+            load_run(out)
     finally:
         proc.kill()
         proc.wait()

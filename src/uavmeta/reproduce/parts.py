@@ -91,6 +91,7 @@ class Store:
         """``missing``, ``complete`` or ``incomplete`` for a run-directory part; PartError
         if it was made with another config or identity."""
         from uavmeta.runner.checkpoints import config_differences, differ_phrase
+        from uavmeta.runner.jobs import in_use
 
         path = self.path(name)
         if not path.exists():
@@ -110,6 +111,8 @@ class Store:
             )
         if doc.get("status") == "complete":
             return "complete"
+        if in_use(path):
+            raise PartError(f"{path}: being computed by another process right now; wait for it")
         if not self.resume:
             raise PartError(
                 f"{path}: interrupted (status {doc.get('status')}); "

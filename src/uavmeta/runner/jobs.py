@@ -47,6 +47,7 @@ __all__ = [
     "create_run_dir",
     "environment_info",
     "flat_params",
+    "in_use",
     "open_for_resume",
     "release_run_dir",
     "require_entries",
@@ -180,6 +181,11 @@ _HELD_LOCKS: dict[tuple[int, int], int] = {}
 def _lock_key(fd: int) -> tuple[int, int]:
     st = os.fstat(fd)
     return st.st_dev, st.st_ino
+
+
+def in_use(out) -> bool:
+    """True when another process runs the directory `out` right now (holds its lock)."""
+    return _in_use(Path(out))
 
 
 def _in_use(out: Path) -> bool:

@@ -39,6 +39,7 @@ from uavmeta.runner.jobs import (
     create_run_dir,
     environment_info,
     flat_params,
+    in_use,
     new_run_doc,
     open_for_resume,
     read_run_json,
@@ -283,6 +284,8 @@ def load_run(path) -> Run:
             f"{info.get('iteration', '?')}, its last good checkpoint (docs/runs.md); train it "
             "again with smaller step sizes and --force"
         )
+    if status != "complete" and in_use(path):
+        raise RunError(f"{str(path)!r} is still training in another process; wait for it")
     if status != "complete":
         raise RunError(
             f"{str(path)!r} is not complete (status {status}); resume it with: "
