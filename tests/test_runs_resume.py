@@ -25,6 +25,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from _subproc import another_process_holding
 from uavmeta.algos.train import train_seeds
 from uavmeta.config import load_config
 from uavmeta.runner.checkpoints import (
@@ -546,17 +547,7 @@ def test_a_run_directory_in_use_is_neither_replaced_nor_resumed_by_another_proce
     from uavmeta.runner.jobs import RunError, create_run_dir, release_run_dir, run_dir_lock
 
     out = tmp_path / "run"
-    holder = (
-        "import sys, time\n"
-        "from uavmeta.runner.jobs import create_run_dir\n"
-        f'create_run_dir({str(out)!r}, {{\'run.json\': b\'{{"status": "running", '
-        f'"kind": "train", "algo": "vdrl", "seeds": [0]}}\'}})\n'
-        "print('ready', flush=True)\n"
-        "time.sleep(60)\n"
-    )
-    proc = subprocess.Popen([sys.executable, "-c", holder], stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout.readline().strip() == "ready"
+    with another_process_holding(out, create=True):
         with pytest.raises(RunError, match="in use by another uavmeta process"):
             create_run_dir(out, {"run.json": b"{}"}, force=True)
         with pytest.raises(RunError, match="in use by another uavmeta process"):
@@ -567,9 +558,6 @@ def test_a_run_directory_in_use_is_neither_replaced_nor_resumed_by_another_proce
 
         with pytest.raises(RunError, match="is still training in another process; wait"):
             load_run(out)
-    finally:
-        proc.kill()
-        proc.wait()
     with run_dir_lock(out):  # the kernel released the killed process's lock
         pass
     create_run_dir(out, {"run.json": b"{}"}, force=True)

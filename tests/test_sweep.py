@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from _subproc import another_process_holding
 from uavmeta.cli import app
 from uavmeta.runner import jobs
 from uavmeta.runner.jobs import LOCK_FILE
@@ -282,28 +283,12 @@ def test_a_stopped_sweep_shuts_its_executor_and_prints_the_command_that_continue
 
 
 def test_a_second_sweep_on_the_same_out_is_refused_while_the_first_runs(tmp_path):
-    import subprocess
-    import sys
-
     from uavmeta.runner.jobs import RunError
 
     out = tmp_path / "sweep"
     out.mkdir()
-    holder = (
-        "import pathlib, time\n"
-        "from uavmeta.runner.jobs import run_dir_lock\n"
-        f"with run_dir_lock(pathlib.Path({str(out)!r})):\n"
-        "    print('ready', flush=True)\n"
-        "    time.sleep(60)\n"
-    )
-    proc = subprocess.Popen([sys.executable, "-c", holder], stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout.readline().strip() == "ready"
+    with another_process_holding(out):
         spec = _grid(tmp_path, algorithms=["greedy"], seeds=1, iterations=2, set=TINY_SET)
-        grid = load_grid(spec)
         with pytest.raises(RunError, match="in use by another uavmeta process"):
-            run_sweep(grid, out, executor=in_process_executor, log=lambda _: None)
+            run_sweep(load_grid(spec), out, executor=in_process_executor, log=lambda _: None)
         assert not (out / "cells").exists()
-    finally:
-        proc.kill()
-        proc.wait()
