@@ -569,10 +569,7 @@ def test_a_run_directory_in_use_is_neither_replaced_nor_resumed_by_another_proce
 
 def _in_use_elsewhere(out: Path) -> bool:
     """Whether another process finds run directory `out` in use (a fresh interpreter)."""
-    code = (
-        "import pathlib; from uavmeta.runner.jobs import _in_use; "
-        f"print(_in_use(pathlib.Path({str(out)!r})))"
-    )
+    code = f"from uavmeta.runner.jobs import in_use; print(in_use({str(out)!r}))"
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return res.stdout.strip() == "True"
 

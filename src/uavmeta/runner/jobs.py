@@ -158,7 +158,7 @@ def replace_refusal(out: Path) -> str | None:
     target = out.resolve()
     if here is not None and (target == here or target in here.parents):
         return "is the working directory or a folder above it; name a new folder"
-    if _in_use(out):
+    if in_use(out):
         return (
             "is in use by another uavmeta process; --force replaces a run only once it has stopped"
         )
@@ -184,14 +184,10 @@ def _lock_key(fd: int) -> tuple[int, int]:
 
 
 def in_use(out) -> bool:
-    """True when another process runs the directory `out` right now (holds its lock)."""
-    return _in_use(Path(out))
-
-
-def _in_use(out: Path) -> bool:
-    """True when another process holds the lock of run directory `out` (`run_dir_lock`)."""
+    """True when another process runs the directory `out` right now: it holds the lock
+    of `run_dir_lock`."""
     try:
-        fd = os.open(out / LOCK_FILE, os.O_RDONLY)
+        fd = os.open(Path(out) / LOCK_FILE, os.O_RDONLY)
     except OSError:
         return False  # no lock file: an older run, or nobody ever ran here
     try:
@@ -281,11 +277,7 @@ def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
             if not force:
                 raise RunError(f"--out: {str(out)!r} exists; pass --force to replace it")
             if out.is_dir():
-                if _in_use(out):
-                    raise RunError(
-                        f"--out: {str(out)!r} is in use by another uavmeta process; --force "
-                        "replaces a run only once it has stopped"
-                    )
+                check_replaceable(out, force)  # again: another process may have started
                 shutil.rmtree(out)
             else:
                 out.unlink()
@@ -331,7 +323,8 @@ def _is_number(v) -> bool:
 def _is_relative_file(v) -> bool:
     if not isinstance(v, str) or v == "":
         return False
-    return not Path(v).is_absolute() and ".." not in Path(v).parts
+    p = Path(v)
+    return not p.is_absolute() and ".." not in p.parts
 
 
 # The entries of run.json that the package reads back: what each must be. A run.json
@@ -591,6 +584,12 @@ def run_job(
             file=sys.stderr,
         )
 
+    def chunk_args(runner, i0: int, i1: int) -> tuple:
+        # The chunk's end is data: a chunk that starts off the grid of multiples of
+        # `chunk` (a resume with another chunk length) stops where it should.
+        inputs = () if job.inputs is None else (runner.call(job.inputs, i0),)
+        return (np.int32(i1), *inputs)
+
     t_start = time.perf_counter()
     with run_dir_lock(out), _failure_marked(doc, out, saved, hint), ChunkRunner(on_stop) as runner:
         status = _status_line(progress, job.desc)
@@ -602,8 +601,7 @@ def run_job(
         bounds = chunk_bounds(start, job.total, job.chunk)
         if bounds:
             advance = jax.jit(job.advance)
-            i0, i1 = bounds[0]
-            first = (np.int32(i1),) + (() if job.inputs is None else (runner.call(job.inputs, i0),))
+            first = chunk_args(runner, *bounds[0])
             compiled = runner.call(
                 lambda: advance.lower(host["state"], *first).compile(), status=status
             )
@@ -617,9 +615,7 @@ def run_job(
             )
         last_ckpt = time.monotonic()
         for i0, i1 in bounds:
-            # The chunk's end is data: a chunk that starts off the grid of multiples
-            # of `chunk` (a resume with another chunk length) stops where it should.
-            args = (np.int32(i1),) + (() if job.inputs is None else (runner.call(job.inputs, i0),))
+            args = chunk_args(runner, i0, i1)
             new_state, metrics = runner.call(
                 lambda st=host["state"], a=args: jax.tree.map(np.asarray, compiled(st, *a))
             )
@@ -697,8 +693,8 @@ def _failure_marked(doc: dict, out: Path, saved: dict, hint: str):
 
 
 def _mark_failed(doc: dict, out: Path, err: Exception, iteration: int) -> None:
-    """run.json says ``status: failed``, with the error's first line and the iteration
-    of the last checkpoint, if it can still be written."""
+    """run.json says ``status: failed``, with `error_line` of the error and the
+    iteration of the last checkpoint, if it can still be written."""
     failed = {**doc, "status": "failed", "error": error_line(err)}
     if iteration > 0:
         failed["iteration"] = iteration

@@ -284,9 +284,9 @@ def load_run(path) -> Run:
             f"{info.get('iteration', '?')}, its last good checkpoint (docs/runs.md); train it "
             "again with smaller step sizes and --force"
         )
-    if status != "complete" and in_use(path):
-        raise RunError(f"{str(path)!r} is still training in another process; wait for it")
     if status != "complete":
+        if in_use(path):
+            raise RunError(f"{str(path)!r} is still training in another process; wait for it")
         raise RunError(
             f"{str(path)!r} is not complete (status {status}); resume it with: "
             + stored_resume_command(info, path)
