@@ -12,6 +12,7 @@ from scipy.special import stdtrit
 
 __all__ = [
     "G_BOUNDS",
+    "RATIO_BOUNDS",
     "cluster_bootstrap_ci95",
     "finite_pairs",
     "mean_ci95",
@@ -22,6 +23,9 @@ __all__ = [
 G_BOUNDS = (0.0, 1.0)
 """The range of the team utility G (a share of users served): its intervals are clipped
 to it."""
+RATIO_BOUNDS = (0.0, math.inf)
+"""The range of a ratio of non-negative quantities (G / oracle G: a G can exceed a
+best-found oracle's, so it has no upper bound)."""
 
 
 def t_quantile_975(df: int) -> float:

@@ -202,11 +202,8 @@ def _user_frame(err: BaseException, algo: str) -> str:
         return ""
     from pathlib import Path
 
-    mine = [
-        f
-        for f in traceback.extract_tb(err.__traceback__)
-        if Path(f.filename).resolve() == Path(file).resolve()
-    ]
+    own = Path(file).resolve()
+    mine = [f for f in traceback.extract_tb(err.__traceback__) if Path(f.filename).resolve() == own]
     return f" (at {mine[-1].filename}:{mine[-1].lineno} in {mine[-1].name})" if mine else ""
 
 

@@ -235,12 +235,11 @@ def pretrain_cmd(
                 "only run.* may be set)"
             )
         from uavmeta.config import ConfigError, apply_overrides, config_from_dict
-        from uavmeta.meta.runs import load_init, read_complete_run_json
+        from uavmeta.meta.runs import load_init
         from uavmeta.runner.jobs import RunError
 
         try:  # complete and whole, as --init wants it: pre-training is its twin
-            mdoc = read_complete_run_json(meta, kinds=("meta-train",))
-            _, cfg, _, _ = load_init(meta)
+            mdoc, cfg, _, _ = load_init(meta, kinds=("meta-train",))
             cfg = config_from_dict(apply_overrides(cfg.model_dump(mode="json"), run_ov))
         except (RunError, ConfigError) as err:
             fail(f"--meta: {err}")

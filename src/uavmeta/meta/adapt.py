@@ -28,7 +28,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -129,7 +128,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
     iterations and the per-curve values.
     """
     from uavmeta.runner.metrics import convergence_iteration, tail_mean
-    from uavmeta.stats import G_BOUNDS, mean_ci95
+    from uavmeta.stats import G_BOUNDS, RATIO_BOUNDS, mean_ci95
 
     c = np.asarray(curves, dtype=float)
     n_t, n_s, n_i = c.shape
@@ -160,7 +159,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
         **stat("iterations_to_95pct_oracle", reach, counts),
         "reached_95pct_oracle": int(n_reach),
         **stat("final_G", final, G_BOUNDS),
-        **stat("G_over_oracle", ratio, (0.0, math.inf)),
+        **stat("G_over_oracle", ratio, RATIO_BOUNDS),
         "oracle_G_mean": float(np.mean(oracle_g)),
         "tasks": int(n_t),
         "seeds": int(n_s),

@@ -91,8 +91,9 @@ def read_run_json(path: Path, kinds=None) -> dict:
     return doc
 
 
-def load_init(path) -> tuple[dict, Any, dict, dict]:
-    """A complete meta-train or pretrain run: (run.json, config, init params, tasks).
+def load_init(path, kinds=("meta-train", "pretrain")) -> tuple[dict, Any, dict, dict]:
+    """A complete meta-train or pretrain run (one of `kinds`): (run.json, config, init
+    params, tasks).
 
     tasks: ``{"keys": [M, J, 2] uint32, "fingerprints": [M, J]}``. RunError (one line)
     for anything else: not a run, not complete, missing or damaged files.
@@ -102,7 +103,7 @@ def load_init(path) -> tuple[dict, Any, dict, dict]:
     from uavmeta.config import ConfigError, config_from_file
 
     path = Path(path)
-    doc = read_complete_run_json(path, kinds=("meta-train", "pretrain"))
+    doc = read_complete_run_json(path, kinds=kinds)
     try:
         cfg = config_from_file(path / "config.yaml", run_dir=True)
     except ConfigError as err:
@@ -131,22 +132,22 @@ def _check_task_record(path: Path, doc: dict, cfg, tasks: dict) -> None:
     on its J tasks per meta-iteration and M meta-iterations (an edited or mixed-up file
     would make its twin, pre-training, see other tasks than it did)."""
     m, j = cfg.meta.meta_iterations, cfg.meta.tasks
-    found = {
-        "run.json": f"{doc.get('meta_iterations', m)} meta-iterations of "
-        f"{doc.get('tasks', j)} tasks",
-        "tasks.npz": f"keys of shape {list(np.shape(tasks['keys']))} and fingerprints of "
-        f"shape {list(np.shape(tasks['fingerprints']))}",
-    }
-    expect = {
-        "run.json": f"{m} meta-iterations of {j} tasks",
-        "tasks.npz": f"keys of shape {[m, j, 2]} and fingerprints of shape {[m, j]}",
-    }
-    for name in found:
-        if found[name] != expect[name]:
-            raise RunError(
-                f"{str(path)!r}: config.yaml says meta.meta_iterations={m} and meta.tasks={j},"
-                f" but {name} has {found[name]}; the run's files do not belong together"
-            )
+    keys, prints = np.shape(tasks["keys"]), np.shape(tasks["fingerprints"])
+    disagree = None
+    if (doc.get("meta_iterations", m), doc.get("tasks", j)) != (m, j):
+        disagree = (
+            f"run.json has {doc.get('meta_iterations', m)} meta-iterations of "
+            f"{doc.get('tasks', j)} tasks"
+        )
+    elif (keys, prints) != ((m, j, 2), (m, j)):
+        disagree = (
+            f"tasks.npz has keys of shape {list(keys)} and fingerprints of shape {list(prints)}"
+        )
+    if disagree is not None:
+        raise RunError(
+            f"{str(path)!r}: config.yaml says meta.meta_iterations={m} and meta.tasks={j},"
+            f" but {disagree}; the run's files do not belong together"
+        )
 
 
 # ----------------------------------------------------------------------------- plots

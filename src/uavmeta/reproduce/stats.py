@@ -13,6 +13,7 @@ import numpy as np
 
 from uavmeta.stats import (
     G_BOUNDS,
+    RATIO_BOUNDS,
     finite_pairs,
     mean_ci95,
     ratio_of_means_ci95,
@@ -51,7 +52,7 @@ def share_interval(values) -> dict:
 def ratio_interval(values) -> dict:
     """`interval` of a ratio of non-negative quantities (G / oracle G), clipped below at
     0: a G can exceed a best-found oracle's, so there is no upper bound."""
-    return interval(values, bounds=(0.0, math.inf))
+    return interval(values, bounds=RATIO_BOUNDS)
 
 
 def count_interval(values, most: int) -> dict:
