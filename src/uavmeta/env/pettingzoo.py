@@ -88,18 +88,7 @@ def env(
     `reward` ``"team"`` or ``"individual"``; `render_mode` None or ``"rgb_array"``.
     The module docstring says what each means, and what agents observe and do.
     """
-    return wrappers.OrderEnforcingWrapper(raw_env(preset, overrides, seed, reward, render_mode))
-
-
-def raw_env(
-    preset: str = "paper",
-    overrides: list[str] | tuple[str, ...] | str = (),
-    seed: int = 0,
-    reward: str = "team",
-    render_mode: str | None = None,
-) -> UavmetaAEC:
-    """The bare AEC environment, with the arguments of `env`."""
-    return UavmetaAEC(preset, overrides, seed, reward, render_mode)
+    return wrappers.OrderEnforcingWrapper(UavmetaAEC(preset, overrides, seed, reward, render_mode))
 
 
 class UavmetaAEC(AECEnv):
@@ -265,3 +254,7 @@ class UavmetaAEC(AECEnv):
 
     def close(self) -> None:
         pass
+
+
+raw_env = UavmetaAEC
+"""The bare AEC environment (PettingZoo's name for it), with the arguments of `env`."""
