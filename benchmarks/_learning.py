@@ -40,7 +40,7 @@ def train_variant(
     """
     from uavmeta._host import cpu_info
     from uavmeta.algos.train import train_seeds
-    from uavmeta.runner.metrics import convergence_iteration, tail_mean
+    from uavmeta.runner.metrics import convergence_iteration, tail_length, tail_mean
 
     cfg = load_config(preset, overrides)
     t0 = time.perf_counter()
@@ -54,7 +54,7 @@ def train_variant(
         "trained_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "cpu": dict(cpu_info()),
     }
-    tail = max(1, int(round(0.1 * g.shape[1])))
+    tail = tail_length(g.shape[1])
     for name in extra:  # one mean over every seed's last 10%, as before
         out[name] = float(np.asarray(metrics[name])[:, -tail:].mean())
     return out

@@ -83,10 +83,12 @@ def test_saved_run_reloads_and_evaluates_to_the_same_numbers(tmp_path):
     doc = train_run(cfg, "vdrl", [3, 4], out, progress=False)
     for f in ("run.json", "config.yaml", "metrics.parquet", "params.npz", "curve.png"):
         assert (out / f).is_file(), f
-    # strict JSON: with no seed converged the mean convergence iteration is null, not NaN
+    # strict JSON: a seed that did not converge has the convergence iteration null, and
+    # counts as the 30 iterations in the mean
     on_disk = json.loads((out / "run.json").read_text(), parse_constant=_refuse_constant)
     assert doc["summary"]["converged_seeds"] == 0  # 30 iterations: too short to settle
-    assert on_disk["summary"]["convergence_mean"] is None
+    assert on_disk["summary"]["convergence_iteration"] == [None, None]
+    assert on_disk["summary"]["convergence_mean"] == 30.0
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp left
     run = load_run(out)
     assert run.algo == "vdrl" and run.seeds == (3, 4) and len(run.metrics) == 2 * 30
@@ -121,9 +123,11 @@ def test_cli_train_evaluate_and_bad_input(tmp_path):
     res = r.invoke(app, ["evaluate", str(out), "--episodes", "4", "--json"])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.output.strip().splitlines()[-1])
-    assert set(doc) == {"algo", "G_mean", "G_ci95", "episodes", "seeds"}
+    assert set(doc) == {"algo", "G_mean", "G_ci95", "episodes", "seeds", "G_by_seed"}
     assert doc["algo"] == "random" and doc["seeds"] == 2 and doc["episodes"] == 4
     assert doc["G_ci95"][0] <= doc["G_mean"] <= doc["G_ci95"][1]
+    assert list(doc["G_by_seed"]) == ["0", "1"]  # per seed, for paired comparisons
+    assert np.mean(list(doc["G_by_seed"].values())) == pytest.approx(doc["G_mean"])
     for bad, name in (
         (["train", "--algo", "ppo", "--out", str(tmp_path / "x")], "--algo"),
         (["train", "--seeds", "0", "--out", str(tmp_path / "x")], "--seeds"),
@@ -166,7 +170,14 @@ def test_a_learner_at_vdrls_step_sizes_is_told_its_own_pick(tmp_path, monkeypatc
     assert note("paper_ippo", []) is None  # already its pick
     assert note("paper", ["algo.name=ippo", "train.actor_lr=0.05"]) is None  # chosen
     assert note("paper", ["algo.name=qmix"]) is None  # QMIX's pick is VD-RL's
-    assert note("paper", ["algo.name=vdrl"]) is None and note("physical", ["algo.name=iac"]) is None
+    assert note("paper", ["algo.name=vdrl"]) is None
+    # a world of one's own that extends paper carries VD-RL's step sizes too
+    world = tmp_path / "mine.yaml"
+    world.write_text("extends: paper\nworld:\n  n_drones: 3\n")
+    said = note(str(world), ["algo.name=ippo"])
+    assert "--set train.actor_lr=0.001 --set train.critic_lr=0.003" in said
+    world.write_text("extends: paper\ntrain:\n  actor_lr: 0.02\n")
+    assert note(str(world), ["algo.name=ippo"]) is None  # step sizes of its own
     # The command says it once the run starts; a refused command says only its error.
     sets = sum([["--set", s] for s in TINY], [])
     args = ["train", "--algo", "iac", "--seeds", "1", "--iterations", "2", *sets]

@@ -304,6 +304,17 @@ def test_report_has_one_row_per_claim_with_the_agreement_rule():
         assert f"![{name}](./{name}.png)" in text
 
 
+def test_a_value_inside_an_interval_that_also_holds_zero_is_inconclusive():
+    # "53.8% faster" against +4.6% [-87.1%, +53.9%]: the interval cannot tell the
+    # paper's effect from none, so it does not count as agreeing
+    wide = Claim("faster", "f", 0.538, _iv(0.046, -0.871, 0.539), "%", +1)
+    assert wide.value_agrees() == "inconclusive" and wide.direction_agrees() == "no"
+    narrow = Claim("faster", "f", 0.538, _iv(0.5, 0.3, 0.6), "%", +1)
+    assert narrow.value_agrees() == "yes"
+    no_effect = Claim("equal", "f", 0.0, _iv(-0.018, -0.069, 0.034), "%", None)
+    assert no_effect.value_agrees() == "yes"  # the paper claims no effect: 0 is its value
+
+
 def test_claim_rule_on_a_decreasing_trend():
     c = Claim("concave", "f", None, _iv(-0.1, -0.2, -0.01), "x", -1)
     assert c.value_agrees() == "n/a" and c.direction_agrees() == "yes"

@@ -162,6 +162,17 @@ def train_cmd(
         f"{plural(seeds, 'seed')}; converged {s['converged_seeds']}/{seeds}; "
         f"{doc['wall_s']:.1f} s; wrote {out}"
     )
+    if all(g == 0.0 for g in s["final_G"]) and algo != "stay_home":
+        # a world where nothing can be served (a mission too short to reach any cluster,
+        # say) trains to G = 0 without a fault; `info` says why
+        where = "" if preset == "paper" else f" --preset {shlex.quote(preset)}"
+        sets = "".join(f" --set {shlex.quote(o)}" for o in overrides or [])
+        print(
+            "warning: no seed served a single request over its last 10% of iterations "
+            f"(final G 0); `uavmeta info{where}{sets}` tells whether the world lets any drone "
+            "serve",
+            file=sys.stderr,
+        )
 
 
 def check_learner(cfg, algo: str) -> None:
@@ -208,25 +219,32 @@ def _user_frame(err: BaseException, algo: str) -> str:
 
 
 def step_size_note(cfg, preset: str, overrides: list[str]) -> str | None:
-    """One line for a learner about to train at step sizes other than its own pick of
-    the step-size sweep, as ``--preset paper --algo ippo`` does (the `paper` preset
-    carries VD-RL's pick; the bundled preset ``paper_<algo>`` carries each other
-    learner's). None when there is nothing to say: another preset, no ``paper_<algo>``
-    preset, step sizes set on the command line, or already the learner's pick."""
+    """One line for a learner about to train at VD-RL's pick of the step-size sweep
+    rather than its own, as ``--preset paper --algo ippo`` does, or a world of one's own
+    that ``extends: paper`` (the `paper` preset carries VD-RL's pick; the bundled preset
+    ``paper_<algo>`` carries each other learner's). None when there is nothing to say:
+    no ``paper_<algo>`` preset, step sizes set on the command line or in the preset to
+    other values, or already the learner's pick."""
     from uavmeta.config import list_presets, load_config
 
     own = f"paper_{cfg.algo.name}"
-    if preset != "paper" or own not in list_presets():
+    if own not in list_presets():
         return None
     if any(o.startswith(("train.actor_lr=", "train.critic_lr=")) for o in overrides):
         return None
-    pick, have = load_config(own).train, cfg.train
-    if (have.actor_lr, have.critic_lr) == (pick.actor_lr, pick.critic_lr):
+    pick, vdrl, have = load_config(own).train, load_config("paper").train, cfg.train
+    steps = (have.actor_lr, have.critic_lr)
+    if steps != (vdrl.actor_lr, vdrl.critic_lr) or steps == (pick.actor_lr, pick.critic_lr):
         return None
+    use = (
+        f"--preset {own}"
+        if preset == "paper"
+        else f"--set train.actor_lr={pick.actor_lr:g} --set train.critic_lr={pick.critic_lr:g}"
+    )
     return (
         f"note: {cfg.algo.name} trains at VD-RL's step sizes (train.actor_lr={have.actor_lr:g}, "
         f"train.critic_lr={have.critic_lr:g}); its own pick of the step-size sweep is "
-        f"--preset {own} (actor {pick.actor_lr:g}, critic {pick.critic_lr:g}; docs/learning.md)"
+        f"{use} (actor {pick.actor_lr:g}, critic {pick.critic_lr:g}; docs/learning.md)"
     )
 
 

@@ -127,18 +127,18 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
     final_G (mean of the last 10% of iterations), G_over_oracle, plus tasks, seeds,
     iterations and the per-curve values.
     """
-    from uavmeta.runner.metrics import convergence_iteration, tail_mean
+    from uavmeta.runner.metrics import convergence_counted, tail_mean
     from uavmeta.stats import G_BOUNDS, RATIO_BOUNDS, mean_ci95
 
     c = np.asarray(curves, dtype=float)
     n_t, n_s, n_i = c.shape
-    conv, reach, final, ratio = [], [], [], []
-    n_conv = n_reach = 0
+    counted, converged = convergence_counted(c.reshape(n_t * n_s, n_i))
+    conv = [int(x) for x in counted]
+    n_conv = int(converged.sum())
+    reach, final, ratio = [], [], []
+    n_reach = 0
     for t in range(n_t):
         for s in range(n_s):
-            it = convergence_iteration(c[t, s])
-            n_conv += it is not None
-            conv.append(n_i if it is None else it)
             r = iterations_to_target(c[t, s], fraction * float(oracle_g[t]))
             n_reach += r is not None
             reach.append(n_i if r is None else r)

@@ -43,6 +43,7 @@ from uavmeta.reproduce.stats import (
     share_interval,
     slope,
 )
+from uavmeta.runner.metrics import convergence_counted, tail_mean
 from uavmeta.stats import G_BOUNDS
 
 __all__ = ["FIGURES", "FigureResult", "write_figure"]
@@ -142,22 +143,9 @@ def _curves_table(curves: dict, name_col: str, unit_col: str, units=None) -> pd.
     return pd.concat(frames, ignore_index=True)
 
 
-def _tail(curves, frac: float = 0.1) -> np.ndarray:
+def _tail(curves) -> np.ndarray:
     """Mean of the last 10% of every curve [R, I] -> [R] (the runs' final G)."""
-    c = np.asarray(curves, dtype=float)
-    return c[:, -max(1, int(round(frac * c.shape[1]))) :].mean(1)
-
-
-def _convergence(curves) -> tuple[np.ndarray, int]:
-    """Convergence iteration of every curve [R, I] (`convergence_iteration`; one that
-    does not converge counts as I) -> ([R], how many converged)."""
-    from uavmeta.runner.metrics import convergence_iteration
-
-    c = np.asarray(curves, dtype=float)
-    its = [convergence_iteration(row) for row in c]
-    return np.array([c.shape[1] if i is None else i for i in its], float), sum(
-        i is not None for i in its
-    )
+    return tail_mean(np.asarray(curves, dtype=float))
 
 
 def _drone(n: int) -> str:
@@ -437,13 +425,13 @@ def convergence(ctx: Context) -> FigureResult:
     oracle = np.array([o["G"] for o in oracle_of_seeds(ctx, n)])
     data = _curves_table(curves, "algo", "seed", np.asarray(ctx.seeds))
     finals = {k: _tail(c) for k, c in curves.items()}
-    convs = {k: _convergence(c) for k, c in curves.items()}
+    convs = {k: convergence_counted(c) for k, c in curves.items()}
     per_algo = {
         k: {
             "final_G": share_interval(finals[k]),
             "G_over_oracle": ratio_interval(finals[k] / oracle),
             "convergence_iteration": count_interval(convs[k][0], curves[k].shape[1]),
-            "converged": int(convs[k][1]),
+            "converged": int(convs[k][1].sum()),
         }
         for k in curves
     }
@@ -458,7 +446,7 @@ def convergence(ctx: Context) -> FigureResult:
         "as_written_over_iac": paired_gain(finals["as_written"], finals["iac"]),
         "vdrl_faster_than_qmix": paired_speedup(convs["vdrl"][0], convs["qmix"][0]),
         "vdrl_faster_than_iac": paired_speedup(convs["vdrl"][0], convs["iac"][0]),
-        "note": "convergence: docs/learning.md rule; a run that does not converge counts as I",
+        "note": "convergence: docs/model.md section 5.12; a run that does not converge counts as I",
     }
 
     def draw():
@@ -693,7 +681,7 @@ def meta_convergence(ctx: Context) -> FigureResult:
     curves, oracle = _adaptation_curves(ctx, n)
     data = _curves_table(curves, "init", "task")
     finals = {k: _tail(c) for k, c in curves.items()}
-    convs = {k: _convergence(c) for k, c in curves.items()}
+    convs = {k: convergence_counted(c) for k, c in curves.items()}
     summary = {
         "paper_figure": "meta2",
         "drones": n,
@@ -705,7 +693,7 @@ def meta_convergence(ctx: Context) -> FigureResult:
                 "final_G": share_interval(finals[k]),
                 "G_over_oracle": ratio_interval(finals[k] / oracle),
                 "convergence_iteration": count_interval(convs[k][0], curves[k].shape[1]),
-                "converged": int(convs[k][1]),
+                "converged": int(convs[k][1].sum()),
             }
             for k in curves
         },
@@ -739,13 +727,12 @@ def meta_convergence(ctx: Context) -> FigureResult:
 def drone_sweep(ctx: Context) -> pd.DataFrame:
     """Every adaptation part of the N sweep -> tidy table: algo, n_drones, task,
     convergence_iteration (non-converged: I), converged, final_G."""
-    from uavmeta.runner.metrics import convergence_iteration
-
     rows = []
     for n in ctx.budget.sweep_drones:
         curves, _ = _adaptation_curves(ctx, n)
         for init, c in curves.items():
-            conv, _ = _convergence(c)
+            conv, converged = convergence_counted(c)
+            finals = _tail(c)
             for t in range(c.shape[0]):
                 rows.append(
                     {
@@ -753,8 +740,8 @@ def drone_sweep(ctx: Context) -> pd.DataFrame:
                         "n_drones": n,
                         "task": t,
                         "convergence_iteration": float(conv[t]),
-                        "converged": convergence_iteration(c[t]) is not None,
-                        "final_G": float(_tail(c[t : t + 1])[0]),
+                        "converged": bool(converged[t]),
+                        "final_G": float(finals[t]),
                     }
                 )
     return pd.DataFrame(rows)

@@ -28,7 +28,9 @@ AGREEMENT_RULE = (
     "(adaptation), of paired per-seed or per-task values where two algorithms are compared; "
     "a speed-up ('x% faster': 1 - the ratio of the mean iterations to converge) has the "
     "paired bootstrap interval of that ratio. "
-    "A wide interval (few seeds) agrees with many values: read both columns, and n, together."
+    "A wide interval (few seeds) agrees with many values, so where our interval also holds "
+    "0 (no effect at all) for a claim with a direction, the value is **inconclusive**, not "
+    "agreeing: read both columns, and n, together."
 )
 
 
@@ -54,7 +56,11 @@ class Claim:
             return "n/a"
         if not (math.isfinite(lo) and math.isfinite(hi)):
             return "no (no interval)"
-        return "yes" if lo <= self.paper <= hi else "no"
+        if not lo <= self.paper <= hi:
+            return "no"
+        if self.sign is not None and lo <= 0.0 <= hi:
+            return "inconclusive"  # the interval cannot tell the paper's effect from none
+        return "yes"
 
     def direction_agrees(self) -> str:
         lo, hi = self._bounds()
@@ -319,12 +325,15 @@ def render(
             f"{c.value_agrees()} | {c.direction_agrees()} |"
         )
     agree = sum(c.value_agrees() == "yes" for c in cl)
+    unsure = sum(c.value_agrees() == "inconclusive" for c in cl)
     direc = sum(c.direction_agrees() == "yes" for c in cl)
     n_val = sum(c.paper is not None for c in cl)
     n_dir = sum(c.sign is not None for c in cl)
     lines += [
         "",
-        f"Values agree for {agree} of {n_val} numeric claims; directions for {direc} of {n_dir}.",
+        f"Values agree for {agree} of {n_val} numeric claims"
+        + (f" ({unsure} more inconclusive: our interval also holds 0)" if unsure else "")
+        + f"; directions for {direc} of {n_dir}.",
         "",
     ]
     cv = summaries["convergence"]

@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 
 from uavmeta.stats import mean_ci95, t_quantile_975
 
 __all__ = [
+    "convergence_counted",
     "convergence_iteration",
     "mean_ci95",
     "metrics_table",
     "moving_average",
     "t_quantile_975",
+    "tail_length",
     "tail_mean",
 ]
 
@@ -25,14 +29,22 @@ def moving_average(curve, window: int = 50) -> np.ndarray:
     return (c[window:] - c[:-window]) / window
 
 
+def tail_length(iterations: int, frac: float = 0.1) -> int:
+    """How many of `iterations` iterations "the last `frac`" is: ``ceil(frac * I)``, at
+    least 1 (docs/model.md section 5.12). 10% of 2000 is 200, of 55 is 6 and of 65 is 7.
+
+    The 1e-9 keeps float rounding from adding one: ``0.1 * 30`` is 3.0000000000000004.
+    """
+    return max(1, math.ceil(frac * iterations - 1e-9))
+
+
 def tail_mean(curve, frac: float = 0.1):
-    """Mean of the last `frac` of the iterations (at least one) along the last axis:
+    """Mean of the last `frac` of the iterations (`tail_length`) along the last axis:
     curve [..., I] -> [...], in the curve's own dtype. With the default 10% this is a
     run's final G (docs/model.md section 5.12) and the plateau of
     `convergence_iteration`."""
     x = np.asarray(curve)
-    tail = max(1, int(round(frac * x.shape[-1])))
-    return x[..., -tail:].mean(axis=-1)
+    return x[..., -tail_length(x.shape[-1], frac) :].mean(axis=-1)
 
 
 def convergence_iteration(
@@ -40,18 +52,21 @@ def convergence_iteration(
 ) -> int | None:
     """Convergence iteration of a learning curve `curve` [I] of G (docs/model.md section 5.12).
 
-    The plateau is the mean of the last ``plateau_frac`` of the iterations; the result is
-    the first iteration (1-based) after which the moving average (window 50) stays within
-    ``tol`` (relative) of the plateau. It is None -- not converged -- when that iteration
-    falls inside the plateau window itself, i.e. the curve only settles because the
-    window it is compared with is its own tail. A curve holding a NaN or inf has not
-    converged either.
+    The plateau is the mean of the last ``plateau_frac`` of the iterations
+    (`tail_length`). The trailing moving average over `window` iterations "stays within
+    ``tol`` of the plateau" from the first window after which every window has
+    ``|average - plateau| <= tol * |plateau|`` (so a plateau of 0 needs averages of
+    exactly 0); the result is the 1-based iteration at which that first window ends, so
+    the earliest possible answer is `window` (50: a curve flat from the start). It is
+    None -- not converged -- when that iteration falls inside the plateau window itself,
+    i.e. the curve only settles because the window it is compared with is its own tail.
+    A curve holding a NaN or inf has not converged either.
     """
     x = np.asarray(curve, dtype=float)
     if x.size == 0 or not np.all(np.isfinite(x)):
         return None  # a curve with NaN or inf never counts as converged
     n = x.size
-    tail = max(1, int(round(plateau_frac * n)))
+    tail = tail_length(n, plateau_frac)
     plateau = float(tail_mean(x, plateau_frac))
     ma = moving_average(x, window)
     outside = np.abs(ma - plateau) > tol * abs(plateau)
@@ -64,6 +79,18 @@ def convergence_iteration(
         first = last_bad + 1
     iteration = first + window  # 1-based iteration at which that average ends
     return iteration if iteration <= n - tail else None
+
+
+def convergence_counted(curves) -> tuple[np.ndarray, np.ndarray]:
+    """Convergence iteration of every curve of ``curves [R, I]``, a curve that does not
+    converge counted as I (docs/model.md section 5.12) -> (float [R], converged bool [R]).
+
+    Averaging over the converged curves only would leave out exactly the slow ones.
+    """
+    c = np.asarray(curves, dtype=float)
+    its = [convergence_iteration(row) for row in c]
+    counted = np.array([c.shape[-1] if i is None else i for i in its], dtype=float)
+    return counted, np.array([i is not None for i in its], dtype=bool)
 
 
 def metrics_table(metrics: dict, seeds) -> pd.DataFrame:

@@ -90,23 +90,30 @@ def _param_template(cfg, algo: str, seeds):
 
 def run_summary(table: pd.DataFrame) -> dict:
     """Final G (mean of the last 10% of iterations) and the convergence iteration of
-    every seed, with their means and 95% intervals over seeds."""
-    from uavmeta.runner.metrics import convergence_iteration, mean_ci95, tail_mean
+    every seed (None: not converged), with their means and 95% intervals over seeds.
 
-    finals, convs = [], []
+    As everywhere (docs/model.md section 5.12), a seed that does not converge counts as
+    I in ``convergence_mean`` and its interval, which is clipped to 0..I like every
+    interval of a bounded quantity; ``converged_seeds`` says how many did converge.
+    """
+    from uavmeta.runner.metrics import convergence_counted, mean_ci95, tail_mean
+
+    finals, curves = [], []
     for _, g in table.sort_values("iteration").groupby("seed"):
         curve = g["G"].to_numpy()
         finals.append(float(tail_mean(curve)))
-        convs.append(convergence_iteration(curve))
+        curves.append(curve)
     m, lo, hi = mean_ci95(finals, bounds=G_BOUNDS)
-    conv = [c for c in convs if c is not None]
-    cm, clo, chi = mean_ci95(conv) if conv else (float("nan"),) * 3
+    counted, converged = convergence_counted(curves)
+    cm, clo, chi = mean_ci95(counted, bounds=(0.0, float(len(curves[0]))))
     return {
         "final_G": finals,
         "final_G_mean": m,
         "final_G_ci95": [lo, hi],
-        "convergence_iteration": convs,
-        "converged_seeds": len(conv),
+        "convergence_iteration": [
+            int(c) if ok else None for c, ok in zip(counted, converged, strict=True)
+        ],
+        "converged_seeds": int(converged.sum()),
         "convergence_mean": cm,
         "convergence_ci95": [clo, chi],
     }
@@ -325,9 +332,10 @@ def load_run(path) -> Run:
 def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> dict:
     """G of `episodes` fresh episodes per seed with the run's final parameters.
 
-    Returns ``{"algo", "G_mean", "G_ci95": [lo, hi], "episodes", "seeds"}`` where the
-    mean and interval are over seeds of each seed's mean G. With `map_path`, draws the
-    first episode of the first seed on its map (PNG).
+    Returns ``{"algo", "G_mean", "G_ci95": [lo, hi], "episodes", "seeds", "G_by_seed":
+    {seed: G}}`` where the mean and interval are over seeds of each seed's mean G (listed
+    by seed, so that two runs evaluated on the same seeds compare paired). With
+    `map_path`, draws the first episode of the first seed on its map (PNG).
     """
     from uavmeta.algos.train import evaluate_worlds
     from uavmeta.runner.metrics import mean_ci95
@@ -356,4 +364,5 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
         "G_ci95": [lo, hi],
         "episodes": int(episodes),
         "seeds": len(run.seeds),
+        "G_by_seed": {str(seed): float(g) for seed, g in zip(run.seeds, per_seed, strict=True)},
     }
