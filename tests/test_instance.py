@@ -145,11 +145,18 @@ REFUSALS = [
     (("users",), "none", "users"),
     (("users", 0), [0, 1], "users[0]"),
     (("users", 0, "active"), 1, "users[0].active"),
-    (("users", 0, "cluster"), 0.0, "users[0].cluster"),
+    (("users", 0, "cluster"), 0.5, "users[0].cluster"),
     (("altitudes", 1), "high", "altitudes[1]"),
     (("plans",), "all", "plans"),
     (("plans", 0), 3, "plans[0]"),
     (("plans", 0, 0), "0", "plans[0][0]"),
+    # keys the format does not have: a typo would otherwise be read as "no plans"
+    (("plan",), [[0], [1]], "plan"),
+    (("N",), 2, "N"),
+    (("users", 0, "bits"), 1e9, "users[0].bits"),
+    # a user further from its cluster than d_r = 300 m (docs/model.md section 1.1)
+    (("users", 0, "xy"), [1e4, 1e4], "users[0].xy"),
+    (("users", 1, "xy"), [0.0, -2301.0], "users[1].xy"),
     # wrong lengths
     (("origin",), [0.0], "origin"),
     (("clusters", 1), [1.0, 2.0, 3.0], "clusters[1]"),
@@ -265,9 +272,26 @@ def test_nan_literal_in_file_names_the_key(tmp_path, old, token, key):
     assert str(err.value).startswith(key + ":"), str(err.value)
 
 
-def test_k_as_integral_float_is_accepted():
-    # JSON has one number type; 4.0 is the integer 4 (documented choice, not a refusal).
+def test_integral_floats_are_integers_for_k_and_every_index():
+    # JSON has one number type; 4.0 is the integer 4 (documented choice, not a refusal),
+    # for K, a user's cluster and a plan's clusters alike.
     assert parse_instance(_edit(("K",), 4.0)).max_steps == 4
+    inst = parse_instance(_edit(("users", 1, "cluster"), 1.0))
+    assert inst.user_cluster.tolist() == [0, 1]
+    inst = parse_instance(_edit(("plans",), [[1.0, 0], [0.0]]))
+    assert inst.plans == ((1, 0), (0,)) and all(type(c) is int for p in inst.plans for c in p)
+
+
+def test_an_unknown_key_is_named_with_the_nearest_known_one():
+    with pytest.raises(InstanceError, match=r"^plan: unknown key \(did you mean 'plans'\?\)$"):
+        parse_instance(_edit(("plan",), [[0], [1]]))
+    with pytest.raises(InstanceError, match=r"^users\[0\]\.zzz: unknown key \(the keys are"):
+        parse_instance(_edit(("users", 0, "zzz"), 1))
+
+
+def test_a_user_on_the_service_radius_is_accepted():
+    # cluster 1 is at (0, -2000) and d_r = 300: a user exactly 300 m away lies within it
+    assert parse_instance(_edit(("users", 1, "xy"), [0.0, -2300.0])).n_users == 2
 
 
 def test_empty_plan_list_and_no_users_are_valid():

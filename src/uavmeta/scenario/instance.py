@@ -21,7 +21,9 @@ from uavmeta.config import MAX_CLUSTERS, MAX_DRONES, MAX_STEPS
 
 __all__ = [
     "Instance",
+    "DOCUMENT_KEYS",
     "InstanceError",
+    "USER_KEYS",
     "generate_instance",
     "instance_from_arrays",
     "instance_to_dict",
@@ -70,6 +72,40 @@ class Instance:
         """A copy with `plans` (one cluster list per drone) attached."""
         plans = tuple(tuple(int(c) for c in p) for p in plans)
         return dataclasses.replace(self, plans=plans)
+
+
+DOCUMENT_KEYS = ("T", "K", "V", "d_r", "origin", "clusters", "altitudes", "users", "plans")
+"""The keys of an instance document (docs/model.md section 7.1); only ``plans`` may be
+left out."""
+
+USER_KEYS = ("cluster", "xy", "active", "t", "b", "rate")
+"""The keys of each entry of ``users``, all required."""
+
+RADIUS_SLACK = 1e-3
+"""How far past `d_r` (as a fraction of it) a user may lie from its cluster's centre:
+room for the float32 rounding of generated positions, not for another world."""
+
+
+def _no_unknown_keys(doc: dict, known: tuple[str, ...], where: str = "") -> None:
+    """`InstanceError` naming the first key of `doc` that is not in `known` (a typo such
+    as ``plan`` for ``plans`` would otherwise be read as "no plans")."""
+    import difflib
+
+    for key in doc:
+        if key not in known:
+            near = difflib.get_close_matches(str(key), known, n=1)
+            hint = f"did you mean {near[0]!r}?" if near else f"the keys are {', '.join(known)}"
+            raise InstanceError(f"{where}{key}: unknown key ({hint})")
+
+
+def _integer(x: Any) -> int | None:
+    """`x` as an int when it is an integral JSON number (JSON has one number type, so
+    4.0 is 4, for `K` and every index alike), else None."""
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        return None
+    if isinstance(x, float) and not x.is_integer():  # also refuses inf and NaN
+        return None
+    return int(x)
 
 
 def _is_number(x: Any) -> bool:
@@ -126,12 +162,14 @@ def parse_instance(doc: Any) -> Instance:
     """Validate a decoded JSON document (docs/model.md section 7) into an `Instance`."""
     if not isinstance(doc, dict):
         raise InstanceError(f"document: expected a JSON object, got {type(doc).__name__}")
+    _no_unknown_keys(doc, DOCUMENT_KEYS)
     mission_time = _number(doc, "T", positive=True)
     if "K" not in doc:
         raise InstanceError("K: missing")
     k = doc["K"]
-    if isinstance(k, bool) or not isinstance(k, int | float) or not _as_float(k).is_integer():
+    if _integer(k) is None:
         raise InstanceError(f"K: expected an integer, got {k!r}")
+    k = _integer(k)
     if not 1 <= k <= MAX_STEPS:
         raise InstanceError(f"K: must be in 1..{MAX_STEPS}, got {k!r}")
     speed = _number(doc, "V", positive=True)
@@ -158,14 +196,23 @@ def parse_instance(doc: Any) -> Instance:
         w = f"users[{i}]"
         if not isinstance(u, dict):
             raise InstanceError(f"{w}: expected an object, got {u!r}")
+        _no_unknown_keys(u, USER_KEYS, f"{w}.")
         if "cluster" not in u:
             raise InstanceError(f"{w}.cluster: missing")
-        c = u["cluster"]
-        if isinstance(c, bool) or not isinstance(c, int) or not 0 <= c < n_c:
-            raise InstanceError(f"{w}.cluster: expected an index in 0..{n_c - 1}, got {c!r}")
+        c = _integer(u["cluster"])
+        if c is None or not 0 <= c < n_c:
+            raise InstanceError(
+                f"{w}.cluster: expected an index in 0..{n_c - 1}, got {u['cluster']!r}"
+            )
         if "xy" not in u:
             raise InstanceError(f"{w}.xy: missing")
         xy = _point(u["xy"], f"{w}.xy")
+        away = math.dist(xy, clusters[c])
+        if away > service_radius * (1 + RADIUS_SLACK):
+            raise InstanceError(
+                f"{w}.xy: {away:.1f} m from the centre of cluster {c}, beyond d_r = "
+                f"{service_radius:g} m (every user lies within d_r of its cluster)"
+            )
         if "active" not in u:
             raise InstanceError(f"{w}.active: missing")
         if not isinstance(u["active"], bool):
@@ -193,11 +240,11 @@ def parse_instance(doc: Any) -> Instance:
             if not isinstance(p, list):
                 raise InstanceError(f"plans[{n}]: expected a list of cluster indices, got {p!r}")
             for j, c in enumerate(p):
-                if isinstance(c, bool) or not isinstance(c, int) or not 0 <= c < n_c:
+                if _integer(c) is None or not 0 <= _integer(c) < n_c:
                     raise InstanceError(
                         f"plans[{n}][{j}]: expected a cluster index in 0..{n_c - 1}, got {c!r}"
                     )
-            plans.append(tuple(p))
+            plans.append(tuple(_integer(c) for c in p))
         plans = tuple(plans)
 
     f64 = np.float64
