@@ -344,10 +344,21 @@ def test_resume_refuses_another_config(interrupted_run):
     base, _ = interrupted_run
     run = _incomplete_copy(base, "cfg")
     res = _cli(_resume_args(run, extra=["train.actor_lr=0.5"]))
-    assert res.exit_code == 2 and "train.actor_lr" in res.output, res.output
+    assert res.exit_code == 2 and "train.actor_lr differs: 0.01 then, 0.5 now" in res.output, (
+        res.output
+    )
     # the run section may change: chunking never changes results
     res = _cli(_resume_args(run, extra=["run.chunk_iterations=7"]))
     assert res.exit_code == 0, res.output
+
+
+def test_seeds_in_a_message_stay_short():
+    from uavmeta.runner.jobs import seed_phrase
+
+    assert seed_phrase([0, 3, 7]) == "[0, 3, 7]"
+    assert seed_phrase(range(1000)) == "0..999 (1000 seeds)"
+    assert seed_phrase(range(1, 1001)) == "1..1000 (1000 seeds)"
+    assert seed_phrase([*range(0, 400, 2)]) == "[0, 2, 4, ..., 398] (200 seeds)"
 
 
 def test_resume_refuses_another_algorithm_truncated_and_foreign_files(interrupted_run):
@@ -753,9 +764,52 @@ def test_a_curve_with_nan_never_counts_as_converged():
 def test_tail_mean_is_the_mean_of_the_last_tenth_of_each_curve():
     from uavmeta.runner.metrics import tail_mean
 
-    # 20 iterations: the last 2; 4 iterations: round(0.4) = 0, so at least the last 1.
+    # 20 iterations: the last 2; 4 iterations: ceil(0.4) = 1, the last one.
     curves = np.arange(40, dtype=np.float32).reshape(2, 20)
     np.testing.assert_array_equal(tail_mean(curves), [18.5, 38.5])
     assert tail_mean(curves).dtype == np.float32  # the caller's dtype
     assert float(tail_mean([1.0, 2.0, 3.0, 7.0])) == 7.0
     assert float(tail_mean(np.arange(10.0), frac=0.5)) == 7.0  # mean of 5..9
+
+
+def test_the_last_tenth_rounds_up_and_is_one_rule_for_final_g_and_the_plateau():
+    from uavmeta.runner.metrics import convergence_iteration, tail_length, tail_mean
+
+    counts = {n: tail_length(n) for n in (1, 4, 30, 55, 65, 2000)}
+    assert counts == {1: 1, 4: 1, 30: 3, 55: 6, 65: 7, 2000: 200}  # 0.1 * 30 is 3.0000000000000004
+    assert float(tail_mean(np.arange(65.0))) == np.mean(np.arange(58.0, 65.0))  # last 7
+    # A curve flat from the start converges where its first window of 50 ends, unless
+    # that lies inside the plateau window: 56 iterations leave 50 outside its tail of 6.
+    assert convergence_iteration(np.full(56, 0.5)) == 50
+    assert convergence_iteration(np.full(55, 0.5)) is None  # tail 6: only 49 outside it
+    assert convergence_iteration(np.zeros(100)) == 50  # a plateau of 0: averages exactly 0
+    # The band is inclusive: with a band of 25% (exact in binary, unlike 2%) around the
+    # plateau 1.0, averages of exactly 0.75 lie inside it, and anything lower does not.
+    curve = np.concatenate([np.full(100, 0.75), np.ones(400)])
+    assert float(tail_mean(curve)) == 1.0
+    assert convergence_iteration(curve, tol=0.25) == 50
+    curve[:100] = 0.74
+    # iterations 52..101 average (49 * 0.74 + 1) / 50 = 0.7452, outside; 53..102 average
+    # 0.7504, inside, as is every later window
+    assert convergence_iteration(curve, tol=0.25) == 102
+
+
+def test_a_run_summary_counts_a_seed_that_never_converged_as_i():
+    import pandas as pd
+
+    from uavmeta.runner.runs import run_summary
+
+    rng = np.random.default_rng(0)
+    curves = {7: np.full(100, 0.5), 8: rng.uniform(0, 1, 100)}  # converges at 50; never
+    table = pd.DataFrame(
+        [
+            {"seed": seed, "iteration": i + 1, "G": g}
+            for seed, curve in curves.items()
+            for i, g in enumerate(curve)
+        ]
+    )
+    s = run_summary(table.sample(frac=1.0, random_state=0))  # row order does not matter
+    assert s["convergence_iteration"] == [50, None] and s["converged_seeds"] == 1
+    assert s["convergence_mean"] == 75.0  # (50 + 100) / 2, not 50 from the converged seed
+    lo, hi = s["convergence_ci95"]
+    assert (lo, hi) == (0.0, 100.0)  # two values: the t-interval is clipped to 0..I

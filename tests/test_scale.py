@@ -53,7 +53,7 @@ def test_estimate_counts_the_arrays_training_builds(mode):
     parts = memory_parts(cfg, 3, 5)
     assert parts["env"] == 3 * _nbytes(env)
     assert parts["episodes"] == 3 * _nbytes(ep) and parts["experience"] == 3 * _nbytes(exp)
-    assert parts["networks"] == 3 * 5 * _nbytes(params)
+    assert parts["networks"] == 3 * 8 * _nbytes(params)  # state twice, gradient, update
     n, k = 2, 3
     assert parts["credit"] == 3 * 9 * 5 * (n * k) ** 2
     assert estimate_memory(cfg, 3, 5) == sum(parts.values())

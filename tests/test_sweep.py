@@ -74,7 +74,21 @@ def test_bad_grids_exit_2_with_one_line_naming_the_key(tmp_path, entries, expect
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
     assert expected in lines[0], lines[0]
+    assert lines[0].startswith(f"error: {tmp_path / 'grid.yaml'}: "), lines[0]  # the file
     assert not (tmp_path / "out").exists()
+
+
+def test_a_preset_file_of_a_grid_is_read_from_the_grid_s_folder(tmp_path, monkeypatch):
+    (tmp_path / "presets").mkdir()
+    (tmp_path / "grids").mkdir()
+    (tmp_path / "presets" / "tiny.yaml").write_text("extends: paper\nworld:\n  n_drones: 2\n")
+    grid = load_grid(
+        _grid(tmp_path / "grids", algorithms=["vdrl"], presets=["../presets/tiny.yaml", "paper"])
+    )
+    monkeypatch.chdir(tmp_path / "presets")  # not where the grid is: the path still resolves
+    cells = expand_cells(grid)
+    assert [c.config["world"]["n_drones"] for c in cells] == [2, 5]
+    assert [c.label() for c in cells] == ["vdrl tiny N=2", "vdrl paper N=5"]
 
 
 def test_unreadable_grid_files(tmp_path):
@@ -292,3 +306,20 @@ def test_a_second_sweep_on_the_same_out_is_refused_while_the_first_runs(tmp_path
         with pytest.raises(RunError, match="in use by another uavmeta process"):
             run_sweep(load_grid(spec), out, executor=in_process_executor, log=lambda _: None)
         assert not (out / "cells").exists()
+
+
+def test_a_results_row_is_labelled_like_its_cell(tmp_path):
+    from uavmeta.runner.ray_sweep import plot_sweep, row_label
+
+    rows = [
+        {"cell": f"vdrl-tiny-N2-{lr}", "algo": "vdrl", "preset": "dir/tiny.yaml",
+         "n_drones": 2, "train.actor_lr": lr, "seed": s, "iterations": 5, "final_G": 0.5,
+         "first_G": 0.1, "convergence_iteration": None, "wall_s": 1.0, "compile_s": 0.5,
+         "run_s": 0.5, "seeds_in_task": 2}
+        for lr in (0.01, 0.003) for s in (0, 1)
+    ]  # fmt: skip
+    table = pd.DataFrame(rows)
+    labels = {row_label(r, table.columns) for _, r in table.iterrows()}
+    assert labels == {"vdrl tiny N=2 train.actor_lr=0.01", "vdrl tiny N=2 train.actor_lr=0.003"}
+    plot_sweep(table, tmp_path / "summary.png")  # one drone count: ticks at N only
+    assert (tmp_path / "summary.png").stat().st_size > 0

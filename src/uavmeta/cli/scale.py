@@ -66,8 +66,11 @@ def sweep_cmd(
     )
 
     try:
-        grid = load_grid(grid_file)
-        cells = expand_cells(grid)
+        grid = load_grid(grid_file)  # its errors name the file
+        try:
+            cells = expand_cells(grid)
+        except SweepError as err:
+            raise SweepError(f"{grid_file}: {err}") from None
         check_address(address)  # before anything is written; Ray would retry for minutes
     except (SweepError, RayUnavailable) as err:
         fail(str(err))
@@ -83,7 +86,7 @@ def sweep_cmd(
         )
     todo = pending_cells(cells, out)
     if address is None and todo:
-        _check_sweep_memory(todo)
+        _check_sweep_memory(todo, grid_file)
     from uavmeta.runner.jobs import RunError, signal_name
     from uavmeta.runner.loop import stop_raises
 
@@ -109,7 +112,7 @@ def sweep_cmd(
         raise typer.Exit(code=1)
 
 
-def _check_sweep_memory(cells) -> None:
+def _check_sweep_memory(cells, grid_file) -> None:
     """`fail` when the largest cell would not fit in this machine's memory (cells with
     the same world, networks and episodes share one estimate)."""
     from uavmeta.config import config_from_dict
@@ -124,9 +127,14 @@ def _check_sweep_memory(cells) -> None:
         if seen[key] * len(cell.seeds) > need:
             largest, need = cell, seen[key] * len(cell.seeds)
     try:
-        check_memory(config_from_dict(largest.config), len(largest.seeds), algo=largest.algo)
+        check_memory(
+            config_from_dict(largest.config),
+            len(largest.seeds),
+            algo=largest.algo,
+            seeds_name="seeds: in the grid",
+        )
     except MemoryRefusal as err:
-        fail(f"cell {largest.label()}: {err}")
+        fail(f"{grid_file}: cell {largest.label()}: {err}")
 
 
 def _print_sweep(doc: dict) -> None:
@@ -141,11 +149,13 @@ def _print_sweep(doc: dict) -> None:
     view = Table(title=f"sweep: {doc['ran']} ran, {doc['skipped']} skipped ({doc['address']})")
     for col in ("cell", "final G [95% CI]", "converged", "wall s"):
         view.add_column(col, justify="left" if col == "cell" else "right")
-    for cell_id, grp in table.groupby("cell", sort=False):
+    from uavmeta.runner.ray_sweep import row_label
+
+    for _, grp in table.groupby("cell", sort=False):
         m, lo, hi = mean_ci95(grp["final_G"], bounds=G_BOUNDS)
         conv = int(grp["convergence_iteration"].notna().sum())
         view.add_row(
-            cell_id,
+            row_label(grp.iloc[0], table.columns),
             f"{m:.3f} [{lo:.3f}, {hi:.3f}]",
             f"{conv}/{len(grp)}",
             f"{grp['wall_s'].iloc[0]:.1f}",

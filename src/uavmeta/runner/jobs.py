@@ -454,9 +454,10 @@ def open_for_resume(out, identity: dict) -> dict:
                     "uninterrupted run would; restore the file, or start the run again with "
                     "--force"
                 )
-            raise RunError(
-                f"--resume: {str(out)!r} has {key} {doc[key]!r}, this command {identity[key]!r}"
-            )
+            then, now = doc[key], identity[key]
+            if key == "seeds":  # a thousand seeds would make a line of 10,000 characters
+                then, now = seed_phrase(then), seed_phrase(now)
+            raise RunError(f"--resume: {str(out)!r} has {key} {then}, this command {now}")
     try:
         stored = read_config_tree(out / "config.yaml", run_dir=True)
     except ConfigError as err:
@@ -464,10 +465,34 @@ def open_for_resume(out, identity: dict) -> dict:
     stored = {k: v for k, v in stored.items() if k != "run"}
     diff = config_differences(stored, identity.get("config", {}))
     if diff:
+        first = diff[0]
+        values = f": {_at(stored, first)!r} then, {_at(identity.get('config', {}), first)!r} now"
         raise RunError(
-            f"--resume: {str(out)!r} was run with another config ({differ_phrase(diff)})"
+            f"--resume: {str(out)!r} was run with another config ({differ_phrase(diff)}"
+            f"{values if len(diff) == 1 else ''})"
         )
     return doc
+
+
+def _at(tree: Any, dotted: str) -> Any:
+    """The value at a dotted name of a plain config tree (None where there is none)."""
+    for part in dotted.split("."):
+        if not isinstance(tree, dict) or part not in tree:
+            return None
+        tree = tree[part]
+    return tree
+
+
+def seed_phrase(seeds) -> str:
+    """Seeds as a message says them: ``[0, 3, 7]``, ``0..999 (1000 seeds)`` for a run of
+    consecutive seeds, ``[0, 1, 5, ..., 990] (200 seeds)`` for a long list."""
+    seeds = [int(s) for s in seeds]
+    n = len(seeds)
+    if n > 3 and seeds == list(range(seeds[0], seeds[0] + n)):
+        return f"{seeds[0]}..{seeds[-1]} ({n} seeds)"
+    if n > 8:
+        return "[" + ", ".join(map(str, seeds[:3])) + f", ..., {seeds[-1]}] ({n} seeds)"
+    return repr(seeds)
 
 
 def signal_name(signum: int) -> str:
@@ -596,8 +621,7 @@ def run_job(
         if host["state"] is None:
             # One compiled program, not one per eager op: a run's setup would otherwise
             # compile dozens of tiny programs (seconds on a small world).
-            state = runner.call(jax.jit(job.init), status=status)
-            host["state"] = jax.tree.map(np.asarray, state)
+            host["state"] = runner.call(_ready(jax.jit(job.init)), status=status)
         bounds = chunk_bounds(start, job.total, job.chunk)
         if bounds:
             advance = jax.jit(job.advance)
@@ -616,9 +640,8 @@ def run_job(
         last_ckpt = time.monotonic()
         for i0, i1 in bounds:
             args = chunk_args(runner, i0, i1)
-            new_state, metrics = runner.call(
-                lambda st=host["state"], a=args: jax.tree.map(np.asarray, compiled(st, *a))
-            )
+            new_state, metrics = runner.call(_ready(compiled), host["state"], *args)
+            metrics = jax.tree.map(np.asarray, metrics)
             n = i1 - i0
             metrics = {
                 k: np.take(v, np.arange(n), axis=job.metrics_axis) for k, v in metrics.items()
@@ -657,6 +680,21 @@ def run_job(
         final.pop("wall_s_before_resume", None)
         runner.call(write_json_atomic, final, out / "run.json")
     return final
+
+
+def _ready(fn: Callable) -> Callable:
+    """`fn` that returns only once its results are computed (JAX dispatches
+    asynchronously), so that `ChunkRunner.call` waits for the work itself.
+
+    The state stays in the device's buffers from one chunk to the next: a NumPy copy
+    would be copied in again by every call, one more copy of every seed's parameters and
+    optimiser state (docs/scale.md, memory). On CPU ``np.asarray`` of them, as a
+    checkpoint takes, is a view, not a copy."""
+
+    def call(*args):
+        return jax.block_until_ready(fn(*args))
+
+    return call
 
 
 def error_line(err: BaseException) -> str:

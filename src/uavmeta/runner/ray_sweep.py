@@ -4,7 +4,7 @@ config fields) run as Ray tasks, merged into one tidy table and a summary figure
 A grid file (YAML, `load_grid`; docs/scale.md shows one)::
 
     algorithms: [vdrl, iac, greedy]   # required
-    presets: [paper]                  # default [paper]
+    presets: [paper]                  # default [paper]; a YAML path is read from the grid's folder
     n_drones: [2, 5]                  # default: the preset's
     seeds: 4                          # a count (seeds 0..3) or a list of seeds
     iterations: 200                   # default: the preset's train.iterations
@@ -192,9 +192,19 @@ def load_grid(path) -> SweepGrid:
     if not isinstance(tree, dict):
         raise SweepError(f"{source}: expected a mapping of keys (algorithms:, seeds:, ...)")
     try:
-        return SweepGrid.model_validate(tree)
+        grid = SweepGrid.model_validate(tree)
     except ValidationError as err:
         raise SweepError(_error_line(err, source)) from None
+    # A preset file is read from the grid's folder, as an `extends:` is from its file's.
+    return grid.model_copy(update={"presets": [_from(path.parent, p) for p in grid.presets]})
+
+
+def _from(folder: Path, preset: str) -> str:
+    """`preset` as given, or, for a relative YAML path, that path under `folder`."""
+    p = Path(preset)
+    if p.suffix in (".yaml", ".yml") and not p.is_absolute():
+        return str(folder / p)
+    return preset
 
 
 @dataclasses.dataclass(frozen=True)
@@ -243,7 +253,7 @@ def expand_cells(grid: SweepGrid) -> list[Cell]:
         try:
             base = load_config(preset, tuple(grid.set))
         except ConfigError as err:
-            raise SweepError(f"presets/set: {err}") from None
+            raise SweepError(f"presets[{grid.presets.index(preset)}] or set: {err}") from None
         counts = grid.n_drones or [base.world.n_drones]
         for n, combo in itertools.product(counts, itertools.product(*(v for _, v in axes))):
             pairs = tuple((k, v) for (k, _), v in zip(axes, combo, strict=True))
@@ -307,10 +317,10 @@ def cell_rows(cell: Cell, result: dict) -> list[dict]:
     """One row per seed of a finished cell: the cell's coordinates, the seed, final G
     (mean of the last 10% of iterations), first G (of the first 10%), convergence
     iteration (None: not converged), iterations and the cell's times."""
-    from uavmeta.runner.metrics import convergence_iteration, tail_mean
+    from uavmeta.runner.metrics import convergence_iteration, tail_length, tail_mean
 
     g = np.asarray(result["metrics"]["G"], dtype=float)  # [S, I]
-    tail = max(1, int(round(0.1 * g.shape[1])))
+    tail = tail_length(g.shape[1])
     rows = []
     for s, seed in enumerate(cell.seeds):
         rows.append(
@@ -383,19 +393,8 @@ def pending_cells(cells: list[Cell], out) -> list[Cell]:
     return [c for c in cells if _stored_rows(Path(out), c) is None]
 
 
-def plot_sweep(table: pd.DataFrame, path) -> None:
-    """PNG at `path`: final G (mean and 95% interval over seeds, clipped to [0, 1])
-    against the drone count, one panel per preset, one line per algorithm and value of
-    the extra axes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import MaxNLocator
-
-    from uavmeta.stats import G_BOUNDS, mean_ci95
-
-    fixed = {
+ROW_COLUMNS = frozenset(
+    {
         "cell",
         "algo",
         "preset",
@@ -410,25 +409,56 @@ def plot_sweep(table: pd.DataFrame, path) -> None:
         "run_s",
         "seeds_in_task",
     }
-    extra = [c for c in table.columns if c not in fixed]
+)
+"""The columns of `cell_rows` that every sweep's table has; the others are its `grid:`
+axes, one column per field."""
+
+
+def row_label(row, columns) -> str:
+    """`Cell.label` of a results-table row (``vdrl paper N=2 train.actor_lr=0.001``):
+    the table's other `columns` beside `ROW_COLUMNS` are the cell's axis values."""
+    axes = [f"{c}={row[c]}" for c in columns if c not in ROW_COLUMNS]
+    return " ".join([f"{row['algo']} {Path(row['preset']).stem} N={row['n_drones']}", *axes])
+
+
+def plot_sweep(table: pd.DataFrame, path) -> None:
+    """PNG at `path`: final G (mean and 95% interval over seeds, clipped to [0, 1])
+    against the drone count, one panel per preset, one line per algorithm and value of
+    the extra axes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    from uavmeta.stats import G_BOUNDS, mean_ci95
+
+    extra = [c for c in table.columns if c not in ROW_COLUMNS]
     presets = list(dict.fromkeys(table["preset"]))
     fig, axes = plt.subplots(1, len(presets), figsize=(5.5 * len(presets), 3.8), squeeze=False)
     for ax, preset in zip(axes[0], presets, strict=True):
         part = table[table["preset"] == preset]
-        for key, grp in part.groupby(["algo", *extra], sort=False, dropna=False):
+        lines = list(part.groupby(["algo", *extra], sort=False, dropna=False))
+        for i, (key, grp) in enumerate(lines):
             key = key if isinstance(key, tuple) else (key,)
             label = " ".join(
                 [str(key[0]), *(f"{c}={v}" for c, v in zip(extra, key[1:], strict=True))]
             )
+            shift = 0.05 * (i - (len(lines) - 1) / 2)  # lines at one N side by side, not on top
             xs, ms, lo, hi = [], [], [], []
             for n, g in grp.groupby("n_drones"):
                 m, a, b = mean_ci95(g["final_G"], bounds=G_BOUNDS)
-                xs.append(n)
+                xs.append(n + shift)
                 ms.append(m)
                 lo.append(m - a)
                 hi.append(b - m)
             ax.errorbar(xs, ms, yerr=[lo, hi], marker="o", capsize=3, label=label)
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        counts = sorted(set(part["n_drones"]))
+        if len(counts) == 1:  # one drone count: an axis of fractional ticks around it
+            ax.set_xlim(counts[0] - 1, counts[0] + 1)
+            ax.set_xticks(counts)
+        else:
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_title(f"preset {Path(preset).stem}")
         ax.set_xlabel("drones N")
         ax.set_ylabel("final G (mean, 95% CI over seeds)")

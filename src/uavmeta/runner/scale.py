@@ -29,6 +29,7 @@ import numpy as np
 
 __all__ = [
     "BIG_WORLD",
+    "MEMORY_HEADROOM",
     "MemoryRefusal",
     "available_memory",
     "bench_scale",
@@ -54,8 +55,10 @@ def _nbytes(tree) -> int:
 def memory_parts(cfg, n_seeds: int, episodes: int | None = None, algo: str | None = None) -> dict:
     """The terms of `estimate_memory` in bytes, by name (all for `n_seeds` seeds):
     ``env`` (EnvParams: one world, or one per episode in resample mode), ``episodes``
-    (Episode [E, ...]), ``experience`` (Experience [E, ...]), ``networks`` (parameters x 5:
-    parameters, two Adam moments, gradient, update), ``activations`` (each hidden layer's
+    (Episode [E, ...]), ``experience`` (Experience [E, ...]), ``networks`` (parameters x 8:
+    the training state, parameters and two Adam moments, twice, since the run keeps the
+    last chunk's state for a checkpoint or a stop while the next chunk computes its own,
+    and the gradient and the update), ``activations`` (each hidden layer's
     output over the experience, kept for the backward pass, and its gradient: 2 x 4 E N K
     sum(hidden) per network, plus the actor's logits 3 x 4 E N K L) and ``credit`` (the
     wall-time credit's comparison of every decision with every flight, 9 E (N K)^2 bytes:
@@ -86,7 +89,7 @@ def memory_parts(cfg, n_seeds: int, episodes: int | None = None, algo: str | Non
         "env": _nbytes(env),
         "episodes": _nbytes(ep),
         "experience": _nbytes(exp),
-        "networks": 5 * _nbytes(params) if learns else 0,
+        "networks": 8 * _nbytes(params) if learns else 0,
         "activations": (2 * 4 * ek * hidden + 3 * 4 * ek * loc) if learns else 0,
         "credit": 9 * n_ep * (n * k) ** 2 if learns else 0,
     }
@@ -143,18 +146,32 @@ def world_label(cfg) -> str:
     )
 
 
-def check_memory(cfg, n_seeds: int, episodes: int | None = None, algo: str | None = None) -> int:
+MEMORY_HEADROOM = 0.9
+"""`check_memory` refuses a run whose estimate exceeds this share of the memory
+available: whole runs of many seeds have measured up to 10% above the estimate
+(docs/scale.md), and the rest of the machine needs some too."""
+
+
+def check_memory(
+    cfg,
+    n_seeds: int,
+    episodes: int | None = None,
+    algo: str | None = None,
+    seeds_name: str = "--seeds",
+) -> int:
     """The estimate of `estimate_memory`, or `MemoryRefusal` with a one-line message
-    (estimate, available, what to lower) when it exceeds `available_memory`."""
+    (estimate, available, what to lower: `seeds_name` or the episodes) when it exceeds
+    `MEMORY_HEADROOM` of `available_memory`."""
     need = estimate_memory(cfg, n_seeds, episodes, algo)
     have = available_memory()
-    if have and need > have:
+    if have and need > MEMORY_HEADROOM * have:
         n_ep = episodes if episodes is not None else cfg.train.episodes_per_iteration
         name = algo or cfg.algo.name
         raise MemoryRefusal(
             f"memory: {name} on {n_seeds} seed(s) x {n_ep} episode(s) per iteration of a "
             f"world with {world_label(cfg)} needs about {_gib(need)} (estimate), "
-            f"{_gib(have)} available; use fewer --seeds or train.episodes_per_iteration"
+            f"more than {MEMORY_HEADROOM:.0%} of the {_gib(have)} available; use fewer "
+            f"{seeds_name} or train.episodes_per_iteration"
         )
     return need
 
