@@ -136,6 +136,11 @@ def test_config_show_unknown_field_suggests_the_name(runner, tmp_path):
     bad.write_text("wrld:\n  n_drones: 2\n")
     res = runner.invoke(app, ["config", "show", "--preset", str(bad)])
     _refused(res, "wrld: unknown section (did you mean world?)")
+    bad.write_text("extend: paper\nworld:\n  n_drones: 2\n")  # not a section: read first
+    res = runner.invoke(app, ["config", "show", "--preset", str(bad)])
+    _refused(res, "extend: unknown section (did you mean extends:?)")
+    res = runner.invoke(app, ["config", "fields", "wrold"])
+    _refused(res, "SECTION: unknown section 'wrold'; did you mean 'world'? allowed: world,")
 
 
 def test_the_error_examples_of_docs_cli_are_what_the_commands_print(runner):

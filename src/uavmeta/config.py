@@ -169,9 +169,9 @@ class ChannelConfig(_Section):
     bandwidth_hz: float = Field(1e6, gt=0, allow_inf_nan=False)
     """B, resource-block bandwidth, Hz."""
     los_a: float = Field(12.08, gt=0, allow_inf_nan=False)
-    """a, environment constant of the LoS probability (dense urban)."""
+    """a, environment constant of the LoS probability (default: dense urban)."""
     los_b: float = Field(0.11, gt=0, allow_inf_nan=False)
-    """b, environment constant of the LoS probability (dense urban)."""
+    """b, environment constant of the LoS probability (default: dense urban)."""
     mu_los_db: float = Field(1.6, allow_inf_nan=False)
     """Mean excess path loss of LoS links, dB."""
     mu_nlos_db: float = Field(23.0, allow_inf_nan=False)
@@ -728,6 +728,8 @@ def _suggestion(loc: tuple) -> str:
     elsewhere = [f for f in all_fields if f.rsplit(".", 1)[-1] == key and f != dotted]
     if len(elsewhere) == 1:
         return f" (did you mean {elsewhere[0]}?)"
+    if len(loc) == 1 and difflib.get_close_matches(key, ["extends"], n=1, cutoff=0.75):
+        return " (did you mean extends:?)"  # read before the sections, not one of them
     siblings = _names_under(loc)
     close = difflib.get_close_matches(key, siblings, n=1, cutoff=0.6)
     if close:

@@ -36,7 +36,11 @@ def config_fields_cmd(
     sections = list(dict.fromkeys(r.name.split(".", 1)[0] for r in rows))
     if section is not None:
         if section not in sections:
-            fail(f"SECTION: unknown section {section!r}; allowed: {', '.join(sections)}")
+            import difflib
+
+            near = difflib.get_close_matches(section, sections, n=1, cutoff=0.6)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            fail(f"SECTION: unknown section {section!r}; {hint}allowed: {', '.join(sections)}")
         rows = [r for r in rows if r.name.startswith(f"{section}.")]
     if as_json:
         typer.echo(json.dumps([asdict(r) for r in rows]))

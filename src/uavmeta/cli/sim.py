@@ -121,8 +121,9 @@ def info_cmd(
         return "n/a" if math.isnan(value) else format(value, fmt) + unit  # a mean over nothing
 
     g, lo, hi = stats["G_random"]
+    sets = "".join(f" --set {o}" for o in overrides or [])
     table = Table(
-        title=f"preset {preset}: {plural(episodes, 'random-feasible episode')}, fresh worlds"
+        title=f"preset {preset}{sets}: {plural(episodes, 'random-feasible episode')}, fresh worlds"
     )
     table.add_column("statistic")
     table.add_column("value", justify="right")
