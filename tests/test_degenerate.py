@@ -42,7 +42,7 @@ BASE = {
     "users": [
         {
             "cluster": c,
-            "xy": [0.0, 0.0],
+            "xy": [[3000.0, 0.0], [0.0, 4000.0]][c],  # at the centre: within d_r
             "active": True,
             "t": 10.0 * i,
             "b": 1e9,
@@ -230,7 +230,7 @@ def test_oracle_command_on_a_world_without_users(runner, tmp_path):
         (
             {
                 "users": [
-                    {"cluster": 0, "xy": [0, 0], "active": True, "t": 0.0, "b": 1e9, "rate": []}
+                    {"cluster": 0, "xy": [3000, 0], "active": True, "t": 0.0, "b": 1e9, "rate": []}
                 ]
             },
             "users[0].rate",
