@@ -336,3 +336,22 @@ def test_saved_instance_has_the_mode_of_the_umask(tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "w.json").stat().st_mode) == 0o640
+
+
+@pytest.mark.parametrize(("area", "radius"), [(1e7, 1.0), (7500.0, 0.0005)])
+def test_a_generated_world_reads_back_whatever_its_scale(area, radius):
+    # Generated positions are float32: their rounding grows with the coordinates, not
+    # with d_r, and must not make the reader see a user beyond d_r.
+    cfg = load_config(
+        "paper",
+        [
+            "world.n_drones=2",
+            "world.n_clusters=3",
+            "world.users_per_cluster=4",
+            f"world.area_radius={area}",
+            f"world.service_radius={radius}",
+        ],
+    )
+    for seed in range(4):
+        doc = instance_to_dict(generate_instance(cfg, seed))
+        assert parse_instance(doc).n_users == 12

@@ -359,6 +359,23 @@ def test_seeds_in_a_message_stay_short():
     assert seed_phrase(range(1000)) == "0..999 (1000 seeds)"
     assert seed_phrase(range(1, 1001)) == "1..1000 (1000 seeds)"
     assert seed_phrase([*range(0, 400, 2)]) == "[0, 2, 4, ..., 398] (200 seeds)"
+    assert seed_phrase([5, 6, 7]) == "5..7 (3 seeds)" and seed_phrase([4]) == "[4]"
+
+
+def test_a_resume_with_other_seeds_names_where_they_differ(tmp_path):
+    from uavmeta.runner.jobs import RunError, open_for_resume
+
+    (tmp_path / "run.json").write_text(
+        json.dumps({"kind": "train", "status": "interrupted", "seeds": [*range(0, 100, 2)]})
+    )
+    other = [*range(0, 100, 2)]
+    other[20] = 41  # the phrase of both lists is the same: the message must say more
+    with pytest.raises(RunError) as err:
+        open_for_resume(tmp_path, {"kind": "train", "seeds": other})
+    assert str(err.value).endswith(
+        "has seeds [0, 2, 4, ..., 98] (50 seeds), this command [0, 2, 4, ..., 98] (50 seeds) "
+        "(position 20: seed 40 then, 41 now)"
+    )
 
 
 def test_resume_refuses_another_algorithm_truncated_and_foreign_files(interrupted_run):

@@ -89,6 +89,7 @@ def test_a_preset_file_of_a_grid_is_read_from_the_grid_s_folder(tmp_path, monkey
     cells = expand_cells(grid)
     assert [c.config["world"]["n_drones"] for c in cells] == [2, 5]
     assert [c.label() for c in cells] == ["vdrl tiny N=2", "vdrl paper N=5"]
+    assert [c.preset for c in cells] == ["../presets/tiny.yaml", "paper"]  # as the grid says
 
 
 def test_unreadable_grid_files(tmp_path):

@@ -131,7 +131,7 @@ def _check_sweep_memory(cells, grid_file) -> None:
             config_from_dict(largest.config),
             len(largest.seeds),
             algo=largest.algo,
-            seeds_name="seeds: in the grid",
+            seeds_name="seeds (the grid's seeds:)",
         )
     except MemoryRefusal as err:
         fail(f"{grid_file}: cell {largest.label()}: {err}")

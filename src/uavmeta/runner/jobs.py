@@ -456,7 +456,11 @@ def open_for_resume(out, identity: dict) -> dict:
                 )
             then, now = doc[key], identity[key]
             if key == "seeds":  # a thousand seeds would make a line of 10,000 characters
-                then, now = seed_phrase(then), seed_phrase(now)
+                a, b = list(then), list(now)
+                then, now = seed_phrase(a), seed_phrase(b)
+                if then == now:  # lists that differ inside what the phrase leaves out
+                    i = next(i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y)
+                    now += f" (position {i}: seed {a[i]} then, {b[i]} now)"
             raise RunError(f"--resume: {str(out)!r} has {key} {then}, this command {now}")
     try:
         stored = read_config_tree(out / "config.yaml", run_dir=True)
@@ -488,7 +492,7 @@ def seed_phrase(seeds) -> str:
     consecutive seeds, ``[0, 1, 5, ..., 990] (200 seeds)`` for a long list."""
     seeds = [int(s) for s in seeds]
     n = len(seeds)
-    if n > 3 and seeds == list(range(seeds[0], seeds[0] + n)):
+    if n > 1 and seeds == list(range(seeds[0], seeds[0] + n)):
         return f"{seeds[0]}..{seeds[-1]} ({n} seeds)"
     if n > 8:
         return "[" + ", ".join(map(str, seeds[:3])) + f", ..., {seeds[-1]}] ({n} seeds)"

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator
 
 from uavmeta._io import json_bytes, write_bytes_atomic, write_json_atomic
 
@@ -146,6 +146,9 @@ class SweepGrid(BaseModel):
                 raise ValueError(f".{key}: give at least one value")
         return grid
 
+    _folder: Path | None = PrivateAttr(default=None)
+    """The grid file's folder (`load_grid`): relative preset paths are read from it."""
+
     def seed_list(self) -> list[int]:
         """The seeds every cell trains."""
         return list(range(self.seeds)) if isinstance(self.seeds, int) else list(self.seeds)
@@ -196,13 +199,14 @@ def load_grid(path) -> SweepGrid:
     except ValidationError as err:
         raise SweepError(_error_line(err, source)) from None
     # A preset file is read from the grid's folder, as an `extends:` is from its file's.
-    return grid.model_copy(update={"presets": [_from(path.parent, p) for p in grid.presets]})
+    grid._folder = path.parent
+    return grid
 
 
-def _from(folder: Path, preset: str) -> str:
+def _from(folder: Path | None, preset: str) -> str:
     """`preset` as given, or, for a relative YAML path, that path under `folder`."""
     p = Path(preset)
-    if p.suffix in (".yaml", ".yml") and not p.is_absolute():
+    if folder is not None and p.suffix in (".yaml", ".yml") and not p.is_absolute():
         return str(folder / p)
     return preset
 
@@ -250,8 +254,9 @@ def expand_cells(grid: SweepGrid) -> list[Cell]:
     axes = list(grid.grid.items())
     cells = []
     for preset, algo in itertools.product(grid.presets, grid.algorithms):
+        source = _from(grid._folder, preset)  # `preset` as the grid gives it names the cell
         try:
-            base = load_config(preset, tuple(grid.set))
+            base = load_config(source, tuple(grid.set))
         except ConfigError as err:
             raise SweepError(f"presets[{grid.presets.index(preset)}] or set: {err}") from None
         counts = grid.n_drones or [base.world.n_drones]
@@ -263,7 +268,7 @@ def expand_cells(grid: SweepGrid) -> list[Cell]:
                 ov.append(f"train.iterations={grid.iterations}")
             label = Cell(algo, preset, n, pairs, (), (), {}).label()
             try:
-                cfg = load_config(preset, tuple(ov))
+                cfg = load_config(source, tuple(ov))
             except ConfigError as err:
                 raise SweepError(f"cell {label}: {err}") from None
             cells.append(

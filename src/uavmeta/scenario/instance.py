@@ -82,8 +82,14 @@ USER_KEYS = ("cluster", "xy", "active", "t", "b", "rate")
 """The keys of each entry of ``users``, all required."""
 
 RADIUS_SLACK = 1e-3
-"""How far past `d_r` (as a fraction of it) a user may lie from its cluster's centre:
-room for the float32 rounding of generated positions, not for another world."""
+"""How far past `d_r` (as a fraction of it) a user may lie from its cluster's centre,
+beside the float32 rounding of generated positions (`COORDINATE_SLACK`): room for
+rounding, not for another world."""
+
+COORDINATE_SLACK = 1e-6
+"""Rounding allowed in that check per metre of the coordinates' size: a generated
+position is float32, whose rounding grows with the coordinate (about 6e-8 of it per
+axis), not with `d_r`, so a file that `uavmeta instance` writes always reads back."""
 
 
 def _no_unknown_keys(doc: dict, known: tuple[str, ...], where: str = "") -> None:
@@ -208,9 +214,10 @@ def parse_instance(doc: Any) -> Instance:
             raise InstanceError(f"{w}.xy: missing")
         xy = _point(u["xy"], f"{w}.xy")
         away = math.dist(xy, clusters[c])
-        if away > service_radius * (1 + RADIUS_SLACK):
+        size = max(abs(v) for v in (*xy, *clusters[c]))
+        if away > service_radius * (1 + RADIUS_SLACK) + COORDINATE_SLACK * size:
             raise InstanceError(
-                f"{w}.xy: {away:.1f} m from the centre of cluster {c}, beyond d_r = "
+                f"{w}.xy: {away:.6g} m from the centre of cluster {c}, beyond d_r = "
                 f"{service_radius:g} m (every user lies within d_r of its cluster)"
             )
         if "active" not in u:
