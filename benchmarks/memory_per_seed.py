@@ -5,7 +5,8 @@ memory available, so it must not be below what a run holds. This script runs
 ``uavmeta train`` on a world at two seed counts, each in a fresh process, and takes
 each process's peak resident memory (``getrusage(RUSAGE_CHILDREN)``, whose maximum
 grows with the larger count run second). The slope between the two counts leaves out
-the fixed cost of Python, JAX and the compiled programs. It prints a table, then one
+the fixed cost of Python, JAX and the compiled programs; each run compiles its own
+program (its shapes differ), so the compilation's memory, about 0.3 GB, cancels too. It prints a table, then one
 JSON line with the measured and estimated bytes per seed and their ratio (above 1: the
 estimate is low).
 

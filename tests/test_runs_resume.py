@@ -830,3 +830,17 @@ def test_a_run_summary_counts_a_seed_that_never_converged_as_i():
     assert s["convergence_mean"] == 75.0  # (50 + 100) / 2, not 50 from the converged seed
     lo, hi = s["convergence_ci95"]
     assert (lo, hi) == (0.0, 100.0)  # two values: the t-interval is clipped to 0..I
+
+
+def test_on_cpu_the_run_keeps_the_state_in_the_device_s_buffers():
+    # a NumPy copy between chunks would be copied in again by the next chunk: one more
+    # copy of every seed's state (docs/scale.md, memory)
+    import jax
+    import jax.numpy as jnp
+
+    from uavmeta.runner.jobs import _kept
+
+    state = {"w": jnp.ones((3, 2)), "k": jnp.zeros(2, jnp.uint32)}
+    kept = _kept(state)
+    assert all(a is b for a, b in zip(jax.tree.leaves(kept), jax.tree.leaves(state), strict=True))
+    assert np.asarray(kept["w"]).base is not None  # a checkpoint's view of it, not a copy

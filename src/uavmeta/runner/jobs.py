@@ -625,7 +625,7 @@ def run_job(
         if host["state"] is None:
             # One compiled program, not one per eager op: a run's setup would otherwise
             # compile dozens of tiny programs (seconds on a small world).
-            host["state"] = runner.call(_ready(jax.jit(job.init)), status=status)
+            host["state"] = _kept(runner.call(_ready(jax.jit(job.init)), status=status))
         bounds = chunk_bounds(start, job.total, job.chunk)
         if bounds:
             advance = jax.jit(job.advance)
@@ -662,7 +662,7 @@ def run_job(
                 )
                 write_json_atomic({**doc, "status": "diverged", "iteration": i0}, out / "run.json")
                 raise NonFiniteError(f"{job.identity.get('kind', 'run')}: {problem}; {kept}")
-            host["state"] = new_state
+            host["state"] = _kept(new_state)
             chunks_done.append(metrics)
             if job.on_chunk is not None:
                 job.on_chunk(metrics, i0)
@@ -686,14 +686,22 @@ def run_job(
     return final
 
 
+def _kept(state):
+    """The state as the run keeps it between chunks: the device's own arrays on CPU (a
+    NumPy view of them, for a checkpoint, is free there, and a NumPy copy would be
+    copied in again by the next chunk), a host copy elsewhere, so that a stop during a
+    chunk can save it without waiting for the accelerator to finish that chunk."""
+    if all(d.platform == "cpu" for x in jax.tree.leaves(state) for d in x.devices()):
+        return state
+    return jax.tree.map(np.asarray, state)
+
+
 def _ready(fn: Callable) -> Callable:
     """`fn` that returns only once its results are computed (JAX dispatches
     asynchronously), so that `ChunkRunner.call` waits for the work itself.
 
-    The state stays in the device's buffers from one chunk to the next: a NumPy copy
-    would be copied in again by every call, one more copy of every seed's parameters and
-    optimiser state (docs/scale.md, memory). On CPU ``np.asarray`` of them, as a
-    checkpoint takes, is a view, not a copy."""
+    On CPU the state stays in the device's buffers from one chunk to the next
+    (`_kept`; docs/scale.md, memory)."""
 
     def call(*args):
         return jax.block_until_ready(fn(*args))
