@@ -6,9 +6,9 @@ memory available, so it must not be below what a run holds. This script runs
 each process's peak resident memory (``getrusage(RUSAGE_CHILDREN)``, whose maximum
 grows with the larger count run second). The slope between the two counts leaves out
 the fixed cost of Python, JAX and the compiled programs; each run compiles its own
-program (its shapes differ), so the compilation's memory, about 0.3 GB, cancels too. It prints a table, then one
-JSON line with the measured and estimated bytes per seed and their ratio (above 1: the
-estimate is low).
+program (its shapes differ), so the compilation's memory, about 0.3 GB, cancels too.
+It prints a table, then one JSON line with the measured and estimated bytes per seed
+and their ratio (above 1: the estimate is low).
 
 Run: ``python benchmarks/memory_per_seed.py [--quick] [--preset P] [--set k=v ...]``.
 The default world is tiny (2 drones, 3 clusters, 5 users each, K = 3), where the
