@@ -85,6 +85,22 @@ def test_a_run_that_would_not_fit_is_refused_before_it_starts(tmp_path):
     assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
 
 
+def test_the_check_keeps_a_tenth_of_the_memory_free(monkeypatch):
+    from uavmeta.runner import scale
+
+    cfg = load_config("paper", TINY)
+    need = estimate_memory(cfg, 100)
+    monkeypatch.setattr(scale, "available_memory", lambda: int(need / 0.95))
+    with pytest.raises(MemoryRefusal, match=r"more than 90% of the .* available; use fewer "):
+        check_memory(cfg, 100)  # fits in what is available, but not in 90% of it
+    with pytest.raises(MemoryRefusal, match=r"use fewer seeds \(the grid's seeds:\) or"):
+        check_memory(cfg, 100, seeds_name="seeds (the grid's seeds:)")
+    monkeypatch.setattr(scale, "available_memory", lambda: int(need / 0.85))
+    assert check_memory(cfg, 100) == need
+    monkeypatch.setattr(scale, "available_memory", lambda: 0)  # unknown: no refusal
+    assert check_memory(cfg, 100) == need
+
+
 def test_the_big_world_is_within_the_config_bounds_and_every_axis_reaches_it():
     cfg = load_config("paper")
     big = _with_world(cfg, **BIG_WORLD)
