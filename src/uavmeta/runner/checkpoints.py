@@ -117,11 +117,25 @@ def read_header(path) -> dict:
     return header
 
 
-def differ_phrase(names: list[str], most: int = 3) -> str:
+def differ_phrase(names: list[str], most: int = 3, trees: tuple | None = None) -> str:
     """``train.actor_lr differs`` or ``a, b, c ... differ``: the first `most` of the
-    dotted `names` (non-empty) as a message says them."""
+    dotted `names` (non-empty) as a message says them. With `trees`, the (stored,
+    current) config trees they come from, one name is given with both its values:
+    ``train.actor_lr differs: 0.01 then, 0.5 now``."""
     shown = ", ".join(names[:most]) + (" ..." if len(names) > most else "")
+    if len(names) == 1 and trees is not None:
+        then, now = (_value_at(tree, names[0]) for tree in trees)
+        return f"{shown} differs: {then!r} then, {now!r} now"
     return f"{shown} {'differs' if len(names) == 1 else 'differ'}"
+
+
+def _value_at(tree: Any, dotted: str) -> Any:
+    """The value at a dotted name of a plain config tree (None where there is none)."""
+    for part in dotted.split("."):
+        if not isinstance(tree, dict) or part not in tree:
+            return None
+        tree = tree[part]
+    return tree
 
 
 def config_differences(stored: Any, current: Any, prefix: str = "") -> list[str]:

@@ -467,24 +467,14 @@ def open_for_resume(out, identity: dict) -> dict:
     except ConfigError as err:
         raise RunError(f"--resume: {err}") from None
     stored = {k: v for k, v in stored.items() if k != "run"}
-    diff = config_differences(stored, identity.get("config", {}))
+    current = identity.get("config", {})
+    diff = config_differences(stored, current)
     if diff:
-        first = diff[0]
-        values = f": {_at(stored, first)!r} then, {_at(identity.get('config', {}), first)!r} now"
         raise RunError(
-            f"--resume: {str(out)!r} was run with another config ({differ_phrase(diff)}"
-            f"{values if len(diff) == 1 else ''})"
+            f"--resume: {str(out)!r} was run with another config "
+            f"({differ_phrase(diff, trees=(stored, current))})"
         )
     return doc
-
-
-def _at(tree: Any, dotted: str) -> Any:
-    """The value at a dotted name of a plain config tree (None where there is none)."""
-    for part in dotted.split("."):
-        if not isinstance(tree, dict) or part not in tree:
-            return None
-        tree = tree[part]
-    return tree
 
 
 def seed_phrase(seeds) -> str:
