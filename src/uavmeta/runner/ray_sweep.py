@@ -422,8 +422,8 @@ axes, one column per field."""
 def row_label(row, columns) -> str:
     """`Cell.label` of a results-table row (``vdrl paper N=2 train.actor_lr=0.001``):
     the table's other `columns` beside `ROW_COLUMNS` are the cell's axis values."""
-    axes = [f"{c}={row[c]}" for c in columns if c not in ROW_COLUMNS]
-    return " ".join([f"{row['algo']} {Path(row['preset']).stem} N={row['n_drones']}", *axes])
+    axes = tuple((c, row[c]) for c in columns if c not in ROW_COLUMNS)
+    return Cell(row["algo"], row["preset"], row["n_drones"], axes, (), (), {}).label()
 
 
 def plot_sweep(table: pd.DataFrame, path) -> None:

@@ -172,12 +172,11 @@ def parse_instance(doc: Any) -> Instance:
     mission_time = _number(doc, "T", positive=True)
     if "K" not in doc:
         raise InstanceError("K: missing")
-    k = doc["K"]
-    if _integer(k) is None:
-        raise InstanceError(f"K: expected an integer, got {k!r}")
-    k = _integer(k)
+    k = _integer(doc["K"])
+    if k is None:
+        raise InstanceError(f"K: expected an integer, got {doc['K']!r}")
     if not 1 <= k <= MAX_STEPS:
-        raise InstanceError(f"K: must be in 1..{MAX_STEPS}, got {k!r}")
+        raise InstanceError(f"K: must be in 1..{MAX_STEPS}, got {doc['K']!r}")
     speed = _number(doc, "V", positive=True)
     service_radius = _number(doc, "d_r", positive=True)
     if "origin" not in doc:
@@ -246,12 +245,13 @@ def parse_instance(doc: Any) -> Instance:
         for n, p in enumerate(raw):
             if not isinstance(p, list):
                 raise InstanceError(f"plans[{n}]: expected a list of cluster indices, got {p!r}")
-            for j, c in enumerate(p):
-                if _integer(c) is None or not 0 <= _integer(c) < n_c:
+            indices = [_integer(c) for c in p]
+            for j, (c, index) in enumerate(zip(p, indices, strict=True)):
+                if index is None or not 0 <= index < n_c:
                     raise InstanceError(
                         f"plans[{n}][{j}]: expected a cluster index in 0..{n_c - 1}, got {c!r}"
                     )
-            plans.append(tuple(_integer(c) for c in p))
+            plans.append(tuple(indices))
         plans = tuple(plans)
 
     f64 = np.float64
