@@ -130,9 +130,12 @@ class UavmetaAEC(AECEnv):
         self._world = None
 
     def observation_space(self, agent):
+        """`agent`'s observation space: a `Dict` of ``"observation"`` `Box` [C+3] float32 and
+        ``"action_mask"`` `Box` [C+1] int8 (see the module docstring)."""
         return self.observation_spaces[agent]
 
     def action_space(self, agent):
+        """The `Discrete` space of `agent`'s actions: a cluster index, or C for the depot."""
         return self.action_spaces[agent]
 
     # ------------------------------------------------------------------ the world
@@ -190,6 +193,8 @@ class UavmetaAEC(AECEnv):
         self._deads_step_first()
 
     def observe(self, agent):
+        """`agent`'s current observation: ``{"observation": [C+3] float32, "action_mask":
+        [C+1] int8}``."""
         return self._observations[agent]
 
     def step(self, action) -> None:
@@ -253,7 +258,7 @@ class UavmetaAEC(AECEnv):
         return image
 
     def close(self) -> None:
-        pass
+        """Nothing to release: the world lives in host and device arrays only."""
 
 
 raw_env = UavmetaAEC

@@ -49,6 +49,9 @@ class Decision:
 
 @dataclasses.dataclass
 class DroneOutcome:
+    """One drone's episode in the reference engine: its hovers, landing time at the
+    depot (s), decisions, and the service rate each of its K flights earned."""
+
     visits: list[Visit]
     home: float  # landing time at O, s
     decisions: list[Decision]
@@ -57,6 +60,9 @@ class DroneOutcome:
 
 @dataclasses.dataclass
 class Outcome:
+    """A whole episode in the reference engine: the utility G (served requests over all
+    requests, 0..1), the K team rewards r_k, and every drone's `DroneOutcome`."""
+
     utility: float  # G
     reward: list[float]  # K team rewards r_k
     drones: list[DroneOutcome]

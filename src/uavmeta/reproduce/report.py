@@ -51,6 +51,10 @@ class Claim:
         return _num(lo), _num(hi)
 
     def value_agrees(self) -> str:
+        """`"yes"` if the paper's value lies in our 95% interval (and, for a claim with a
+        direction, that interval excludes 0), "inconclusive" if it lies in an interval
+        that holds 0, "no" otherwise ("no (no interval)" without a finite one); "n/a" for a
+        claim without a value."""
         lo, hi = self._bounds()
         if self.paper is None:
             return "n/a"
@@ -63,6 +67,8 @@ class Claim:
         return "yes"
 
     def direction_agrees(self) -> str:
+        """`"yes"` if our whole 95% interval has the sign the paper claims, "no" if not
+        ("no (no interval)" without a finite one), "n/a" for a claim without a direction."""
         lo, hi = self._bounds()
         if self.sign is None:
             return "n/a"

@@ -107,6 +107,7 @@ class TensorBoardLog:
         self._flush()
 
     def close(self) -> None:
+        """Flush and close the event file (nothing to do when TensorBoard is off)."""
         if self.writer is not None:
             self.writer.close()
 

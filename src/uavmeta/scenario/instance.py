@@ -58,14 +58,17 @@ class Instance:
 
     @property
     def n_drones(self) -> int:
+        """N, the number of drones."""
         return int(self.altitudes.shape[0])
 
     @property
     def n_clusters(self) -> int:
+        """C, the number of clusters."""
         return int(self.clusters.shape[0])
 
     @property
     def n_users(self) -> int:
+        """U, the number of users over all clusters."""
         return int(self.user_cluster.shape[0])
 
     def with_plans(self, plans) -> Instance:
