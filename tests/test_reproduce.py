@@ -292,6 +292,9 @@ def test_report_has_one_row_per_claim_with_the_agreement_rule():
     assert rows["meta4 (all N): meta-trained +53.2% service over IAC"].value_agrees() == (
         "no (no interval)"
     )
+    # a number JSON wrote as null reads n/a in the table, as everywhere else, not "nan"
+    no_number = next(ln for ln in table if ln.startswith("| meta4 (all N): meta-trained +53.2%"))
+    assert "n/a [n/a, n/a] (n=0)" in no_number and "nan" not in text
     assert (
         rows[
             "meta2: the meta-trained VD-RL's service equals the original's (gain 0)"

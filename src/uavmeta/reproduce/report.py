@@ -85,7 +85,7 @@ def _num(x) -> float:
 def _fmt(x: float, unit: str) -> str:
     x = _num(x)
     if not math.isfinite(x):
-        return "nan"
+        return "n/a"  # e.g. a quadratic term fitted to two drone counts
     if unit == "%":
         return f"{100 * x:+.1f}%"
     if unit == "iterations":
@@ -285,7 +285,7 @@ def _iv(d: dict, digits: int = 3) -> str:
     m, lo, hi = _num(d["mean"]), _num(d["ci95"][0]), _num(d["ci95"][1])
     f = f"{{:.{digits}f}}"
     if not math.isfinite(m):
-        return "nan"
+        return "n/a"
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return f"{f.format(m)} [no interval]"
     return f"{f.format(m)} [{f.format(lo)}, {f.format(hi)}]"
