@@ -9,7 +9,14 @@ import typer
 
 from uavmeta.cli._app import PresetOpt, SetOpt, bench_app, load_cfg
 
-QuickOpt = Annotated[bool, typer.Option("--quick", help="Shorter measurement (well under 60 s).")]
+QuickOpt = Annotated[
+    bool,
+    typer.Option(
+        "--quick",
+        help="Shorter measurement: fewer timed calls (about a minute on 2 cores from a cold "
+        "compilation cache, most of it compiling; too few calls to compare designs on).",
+    ),
+]
 
 
 @bench_app.command("env")
