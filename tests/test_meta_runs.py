@@ -510,6 +510,41 @@ def test_refusals_that_need_a_run_directory(reference_runs, tmp_path):
     assert res.exit_code == 2 and "meta.beta" in res.output, res.output
     res = _cli([*args, "--seed", SEED + 1, *_sets()])
     assert res.exit_code == 2 and "seed" in res.output, res.output
+    # --preset beside a run directory is refused even when it names the default, which
+    # the run's own config would silently have replaced
+    for argv in (["adapt", "--init", meta], ["pretrain", "--meta", meta]):
+        res = _cli([*argv, "--preset", "paper", "--out", tmp_path / "p"])
+        assert res.exit_code == 2 and res.stderr.startswith("error: --preset: not with --"), (
+            argv,
+            res.output,
+        )
+        assert not (tmp_path / "p").exists()
+
+
+def test_an_adaptation_resumes_only_with_the_oracle_limits_it_started_with(
+    reference_runs, tmp_path
+):
+    """The oracle's limits make G/oracle and the iterations to 95% of it: resuming with
+    others would end unlike the uninterrupted run, and run.json would name the old ones."""
+    part = tmp_path / "adapt"
+    shutil.copytree(reference_runs / "adapt", part)
+    doc = json.loads((part / "run.json").read_text())
+    assert doc["oracle_seconds"] == 5.0 and doc["oracle_nodes"] is None
+    (part / "run.json").write_text(json.dumps({**doc, "status": "interrupted"}))
+    argv = _adapt_argv(str(reference_runs / "meta"), part, reference_runs / "oracle")[3:]
+    for flag, value, said in (
+        ("--oracle-seconds", "2", "has oracle_seconds 5.0, this command 2.0"),
+        ("--oracle-nodes", "1000", "has oracle_nodes None, this command 1000"),
+    ):
+        args = [*argv, "--resume"]
+        if flag in args:
+            args[args.index(flag) + 1] = value
+        else:
+            args += [flag, value]
+        res = _cli(args)
+        assert res.exit_code == 2 and res.stderr.count("\n") == 1, res.output
+        assert said in res.stderr, res.stderr
+    assert json.loads((part / "run.json").read_text())["status"] == "interrupted"
 
 
 def test_damaged_or_wrong_kind_runs_are_refused_in_one_line(reference_runs, tmp_path):
@@ -731,3 +766,30 @@ def test_adaptation_intervals_stay_within_what_each_quantity_can_be():
     diff = compare_adaptations(s, swapped, resamples=200)["convergence_iteration"]
     lo, hi = diff["difference_ci95"]
     assert -200.0 <= lo < diff["difference_mean"] < hi <= 200.0, diff  # differences of 0..I
+
+
+def test_a_task_the_oracle_cannot_serve_is_left_out_of_the_oracle_quantities_alike():
+    """A task of oracle G 0 has no G / oracle and no 95% of it to reach (its flat zero
+    curves would "reach" it at once): `adapt` and `adapt-compare` both leave its curves
+    out of those two quantities, and keep them in the others."""
+    from uavmeta.meta.adapt import adaptation_summary, compare_adaptations
+
+    rising = np.minimum(np.linspace(0.2, 1.2, 200), 0.9)  # settles on the oracle's 0.9
+    curves = np.stack([np.stack([rising, rising * 0.9]), np.zeros((2, 200))])  # [T=2, S=2, I]
+    s = adaptation_summary(curves, np.array([0.9, 0.0]), "x")
+    assert s["oracle_zero_tasks"] == [1] and s["oracle_curves"] == 2
+    finals = [float(np.mean(c[-20:])) for c in (rising, rising * 0.9)]
+    assert s["G_over_oracle_mean"] == pytest.approx(np.mean(finals) / 0.9)
+    assert s["reached_95pct_oracle"] == 1  # only the first curve gets to 0.855
+    assert s["iterations_to_95pct_oracle_mean"] == pytest.approx(
+        (s["per_curve"]["iterations_to_95pct_oracle"][0] + 200) / 2
+    )
+    assert np.isnan(s["per_curve"]["iterations_to_95pct_oracle"][2:]).all()
+    # the convergence rule and final G keep every curve: a flat 0 converges at 50
+    assert s["converged"] == 4 and s["per_curve"]["convergence_iteration"][2:] == [50, 50]
+    assert s["final_G_mean"] == pytest.approx(np.mean([*finals, 0, 0]))
+    other = adaptation_summary(curves * 0.5, np.array([0.9, 0.0]), "y")
+    cmp = compare_adaptations(s, other, resamples=200)
+    for name in ("G_over_oracle", "iterations_to_95pct_oracle"):
+        assert cmp[name]["a_mean"] == pytest.approx(s[f"{name}_mean"]), name
+        assert cmp[name]["b_mean"] == pytest.approx(other[f"{name}_mean"]), name

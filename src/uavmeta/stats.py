@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -85,7 +86,7 @@ def ratio_of_means_ci95(a, b, resamples: int = 10_000) -> tuple[float, float, fl
     non-finite value are dropped. No pair, or ``mean(b) = 0``: NaN. Identical pairs or a
     single pair: no spread to resample, so ``lo = hi = ratio``. Plain Python floats.
     """
-    from scipy.stats import bootstrap
+    from scipy.stats import DegenerateDataWarning, bootstrap
 
     x, y = finite_pairs(a, b)
     if x.size == 0 or y.mean() == 0:
@@ -93,15 +94,19 @@ def ratio_of_means_ci95(a, b, resamples: int = 10_000) -> tuple[float, float, fl
     ratio = float(x.mean() / y.mean())
     if x.size < 2 or np.ptp(x - y) == 0:
         return ratio, ratio, ratio
-    boot = bootstrap(
-        (x, y),
-        lambda u, v, axis=-1: np.mean(u, axis=axis) / np.mean(v, axis=axis),
-        paired=True,
-        vectorized=True,
-        n_resamples=resamples,
-        method="BCa",
-        rng=np.random.default_rng(0),
-    )
+    # A resample of only b = 0 pairs has no ratio (NaN), and BCa then cannot make an
+    # interval: it is NaN, said as "no interval", not as warnings on the user's terminal.
+    with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", DegenerateDataWarning)
+        boot = bootstrap(
+            (x, y),
+            lambda u, v, axis=-1: np.mean(u, axis=axis) / np.mean(v, axis=axis),
+            paired=True,
+            vectorized=True,
+            n_resamples=resamples,
+            method="BCa",
+            rng=np.random.default_rng(0),
+        )
     lo, hi = (float(v) for v in boot.confidence_interval)
     return ratio, lo, hi
 

@@ -13,6 +13,7 @@ import typer
 
 from uavmeta._io import to_json
 from uavmeta.cli._app import (
+    PRESET_METAVAR,
     PresetOpt,
     SetOpt,
     TensorBoardOpt,
@@ -24,6 +25,7 @@ from uavmeta.cli._app import (
     load_cfg,
     output_path,
     plural,
+    preset_help,
     tensorboard_log,
 )
 
@@ -46,6 +48,16 @@ ResumeOpt = Annotated[
     bool, typer.Option("--resume", help="Continue the run in --out from its last checkpoint.")
 ]
 QuietOpt = Annotated[bool, typer.Option("--quiet", help="No progress bar.")]
+# None, not "paper", so that a --preset given beside a run directory is refused even when
+# it names the default: the run's own config is used.
+FromRunPresetOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--preset",
+        help=preset_help(" [default: paper; not with a run directory, whose config is used]"),
+        metavar=PRESET_METAVAR,
+    ),
+]
 
 # Sections an adaptation from a trained initialisation may not change: they fix the
 # networks' shapes and the tasks.
@@ -197,7 +209,7 @@ def pretrain_cmd(
             "--meta", help="Take config, seed, J and M from this meta-train run directory."
         ),
     ] = None,
-    preset: PresetOpt = "paper",
+    preset: FromRunPresetOpt = None,
     overrides: SetOpt = None,
     tasks: TasksOpt = None,
     meta_iterations: MetaItOpt = None,
@@ -227,7 +239,7 @@ def pretrain_cmd(
             )
             if v
         ]
-        if preset != "paper":
+        if preset is not None:
             given.insert(0, "--preset")
         if given:
             fail(
@@ -245,8 +257,9 @@ def pretrain_cmd(
             fail(f"--meta: {err}")
         seed_v = int(mdoc["seed"])
         ov = [*mdoc.get("overrides", []), *run_ov]
-        preset = mdoc.get("preset", preset)
+        preset = mdoc.get("preset", "paper")
     else:
+        preset = "paper" if preset is None else preset
         cfg, ov = _meta_cfg(preset, overrides, tasks, meta_iterations)
         seed_v = _seed(seed)
     _check_out_writable(out, force, resume)
@@ -274,16 +287,18 @@ def _adapted_learner(cfg):
     return cfg
 
 
-def _adapt_config(init: str, like: Path | None, preset, overrides, seed):
-    """(cfg, seed, init name, params or None, trained tasks or None) of `adapt`'s flags."""
+def _adapt_config(init: str, like: Path | None, preset: str | None, overrides, seed):
+    """(cfg, seed, init name, params or None, trained tasks or None, preset) of `adapt`'s
+    flags; the preset is the one run.json records: the flag's, or the run's own."""
     from uavmeta.config import ConfigError, apply_overrides, config_from_dict, config_from_file
     from uavmeta.meta.runs import load_init, read_run_json
     from uavmeta.runner.jobs import RunError
 
     if init == "random":
         if like is None:
+            preset = "paper" if preset is None else preset
             cfg = _adapted_learner(load_cfg(preset, overrides))
-            return cfg, _seed(seed), "random", None, None
+            return cfg, _seed(seed), "random", None, None, preset
         source = like
         what = "--like"
     else:
@@ -293,7 +308,7 @@ def _adapt_config(init: str, like: Path | None, preset, overrides, seed):
         what = "--init"
         if not source.is_dir():
             fail(f"--init: {init!r} is neither 'random' nor a run directory")
-    if preset != "paper":
+    if preset is not None:
         fail(f"--preset: not with {what} RUN (the config comes from the run)")
     if seed is not None:
         fail(f"--seed: not with {what} RUN (the seed comes from the run)")
@@ -319,7 +334,7 @@ def _adapt_config(init: str, like: Path | None, preset, overrides, seed):
         fail(str(err))
     kind = doc["kind"]
     name = "random" if init == "random" else ("meta" if kind == "meta-train" else "pre")
-    return cfg, int(doc["seed"]), name, params, trained
+    return cfg, int(doc["seed"]), name, params, trained, doc.get("preset", "paper")
 
 
 @app.command("adapt")
@@ -345,7 +360,7 @@ def adapt_cmd(
             "--like", help="With --init random: take config and seed from this run directory."
         ),
     ] = None,
-    preset: PresetOpt = "paper",
+    preset: FromRunPresetOpt = None,
     overrides: SetOpt = None,
     seed: SeedOpt = None,
     oracle_seconds: Annotated[
@@ -392,7 +407,7 @@ def adapt_cmd(
     ov = list(overrides or [])
     if iterations is not None:
         ov.append(f"train.iterations={iterations}")
-    cfg, seed_v, name, params, trained = _adapt_config(init, like, preset, ov, seed)
+    cfg, seed_v, name, params, trained, preset = _adapt_config(init, like, preset, ov, seed)
     cache = oracle_cache if oracle_cache is not None else out.parent / "oracle-cache"
     _check_out_writable(out, force, resume)
     output_path(cache, "dir", "--oracle-cache", force=True)  # a folder that is added to
@@ -431,7 +446,8 @@ def adapt_cmd(
         ("convergence_iteration", f"convergence iteration ({s['converged']} converged)"),
         (
             "iterations_to_95pct_oracle",
-            f"iterations to 95% of oracle ({s['reached_95pct_oracle']} reached)",
+            f"iterations to 95% of oracle ({s['reached_95pct_oracle']} of "
+            f"{s['oracle_curves']} reached)",
         ),
         ("final_G", "final G"),
         ("G_over_oracle", "final G / oracle G"),
@@ -439,6 +455,15 @@ def adapt_cmd(
         lo, hi = s[f"{key}_ci95"]
         t.add_row(label, f"{s[f'{key}_mean']:.4f}", f"[{lo:.4f}, {hi:.4f}]")
     Console().print(t)
+    zero = s["oracle_zero_tasks"]
+    if zero:
+        print(
+            f"note: {plural(len(zero), 'unseen task')} of {unseen_tasks} (index "
+            f"{', '.join(map(str, zero))}) {'has' if len(zero) == 1 else 'have'} oracle G 0 (no "
+            "plan serves a request): G/oracle and the iterations to 95% of the oracle are over "
+            f"the other {plural(s['oracle_curves'], 'curve')}",
+            file=sys.stderr,
+        )
     print(f"adapt: {doc['wall_s']:.1f} s; oracle G (mean) {s['oracle_G_mean']:.4f}; wrote {out}")
     if as_json:
         keys = (
@@ -454,6 +479,7 @@ def adapt_cmd(
             "G_over_oracle_mean",
             "G_over_oracle_ci95",
             "oracle_G_mean",
+            "oracle_curves",
             "iterations",
             "tasks",
             "seeds",

@@ -466,7 +466,7 @@ def rollout(policy: Policy, policy_params, env: EnvParams, uniforms: jax.Array) 
 
 
 def instance_env_params(inst, dtype=jnp.float32) -> EnvParams:
-    """`EnvParams` of an `uavmeta.scenario.Instance` in the given float dtype.
+    """`EnvParams` of an `uavmeta.scenario.instance.Instance` in the given float dtype.
 
     Float64 needs ``jax.config.update("jax_enable_x64", True)`` first.
     """

@@ -126,6 +126,11 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
     many converged), iterations_to_95pct_oracle (never: I; ``reached_95pct_oracle``),
     final_G (mean of the last 10% of iterations), G_over_oracle, plus tasks, seeds,
     iterations and the per-curve values.
+
+    A task whose oracle G is 0 (no plan serves a request) has no G / oracle and no 95%
+    of it to reach: its curves are NaN there, and both quantities are over the other
+    curves (``oracle_curves`` of them; ``oracle_zero_tasks`` lists the tasks), as
+    `compare_adaptations` leaves out non-finite values.
     """
     from uavmeta.runner.metrics import convergence_counted, tail_mean
     from uavmeta.stats import G_BOUNDS, RATIO_BOUNDS, mean_ci95
@@ -139,16 +144,23 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
     n_reach = 0
     for t in range(n_t):
         for s in range(n_s):
+            f = float(tail_mean(c[t, s]))
+            final.append(f)
+            if not oracle_g[t] > 0:  # nothing to reach: 95% of 0 would be "reached" at once
+                reach.append(float("nan"))
+                ratio.append(float("nan"))
+                continue
             r = iterations_to_target(c[t, s], fraction * float(oracle_g[t]))
             n_reach += r is not None
             reach.append(n_i if r is None else r)
-            f = float(tail_mean(c[t, s]))
-            final.append(f)
-            ratio.append(f / float(oracle_g[t]) if oracle_g[t] > 0 else float("nan"))
+            ratio.append(f / float(oracle_g[t]))
 
-    def stat(name, values, bounds):
+    has_oracle = np.repeat(np.asarray(oracle_g, dtype=float) > 0, n_s)  # per curve
+
+    def stat(name, values, bounds, curves=None):
         # clipped to what the quantity can be: few curves give t-intervals past it
-        m, lo, hi = mean_ci95(values, bounds)
+        values = np.asarray(values, dtype=float)
+        m, lo, hi = mean_ci95(values if curves is None else values[curves], bounds)
         return {f"{name}_mean": m, f"{name}_ci95": [lo, hi]}
 
     counts = (0.0, float(n_i))
@@ -156,11 +168,13 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
         "init": init,
         **stat("convergence_iteration", conv, counts),
         "converged": int(n_conv),
-        **stat("iterations_to_95pct_oracle", reach, counts),
+        **stat("iterations_to_95pct_oracle", reach, counts, has_oracle),
         "reached_95pct_oracle": int(n_reach),
         **stat("final_G", final, G_BOUNDS),
-        **stat("G_over_oracle", ratio, RATIO_BOUNDS),
+        **stat("G_over_oracle", ratio, RATIO_BOUNDS, has_oracle),
         "oracle_G_mean": float(np.mean(oracle_g)),
+        "oracle_curves": int(has_oracle.sum()),
+        "oracle_zero_tasks": [int(t) for t in np.nonzero(~(np.asarray(oracle_g) > 0))[0]],
         "tasks": int(n_t),
         "seeds": int(n_s),
         "iterations": int(n_i),

@@ -637,19 +637,14 @@ def adapt_run(
         "init_params": init_id,
         "unseen_tasks": int(n_tasks),
         "seeds_per_task": int(n_seeds),
+        # the oracle's limits make G/oracle and the iterations to 95% of it: a resume
+        # with others would end unlike the uninterrupted run
+        "oracle_seconds": float(oracle_seconds),
+        "oracle_nodes": None if oracle_nodes is None else int(oracle_nodes),
         "config": _identity_config(cfg_a),
     }
     doc = _start(
-        out,
-        identity,
-        info,
-        force,
-        resume,
-        cfg_a,
-        iterations=total,
-        oracle_seconds=float(oracle_seconds),
-        oracle_nodes=oracle_nodes,
-        metrics="metrics.parquet",
+        out, identity, info, force, resume, cfg_a, iterations=total, metrics="metrics.parquet"
     )
     adapter = make_adapter(cfg_a, init_params)
     keys = pair_keys(key, n_tasks, n_seeds)

@@ -37,7 +37,7 @@ import jax
 import numpy as np
 
 from uavmeta._host import cpu_info
-from uavmeta._io import temp_prefix, umask_mode, write_json_atomic
+from uavmeta._io import temp_prefix, to_json, umask_mode, write_json_atomic
 
 __all__ = [
     "Job",
@@ -434,8 +434,9 @@ def stored_resume_command(doc: dict, path, flag: str = "--resume") -> str:
 
 
 def open_for_resume(out, identity: dict) -> dict:
-    """Check that `out` is an unfinished run of `identity` (kind, config without its
-    ``run`` section); return its run.json. `RunError` naming what differs."""
+    """Check that `out` is an unfinished run of `identity`: every entry of it that
+    run.json holds (kind, algorithm, seeds, ...) and the config without its ``run``
+    section; return its run.json. `RunError` naming what differs, with both values."""
     from uavmeta.config import ConfigError, read_config_tree
     from uavmeta.runner.checkpoints import config_differences, differ_phrase
 
@@ -443,25 +444,27 @@ def open_for_resume(out, identity: dict) -> dict:
     doc = read_run_json(out)
     if doc.get("status") == "complete":
         raise RunError(f"--resume: {str(out)!r} is already complete")
-    for key in ("kind", "algo", "algo_source_sha256", "seeds"):
-        if key in identity and key in doc and doc[key] != identity[key]:
-            if key == "algo_source_sha256":  # two digests alone say neither which nor why
-                file = str(identity.get("algo", "")).rpartition(":")[0]
-                raise RunError(
-                    f"--resume: {str(out)!r}: the learner's source file {file!r} has changed "
-                    f"since the run started (sha256 {doc[key][:12]}... then, "
-                    f"{identity[key][:12]}... now), so the run cannot resume and end as an "
-                    "uninterrupted run would; restore the file, or start the run again with "
-                    "--force"
-                )
-            then, now = doc[key], identity[key]
-            if key == "seeds":  # a thousand seeds would make a line of 10,000 characters
-                a, b = list(then), list(now)
-                then, now = seed_phrase(a), seed_phrase(b)
-                if then == now:  # lists that differ inside what the phrase leaves out
-                    i = next(i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y)
-                    now += f" (position {i}: seed {a[i]} then, {b[i]} now)"
-            raise RunError(f"--resume: {str(out)!r} has {key} {then}, this command {now}")
+    for key, value in identity.items():
+        # every identity entry run.json holds, compared as JSON stores it (tuples as lists)
+        if key == "config" or key not in doc or doc[key] == json.loads(to_json(value)):
+            continue
+        if key == "algo_source_sha256":  # two digests alone say neither which nor why
+            file = str(identity.get("algo", "")).rpartition(":")[0]
+            raise RunError(
+                f"--resume: {str(out)!r}: the learner's source file {file!r} has changed "
+                f"since the run started (sha256 {doc[key][:12]}... then, "
+                f"{value[:12]}... now), so the run cannot resume and end as an "
+                "uninterrupted run would; restore the file, or start the run again with "
+                "--force"
+            )
+        then, now = doc[key], value
+        if key == "seeds":  # a thousand seeds would make a line of 10,000 characters
+            a, b = list(then), list(now)
+            then, now = seed_phrase(a), seed_phrase(b)
+            if then == now:  # lists that differ inside what the phrase leaves out
+                i = next(i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y)
+                now += f" (position {i}: seed {a[i]} then, {b[i]} now)"
+        raise RunError(f"--resume: {str(out)!r} has {key} {then}, this command {now}")
     try:
         stored = read_config_tree(out / "config.yaml", run_dir=True)
     except ConfigError as err:
