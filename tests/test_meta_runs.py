@@ -663,9 +663,9 @@ def test_single_and_pooled_comparisons_leave_out_the_same_non_finite_curves():
 
 def _altered_adapt_run(reference_runs: Path, out: Path, **changes) -> Path:
     """A copy of the reference adapt run whose run.json has `changes` applied (no
-    training: the comparison reads only run.json and config.yaml)."""
+    training: the comparison reads only run.json, config.yaml and oracle.json)."""
     out.mkdir()
-    for name in ("config.yaml", "run.json"):
+    for name in ("config.yaml", "run.json", "oracle.json"):
         (out / name).write_bytes((reference_runs / "adapt" / name).read_bytes())
     doc = json.loads((out / "run.json").read_text())
     for key, value in changes.items():
@@ -746,6 +746,20 @@ def test_adapt_compare_refuses_runs_that_are_not_paired(reference_runs, tmp_path
     one_line(_cli(["adapt-compare", adapt, seeded]), "RUN_B", "seed")
     running = _altered_adapt_run(reference_runs, tmp_path / "r", status="running")
     one_line(_cli(["adapt-compare", running, adapt]), "RUN", "not complete")
+    # the same tasks under another oracle line: G/oracle would not be paired
+    other = _altered_adapt_run(reference_runs, tmp_path / "o", oracle_seconds=1.0)
+    lines = json.loads((other / "oracle.json").read_text())
+    lines[1]["utility"] *= 0.5
+    (other / "oracle.json").write_text(json.dumps(lines))
+    one_line(
+        _cli(["adapt-compare", adapt, other]),
+        "RUN_B",
+        "another oracle G",
+        "on task 1",
+        "oracle limits 1.0 s, no node limit against 5.0 s, no node limit",
+    )
+    (other / "oracle.json").unlink()
+    one_line(_cli(["adapt-compare", adapt, other]), "RUN", "oracle.json", "--force")
 
 
 def test_adaptation_intervals_stay_within_what_each_quantity_can_be():

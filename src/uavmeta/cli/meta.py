@@ -487,8 +487,11 @@ def adapt_cmd(
         print(to_json({k: s[k] for k in keys}))
 
 
-def _paired_study(path: Path) -> tuple[dict, dict]:
-    """(run.json, the sections that name the unseen tasks) of a complete adapt run."""
+def _paired_study(path: Path) -> tuple[dict, dict, list]:
+    """(run.json, the sections that name the unseen tasks, the oracle's G of each task
+    from oracle.json) of a complete adapt run."""
+    import json
+
     from uavmeta.config import ConfigError, read_config_tree
     from uavmeta.meta.runs import read_run_json
     from uavmeta.runner.jobs import RunError
@@ -507,7 +510,26 @@ def _paired_study(path: Path) -> tuple[dict, dict]:
         )
     tasks = {k: tree.get(k) for k in ("world", "channel", "tasks")}
     tasks.update({k: doc.get(k) for k in ("seed", "unseen_tasks", "seeds_per_task")})
-    return doc, tasks
+    oracle_file = path / "oracle.json"
+    try:
+        oracle_g = [float(o["utility"]) for o in json.loads(oracle_file.read_text())]
+    except (OSError, ValueError, TypeError, KeyError) as err:
+        fail(
+            f"RUN: {str(oracle_file)!r}: unreadable or without each task's utility "
+            f"({type(err).__name__}: {err}); run the study again with --force"
+        )
+    return doc, tasks, oracle_g
+
+
+def _at(values: list, i: int) -> str:
+    return f"{values[i]:.6g}" if i < len(values) else "none"
+
+
+def _oracle_limits(doc: dict) -> str:
+    """An adapt run's oracle limits as a message says them: ``5.0 s, 1000 nodes``."""
+    nodes = doc.get("oracle_nodes")
+    node_text = "no node limit" if nodes is None else f"{nodes} nodes"
+    return f"{doc.get('oracle_seconds')} s, {node_text}"
 
 
 @app.command("adapt-compare")
@@ -549,8 +571,8 @@ def adapt_compare_cmd(
     for k in range(0, len(runs), 2):
         run_a, run_b = runs[k], runs[k + 1]
         which = f" (pair {k // 2 + 1})" if len(runs) > 2 else ""
-        doc_a, tasks_a = _paired_study(run_a)
-        doc_b, tasks_b = _paired_study(run_b)
+        doc_a, tasks_a, oracle_a = _paired_study(run_a)
+        doc_b, tasks_b, oracle_b = _paired_study(run_b)
         if run_a.resolve() == run_b.resolve():
             fail(f"RUN_B{which}: {str(run_b)!r} is RUN_A itself; compare two studies")
         differ = config_differences(tasks_a, tasks_b)
@@ -559,6 +581,15 @@ def adapt_compare_cmd(
                 f"RUN_B{which}: {str(run_b)!r} adapted to other unseen tasks than "
                 f"{str(run_a)!r} ({differ_phrase(differ)}); compare runs of one "
                 "meta-training run's tasks"
+            )
+        if oracle_a != oracle_b:  # G/oracle and the 95% count would divide by other lines
+            pairs_g = enumerate(zip(oracle_a, oracle_b, strict=False))
+            t = next((t for t, (x, y) in pairs_g if x != y), min(len(oracle_a), len(oracle_b)))
+            fail(
+                f"RUN_B{which}: {str(run_b)!r} has another oracle G than {str(run_a)!r} on "
+                f"task {t} ({_at(oracle_b, t)} against {_at(oracle_a, t)}; oracle limits "
+                f"{_oracle_limits(doc_b)} against {_oracle_limits(doc_a)}): its G/oracle is "
+                "not paired; run both studies with the same --oracle-seconds and --oracle-nodes"
             )
         for j, (seen, seen_a) in enumerate(studies):
             if not config_differences(seen, tasks_a):
