@@ -189,8 +189,8 @@ def test_a_learner_at_vdrls_step_sizes_is_told_its_own_pick(tmp_path, monkeypatc
     assert res.exit_code == 0 and "note:" not in res.output
     res = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "run")])  # exists
     assert res.exit_code == 2 and res.stderr.strip().splitlines() == [
-        f"error: --out: {str(tmp_path / 'run')!r} exists; pass --resume to continue it or "
-        "--force to replace it"
+        f"error: --out: {str(tmp_path / 'run')!r} exists; it holds a complete run: pass "
+        "--force to replace it, or name a new folder"  # not --resume, which is refused
     ]
     # --force replaces a run directory, never a folder of the user's nor the working one
     res = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "run"), "--force", "--quiet"])
@@ -335,3 +335,29 @@ def test_every_learner_trains_with_1_16_and_64_episodes_per_iteration(variant, e
         assert bool(jnp.all(jnp.isfinite(m[key]))), key
     assert int(jnp.max(m["nonfinite"])) == 0
     assert float(jnp.max(m["grad_norm"])) > 0.0  # it does update
+
+
+def test_an_existing_out_is_answered_with_only_the_flags_that_would_be_accepted(tmp_path):
+    """A complete run cannot be resumed, a folder of the user's cannot be replaced: the
+    refusal of an existing --out suggests neither there."""
+    from typer.testing import CliRunner
+
+    from uavmeta.cli import app
+
+    def said(out) -> str:
+        res = CliRunner().invoke(app, ["train", "--iterations", "2", "--out", str(out)])
+        assert res.exit_code == 2 and res.stderr.count("\n") == 1, res.output
+        return res.stderr
+
+    stopped = tmp_path / "stopped"
+    stopped.mkdir()
+    (stopped / "run.json").write_text(json.dumps({"kind": "train", "status": "interrupted"}))
+    assert "pass --resume to continue it or --force to replace it" in said(stopped)
+    (stopped / "run.json").write_text(json.dumps({"kind": "train", "status": "complete"}))
+    assert "complete run: pass --force to replace it" in said(stopped)
+    assert "--resume" not in said(stopped)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    text = said(mine)
+    assert "not a run directory" in text and "pass --resume" not in text, text

@@ -381,6 +381,16 @@ def test_sigint_checkpoints_and_prints_the_resume_command(tmp_path, xla_cache):
 # ------------------------------------------------------------------------ bad input
 
 
+# A stand-in for a uavmeta process that runs a directory: it holds the .lock's flock.
+HOLD_LOCK = (
+    "import fcntl, os, sys, time\n"
+    "fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT)\n"
+    "fcntl.flock(fd, fcntl.LOCK_EX)\n"
+    "print('locked', flush=True)\n"
+    "time.sleep(120)\n"
+)
+
+
 def _cli(args):
     from typer.testing import CliRunner
 
@@ -401,6 +411,7 @@ def _cli(args):
         (["meta-train", "--set", "algo.name=iac"], "algo.name"),
         (["pretrain", "--set", "meta.first_order=maybe"], "meta.first_order"),
         (["adapt", "--init", "nowhere"], "--init"),
+        (["adapt", "--init", "Random", "--like", "nowhere"], "--init: 'Random' is neither"),
         (["adapt", "--init", "random", "--unseen-tasks", "0"], "--unseen-tasks"),
         (["adapt", "--init", "random", "--seeds", "0"], "--seeds"),
         (["adapt", "--init", "random", "--oracle-seconds", "0"], "--oracle-seconds"),
@@ -505,6 +516,20 @@ def test_refusals_that_need_a_run_directory(reference_runs, tmp_path):
     (part / "init.npz").unlink()
     res = _cli(["adapt", "--init", part, "--out", tmp_path / "a"])
     assert res.exit_code == 2 and "not complete" in res.output and "--resume" in res.output
+    res = _cli(["adapt", "--init", "random", "--like", part, "--out", tmp_path / "a"])
+    assert res.exit_code == 2 and "not complete" in res.output and "--resume" in res.output
+    # while another process runs it, its resume command would be refused: say so instead
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD_LOCK, str(part / ".lock")], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        res = _cli(["pretrain", "--meta", part, "--out", tmp_path / "p"])
+        assert res.exit_code == 2 and "another uavmeta process is running it" in res.output
+        assert "--resume" not in res.output, res.output
+    finally:
+        holder.kill()
+        holder.wait()
     args = ["meta-train", "--out", part, "--resume", "--tasks", J, "--meta-iterations", M]
     res = _cli([*args, "--seed", SEED, *_sets(["meta.beta=0.5"])])
     assert res.exit_code == 2 and "meta.beta" in res.output, res.output

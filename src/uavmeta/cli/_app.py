@@ -113,7 +113,25 @@ def check_run_out(out: Path, force: bool, resume: bool) -> None:
     if resume and not out.is_dir():
         fail(f"--out: {str(out)!r} does not exist; nothing to resume")
     if out.exists() and not force and not resume:
-        fail(f"--out: {str(out)!r} exists; pass --resume to continue it or --force to replace it")
+        fail(f"--out: {str(out)!r} exists; {_existing_out_advice(out)}")
+
+
+def _existing_out_advice(out: Path) -> str:
+    """What to do about an existing --out: only the flags that would be accepted."""
+    import json
+
+    from uavmeta.runner.jobs import replace_refusal
+
+    why = replace_refusal(out)  # a folder --force may not replace, or one in use
+    if why is not None:
+        return f"it {why}"
+    try:
+        status = json.loads((out / "run.json").read_text()).get("status")
+    except (OSError, ValueError, AttributeError):
+        status = None
+    if status == "complete":
+        return "it holds a complete run: pass --force to replace it, or name a new folder"
+    return "pass --resume to continue it or --force to replace it"
 
 
 def plural(count: int, noun: str, plural_form: str | None = None) -> str:

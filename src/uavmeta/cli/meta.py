@@ -291,7 +291,7 @@ def _adapt_config(init: str, like: Path | None, preset: str | None, overrides, s
     """(cfg, seed, init name, params or None, trained tasks or None, preset) of `adapt`'s
     flags; the preset is the one run.json records: the flag's, or the run's own."""
     from uavmeta.config import ConfigError, apply_overrides, config_from_dict, config_from_file
-    from uavmeta.meta.runs import load_init, read_run_json
+    from uavmeta.meta.runs import load_init, read_complete_run_json
     from uavmeta.runner.jobs import RunError
 
     if init == "random":
@@ -302,19 +302,21 @@ def _adapt_config(init: str, like: Path | None, preset: str | None, overrides, s
         source = like
         what = "--like"
     else:
-        if like is not None:
-            fail("--like: only with --init random (a run directory brings its own config)")
         source = Path(init)
         what = "--init"
-        if not source.is_dir():
-            fail(f"--init: {init!r} is neither 'random' nor a run directory")
+        if not source.is_dir():  # before --like, which a mistyped 'random' comes with
+            hint = " (did you mean 'random'?)" if init.strip().lower() == "random" else ""
+            fail(f"--init: {init!r} is neither 'random' nor a run directory{hint}")
+        if like is not None:
+            fail("--like: only with --init random (a run directory brings its own config)")
     if preset is not None:
         fail(f"--preset: not with {what} RUN (the config comes from the run)")
     if seed is not None:
         fail(f"--seed: not with {what} RUN (the seed comes from the run)")
     try:
         if init == "random":
-            doc = read_run_json(source, kinds=("meta-train", "pretrain"))
+            # complete, as --init wants it (the same refusal for both)
+            doc = read_complete_run_json(source, kinds=("meta-train", "pretrain"))
             base = config_from_file(source / "config.yaml", run_dir=True)
             params, trained = None, None
         else:

@@ -35,6 +35,7 @@ from uavmeta._io import json_bytes, read_npz, write_bytes_atomic
 from uavmeta.runner.jobs import (
     RunError,
     flat_params,
+    in_use,
     require_entries,
     stored_resume_command,
     unflat_params,
@@ -69,6 +70,11 @@ def read_complete_run_json(path: Path, kinds) -> dict:
     resumes it otherwise (where the run is now, `stored_resume_command`)."""
     doc = read_run_json(path, kinds=kinds)
     if doc.get("status") != "complete":
+        if in_use(path):  # its resume command would be refused while it runs
+            raise RunError(
+                f"{str(path)!r} is not complete: another uavmeta process is running it now; "
+                "wait for it to end"
+            )
         raise RunError(
             f"{str(path)!r} is not complete (status {doc.get('status')}); "
             f"resume it with: {stored_resume_command(doc, path)}"
