@@ -405,6 +405,7 @@ def _cli(args):
         (["meta-train", "--tasks", "0"], "--tasks"),
         (["meta-train", "--meta-iterations", "-3"], "--meta-iterations"),
         (["meta-train", "--set", "meta.correction=dice"], "meta.correction"),
+        (["meta-train", "--tasks", "1", "--set", "meta.correction=score"], "meta.tasks >= 2"),
         (["meta-train", "--set", "meta.alpha_a=-1"], "meta.alpha_a"),
         (["meta-train", "--set", "meta.inner_steps=0"], "meta.inner_steps"),
         (["meta-train", "--seed", "-1"], "--seed"),
@@ -559,7 +560,7 @@ def test_an_adaptation_resumes_only_with_the_oracle_limits_it_started_with(
     argv = _adapt_argv(str(reference_runs / "meta"), part, reference_runs / "oracle")[3:]
     for flag, value, said in (
         ("--oracle-seconds", "2", "has oracle_seconds 5.0, this command 2.0"),
-        ("--oracle-nodes", "1000", "has oracle_nodes None, this command 1000"),
+        ("--oracle-nodes", "1000", "has oracle_nodes null, this command 1000"),
     ):
         args = [*argv, "--resume"]
         if flag in args:
@@ -785,6 +786,17 @@ def test_adapt_compare_refuses_runs_that_are_not_paired(reference_runs, tmp_path
     )
     (other / "oracle.json").unlink()
     one_line(_cli(["adapt-compare", adapt, other]), "RUN", "oracle.json", "--force")
+    # a summary cut short names its file and entry, not "a and b must pair up"
+    doc = json.loads((adapt / "run.json").read_text())
+    doc["summary"]["per_curve"]["final_G"] = doc["summary"]["per_curve"]["final_G"][:1]
+    cut = _altered_adapt_run(reference_runs, tmp_path / "c", summary=doc["summary"])
+    one_line(
+        _cli(["adapt-compare", adapt, cut]),
+        "RUN",
+        "run.json",
+        f"summary.per_curve.final_G must hold one value per curve (tasks x seeds = {T * S}), "
+        "got 1 value ",
+    )
 
 
 def test_adaptation_intervals_stay_within_what_each_quantity_can_be():

@@ -844,3 +844,16 @@ def test_on_cpu_the_run_keeps_the_state_in_the_device_s_buffers():
     kept = _kept(state)
     assert all(a is b for a, b in zip(jax.tree.leaves(kept), jax.tree.leaves(state), strict=True))
     assert np.asarray(kept["w"]).base is not None  # a checkpoint's view of it, not a copy
+
+
+def test_a_differing_value_is_spelled_as_set_and_yaml_write_it():
+    from uavmeta.runner.checkpoints import differ_phrase
+
+    def said(then, now):
+        return differ_phrase(["a.b"], trees=({"a": {"b": then}}, {"a": {"b": now}}))
+
+    assert said(False, True) == "a.b differs: false then, true now"  # not Python's False
+    assert said(None, 3) == "a.b differs: null then, 3 now"
+    assert said("step", "wall_time") == "a.b differs: 'step' then, 'wall_time' now"
+    assert said([8, 8], [16]) == "a.b differs: [8, 8] then, [16] now"
+    assert said(0.01, 0.5) == "a.b differs: 0.01 then, 0.5 now"

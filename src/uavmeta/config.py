@@ -1021,5 +1021,16 @@ class MetaConfig(_Section):
     set here keeps the initialisation stochastic without changing the VD-RL that adapts
     it (docs/meta.md)."""
 
+    @model_validator(mode="after")
+    def _score_has_a_baseline(self) -> MetaConfig:
+        if self.correction == "score" and self.tasks < 2:
+            raise _refuse(
+                "correction",
+                "score",
+                "needs meta.tasks >= 2: a task's baseline is the mean G of the other "
+                f"tasks (got meta.tasks={self.tasks})",
+            )
+        return self
+
 
 Config.model_rebuild()

@@ -466,7 +466,10 @@ def adapt_cmd(
             f"the other {plural(s['oracle_curves'], 'curve')}",
             file=sys.stderr,
         )
-    print(f"adapt: {doc['wall_s']:.1f} s; oracle G (mean) {s['oracle_G_mean']:.4f}; wrote {out}")
+    print(
+        f"adapt: {doc['wall_s']:.1f} s training, {doc.get('oracle_wall_s', 0.0):.1f} s oracle; "
+        f"oracle G (mean) {s['oracle_G_mean']:.4f}; wrote {out}"
+    )
     if as_json:
         keys = (
             "init",
@@ -510,6 +513,22 @@ def _paired_study(path: Path) -> tuple[dict, dict, list]:
             f"RUN: {str(path / 'run.json')!r} says complete but holds no summary of the "
             "curves (the file was edited or cut short); run the study again with --force"
         )
+    from uavmeta.meta.adapt import COMPARED
+
+    summary = doc["summary"]
+    try:
+        curves = int(summary["tasks"]) * int(summary["seeds"])
+    except (KeyError, TypeError, ValueError):
+        curves = None
+    for name in COMPARED:  # one value per (task, seed) curve, or nothing pairs up
+        values = summary["per_curve"].get(name)
+        if curves is None or not isinstance(values, list) or len(values) != curves:
+            got = plural(len(values), "value") if isinstance(values, list) else repr(values)[:40]
+            fail(
+                f"RUN: {str(path / 'run.json')!r}: summary.per_curve.{name} must hold one value "
+                f"per curve (tasks x seeds = {curves}), got {got} (the file was edited or cut "
+                "short); run the study again with --force"
+            )
     tasks = {k: tree.get(k) for k in ("world", "channel", "tasks")}
     tasks.update({k: doc.get(k) for k in ("seed", "unseen_tasks", "seeds_per_task")})
     oracle_file = path / "oracle.json"
@@ -616,7 +635,8 @@ def adapt_compare_cmd(
     pooled = f", {cmp['pairs']} pairs of studies pooled" if len(pairs) > 1 else ""
     t = Table(title=f"{a} (A) against {b} (B): {cmp['curves']} paired curves{pooled}")
     for col in ("quantity", "A", "B", "A - B [95% CI]", "A / B [95% CI]", "A lower"):
-        t.add_column(col, justify="left" if col == "quantity" else "right")
+        # names wrap rather than end in "..." on a narrow terminal or in a log (80 columns)
+        t.add_column(col, justify="left" if col == "quantity" else "right", overflow="fold")
     for name in COMPARED:
         q = cmp[name]
         (lo, hi), (r_lo, r_hi) = q["difference_ci95"], q["ratio_ci95"]
@@ -634,7 +654,7 @@ def adapt_compare_cmd(
         console.print(f"intervals: {cmp['interval']}")
         per = Table(title="each pair alone (paired intervals over its curves)")
         per.add_column("pair", justify="right")
-        per.add_column("RUN_A")
+        per.add_column("RUN_A", overflow="fold")
         # G is never near zero, so it compares by difference; iteration counts by ratio.
         by_difference = ("final_G", "G_over_oracle")
         for name in COMPARED:

@@ -24,6 +24,8 @@ Directories (besides ``run.json``, ``config.yaml`` and ``checkpoint.npz``):
 from __future__ import annotations
 
 import io
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -658,10 +660,24 @@ def adapt_run(
 
     def finish(state, m):
         del state
+        t0 = time.perf_counter()
         insts = [task_instance(k, layout, cfg_a) for k in ukeys]
-        oracle = oracle_lines(
-            insts, oracle_seconds, cache_dir=oracle_cache, node_limit=oracle_nodes
-        )
+        bar = None
+        if progress:  # the searches can take longer than the training: show them
+            from tqdm import tqdm
+
+            bar = tqdm(total=n_tasks, desc="oracle", unit="task", file=sys.stderr)
+        try:
+            oracle = oracle_lines(
+                insts,
+                oracle_seconds,
+                cache_dir=oracle_cache,
+                node_limit=oracle_nodes,
+                progress=None if bar is None else lambda i, n: bar.update(1),
+            )
+        finally:
+            if bar is not None:
+                bar.close()
         g_oracle = np.asarray([o["utility"] for o in oracle])
         g = np.asarray(m["G"], dtype=np.float64)  # [P, I]
         summary = adaptation_summary(g.reshape(n_tasks, n_seeds, -1), g_oracle, init)
@@ -675,7 +691,8 @@ def adapt_run(
         }
         for name, data in files.items():
             write_bytes_atomic(data, out / name)
-        return {"summary": summary}
+        # wall_s is the training's; the oracle searches (or cache reads) come after it
+        return {"summary": summary, "oracle_wall_s": time.perf_counter() - t0}
 
     job = Job(
         identity=identity,

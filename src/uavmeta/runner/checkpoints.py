@@ -124,9 +124,17 @@ def differ_phrase(names: list[str], most: int = 3, trees: tuple | None = None) -
     ``train.actor_lr differs: 0.01 then, 0.5 now``."""
     shown = ", ".join(names[:most]) + (" ..." if len(names) > most else "")
     if len(names) == 1 and trees is not None:
-        then, now = (_value_at(tree, names[0]) for tree in trees)
-        return f"{shown} differs: {then!r} then, {now!r} now"
+        then, now = (spelled_value(_value_at(tree, names[0])) for tree in trees)
+        return f"{shown} differs: {then} then, {now} now"
     return f"{shown} {'differs' if len(names) == 1 else 'differ'}"
+
+
+def spelled_value(value: Any) -> str:
+    """A config value as ``--set`` and YAML write it: ``true``, ``null``, ``[8, 8]``,
+    ``'step'`` (strings quoted, so that an empty one shows)."""
+    if isinstance(value, str):
+        return repr(value)
+    return json.dumps(value) if isinstance(value, bool | None | list | dict) else repr(value)
 
 
 def _value_at(tree: Any, dotted: str) -> Any:

@@ -438,7 +438,7 @@ def open_for_resume(out, identity: dict) -> dict:
     run.json holds (kind, algorithm, seeds, ...) and the config without its ``run``
     section; return its run.json. `RunError` naming what differs, with both values."""
     from uavmeta.config import ConfigError, read_config_tree
-    from uavmeta.runner.checkpoints import config_differences, differ_phrase
+    from uavmeta.runner.checkpoints import config_differences, differ_phrase, spelled_value
 
     out = Path(out)
     doc = read_run_json(out)
@@ -457,9 +457,9 @@ def open_for_resume(out, identity: dict) -> dict:
                 "uninterrupted run would; restore the file, or start the run again with "
                 "--force"
             )
-        then, now = doc[key], value
+        then, now = spelled_value(doc[key]), spelled_value(value)
         if key == "seeds":  # a thousand seeds would make a line of 10,000 characters
-            a, b = list(then), list(now)
+            a, b = list(doc[key]), list(value)
             then, now = seed_phrase(a), seed_phrase(b)
             if then == now:  # lists that differ inside what the phrase leaves out
                 i = next(i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y)
