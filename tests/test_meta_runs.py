@@ -283,6 +283,22 @@ def test_a_tensorboard_path_that_is_a_file_is_refused(tmp_path, args):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["tb"]
 
 
+def test_folders_inside_a_new_run_directory_come_with_the_run(tmp_path):
+    """--tensorboard out/tb (or --oracle-cache out/cache) of a new run: making the
+    folder's parent before the run would make --out exist, and the run refuse it."""
+    from uavmeta.cli._app import added_folder
+
+    out = tmp_path / "run"
+    assert added_folder(out / "cache", "--oracle-cache", out) == out / "cache"
+    assert not out.exists()  # nothing made yet: the run directory comes first
+    added_folder(tmp_path / "beside" / "cache", "--oracle-cache", out)
+    assert (tmp_path / "beside").is_dir()  # outside the run: its parent is made at once
+    args = ["train", "--algo", "random", "--seeds", "1", "--iterations", "2", *_sets()]
+    res = _cli([*args, "--out", out, "--tensorboard", out / "tb", "--quiet"])
+    assert res.exit_code == 0, res.output
+    assert (out / "run.json").is_file() and any((out / "tb").iterdir())
+
+
 # ---------------------------------------------------------------- resume after SIGKILL
 
 

@@ -172,18 +172,33 @@ TensorBoardOpt = Annotated[
 ]
 
 
+def added_folder(path: Path, option: str, out: Path | None = None) -> Path:
+    """Check a folder option that is added to (``--tensorboard``, ``--oracle-cache``)
+    like `output_path`, creating its missing parents, unless it lies inside `out`, the
+    run directory this command is about to create: that folder comes with the run (its
+    writers create it), and making its parent now would make `out` exist before the
+    run does, which the run would then refuse."""
+    if out is not None and not out.exists():
+        try:
+            path.resolve().relative_to(out.resolve())
+            return path
+        except ValueError:
+            pass
+    return output_path(path, "dir", option, force=True)
+
+
 @contextlib.contextmanager
-def tensorboard_log(path: Path | None, resume: bool = False) -> Iterator:
+def tensorboard_log(path: Path | None, resume: bool = False, out: Path | None = None) -> Iterator:
     """The `uavmeta.runner.tensorboard.TensorBoardLog` of a ``--tensorboard DIR`` option
     (None without one), closed on exit. `fail` (exit 2) when DIR cannot be a directory;
     nothing is written before the first scalar. With `resume`, steps already logged in
-    DIR are not logged again."""
+    DIR are not logged again. out: the run directory of the command (`added_folder`)."""
     if path is None:
         yield None
         return
     from uavmeta.runner.tensorboard import TensorBoardLog
 
-    log = TensorBoardLog(output_path(path, "dir", "--tensorboard", force=True), resume=resume)
+    log = TensorBoardLog(added_folder(path, "--tensorboard", out), resume=resume)
     try:
         yield log
     finally:

@@ -136,7 +136,7 @@ def train_cmd(
     note = step_size_note(cfg, preset, ov)  # after every refusal: those stay one line
     if note is not None and not quiet:
         print(note, file=sys.stderr)
-    with tensorboard_log(tensorboard, resume) as tb:
+    with tensorboard_log(tensorboard, resume, out=out) as tb:
         try:
             doc = train_run(
                 cfg,
@@ -271,7 +271,7 @@ def _train_decentralised(
     info = {"preset": preset, "overrides": ov, "command": command}
     from uavmeta.runner.loop import stop_raises
 
-    with tensorboard_log(tensorboard) as tb:
+    with tensorboard_log(tensorboard, out=out) as tb:
         try:
             with stop_raises() as stop:  # a signal unwinds: run.json marked, Ray shut down
                 doc = train_decentralised(

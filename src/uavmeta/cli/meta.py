@@ -17,6 +17,7 @@ from uavmeta.cli._app import (
     PresetOpt,
     SetOpt,
     TensorBoardOpt,
+    added_folder,
     app,
     bench_app,
     check_run_out,
@@ -98,15 +99,17 @@ def _seed(seed: int | None) -> int:
     return check_seed("--seed", 0 if seed is None else seed)
 
 
-def _run(fn, *args, tensorboard: Path | None, resume: bool, **kwargs):
-    """`fn(*args, resume=resume, on_rows=..., **kwargs)` with the --tensorboard log (each
-    chunk's rows of the metrics table) and the error convention."""
+def _run(fn, cfg, seed: int, out: Path, *, tensorboard: Path | None, resume: bool, **kwargs):
+    """`fn(cfg, seed, out, resume=resume, on_rows=..., **kwargs)` with the --tensorboard
+    log (each chunk's rows of the metrics table) and the error convention."""
     from uavmeta.runner.jobs import NonFiniteError, RunError
 
-    with tensorboard_log(tensorboard, resume) as tb:
+    with tensorboard_log(tensorboard, resume, out=out) as tb:
         try:
             return fn(
-                *args,
+                cfg,
+                seed,
+                out,
                 resume=resume,
                 on_rows=tb.log_table if tb is not None else None,
                 **kwargs,
@@ -412,7 +415,7 @@ def adapt_cmd(
     cfg, seed_v, name, params, trained, preset = _adapt_config(init, like, preset, ov, seed)
     cache = oracle_cache if oracle_cache is not None else out.parent / "oracle-cache"
     _check_out_writable(out, force, resume)
-    output_path(cache, "dir", "--oracle-cache", force=True)  # a folder that is added to
+    added_folder(cache, "--oracle-cache", out)
     from uavmeta.meta.runs import adapt_run
 
     doc = _launch(
