@@ -547,6 +547,14 @@ def test_refusals_that_need_a_run_directory(reference_runs, tmp_path):
     finally:
         holder.kill()
         holder.wait()
+    # a diverged run would diverge again on resume, bit for bit: it is run again instead
+    (part / "run.json").write_text(json.dumps({**doc, "status": "diverged", "iteration": 7}))
+    for argv in (["adapt", "--init", part], ["pretrain", "--meta", part]):
+        res = _cli([*argv, "--out", tmp_path / "p"])
+        assert res.exit_code == 2 and "diverged: a non-finite value after iteration 7" in (
+            res.stderr
+        ), res.output
+        assert "--force" in res.stderr and "--resume" not in res.stderr, res.stderr
     args = ["meta-train", "--out", part, "--resume", "--tasks", J, "--meta-iterations", M]
     res = _cli([*args, "--seed", SEED, *_sets(["meta.beta=0.5"])])
     assert res.exit_code == 2 and "meta.beta" in res.output, res.output

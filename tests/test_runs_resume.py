@@ -584,7 +584,7 @@ def test_a_run_directory_in_use_is_neither_replaced_nor_resumed_by_another_proce
         assert _json.loads((out / "run.json").read_text())["status"] == "running"
         from uavmeta.runner.runs import load_run  # evaluate's reader: wait, not --resume
 
-        with pytest.raises(RunError, match="is still training in another process; wait"):
+        with pytest.raises(RunError, match="another uavmeta process is running it now; wait"):
             load_run(out)
     with run_dir_lock(out):  # the kernel released the killed process's lock
         pass

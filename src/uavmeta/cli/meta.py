@@ -502,7 +502,7 @@ def _paired_study(path: Path) -> tuple[dict, dict, list]:
 
     from uavmeta.config import ConfigError, read_config_tree
     from uavmeta.meta.runs import read_run_json
-    from uavmeta.runner.jobs import RunError
+    from uavmeta.runner.jobs import RunError, incomplete_refusal
 
     try:
         doc = read_run_json(path, kinds=("adapt",))
@@ -510,7 +510,7 @@ def _paired_study(path: Path) -> tuple[dict, dict, list]:
     except (RunError, ConfigError) as err:
         fail(f"RUN: {err}")
     if doc.get("status") != "complete":
-        fail(f"RUN: {str(path)!r} is not complete (status {doc.get('status')}); resume it first")
+        fail(f"RUN: {incomplete_refusal(doc, path)}")
     if "summary" not in doc or "per_curve" not in doc["summary"]:
         fail(
             f"RUN: {str(path / 'run.json')!r} says complete but holds no summary of the "

@@ -37,9 +37,8 @@ from uavmeta._io import json_bytes, read_npz, write_bytes_atomic
 from uavmeta.runner.jobs import (
     RunError,
     flat_params,
-    in_use,
+    incomplete_refusal,
     require_entries,
-    stored_resume_command,
     unflat_params,
     with_article,
 )
@@ -68,19 +67,11 @@ def npz_bytes(arrays: dict) -> bytes:
 
 
 def read_complete_run_json(path: Path, kinds) -> dict:
-    """`read_run_json` of a run that must be complete: RunError naming the command that
-    resumes it otherwise (where the run is now, `stored_resume_command`)."""
+    """`read_run_json` of a run that must be complete: RunError otherwise, saying what to
+    do (`uavmeta.runner.jobs.incomplete_refusal`)."""
     doc = read_run_json(path, kinds=kinds)
     if doc.get("status") != "complete":
-        if in_use(path):  # its resume command would be refused while it runs
-            raise RunError(
-                f"{str(path)!r} is not complete: another uavmeta process is running it now; "
-                "wait for it to end"
-            )
-        raise RunError(
-            f"{str(path)!r} is not complete (status {doc.get('status')}); "
-            f"resume it with: {stored_resume_command(doc, path)}"
-        )
+        raise RunError(incomplete_refusal(doc, path))
     return doc
 
 

@@ -401,6 +401,28 @@ def unflat_params(stored: dict, template, where: str, source: str = "this config
     return jax.tree_util.tree_unflatten(treedef, values)
 
 
+def incomplete_refusal(doc: dict, path) -> str:
+    """Why the run directory `path` (run.json `doc`, not complete) cannot be read as a
+    finished run, and what to do, for a message: a diverged run is trained again (its
+    resume would diverge again, bit for bit), a run another process holds is waited for,
+    any other one is resumed with `stored_resume_command`."""
+    status = doc.get("status")
+    if status == "diverged":
+        return (
+            f"{str(path)!r} diverged: a non-finite value after iteration "
+            f"{doc.get('iteration', '?')}, its last good checkpoint (docs/runs.md); run it "
+            "again with smaller step sizes and --force"
+        )
+    if in_use(path):
+        return (
+            f"{str(path)!r} is not complete: another uavmeta process is running it now; wait for it"
+        )
+    return (
+        f"{str(path)!r} is not complete (status {status}); resume it with: "
+        + stored_resume_command(doc, path)
+    )
+
+
 def stored_resume_command(doc: dict, path, flag: str = "--resume") -> str:
     """The command that resumes the run directory `path`, from its run.json `doc`.
 

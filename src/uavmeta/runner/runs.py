@@ -39,7 +39,7 @@ from uavmeta.runner.jobs import (
     create_run_dir,
     environment_info,
     flat_params,
-    in_use,
+    incomplete_refusal,
     new_run_doc,
     open_for_resume,
     read_run_json,
@@ -285,19 +285,8 @@ def load_run(path) -> Run:
             f"{str(path)!r} is not complete (status {status}) and a decentralised run "
             "cannot be resumed; run it again with: " + stored_resume_command(info, path, "--force")
         )
-    if status == "diverged":  # resuming would diverge again, bit for bit
-        raise RunError(
-            f"{str(path)!r} diverged: a non-finite value after iteration "
-            f"{info.get('iteration', '?')}, its last good checkpoint (docs/runs.md); train it "
-            "again with smaller step sizes and --force"
-        )
     if status != "complete":
-        if in_use(path):
-            raise RunError(f"{str(path)!r} is still training in another process; wait for it")
-        raise RunError(
-            f"{str(path)!r} is not complete (status {status}); resume it with: "
-            + stored_resume_command(info, path)
-        )
+        raise RunError(incomplete_refusal(info, path))
     require_entries(info, path, ("algo", "seeds"))
     try:
         cfg = config_from_file(path / "config.yaml", run_dir=True)
