@@ -685,6 +685,9 @@ def test_compare_adaptation_groups_pools_the_curves_and_keeps_each_pair():
         compare_adaptation_groups([p1, (p2[0], {**p2[1], "init": "pre"})])
     with pytest.raises(ValueError, match="pair 2: the studies are not paired"):
         compare_adaptation_groups([p1, (p2[0], {**p2[1], "seeds": 2})])
+    longer = tuple({**x, "iterations": x["iterations"] + 100} for x in p2)
+    with pytest.raises(ValueError, match="pair 2: .* iterations against .* in pair 1"):
+        compare_adaptation_groups([p1, longer])  # paired within, not with each other
 
 
 def test_single_and_pooled_comparisons_leave_out_the_same_non_finite_curves():

@@ -259,8 +259,10 @@ def compare_adaptation_groups(pairs, resamples: int = 10_000) -> dict:
     they carry the spread between meta-training runs. Also ``"a_init"``, ``"b_init"``,
     ``"curves"`` (all of them), ``"pairs"`` (how many), ``"interval"`` (how the
     intervals were made) and ``"per_pair"``: `compare_adaptations` of each pair alone.
-    Raises ValueError when a pair is not paired, or the pairs compare different
-    initialisations (``meta`` against ``random`` in one, ``pre`` in another).
+    Raises ValueError when a pair is not paired, the pairs compare different
+    initialisations (``meta`` against ``random`` in one, ``pre`` in another), or their
+    studies have different numbers of iterations (a curve that never converges counts as
+    its I).
     """
     from uavmeta.stats import cluster_bootstrap_ci95, finite_pairs
 
@@ -276,6 +278,13 @@ def compare_adaptation_groups(pairs, resamples: int = 10_000) -> dict:
     if len(inits) > 1:
         theirs = ", ".join(f"{x} against {y}" for x, y in sorted(inits))
         raise ValueError(f"the pairs compare different initialisations: {theirs}")
+    lengths = [int(a["iterations"]) for a, _ in pairs]
+    if len(set(lengths)) > 1:  # a curve that never converges counts as I: one I for all
+        i = next(i for i, n in enumerate(lengths) if n != lengths[0])
+        raise ValueError(
+            f"pair {i + 1}: {lengths[i]} iterations against {lengths[0]} in pair 1; pool "
+            "studies of the same length"
+        )
     out: dict = {
         "a_init": per_pair[0]["a_init"],
         "b_init": per_pair[0]["b_init"],
