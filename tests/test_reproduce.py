@@ -344,6 +344,23 @@ def _cli(args, **kw):
     )
 
 
+def test_a_stop_between_the_long_steps_still_says_how_to_resume():
+    """Between two parts (or before a part's driver has installed its checkpointing
+    handler) Ctrl-C has nothing to save, but reproduce can always go on: say how."""
+    code = (
+        "import os, signal, time\n"
+        "from uavmeta._entry import stopped_with_hint\n"
+        "with stopped_with_hint('uavmeta reproduce all --out r --resume'):\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "    time.sleep(30)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 130, res.stderr
+    assert (
+        res.stderr.strip() == "SIGINT: stopped; resume with: uavmeta reproduce all --out r --resume"
+    )
+
+
 @pytest.mark.slow
 def test_ctrl_c_is_one_line_exit_130_and_resume_finishes(tmp_path):
     out = tmp_path / "r"

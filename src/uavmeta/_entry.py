@@ -14,9 +14,11 @@ with the config): importing it first would leave those 0.4 s without the handler
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
+from collections.abc import Iterator
 
 
 def _stop(signum, frame) -> None:  # noqa: ARG001
@@ -24,6 +26,27 @@ def _stop(signum, frame) -> None:  # noqa: ARG001
     print(f"\n{name}: stopped", file=sys.stderr, flush=True)
     sys.stdout.flush()
     os._exit(128 + signum)
+
+
+@contextlib.contextmanager
+def stopped_with_hint(hint: str) -> Iterator[None]:
+    """While the block runs, Ctrl-C or SIGTERM print ``SIGINT: stopped; resume with:
+    HINT`` and exit with 128 + signal: for a command that can always be continued (the
+    parts of ``uavmeta reproduce``), also in the moments between the long steps that
+    install their own checkpointing handler (`uavmeta.runner.loop.ChunkRunner`)."""
+
+    def stop(signum, frame) -> None:  # noqa: ARG001
+        name = signal.Signals(signum).name
+        print(f"\n{name}: stopped; resume with: {hint}", file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(128 + signum)
+
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def main() -> None:

@@ -74,18 +74,21 @@ def reproduce_cmd(
     names = list(FIGURE_LABELS) if figure == "all" else [figure]
     argv = [a for a in sys.argv[1:] if a != "--resume"]
     command = "uavmeta " + shlex.join(argv) if argv else f"uavmeta reproduce {figure}"
+    from uavmeta._entry import stopped_with_hint
+
     try:
-        doc = reproduce(
-            names,
-            out,
-            budget=budget,
-            seeds=range(seeds) if seeds is not None else None,
-            resume=resume,
-            progress=not quiet,
-            report=figure == "all",
-            command=command,
-            jobs=jobs if jobs is not None else min(2, os.cpu_count() or 1),
-        )
+        with stopped_with_hint(command + " --resume"):
+            doc = reproduce(
+                names,
+                out,
+                budget=budget,
+                seeds=range(seeds) if seeds is not None else None,
+                resume=resume,
+                progress=not quiet,
+                report=figure == "all",
+                command=command,
+                jobs=jobs if jobs is not None else min(2, os.cpu_count() or 1),
+            )
     except (PartError, RunError) as err:
         fail(str(err))
     except NonFiniteError as err:
