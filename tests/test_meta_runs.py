@@ -871,3 +871,13 @@ def test_a_task_the_oracle_cannot_serve_is_left_out_of_the_oracle_quantities_ali
     for name in ("G_over_oracle", "iterations_to_95pct_oracle"):
         assert cmp[name]["a_mean"] == pytest.approx(s[f"{name}_mean"]), name
         assert cmp[name]["b_mean"] == pytest.approx(other[f"{name}_mean"]), name
+
+
+def test_a_non_finite_adaptation_names_its_unseen_task_and_seed():
+    from uavmeta.meta.runs import _first_nonfinite
+
+    codes = np.zeros((6, 4), np.int32)  # [P = 3 tasks x 2 seeds, n iterations]
+    codes[3, 2] = 1  # run 3 = task 1, seed 1 (task-major), its 3rd iteration of the chunk
+    said = _first_nonfinite(codes, 10, "iteration", axis=1, seeds_per_task=2)
+    assert said.endswith("at iteration 13 of unseen task 1, seed 1"), said
+    assert _first_nonfinite(np.zeros((6, 4)), 0, "iteration", axis=1, seeds_per_task=2) is None

@@ -197,8 +197,9 @@ def meta_train_cmd(
     )
     s = doc["summary"]
     print(
-        f"meta-train: G after adaptation {s['G_outer_final']:.4f} (first 10%: "
-        f"{s['G_outer_first']:.4f}), meta-loss {s['meta_loss_final']:.4f}; "
+        f"meta-train: G after adaptation {s['G_outer_final']:.4f} over the last 10% of the "
+        f"meta-iterations (first 10%: {s['G_outer_first']:.4f}), meta-loss "
+        f"{s['meta_loss_final']:.4f}; "
         f"{doc['wall_s']:.1f} s; wrote {out / 'init.npz'}"
     )
 
@@ -273,7 +274,8 @@ def pretrain_cmd(
     s = doc["summary"]
     print(
         f"pretrain: {s['updates']} VD-RL updates on the meta-training tasks; G {s['G_final']:.4f}"
-        f" (first 10%: {s['G_first']:.4f}); {doc['wall_s']:.1f} s; wrote {out / 'init.npz'}"
+        f" over the last 10% (first 10%: {s['G_first']:.4f}); {doc['wall_s']:.1f} s; wrote "
+        f"{out / 'init.npz'}"
     )
 
 

@@ -314,9 +314,11 @@ def adapt_table(m: dict, n_seeds: int, i0: int = 0):
 # ----------------------------------------------------------------------------- commands
 
 
-def _first_nonfinite(codes, i0: int, unit: str, axis: int = 0) -> str | None:
-    """Describe the first iteration (and run, for [P, n] codes) whose nonfinite code is
-    set, or None."""
+def _first_nonfinite(
+    codes, i0: int, unit: str, axis: int = 0, seeds_per_task: int | None = None
+) -> str | None:
+    """Describe the first iteration (and run, for [P, n] codes: with `seeds_per_task`,
+    as the unseen task and seed it is) whose nonfinite code is set, or None."""
     from uavmeta.algos.train import NONFINITE_QUANTITIES
 
     c = np.asarray(codes)
@@ -327,7 +329,12 @@ def _first_nonfinite(codes, i0: int, unit: str, axis: int = 0) -> str | None:
     row = int(rows[0])
     code = int(np.bitwise_or.reduce(c[row]))
     what = [q for b, q in enumerate(NONFINITE_QUANTITIES) if code & (1 << b)]
-    where = f" of run {int(np.nonzero(c[row])[0][0])}" if axis == 1 else ""
+    where = ""
+    if axis == 1:
+        run = int(np.nonzero(c[row])[0][0])
+        where = f" of run {run}"
+        if seeds_per_task:  # pair p is (task p // S, seed p % S), as `pair_keys` orders them
+            where = f" of unseen task {run // seeds_per_task}, seed {run % seeds_per_task}"
     return f"non-finite {' and '.join(what)} at {unit} {i0 + row + 1}{where}"
 
 
@@ -697,7 +704,9 @@ def adapt_run(
         desc=f"adapt {init}",
         checkpoint_seconds=cfg.run.checkpoint_seconds,
         metrics_axis=1,
-        check=lambda m, i0: _first_nonfinite(m["nonfinite"], i0, "iteration", axis=1),
+        check=lambda m, i0: _first_nonfinite(
+            m["nonfinite"], i0, "iteration", axis=1, seeds_per_task=n_seeds
+        ),
         on_chunk=None if on_rows is None else lambda m, i0: on_rows(adapt_table(m, n_seeds, i0)),
     )
     return run_job(job, out, doc, resume=resume, progress=progress, resume_command=resume_command)
