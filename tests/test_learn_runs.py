@@ -356,8 +356,12 @@ def test_an_existing_out_is_answered_with_only_the_flags_that_would_be_accepted(
     (stopped / "run.json").write_text(json.dumps({"kind": "train", "status": "complete"}))
     assert "complete run: pass --force to replace it" in said(stopped)
     assert "--resume" not in said(stopped)
+    (stopped / "run.json").write_text(json.dumps({"kind": "train", "status": "diverged"}))
+    assert "diverged: run it again with smaller step sizes and --force" in said(stopped)
+    assert "--resume" not in said(stopped)  # it would diverge again, bit for bit
     mine = tmp_path / "mine"
     mine.mkdir()
+    assert "it holds no run: pass --force to use it" in said(mine)  # empty: nothing to resume
     (mine / "notes.txt").write_text("keep me")
     text = said(mine)
     assert "not a run directory" in text and "pass --resume" not in text, text

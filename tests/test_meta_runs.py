@@ -595,6 +595,15 @@ def test_an_adaptation_resumes_only_with_the_oracle_limits_it_started_with(
         assert res.exit_code == 2 and res.stderr.count("\n") == 1, res.output
         assert said in res.stderr, res.stderr
     assert json.loads((part / "run.json").read_text())["status"] == "interrupted"
+    # run.json holds the limits, the checkpoint does not (as checkpoints of 161682d and
+    # before): a run stopped by that code resumes with the same command
+    with np.load(part / "checkpoint.npz") as z:
+        header = json.loads(bytes(z["__header__"]).decode())
+    assert "oracle_seconds" not in header and header["kind"] == "adapt"
+    res = _cli([*argv, "--resume"])
+    assert res.exit_code == 0, res.output
+    assert json.loads((part / "run.json").read_text())["status"] == "complete"
+    _same_files(reference_runs / "adapt", part, ["metrics.parquet", "run.json"])
 
 
 def test_damaged_or_wrong_kind_runs_are_refused_in_one_line(reference_runs, tmp_path):
@@ -811,6 +820,9 @@ def test_adapt_compare_refuses_runs_that_are_not_paired(reference_runs, tmp_path
         "on task 1",
         "oracle limits 1.0 s, no node limit against 5.0 s, no node limit",
     )
+    same = _altered_adapt_run(reference_runs, tmp_path / "same")  # the same limits
+    (same / "oracle.json").write_text(json.dumps(lines))
+    one_line(_cli(["adapt-compare", adapt, same]), "RUN_B", "same limits gave other answers")
     (other / "oracle.json").unlink()
     one_line(_cli(["adapt-compare", adapt, other]), "RUN", "oracle.json", "--force")
     # a summary cut short names its file and entry, not "a and b must pair up"

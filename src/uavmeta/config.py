@@ -1013,24 +1013,15 @@ class MetaConfig(_Section):
     correction: Literal["none", "score"] = "none"
     """How the meta-gradient treats the inner experience's dependence on the initial
     parameters: `none` (plain MAML-RL, the experience is data) or `score` (adds the
-    score-function term of the post-adaptation utility, E-MAML style; docs/meta.md)."""
+    score-function term of the post-adaptation utility, E-MAML style; docs/meta.md).
+    `uavmeta meta-train` starts `score` only with tasks >= 2, since a task's baseline is
+    the mean G of the other tasks (one task alone would have none)."""
     entropy_coef: float | None = Field(None, ge=0, le=10, allow_inf_nan=False)
     """Entropy bonus of the VD-RL losses while the initialisation is learned (the inner
     and outer losses of meta-training, and pre-training's updates); None: the same as
     `train.entropy_coef`. The adaptation always uses `train.entropy_coef`, so a bonus
     set here keeps the initialisation stochastic without changing the VD-RL that adapts
     it (docs/meta.md)."""
-
-    @model_validator(mode="after")
-    def _score_has_a_baseline(self) -> MetaConfig:
-        if self.correction == "score" and self.tasks < 2:
-            raise _refuse(
-                "correction",
-                "score",
-                "needs meta.tasks >= 2: a task's baseline is the mean G of the other "
-                f"tasks (got meta.tasks={self.tasks})",
-            )
-        return self
 
 
 Config.model_rebuild()

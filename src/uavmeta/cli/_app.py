@@ -125,12 +125,19 @@ def _existing_out_advice(out: Path) -> str:
     why = replace_refusal(out)  # a folder --force may not replace, or one in use
     if why is not None:
         return f"it {why}"
+    if not (out / "run.json").exists():  # an empty folder (or one with only a .lock)
+        return "it holds no run: pass --force to use it, or name a new folder"
     try:
         status = json.loads((out / "run.json").read_text()).get("status")
     except (OSError, ValueError, AttributeError):
         status = None
     if status == "complete":
         return "it holds a complete run: pass --force to replace it, or name a new folder"
+    if status == "diverged":  # a resume would diverge again, bit for bit
+        return (
+            "it holds a run that diverged: run it again with smaller step sizes and --force, "
+            "or name a new folder"
+        )
     return "pass --resume to continue it or --force to replace it"
 
 

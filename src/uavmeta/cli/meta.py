@@ -185,6 +185,13 @@ def meta_train_cmd(
     """
     check_run_out(out, force, resume)
     cfg, ov = _meta_cfg(preset, overrides, tasks, meta_iterations)
+    if cfg.meta.correction == "score" and cfg.meta.tasks < 2 and not resume:
+        # here, not in the config: a run made so before the rule can still be read, resumed
+        # and adapted from, and pre-training and adaptation do not use the correction
+        fail(
+            "meta.correction: 'score' needs meta.tasks >= 2: a task's baseline is the mean G "
+            f"of the other tasks (got meta.tasks={cfg.meta.tasks})"
+        )
     seed = _seed(seed)
     _check_out_writable(out, force, resume)
     from uavmeta.meta.runs import meta_train_run
@@ -460,7 +467,7 @@ def adapt_cmd(
         ("G_over_oracle", "final G / oracle G"),
     ):
         lo, hi = s[f"{key}_ci95"]
-        t.add_row(label, f"{s[f'{key}_mean']:.4f}", f"[{lo:.4f}, {hi:.4f}]")
+        t.add_row(label, _four(s[f"{key}_mean"]), f"[{_four(lo)}, {_four(hi)}]")
     Console().print(t)
     zero = s["oracle_zero_tasks"]
     if zero:
@@ -495,6 +502,12 @@ def adapt_cmd(
             "seeds",
         )
         print(to_json({k: s[k] for k in keys}))
+
+
+def _four(x) -> str:
+    """A summary number in a table: four decimals, ``n/a`` for one there is not (NaN, as
+    G/oracle when every unseen task has oracle G 0)."""
+    return f"{x:.4f}" if x is not None and math.isfinite(x) else "n/a"
 
 
 def _paired_study(path: Path) -> tuple[dict, dict, list]:
@@ -611,11 +624,19 @@ def adapt_compare_cmd(
         if oracle_a != oracle_b:  # G/oracle and the 95% count would divide by other lines
             pairs_g = enumerate(zip(oracle_a, oracle_b, strict=False))
             t = next((t for t, (x, y) in pairs_g if x != y), min(len(oracle_a), len(oracle_b)))
+            limits_a, limits_b = _oracle_limits(doc_a), _oracle_limits(doc_b)
+            if limits_a != limits_b:
+                advice = "run both studies with the same --oracle-seconds and --oracle-nodes"
+            else:  # a search cut by its time limit depends on the machine's load
+                advice = (
+                    "the same limits gave other answers, as a time limit can (docs/oracle.md): "
+                    "give both studies an --oracle-nodes limit that is reached first, or one "
+                    "--oracle-cache"
+                )
             fail(
                 f"RUN_B{which}: {str(run_b)!r} has another oracle G than {str(run_a)!r} on "
                 f"task {t} ({_at(oracle_b, t)} against {_at(oracle_a, t)}; oracle limits "
-                f"{_oracle_limits(doc_b)} against {_oracle_limits(doc_a)}): its G/oracle is "
-                "not paired; run both studies with the same --oracle-seconds and --oracle-nodes"
+                f"{limits_b} against {limits_a}): its G/oracle is not paired; {advice}"
             )
         for j, (seen, seen_a) in enumerate(studies):
             if not config_differences(seen, tasks_a):

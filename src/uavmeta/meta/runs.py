@@ -567,6 +567,10 @@ def _params_digest(params) -> str:
     return h.hexdigest()[:16]
 
 
+ORACLE_LIMITS = ("oracle_seconds", "oracle_nodes")
+"""The entries of an adapt run's identity that run.json holds and its checkpoints do not."""
+
+
 def adapt_run(
     cfg,
     seed: int,
@@ -693,7 +697,9 @@ def adapt_run(
         return {"summary": summary, "oracle_wall_s": time.perf_counter() - t0}
 
     job = Job(
-        identity=identity,
+        # the oracle limits are checked in run.json (`_start`); the training state does
+        # not depend on them, and checkpoints of 161682d and before do not hold them
+        identity={k: v for k, v in identity.items() if k not in ORACLE_LIMITS},
         total=total,
         chunk=chunk,
         init=lambda: adapter.init(keys),

@@ -182,8 +182,16 @@ def load_checkpoint(path, expect: dict, template) -> tuple[dict, Any, dict[str, 
                     raise CheckpointError(
                         f"{where}: written with another config ({differ_phrase(diff)})"
                     )
+            elif key not in header:
+                raise CheckpointError(
+                    f"{where}: written without {key!r} (by another version of uavmeta?), "
+                    f"which this run has as {spelled_value(want)}; start the run again with "
+                    "--force"
+                )
             elif got != want:
-                raise CheckpointError(f"{where}: {key} is {got!r}, this run has {want!r}")
+                raise CheckpointError(
+                    f"{where}: {key} is {spelled_value(got)}, this run has {spelled_value(want)}"
+                )
         leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
         values = []
         try:
