@@ -158,8 +158,9 @@ def test_rerun_trains_nothing_and_leaves_parts_unchanged(tiny_run):
 def test_part_of_another_budget_is_refused_before_any_work(tiny_run):
     out, _ = tiny_run
     other = dataclasses.replace(TINY, iterations=30)
-    with pytest.raises(PartError, match=r"vdrl-N2: made with another configuration"):
+    with pytest.raises(PartError, match=r"vdrl-N2: made with another configuration") as err:
         reproduce(["value-decomposition"], out, budget=other, progress=False)
+    assert "(train.iterations differs: 20 then, 30 now)" in str(err.value)  # both values
 
 
 def test_interrupted_part_needs_resume_and_resume_finishes_it(tmp_path, tiny_run):

@@ -618,8 +618,8 @@ def adapt_compare_cmd(
         if differ:
             fail(
                 f"RUN_B{which}: {str(run_b)!r} adapted to other unseen tasks than "
-                f"{str(run_a)!r} ({differ_phrase(differ)}); compare runs of one "
-                "meta-training run's tasks"
+                f"{str(run_a)!r} ({differ_phrase(differ, trees=(tasks_a, tasks_b))}); compare "
+                "runs of one meta-training run's tasks"
             )
         if oracle_a != oracle_b:  # G/oracle and the 95% count would divide by other lines
             pairs_g = enumerate(zip(oracle_a, oracle_b, strict=False))

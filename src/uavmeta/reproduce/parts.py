@@ -102,12 +102,14 @@ class Store:
         except (OSError, ValueError) as err:  # ConfigError is a ValueError
             raise PartError(f"{path}: unreadable part ({err}); delete it to recompute") from None
         stored = {k: v for k, v in stored.items() if k != "run"}
-        diff = config_differences(stored, _config_doc(cfg))
+        current = _config_doc(cfg)
+        diff = config_differences(stored, current)
         diff += [k for k, v in expect.items() if doc.get(k) != v]
         if diff:
+            trees = ({**stored, **{k: doc.get(k) for k in expect}}, {**current, **expect})
             raise PartError(
-                f"{path}: made with another configuration ({differ_phrase(diff)}); "
-                "use another --out or delete the part"
+                f"{path}: made with another configuration "
+                f"({differ_phrase(diff, trees=trees)}); use another --out or delete the part"
             )
         if doc.get("status") == "complete":
             return "complete"
@@ -235,9 +237,10 @@ class Store:
                     for k in set(ident) | set(doc.get("identity", {}))
                     if ident.get(k) != doc.get("identity", {}).get(k)
                 )
+                trees = (doc.get("identity", {}), ident)
                 raise PartError(
-                    f"{path}: made with another configuration ({differ_phrase(diff)}); "
-                    "use another --out or delete the part"
+                    f"{path}: made with another configuration "
+                    f"({differ_phrase(diff, trees=trees)}); use another --out or delete the part"
                 )
             self._loaded(name)
             return path

@@ -180,7 +180,8 @@ def load_checkpoint(path, expect: dict, template) -> tuple[dict, Any, dict[str, 
                 diff = config_differences(got if isinstance(got, dict) else {}, want)
                 if diff:
                     raise CheckpointError(
-                        f"{where}: written with another config ({differ_phrase(diff)})"
+                        f"{where}: written with another config "
+                        f"({differ_phrase(diff, trees=(got, want))})"
                     )
             elif key not in header:
                 raise CheckpointError(

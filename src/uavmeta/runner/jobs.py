@@ -622,9 +622,11 @@ def run_job(
         )
         if bar is not None:
             bar.close()
+        # `finish` may draw a bar of its own (adapt's oracle searches): end its line first
+        after_bar = "\n" if progress and host.get("finishing") else ""
         where = f"checkpoint at iteration {it}/{job.total}" if it > 0 else "nothing to keep yet"
         print(
-            f"{signal_name(signum)}: stopped, {where} in {out}; resume with: {hint}",
+            f"{after_bar}{signal_name(signum)}: stopped, {where} in {out}; resume with: {hint}",
             file=sys.stderr,
         )
 
@@ -690,6 +692,7 @@ def run_job(
             bar.close()
             bar = None
         wall = time.perf_counter() - t_start
+        host["finishing"] = True
         extra = runner.call(
             job.finish, host["state"], concat_metrics(chunks_done, job.metrics_axis)
         )
