@@ -890,6 +890,6 @@ def test_a_non_finite_adaptation_names_its_unseen_task_and_seed():
 
     codes = np.zeros((6, 4), np.int32)  # [P = 3 tasks x 2 seeds, n iterations]
     codes[3, 2] = 1  # run 3 = task 1, seed 1 (task-major), its 3rd iteration of the chunk
-    said = _first_nonfinite(codes, 10, "iteration", axis=1, seeds_per_task=2)
+    said = _first_nonfinite(codes, 10, "iteration", seeds_per_task=2)
     assert said.endswith("at iteration 13 of unseen task 1, seed 1"), said
-    assert _first_nonfinite(np.zeros((6, 4)), 0, "iteration", axis=1, seeds_per_task=2) is None
+    assert _first_nonfinite(np.zeros((6, 4)), 0, "iteration", seeds_per_task=2) is None

@@ -21,11 +21,15 @@ import sys
 from collections.abc import Iterator
 
 
-def _stop(signum, frame) -> None:  # noqa: ARG001
-    name = signal.Signals(signum).name
-    print(f"\n{name}: stopped", file=sys.stderr, flush=True)
+def _exit_on(signum: int, after: str = "") -> None:
+    """Print ``SIGINT: stopped`` (and `after`) on a line of its own, exit 128 + signum."""
+    print(f"\n{signal.Signals(signum).name}: stopped{after}", file=sys.stderr, flush=True)
     sys.stdout.flush()
     os._exit(128 + signum)
+
+
+def _stop(signum, frame) -> None:  # noqa: ARG001
+    _exit_on(signum)
 
 
 @contextlib.contextmanager
@@ -36,10 +40,7 @@ def stopped_with_hint(hint: str) -> Iterator[None]:
     install their own checkpointing handler (`uavmeta.runner.loop.ChunkRunner`)."""
 
     def stop(signum, frame) -> None:  # noqa: ARG001
-        name = signal.Signals(signum).name
-        print(f"\n{name}: stopped; resume with: {hint}", file=sys.stderr, flush=True)
-        sys.stdout.flush()
-        os._exit(128 + signum)
+        _exit_on(signum, f"; resume with: {hint}")
 
     old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:

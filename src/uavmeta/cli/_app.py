@@ -120,7 +120,7 @@ def _existing_out_advice(out: Path) -> str:
     """What to do about an existing --out: only the flags that would be accepted."""
     import json
 
-    from uavmeta.runner.jobs import replace_refusal
+    from uavmeta.runner.jobs import DIVERGED_ADVICE, replace_refusal
 
     why = replace_refusal(out)  # a folder --force may not replace, or one in use
     if why is not None:
@@ -133,11 +133,8 @@ def _existing_out_advice(out: Path) -> str:
         status = None
     if status == "complete":
         return "it holds a complete run: pass --force to replace it, or name a new folder"
-    if status == "diverged":  # a resume would diverge again, bit for bit
-        return (
-            "it holds a run that diverged: run it again with smaller step sizes and --force, "
-            "or name a new folder"
-        )
+    if status == "diverged":
+        return f"it holds a run that diverged: {DIVERGED_ADVICE}, or name a new folder"
     return "pass --resume to continue it or --force to replace it"
 
 

@@ -137,6 +137,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
 
     c = np.asarray(curves, dtype=float)
     n_t, n_s, n_i = c.shape
+    served = np.asarray(oracle_g, dtype=float) > 0  # [T]: tasks the oracle can serve
     counted, converged = convergence_counted(c.reshape(n_t * n_s, n_i))
     conv = [int(x) for x in counted]
     n_conv = int(converged.sum())
@@ -146,7 +147,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
         for s in range(n_s):
             f = float(tail_mean(c[t, s]))
             final.append(f)
-            if not oracle_g[t] > 0:  # nothing to reach: 95% of 0 would be "reached" at once
+            if not served[t]:  # nothing to reach: 95% of 0 would be "reached" at once
                 reach.append(float("nan"))
                 ratio.append(float("nan"))
                 continue
@@ -155,7 +156,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
             reach.append(n_i if r is None else r)
             ratio.append(f / float(oracle_g[t]))
 
-    has_oracle = np.repeat(np.asarray(oracle_g, dtype=float) > 0, n_s)  # per curve
+    has_oracle = np.repeat(served, n_s)  # per curve, task-major
 
     def stat(name, values, bounds, curves=None):
         # clipped to what the quantity can be: few curves give t-intervals past it
@@ -174,7 +175,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
         **stat("G_over_oracle", ratio, RATIO_BOUNDS, has_oracle),
         "oracle_G_mean": float(np.mean(oracle_g)),
         "oracle_curves": int(has_oracle.sum()),
-        "oracle_zero_tasks": [int(t) for t in np.nonzero(~(np.asarray(oracle_g) > 0))[0]],
+        "oracle_zero_tasks": [int(t) for t in np.nonzero(~served)[0]],
         "tasks": int(n_t),
         "seeds": int(n_s),
         "iterations": int(n_i),

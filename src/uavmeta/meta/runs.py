@@ -314,15 +314,16 @@ def adapt_table(m: dict, n_seeds: int, i0: int = 0):
 # ----------------------------------------------------------------------------- commands
 
 
-def _first_nonfinite(
-    codes, i0: int, unit: str, axis: int = 0, seeds_per_task: int | None = None
-) -> str | None:
-    """Describe the first iteration (and run, for [P, n] codes: with `seeds_per_task`,
-    as the unseen task and seed it is) whose nonfinite code is set, or None."""
+def _first_nonfinite(codes, i0: int, unit: str, seeds_per_task: int | None = None) -> str | None:
+    """Describe the first iteration whose nonfinite code is set, or None. codes: [n, ...]
+    of one run, or with `seeds_per_task` S the [P, n] codes of an adaptation's P = T x S
+    runs (task-major), the run named as its unseen task and seed."""
     from uavmeta.algos.train import NONFINITE_QUANTITIES
 
     c = np.asarray(codes)
-    c = c.reshape(c.shape[0], -1) if axis == 0 else np.moveaxis(c, 1, 0).reshape(c.shape[1], -1)
+    if seeds_per_task is not None:  # iterations first, as for one run
+        c = np.moveaxis(c, 1, 0)
+    c = c.reshape(c.shape[0], -1)
     rows = np.nonzero((c != 0).any(axis=1))[0]
     if rows.size == 0:
         return None
@@ -330,11 +331,9 @@ def _first_nonfinite(
     code = int(np.bitwise_or.reduce(c[row]))
     what = [q for b, q in enumerate(NONFINITE_QUANTITIES) if code & (1 << b)]
     where = ""
-    if axis == 1:
+    if seeds_per_task is not None:  # run p is (task p // S, seed p % S), as `pair_keys` orders
         run = int(np.nonzero(c[row])[0][0])
-        where = f" of run {run}"
-        if seeds_per_task:  # pair p is (task p // S, seed p % S), as `pair_keys` orders them
-            where = f" of unseen task {run // seeds_per_task}, seed {run % seeds_per_task}"
+        where = f" of unseen task {run // seeds_per_task}, seed {run % seeds_per_task}"
     return f"non-finite {' and '.join(what)} at {unit} {i0 + row + 1}{where}"
 
 
@@ -711,7 +710,7 @@ def adapt_run(
         checkpoint_seconds=cfg.run.checkpoint_seconds,
         metrics_axis=1,
         check=lambda m, i0: _first_nonfinite(
-            m["nonfinite"], i0, "iteration", axis=1, seeds_per_task=n_seeds
+            m["nonfinite"], i0, "iteration", seeds_per_task=n_seeds
         ),
         on_chunk=None if on_rows is None else lambda m, i0: on_rows(adapt_table(m, n_seeds, i0)),
     )

@@ -401,6 +401,10 @@ def unflat_params(stored: dict, template, where: str, source: str = "this config
     return jax.tree_util.tree_unflatten(treedef, values)
 
 
+DIVERGED_ADVICE = "run it again with smaller step sizes and --force"
+"""What to do with a diverged run: its resume would diverge again, bit for bit."""
+
+
 def incomplete_refusal(doc: dict, path) -> str:
     """Why the run directory `path` (run.json `doc`, not complete) cannot be read as a
     finished run, and what to do, for a message: a diverged run is trained again (its
@@ -410,8 +414,8 @@ def incomplete_refusal(doc: dict, path) -> str:
     if status == "diverged":
         return (
             f"{str(path)!r} diverged: a non-finite value after iteration "
-            f"{doc.get('iteration', '?')}, its last good checkpoint (docs/runs.md); run it "
-            "again with smaller step sizes and --force"
+            f"{doc.get('iteration', '?')}, its last good checkpoint (docs/runs.md); "
+            + DIVERGED_ADVICE
         )
     if in_use(path):
         return (
