@@ -26,23 +26,42 @@ def test_window_shrinks_for_short_runs(n, w):
 
 @pytest.mark.parametrize("n_seeds", [1, 3])
 def test_a_ten_iteration_curve_draws_lines(n_seeds):
+    fig = learning_curve_figure(_table(10, n_seeds), title="t")
+    ax = fig.axes[0]
+    raw, smooth = ax.lines
+    assert len(raw.get_xdata()) == 10 and np.isfinite(raw.get_ydata()).all()
+    assert len(smooth.get_xdata()) == 9  # window 2: iterations 2..10
+    assert list(smooth.get_xdata()) == list(range(2, 11))
+    assert np.ptp(smooth.get_ydata()) > 0
+    bands = ax.collections
+    assert len(bands) == (1 if n_seeds > 1 else 0)
+    if bands:  # the band lies in [0, 1]
+        ys = np.concatenate([p.vertices[:, 1] for p in bands[0].get_paths()])
+        assert ys.min() >= 0.0 and ys.max() <= 1.0
+
+
+def test_plotting_leaves_the_users_backend_and_pyplot_alone(tmp_path):
+    # A notebook's inline backend must survive a call to the library's plots, and
+    # no figure may be left registered with pyplot (to leak, or to show twice).
+    import matplotlib
     import matplotlib.pyplot as plt
 
-    fig = learning_curve_figure(_table(10, n_seeds), title="t")
+    from uavmeta.meta.runs import curve_band_png, meta_curves_png
+
+    before = matplotlib.get_backend()
+    matplotlib.use("svg")
+    figures = plt.get_fignums()
     try:
-        ax = fig.axes[0]
-        raw, smooth = ax.lines
-        assert len(raw.get_xdata()) == 10 and np.isfinite(raw.get_ydata()).all()
-        assert len(smooth.get_xdata()) == 9  # window 2: iterations 2..10
-        assert list(smooth.get_xdata()) == list(range(2, 11))
-        assert np.ptp(smooth.get_ydata()) > 0
-        bands = ax.collections
-        assert len(bands) == (1 if n_seeds > 1 else 0)
-        if bands:  # the band lies in [0, 1]
-            ys = np.concatenate([p.vertices[:, 1] for p in bands[0].get_paths()])
-            assert ys.min() >= 0.0 and ys.max() <= 1.0
+        learning_curve_figure(_table(30, 2))
+        plot_learning_curve(_table(30, 2), tmp_path / "curve.png")
+        rng = np.random.default_rng(0)
+        meta = pd.DataFrame({c: rng.uniform(size=40) for c in ("meta_loss", "G_inner", "G_outer")})
+        assert meta_curves_png(meta, "m")[:4] == b"\x89PNG"
+        assert curve_band_png(rng.uniform(size=(3, 40)), "a", oracle=0.9)[:4] == b"\x89PNG"
+        assert matplotlib.get_backend() == "svg"
+        assert plt.get_fignums() == figures
     finally:
-        plt.close(fig)
+        matplotlib.use(before)
 
 
 def test_short_curve_png_is_not_blank(tmp_path):

@@ -11,6 +11,7 @@ import pytest
 from uavmeta.stats import (
     G_BOUNDS,
     cluster_bootstrap_ci95,
+    curve_band95,
     finite_pairs,
     mean_ci95,
     ratio_of_means_ci95,
@@ -69,6 +70,18 @@ def test_reversed_bounds_are_refused():
         mean_ci95([0.1, 0.2], bounds=(1.0, 0.0))
 
 
+def test_curve_band_is_the_t_interval_at_every_point_clipped_to_its_bounds():
+    curves = np.array([[0.0, 0.5, 0.95], [0.1, 0.6, 1.0], [0.0, 0.4, 0.99]])  # [R=3, X=3]
+    mean, lo, hi = curve_band95(curves, G_BOUNDS)
+    for x in range(3):
+        m, a, b = mean_ci95(curves[:, x], G_BOUNDS)
+        assert (mean[x], lo[x], hi[x]) == pytest.approx((m, a, b))
+    assert lo[0] == 0.0 and hi[2] == 1.0  # the unclipped band leaves [0, 1] there
+    assert curve_band95(curves)[1][0] < 0.0
+    one_mean, one_lo, one_hi = curve_band95(curves[:1])
+    assert one_lo is None and one_hi is None and list(one_mean) == list(curves[0])
+
+
 def test_ratio_of_means_is_paired_and_not_led_by_one_small_denominator():
     # Unit 0 of b converged at once: the per-unit ratios' mean (5.5) is that unit alone.
     a, b = [10.0, 400.0, 300.0, 500.0], [1.0, 420.0, 320.0, 480.0]
@@ -79,6 +92,13 @@ def test_ratio_of_means_is_paired_and_not_led_by_one_small_denominator():
     # Paired: the same shift of every pair moves the ratio, not the pairing's spread.
     same, s_lo, s_hi = ratio_of_means_ci95([2.0, 4.0], [2.0, 4.0])
     assert (same, s_lo, s_hi) == (1.0, 1.0, 1.0)
+    # Proportional pairs: every resample has the same ratio. Pairs shifted by a
+    # constant are not: their ratio moves with the resample's mean of b.
+    assert ratio_of_means_ci95([3.0, 6.0, 9.0], [1.0, 2.0, 3.0]) == (3.0, 3.0, 3.0)
+    base = [100.0, 300.0, 500.0, 900.0, 1500.0]
+    shifted, sh_lo, sh_hi = ratio_of_means_ci95([v + 100.0 for v in base], base)
+    assert shifted == pytest.approx(1.0 + 100.0 / 660.0)
+    assert sh_lo < shifted < sh_hi
     assert math.isnan(ratio_of_means_ci95([1.0], [0.0])[0])
     assert ratio_of_means_ci95([1.0, math.nan], [2.0, 5.0])[0] == pytest.approx(0.5)
     # The same numbers give the same interval (fixed resampling seed).

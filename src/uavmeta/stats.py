@@ -15,6 +15,7 @@ __all__ = [
     "G_BOUNDS",
     "RATIO_BOUNDS",
     "cluster_bootstrap_ci95",
+    "curve_band95",
     "finite_pairs",
     "mean_ci95",
     "ratio_of_means_ci95",
@@ -65,6 +66,23 @@ def mean_ci95(values, bounds: tuple[float, float] | None = None) -> tuple[float,
     return m, lo, hi
 
 
+def curve_band95(curves, bounds: tuple[float, float] | None = None):
+    """``(mean, lo, hi)``, each [X]: at every point of curves [R, X] (R runs), the mean
+    over the runs and its 95% Student-t interval, as `mean_ci95` makes it point by point
+    (clipped to `bounds` when given). One run: ``lo`` and ``hi`` are None (no spread is
+    measurable, so a plot draws no band)."""
+    c = np.asarray(curves, dtype=float)
+    mean = c.mean(0)
+    r = c.shape[0]
+    if r < 2:
+        return mean, None, None
+    half = t_quantile_975(r - 1) * c.std(0, ddof=1) / math.sqrt(r)
+    lo, hi = mean - half, mean + half
+    if bounds is not None:
+        lo, hi = np.clip(lo, *bounds), np.clip(hi, *bounds)
+    return mean, lo, hi
+
+
 def finite_pairs(a, b) -> tuple[np.ndarray, np.ndarray]:
     """``(x, y)``: the paired samples a, b [n] (any shape, flattened) as float arrays,
     without the pairs where either value is non-finite. Raises ValueError when a and b
@@ -84,7 +102,8 @@ def ratio_of_means_ci95(a, b, resamples: int = 10_000) -> tuple[float, float, fl
     What "a takes 60% of b's iterations" states. Unlike the mean of the per-pair ratios
     ``a_i / b_i``, one pair with a small ``b_i`` cannot dominate it. Pairs with a
     non-finite value are dropped. No pair, or ``mean(b) = 0``: NaN. Identical pairs or a
-    single pair: no spread to resample, so ``lo = hi = ratio``. Plain Python floats.
+    single pair, or more generally pairs with ``a_i = ratio * b_i`` for every i: every
+    resample gives the same ratio, so ``lo = hi = ratio``. Plain Python floats.
     """
     from scipy.stats import DegenerateDataWarning, bootstrap
 
@@ -92,7 +111,9 @@ def ratio_of_means_ci95(a, b, resamples: int = 10_000) -> tuple[float, float, fl
     if x.size == 0 or y.mean() == 0:
         return math.nan, math.nan, math.nan
     ratio = float(x.mean() / y.mean())
-    if x.size < 2 or np.ptp(x - y) == 0:
+    # Only proportional pairs give every resample the same ratio (pairs that differ by
+    # a constant do not: their ratio moves with the mean of b).
+    if x.size < 2 or np.allclose(x, ratio * y, rtol=1e-12, atol=0.0):
         return ratio, ratio, ratio
     # A resample of only b = 0 pairs has no ratio (NaN), and BCa then cannot make an
     # interval: it is NaN, said as "no interval", not as warnings on the user's terminal.

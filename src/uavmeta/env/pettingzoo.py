@@ -231,14 +231,11 @@ class UavmetaAEC(AECEnv):
         """The map as an RGB array [H, W, 3] uint8 (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
             return None
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from uavmeta._plot import line_color, new_figure
 
         clusters = np.asarray(self.layout.clusters)
         users = np.asarray(self.layout.user_xy)
-        fig, ax = plt.subplots(figsize=(4, 4), dpi=80)
+        fig, ax = new_figure(figsize=(4, 4), dpi=80)
         ax.scatter(users[:, 0], users[:, 1], s=2, c="0.7")
         ax.scatter(clusters[:, 0], clusters[:, 1], s=30, marker="s", c="k")
         ax.scatter([0], [0], s=60, marker="*", c="r")
@@ -248,14 +245,12 @@ class UavmetaAEC(AECEnv):
                 for c in self._routes.get(agent, [])
             ]
             xs, ys = zip(*pts, strict=True)
-            ax.plot(xs, ys, lw=1.2, color=plt.get_cmap("tab10")(n % 10))
+            ax.plot(xs, ys, lw=1.2, color=line_color(n))
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])
         fig.canvas.draw()
-        image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-        plt.close(fig)
-        return image
+        return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
 
     def close(self) -> None:
         """Nothing to release: the world lives in host and device arrays only."""

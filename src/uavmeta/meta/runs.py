@@ -34,6 +34,7 @@ import numpy as np
 import yaml
 
 from uavmeta._io import json_bytes, read_npz, write_bytes_atomic
+from uavmeta._plot import new_figure, png_bytes
 from uavmeta.runner.jobs import (
     RunError,
     flat_params,
@@ -43,6 +44,7 @@ from uavmeta.runner.jobs import (
     with_article,
 )
 from uavmeta.runner.jobs import read_run_json as read_job_json
+from uavmeta.stats import G_BOUNDS, curve_band95
 
 __all__ = [
     "adapt_run",
@@ -152,28 +154,19 @@ def _check_task_record(path: Path, doc: dict, cfg, tasks: dict) -> None:
 # ----------------------------------------------------------------------------- plots
 
 
-def _moving(x: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
-    from uavmeta.runner.metrics import moving_average
-
-    w = max(1, min(window, x.size))
-    return np.arange(w, x.size + 1), moving_average(x, w)
-
-
 def meta_curves_png(table, title: str) -> bytes:
     """PNG bytes: meta-loss (left) and G before / after adaptation (right) against the
-    meta-iteration, moving averages over a tenth of the run (at least 1, at most 50)."""
-    from uavmeta.runner.plots import _figure
+    meta-iteration, moving averages over `uavmeta.runner.plots.curve_window` of the run
+    (50, fewer for runs under 250 meta-iterations)."""
+    from uavmeta.runner.plots import smoothed_curves
 
-    plt = _figure()
-    n = len(table)
-    w = max(1, min(50, n // 10))
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
-    x, y = _moving(table["meta_loss"].to_numpy(), w)
+    fig, (a1, a2) = new_figure(1, 2, figsize=(10, 3.6))
+    x, (y,), w = smoothed_curves(table["meta_loss"].to_numpy()[None])
     a1.plot(x, y, lw=1.5)
     a1.set_xlabel("meta-iteration")
     a1.set_ylabel(f"meta-loss (sum over tasks, moving average {w})")
     for col, label in (("G_inner", "G with the initialisation"), ("G_outer", "G after adaptation")):
-        x, y = _moving(table[col].to_numpy(), w)
+        x, (y,), _ = smoothed_curves(table[col].to_numpy()[None])
         a2.plot(x, y, lw=1.5, label=label)
     a2.set_xlabel("meta-iteration")
     a2.set_ylabel(f"G (moving average {w})")
@@ -181,29 +174,22 @@ def meta_curves_png(table, title: str) -> bytes:
     for a in (a1, a2):
         a.grid(alpha=0.3)
     fig.suptitle(title)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)
 
 
 def curve_band_png(curves: np.ndarray, title: str, oracle: float | None = None) -> bytes:
-    """PNG bytes: mean over curves [R, I] of the moving average (window 50) of G with
-    its 95% t-band, and a horizontal oracle line when given."""
-    from uavmeta.runner.metrics import moving_average, t_quantile_975
-    from uavmeta.runner.plots import _figure
+    """PNG bytes: mean over curves [R, I] of the moving average of G
+    (`uavmeta.runner.plots.curve_window`: 50, fewer under 250 iterations) with its 95%
+    t-band clipped to [0, 1] (none for one curve), and a horizontal oracle line when
+    given."""
+    from uavmeta.runner.plots import smoothed_curves
 
-    plt = _figure()
-    c = np.asarray(curves, dtype=float)
-    w = max(1, min(50, c.shape[1]))
-    ma = np.stack([moving_average(row, w) for row in c])
-    r = ma.shape[0]
-    mean = ma.mean(0)
-    half = t_quantile_975(r - 1) * ma.std(0, ddof=1) / np.sqrt(r) if r > 1 else 0 * mean
-    x = np.arange(ma.shape[1]) + w
-    fig, ax = plt.subplots(figsize=(6, 3.6))
-    ax.plot(x, mean, lw=1.5, label=f"mean of {r} runs")
-    ax.fill_between(x, mean - half, mean + half, alpha=0.3, label="95% CI")
+    x, ma, w = smoothed_curves(curves)
+    mean, lo, hi = curve_band95(ma, G_BOUNDS)
+    fig, ax = new_figure(figsize=(6, 3.6))
+    ax.plot(x, mean, lw=1.5, label=f"mean of {ma.shape[0]} runs")
+    if lo is not None:
+        ax.fill_between(x, lo, hi, alpha=0.3, label="95% CI")
     if oracle is not None:
         ax.axhline(oracle, color="k", ls="--", lw=1, label=f"oracle (mean) {oracle:.3f}")
     ax.set_xlabel("iteration")
@@ -211,10 +197,7 @@ def curve_band_png(curves: np.ndarray, title: str, oracle: float | None = None) 
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)
 
 
 def _parquet(table) -> bytes:

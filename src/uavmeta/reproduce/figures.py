@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
-import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -21,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from uavmeta._io import read_npz, to_json, write_bytes_atomic, write_json_atomic
+from uavmeta._plot import line_color, new_figure, png_bytes
 from uavmeta.reproduce.names import FIGURE_LABELS
 from uavmeta.reproduce.recipes import (
     CONVERGENCE_ALGOS,
@@ -44,7 +44,8 @@ from uavmeta.reproduce.stats import (
     slope,
 )
 from uavmeta.runner.metrics import convergence_counted, tail_mean
-from uavmeta.stats import G_BOUNDS
+from uavmeta.runner.plots import smoothed_curves
+from uavmeta.stats import G_BOUNDS, curve_band95
 
 __all__ = ["FIGURES", "FigureResult", "write_figure"]
 
@@ -59,13 +60,7 @@ class FigureResult:
     name: str
     data: pd.DataFrame  # tidy: one row per observation
     summary: dict  # JSON-able; means with ``ci95`` intervals
-    draw: Callable[[], Any]  # -> matplotlib Figure (the caller closes it)
-
-
-def _plt():
-    from uavmeta.runner.plots import _figure
-
-    return _figure()
+    draw: Callable[[], Any]  # -> matplotlib Figure (`uavmeta._plot.new_figure`)
 
 
 def write_figure(out: Path, result: FigureResult) -> dict[str, Path]:
@@ -75,14 +70,7 @@ def write_figure(out: Path, result: FigureResult) -> dict[str, Path]:
     write_bytes_atomic(result.data.to_csv(index=False).encode(), paths["csv"])
     doc = to_json({"figure": result.name, **result.summary}, indent=1)
     write_bytes_atomic((doc + "\n").encode(), paths["json"])
-    plt = _plt()
-    fig = result.draw()
-    try:
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-        write_bytes_atomic(buf.getvalue(), paths["png"])
-    finally:
-        plt.close(fig)
+    write_bytes_atomic(png_bytes(result.draw()), paths["png"])
     return paths
 
 
@@ -90,31 +78,12 @@ def write_figure(out: Path, result: FigureResult) -> dict[str, Path]:
 
 
 def _band(ax, x, curves, label: str, color, bounds=None, lw: float = 1.5, ls="-") -> None:
-    """Mean over rows of `curves` [R, X] with its 95% t-band (none for one row)."""
-    from uavmeta.stats import t_quantile_975
-
-    c = np.asarray(curves, dtype=float)
-    mean = c.mean(0)
-    r = c.shape[0]
-    if r > 1:
-        half = t_quantile_975(r - 1) * c.std(0, ddof=1) / math.sqrt(r)
-        lo, hi = mean - half, mean + half
-        if bounds is not None:
-            lo, hi = np.clip(lo, *bounds), np.clip(hi, *bounds)
+    """Mean over rows of `curves` [R, X] with its 95% t-band (`curve_band95`; none for
+    one row)."""
+    mean, lo, hi = curve_band95(curves, bounds)
+    if lo is not None:
         ax.fill_between(x, lo, hi, alpha=0.2, color=color, lw=0)
     ax.plot(x, mean, color=color, lw=lw, ls=ls, label=label)
-
-
-def _smooth(curves) -> tuple[np.ndarray, np.ndarray, int]:
-    """(x [I - w + 1] 1-based iterations, moving averages [R, I - w + 1], w) of curves
-    [R, I] with the window of `uavmeta.runner.plots.curve_window`."""
-    from uavmeta.runner.metrics import moving_average
-    from uavmeta.runner.plots import curve_window
-
-    c = np.asarray(curves, dtype=float)
-    w = curve_window(c.shape[1])
-    ma = np.stack([moving_average(row, w) for row in c])
-    return np.arange(w, c.shape[1] + 1), ma, w
 
 
 def _curves(table: pd.DataFrame, column: str, by: str = "seed") -> np.ndarray:
@@ -224,8 +193,7 @@ def service_over_time(ctx: Context) -> FigureResult:
     }
 
     def draw():
-        plt = _plt()
-        fig, ax = plt.subplots(figsize=(6.4, 3.8))
+        fig, ax = new_figure(figsize=(6.4, 3.8))
         for i in range(n):
             _band(ax, grid, share[:, i], _drone(i), f"C{i}", bounds=(0, 1))
         _band(ax, grid, share.sum(1), "team (G)", "k", bounds=(0, 1), lw=1.0, ls="--")
@@ -251,8 +219,8 @@ def value_decomposition(ctx: Context) -> FigureResult:
     v0, g = _curves(t, "v0"), _curves(t, "G")
     parts = [_curves(t, f"v0_{i}") for i in range(n)]
     served = [_curves(t, f"served_{i}") for i in range(n)]
-    _, v0_ma, _ = _smooth(v0)
-    _, g_ma, _ = _smooth(g)
+    _, v0_ma, _ = smoothed_curves(v0)
+    _, g_ma, _ = smoothed_curves(g)
     corr = [
         np.corrcoef(a, b)[0, 1] if np.std(a) > 0 and np.std(b) > 0 else np.nan
         for a, b in zip(v0_ma, g_ma, strict=True)
@@ -271,18 +239,21 @@ def value_decomposition(ctx: Context) -> FigureResult:
     }
 
     def draw():
-        plt = _plt()
-        fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.8))
-        x, ma, w = _smooth(v0)
+        fig, (a1, a2) = new_figure(1, 2, figsize=(11, 3.8))
+        x, ma, w = smoothed_curves(v0)
+
+        def smooth(c):
+            return smoothed_curves(c)[1]
+
         _band(a1, x, ma, "V(S_0)", "k")
         for i in range(n):
-            _band(a1, x, _smooth(parts[i])[1], f"V_{i + 1}(s_{i + 1},0) ({_drone(i)})", f"C{i}")
-        _band(a1, x, n * _smooth(g)[1], f"{n} G (what V(S_0) estimates)", "0.5", ls=":")
+            _band(a1, x, smooth(parts[i]), f"V_{i + 1}(s_{i + 1},0) ({_drone(i)})", f"C{i}")
+        _band(a1, x, n * smooth(g), f"{n} G (what V(S_0) estimates)", "0.5", ls=":")
         a1.set_ylabel(f"value (moving average {w})")
         a1.set_title("(a) value decomposition")
-        _band(a2, x, _smooth(g)[1], "team utility G", "k", bounds=(0, 1))
+        _band(a2, x, smooth(g), "team utility G", "k", bounds=(0, 1))
         for i in range(n):
-            _band(a2, x, _smooth(served[i])[1], f"{_drone(i)} served share", f"C{i}", (0, 1))
+            _band(a2, x, smooth(served[i]), f"{_drone(i)} served share", f"C{i}", (0, 1))
         a2.set_ylabel(f"share of users (moving average {w})")
         a2.set_title("(b) team utility and each DBS's service")
         for a in (a1, a2):
@@ -388,8 +359,7 @@ def value_within_iterations(ctx: Context) -> FigureResult:
     }
 
     def draw():
-        plt = _plt()
-        fig, ax = plt.subplots(figsize=(8, 3.8))
+        fig, ax = new_figure(figsize=(8, 3.8))
         x = np.arange(v.shape[1])
         _band(ax, x, v, "V(S_k) = V_1 + V_2", "k")
         _band(ax, x, v1, "V_1(s_1,k) (DBS 1)", "C0")
@@ -450,10 +420,9 @@ def convergence(ctx: Context) -> FigureResult:
     }
 
     def draw():
-        plt = _plt()
-        fig, ax = plt.subplots(figsize=(7.5, 4.4))
+        fig, ax = new_figure(figsize=(7.5, 4.4))
         for label, c in curves.items():
-            x, ma, w = _smooth(c)
+            x, ma, w = smoothed_curves(c)
             ls = "--" if label in ("random", "greedy") else "-"
             _band(ax, x, ma, LABELS[label], COLORS[label], bounds=(0, 1), ls=ls)
         ax.axhline(
@@ -615,8 +584,7 @@ def trajectories(ctx: Context) -> FigureResult:
     }
 
     def draw():
-        plt = _plt()
-        fig, axes = plt.subplots(2, 3, figsize=(13, 8.6))
+        fig, axes = new_figure(2, 3, figsize=(13, 8.6))
         titles = {
             ("meta", "early"): f"meta-trained, iteration {doc['early']}",
             ("meta", "final"): f"meta-trained, iteration {doc['final']}",
@@ -631,7 +599,6 @@ def trajectories(ctx: Context) -> FigureResult:
             ("pre", "early"): axes[1, 0],
             ("pre", "final"): axes[1, 1],
         }
-        cmap = plt.get_cmap("tab10")
         for key, ax in where.items():
             ax.scatter(users[:, 0], users[:, 1], s=2, c="0.75")
             ax.scatter(clusters[:, 0], clusters[:, 1], s=30, marker="s", c="k")
@@ -642,7 +609,7 @@ def trajectories(ctx: Context) -> FigureResult:
                 pts = np.array([(0.0, 0.0), *[tuple(clusters[i]) for i in route], (0.0, 0.0)])
                 pts = pts + shift * (dn - (len(panels[key]) - 1) / 2)
                 ax.plot(
-                    pts[:, 0], pts[:, 1], "-o", ms=3, lw=1.2, color=cmap(dn % 10), label=_drone(dn)
+                    pts[:, 0], pts[:, 1], "-o", ms=3, lw=1.2, color=line_color(dn), label=_drone(dn)
                 )
             g = doc["G"]["oracle" if key[0] == "oracle" else f"{key[0]}_{key[1]}"]
             ax.set_title(f"{titles[key]}: G = {g:.3f}", fontsize=9)
@@ -706,10 +673,9 @@ def meta_convergence(ctx: Context) -> FigureResult:
     }
 
     def draw():
-        plt = _plt()
-        fig, ax = plt.subplots(figsize=(7, 4.2))
+        fig, ax = new_figure(figsize=(7, 4.2))
         for init, c in curves.items():
-            x, ma, w = _smooth(c)
+            x, ma, w = smoothed_curves(c)
             _band(ax, x, ma, INIT_LABELS[init], INIT_COLORS[init], bounds=(0, 1))
         ax.axhline(
             oracle.mean(), color="k", ls="--", lw=1, label=f"oracle (mean) {oracle.mean():.3f}"
@@ -768,8 +734,7 @@ def _paired(data: pd.DataFrame, column: str, a: str, b: str) -> np.ndarray:
 
 def _sweep_draw(data: pd.DataFrame, column: str, ylabel: str, title: str, bounds=None):
     def draw():
-        plt = _plt()
-        fig, ax = plt.subplots(figsize=(6.4, 4))
+        fig, ax = new_figure(figsize=(6.4, 4))
         for init in META_INITS:
             d = data[data.algo == init]
             ns = sorted(d["n_drones"].unique())

@@ -2,29 +2,19 @@
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 
 from uavmeta._io import write_bytes_atomic
-from uavmeta.stats import G_BOUNDS
+from uavmeta._plot import line_color, new_figure, png_bytes
+from uavmeta.stats import G_BOUNDS, curve_band95
 
-__all__ = ["curve_window", "learning_curve_figure", "plot_learning_curve", "plot_trajectories"]
-
-
-def _figure():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    write_bytes_atomic(buf.getvalue(), path)
+__all__ = [
+    "curve_window",
+    "learning_curve_figure",
+    "plot_learning_curve",
+    "plot_trajectories",
+    "smoothed_curves",
+]
 
 
 def curve_window(n_iterations: int, window: int = 50) -> int:
@@ -35,12 +25,18 @@ def curve_window(n_iterations: int, window: int = 50) -> int:
 
 def plot_learning_curve(table, path, title: str = "", window: int = 50) -> None:
     """PNG at `path` of `learning_curve_figure` (see there)."""
-    plt = _figure()
-    fig = learning_curve_figure(table, title, window)
-    try:
-        _save(fig, path)
-    finally:
-        plt.close(fig)
+    write_bytes_atomic(png_bytes(learning_curve_figure(table, title, window)), path)
+
+
+def smoothed_curves(curves, window: int = 50) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(x, smoothed, w)`` of curves [R, I] (R runs of I iterations): the moving
+    averages [R, I - w + 1] with the window ``w = curve_window(I, window)``, and x
+    [I - w + 1], the 1-based iteration at which each average ends."""
+    from uavmeta.runner.metrics import moving_average
+
+    c = np.asarray(curves, dtype=float)
+    w = curve_window(c.shape[1], window)
+    return np.arange(w, c.shape[1] + 1), np.stack([moving_average(r, w) for r in c]), w
 
 
 def learning_curve_figure(table, title: str = "", window: int = 50):
@@ -50,26 +46,21 @@ def learning_curve_figure(table, title: str = "", window: int = 50):
     lies (`uavmeta.stats.mean_ci95`'s method; no band for one seed).
 
     table: a `uavmeta.runner.metrics.metrics_table` (columns seed, iteration, G).
-    The caller closes the figure.
+    The figure is on its own canvas (`uavmeta._plot.new_figure`): matplotlib's backend
+    is left as it is, and there is nothing to close.
     """
-    from uavmeta.runner.metrics import moving_average, t_quantile_975
-
-    plt = _figure()
     per_seed = [g for _, g in table.sort_values("iteration").groupby("seed")]
     iterations = per_seed[0]["iteration"].to_numpy()
     raw = np.stack([g["G"].to_numpy(dtype=float) for g in per_seed])  # [S, I]
-    w = curve_window(raw.shape[1], window)
-    curves = np.stack([moving_average(r, w) for r in raw])  # [S, I - w + 1]
+    _, curves, w = smoothed_curves(raw, window)  # [S, I - w + 1]
     s = curves.shape[0]
     x = iterations[w - 1 :]  # entry i of the moving average ends at iteration i + w
-    mean = curves.mean(0)
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    mean, lo, hi = curve_band95(curves, G_BOUNDS)
+    fig, ax = new_figure(figsize=(6, 3.6))
     seeds = f"{s} seed{'s' if s != 1 else ''}"
     ax.plot(iterations, raw.mean(0), lw=0.6, alpha=0.4, color="C0", label="each iteration")
     ax.plot(x, mean, lw=1.5, color="C0", label=f"moving average ({w}), mean of {seeds}")
-    if s > 1:
-        half = t_quantile_975(s - 1) * curves.std(0, ddof=1) / np.sqrt(s)
-        lo, hi = (np.clip(v, *G_BOUNDS) for v in (mean - half, mean + half))
+    if lo is not None:
         ax.fill_between(x, lo, hi, alpha=0.3, color="C0", label="95% CI")
     ax.set_xlabel("iteration")
     ax.set_ylabel("G")
@@ -86,20 +77,18 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
     episode: an unbatched `uavmeta.env.core.Episode`; layout: `uavmeta.scenario.Layout`;
     user_index: `EnvParams.user_index` [C, M] (slot -> user), to mark the served users.
     """
-    plt = _figure()
     ep = {k: np.asarray(v) for k, v in vars(episode).items()}
     clusters = np.asarray(layout.clusters)
     users = np.asarray(layout.user_xy)
     n_drones, n_steps = ep["action"].shape
     n_clusters = clusters.shape[0]
     served_users = np.zeros(users.shape[0], bool)
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = new_figure(figsize=(6, 6))
     ax.scatter(users[:, 0], users[:, 1], s=3, c="0.75", label="users")
     ax.scatter(clusters[:, 0], clusters[:, 1], s=40, marker="s", c="k", label="clusters")
     for c, (x, y) in enumerate(clusters):
         ax.annotate(str(c), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
     ax.scatter([0], [0], s=80, marker="*", c="r", label="O")
-    cmap = plt.get_cmap("tab10")
     for n in range(n_drones):
         pts = [(0.0, 0.0)]
         for j in range(n_steps):
@@ -109,7 +98,7 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
             pts.append(tuple(clusters[a]))
         pts.append((0.0, 0.0))
         pts = np.asarray(pts)
-        ax.plot(pts[:, 0], pts[:, 1], "-o", ms=3, lw=1.2, color=cmap(n % 10), label=f"drone {n}")
+        ax.plot(pts[:, 0], pts[:, 1], "-o", ms=3, lw=1.2, color=line_color(n), label=f"drone {n}")
     if user_index is not None:
         idx = np.asarray(user_index)[ep["served_by"] >= 0]
         served_users[idx[idx >= 0]] = True
@@ -119,5 +108,4 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
     ax.set_ylabel("y (m)")
     ax.set_title(title or f"G = {float(ep['utility']):.3f}")
     ax.legend(fontsize=7, loc="upper right")
-    _save(fig, path)
-    plt.close(fig)
+    write_bytes_atomic(png_bytes(fig), path)

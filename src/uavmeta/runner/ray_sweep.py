@@ -430,17 +430,14 @@ def plot_sweep(table: pd.DataFrame, path) -> None:
     """PNG at `path`: final G (mean and 95% interval over seeds, clipped to [0, 1])
     against the drone count, one panel per preset, one line per algorithm and value of
     the extra axes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator
 
+    from uavmeta._plot import new_figure, png_bytes
     from uavmeta.stats import G_BOUNDS, mean_ci95
 
     extra = [c for c in table.columns if c not in ROW_COLUMNS]
     presets = list(dict.fromkeys(table["preset"]))
-    fig, axes = plt.subplots(1, len(presets), figsize=(5.5 * len(presets), 3.8), squeeze=False)
+    fig, axes = new_figure(1, len(presets), figsize=(5.5 * len(presets), 3.8), squeeze=False)
     for ax, preset in zip(axes[0], presets, strict=True):
         part = table[table["preset"] == preset]
         lines = list(part.groupby(["algo", *extra], sort=False, dropna=False))
@@ -470,10 +467,7 @@ def plot_sweep(table: pd.DataFrame, path) -> None:
         ax.set_ylim(*G_BOUNDS)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    write_bytes_atomic(buf.getvalue(), path)
+    write_bytes_atomic(png_bytes(fig), path)
 
 
 def run_sweep(

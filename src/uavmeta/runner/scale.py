@@ -18,7 +18,6 @@ for the compiled training program (arguments + outputs + temporaries).
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import time
@@ -290,12 +289,8 @@ def plot_scale(rows: list[dict], path) -> None:
     """PNG at `path`: one panel per axis (N, C, U, K), training episodes/s (log scale,
     left) and memory (estimate and XLA's plan, MiB, right) against the size, starting
     from the base world."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from uavmeta._io import write_bytes_atomic
+    from uavmeta._plot import new_figure, png_bytes
 
     base = next(r for r in rows if r["axis"] == "base")
     names = {
@@ -305,7 +300,7 @@ def plot_scale(rows: list[dict], path) -> None:
         "max_steps": "steps K",
     }
     keys = {"n_drones": "N", "n_clusters": "C", "users": "U", "max_steps": "K"}
-    fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
+    fig, axes = new_figure(1, 4, figsize=(20, 4.2))
     fig.subplots_adjust(wspace=0.6)
     for ax, (axis, label) in zip(axes, names.items(), strict=True):
         pts = [base] + [r for r in rows if r["axis"] == axis and "skipped" not in r]
@@ -336,10 +331,7 @@ def plot_scale(rows: list[dict], path) -> None:
             f"{(b['xla_bytes'] or 0) / 2**20:.0f} MiB planned by XLA",
             y=1.02,
         )
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    write_bytes_atomic(buf.getvalue(), path)
+    write_bytes_atomic(png_bytes(fig), path)
 
 
 def _world_value(label: str, key: str) -> int:

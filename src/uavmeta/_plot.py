@@ -1,0 +1,38 @@
+"""Matplotlib figures that leave the process's backend alone.
+
+Figures are built on their own Agg canvas with matplotlib's object API, not through
+``pyplot``: a notebook keeps its inline backend, nothing is registered with pyplot (so
+nothing has to be closed), and writing a PNG needs no display.
+"""
+
+from __future__ import annotations
+
+import io
+
+__all__ = ["line_color", "new_figure", "png_bytes"]
+
+
+def new_figure(nrows: int = 1, ncols: int = 1, *, figsize=(6, 3.6), dpi=None, squeeze=True):
+    """``(figure, axes)``: a `matplotlib.figure.Figure` of `figsize` inches on an Agg
+    canvas and its ``nrows x ncols`` axes (``Figure.subplots``; one `Axes` when both
+    are 1 and `squeeze`)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(nrows, ncols, squeeze=squeeze)
+
+
+def png_bytes(fig, dpi: int = 110) -> bytes:
+    """The figure as PNG bytes at `dpi` dots per inch, cropped to what it draws."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    return buf.getvalue()
+
+
+def line_color(index: int):
+    """RGBA colour of line `index` in matplotlib's ``tab10`` cycle (index mod 10)."""
+    import matplotlib
+
+    return matplotlib.colormaps["tab10"](index % 10)
