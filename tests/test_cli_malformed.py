@@ -14,6 +14,7 @@ import string
 import tempfile
 from pathlib import Path
 
+import jax
 import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
@@ -418,6 +419,23 @@ def test_seeds_outside_32_bits_are_refused_not_wrapped(tmp_path, args, option):
     res = RUNNER.invoke(app, args)
     _assert_refused(res, [], tmp_path)
     assert res.stderr.startswith(f"error: {option}: ") and "2**32-1" in res.stderr
+
+
+def test_an_evaluation_seed_whose_stream_overflows_32_bits_is_refused(tmp_path):
+    # Evaluation seed e uses stream 10**6 + e of the training key, a 32-bit integer.
+    from uavmeta.algos.train import evaluation_keys
+    from uavmeta.config import EVAL_SEED_LIMIT
+
+    assert EVAL_SEED_LIMIT == 2**32 - 10**6
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "run.json").write_text("{}")
+    for seed in (EVAL_SEED_LIMIT, 2**32 - 1, -1):
+        res = RUNNER.invoke(app, ["evaluate", str(tmp_path / "run"), "--eval-seed", str(seed)])
+        assert res.exit_code == 2 and "Traceback" not in res.output
+        assert res.stderr == f"error: --eval-seed: must be in 0..4293967295, got {seed}\n"
+    with pytest.raises(ValueError, match="eval_seed: must be in 0..4293967295"):
+        evaluation_keys(jax.random.key(0), EVAL_SEED_LIMIT)
+    assert evaluation_keys(jax.random.key(0), EVAL_SEED_LIMIT - 1)[0].shape == ()
 
 
 def test_seed_keys_refuses_seeds_outside_32_bits():

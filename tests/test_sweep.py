@@ -49,6 +49,10 @@ def _sweep(args):
         ({"presets": ["paper"]}, "algorithms: required key missing"),
         ({"algorithms": ["vdrl"], "seeds": 0}, "seeds=0: a seed count must be at least 1"),
         ({"algorithms": ["vdrl"], "seeds": [1, 1]}, "seeds=[1, 1]: seeds must be distinct"),
+        (
+            {"algorithms": ["vdrl"], "seeds": [2**32]},
+            "seeds=[4294967296]: seeds must be distinct integers in 0..2**32-1",
+        ),
         ({"algorithms": ["vdrl"], "n_drones": [2, "x"]}, "n_drones[1]='x'"),
         (
             {"algorithms": ["vdrl"], "grid": {"world.n_drones": [1, 2]}},

@@ -36,6 +36,8 @@ __all__ = [
     "ChannelConfig",
     "Config",
     "ConfigError",
+    "EVALUATION_STREAM",
+    "EVAL_SEED_LIMIT",
     "FieldRow",
     "HeuristicConfig",
     "IPPOConfig",
@@ -46,6 +48,7 @@ __all__ = [
     "PPOConfig",
     "QmixConfig",
     "RunConfig",
+    "SEED_LIMIT",
     "TaskConfig",
     "TrainConfig",
     "VdrlConfig",
@@ -128,6 +131,15 @@ MAX_CLUSTERS = 256
 """Most clusters a world may have (C)."""
 MAX_STEPS = 64
 """Most flights a drone may make (K): arrays of every episode carry a K axis."""
+SEED_LIMIT = 2**32
+"""Seeds are 0..2**32-1: a seed becomes a 32-bit PRNG key, so a larger one would wrap
+around (2**32 would give seed 0's world) or overflow."""
+EVALUATION_STREAM = 10**6
+"""Evaluation seed e draws its episodes from stream ``EVALUATION_STREAM + e`` of a
+training seed's key (`uavmeta.algos.train.evaluation_keys`), past every training stream."""
+EVAL_SEED_LIMIT = SEED_LIMIT - EVALUATION_STREAM
+"""Evaluation seeds are 0..EVAL_SEED_LIMIT-1: their stream, a 32-bit integer, must not
+overflow."""
 
 
 class WorldConfig(_Section):

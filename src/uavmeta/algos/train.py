@@ -43,6 +43,7 @@ from uavmeta.algos.heuristics import greedy_policy, random_feasible_policy, stay
 from uavmeta.algos.networks import NetSpec, net_spec
 from uavmeta.algos.plugins import is_spec, load_algorithm
 from uavmeta.algos.rollout import collect
+from uavmeta.config import EVAL_SEED_LIMIT, EVALUATION_STREAM, SEED_LIMIT
 from uavmeta.env.core import EnvParams, make_env_params
 from uavmeta.scenario import sample_layout, sample_realization, sample_task
 
@@ -166,7 +167,7 @@ def seed_keys(seeds) -> jax.Array:
     outside 0..2**32-1 is a `ValueError` (it would wrap around or overflow)."""
     values = np.asarray(seeds)
     integral = values.dtype.kind in "iu"
-    if values.size and not (integral and values.min() >= 0 and values.max() < 2**32):
+    if values.size and not (integral and values.min() >= 0 and values.max() < SEED_LIMIT):
         raise ValueError(f"seeds: each must be an integer in 0..2**32-1, got {seeds!r}")
     return jax.vmap(jax.random.key)(jnp.asarray(values, jnp.uint32))
 
@@ -239,8 +240,12 @@ def iteration_keys(key: jax.Array, iteration) -> tuple[jax.Array, jax.Array, jax
 
 def evaluation_keys(key: jax.Array, eval_seed: int = 0) -> tuple[jax.Array, jax.Array]:
     """(k_roll, k_real) of the evaluation episodes of the seed's `key`: a split of
-    ``fold_in(key, 10**6 + eval_seed)``, a stream no training iteration uses."""
-    k_roll, k_real = jax.random.split(jax.random.fold_in(key, 10**6 + eval_seed))
+    ``fold_in(key, EVALUATION_STREAM + eval_seed)`` (`uavmeta.config`: 10**6), a stream
+    no training iteration uses. eval_seed: 0..EVAL_SEED_LIMIT-1 (2**32 - 10**6 - 1, so
+    that the stream fits 32 bits), else `ValueError`."""
+    if isinstance(eval_seed, int | np.integer) and not 0 <= eval_seed < EVAL_SEED_LIMIT:
+        raise ValueError(f"eval_seed: must be in 0..{EVAL_SEED_LIMIT - 1}, got {eval_seed}")
+    k_roll, k_real = jax.random.split(jax.random.fold_in(key, EVALUATION_STREAM + eval_seed))
     return k_roll, k_real
 
 

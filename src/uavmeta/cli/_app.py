@@ -13,7 +13,7 @@ from typing import Annotated, Literal, NoReturn
 
 import typer
 
-from uavmeta.config import list_presets
+from uavmeta.config import SEED_LIMIT, list_presets
 
 # Plain (click-style) help: Typer's rich help prints a `<bool>` type beside every flag,
 # even --help, which reads as if `--force true` were the way to pass it.
@@ -88,16 +88,13 @@ def fail(message: str) -> NoReturn:
     raise typer.Exit(code=2)
 
 
-SEED_LIMIT = 2**32
-"""Seeds are 0..2**32-1: a seed becomes a 32-bit PRNG key, so a larger one would wrap
-around (2**32 would give seed 0's world) or overflow."""
-
-
-def check_seed(option: str, seed: int, count: int = 1) -> int:
-    """`fail` unless seeds ``seed .. seed + count - 1`` all lie in 0..2**32-1; return
-    `seed`. option: the flag named in the message (``--seed``, ``--seed-base``)."""
-    if not 0 <= seed < SEED_LIMIT:
-        fail(f"{option}: must be in 0..2**32-1, got {seed}")
+def check_seed(option: str, seed: int, count: int = 1, limit: int = SEED_LIMIT) -> int:
+    """`fail` unless seeds ``seed .. seed + count - 1`` all lie in 0..limit-1 (0..2**32-1
+    by default: `uavmeta.config.SEED_LIMIT`); return `seed`. option: the flag named in
+    the message (``--seed``, ``--seed-base``)."""
+    if not 0 <= seed < limit:
+        last = "2**32-1" if limit == SEED_LIMIT else str(limit - 1)
+        fail(f"{option}: must be in 0..{last}, got {seed}")
     if seed + count > SEED_LIMIT:
         fail(f"{option}: {seed} with {count} seeds runs past the last seed, 2**32-1")
     return seed

@@ -24,6 +24,7 @@ from uavmeta.cli._app import (
     plural,
     tensorboard_log,
 )
+from uavmeta.config import EVAL_SEED_LIMIT
 
 ALGO_NAMES = ("vdrl", "iac", "qmix", "ippo", "mappo", "random", "greedy", "stay_home")
 
@@ -320,7 +321,9 @@ def evaluate_cmd(
         typer.Option("--episodes", help="Fresh episodes per seed (default: train.eval_episodes)."),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
-    eval_seed: Annotated[int, typer.Option("--eval-seed", help="Seed of the episodes.")] = 0,
+    eval_seed: Annotated[
+        int, typer.Option("--eval-seed", help="Seed of the episodes, 0..4293967295.")
+    ] = 0,
     map_png: Annotated[
         Path | None,
         typer.Option("--map", help="Trajectory map PNG (default: RUN/trajectories.png)."),
@@ -333,7 +336,7 @@ def evaluate_cmd(
         fail(f"RUN_DIR: {str(run_dir)!r} is not a run directory (no run.json)")
     if episodes is not None and episodes < 1:
         fail(f"--episodes: must be at least 1, got {episodes}")
-    check_seed("--eval-seed", eval_seed)
+    check_seed("--eval-seed", eval_seed, limit=EVAL_SEED_LIMIT)
     from uavmeta.runner.runs import RunError
 
     try:

@@ -40,6 +40,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator
 
 from uavmeta._io import json_bytes, write_bytes_atomic, write_json_atomic
+from uavmeta.config import SEED_LIMIT
 
 __all__ = [
     "Cell",
@@ -118,8 +119,8 @@ class SweepGrid(BaseModel):
             return seeds
         if not seeds:
             raise ValueError("=[]: give at least one seed")
-        if any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
-            raise ValueError(f"={seeds}: seeds must be distinct and non-negative")
+        if any(not 0 <= s < SEED_LIMIT for s in seeds) or len(set(seeds)) != len(seeds):
+            raise ValueError(f"={seeds}: seeds must be distinct integers in 0..2**32-1")
         return seeds
 
     @field_validator("n_drones")
