@@ -444,6 +444,17 @@ def test_bad_input_is_refused_with_one_line_naming_the_field(tmp_path, args, fie
     assert not out.exists()
 
 
+def test_a_score_correction_with_one_task_is_refused_from_python_too(tmp_path):
+    # The rule of new runs lives in the meta layer, not only in the CLI: from Python the
+    # same run would have used a zero baseline, another estimator.
+    from uavmeta.meta.runs import meta_train_run
+
+    cfg = load_config("paper", TINY + ["meta.tasks=1", "meta.correction=score"])
+    with pytest.raises(RunError, match=r"'score' needs meta.tasks >= 2"):
+        meta_train_run(cfg, 0, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
+
+
 def test_an_initialisation_folder_that_is_no_meta_run_is_refused_naming_it(tmp_path):
     from uavmeta.meta.runs import read_run_json
 

@@ -1026,8 +1026,9 @@ class MetaConfig(_Section):
     """How the meta-gradient treats the inner experience's dependence on the initial
     parameters: `none` (plain MAML-RL, the experience is data) or `score` (adds the
     score-function term of the post-adaptation utility, E-MAML style; docs/meta.md).
-    `uavmeta meta-train` starts `score` only with tasks >= 2, since a task's baseline is
-    the mean G of the other tasks (one task alone would have none)."""
+    A new meta-training run (`uavmeta meta-train`, `uavmeta.meta.runs.meta_train_run`)
+    starts `score` only with tasks >= 2, since a task's baseline is the mean G of the
+    other tasks (one task alone would have none)."""
     entropy_coef: float | None = Field(None, ge=0, le=10, allow_inf_nan=False)
     """Entropy bonus of the VD-RL losses while the initialisation is learned (the inner
     and outer losses of meta-training, and pre-training's updates); None: the same as

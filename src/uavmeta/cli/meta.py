@@ -185,13 +185,11 @@ def meta_train_cmd(
     """
     check_run_out(out, force, resume)
     cfg, ov = _meta_cfg(preset, overrides, tasks, meta_iterations)
-    if cfg.meta.correction == "score" and cfg.meta.tasks < 2 and not resume:
-        # here, not in the config: a run made so before the rule can still be read, resumed
-        # and adapted from, and pre-training and adaptation do not use the correction
-        fail(
-            "meta.correction: 'score' needs meta.tasks >= 2: a task's baseline is the mean G "
-            f"of the other tasks (got meta.tasks={cfg.meta.tasks})"
-        )
+    from uavmeta.meta.runs import new_meta_run_refusal
+
+    refusal = None if resume else new_meta_run_refusal(cfg)
+    if refusal is not None:  # before --tensorboard's folder is made
+        fail(refusal)
     seed = _seed(seed)
     _check_out_writable(out, force, resume)
     from uavmeta.meta.runs import meta_train_run

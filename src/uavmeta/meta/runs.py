@@ -54,6 +54,7 @@ __all__ = [
     "meta_curves_png",
     "meta_train_run",
     "meta_train_table",
+    "new_meta_run_refusal",
     "pretrain_run",
     "pretrain_table",
     "read_complete_run_json",
@@ -414,6 +415,18 @@ def _task_training_run(
     return run_job(job, out, doc, resume=resume, progress=progress, resume_command=resume_command)
 
 
+def new_meta_run_refusal(cfg) -> str | None:
+    """Why `cfg` cannot start a new meta-training run, or None. A rule of new runs only,
+    not of the config: a run made before it can still be read, resumed and adapted
+    from (pre-training and adaptation do not use the correction)."""
+    if cfg.meta.correction == "score" and cfg.meta.tasks < 2:
+        return (
+            "meta.correction: 'score' needs meta.tasks >= 2: a task's baseline is the mean G "
+            f"of the other tasks (got meta.tasks={cfg.meta.tasks})"
+        )
+    return None
+
+
 def meta_train_run(
     cfg,
     seed: int,
@@ -431,9 +444,13 @@ def meta_train_run(
     unfinished run in `out`. ``on_rows(table)`` is called as each chunk finishes with
     its rows of the metrics table (`meta_train_table`), e.g.
     `uavmeta.runner.tensorboard.TensorBoardLog.log_table`. Raises RunError or
-    NonFiniteError. Returns run.json."""
+    NonFiniteError (and RunError, before anything is written, for a new run that
+    `new_meta_run_refusal` refuses). Returns run.json."""
     from uavmeta.meta.maml import make_meta_trainer
 
+    refusal = None if resume else new_meta_run_refusal(cfg)
+    if refusal is not None:
+        raise RunError(refusal)
     out = Path(out)
     trainer = make_meta_trainer(cfg)
     mc = cfg.meta
