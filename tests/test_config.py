@@ -229,6 +229,14 @@ def _leaves(tree: dict, prefix: str = "") -> dict:
     return out
 
 
+def test_the_package_defaults_are_the_paper_preset():
+    # One set of defaults: Config() (what a preset without extends: starts from, and
+    # what `uavmeta config fields` prints) trains what `--preset paper` trains.
+    assert _leaves(Config().model_dump(mode="json")) == _leaves(
+        load_config("paper").model_dump(mode="json")
+    )
+
+
 def test_config_fields_lists_every_field_with_its_default_and_doc():
     rows = config_fields()
     defaults = _leaves(Config().model_dump(mode="json"))

@@ -260,7 +260,7 @@ class TrainConfig(_Section):
     """Number of updates; one iteration collects a batch of episodes and makes one update."""
     episodes_per_iteration: int = Field(1, ge=1, le=65536)
     """Episodes collected per update (1 in the paper); losses average over them."""
-    actor_lr: float = Field(3e-3, gt=0, allow_inf_nan=False)
+    actor_lr: float = Field(1e-2, gt=0, allow_inf_nan=False)
     """Initial step size alpha_a of the policy networks."""
     critic_lr: float = Field(3e-3, gt=0, allow_inf_nan=False)
     """Initial step size alpha_c of the value networks (and the QMIX mixer)."""
