@@ -276,6 +276,20 @@ def test_default_vdrl_loss_is_gae_of_the_window_return():
     np.testing.assert_allclose(aux["v0_parts"], jnp.mean(v[:, :, 0], axis=0), rtol=1e-6)
 
 
+def test_vdrl_loss_takes_its_options_from_the_config_alone():
+    # No second set of defaults: the credit must be named, and its option given.
+    cfg = load_config("paper", [])
+    spec = net_spec(cfg)
+    params = vdrl.init_params(jax.random.key(5), spec)
+    exp = _shared_experience((), 16)
+    with pytest.raises(TypeError, match="credit"):
+        vdrl.vdrl_loss(params, exp, spec, 1.0)
+    with pytest.raises(ValueError, match="algo.lam: wall_time credit needs"):
+        vdrl.vdrl_loss(params, exp, spec, 1.0, credit="wall_time")
+    with pytest.raises(ValueError, match="algo.actor_advantage: unknown value None"):
+        vdrl.vdrl_loss(params, exp, spec, 1.0, credit="step")
+
+
 def test_step_credit_team_share_gives_every_actor_a_over_n():
     cfg = load_config("paper", VARIANTS["vdrl_step_team_share"] + ["algo.gamma=0.9"])
     spec = net_spec(cfg)

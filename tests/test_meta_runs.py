@@ -444,6 +444,15 @@ def test_bad_input_is_refused_with_one_line_naming_the_field(tmp_path, args, fie
     assert not out.exists()
 
 
+def test_the_first_ten_percent_counts_as_many_iterations_as_the_last():
+    from uavmeta.meta.runs import head_mean
+    from uavmeta.runner.metrics import tail_mean
+
+    x = np.arange(55.0)  # 10% of 55 is 6 iterations at either end (docs/model.md 5.12)
+    assert head_mean(x) == np.mean(x[:6]) and tail_mean(x) == np.mean(x[-6:])
+    assert head_mean([3.0]) == 3.0
+
+
 def test_a_score_correction_with_one_task_is_refused_from_python_too(tmp_path):
     # The rule of new runs lives in the meta layer, not only in the CLI: from Python the
     # same run would have used a zero baseline, another estimator.

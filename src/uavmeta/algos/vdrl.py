@@ -84,20 +84,25 @@ def vdrl_loss(
     spec: NetSpec,
     gamma,
     entropy_coef=0.0,
-    credit: str = "wall_time",
-    lam=None,
-    actor_advantage=None,
+    *,
+    credit: str,
+    lam: float | None = None,
+    actor_advantage: str | None = None,
 ):
     """VD-RL loss on an `uavmeta.algos.rollout.Experience` -> (loss [], aux dict).
 
     ``loss = critic loss - mean_E sum_{n,k} A~_{n,k} log pi - c H`` (module docstring);
     the advantage is a constant in the actor term and the critic terms do not reach the
     actors, so one gradient gives both updates. `credit`, `lam` and `actor_advantage` are
-    the options of `uavmeta.config.VdrlConfig` (lam for wall_time, actor_advantage for
-    step; the config refuses the others).
+    the options of `uavmeta.config.VdrlConfig`, whose defaults are the only ones (``ALGO``
+    passes them): lam (in [0, 1]) goes with ``credit="wall_time"``, actor_advantage
+    (``individual`` or ``team_share``) with ``credit="step"``; a missing one is a
+    ValueError.
     """
     v = drone_values(params["critic"], exp.obs, exp.valid, spec)
     if credit == "wall_time":
+        if lam is None:
+            raise ValueError("algo.lam: wall_time credit needs GAE's lambda, got None")
         reward = window_return(exp.mu, exp.arrival, exp.departure, exp.valid)
         adv = gae(reward, v, gamma, lam)
         critic_loss = lambda_return_loss(adv, v, exp.valid)

@@ -50,6 +50,7 @@ __all__ = [
     "adapt_run",
     "adapt_table",
     "curve_band_png",
+    "head_mean",
     "load_init",
     "meta_curves_png",
     "meta_train_run",
@@ -212,6 +213,16 @@ def _tail_mean(x) -> float:
     from uavmeta.runner.metrics import tail_mean
 
     return float(tail_mean(np.asarray(x, dtype=float)))
+
+
+def head_mean(x) -> float:
+    """Mean of the first 10% of a metrics column [I] (``tail_length(I)`` values, as many
+    as `tail_mean` averages at the end), in float64: the "first 10%" the summaries print
+    beside the last."""
+    from uavmeta.runner.metrics import tail_length
+
+    x = np.asarray(x, dtype=float)
+    return float(x[: tail_length(x.size)].mean())
 
 
 def _identity_config(cfg) -> dict:
@@ -462,13 +473,12 @@ def meta_train_run(
         title = f"meta-training, seed {seed}, J = {mc.tasks}, {cfg.tasks.mode} mode"
         _write_initialisation(out, cfg, seed, table, state, m["task_fingerprint"])
         write_bytes_atomic(meta_curves_png(table, title), out / "curves.png")
-        head = max(1, n // 10)
         return {
             "summary": {
                 "meta_loss_final": _tail_mean(cols["meta_loss"]),
-                "G_inner_first": float(cols["G_inner"][:head].mean()),
+                "G_inner_first": head_mean(cols["G_inner"]),
                 "G_inner_final": _tail_mean(cols["G_inner"]),
-                "G_outer_first": float(cols["G_outer"][:head].mean()),
+                "G_outer_first": head_mean(cols["G_outer"]),
                 "G_outer_final": _tail_mean(cols["G_outer"]),
                 "experiences": int(n * mc.tasks * (mc.inner_steps + 1)),
             }
@@ -527,12 +537,11 @@ def pretrain_run(
         title = f"pre-training on the meta-training tasks, seed {seed}"
         _write_initialisation(out, cfg, seed, table, state, prints)
         write_bytes_atomic(curve_band_png(cols["G"][None, :], title), out / "curves.png")
-        head = max(1, n // 10)
         return {
             "summary": {
                 "updates": int(n),
                 "experiences": int(n),
-                "G_first": float(cols["G"][:head].mean()),
+                "G_first": head_mean(cols["G"]),
                 "G_final": _tail_mean(cols["G"]),
             }
         }
