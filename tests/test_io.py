@@ -97,11 +97,16 @@ def test_prepare_output_refuses_the_wrong_kind_and_existing_targets(
     assert capsys.readouterr().err == ""
 
 
-def test_prepare_output_accepts_an_existing_target_of_the_right_kind_with_force(tmp_path):
+def test_prepare_output_accepts_an_existing_target_of_the_right_kind_with_force(tmp_path, capsys):
+    # Accepted, and left as it is: the command replaces it only once its work is done.
     (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "old.txt").write_text("old")
     (tmp_path / "f.json").write_text("{}")
-    prepare_output(tmp_path / "run", "dir", "--out", force=True)
-    prepare_output(tmp_path / "f.json", "file", "-o", force=True)
+    assert prepare_output(tmp_path / "run", "dir", "--out", force=True) == tmp_path / "run"
+    assert prepare_output(tmp_path / "f.json", "file", "-o", force=True) == tmp_path / "f.json"
+    assert (tmp_path / "run" / "old.txt").read_text() == "old"
+    assert (tmp_path / "f.json").read_text() == "{}"
+    assert capsys.readouterr().err == ""
 
 
 def test_prepare_output_refuses_a_parent_that_is_a_file(tmp_path):

@@ -281,11 +281,13 @@ def test_make_train_is_jittable_per_seed():
 
 
 def test_cli_algorithm_names_match_the_registry():
-    # The CLI lists the names without importing jax at start-up; they must not drift.
+    # The CLI lists the names without importing jax at start-up, from the config's
+    # registry; a learner registered in one place only is caught here.
     from uavmeta.algos.train import ALGORITHMS
     from uavmeta.cli.learn import ALGO_NAMES
+    from uavmeta.config import ALGO_CONFIGS
 
-    assert tuple(ALGORITHMS) == ALGO_NAMES
+    assert tuple(ALGORITHMS) == ALGO_NAMES == tuple(ALGO_CONFIGS)
 
 
 def test_a_name_other_than_the_configs_algorithm_takes_its_defaults_or_is_refused():

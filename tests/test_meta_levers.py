@@ -5,10 +5,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import pytest
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-meta_levers = pytest.importorskip("meta_levers")
+# A plain import: the script is part of the repository, so failing to import it is a bug,
+# not a reason to skip.
+import meta_levers  # noqa: E402
 
 
 def _all_commands(out=Path("runs")):

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-meta_seeds = pytest.importorskip("meta_seeds")
+# A plain import: the script is part of the repository, so failing to import it is a bug,
+# not a reason to skip.
+import meta_seeds  # noqa: E402
 
 
 def test_each_seed_has_its_own_runs_and_random_takes_its_config():

@@ -92,7 +92,7 @@ ALGORITHMS: dict[str, Algorithm] = {
     "stay_home": _heuristic("stay_home", stay_home_policy, lambda env: None),
 }
 """Name -> `Algorithm` (the learners and the heuristic baselines). A new algorithm is one
-entry here and its options section in `uavmeta.config.ALGO_CONFIGS`."""
+entry here and its options section in `uavmeta.config.ALGO_CONFIGS` and `AlgoConfig`."""
 
 
 def get_algorithm(algo: str | Algorithm) -> Algorithm:

@@ -24,9 +24,11 @@ from uavmeta.cli._app import (
     plural,
     tensorboard_log,
 )
-from uavmeta.config import EVAL_SEED_LIMIT
+from uavmeta.config import ALGO_CONFIGS, EVAL_SEED_LIMIT
 
-ALGO_NAMES = ("vdrl", "iac", "qmix", "ippo", "mappo", "random", "greedy", "stay_home")
+ALGO_NAMES = tuple(ALGO_CONFIGS)
+"""The library's algorithms, read from the config's registry of option sections so that
+the CLI needs no JAX to list them (`uavmeta.algos.train.ALGORITHMS` has the same keys)."""
 
 
 @app.command("train")
