@@ -191,6 +191,14 @@ def test_observation_is_the_drone_state_and_the_mask():
     assert int(obs["flights"]) == 1 and int(obs["location"]) == target
     np.testing.assert_allclose(obs["observation"], want)
     assert float(obs["observation"][n_c + 2]) == pytest.approx(1 / big_k)
+    # What a step-API or PettingZoo policy sees is, bit for bit, what the library's
+    # learners are trained on.
+    from uavmeta.algos.networks import NetSpec
+    from uavmeta.algos.networks import drone_state as network_input
+
+    spec = NetSpec(inst.n_drones, n_c + 1, (8,), (8,), "tanh", "orthogonal", 0.01, 1.0, 4, 4, big_k)
+    learners = network_input(obs["location"], obs["departure"], 1, env.mission_time, spec)
+    np.testing.assert_array_equal(obs["observation"], learners)
 
 
 def test_python_loop_matches_the_reference():

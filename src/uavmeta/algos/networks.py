@@ -21,7 +21,8 @@ from collections.abc import Sequence
 import jax
 import jax.numpy as jnp
 
-from uavmeta.env.core import DroneView, observation
+from uavmeta.env.core import DroneView
+from uavmeta.env.core import drone_state as env_drone_state
 from uavmeta.env.policies import masked_categorical, masked_log_softmax
 
 __all__ = [
@@ -197,12 +198,12 @@ def with_drone_id(obs: jax.Array, drone: jax.Array, n_drones: int) -> jax.Array:
 
 
 def drone_state(location, departure, flights, mission_time, spec: NetSpec) -> jax.Array:
-    """Network input ``[one_hot(l, C+1), tau/T, k/K]``: `observation` followed by the
-    flights made (the mask depends on k, so the state must show it). location,
-    flights [...] int, departure [...] s, mission_time broadcastable to [...] -> [..., D]."""
-    obs = observation(location, departure, mission_time, spec.n_locations)
-    k = jnp.asarray(flights, obs.dtype) / spec.max_steps
-    return jnp.concatenate([obs, jnp.broadcast_to(k, obs.shape[:-1])[..., None]], axis=-1)
+    """Network input ``[one_hot(l, C+1), tau/T, k/K]``: `uavmeta.env.core.drone_state`
+    with the world's sizes from `spec`. location, flights [...] int, departure [...] s,
+    mission_time broadcastable to [...] -> [..., D]."""
+    return env_drone_state(
+        location, departure, flights, mission_time, spec.n_locations, spec.max_steps
+    )
 
 
 def policy_mask(mask: jax.Array, location: jax.Array) -> jax.Array:

@@ -44,6 +44,7 @@ __all__ = [
     "action_mask",
     "dispatch",
     "env_params_from_arrays",
+    "drone_state",
     "episode_to_dict",
     "initial_state",
     "instance_env_params",
@@ -131,6 +132,21 @@ def observation(location: jax.Array, departure: jax.Array, mission_time, n_locat
     onehot = jax.nn.one_hot(location, n_locations, dtype=departure.dtype)
     tau = ((mission_time - departure) / mission_time)[..., None]
     return jnp.concatenate([onehot, tau], axis=-1)
+
+
+def drone_state(location, departure, flights, mission_time, n_locations: int, max_steps: int):
+    """A drone's state ``[one_hot(l, C+1), tau / T, k / K]`` (docs/model.md section 5.1):
+    `observation` followed by the flights made k (the mask depends on k, so the state
+    must show it). The one definition, for the learners (`uavmeta.algos.networks`), the
+    step API and PettingZoo alike.
+
+    Shapes: location, flights [...] int, departure [...] seconds, mission_time (T,
+    seconds) broadcastable to [...]; n_locations C + 1, max_steps K -> [..., C + 3] in
+    the dtype of `departure`.
+    """
+    obs = observation(location, jnp.asarray(departure), mission_time, n_locations)
+    k = jnp.asarray(flights, obs.dtype) / max_steps
+    return jnp.concatenate([obs, jnp.broadcast_to(k, obs.shape[:-1])[..., None]], axis=-1)
 
 
 def action_mask(env: EnvParams, location, departure, flights) -> jax.Array:

@@ -36,6 +36,7 @@ from uavmeta.env.core import (
     EnvState,
     action_mask,
     dispatch,
+    drone_state,
     initial_state,
     land,
     legal_action,
@@ -55,19 +56,6 @@ Obs = dict
   int32 k, ``"visited"`` [C] bool the clusters it has visited (the fields of
   `uavmeta.env.core.DroneView`).
 """
-
-
-def drone_state(location, departure, flights, mission_time, n_locations: int, max_steps: int):
-    """A drone's state ``[one_hot(l, C+1), tau / T, k / K]`` with ``tau = T - t_dep``.
-
-    Shapes: location [...] int, departure [...] seconds, flights [...] int ->
-    [..., C + 3] in the dtype of `departure`.
-    """
-    departure = jnp.asarray(departure)
-    onehot = jax.nn.one_hot(location, n_locations, dtype=departure.dtype)
-    tau = ((mission_time - departure) / mission_time)[..., None]
-    k = (jnp.asarray(flights, departure.dtype) / max_steps)[..., None]
-    return jnp.concatenate([onehot, tau, k], axis=-1)
 
 
 def observe(state: EnvState, params: EnvParams) -> Obs:
