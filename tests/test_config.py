@@ -538,3 +538,15 @@ def test_an_empty_preset_file_is_refused_not_read_as_the_defaults(tmp_path):
     empty.write_text("# to do\n")
     with pytest.raises(ConfigError, match="mine.yaml': empty; a preset names what it changes"):
         load_config(str(empty))
+
+
+def test_an_installed_package_reads_its_own_presets_only(tmp_path, monkeypatch):
+    # In a wheel the presets are inside the package; a configs/ folder that happens to
+    # lie beside it (three levels up) must not add presets.
+    import uavmeta.config as config_module
+
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "configs" / "mine.yaml").write_text("world: {}\n")
+    monkeypatch.setattr(config_module.resources, "files", lambda _: tmp_path)
+    assert config_module._preset_dirs() == [tmp_path / "configs"]
+    assert config_module.list_presets() == ["mine"]

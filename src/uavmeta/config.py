@@ -536,15 +536,14 @@ def channel_constants(channel: ChannelConfig) -> dict[str, float]:
 
 
 def _preset_dirs() -> list[Path]:
-    """Where preset YAML files live: inside the installed package, else the checkout."""
-    dirs = []
+    """Where preset YAML files live: inside the installed package, else the checkout
+    (an editable install), never both (a stray folder beside an installed package would
+    otherwise add presets)."""
     packaged = resources.files("uavmeta") / "configs"
     if packaged.is_dir():
-        dirs.append(Path(str(packaged)))
+        return [Path(str(packaged))]
     checkout = Path(__file__).resolve().parents[2] / "configs"
-    if checkout.is_dir():
-        dirs.append(checkout)
-    return dirs
+    return [checkout] if checkout.is_dir() else []
 
 
 def list_presets() -> list[str]:

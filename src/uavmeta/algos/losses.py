@@ -70,17 +70,18 @@ def qmix_mix(
     return jnp.einsum("...m,...m->...", hidden, jnp.abs(w2)) + b2
 
 
-def mixer_weights(mixer: dict, state: jax.Array, n_drones: int, embed: int, activation="tanh"):
+def mixer_weights(mixer: dict, state: jax.Array, n_drones: int, embed: int):
     """Hypernetwork outputs for global states ``state [..., S]``:
     (w1 [..., N, M], b1 [..., M], w2 [..., M], b2 [...]) for `qmix_mix`.
 
     `mixer` holds four MLPs (`uavmeta.algos.networks.init_mlp`): ``w1`` (S -> N*M),
-    ``b1`` (S -> M), ``w2`` (S -> M) single layers and ``b2`` (S -> H -> 1).
+    ``b1`` (S -> M), ``w2`` (S -> M) single linear layers and ``b2`` (S -> H -> 1) with
+    a ReLU hidden layer, as in Rashid et al. (2018), whatever ``network.activation`` is.
     """
     lead = state.shape[:-1]
-    w1 = mlp_apply(mixer["w1"], state, activation).reshape(*lead, n_drones, embed)
-    b1 = mlp_apply(mixer["b1"], state, activation)
-    w2 = mlp_apply(mixer["w2"], state, activation)
+    w1 = mlp_apply(mixer["w1"], state).reshape(*lead, n_drones, embed)
+    b1 = mlp_apply(mixer["b1"], state)
+    w2 = mlp_apply(mixer["w2"], state)
     b2 = mlp_apply(mixer["b2"], state, "relu")[..., 0]
     return w1, b1, w2, b2
 

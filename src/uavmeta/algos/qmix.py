@@ -60,9 +60,7 @@ def mixed_values(critic: dict, obs, valid, spec: NetSpec):
     """(``V(S_k)`` [E, K] from the mixer, 0 once all drones are home; ``V_n`` [E, N, K])."""
     v = vdrl.drone_values(critic["agents"], obs, valid, spec)
     state = global_state(obs, valid)
-    w1, b1, w2, b2 = mixer_weights(
-        critic["mixer"], state, spec.n_drones, spec.mixer_embed, spec.activation
-    )
+    w1, b1, w2, b2 = mixer_weights(critic["mixer"], state, spec.n_drones, spec.mixer_embed)
     total = qmix_mix(jnp.moveaxis(v, 1, 2), w1, b1, w2, b2)
     return jnp.where(jnp.any(valid, axis=1), total, 0.0), v
 
