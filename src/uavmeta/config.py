@@ -36,6 +36,7 @@ __all__ = [
     "ChannelConfig",
     "Config",
     "ConfigError",
+    "DuplicateKeyError",
     "EVALUATION_STREAM",
     "EVAL_SEED_LIMIT",
     "FieldRow",
@@ -61,8 +62,10 @@ __all__ = [
     "config_from_dict",
     "config_from_file",
     "config_to_yaml",
+    "first_boolean",
     "list_presets",
     "load_config",
+    "load_yaml_unique",
     "preset_path",
     "read_config_tree",
 ]

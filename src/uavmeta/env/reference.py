@@ -22,6 +22,7 @@ __all__ = [
     "outcome_to_dict",
     "plan_decider",
     "simulate",
+    "time_tolerance",
     "uniform_feasible_decider",
 ]
 

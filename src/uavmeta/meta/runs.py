@@ -56,6 +56,7 @@ __all__ = [
     "meta_train_run",
     "meta_train_table",
     "new_meta_run_refusal",
+    "npz_bytes",
     "pretrain_run",
     "pretrain_table",
     "read_complete_run_json",

@@ -20,17 +20,18 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BUDGETS",
+    "Budget",
+    "Context",
     "FIGURES",
     "FIGURE_LABELS",
     "FULL",
-    "QUICK",
-    "Budget",
-    "Context",
     "FigureResult",
     "PartError",
+    "QUICK",
     "Store",
     "ablation",
     "reproduce",
+    "write_figure",
 ]
 
 _LAZY = {
@@ -72,7 +73,7 @@ def ablation(ctx: Context) -> dict:
         }
         for r in ABLATION_CHAIN
     }
-    return {"rows": rows, "steps": ablation_split(finals, ABLATION_STEPS, ABLATION_ROWS)}
+    return {"rows": rows, "steps": ablation_split(finals, ABLATION_STEPS)}
 
 
 def reproduce(

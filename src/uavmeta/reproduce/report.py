@@ -269,10 +269,10 @@ def claims(s: dict) -> list[Claim]:
     return out
 
 
-def ablation_split(runs: dict, steps, rows: dict) -> list[dict]:
+def ablation_split(runs: dict, steps) -> list[dict]:
     """Paired differences of final G between ablation rows: runs (row -> final G per
-    seed [S]), steps ((what, after, before) triples), rows (row -> description) ->
-    one dict per step whose rows were run: change, after, before, difference interval."""
+    seed [S]), steps ((what, after, before) triples) -> one dict per step whose rows
+    were run: change, after, before, difference interval."""
     out = []
     for what, after, before in steps:
         if after in runs and before in runs:

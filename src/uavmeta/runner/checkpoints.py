@@ -36,9 +36,11 @@ __all__ = [
     "CHECKPOINT_FORMAT",
     "CheckpointError",
     "config_differences",
+    "differ_phrase",
     "load_checkpoint",
     "read_header",
     "save_checkpoint",
+    "spelled_value",
 ]
 
 CHECKPOINT_FORMAT = "uavmeta-checkpoint/1"

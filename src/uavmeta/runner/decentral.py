@@ -393,7 +393,7 @@ def train_decentralised(
     metrics = {k: np.stack([r[k] for r in rows], axis=1) for k in rows[0]}
     table = metrics_table(metrics, seeds)
     params = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *nets)
-    _final_files(out, cfg, "vdrl", seeds, params, table)
+    _final_files(out, "vdrl", seeds, params, table)
     comms_table = pd.DataFrame(comms)
     import io
 

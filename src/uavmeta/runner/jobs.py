@@ -41,14 +41,19 @@ from uavmeta._io import temp_prefix, to_json, umask_mode, write_json_atomic
 
 __all__ = [
     "Job",
-    "RunError",
     "NonFiniteError",
+    "RunError",
+    "check_replaceable",
     "concat_metrics",
     "create_run_dir",
     "environment_info",
+    "error_line",
     "flat_params",
     "in_use",
+    "incomplete_refusal",
+    "new_run_doc",
     "open_for_resume",
+    "read_run_json",
     "release_run_dir",
     "require_entries",
     "run_dir_lock",
@@ -56,6 +61,7 @@ __all__ = [
     "signal_name",
     "stored_resume_command",
     "unflat_params",
+    "with_article",
 ]
 
 CHECKPOINT_FILE = "checkpoint.npz"

@@ -123,7 +123,7 @@ def _config_yaml(cfg) -> bytes:
     return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode()
 
 
-def _final_files(out: Path, cfg, algo: str, seeds, params, table) -> None:
+def _final_files(out: Path, algo: str, seeds, params, table) -> None:
     """Write metrics.parquet, params.npz and curve.png atomically."""
     import io
 
@@ -168,7 +168,7 @@ def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: boo
     running = json_bytes({**doc, "status": "running"})
     create_run_dir(out, {"config.yaml": _config_yaml(cfg), "run.json": running}, force)
     try:
-        _final_files(out, cfg, algo, seeds, params, table)
+        _final_files(out, algo, seeds, params, table)
         write_json_atomic(doc, out / "run.json")
     finally:
         release_run_dir(out)  # create_run_dir took its lock
@@ -250,7 +250,7 @@ def train_run(
 
     def finish(state, metrics) -> dict:
         table = metrics_table(metrics, seeds)
-        _final_files(out, cfg, algo, seeds, state.params, table)
+        _final_files(out, algo, seeds, state.params, table)
         return {"iterations": total, "summary": run_summary(table)}
 
     job = Job(
