@@ -180,6 +180,12 @@ def test_the_command_line_trains_evaluates_and_resumes_a_learner_of_ones_own(tmp
     assert len(lines) == 1 and lines[0].startswith("error: --resume: "), res.stderr
     assert f"learner's source file {str(mine)!r} has changed" in lines[0]
     assert "cannot resume" in lines[0]
+    # evaluate reads the policy with the code as it is now, and says so.
+    doc["status"] = "complete"
+    (run / "run.json").write_text(json.dumps(doc))
+    res = r.invoke(app, ["evaluate", str(run), "--episodes", "3", "--json"])
+    assert res.exit_code == 0, res.output
+    assert f"note: the learner's file {str(mine)!r} has changed since" in res.stderr
     # A run whose learner no longer loads is refused with one line, naming the file.
     mine.unlink()
     plugins._module.cache_clear()
@@ -216,6 +222,20 @@ def test_the_command_line_refuses_a_learner_the_config_cannot_train(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("error: algo.name='random'"), res.stderr
     assert "no gamma" in lines[0]
     assert not (tmp_path / "new").exists()  # not even the parent folder
+
+
+def test_a_learner_file_imports_the_modules_beside_it(tmp_path):
+    # As `python FILE.py` would: a learner split over two files loads from any folder.
+    from uavmeta.algos import plugins
+
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "my_helpers.py").write_text("from uavmeta.algos import vdrl\nBASE = vdrl.ALGO\n")
+    (folder / "learner.py").write_text(
+        "import dataclasses\nfrom my_helpers import BASE\n"
+        "ALGO = dataclasses.replace(BASE, name='mine')\n"
+    )
+    assert plugins.load_algorithm(f"{folder / 'learner.py'}:ALGO").name == "mine"
 
 
 def test_a_learner_file_that_exits_on_import_is_refused_in_one_line(tmp_path):
@@ -272,10 +292,15 @@ def _no_v0(*args, **kwargs):
 def _raises(*args, **kwargs):
     raise ValueError("my own bug")
 
+def _entropy_per_drone(*args, **kwargs):
+    loss, aux = vdrl.ALGO.loss(*args, **kwargs)
+    return loss, {**aux, "entropy": aux["v0_parts"]}  # [N] where [] is meant
+
 NOAUX = dataclasses.replace(vdrl.ALGO, name="noaux", loss=_scalar_loss)
 NOCRITIC = dataclasses.replace(vdrl.ALGO, name="nocritic", init=_no_critic)
 NOV0 = dataclasses.replace(vdrl.ALGO, name="nov0", loss=_no_v0)
 RAISES = dataclasses.replace(vdrl.ALGO, name="raises", loss=_raises)
+SHAPE = dataclasses.replace(vdrl.ALGO, name="shape", loss=_entropy_per_drone)
 """
 
 
@@ -292,6 +317,7 @@ def test_a_learner_that_breaks_its_contract_is_named_in_one_line_before_a_run_ex
         ("NOCRITIC", "init must return a dict with 'actor' and 'critic'"),
         ("NOV0", "its update's aux lacks v0"),
         ("RAISES", f"ValueError: my own bug (at {mine}:16 in _raises)"),
+        ("SHAPE", "its update's aux entry entropy has shape [2], expected []"),
     ):
         out = tmp_path / name
         argv = ["train", "--algo", f"{mine}:{name}", "--seeds", "1", "--iterations", "2"]

@@ -42,8 +42,10 @@ def canonical_spec(spec: str) -> str:
 @functools.cache
 def _module(where: str):
     """The module of a spec's left side: a ``.py`` file (imported under a name derived
-    from its absolute path) or an importable module name. ValueError when it cannot be,
-    also when importing it raises SystemExit; KeyboardInterrupt propagates."""
+    from its absolute path, with its folder first on ``sys.path`` as ``python FILE.py``
+    has it, so that it can import modules beside it) or an importable module name.
+    ValueError when it cannot be, also when importing it raises SystemExit;
+    KeyboardInterrupt propagates."""
     if not where.endswith(".py"):
         try:
             return importlib.import_module(where)
@@ -54,6 +56,9 @@ def _module(where: str):
     path = Path(where)  # absolute: `_resolve` passes the canonical spec's file
     if not path.is_file():
         raise ValueError(f"algo: {where!r}: no such file")
+    folder = str(path.parent)
+    if folder not in sys.path:  # as `python FILE.py` does: the file's siblings import
+        sys.path.insert(0, folder)
     name = "uavmeta_user_" + hashlib.sha256(str(path).encode()).hexdigest()[:16]
     module_spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(module_spec)

@@ -267,15 +267,23 @@ def _nan_aux(n_drones: int) -> dict:
 
 
 def _check_update_aux(name: str, aux, n_drones: int) -> None:
-    """TypeError, while tracing, when an update's aux lacks what the metrics record."""
+    """TypeError, while tracing, when an update's aux lacks what the metrics record, or
+    holds it in another shape (every entry [] but v0_parts [N])."""
     want = _nan_aux(n_drones)
     missing = sorted(set(want) - set(aux)) if isinstance(aux, dict) else sorted(want)
+    said = (
+        "the loss's aux reports critic_loss, actor_loss, entropy, v0 [] and v0_parts [N]: "
+        "uavmeta.algos.base.loss_with_aux builds them"
+    )
     if missing:
-        raise TypeError(
-            f"algo {name!r}: its update's aux lacks {', '.join(missing)} (the loss's aux "
-            "reports critic_loss, actor_loss, entropy, v0 [] and v0_parts [N]: "
-            "uavmeta.algos.base.loss_with_aux builds them)"
-        )
+        raise TypeError(f"algo {name!r}: its update's aux lacks {', '.join(missing)} ({said})")
+    for key, expected in want.items():  # a wrong shape would fail only when the run ends
+        shape = tuple(jnp.shape(aux[key]))
+        if shape != expected.shape:
+            raise TypeError(
+                f"algo {name!r}: its update's aux entry {key} has shape {list(shape)}, "
+                f"expected {list(expected.shape)} ({said}, with N = {n_drones})"
+            )
 
 
 def _all_finite(tree) -> jax.Array:

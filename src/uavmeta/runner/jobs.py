@@ -749,6 +749,12 @@ def error_line(err: BaseException) -> str:
     return f"{type(err).__name__}: {lines[0]}"[:300]
 
 
+_OWN_LEARNER_NOTE = (
+    " (a resume needs your learner's file as it was: if the cause was in that file, "
+    "run again with --force instead)"
+)
+
+
 @contextlib.contextmanager
 def _failure_marked(doc: dict, out: Path, saved: dict, hint: str):
     """Marks run.json ``status: failed`` when the block raises anything but a stop, a
@@ -761,10 +767,11 @@ def _failure_marked(doc: dict, out: Path, saved: dict, hint: str):
     except Exception as err:
         it = max(saved["iteration"], 0)
         _mark_failed(doc, out, err, it)
+        own = _OWN_LEARNER_NOTE if "algo_source_sha256" in doc else ""
         print(
             f"error: {doc.get('kind', 'run')} failed ({error_line(err)}); run.json marks "
             f"{str(out)!r} failed with its last checkpoint at iteration {it}; once the cause "
-            f"is gone, resume with: {hint}",
+            f"is gone, resume with: {hint}{own}",
             file=sys.stderr,
         )
         raise

@@ -24,6 +24,7 @@ last checkpoint, bit for bit as if it had never stopped.
 from __future__ import annotations
 
 import dataclasses
+import sys
 from pathlib import Path
 
 import jax
@@ -271,7 +272,7 @@ def train_run(
 
 def load_run(path) -> Run:
     """Load a run directory written by `save_run` (config, metrics, parameters)."""
-    from uavmeta.algos.plugins import is_spec, load_algorithm
+    from uavmeta.algos.plugins import is_spec, load_algorithm, source_digest
     from uavmeta.config import ConfigError, config_from_file
 
     path = Path(path)
@@ -308,6 +309,14 @@ def load_run(path) -> Run:
             load_algorithm(info["algo"])
         except ValueError as err:
             raise RunError(f"{str(path)!r}: {err}") from None
+        trained_with = info.get("algo_source_sha256")
+        if trained_with is not None and source_digest(info["algo"]) != trained_with:
+            file = info["algo"].rpartition(":")[0]
+            print(
+                f"note: the learner's file {file!r} has changed since {str(path)!r} was "
+                "trained; its policy is read with the code as it is now",
+                file=sys.stderr,
+            )
     template = _param_template(cfg, info["algo"], seeds)
     try:
         stored = read_npz(path / "params.npz")
