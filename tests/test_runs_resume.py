@@ -352,6 +352,21 @@ def test_resume_refuses_another_config(interrupted_run):
     assert res.exit_code == 0, res.output
 
 
+def test_a_resume_with_other_packages_says_so_and_records_them(interrupted_run):
+    base, _ = interrupted_run
+    run = _incomplete_copy(base, "versions")
+    doc = json.loads((run / "run.json").read_text())
+    now = doc["versions"]["jax"]
+    doc["versions"]["jax"] = "0.0.1"
+    (run / "run.json").write_text(json.dumps(doc))
+    res = _cli(_resume_args(run))
+    assert res.exit_code == 0, res.output
+    assert f"jax 0.0.1 then, {now} now" in res.stderr and "resumed_with" in res.stderr
+    done = json.loads((run / "run.json").read_text())
+    assert done["status"] == "complete" and done["versions"]["jax"] == "0.0.1"
+    assert done["resumed_with"] == [{"versions": {**doc["versions"], "jax": now}}]
+
+
 def test_seeds_in_a_message_stay_short():
     from uavmeta.runner.jobs import seed_phrase
 

@@ -509,7 +509,27 @@ def open_for_resume(out, identity: dict) -> dict:
             f"--resume: {str(out)!r} was run with another config "
             f"({differ_phrase(diff, trees=(stored, current))})"
         )
-    return doc
+    return _with_versions_of_this_resume(doc, out)
+
+
+def _with_versions_of_this_resume(doc: dict, out: Path) -> dict:
+    """run.json `doc` of a run about to resume, with ``resumed_with`` listing this
+    process's package versions when they differ from the ones it started with (a note
+    on stderr says which): bit-for-bit resume holds with the same software only."""
+    versions = environment_info()["versions"]
+    started = doc.get("versions")
+    if not isinstance(started, dict) or started == versions:
+        return doc
+    changed = ", ".join(
+        f"{k} {started.get(k)} then, {v} now" for k, v in versions.items() if started.get(k) != v
+    )
+    print(
+        f"note: --resume: {str(out)!r} was started with other packages ({changed}); it may not "
+        "end bit for bit as an uninterrupted run would; run.json records them under "
+        "resumed_with",
+        file=sys.stderr,
+    )
+    return {**doc, "resumed_with": [*doc.get("resumed_with", []), {"versions": versions}]}
 
 
 def seed_phrase(seeds) -> str:
