@@ -32,6 +32,8 @@ __all__ = [
     "temp_prefix",
     "to_json",
     "umask_mode",
+    "fsync_folder",
+    "write_atomic",
     "write_bytes_atomic",
     "write_json_atomic",
 ]
@@ -102,24 +104,44 @@ def umask_mode(kind: Literal["file", "dir"] = "file") -> int:
     return base & ~_current_umask()
 
 
-def write_bytes_atomic(data: bytes, path: str | os.PathLike) -> None:
+def write_bytes_atomic(data: bytes, path: str | os.PathLike, durable: bool = False) -> None:
     """Write `data` to `path` via a temporary file in the same folder, fsynced and renamed
-    into place. The file gets the mode the umask gives (`umask_mode`), not the 0600 of a
-    temporary file. Missing parent folders are created (the CLI checks output paths first
-    with `prepare_output`)."""
+    into place (`write_atomic`)."""
+    write_atomic(path, lambda fh: fh.write(data), durable=durable)
+
+
+def write_atomic(path: str | os.PathLike, write, durable: bool = False) -> None:
+    """Write the file `path` with ``write(fh)`` (a binary file object) via a temporary
+    file in the same folder, fsynced and renamed into place, so that `path` holds the old
+    content or the new, never part of either. The file gets the mode the umask gives
+    (`umask_mode`), not the 0600 of a temporary file. With `durable` the folder is fsynced
+    too, so the rename itself survives a power cut (checkpoints, run directories).
+    Missing parent folders are created (the CLI checks output paths first with
+    `prepare_output`)."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=temp_prefix(p.name), suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             os.fchmod(fh.fileno(), umask_mode("file"))
-            fh.write(data)
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    if durable:
+        fsync_folder(p.parent)
+
+
+def fsync_folder(folder: str | os.PathLike) -> None:
+    """fsync a folder, making the renames and creations inside it durable."""
+    dir_fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
 
 
 def json_safe(x: Any) -> Any:

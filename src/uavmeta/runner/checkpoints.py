@@ -22,15 +22,13 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
 
-from uavmeta._io import NPZ_UNREADABLE, temp_prefix, umask_mode
+from uavmeta._io import NPZ_UNREADABLE, write_atomic
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -67,22 +65,7 @@ def save_checkpoint(path, header: dict, state, metrics: dict[str, np.ndarray]) -
     arrays = {"__header__": np.frombuffer(json.dumps(doc).encode(), dtype=np.uint8)}
     arrays.update({f"state/{k}": v for k, v in _flatten(state).items()})
     arrays.update({f"metrics/{k}": np.asarray(v) for k, v in metrics.items()})
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temp_prefix(path.name), suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, umask_mode("file"))
-        os.replace(tmp, path)
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)  # make the rename itself durable
-        finally:
-            os.close(dir_fd)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, lambda fh: np.savez(fh, **arrays), durable=True)
 
 
 def _open(path: Path):

@@ -37,7 +37,14 @@ import jax
 import numpy as np
 
 from uavmeta._host import cpu_info
-from uavmeta._io import temp_prefix, to_json, umask_mode, write_json_atomic
+from uavmeta._io import (
+    fsync_folder,
+    temp_prefix,
+    to_json,
+    umask_mode,
+    write_bytes_atomic,
+    write_json_atomic,
+)
 
 __all__ = [
     "Job",
@@ -275,8 +282,7 @@ def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
     lock = None
     try:
         for name, data in files.items():
-            (tmp / name).write_bytes(data)
-            (tmp / name).chmod(umask_mode("file"))
+            write_bytes_atomic(data, tmp / name)  # fsynced, with the umask's mode
         tmp.chmod(umask_mode("dir"))
         lock = _take_lock(tmp)  # held from the first moment the run directory exists
         if out.exists():
@@ -293,6 +299,7 @@ def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
             _release(lock)
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    fsync_folder(out.parent)  # the run directory's rename survives a power cut
 
 
 def with_article(kind: str) -> str:
