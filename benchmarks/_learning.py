@@ -148,17 +148,24 @@ def load_results(path: Path, keep: bool, **identity) -> dict:
 
 
 def save_results(path: Path, doc: dict, sort_keys: bool = False) -> None:
-    """Write `doc` as JSON to `path` atomically (a temporary file renamed into place), so
-    an interrupted benchmark leaves the previous file or the new one, never half of one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=1, sort_keys=sort_keys) + "\n")
-    tmp.replace(path)
+    """Write `doc` as JSON to `path` atomically (`uavmeta._io.write_bytes_atomic`), so an
+    interrupted benchmark leaves the previous file or the new one, never half of one."""
+    from uavmeta._io import write_bytes_atomic
+
+    write_bytes_atomic((json.dumps(doc, indent=1, sort_keys=sort_keys) + "\n").encode(), path)
 
 
-def mean_ci(values) -> str:
-    """``0.812 [0.790, 0.834]``: mean and 95% t-interval over seeds."""
-    from uavmeta.runner.metrics import mean_ci95
+def mean_ci(values, bounds=None) -> str:
+    """``0.812 [0.790, 0.834]``: mean and 95% t-interval over seeds (clipped to `bounds`
+    when given: `g_ci` for G)."""
+    from uavmeta.stats import mean_ci95
 
-    m, lo, hi = mean_ci95([float(v) for v in values])
+    m, lo, hi = mean_ci95([float(v) for v in values], bounds)
     return f"{m:.3f} [{lo:.3f}, {hi:.3f}]"
+
+
+def g_ci(values) -> str:
+    """`mean_ci` of values of G, the interval clipped to [0, 1] as the package's are."""
+    from uavmeta.stats import G_BOUNDS
+
+    return mean_ci(values, G_BOUNDS)

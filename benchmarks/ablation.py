@@ -27,7 +27,7 @@ import argparse
 import json
 
 import numpy as np
-from _learning import RESULTS, load_results, mean_ci, save_results, train_variant
+from _learning import RESULTS, g_ci, load_results, mean_ci, save_results, train_variant
 from _script import run_script
 
 from uavmeta.reproduce.studies import ABLATION_ROWS, ABLATION_STEP_SIZES, ABLATION_STEPS
@@ -49,7 +49,7 @@ def ablation_markdown(doc: dict, episodes: int = 1) -> str:
     for key in [k for k in ROWS if k in rows]:
         r = rows[key]
         conv = sum(c is not None for c in r["converged"])
-        lines.append(f"| {key} | {r['description']} | {mean_ci(r['final_G'])} | {conv}/{n} |")
+        lines.append(f"| {key} | {r['description']} | {g_ci(r['final_G'])} | {conv}/{n} |")
     lines += [
         "",
         "| change | rows | paired difference of final G [95% CI] | seeds raised |",
@@ -112,7 +112,7 @@ def main() -> None:
             "overrides": ov,
             **train_variant("paper", ov, seeds, args.iterations),
         }
-        print(f"{key}: {desc}: G {mean_ci(rows[key]['final_G'])}", flush=True)
+        print(f"{key}: {desc}: G {g_ci(rows[key]['final_G'])}", flush=True)
         save_results(out, doc)
     print()
     print(ablation_markdown(doc, args.episodes))

@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from _learning import RESULTS, load_results, mean_ci, save_results, train_variant
+from _learning import RESULTS, g_ci, load_results, save_results, train_variant
 from _script import run_script
 
 ACTOR_LRS = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
@@ -76,7 +76,7 @@ def sweep_markdown(doc: dict) -> str:
                     continue
                 conv = sum(x is not None for x in r["converged"])
                 mark = "**" if (a, c) == best[name][1:] else ""
-                cells.append(f"{mark}{mean_ci(r['final_G'])}{mark} ({conv})")
+                cells.append(f"{mark}{g_ci(r['final_G'])}{mark} ({conv})")
             lines.append(f"| {a:g} | " + " | ".join(cells) + " |")
     lines += [
         "",
@@ -125,7 +125,7 @@ def main() -> None:
                 r = train_variant("paper", ov, seeds, iterations=args.iterations)
                 rows[f"{name} {a:g} {c:g}"] = {"learner": name, "actor_lr": a, "critic_lr": c, **r}
                 print(
-                    f"{name:6s} actor {a:<6g} critic {c:<6g} G {mean_ci(r['final_G'])} "
+                    f"{name:6s} actor {a:<6g} critic {c:<6g} G {g_ci(r['final_G'])} "
                     f"converged {sum(x is not None for x in r['converged'])}/{len(seeds)} "
                     f"{r['wall_s']:.0f} s",
                     flush=True,

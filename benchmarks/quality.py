@@ -25,7 +25,7 @@ import argparse
 import json
 
 import numpy as np
-from _learning import RESULTS, mean_ci, oracle_table, save_results, train_variant
+from _learning import RESULTS, g_ci, mean_ci, oracle_table, save_results, train_variant
 from _script import run_script
 
 from uavmeta.reproduce.studies import learner_overrides
@@ -96,7 +96,7 @@ def quality_markdown(doc: dict, iterations: int = 2000) -> str:
         ref = vdrl.get(r["episodes"])
         vs = "-" if r["algo"] == "vdrl" or ref is None else mean_ci(g - ref)
         lines.append(
-            f"| {r['algo']} | {r['episodes']} | {mean_ci(g)} | "
+            f"| {r['algo']} | {r['episodes']} | {g_ci(g)} | "
             f"{ratio.mean():.1%} ({ratio.min():.0%}-{ratio.max():.0%}) | "
             f"{conv}/{n} | {vs} | {r['wall_s']:.0f} |"
         )
@@ -105,7 +105,7 @@ def quality_markdown(doc: dict, iterations: int = 2000) -> str:
     else:
         limit = f"{oracle['seconds']:g} s per world" if "seconds" in oracle else "time-limited"
     proven = f", {sum(oracle['proven'])}/{n} proven optimal" if "proven" in oracle else ""
-    lines.append(f"| oracle ({limit}{proven}) | - | {mean_ci(best)} | 100% | - | - | - |")
+    lines.append(f"| oracle ({limit}{proven}) | - | {g_ci(best)} | 100% | - | - | - |")
     lines += [
         "",
         f"Seeds {doc['seeds'][0]}-{doc['seeds'][-1]} of the `{doc['preset']}` preset, "
@@ -141,7 +141,7 @@ def episodes_markdown(doc: dict, iterations: int = 2000) -> str:
         else:
             at = f"- | - | {per_it:.3f} | -"
         lines.append(
-            f"| {r['algo']} | {r['episodes']} | {mean_ci(r['final_G'])} | "
+            f"| {r['algo']} | {r['episodes']} | {g_ci(r['final_G'])} | "
             f"{len(conv)}/{n} | {at} | {r['wall_s']:.0f} |"
         )
     lines += [
@@ -240,7 +240,7 @@ def main() -> None:
                 "overrides": ov,
                 **r,
             }
-            print(f"{name} E={e}: G {mean_ci(r['final_G'])}, {r['wall_s']:.0f} s", flush=True)
+            print(f"{name} E={e}: G {g_ci(r['final_G'])}, {r['wall_s']:.0f} s", flush=True)
             save_results(out, doc)
     print()
     print(quality_markdown(doc, args.iterations))

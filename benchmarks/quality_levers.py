@@ -22,7 +22,7 @@ import argparse
 import json
 
 import numpy as np
-from _learning import RESULTS, load_results, mean_ci, save_results, train_variant
+from _learning import RESULTS, g_ci, load_results, mean_ci, save_results, train_variant
 from _script import run_script
 
 LEVERS: dict[str, list[str]] = {
@@ -118,7 +118,7 @@ def levers_markdown(doc: dict) -> str:
             raised = f"{int(np.sum(g > base))}/{n}"
         conv = sum(x is not None for x in r["converged"])
         lines.append(
-            f"| {name} | {mean_ci(g)} | {diff} | {raised} | {conv}/{n} | {r['entropy']:.3f} |"
+            f"| {name} | {g_ci(g)} | {diff} | {raised} | {conv}/{n} | {r['entropy']:.3f} |"
         )
     lines += [
         "",
@@ -154,7 +154,7 @@ def main() -> None:
             continue
         r = train_variant("paper", ov, seeds, iterations=args.iterations, extra=("entropy",))
         rows[name] = {"overrides": ov, **r}
-        print(f"{name}: G {mean_ci(r['final_G'])}, entropy {r['entropy']:.3f}", flush=True)
+        print(f"{name}: G {g_ci(r['final_G'])}, entropy {r['entropy']:.3f}", flush=True)
         save_results(RESULTS_FILE, doc)
     print()
     print(levers_markdown(doc))
