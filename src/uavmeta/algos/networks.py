@@ -40,6 +40,7 @@ __all__ = [
     "drone_policy_params",
     "drone_table",
     "drone_state",
+    "global_state",
     "net_spec",
     "policy_mask",
     "with_drone_id",
@@ -204,6 +205,15 @@ def drone_state(location, departure, flights, mission_time, spec: NetSpec) -> ja
     return env_drone_state(
         location, departure, flights, mission_time, spec.n_locations, spec.max_steps
     )
+
+
+def global_state(obs: jax.Array, valid: jax.Array) -> jax.Array:
+    """``S_k`` [E, K, N (D + 1)], the global state of the centralised critics (QMIX's
+    mixer, MAPPO): every drone's state and validity flag at step k.
+    obs [E, N, K, D], valid [E, N, K]."""
+    x = jnp.concatenate([obs, valid[..., None].astype(obs.dtype)], axis=-1)  # [E, N, K, D+1]
+    x = jnp.moveaxis(x, 1, 2)  # [E, K, N, D+1]
+    return x.reshape(*x.shape[:2], -1)
 
 
 def policy_mask(mask: jax.Array, location: jax.Array) -> jax.Array:

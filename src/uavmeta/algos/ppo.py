@@ -12,8 +12,9 @@ drone's last decision, and the critic regresses the lambda-return ``A + V_old``.
 - **IPPO**: drone n's critic ``V_n(s_{n,k})`` sees only the drone's own state
   (per-drone networks, leaves [N, ...], as VD-RL).
 - **MAPPO**: one centralised critic ``V(S_k, n)`` on the global state ``S_k`` (every
-  drone's state at its k-th decision and its validity flag, as QMIX's `global_state`)
-  and the acting drone's one-hot id, giving one value per drone and decision; the
+  drone's state at its k-th decision and its validity flag:
+  `uavmeta.algos.networks.global_state`, as QMIX's mixer sees it) and the acting drone's
+  one-hot id, giving one value per drone and decision; the
   actors are IPPO's.
 
 One iteration (`make_ppo_update`): the values and advantages of the collected
@@ -41,6 +42,7 @@ from uavmeta.algos.networks import (
     actor_policy,
     apply_stacked,
     drone_policy_params,
+    global_state,
     init_mlp,
     mlp_apply,
     policy_mask,
@@ -55,7 +57,6 @@ from uavmeta.algos.ppo_losses import (
     value_loss,
     window_team_reward,
 )
-from uavmeta.algos.qmix import global_state
 from uavmeta.algos.vdrl import init_params as vdrl_init_params
 from uavmeta.config import IPPOConfig, MAPPOConfig, PPOConfig
 from uavmeta.env.policies import masked_log_softmax
@@ -116,7 +117,7 @@ def central_critic_input(obs: jax.Array, valid: jax.Array, n_drones: int) -> jax
     """MAPPO's critic input for drone n's decision k: ``[S_k, one_hot(n, N)]``.
 
     obs [E, N, K, D] (0 where invalid), valid [E, N, K] -> [E, N, K, N (D + 1) + N];
-    ``S_k`` is `uavmeta.algos.qmix.global_state` (every drone's state at its k-th
+    ``S_k`` is `uavmeta.algos.networks.global_state` (every drone's state at its k-th
     decision and its validity flag).
     """
     e, n, k, _ = obs.shape

@@ -25,9 +25,15 @@ from uavmeta.algos.losses import (
     squared_loss,
     td_error,
 )
-from uavmeta.algos.networks import NetSpec, actor_policy, drone_policy_params, init_mlp
+from uavmeta.algos.networks import (
+    NetSpec,
+    actor_policy,
+    drone_policy_params,
+    global_state,
+    init_mlp,
+)
 
-__all__ = ["ALGO", "global_state", "init_params", "mixed_values", "qmix_loss"]
+__all__ = ["ALGO", "init_params", "mixed_values", "qmix_loss"]
 
 
 def _state_dim(spec: NetSpec) -> int:
@@ -46,14 +52,6 @@ def init_params(key: jax.Array, spec: NetSpec) -> dict:
         "b2": init_mlp(k4, (s, h, 1), spec.init, 1.0),
     }
     return {"actor": params["actor"], "critic": {"agents": params["critic"], "mixer": mixer}}
-
-
-def global_state(obs: jax.Array, valid: jax.Array) -> jax.Array:
-    """``S_k`` [E, K, N (D + 1)]: every drone's state and validity flag at step k.
-    obs [E, N, K, D], valid [E, N, K]."""
-    x = jnp.concatenate([obs, valid[..., None].astype(obs.dtype)], axis=-1)  # [E, N, K, D+1]
-    x = jnp.moveaxis(x, 1, 2)  # [E, K, N, D+1]
-    return x.reshape(*x.shape[:2], -1)
 
 
 def mixed_values(critic: dict, obs, valid, spec: NetSpec):
