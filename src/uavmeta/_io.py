@@ -28,6 +28,8 @@ __all__ = [
     "prepare_output",
     "json_bytes",
     "json_safe",
+    "npz_bytes",
+    "parquet_bytes",
     "read_npz",
     "temp_prefix",
     "to_json",
@@ -142,6 +144,27 @@ def fsync_folder(folder: str | os.PathLike) -> None:
         os.fsync(dir_fd)
     finally:
         os.close(dir_fd)
+
+
+def npz_bytes(arrays: dict) -> bytes:
+    """An ``.npz`` file (``numpy.savez``, uncompressed) of `arrays` (name -> array) as
+    bytes, for `write_bytes_atomic` or a run directory's files."""
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def parquet_bytes(table) -> bytes:
+    """A Parquet file of the pandas DataFrame `table` (without its index) as bytes."""
+    import io
+
+    buf = io.BytesIO()
+    table.to_parquet(buf, index=False)
+    return buf.getvalue()
 
 
 def json_safe(x: Any) -> Any:

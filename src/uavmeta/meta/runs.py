@@ -23,7 +23,6 @@ Directories (besides ``run.json``, ``config.yaml`` and ``checkpoint.npz``):
 
 from __future__ import annotations
 
-import io
 import sys
 import time
 from pathlib import Path
@@ -33,7 +32,7 @@ import jax
 import numpy as np
 import yaml
 
-from uavmeta._io import json_bytes, read_npz, write_bytes_atomic
+from uavmeta._io import json_bytes, npz_bytes, parquet_bytes, read_npz, write_bytes_atomic
 from uavmeta._plot import new_figure, png_bytes
 from uavmeta.runner.jobs import (
     RunError,
@@ -56,19 +55,11 @@ __all__ = [
     "meta_train_run",
     "meta_train_table",
     "new_meta_run_refusal",
-    "npz_bytes",
     "pretrain_run",
     "pretrain_table",
     "read_complete_run_json",
     "read_run_json",
 ]
-
-
-def npz_bytes(arrays: dict) -> bytes:
-    """An ``.npz`` file of `arrays` as bytes."""
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    return buf.getvalue()
 
 
 def read_complete_run_json(path: Path, kinds) -> dict:
@@ -201,12 +192,6 @@ def curve_band_png(curves: np.ndarray, title: str, oracle: float | None = None) 
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     return png_bytes(fig)
-
-
-def _parquet(table) -> bytes:
-    buf = io.BytesIO()
-    table.to_parquet(buf, index=False)
-    return buf.getvalue()
 
 
 def _tail_mean(x) -> float:
@@ -351,7 +336,7 @@ def _start(out, identity: dict, info, force: bool, resume: bool, cfg, **entries)
 def _write_initialisation(out: Path, cfg, seed: int, table, state, fingerprints) -> None:
     """The files every initialisation run leaves: metrics.parquet (`table`), init.npz
     (`state.params`) and tasks.npz (the training tasks, fingerprints [M, J])."""
-    write_bytes_atomic(_parquet(table), out / "metrics.parquet")
+    write_bytes_atomic(parquet_bytes(table), out / "metrics.parquet")
     write_bytes_atomic(npz_bytes(flat_params(state.params)), out / "init.npz")
     write_bytes_atomic(_training_task_record(cfg, seed, fingerprints), out / "tasks.npz")
 
@@ -696,7 +681,7 @@ def adapt_run(
         oracle_doc = [{"task": t, **o} for t, o in enumerate(oracle)]
         title = f"adaptation from {init}: {n_tasks} unseen tasks x {n_seeds} seeds"
         files = {
-            "metrics.parquet": _parquet(table),
+            "metrics.parquet": parquet_bytes(table),
             "oracle.json": json_bytes(oracle_doc),
             "curves.png": curve_band_png(g, title, oracle=float(g_oracle.mean())),
         }

@@ -9,7 +9,6 @@ writes ``NAME.csv``, ``NAME.json`` and ``NAME.png`` atomically.
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -19,7 +18,7 @@ import jax
 import numpy as np
 import pandas as pd
 
-from uavmeta._io import read_npz, to_json, write_bytes_atomic, write_json_atomic
+from uavmeta._io import npz_bytes, read_npz, to_json, write_bytes_atomic, write_json_atomic
 from uavmeta._plot import line_color, new_figure, png_bytes
 from uavmeta.reproduce.names import FIGURE_LABELS
 from uavmeta.reproduce.recipes import (
@@ -511,9 +510,7 @@ def _trajectory_data(ctx: Context) -> tuple[dict, dict]:
         )
         doc["oracle_plans"] = [list(map(int, p)) for p in res.plans]
         doc["G"]["oracle"] = float(res.utility)
-        buf = io.BytesIO()
-        np.savez(buf, **arrays)
-        (folder / "trajectories.npz").write_bytes(buf.getvalue())
+        write_bytes_atomic(npz_bytes(arrays), folder / "trajectories.npz")
         write_json_atomic(doc, folder / "trajectories.json")
 
     ident = {

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from uavmeta._io import json_bytes, write_bytes_atomic, write_json_atomic
+from uavmeta._io import json_bytes, parquet_bytes, write_bytes_atomic, write_json_atomic
 from uavmeta.runner.jobs import (
     NonFiniteError,
     check_replaceable,
@@ -395,11 +395,8 @@ def train_decentralised(
     params = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *nets)
     _final_files(out, "vdrl", seeds, params, table)
     comms_table = pd.DataFrame(comms)
-    import io
 
-    buf = io.BytesIO()
-    comms_table.to_parquet(buf, index=False)
-    write_bytes_atomic(buf.getvalue(), out / "comms.parquet")
+    write_bytes_atomic(parquet_bytes(comms_table), out / "comms.parquet")
     per_it = {k: float(comms_table[k].mean()) for k in comms_table.columns if k != "iteration"}
     final = {
         **doc,

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import io
 import itertools
 import json
 import time
@@ -39,7 +38,7 @@ import pandas as pd
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator
 
-from uavmeta._io import json_bytes, write_bytes_atomic, write_json_atomic
+from uavmeta._io import json_bytes, parquet_bytes, write_bytes_atomic, write_json_atomic
 from uavmeta.config import SEED_LIMIT
 
 __all__ = [
@@ -356,8 +355,6 @@ def _write_cell(out: Path, cell: Cell, result: dict) -> list[dict]:
     from uavmeta.runner.metrics import metrics_table
 
     rows = cell_rows(cell, result)
-    buf = io.BytesIO()
-    metrics_table(result["metrics"], cell.seeds).to_parquet(buf, index=False)
     doc = {
         "identity": cell.identity(),
         "label": cell.label(),
@@ -371,7 +368,7 @@ def _write_cell(out: Path, cell: Cell, result: dict) -> list[dict]:
     }
     files = {
         "cell.json": json_bytes(doc, default=str),
-        "metrics.parquet": buf.getvalue(),
+        "metrics.parquet": parquet_bytes(metrics_table(result["metrics"], cell.seeds)),
     }
     create_run_dir(out / CELLS_DIR / cell.id, files, force=True)
     release_run_dir(out / CELLS_DIR / cell.id)  # written whole: a grid's cells hold no fds
@@ -549,9 +546,7 @@ def _run_sweep(grid, out: Path, address, executor, log, tensorboard) -> dict:
     }
     if not table.empty:
         table["convergence_iteration"] = table["convergence_iteration"].astype("Int64")
-        buf = io.BytesIO()
-        table.to_parquet(buf, index=False)
-        write_bytes_atomic(buf.getvalue(), out / RESULTS)
+        write_bytes_atomic(parquet_bytes(table), out / RESULTS)
         write_bytes_atomic(table.to_csv(index=False).encode(), out / "results.csv")
         plot_sweep(table, out / "summary.png")
         doc.update(

@@ -32,7 +32,14 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from uavmeta._io import json_bytes, read_npz, write_bytes_atomic, write_json_atomic
+from uavmeta._io import (
+    json_bytes,
+    npz_bytes,
+    parquet_bytes,
+    read_npz,
+    write_bytes_atomic,
+    write_json_atomic,
+)
 from uavmeta.runner.jobs import (
     Job,
     NonFiniteError,
@@ -126,16 +133,11 @@ def _config_yaml(cfg) -> bytes:
 
 def _final_files(out: Path, algo: str, seeds, params, table) -> None:
     """Write metrics.parquet, params.npz and curve.png atomically."""
-    import io
 
     from uavmeta.runner.plots import plot_learning_curve
 
-    buf = io.BytesIO()
-    table.to_parquet(buf, index=False)
-    write_bytes_atomic(buf.getvalue(), out / "metrics.parquet")
-    buf = io.BytesIO()
-    np.savez(buf, **flat_params(params))
-    write_bytes_atomic(buf.getvalue(), out / "params.npz")
+    write_bytes_atomic(parquet_bytes(table), out / "metrics.parquet")
+    write_bytes_atomic(npz_bytes(flat_params(params)), out / "params.npz")
     n = len(list(seeds))
     plot_learning_curve(table, out / "curve.png", title=f"{algo}, {n} seed{'s' if n != 1 else ''}")
 
