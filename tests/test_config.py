@@ -550,3 +550,13 @@ def test_an_installed_package_reads_its_own_presets_only(tmp_path, monkeypatch):
     monkeypatch.setattr(config_module.resources, "files", lambda _: tmp_path)
     assert config_module._preset_dirs() == [tmp_path / "configs"]
     assert config_module.list_presets() == ["mine"]
+
+
+def test_yaml_floats_without_a_dot_are_floats_in_every_file_we_read():
+    # PyYAML (YAML 1.1) reads 1e-3 as the string '1e-3'; a grid axis of step sizes
+    # written so would mix strings and floats. Quoted text stays text.
+    from uavmeta.config import load_yaml_unique
+
+    doc = load_yaml_unique("lr: [1e-3, 3.0e-3, 1e+30, 1E5, -2e-1, 0.01, 10, '1e3', 1e]\n")
+    assert doc["lr"] == [1e-3, 3e-3, 1e30, 1e5, -0.2, 0.01, 10, "1e3", "1e"]
+    assert [type(v) for v in doc["lr"][:5]] == [float] * 5

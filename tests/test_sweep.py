@@ -328,3 +328,40 @@ def test_a_results_row_is_labelled_like_its_cell(tmp_path):
     assert labels == {"vdrl tiny N=2 train.actor_lr=0.01", "vdrl tiny N=2 train.actor_lr=0.003"}
     plot_sweep(table, tmp_path / "summary.png")  # one drone count: ticks at N only
     assert (tmp_path / "summary.png").stat().st_size > 0
+
+
+def test_a_diverged_cell_is_kept_marked_and_not_counted_as_converged(tmp_path, monkeypatch):
+    # What `uavmeta train` stops as diverged must not enter a sweep's table as a finished
+    # cell with a final G and converged seeds.
+    from uavmeta.runner import ray_sweep
+
+    monkeypatch.setattr(ray_sweep, "ray_executor", lambda address: in_process_executor)
+    grid = _grid(
+        tmp_path,
+        algorithms=["vdrl", "greedy"],
+        n_drones=[2],
+        seeds=2,
+        iterations=30,
+        set=[
+            *TINY_SET,
+            "train.lr_schedule=constant",
+            "train.actor_lr=1e30",
+            "train.critic_lr=1e30",
+        ],
+    )
+    out = tmp_path / "sweep"
+    res = _sweep([grid, "--out", out])
+    assert res.exit_code == 1, res.output
+    assert "error: 1 cell(s) diverged (non-finite values" in res.stderr
+    assert "diverged: vdrl paper N=2: non-finite values at iteration" in res.stderr
+    assert "(2 diverged)" in res.stdout and "n/a (diverged)" in res.stdout
+    table = pd.read_parquet(out / "results.parquet")
+    bad, good = table[table["algo"] == "vdrl"], table[table["algo"] == "greedy"]
+    assert bad["diverged_at"].notna().all() and bad["final_G"].isna().all()
+    assert bad["convergence_iteration"].isna().all()
+    assert good["diverged_at"].isna().all() and good["final_G"].between(0, 1).all()
+    doc = json.loads((out / "sweep.json").read_text())
+    assert list(doc["diverged"]) == list(bad["cell"].unique())
+    # kept: the same command skips it (it would diverge again) and says so again
+    again = _sweep([grid, "--out", out])
+    assert again.exit_code == 1 and "2 skipped" in again.stdout, again.output

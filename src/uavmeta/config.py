@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 import typing
 from dataclasses import dataclass
 from importlib import resources
@@ -888,6 +889,15 @@ class _UniqueKeyLoader(yaml.SafeLoader):
                 except TypeError:  # an unhashable key: the base class says so
                     continue
         return super().construct_mapping(node, deep)
+
+
+# YAML 1.1, PyYAML's, reads a float written without a dot or without the exponent's
+# sign (`1e-3`, `1e30`, `1.0e30`) as a string; YAML 1.2 and every user mean a float.
+_UniqueKeyLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
 
 
 def load_yaml_unique(text: str) -> Any:

@@ -107,8 +107,16 @@ def sweep_cmd(
         )
         raise typer.Exit(code=128 + signum) from None
     _print_sweep(doc)
+    if doc["diverged"]:
+        # a diverged cell is kept (running it again diverges again, bit for bit)
+        _stderr(
+            f"error: {len(doc['diverged'])} cell(s) diverged (non-finite values; their "
+            "seeds' final_G is NaN and diverged_at names the iteration in the results); "
+            "smaller step sizes may train them"
+        )
     if doc["failed"]:
         _stderr(f"error: {len(doc['failed'])} cell(s) failed; run the command again to retry them")
+    if doc["failed"] or doc["diverged"]:
         raise typer.Exit(code=1)
 
 
@@ -152,12 +160,14 @@ def _print_sweep(doc: dict) -> None:
     from uavmeta.runner.ray_sweep import row_label
 
     for _, grp in table.groupby("cell", sort=False):
-        m, lo, hi = mean_ci95(grp["final_G"], bounds=G_BOUNDS)
+        finals = grp["final_G"].dropna()  # a diverged seed has no final G
+        m, lo, hi = mean_ci95(finals, bounds=G_BOUNDS)
         conv = int(grp["convergence_iteration"].notna().sum())
+        n_div = int(grp["diverged_at"].notna().sum())
         view.add_row(
             row_label(grp.iloc[0], table.columns),
-            f"{m:.3f} [{lo:.3f}, {hi:.3f}]",
-            f"{conv}/{len(grp)}",
+            f"{m:.3f} [{lo:.3f}, {hi:.3f}]" if len(finals) else "n/a (diverged)",
+            f"{conv}/{len(grp)}" + (f" ({n_div} diverged)" if n_div else ""),
             f"{grp['wall_s'].iloc[0]:.1f}",
         )
     Console(width=140).print(view)

@@ -29,6 +29,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -46,6 +47,7 @@ __all__ = [
     "SweepError",
     "SweepGrid",
     "cell_rows",
+    "diverged_phrase",
     "expand_cells",
     "in_process_executor",
     "load_grid",
@@ -321,13 +323,19 @@ def run_cell(algo: str, config: dict, seeds: list[int]) -> dict:
 def cell_rows(cell: Cell, result: dict) -> list[dict]:
     """One row per seed of a finished cell: the cell's coordinates, the seed, final G
     (mean of the last 10% of iterations), first G (of the first 10%), convergence
-    iteration (None: not converged), iterations and the cell's times."""
+    iteration (None: not converged), iterations and the cell's times. A seed whose
+    update produced a NaN or inf (the ``nonfinite`` metric) has ``diverged_at``, the
+    first such iteration, a final G of NaN and no convergence iteration, as `uavmeta
+    train` would stop it there; the others have ``diverged_at`` None."""
     from uavmeta.runner.metrics import convergence_iteration, tail_length, tail_mean
 
     g = np.asarray(result["metrics"]["G"], dtype=float)  # [S, I]
+    codes = np.asarray(result["metrics"].get("nonfinite", np.zeros(g.shape, np.int32)))
     tail = tail_length(g.shape[1])
     rows = []
     for s, seed in enumerate(cell.seeds):
+        bad = np.flatnonzero(codes[s])
+        diverged_at = int(bad[0]) + 1 if bad.size else None
         rows.append(
             {
                 "cell": cell.id,
@@ -337,9 +345,12 @@ def cell_rows(cell: Cell, result: dict) -> list[dict]:
                 **{k: v for k, v in cell.axes},
                 "seed": int(seed),
                 "iterations": int(g.shape[1]),
-                "final_G": float(tail_mean(g[s])),
+                "final_G": float(tail_mean(g[s])) if diverged_at is None else math.nan,
                 "first_G": float(g[s, :tail].mean()),
-                "convergence_iteration": convergence_iteration(g[s]),
+                "convergence_iteration": (
+                    convergence_iteration(g[s]) if diverged_at is None else None
+                ),
+                "diverged_at": diverged_at,
                 "wall_s": float(result["compile_s"] + result["run_s"]),
                 "compile_s": float(result["compile_s"]),
                 "run_s": float(result["run_s"]),
@@ -375,6 +386,18 @@ def _write_cell(out: Path, cell: Cell, result: dict) -> list[dict]:
     return rows
 
 
+def diverged_phrase(rows: list[dict]) -> str | None:
+    """What diverged in a cell's `cell_rows` (its first seed to, and how many), or None."""
+    hit = [r for r in rows if r.get("diverged_at") is not None]
+    if not hit:
+        return None
+    first = min(hit, key=lambda r: (r["diverged_at"], r["seed"]))
+    return (
+        f"non-finite values at iteration {first['diverged_at']} of seed {first['seed']} "
+        f"({len(hit)} of {len(rows)} seeds diverged; final G n/a for them)"
+    )
+
+
 def _stored_rows(out: Path, cell: Cell) -> list[dict] | None:
     """The rows of a finished cell with the same identity, or None."""
     path = out / CELLS_DIR / cell.id / "cell.json"
@@ -407,6 +430,7 @@ ROW_COLUMNS = frozenset(
         "final_G",
         "first_G",
         "convergence_iteration",
+        "diverged_at",
         "wall_s",
         "compile_s",
         "run_s",
@@ -447,7 +471,10 @@ def plot_sweep(table: pd.DataFrame, path) -> None:
             shift = 0.05 * (i - (len(lines) - 1) / 2)  # lines at one N side by side, not on top
             xs, ms, lo, hi = [], [], [], []
             for n, g in grp.groupby("n_drones"):
-                m, a, b = mean_ci95(g["final_G"], bounds=G_BOUNDS)
+                finals = g["final_G"].dropna()  # diverged seeds have no final G
+                if finals.empty:
+                    continue
+                m, a, b = mean_ci95(finals, bounds=G_BOUNDS)
                 xs.append(n + shift)
                 ms.append(m)
                 lo.append(m - a)
@@ -525,6 +552,8 @@ def _run_sweep(grid, out: Path, address, executor, log, tensorboard) -> dict:
                 log(f"  [{n_done}/{len(pending)}] failed: {cell.label()}: {text}")
                 continue
             rows[cell.id] = _write_cell(out, cell, result)
+            if (why := diverged_phrase(rows[cell.id])) is not None:
+                log(f"  [{n_done}/{len(pending)}] diverged: {cell.label()}: {why}")
             if tensorboard is not None:
                 from uavmeta.runner.tensorboard import TensorBoardLog
 
@@ -536,16 +565,21 @@ def _run_sweep(grid, out: Path, address, executor, log, tensorboard) -> dict:
             )
     done = [c for c in cells if c.id in rows]
     table = pd.DataFrame([r for c in done for r in rows[c.id]])
+    diverged = {c.id: why for c in done if (why := diverged_phrase(rows[c.id])) is not None}
     doc = {
         "cells": len(cells),
         "ran": len(pending) - len(failed),
         "skipped": len(cells) - len(pending),
         "failed": failed,
+        "diverged": diverged,
         "address": address or "local",
         "wall_s": time.perf_counter() - t0,
     }
     if not table.empty:
-        table["convergence_iteration"] = table["convergence_iteration"].astype("Int64")
+        if "diverged_at" not in table:  # cells written before the column existed
+            table["diverged_at"] = None
+        for col in ("convergence_iteration", "diverged_at"):
+            table[col] = table[col].astype("Int64")
         write_bytes_atomic(parquet_bytes(table), out / RESULTS)
         write_bytes_atomic(table.to_csv(index=False).encode(), out / "results.csv")
         plot_sweep(table, out / "summary.png")
