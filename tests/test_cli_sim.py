@@ -52,6 +52,16 @@ def test_instance_is_reproducible_and_plans_are_feasible(runner, tmp_path):
     assert "note:" not in res.stderr  # flown as written: nothing to say
 
 
+def test_an_instance_of_a_resample_mode_preset_says_which_realization_it_holds(runner, tmp_path):
+    fixed, resample = tmp_path / "f.json", tmp_path / "r.json"
+    res = runner.invoke(app, ["instance", "--seed", "3", "-o", str(fixed), *SMALL])
+    assert res.exit_code == 0 and "note:" not in res.stderr
+    args = ["instance", "--seed", "3", "-o", str(resample), *SMALL]
+    res = runner.invoke(app, [*args, "--set", "tasks.mode=resample"])
+    assert res.exit_code == 0 and "note: tasks.mode=resample: an instance holds one" in res.stderr
+    assert fixed.read_text() == resample.read_text()  # seed 3's fixed realization
+
+
 def test_simulate_says_which_plans_were_cut_short(runner, tmp_path):
     path = tmp_path / "w.json"
     runner.invoke(app, ["instance", "--seed", "1", "-o", str(path), *SMALL])

@@ -330,6 +330,47 @@ def test_a_learner_that_breaks_its_contract_is_named_in_one_line_before_a_run_ex
         assert not out.exists()
 
 
+CONFIGURED_LEARNERS = """
+import dataclasses
+from uavmeta.algos import vdrl
+
+def _renamed(algorithm, opts):
+    return dataclasses.replace(algorithm, name=f"{algorithm.name}-gamma-{opts.gamma}")
+
+def _raises(algorithm, opts):
+    raise RuntimeError("configure was called")
+
+NAMED = dataclasses.replace(vdrl.ALGO, name="named", configure=_renamed)
+RAISES = dataclasses.replace(vdrl.ALGO, name="raises", configure=_raises)
+NONE = dataclasses.replace(vdrl.ALGO, name="none", configure=lambda a, o: None)
+"""
+
+
+def test_a_learner_of_ones_own_is_configured_by_the_config_s_algo_section(tmp_path):
+    # Its configure runs with cfg.algo (the section its loss options read), as a library
+    # learner's does; what it raises or returns wrongly is named in one line.
+    from typer.testing import CliRunner
+
+    from uavmeta.algos.train import configured_algorithm
+    from uavmeta.cli import app
+
+    mine = tmp_path / "configured.py"
+    mine.write_text(CONFIGURED_LEARNERS)
+    cfg = load_config("paper", TINY)
+    assert configured_algorithm(cfg, f"{mine}:NAMED").name == "named-gamma-1.0"
+    sets = sum([["--set", o] for o in TINY], [])
+    for name, message in (
+        ("RAISES", f"building the learner fails: RuntimeError: configure was called (at {mine}:9"),
+        ("NONE", "configure must return an Algorithm, got NoneType"),
+    ):
+        out = tmp_path / name
+        argv = ["train", "--algo", f"{mine}:{name}", "--seeds", "1", "--iterations", "2"]
+        res = CliRunner().invoke(app, [*argv, *sets, "--out", str(out)])
+        assert res.exit_code == 2, (name, res.output)
+        assert len(res.stderr.strip().splitlines()) == 1 and message in res.stderr, res.stderr
+        assert not out.exists()
+
+
 def test_make_train_names_an_algo_that_is_neither_a_name_nor_an_algorithm():
     cfg = load_config("paper", TINY)
     with pytest.raises(TypeError, match="algo: expected a learner's name .*, got a dict"):

@@ -98,3 +98,20 @@ def test_bad_arguments_are_refused():
     e = env(overrides=TINY)
     with pytest.raises(ValueError, match="seed"):
         e.reset(seed=2.5)
+
+
+def test_an_action_is_an_integer_and_none_is_for_the_dead_step():
+    # A float from a continuous head or a bool from a mask must not pass as a cluster.
+    e = raw_env(overrides=TINY, seed=7)
+    e.reset(seed=7)
+    first = e.agent_selection
+    for bad in (2.5, "1", True, np.float32(1.0), np.array([1])):
+        with pytest.raises(TypeError, match=r"an action of Discrete\(5\) is an integer"):
+            e.step(bad)
+    with pytest.raises(ValueError, match="still flying; None is for a terminated drone"):
+        e.step(None)
+    assert e.agent_selection == first  # nothing was applied
+    legal = int(np.flatnonzero(e.observe(first)["action_mask"][:4])[0])
+    e.step(np.int64(legal))
+    assert e.agent_selection != first
+    e.step(np.array(4))  # a 0-d integer array: home

@@ -672,6 +672,28 @@ def test_stored_resume_command_points_at_the_run_where_it_is_now():
     )
 
 
+def test_a_recorded_command_names_its_files_by_absolute_path(tmp_path, monkeypatch):
+    # The resume command printed later (by evaluate, adapt, a Ctrl-C) must work when
+    # pasted from another folder: files and run directories absolute, names as they are.
+    import sys
+
+    from uavmeta.cli._app import recorded_command
+
+    monkeypatch.chdir(tmp_path)
+    argv = ["uavmeta", "adapt", "--algo", "mine.py:ALGO", "--preset", "tiny.yaml",
+            "--init=runs/meta", "--like", "random", "--oracle-cache", "cache",
+            "--set", "a=b.yaml", "--out", "runs/x", "--resume"]  # fmt: skip
+    monkeypatch.setattr(sys, "argv", argv)
+    root = tmp_path.resolve()
+    assert recorded_command() == (
+        f"uavmeta adapt --algo {root}/mine.py:ALGO --preset {root}/tiny.yaml "
+        f"--init={root}/runs/meta --like random --oracle-cache {root}/cache "
+        "--set a=b.yaml --out runs/x"
+    )
+    monkeypatch.setattr(sys, "argv", ["uavmeta", "train", "--preset", "paper", "--algo", "iac"])
+    assert recorded_command() == "uavmeta train --preset paper --algo iac"
+
+
 def test_resume_refuses_a_run_whose_checkpoint_was_lost(interrupted_run):
     base, _ = interrupted_run
     run = _incomplete_copy(base, "lost")

@@ -83,8 +83,17 @@ class Algorithm:
         return self.loss is not None
 
     def configured(self, opts) -> Algorithm:
-        """This algorithm as its options section `opts` (``cfg.algo``) configures it."""
-        return self.configure(self, opts) if self.configure is not None else self
+        """This algorithm as its options section `opts` (``cfg.algo``) configures it;
+        TypeError when `configure` returns something other than an `Algorithm`."""
+        if self.configure is None:
+            return self
+        variant = self.configure(self, opts)
+        if not isinstance(variant, Algorithm):
+            raise TypeError(
+                f"Algorithm {self.name!r}: configure must return an Algorithm, got "
+                f"{type(variant).__name__}"
+            )
+        return variant
 
     def updater(self, cfg, spec: NetSpec) -> Update:
         """The `Update` of this algorithm under config `cfg` (see `make_update`)."""

@@ -154,11 +154,10 @@ def resolve_config(cfg, algo: str | Algorithm | None = None):
 def configured_algorithm(cfg, algo: str | Algorithm | None = None) -> Algorithm:
     """The `Algorithm` that trains under `cfg` for `algo` (default ``cfg.algo.name``):
     the registry's entry configured by the options of ``resolve_config(cfg, algo).algo``
-    (for example IAC with separate networks)."""
+    (for example IAC with separate networks). A learner of the user's own is configured
+    by the config's ``algo`` section too, the one its loss options read."""
     cfg = resolve_config(cfg, algo)
     algorithm = get_algorithm(algo if algo is not None else cfg.algo.name)
-    if algorithm.name != cfg.algo.name:
-        return algorithm
     return algorithm.configured(cfg.algo)
 
 
@@ -275,6 +274,12 @@ def _check_update_aux(name: str, aux, n_drones: int) -> None:
         "the loss's aux reports critic_loss, actor_loss, entropy, v0 [] and v0_parts [N]: "
         "uavmeta.algos.base.loss_with_aux builds them"
     )
+    if missing == ["grad_norm"]:  # what the update adds, not the loss
+        raise TypeError(
+            f"algo {name!r}: its update's aux lacks grad_norm (an Update adds the global "
+            "L2 norm of the gradient [], e.g. optax.global_norm, to the loss's aux: "
+            "uavmeta.algos.base.gradient_update does)"
+        )
     if missing:
         raise TypeError(f"algo {name!r}: its update's aux lacks {', '.join(missing)} ({said})")
     for key, expected in want.items():  # a wrong shape would fail only when the run ends

@@ -88,6 +88,50 @@ def fail(message: str) -> NoReturn:
     raise typer.Exit(code=2)
 
 
+PATH_OPTIONS = (
+    "--preset",
+    "--algo",
+    "--init",
+    "--meta",
+    "--like",
+    "--oracle-cache",
+    "--tensorboard",
+)
+"""Options whose value may be a file or folder, made absolute in a recorded command."""
+
+
+def _absolute_value(option: str, value: str) -> str:
+    """`value` of `option` with its path made absolute; a name stays as it is."""
+    if option == "--algo":  # FILE.py:NAME, or a library name or package.module:NAME
+        where, sep, name = value.rpartition(":")
+        return f"{Path(where).expanduser().resolve()}:{name}" if where.endswith(".py") else value
+    if option == "--preset" and not value.endswith((".yaml", ".yml")):
+        return value  # a bundled preset's name
+    if option in ("--init", "--like") and value == "random":
+        return value
+    return str(Path(value).expanduser().resolve())
+
+
+def recorded_command(drop=("--resume", "--force")) -> str:
+    """This command line as run.json records it and resume hints print it: ``uavmeta``
+    and `sys.argv` without the flags in `drop`, each path given to one of `PATH_OPTIONS`
+    made absolute (a preset or learner file, a run directory), so that the command
+    works when pasted from another folder. Names (``paper``, ``vdrl``, ``random``) stay."""
+    import shlex
+
+    out = []
+    it = iter(a for a in sys.argv[1:] if a not in drop)
+    for arg in it:
+        option, eq, value = arg.partition("=")
+        if eq and option in PATH_OPTIONS:
+            out.append(f"{option}={_absolute_value(option, value)}")
+        elif arg in PATH_OPTIONS and (nxt := next(it, None)) is not None:
+            out += [arg, _absolute_value(arg, nxt)]
+        else:
+            out.append(arg)
+    return "uavmeta " + shlex.join(out)
+
+
 def check_seed(option: str, seed: int, count: int = 1, limit: int = SEED_LIMIT) -> int:
     """`fail` unless seeds ``seed .. seed + count - 1`` all lie in 0..limit-1 (0..2**32-1
     by default: `uavmeta.config.SEED_LIMIT`); return `seed`. option: the flag named in

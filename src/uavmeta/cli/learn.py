@@ -22,6 +22,7 @@ from uavmeta.cli._app import (
     load_cfg,
     output_path,
     plural,
+    recorded_command,
     tensorboard_log,
 )
 from uavmeta.config import ALGO_CONFIGS, EVAL_SEED_LIMIT
@@ -133,8 +134,7 @@ def train_cmd(
         output_path(out, "dir", "--out", force)
     from uavmeta.runner.runs import NonFiniteError, RunError, train_run
 
-    argv = [a for a in sys.argv[1:] if a not in ("--resume", "--force")]
-    command = "uavmeta " + shlex.join(argv)
+    command = recorded_command()
     info = {"preset": preset, "overrides": ov, "command": command}
     note = step_size_note(cfg, preset, ov)  # after every refusal: those stay one line
     if note is not None and not quiet:
@@ -189,16 +189,20 @@ def check_learner(cfg, algo: str) -> None:
     """
     from uavmeta.algos.plugins import is_spec
     from uavmeta.algos.train import make_trainer
+    from uavmeta.runner.jobs import error_line
 
     try:
         trainer = make_trainer(cfg, algo)
     except ValueError as err:
         fail(str(err))
+    except Exception as err:  # a learner's own configure or loss_options may raise anything
+        if not is_spec(algo):
+            raise
+        where = _user_frame(err, algo)
+        fail(f"--algo {algo}: building the learner fails: {error_line(err)}{where}")
     if not is_spec(algo):
         return
     import jax
-
-    from uavmeta.runner.jobs import error_line
 
     try:
         jax.eval_shape(lambda k: trainer.run(trainer.init(k), 1), jax.random.key(0))
@@ -270,7 +274,7 @@ def _train_decentralised(
     except (ValueError, RayUnavailable) as err:
         fail(str(err))
     output_path(out, "dir", "--out", force)
-    command = "uavmeta " + shlex.join([a for a in sys.argv[1:] if a != "--force"])
+    command = recorded_command(drop=("--force",))
     info = {"preset": preset, "overrides": ov, "command": command}
     from uavmeta.runner.loop import stop_raises
 

@@ -4,7 +4,6 @@ and ``uavmeta bench meta`` (docs/meta.md)."""
 from __future__ import annotations
 
 import math
-import shlex
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -67,8 +66,9 @@ ADAPT_MAY_SET = ("train", "run")
 
 
 def _command_line() -> str:
-    argv = [a for a in sys.argv[1:] if a not in ("--resume", "--force")]
-    return "uavmeta " + shlex.join(argv)
+    from uavmeta.cli._app import recorded_command
+
+    return recorded_command()
 
 
 def _check_out_writable(out: Path, force: bool, resume: bool) -> None:

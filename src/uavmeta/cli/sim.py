@@ -48,6 +48,13 @@ def instance_cmd(
     from uavmeta.scenario.instance import generate_instance, save_instance
 
     inst = generate_instance(cfg, seed)
+    if cfg.tasks.mode == "resample":  # an instance is one realization, whatever the mode
+        typer.echo(
+            f"note: tasks.mode=resample: an instance holds one realization; this is seed "
+            f"{seed}'s fixed one (what fixed mode trains on), not one of the realizations "
+            "resample mode draws per episode",
+            err=True,
+        )
     if plans == "random":
         import numpy as np
 

@@ -204,7 +204,17 @@ class UavmetaAEC(AECEnv):
             self._was_dead_step(action)
             return
         mask = self._observations[agent]["action_mask"]
-        a = int(action) if action is not None else self.n_clusters
+        if action is None:  # None is the dead step's action; a live drone needs a cluster
+            raise ValueError(f"step: {agent} is still flying; None is for a terminated drone")
+        is_integer = isinstance(action, int | np.integer) or (
+            isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu"
+        )
+        if not is_integer or isinstance(action, bool | np.bool_):
+            raise TypeError(
+                f"step: an action of Discrete({self.n_clusters + 1}) is an integer, got "
+                f"{type(action).__name__} {action!r}"
+            )
+        a = int(action)
         legal = a if 0 <= a <= self.n_clusters and mask[a] else self.n_clusters
         self._routes[agent].append(legal)
         _, step_fn = _jitted()
