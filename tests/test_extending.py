@@ -304,14 +304,27 @@ SHAPE = dataclasses.replace(vdrl.ALGO, name="shape", loss=_entropy_per_drone)
 """
 
 
-def test_a_learner_that_breaks_its_contract_is_named_in_one_line_before_a_run_exists(tmp_path):
+def _train_refusal(tmp_path, spec: str) -> str:
+    """The one stderr line of `uavmeta train --algo spec` on the tiny world, which must
+    exit 2 and write nothing."""
     from typer.testing import CliRunner
 
     from uavmeta.cli import app
 
+    out = tmp_path / spec.rpartition(":")[2]
+    sets = sum([["--set", o] for o in TINY], [])
+    argv = ["train", "--algo", spec, "--seeds", "1", "--iterations", "2", *sets]
+    res = CliRunner().invoke(app, [*argv, "--out", str(out)])
+    assert res.exit_code == 2, (spec, res.output)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and not out.exists(), (spec, res.stderr)
+    return lines[0]
+
+
+def test_a_learner_that_breaks_its_contract_is_named_in_one_line_before_a_run_exists(tmp_path):
+
     mine = tmp_path / "broken.py"
     mine.write_text(BROKEN_LEARNERS)
-    sets = sum([["--set", o] for o in TINY], [])
     for name, message in (
         ("NOAUX", "loss must return (loss [], aux dict), got one array of shape ()"),
         ("NOCRITIC", "init must return a dict with 'actor' and 'critic'"),
@@ -319,15 +332,9 @@ def test_a_learner_that_breaks_its_contract_is_named_in_one_line_before_a_run_ex
         ("RAISES", f"ValueError: my own bug (at {mine}:16 in _raises)"),
         ("SHAPE", "its update's aux entry entropy has shape [2], expected []"),
     ):
-        out = tmp_path / name
-        argv = ["train", "--algo", f"{mine}:{name}", "--seeds", "1", "--iterations", "2"]
-        res = CliRunner().invoke(app, [*argv, *sets, "--out", str(out)])
-        assert res.exit_code == 2, (name, res.output)
-        lines = res.stderr.strip().splitlines()
-        assert len(lines) == 1, (name, res.stderr)
-        assert lines[0].startswith(f"error: --algo {mine}:{name}: one training iteration fails")
-        assert message in lines[0], (name, lines[0])
-        assert not out.exists()
+        line = _train_refusal(tmp_path, f"{mine}:{name}")
+        assert line.startswith(f"error: --algo {mine}:{name}: one training iteration fails")
+        assert message in line, (name, line)
 
 
 CONFIGURED_LEARNERS = """
@@ -349,26 +356,18 @@ NONE = dataclasses.replace(vdrl.ALGO, name="none", configure=lambda a, o: None)
 def test_a_learner_of_ones_own_is_configured_by_the_config_s_algo_section(tmp_path):
     # Its configure runs with cfg.algo (the section its loss options read), as a library
     # learner's does; what it raises or returns wrongly is named in one line.
-    from typer.testing import CliRunner
 
     from uavmeta.algos.train import configured_algorithm
-    from uavmeta.cli import app
 
     mine = tmp_path / "configured.py"
     mine.write_text(CONFIGURED_LEARNERS)
     cfg = load_config("paper", TINY)
     assert configured_algorithm(cfg, f"{mine}:NAMED").name == "named-gamma-1.0"
-    sets = sum([["--set", o] for o in TINY], [])
     for name, message in (
         ("RAISES", f"building the learner fails: RuntimeError: configure was called (at {mine}:9"),
         ("NONE", "configure must return an Algorithm, got NoneType"),
     ):
-        out = tmp_path / name
-        argv = ["train", "--algo", f"{mine}:{name}", "--seeds", "1", "--iterations", "2"]
-        res = CliRunner().invoke(app, [*argv, *sets, "--out", str(out)])
-        assert res.exit_code == 2, (name, res.output)
-        assert len(res.stderr.strip().splitlines()) == 1 and message in res.stderr, res.stderr
-        assert not out.exists()
+        assert message in _train_refusal(tmp_path, f"{mine}:{name}"), name
 
 
 def test_make_train_names_an_algo_that_is_neither_a_name_nor_an_algorithm():
