@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import sys
 from pathlib import Path
 
 import jax
@@ -236,6 +237,9 @@ def test_a_learner_file_imports_the_modules_beside_it(tmp_path):
         "ALGO = dataclasses.replace(BASE, name='mine')\n"
     )
     assert plugins.load_algorithm(f"{folder / 'learner.py'}:ALGO").name == "mine"
+    # only while the file runs: a file there named like a package the library imports
+    # later (pandas.py, say) must not shadow it
+    assert str(folder) not in sys.path
 
 
 def test_a_learner_file_that_exits_on_import_is_refused_in_one_line(tmp_path):

@@ -276,7 +276,7 @@ def test_default_vdrl_loss_is_gae_of_the_window_return():
     np.testing.assert_allclose(aux["v0_parts"], jnp.mean(v[:, :, 0], axis=0), rtol=1e-6)
 
 
-def test_vdrl_loss_takes_its_options_from_the_config_alone():
+def test_the_losses_take_their_options_from_the_config_alone():
     # No second set of defaults: the credit must be named, and its option given.
     cfg = load_config("paper", [])
     spec = net_spec(cfg)
@@ -288,6 +288,12 @@ def test_vdrl_loss_takes_its_options_from_the_config_alone():
         vdrl.vdrl_loss(params, exp, spec, 1.0, credit="wall_time")
     with pytest.raises(ValueError, match="algo.actor_advantage: unknown value None"):
         vdrl.vdrl_loss(params, exp, spec, 1.0, credit="step")
+    from uavmeta.algos import iac
+
+    with pytest.raises(TypeError, match="estimator"):
+        iac.iac_loss(params, exp, spec, 1.0, shared=False)
+    with pytest.raises(ValueError, match="algo.lam: the gae estimator needs"):
+        iac.iac_loss(params, exp, spec, 1.0, shared=False, estimator="gae")
 
 
 def test_step_credit_team_share_gives_every_actor_a_over_n():

@@ -64,16 +64,19 @@ def iac_loss(
     spec: NetSpec,
     gamma,
     entropy_coef=0.0,
-    shared: bool = True,
-    estimator: str = "td",
-    lam=None,
+    *,
+    shared: bool,
+    estimator: str,
+    lam: float | None = None,
 ):
     """IAC loss on an `Experience` -> (loss [], aux).
 
     ``estimator="td"``: ``mean_E sum_{n,k} delta^2 - mean_E sum_{n,k} delta log pi - c H``
     (delta a constant in the actor term); ``"gae"``: advantage ``gae(mu, V, gamma, lam)``,
     critic on the lambda-return. `shared` selects the shared network (leaves without
-    agent axis) or per-drone ones (leaves [N, ...]), matching the parameters.
+    agent axis) or per-drone ones (leaves [N, ...]), matching the parameters. The options
+    are `uavmeta.config.IacConfig`'s, whose defaults are the only ones (``ALGO`` passes
+    them); ``lam`` goes with ``estimator="gae"`` (a missing one is a ValueError).
     """
     if shared:
         v = shared_values(params["critic"], exp.obs, exp.valid, spec)
@@ -83,6 +86,8 @@ def iac_loss(
         adv = td_error(exp.mu, v, gamma)  # [E, N, K]
         critic_loss = squared_loss(adv)
     elif estimator == "gae":
+        if lam is None:
+            raise ValueError("algo.lam: the gae estimator needs GAE's lambda, got None")
         adv = gae(exp.mu, v, gamma, lam)
         critic_loss = lambda_return_loss(adv, v, exp.valid)
     else:

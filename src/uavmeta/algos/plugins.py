@@ -42,8 +42,9 @@ def canonical_spec(spec: str) -> str:
 @functools.cache
 def _module(where: str):
     """The module of a spec's left side: a ``.py`` file (imported under a name derived
-    from its absolute path, with its folder first on ``sys.path`` as ``python FILE.py``
-    has it, so that it can import modules beside it) or an importable module name.
+    from its absolute path, with its folder first on ``sys.path`` while it runs, as
+    ``python FILE.py`` has it, so that it can import modules beside it) or an importable
+    module name.
     ValueError when it cannot be, also when importing it raises SystemExit;
     KeyboardInterrupt propagates."""
     if not where.endswith(".py"):
@@ -56,18 +57,25 @@ def _module(where: str):
     path = Path(where)  # absolute: `_resolve` passes the canonical spec's file
     if not path.is_file():
         raise ValueError(f"algo: {where!r}: no such file")
-    folder = str(path.parent)
-    if folder not in sys.path:  # as `python FILE.py` does: the file's siblings import
-        sys.path.insert(0, folder)
     name = "uavmeta_user_" + hashlib.sha256(str(path).encode()).hexdigest()[:16]
     module_spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(module_spec)
     sys.modules[name] = module  # dataclasses and pickling look modules up by name
+    # While the file runs its folder comes first on sys.path, as with `python FILE.py`,
+    # so its imports of the modules beside it work; only then: a file there named like
+    # a package the library imports later (pandas.py) must not shadow it.
+    folder = str(path.parent)
+    added = folder not in sys.path
+    if added:
+        sys.path.insert(0, folder)
     try:
         module_spec.loader.exec_module(module)
     except (Exception, SystemExit) as err:  # sys.exit() in a learner file ends no command
         del sys.modules[name]
         raise ValueError(f"algo: importing {where!r} failed ({type(err).__name__}: {err})") from err
+    finally:
+        if added and folder in sys.path:
+            sys.path.remove(folder)
     return module
 
 

@@ -28,6 +28,7 @@ episode draws a fresh realization of the seed's task. Parameters start from
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from functools import partial
 from typing import Any
@@ -282,9 +283,9 @@ def _check_update_aux(name: str, aux, n_drones: int) -> None:
         )
     if missing:
         raise TypeError(f"algo {name!r}: its update's aux lacks {', '.join(missing)} ({said})")
-    for key, expected in want.items():  # a wrong shape would fail only when the run ends
+    for key, expected in want.items():  # a wrong size would fail only when the run ends
         shape = tuple(jnp.shape(aux[key]))
-        if shape != expected.shape:
+        if math.prod(shape) != expected.size:  # [1] for [] is fine: the metrics flatten it
             raise TypeError(
                 f"algo {name!r}: its update's aux entry {key} has shape {list(shape)}, "
                 f"expected {list(expected.shape)} ({said}, with N = {n_drones})"

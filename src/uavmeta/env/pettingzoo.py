@@ -45,7 +45,7 @@ from pettingzoo import AECEnv
 from pettingzoo.utils import wrappers
 
 from uavmeta.config import load_config
-from uavmeta.env.core import make_env_params
+from uavmeta.env.core import drone_state, make_env_params
 from uavmeta.env.step import reset as env_reset
 from uavmeta.env.step import step as env_step
 from uavmeta.scenario.layout import sample_layout
@@ -178,8 +178,9 @@ class UavmetaAEC(AECEnv):
 
     def _home_obs(self, agent) -> dict:
         n_loc = self.n_clusters + 1
-        state = np.zeros(n_loc + 2, np.float32)
-        state[n_loc - 1], state[n_loc] = 1.0, 1.0  # at O, all the time left, k = 0
+        t = self.params.mission_time  # at O (location C) at time 0, before any flight
+        state = drone_state(n_loc - 1, jnp.zeros((), t.dtype), 0, t, n_loc, self.params.max_steps)
+        state = np.asarray(state, np.float32)
         mask = np.zeros(n_loc, np.int8)
         mask[-1] = 1
         return {"observation": state, "action_mask": mask}
