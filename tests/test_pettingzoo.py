@@ -114,4 +114,4 @@ def test_an_action_is_an_integer_and_none_is_for_the_dead_step():
     legal = int(np.flatnonzero(e.observe(first)["action_mask"][:4])[0])
     e.step(np.int64(legal))
     assert e.agent_selection != first
-    e.step(np.array(4))  # a 0-d integer array: home
+    e.step(jnp.asarray(4, jnp.int32))  # a 0-d integer array, JAX's too: home

@@ -207,15 +207,16 @@ class UavmetaAEC(AECEnv):
         mask = self._observations[agent]["action_mask"]
         if action is None:  # None is the dead step's action; a live drone needs a cluster
             raise ValueError(f"step: {agent} is still flying; None is for a terminated drone")
-        is_integer = isinstance(action, int | np.integer) or (
-            isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu"
-        )
-        if not is_integer or isinstance(action, bool | np.bool_):
+        try:  # a Python or NumPy integer, or a 0-d integer array of NumPy, JAX, torch ...
+            value = np.asarray(action)
+        except Exception:  # noqa: BLE001 - whatever cannot become an array is no integer
+            value = np.asarray(None)
+        if value.shape != () or value.dtype.kind not in "iu":
             raise TypeError(
                 f"step: an action of Discrete({self.n_clusters + 1}) is an integer, got "
                 f"{type(action).__name__} {action!r}"
             )
-        a = int(action)
+        a = int(value)
         legal = a if 0 <= a <= self.n_clusters and mask[a] else self.n_clusters
         self._routes[agent].append(legal)
         _, step_fn = _jitted()
