@@ -17,7 +17,7 @@ from pathlib import Path
 import jax
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
@@ -215,6 +215,7 @@ JSON_VALUES = st.recursive(
 
 @settings(max_examples=60, deadline=None)
 @given(doc=JSON_VALUES)
+@example(doc={"\n": None})  # a key that is no name is quoted, on one line
 def test_any_json_value_is_an_instance_or_an_instance_error(doc):
     # Arbitrary JSON (almost never a valid instance): only InstanceError may escape.
     try:

@@ -469,7 +469,9 @@ def test_options_without_effect_are_refused_in_python_too():
 def test_a_preset_of_another_algorithm_refuses_vdrl_options(tmp_path):
     p = tmp_path / "iac.yaml"
     p.write_text("extends: paper_as_written\nalgo:\n  name: iac\n")
-    with pytest.raises(ConfigError, match=r"^algo\.credit: an option of vdrl, not of iac"):
+    # named with the preset that set the option (paper_as_written sets credit: step)
+    match = r"^preset 'paper_as_written': algo\.credit: an option of vdrl, not of iac"
+    with pytest.raises(ConfigError, match=match):
         load_config(str(p))
 
 
@@ -560,3 +562,22 @@ def test_yaml_floats_without_a_dot_are_floats_in_every_file_we_read():
     doc = load_yaml_unique("lr: [1e-3, 3.0e-3, 1e+30, 1E5, -2e-1, 0.01, 10, '1e3', 1e]\n")
     assert doc["lr"] == [1e-3, 3e-3, 1e30, 1e5, -0.2, 0.01, 10, "1e3", "1e"]
     assert [type(v) for v in doc["lr"][:5]] == [float] * 5
+
+
+def test_a_refused_value_names_the_preset_file_that_set_it(tmp_path):
+    # In a chain of extends: files the user must not have to grep for the bad value.
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "child.yaml").write_text("extends: paper\nworld:\n  n_drones: 70\n")
+    (tmp_path / "big.yaml").write_text("extends: sub/child.yaml\nworld:\n  n_clusters: 4\n")
+    (tmp_path / "typo.yaml").write_text("extends: big.yaml\nworld:\n  n_drone: 3\n")
+    child = str(tmp_path / "sub" / "child.yaml")
+    with pytest.raises(ConfigError) as err:
+        load_config(str(tmp_path / "big.yaml"))
+    assert str(err.value) == (
+        f"preset {child!r}: world.n_drones=70: Input should be less than or equal to 64"
+    )
+    with pytest.raises(ConfigError, match=r"^preset '.*typo.yaml': world.n_drone: unknown"):
+        load_config(str(tmp_path / "typo.yaml"), ["world.n_drones=3"])
+    # a value an override set is the override's: no file named
+    with pytest.raises(ConfigError, match=r"^world.n_drones=80: Input should be less"):
+        load_config(str(tmp_path / "big.yaml"), ["world.n_drones=80"])

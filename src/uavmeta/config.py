@@ -972,11 +972,27 @@ def _yaml_problem(err: yaml.YAMLError) -> str:
     return " ".join(str(problem).split()) + where
 
 
+def _leaf_keys(tree: dict, prefix: str = "", depth: int = 0) -> list[str]:
+    """The dotted names of the values (not sections) of a raw tree, three levels deep
+    at most (a config's sections hold fields; a YAML alias that contains itself stops
+    there and is refused by the validation)."""
+    keys = []
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        nested = isinstance(value, dict) and depth < 3
+        keys += _leaf_keys(value, f"{name}.", depth + 1) if nested else [name]
+    return keys
+
+
 def _preset_tree(
-    preset: str, chain: tuple[str, ...] = (), relative_to: Path | None = None
+    preset: str,
+    chain: tuple[str, ...] = (),
+    relative_to: Path | None = None,
+    sources: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """The raw tree of a preset; ``extends: NAME`` lays it over another preset (a
-    relative ``extends: FILE.yaml`` is found beside the file that names it)."""
+    relative ``extends: FILE.yaml`` is found beside the file that names it). `sources`,
+    when given, gets for each dotted field the file whose value wins."""
     path = preset_path(preset, relative_to)
     if str(path.resolve()) in chain:
         raise ConfigError(f"preset {str(path)!r}: extends itself (through {list(chain)})")
@@ -990,6 +1006,11 @@ def _preset_tree(
             "`extends: paper` for the paper's world (docs/extending.md)"
         )
     parent = tree.pop("extends", None)
+    if sources is not None:  # this file first: its values win over the ones it extends
+        bundled = Path(preset).suffix not in (".yaml", ".yml")  # a name, as the user gave it
+        named = preset if bundled else str(path)
+        for key in _leaf_keys(tree):
+            sources.setdefault(key, named)
     if parent is None:
         return tree
     if not isinstance(parent, str):
@@ -999,7 +1020,8 @@ def _preset_tree(
     except ConfigError as err:  # name the file whose `extends:` is wrong
         why = str(err).removeprefix("preset: ")
         raise ConfigError(f"preset {str(path)!r}: extends: {why}") from None
-    return _merge(_preset_tree(parent, (*chain, str(path.resolve())), path.parent), tree)
+    base = _preset_tree(parent, (*chain, str(path.resolve())), path.parent, sources)
+    return _merge(base, tree)
 
 
 def load_config(preset: str = "paper", overrides: list[str] | tuple[str, ...] = ()) -> Config:
@@ -1007,9 +1029,20 @@ def load_config(preset: str = "paper", overrides: list[str] | tuple[str, ...] = 
 
     A preset may start with ``extends: OTHER``: its sections are then laid over
     OTHER's, field by field (OTHER a preset name, or a YAML file found from the folder
-    of the file that extends it).
+    of the file that extends it). A value that is refused is named with the preset file
+    that set it (``preset 'sub/child.yaml': world.n_drones=70: ...``) unless an override
+    set it.
     """
-    return config_from_dict(apply_overrides(_preset_tree(preset), overrides))
+    sources: dict[str, str] = {}
+    tree = _preset_tree(preset, sources=sources)
+    set_here = {item.partition("=")[0].strip() for item in as_overrides(overrides)}
+    try:
+        return config_from_dict(apply_overrides(tree, overrides))
+    except ConfigError as err:
+        field = re.split(r"[=:]", str(err), maxsplit=1)[0]  # the first refused field
+        if field in set_here or field not in sources:
+            raise
+        raise ConfigError(f"preset {sources[field]!r}: {err}") from None
 
 
 # ----------------------------------------------------------------------- meta-training

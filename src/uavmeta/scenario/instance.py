@@ -104,7 +104,8 @@ def _no_unknown_keys(doc: dict, known: tuple[str, ...], where: str = "") -> None
         if key not in known:
             near = difflib.get_close_matches(str(key), known, n=1)
             hint = f"did you mean {near[0]!r}?" if near else f"the keys are {', '.join(known)}"
-            raise InstanceError(f"{where}{key}: unknown key ({hint})")
+            shown = key if isinstance(key, str) and key.isidentifier() else repr(key)
+            raise InstanceError(f"{where}{shown}: unknown key ({hint})")
 
 
 def _integer(x: Any) -> int | None:
