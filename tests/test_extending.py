@@ -237,9 +237,10 @@ def test_a_learner_file_imports_the_modules_beside_it(tmp_path):
         "ALGO = dataclasses.replace(BASE, name='mine')\n"
     )
     assert plugins.load_algorithm(f"{folder / 'learner.py'}:ALGO").name == "mine"
-    # only while the file runs: a file there named like a package the library imports
-    # later (pandas.py, say) must not shadow it
-    assert str(folder) not in sys.path
+    # first only while the file runs, then last: its functions may import helpers later,
+    # but a file there named like an installed package (pandas.py) must not shadow it
+    assert sys.path[-1] == str(folder)
+    sys.path.remove(str(folder))
 
 
 def test_a_learner_file_that_exits_on_import_is_refused_in_one_line(tmp_path):
@@ -300,11 +301,16 @@ def _entropy_per_drone(*args, **kwargs):
     loss, aux = vdrl.ALGO.loss(*args, **kwargs)
     return loss, {**aux, "entropy": aux["v0_parts"]}  # [N] where [] is meant
 
+def _parts_as_a_row(*args, **kwargs):
+    loss, aux = vdrl.ALGO.loss(*args, **kwargs)
+    return loss, {**aux, "v0_parts": aux["v0_parts"][None, :], "v0": aux["v0"][None]}
+
 NOAUX = dataclasses.replace(vdrl.ALGO, name="noaux", loss=_scalar_loss)
 NOCRITIC = dataclasses.replace(vdrl.ALGO, name="nocritic", init=_no_critic)
 NOV0 = dataclasses.replace(vdrl.ALGO, name="nov0", loss=_no_v0)
 RAISES = dataclasses.replace(vdrl.ALGO, name="raises", loss=_raises)
 SHAPE = dataclasses.replace(vdrl.ALGO, name="shape", loss=_entropy_per_drone)
+ROW = dataclasses.replace(vdrl.ALGO, name="row", loss=_parts_as_a_row)
 """
 
 
@@ -335,6 +341,7 @@ def test_a_learner_that_breaks_its_contract_is_named_in_one_line_before_a_run_ex
         ("NOV0", "its update's aux lacks v0"),
         ("RAISES", f"ValueError: my own bug (at {mine}:16 in _raises)"),
         ("SHAPE", "its update's aux entry entropy has shape [2], expected []"),
+        ("ROW", "its update's aux entry v0_parts has shape [1, 2], expected [2]"),
     ):
         line = _train_refusal(tmp_path, f"{mine}:{name}")
         assert line.startswith(f"error: --algo {mine}:{name}: one training iteration fails")

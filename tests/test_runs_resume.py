@@ -661,14 +661,16 @@ def test_the_error_line_of_a_failure_names_its_cause():
 def test_stored_resume_command_points_at_the_run_where_it_is_now():
     from uavmeta.runner.jobs import stored_resume_command
 
+    here = Path.cwd().resolve()  # the run's directory by absolute path: pasted anywhere
     doc = {"kind": "train", "command": "uavmeta train --out=a/b --seeds 2 --set 'x=1 2'"}
     assert stored_resume_command(doc, Path("c d")) == (
-        "uavmeta train --out 'c d' --seeds 2 --set 'x=1 2' --resume"
+        f"uavmeta train --out '{here}/c d' --seeds 2 --set 'x=1 2' --resume"
     )
     doc = {"kind": "meta-train", "command": "uavmeta meta-train --out a --tasks 2"}
-    assert stored_resume_command(doc, Path("z")) == "uavmeta meta-train --out z --tasks 2 --resume"
-    assert stored_resume_command({"kind": "adapt"}, Path("z")) == (
-        "uavmeta adapt ... --out z --resume"
+    want = "uavmeta meta-train --out /z --tasks 2 --resume"
+    assert stored_resume_command(doc, Path("/z")) == want
+    assert stored_resume_command({"kind": "adapt"}, Path("/z")) == (
+        "uavmeta adapt ... --out /z --resume"
     )
 
 
@@ -688,7 +690,7 @@ def test_a_recorded_command_names_its_files_by_absolute_path(tmp_path, monkeypat
     assert recorded_command() == (
         f"uavmeta adapt --algo {root}/mine.py:ALGO --preset {root}/tiny.yaml "
         f"--init={root}/runs/meta --like random --oracle-cache {root}/cache "
-        "--set a=b.yaml --out runs/x"
+        f"--set a=b.yaml --out {root}/runs/x"
     )
     monkeypatch.setattr(sys, "argv", ["uavmeta", "train", "--preset", "paper", "--algo", "iac"])
     assert recorded_command() == "uavmeta train --preset paper --algo iac"

@@ -365,3 +365,25 @@ def test_a_diverged_cell_is_kept_marked_and_not_counted_as_converged(tmp_path, m
     # kept: the same command skips it (it would diverge again) and says so again
     again = _sweep([grid, "--out", out])
     assert again.exit_code == 1 and "2 skipped" in again.stdout, again.output
+
+
+def test_cells_written_when_yaml_read_1e_3_as_text_join_a_table_of_floats(tmp_path):
+    # Before the YAML loader read `1e-3` as a float, a cell's rows held the axis as the
+    # string '1e-3'; such a cell (same identity: the resolved config was a float) must
+    # not break the results table of a grid that adds cells.
+    common = {"algorithms": ["greedy"], "seeds": 1, "iterations": 2, "set": TINY_SET}
+    out = tmp_path / "sweep"
+    first = load_grid(_grid(tmp_path, "a.yaml", grid={"train.actor_lr": [1e-3]}, **common))
+    run_sweep(first, out, executor=in_process_executor, log=lambda _: None)
+    (cell,) = (out / "cells").iterdir()
+    doc = json.loads((cell / "cell.json").read_text())
+    doc["rows"] = [{**r, "train.actor_lr": "1e-3"} for r in doc["rows"]]  # as written then
+    (cell / "cell.json").write_text(json.dumps(doc))
+    (tmp_path / "b.yaml").write_text(
+        "algorithms: [greedy]\nseeds: 1\niterations: 2\n"
+        f"set: {json.dumps(TINY_SET)}\ngrid:\n  train.actor_lr: [1e-3, 1e-2]\n"
+    )
+    doc = run_sweep(load_grid(tmp_path / "b.yaml"), out, executor=in_process_executor, log=print)
+    assert (doc["ran"], doc["skipped"]) == (1, 1)
+    table = pd.read_parquet(out / "results.parquet")
+    assert sorted(table["train.actor_lr"]) == [1e-3, 1e-2]

@@ -43,8 +43,8 @@ def canonical_spec(spec: str) -> str:
 def _module(where: str):
     """The module of a spec's left side: a ``.py`` file (imported under a name derived
     from its absolute path, with its folder first on ``sys.path`` while it runs, as
-    ``python FILE.py`` has it, so that it can import modules beside it) or an importable
-    module name.
+    ``python FILE.py`` has it, so that it can import modules beside it, and last on it
+    afterwards) or an importable module name.
     ValueError when it cannot be, also when importing it raises SystemExit;
     KeyboardInterrupt propagates."""
     if not where.endswith(".py"):
@@ -62,8 +62,9 @@ def _module(where: str):
     module = importlib.util.module_from_spec(module_spec)
     sys.modules[name] = module  # dataclasses and pickling look modules up by name
     # While the file runs its folder comes first on sys.path, as with `python FILE.py`,
-    # so its imports of the modules beside it work; only then: a file there named like
-    # a package the library imports later (pandas.py) must not shadow it.
+    # so its imports of the modules beside it work; afterwards it moves to the end, so
+    # that its functions' own later imports of those modules still work, but a file
+    # there named like a package the library imports later (pandas.py) shadows nothing.
     folder = str(path.parent)
     added = folder not in sys.path
     if added:
@@ -76,6 +77,7 @@ def _module(where: str):
     finally:
         if added and folder in sys.path:
             sys.path.remove(folder)
+            sys.path.append(folder)
     return module
 
 

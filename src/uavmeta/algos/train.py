@@ -283,9 +283,11 @@ def _check_update_aux(name: str, aux, n_drones: int) -> None:
         )
     if missing:
         raise TypeError(f"algo {name!r}: its update's aux lacks {', '.join(missing)} ({said})")
-    for key, expected in want.items():  # a wrong size would fail only when the run ends
+    for key, expected in want.items():  # a wrong shape would fail only when the run ends
         shape = tuple(jnp.shape(aux[key]))
-        if math.prod(shape) != expected.size:  # [1] for [] is fine: the metrics flatten it
+        # a scalar may come as [1] (the metrics flatten it); v0_parts must be [N]
+        fine = math.prod(shape) == 1 if expected.shape == () else shape == expected.shape
+        if not fine:
             raise TypeError(
                 f"algo {name!r}: its update's aux entry {key} has shape {list(shape)}, "
                 f"expected {list(expected.shape)} ({said}, with N = {n_drones})"

@@ -89,6 +89,7 @@ def fail(message: str) -> NoReturn:
 
 
 PATH_OPTIONS = (
+    "--out",
     "--preset",
     "--algo",
     "--init",

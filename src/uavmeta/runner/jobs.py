@@ -456,6 +456,7 @@ def stored_resume_command(doc: dict, path, flag: str = "--resume") -> str:
         argv = shlex.split(command) if command else []
     except ValueError:  # an unbalanced quote in a hand-edited run.json
         argv = []
+    path = Path(path).resolve()  # the command works from any folder
     if not argv:
         return f"uavmeta {doc.get('kind', 'train')} ... --out {shlex.quote(str(path))} {flag}"
     out = []

@@ -411,7 +411,12 @@ def _stored_rows(out: Path, cell: Cell) -> list[dict] | None:
         pd.read_parquet(path.parent / "metrics.parquet", columns=[])
     except Exception:  # noqa: BLE001 - missing, truncated or not Parquet: pyarrow's many errors
         return None
-    return doc.get("rows")
+    rows = doc.get("rows")
+    # The axes as this grid spells them (the identity matched, so they are the same
+    # values): a cell written when YAML read `1e-3` as text must not put a string into
+    # a column of floats.
+    axes = dict(cell.axes)
+    return [{**row, **axes} for row in rows] if isinstance(rows, list) else rows
 
 
 def pending_cells(cells: list[Cell], out) -> list[Cell]:
