@@ -365,6 +365,17 @@ def test_a_diverged_cell_is_kept_marked_and_not_counted_as_converged(tmp_path, m
     # kept: the same command skips it (it would diverge again) and says so again
     again = _sweep([grid, "--out", out])
     assert again.exit_code == 1 and "2 skipped" in again.stdout, again.output
+    # a cell written before sweeps marked divergence is marked from its metrics table
+    (cell,) = [p for p in (out / "cells").iterdir() if p.name.startswith("vdrl")]
+    stored = json.loads((cell / "cell.json").read_text())
+    stored["rows"] = [
+        {k: v for k, v in r.items() if k != "diverged_at"} | {"final_G": 0.0}
+        for r in stored["rows"]
+    ]
+    (cell / "cell.json").write_text(json.dumps(stored))
+    old = _sweep([grid, "--out", out])
+    assert old.exit_code == 1 and "error: 1 cell(s) diverged" in old.stderr, old.output
+    assert pd.read_parquet(out / "results.parquet").query("algo == 'vdrl'")["final_G"].isna().all()
 
 
 def test_cells_written_when_yaml_read_1e_3_as_text_join_a_table_of_floats(tmp_path):

@@ -412,11 +412,36 @@ def _stored_rows(out: Path, cell: Cell) -> list[dict] | None:
     except Exception:  # noqa: BLE001 - missing, truncated or not Parquet: pyarrow's many errors
         return None
     rows = doc.get("rows")
+    if not isinstance(rows, list):
+        return rows
+    if any("diverged_at" not in row for row in rows):  # written before sweeps marked it
+        rows = _marked_diverged(rows, path.parent / "metrics.parquet")
     # The axes as this grid spells them (the identity matched, so they are the same
     # values): a cell written when YAML read `1e-3` as text must not put a string into
     # a column of floats.
     axes = dict(cell.axes)
-    return [{**row, **axes} for row in rows] if isinstance(rows, list) else rows
+    return [{**row, **axes} for row in rows]
+
+
+def _marked_diverged(rows: list[dict], metrics_file: Path) -> list[dict]:
+    """`rows` of a cell written before `cell_rows` marked divergence, marked from the
+    ``nonfinite`` column of its metrics table as `cell_rows` marks them now."""
+    try:
+        table = pd.read_parquet(metrics_file, columns=["seed", "iteration", "nonfinite"])
+    except Exception:  # noqa: BLE001 - a table without the column: nothing to mark by
+        return [{**row, "diverged_at": None} for row in rows]
+    bad = table[table["nonfinite"] != 0]
+    first = bad.groupby("seed")["iteration"].min().to_dict()
+    out = []
+    for row in rows:
+        at = first.get(row.get("seed"))
+        if at is None:
+            out.append({**row, "diverged_at": None})
+        else:
+            out.append(
+                {**row, "diverged_at": int(at), "final_G": math.nan, "convergence_iteration": None}
+            )
+    return out
 
 
 def pending_cells(cells: list[Cell], out) -> list[Cell]:
@@ -557,8 +582,6 @@ def _run_sweep(grid, out: Path, address, executor, log, tensorboard) -> dict:
                 log(f"  [{n_done}/{len(pending)}] failed: {cell.label()}: {text}")
                 continue
             rows[cell.id] = _write_cell(out, cell, result)
-            if (why := diverged_phrase(rows[cell.id])) is not None:
-                log(f"  [{n_done}/{len(pending)}] diverged: {cell.label()}: {why}")
             if tensorboard is not None:
                 from uavmeta.runner.tensorboard import TensorBoardLog
 
@@ -568,6 +591,8 @@ def _run_sweep(grid, out: Path, address, executor, log, tensorboard) -> dict:
                 f"  [{n_done}/{len(pending)}] {cell.label()}: "
                 f"compile {result['compile_s']:.1f} s, run {result['run_s']:.1f} s"
             )
+            if (why := diverged_phrase(rows[cell.id])) is not None:
+                log(f"  [{n_done}/{len(pending)}] diverged: {cell.label()}: {why}")
     done = [c for c in cells if c.id in rows]
     table = pd.DataFrame([r for c in done for r in rows[c.id]])
     diverged = {c.id: why for c in done if (why := diverged_phrase(rows[c.id])) is not None}
