@@ -362,6 +362,10 @@ def test_a_diverged_cell_is_kept_marked_and_not_counted_as_converged(tmp_path, m
     assert good["diverged_at"].isna().all() and good["final_G"].between(0, 1).all()
     doc = json.loads((out / "sweep.json").read_text())
     assert list(doc["diverged"]) == list(bad["cell"].unique())
+    from uavmeta.runner.ray_sweep import sweep_figure
+
+    legend = [t.get_text() for t in sweep_figure(table).axes[0].get_legend().get_texts()]
+    assert sorted(legend) == ["greedy", "vdrl (2 of 2 seeds diverged)"]
     # kept: the same command skips it (it would diverge again) and says so again
     again = _sweep([grid, "--out", out])
     assert again.exit_code == 1 and "2 skipped" in again.stdout, again.output

@@ -56,6 +56,7 @@ __all__ = [
     "ray_executor",
     "run_cell",
     "run_sweep",
+    "sweep_figure",
 ]
 
 CELLS_DIR = "cells"
@@ -479,12 +480,20 @@ def row_label(row, columns) -> str:
 
 
 def plot_sweep(table: pd.DataFrame, path) -> None:
-    """PNG at `path`: final G (mean and 95% interval over seeds, clipped to [0, 1])
-    against the drone count, one panel per preset, one line per algorithm and value of
-    the extra axes."""
+    """PNG at `path` of `sweep_figure`."""
+    from uavmeta._plot import png_bytes
+
+    write_bytes_atomic(png_bytes(sweep_figure(table)), path)
+
+
+def sweep_figure(table: pd.DataFrame):
+    """Matplotlib figure of a sweep's results table: final G (mean and 95% interval over
+    seeds, clipped to [0, 1]) against the drone count, one panel per preset, one line
+    per algorithm and value of the extra axes. Seeds that diverged have no final G: a
+    line's label says how many, and a point whose seeds all diverged is not drawn."""
     from matplotlib.ticker import MaxNLocator
 
-    from uavmeta._plot import new_figure, png_bytes
+    from uavmeta._plot import new_figure
     from uavmeta.stats import G_BOUNDS, mean_ci95
 
     extra = [c for c in table.columns if c not in ROW_COLUMNS]
@@ -498,6 +507,9 @@ def plot_sweep(table: pd.DataFrame, path) -> None:
             label = " ".join(
                 [str(key[0]), *(f"{c}={v}" for c, v in zip(extra, key[1:], strict=True))]
             )
+            n_div = int(grp["diverged_at"].notna().sum()) if "diverged_at" in grp else 0
+            if n_div:
+                label += f" ({n_div} of {len(grp)} seeds diverged)"
             shift = 0.05 * (i - (len(lines) - 1) / 2)  # lines at one N side by side, not on top
             xs, ms, lo, hi = [], [], [], []
             for n, g in grp.groupby("n_drones"):
@@ -522,7 +534,7 @@ def plot_sweep(table: pd.DataFrame, path) -> None:
         ax.set_ylim(*G_BOUNDS)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    write_bytes_atomic(png_bytes(fig), path)
+    return fig
 
 
 def run_sweep(
