@@ -35,6 +35,14 @@ def t_quantile_975(df: int) -> float:
     return float(stdtrit(df, 0.975)) if df >= 1 else math.nan
 
 
+def _half_width95(x: np.ndarray):
+    """``t_{0.975, R-1} * sd / sqrt(R)`` over the first axis of x [R, ...] (R >= 2): the
+    half-width of the 95% Student-t interval of the mean, one formula for `mean_ci95`
+    and `curve_band95`."""
+    r = x.shape[0]
+    return t_quantile_975(r - 1) * np.std(x, axis=0, ddof=1) / math.sqrt(r)
+
+
 def mean_ci95(values, bounds: tuple[float, float] | None = None) -> tuple[float, float, float]:
     """``(mean, lo, hi)``: the mean of a sample [S] and its 95% Student-t interval.
 
@@ -55,7 +63,7 @@ def mean_ci95(values, bounds: tuple[float, float] | None = None) -> tuple[float,
     if x.size < 2:
         lo = hi = m
     else:
-        half = t_quantile_975(x.size - 1) * float(np.std(x, ddof=1)) / math.sqrt(x.size)
+        half = float(_half_width95(x))
         lo, hi = m - half, m + half
     if bounds is not None:
         a, b = (float(v) for v in bounds)
@@ -73,10 +81,9 @@ def curve_band95(curves, bounds: tuple[float, float] | None = None):
     measurable, so a plot draws no band)."""
     c = np.asarray(curves, dtype=float)
     mean = c.mean(0)
-    r = c.shape[0]
-    if r < 2:
+    if c.shape[0] < 2:
         return mean, None, None
-    half = t_quantile_975(r - 1) * c.std(0, ddof=1) / math.sqrt(r)
+    half = _half_width95(c)
     lo, hi = mean - half, mean + half
     if bounds is not None:
         lo, hi = np.clip(lo, *bounds), np.clip(hi, *bounds)

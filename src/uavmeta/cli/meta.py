@@ -26,6 +26,7 @@ from uavmeta.cli._app import (
     output_path,
     plural,
     preset_help,
+    recorded_command,
     tensorboard_log,
 )
 
@@ -63,12 +64,6 @@ FromRunPresetOpt = Annotated[
 # networks' shapes and the tasks.
 ADAPT_MAY_SET = ("train", "run")
 """The sections `adapt --init RUN` (or `--like RUN`) may change: the run fixes the rest."""
-
-
-def _command_line() -> str:
-    from uavmeta.cli._app import recorded_command
-
-    return recorded_command()
 
 
 def _check_out_writable(out: Path, force: bool, resume: bool) -> None:
@@ -127,7 +122,7 @@ def _launch(
     """Run `meta_train_run`, `pretrain_run` or `adapt_run` as the command line does: the
     run.json info (preset, overrides, command, then the entries of `info`), the progress
     bar and the resume command; `kw` go to `fn` as they are."""
-    command = _command_line()
+    command = recorded_command()
     return _run(
         fn,
         cfg,

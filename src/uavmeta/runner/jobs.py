@@ -60,6 +60,7 @@ __all__ = [
     "incomplete_refusal",
     "new_run_doc",
     "open_for_resume",
+    "package_versions",
     "read_run_json",
     "release_run_dir",
     "require_entries",
@@ -123,8 +124,9 @@ class Job:
     inputs: Callable[[int], Any] | None = None
 
 
-def environment_info() -> dict:
-    """Package versions and the platform, recorded in every run.json and checkpoint."""
+def package_versions() -> dict[str, str | None]:
+    """Installed versions of uavmeta and the packages its numbers depend on (None for
+    one that is not installed)."""
     from importlib import metadata
 
     versions = {}
@@ -133,8 +135,13 @@ def environment_info() -> dict:
             versions[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
             versions[dist] = None
+    return versions
+
+
+def environment_info() -> dict:
+    """Package versions and the platform, recorded in every run.json and checkpoint."""
     return {
-        "versions": versions,
+        "versions": package_versions(),
         "platform": {
             "python": platform.python_version(),
             "system": platform.platform(),
@@ -524,7 +531,7 @@ def _with_versions_of_this_resume(doc: dict, out: Path) -> dict:
     """run.json `doc` of a run about to resume, with ``resumed_with`` listing this
     process's package versions when they differ from the ones it started with (a note
     on stderr says which): bit-for-bit resume holds with the same software only."""
-    versions = environment_info()["versions"]
+    versions = package_versions()  # not the platform: jax.devices() and /proc need not run
     started = doc.get("versions")
     if not isinstance(started, dict) or started == versions:
         return doc

@@ -617,9 +617,7 @@ def _run_sweep(grid, out: Path, address, executor, log, tensorboard) -> dict:
         "address": address or "local",
         "wall_s": time.perf_counter() - t0,
     }
-    if not table.empty:
-        if "diverged_at" not in table:  # cells written before the column existed
-            table["diverged_at"] = None
+    if not table.empty:  # every row has diverged_at: `cell_rows`, or `_marked_diverged`
         for col in ("convergence_iteration", "diverged_at"):
             table[col] = table[col].astype("Int64")
         write_bytes_atomic(parquet_bytes(table), out / RESULTS)
