@@ -73,7 +73,13 @@ __all__ = [
 
 
 class ConfigError(ValueError):
-    """A configuration value, preset or override that cannot be used."""
+    """A configuration value, preset or override that cannot be used. ``field``: the
+    dotted name of the first field the validation refused (None when the error is not
+    about one field)."""
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        super().__init__(message)
+        self.field = field
 
 
 def _holds_numbers(annotation: Any) -> bool:
@@ -850,7 +856,8 @@ def config_from_dict(tree: dict[str, Any]) -> Config:
     try:
         return Config.model_validate(_yaml_floats(tree))
     except ValidationError as err:
-        raise ConfigError(_format_validation_error(err)) from None
+        first = ".".join(str(x) for x in err.errors()[0]["loc"]) or None
+        raise ConfigError(_format_validation_error(err), field=first) from None
     except RecursionError:  # a YAML alias that contains itself
         raise ConfigError("config: nested too deeply (a YAML alias refers to itself?)") from None
 
@@ -1039,10 +1046,9 @@ def load_config(preset: str = "paper", overrides: list[str] | tuple[str, ...] = 
     try:
         return config_from_dict(apply_overrides(tree, overrides))
     except ConfigError as err:
-        field = re.split(r"[=:]", str(err), maxsplit=1)[0]  # the first refused field
-        if field in set_here or field not in sources:
+        if err.field is None or err.field in set_here or err.field not in sources:
             raise
-        raise ConfigError(f"preset {sources[field]!r}: {err}") from None
+        raise ConfigError(f"preset {sources[err.field]!r}: {err}", field=err.field) from None
 
 
 # ----------------------------------------------------------------------- meta-training

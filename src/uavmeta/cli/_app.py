@@ -104,7 +104,7 @@ PATH_OPTIONS = (
 def _absolute_value(option: str, value: str) -> str:
     """`value` of `option` with its path made absolute; a name stays as it is."""
     if option == "--algo":  # FILE.py:NAME, or a library name or package.module:NAME
-        where, sep, name = value.rpartition(":")
+        where, _, name = value.rpartition(":")
         return f"{Path(where).expanduser().resolve()}:{name}" if where.endswith(".py") else value
     if option == "--preset" and not value.endswith((".yaml", ".yml")):
         return value  # a bundled preset's name
@@ -137,11 +137,11 @@ def check_seed(option: str, seed: int, count: int = 1, limit: int = SEED_LIMIT) 
     """`fail` unless seeds ``seed .. seed + count - 1`` all lie in 0..limit-1 (0..2**32-1
     by default: `uavmeta.config.SEED_LIMIT`); return `seed`. option: the flag named in
     the message (``--seed``, ``--seed-base``)."""
+    last = "2**32-1" if limit == SEED_LIMIT else str(limit - 1)
     if not 0 <= seed < limit:
-        last = "2**32-1" if limit == SEED_LIMIT else str(limit - 1)
         fail(f"{option}: must be in 0..{last}, got {seed}")
-    if seed + count > SEED_LIMIT:
-        fail(f"{option}: {seed} with {count} seeds runs past the last seed, 2**32-1")
+    if seed + count > limit:
+        fail(f"{option}: {seed} with {count} seeds runs past the last seed, {last}")
     return seed
 
 

@@ -173,10 +173,12 @@ class UavmetaAEC(AECEnv):
         self.truncations = {a: False for a in self.agents}
         self.infos = {a: {} for a in self.agents}
         self._routes = {a: [] for a in self.agents}
-        self._observations = {a: self._home_obs(a) for a in self.agents}
+        home = self._home_obs()  # the same for every drone: computed once per reset
+        self._observations = {a: {k: v.copy() for k, v in home.items()} for a in self.agents}
         self._select(obs)
 
-    def _home_obs(self, agent) -> dict:
+    def _home_obs(self) -> dict:
+        """The observation of a drone at O at time 0 that has not decided yet."""
         n_loc = self.n_clusters + 1
         t = self.params.mission_time  # at O (location C) at time 0, before any flight
         state = drone_state(n_loc - 1, jnp.zeros((), t.dtype), 0, t, n_loc, self.params.max_steps)
