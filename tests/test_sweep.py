@@ -70,6 +70,16 @@ def _sweep(args):
         ({"algorithms": ["vdrl"], "seeds": True}, "seeds=true: expected a number"),
         ({"algorithms": ["vdrl"], "seeds": [0, False]}, "seeds[1]=false: expected a number"),
         ({"algorithms": ["vdrl"], "n_drones": [True]}, "n_drones[0]=true: expected a number"),
+        # one cell twice would train twice and count its seeds twice in the table
+        ({"algorithms": ["vdrl"], "presets": ["paper", "paper"]}, "lists a preset twice"),
+        (
+            {"algorithms": ["vdrl"], "grid": {"train.actor_lr": [0.1, 0.1]}},
+            "grid.train.actor_lr=[0.1, 0.1]: lists a value twice",
+        ),
+        (  # two spellings of one value: only the resolved configs tell
+            {"algorithms": ["vdrl"], "set": TINY_SET, "grid": {"world.area_radius": [3e3, 3000]}},
+            "resolve to the same config",
+        ),
     ],
 )
 def test_bad_grids_exit_2_with_one_line_naming_the_key(tmp_path, entries, expected):
@@ -257,6 +267,32 @@ def test_an_address_where_nothing_listens_is_refused_at_once(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.parametrize("address", ["garbage", "127.0.0.1", "127.0.0.1:abc", ""])
+def test_an_address_that_is_not_host_port_is_refused_before_anything_is_written(tmp_path, address):
+    grid = _grid(tmp_path, algorithms=["greedy"], seeds=1, iterations=2, set=TINY_SET)
+    res = _sweep([grid, "--address", address, "--out", tmp_path / "runs" / "out"])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert lines == [
+        f"error: --address {address!r}: expected HOST:PORT of a Ray head "
+        "(or ray://HOST:PORT, or auto)"
+    ], lines
+    assert not (tmp_path / "runs").exists()
+
+
+def test_ray_address_names_the_cluster_when_no_address_is_given(tmp_path, monkeypatch):
+    # Ray's own variable (set in a Ray Job's entrypoint): joined, not fought with a
+    # local instance's num_cpus, and named in the refusal
+    grid = _grid(tmp_path, algorithms=["greedy"], seeds=1, iterations=2, set=TINY_SET)
+    address = f"127.0.0.1:{_unused_port()}"
+    monkeypatch.setenv("RAY_ADDRESS", address)
+    res = _sweep([grid, "--out", tmp_path / "runs" / "out"])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: RAY_ADDRESS '{address}': "), lines
+    assert not (tmp_path / "runs").exists()
+
+
 def test_a_stopped_sweep_shuts_its_executor_and_prints_the_command_that_continues(
     tmp_path, monkeypatch
 ):
@@ -402,3 +438,28 @@ def test_cells_written_when_yaml_read_1e_3_as_text_join_a_table_of_floats(tmp_pa
     assert (doc["ran"], doc["skipped"]) == (1, 1)
     table = pd.read_parquet(out / "results.parquet")
     assert sorted(table["train.actor_lr"]) == [1e-3, 1e-2]
+
+
+def test_a_cell_folder_without_cell_json_trains_again_and_a_held_one_fails_alone(tmp_path):
+    out = tmp_path / "sweep"
+    spec = _grid(
+        tmp_path, algorithms=["greedy"], n_drones=[1, 2], seeds=1, iterations=2, set=TINY_SET
+    )
+    grid = load_grid(spec)
+    run_sweep(grid, out, executor=in_process_executor, log=lambda _: None)
+    one, two = sorted((out / "cells").iterdir())
+    finished = (one / "metrics.parquet").read_bytes()
+    (one / "cell.json").unlink()  # an unfinished cell folder of this sweep
+    doc = run_sweep(grid, out, executor=in_process_executor, log=lambda _: None)
+    assert (doc["ran"], doc["skipped"], doc["failed"]) == (1, 1, {})
+    assert (one / "cell.json").is_file() and (one / "metrics.parquet").read_bytes() == finished
+
+    (one / "cell.json").unlink()
+    (two / "cell.json").unlink()
+    lines = []
+    with another_process_holding(one):  # not this sweep's to replace: that cell fails
+        doc = run_sweep(grid, out, executor=in_process_executor, log=lines.append)
+    assert doc["ran"] == 1 and list(doc["failed"]) == [one.name], doc
+    assert any("failed" in line and "in use by another uavmeta process" in line for line in lines)
+    assert (two / "cell.json").is_file() and not (one / "cell.json").exists()
+    assert len(pd.read_parquet(out / "results.parquet")) == 1

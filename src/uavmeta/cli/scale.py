@@ -56,7 +56,7 @@ def sweep_cmd(
     Finished cells (OUT/cells/) are skipped when the same command runs again, so an
     interrupted sweep continues where it stopped.
     """
-    from uavmeta.runner.ray_session import RayUnavailable, check_address
+    from uavmeta.runner.ray_session import RayUnavailable, check_address, resolve_address
     from uavmeta.runner.ray_sweep import (
         SweepError,
         expand_cells,
@@ -85,7 +85,7 @@ def sweep_cmd(
             "folder; name a new folder or an earlier sweep's"
         )
     todo = pending_cells(cells, out)
-    if address is None and todo:
+    if resolve_address(address)[0] is None and todo:  # a local instance: this machine's memory
         _check_sweep_memory(todo, grid_file)
     from uavmeta.runner.jobs import RunError, signal_name
     from uavmeta.runner.loop import stop_raises

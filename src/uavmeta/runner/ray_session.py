@@ -8,7 +8,8 @@ Two ways to run:
 - no address: a local Ray instance is started for the command (``num_cpus=2``, no
   dashboard) and stopped when it ends. It is kept on the loopback interface: Ray would
   otherwise register the machine's first network address and talk to itself through it.
-- an address (``HOST:PORT`` of a running head, or ``auto``): the command joins that
+- an address (``HOST:PORT`` of a running head, or ``auto``; without one, Ray's own
+  ``RAY_ADDRESS`` variable when it is set, as in a Ray Job's entrypoint): the command joins that
   cluster as a driver and leaves it running when it ends. A head on this machine's
   loopback (``127.0.0.1:PORT``, started with ``--node-ip-address=127.0.0.1``) is joined
   through loopback too, with token authentication when ``~/.ray/auth_token`` exists (as
@@ -29,7 +30,14 @@ import pickle
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["RayUnavailable", "check_address", "ray_session", "serialized_size", "worker_env"]
+__all__ = [
+    "RayUnavailable",
+    "check_address",
+    "ray_session",
+    "resolve_address",
+    "serialized_size",
+    "worker_env",
+]
 
 LOCAL_NUM_CPUS = 2
 """CPUs of the local instance a command starts when no address is given."""
@@ -57,19 +65,34 @@ def worker_env() -> dict[str, str]:
     return env
 
 
+def resolve_address(address: str | None) -> tuple[str | None, str]:
+    """The cluster a command joins and where it was named: `address` (``--address``)
+    when given, else Ray's ``RAY_ADDRESS`` variable when set and not empty, else
+    ``(None, "--address")``, a local instance. Ray's ``ray.init`` reads ``RAY_ADDRESS``
+    by itself, and refuses a local instance's ``num_cpus`` when it is set."""
+    if address is not None:
+        return address, "--address"
+    return os.environ.get("RAY_ADDRESS") or None, "RAY_ADDRESS"
+
+
 def check_address(address: str | None, timeout: float = CONNECT_TIMEOUT_S) -> None:
-    """Raise `RayUnavailable` (one line naming ``--address`` and the value) unless the
-    head at `address` (``HOST:PORT`` or ``ray://HOST:PORT``) accepts a TCP connection
-    within `timeout` seconds. None, ``auto`` and an address without a port are left to
-    Ray. ``ray.init`` has no timeout of its own: given a port where nothing listens it
+    """Raise `RayUnavailable` (one line naming ``--address``, or ``RAY_ADDRESS`` when
+    `address` is None and that names the cluster, and the value) unless the head at the
+    address (``HOST:PORT`` or ``ray://HOST:PORT``) accepts a TCP connection within
+    `timeout` seconds, or when it is not of that form. No address and ``auto`` are left
+    to Ray. ``ray.init`` has no timeout of its own: given a port where nothing listens it
     retries for minutes, deaf to SIGTERM."""
     import socket
 
-    if address is None:
+    address, flag = resolve_address(address)
+    if address is None or address == "auto":
         return
     host, sep, port = address.removeprefix("ray://").rpartition(":")
-    if not sep or not port.isdigit():
-        return
+    if not sep or not host or not port.isdigit():
+        # Ray would fail on it only after the command has started writing
+        raise RayUnavailable(
+            f"{flag} {address!r}: expected HOST:PORT of a Ray head (or ray://HOST:PORT, or auto)"
+        )
     host = host.strip("[]")
     try:
         socket.create_connection((host, int(port)), timeout=timeout).close()
@@ -79,7 +102,7 @@ def check_address(address: str | None, timeout: float = CONNECT_TIMEOUT_S) -> No
         else:
             why = err.strerror or str(err)
         raise RayUnavailable(
-            f"--address {address!r}: cannot reach a Ray head there ({why}); start one "
+            f"{flag} {address!r}: cannot reach a Ray head there ({why}); start one "
             "with `ray start --head` or check HOST:PORT"
         ) from None
 
@@ -92,9 +115,12 @@ def _is_loopback(address: str) -> bool:
 @contextlib.contextmanager
 def ray_session(address: str | None = None, num_cpus: int = LOCAL_NUM_CPUS) -> Iterator:
     """Yield the `ray` module, connected: to a new local instance when `address` is None
-    (stopped on exit), else to the cluster at `address` (left running on exit). Inside
-    an already connected process (a test, a notebook) the connection is reused and left
-    open. Raises `RayUnavailable` when Ray is missing or the address does not answer."""
+    and ``RAY_ADDRESS`` is not set (stopped on exit), else to the cluster at the address
+    (`resolve_address`; left running on exit). Inside an already connected process (a
+    test, a notebook) the connection is reused and left open. Raises `RayUnavailable`
+    when Ray is missing or the address does not answer."""
+    check_address(address)  # named as given: --address, or RAY_ADDRESS
+    address, flag = resolve_address(address)
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     if address is None or _is_loopback(address):
         # Resolve "this node" to 127.0.0.1 rather than the first network interface, so
@@ -107,7 +133,6 @@ def ray_session(address: str | None = None, num_cpus: int = LOCAL_NUM_CPUS) -> I
         # for a head on this machine, follow what the head did.
         if (Path.home() / ".ray" / "auth_token").is_file():
             os.environ["RAY_AUTH_MODE"] = "token"
-    check_address(address)
     try:
         import ray
     except ModuleNotFoundError:
@@ -143,7 +168,7 @@ def ray_session(address: str | None = None, num_cpus: int = LOCAL_NUM_CPUS) -> I
         ray.shutdown()
         where = "a local Ray instance" if address is None else f"the Ray cluster at {address!r}"
         text = " ".join(str(err).split())[:200]
-        raise RayUnavailable(f"--address: cannot connect to {where} ({text})") from None
+        raise RayUnavailable(f"{flag}: cannot connect to {where} ({text})") from None
     except BaseException:  # a stop while Ray starts: stop what it started so far
         ray.shutdown()
         raise

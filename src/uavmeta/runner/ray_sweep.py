@@ -30,6 +30,7 @@ import hashlib
 import itertools
 import json
 import math
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -125,6 +126,14 @@ class SweepGrid(BaseModel):
             raise ValueError(f"={seeds}: seeds must be distinct integers in 0..2**32-1")
         return seeds
 
+    @field_validator("presets")
+    @classmethod
+    def _distinct_presets(cls, presets: list[str]) -> list[str]:
+        # a repeated cell would train twice and count its seeds twice in the table
+        if len(set(presets)) != len(presets):
+            raise ValueError(f"={presets}: lists a preset twice")
+        return presets
+
     @field_validator("n_drones")
     @classmethod
     def _distinct_counts(cls, counts):
@@ -147,6 +156,9 @@ class SweepGrid(BaseModel):
                 raise ValueError(f".{key}: expected a dotted config field (section.field)")
             if not values:
                 raise ValueError(f".{key}: give at least one value")
+            spelled = [json.dumps(v, sort_keys=True) for v in values]
+            if len(set(spelled)) != len(spelled):
+                raise ValueError(f".{key}={values}: lists a value twice")
         return grid
 
     _folder: Path | None = PrivateAttr(default=None)
@@ -255,7 +267,8 @@ def expand_cells(grid: SweepGrid) -> list[Cell]:
     from uavmeta.config import ConfigError, load_config
 
     axes = list(grid.grid.items())
-    cells = []
+    cells: list[Cell] = []
+    by_id: dict[str, Cell] = {}
     for preset, algo in itertools.product(grid.presets, grid.algorithms):
         source = _from(grid._folder, preset)  # `preset` as the grid gives it names the cell
         try:
@@ -285,6 +298,13 @@ def expand_cells(grid: SweepGrid) -> list[Cell]:
                     config=cfg.model_dump(mode="json"),
                 )
             )
+            # Two spellings of one value (3000.0 and 3e3, 1 and 1.0, a preset by name and
+            # by file) make one cell twice: it would train twice and count double.
+            if (twin := by_id.setdefault(cells[-1].id, cells[-1])) is not cells[-1]:
+                raise SweepError(
+                    f"cells {twin.label()!r} and {cells[-1].label()!r} resolve to the same "
+                    "config: a sweep trains each config once; remove one of the values"
+                )
     return cells
 
 
@@ -363,7 +383,7 @@ def cell_rows(cell: Cell, result: dict) -> list[dict]:
 
 def _write_cell(out: Path, cell: Cell, result: dict) -> list[dict]:
     """Write ``out/cells/<id>/`` atomically (cell.json, metrics.parquet); return its rows."""
-    from uavmeta.runner.jobs import create_run_dir, release_run_dir
+    from uavmeta.runner.jobs import create_run_dir, in_use, release_run_dir
     from uavmeta.runner.metrics import metrics_table
 
     rows = cell_rows(cell, result)
@@ -382,8 +402,13 @@ def _write_cell(out: Path, cell: Cell, result: dict) -> list[dict]:
         "cell.json": json_bytes(doc, default=str),
         "metrics.parquet": parquet_bytes(metrics_table(result["metrics"], cell.seeds)),
     }
-    create_run_dir(out / CELLS_DIR / cell.id, files, force=True)
-    release_run_dir(out / CELLS_DIR / cell.id)  # written whole: a grid's cells hold no fds
+    target = out / CELLS_DIR / cell.id
+    if target.is_dir() and not (target / "cell.json").exists() and not in_use(target):
+        # The folder is this cell's (its id names it) but not finished: without its
+        # cell.json, `create_run_dir` would not know it as ours and refuse it forever.
+        shutil.rmtree(target)
+    create_run_dir(target, files, force=True)
+    release_run_dir(target)  # written whole: a grid's cells hold no fds
     return rows
 
 
@@ -549,17 +574,18 @@ def run_sweep(
     """Run every cell of `grid` not already finished in `out`, then merge.
 
     `executor(cells)` yields ``(cell, result or exception)`` as cells finish; the
-    default, `ray_executor` of `address` (a running cluster ``HOST:PORT``, or None for a
-    local instance started and stopped for the sweep), runs them as Ray tasks;
-    `in_process_executor` runs them here, one after the other. Ray is not contacted when
-    every cell is already done. Each finished cell is written at once; a failed one is
-    reported and left for the next run. With `tensorboard` (a folder), each cell that
-    runs is also logged there as it finishes, in ``<cell id>/`` (its metrics.parquet as
-    TensorBoard scalars: `uavmeta.runner.tensorboard.TensorBoardLog.log`, the mean over
-    seeds per iteration); skipped cells were logged when they ran and are not logged
-    again. `log` receives one line per event. Returns the
-    sweep document (also ``OUT/sweep.json``, without ``table``): counts of cells ran,
-    skipped and failed, the paths written, the wall time and the merged ``table``.
+    default, `ray_executor` of `address` (a running cluster ``HOST:PORT``, or None for
+    ``RAY_ADDRESS`` when set, else a local instance started and stopped for the sweep),
+    runs them as Ray tasks; `in_process_executor` runs them here, one after the other.
+    Ray is not contacted when every cell is already done. Each finished cell is written
+    at once; a failed one is reported and left for the next run. With `tensorboard` (a
+    folder), each cell that runs is also logged there as it finishes, in ``<cell id>/``
+    (its metrics.parquet as TensorBoard scalars:
+    `uavmeta.runner.tensorboard.TensorBoardLog.log`, the mean over seeds per iteration);
+    skipped cells were logged when they ran and are not logged again. `log` receives one
+    line per event. Returns the sweep document (also ``OUT/sweep.json``, without
+    ``table``): counts of cells ran, skipped and failed, the paths written, the wall
+    time and the merged ``table``.
     """
     from uavmeta.runner.jobs import run_dir_lock
 
@@ -570,6 +596,9 @@ def run_sweep(
 
 
 def _run_sweep(grid, out: Path, address, executor, log, tensorboard) -> dict:
+    from uavmeta.runner.jobs import RunError
+    from uavmeta.runner.ray_session import resolve_address
+
     cells = expand_cells(grid)
     t0 = time.perf_counter()
     rows: dict[str, list[dict]] = {}
@@ -593,7 +622,12 @@ def _run_sweep(grid, out: Path, address, executor, log, tensorboard) -> dict:
                 failed[cell.id] = text
                 log(f"  [{n_done}/{len(pending)}] failed: {cell.label()}: {text}")
                 continue
-            rows[cell.id] = _write_cell(out, cell, result)
+            try:
+                rows[cell.id] = _write_cell(out, cell, result)
+            except RunError as err:  # e.g. another process holds the folder: this cell only
+                failed[cell.id] = str(err)
+                log(f"  [{n_done}/{len(pending)}] failed: {cell.label()}: {err}")
+                continue
             if tensorboard is not None:
                 from uavmeta.runner.tensorboard import TensorBoardLog
 
@@ -614,7 +648,7 @@ def _run_sweep(grid, out: Path, address, executor, log, tensorboard) -> dict:
         "skipped": len(cells) - len(pending),
         "failed": failed,
         "diverged": diverged,
-        "address": address or "local",
+        "address": resolve_address(address)[0] or "local",
         "wall_s": time.perf_counter() - t0,
     }
     if not table.empty:  # every row has diverged_at: `cell_rows`, or `_marked_diverged`
@@ -643,7 +677,8 @@ def in_process_executor(cells: list[Cell]):
 
 def ray_executor(address: str | None):
     """An executor (see `run_sweep`) that runs every cell as a Ray task of one CPU on
-    the cluster at `address` (None: a local instance, started and stopped here) and
+    the cluster at `address` (None: ``RAY_ADDRESS`` when set, else a local instance,
+    started and stopped here) and
     yields cells as they finish. Ctrl-C cancels the tasks still running."""
     from uavmeta.runner.ray_session import ray_session
 
