@@ -214,3 +214,73 @@ def test_evaluate_of_an_unfinished_decentralised_run_suggests_force_not_resume(t
     line = res.stderr.strip()
     assert "--resume" not in line, line
     assert line.endswith(f"uavmeta train --algo vdrl --decentralised --out {run} --force"), line
+    # the same command again without --force: its advice is --force too
+    args = ["--decentralised", "--seeds", 1, "--out", run]
+    res = _train(args + [a for t in TINY for a in ("--set", t)])
+    assert res.exit_code == 2, res.output
+    line = res.stderr.strip()
+    assert "--resume" not in line and "decentralised run" in line and "--force" in line, line
+
+
+class _FakeRayError(Exception):
+    """Stands for ray.exceptions.RayError (ActorDiedError and kin) in `_DyingRay`."""
+
+
+class _DyingRay:
+    """A `ray` stand-in whose actors run in this process, and whose drone 1 dies on its
+    second update, as a learner process killed mid-run (kill -9) or a stopped head."""
+
+    exceptions = type("exceptions", (), {"RayError": _FakeRayError})
+
+    def __init__(self):
+        self.updates = 0
+
+    def remote(self, **_):
+        fake = self
+
+        class Handle:
+            def __init__(self, obj):
+                self.obj = obj
+
+            def __getattr__(self, method):
+                def remote(*args):
+                    def get():
+                        if method == "update" and self.obj.drone == 1:
+                            fake.updates += 1
+                            if fake.updates == 2:
+                                raise _FakeRayError("The actor died unexpectedly.")
+                        return getattr(self.obj, method)(*args)
+
+                    return get
+
+                return type("Method", (), {"remote": staticmethod(remote)})
+
+        return lambda cls: type("Actor", (), {"remote": staticmethod(lambda *a: Handle(cls(*a)))})
+
+    def get(self, ref):
+        return ref()
+
+    def kill(self, actor):
+        raise _FakeRayError("the actor is dead already")  # close() must not mind
+
+
+def test_a_lost_learner_fails_in_one_line_and_marks_the_run_failed(tmp_path, monkeypatch):
+    import contextlib
+    import json
+
+    from uavmeta.runner import decentral
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setattr(
+        decentral, "ray_session", lambda address: contextlib.nullcontext(_DyingRay())
+    )
+    run = tmp_path / "run"
+    args = ["--decentralised", "--seeds", 1, "--quiet", "--out", run]
+    res = _train(args + [a for t in TINY for a in ("--set", t)])
+    assert res.exit_code == 1, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith("error: the learner of drone 1 failed in 'update' ("), lines
+    assert "The actor died unexpectedly." in lines[0] and lines[0].endswith(" --force"), lines
+    doc = json.loads((run / "run.json").read_text())
+    assert doc["status"] == "failed" and "actor died" in doc["error"], doc

@@ -170,13 +170,19 @@ def _existing_out_advice(out: Path) -> str:
     if not (out / "run.json").exists():  # an empty folder (or one with only a .lock)
         return "it holds no run: pass --force to use it, or name a new folder"
     try:
-        status = json.loads((out / "run.json").read_text()).get("status")
+        doc = json.loads((out / "run.json").read_text())
+        status, decentralised = doc.get("status"), doc.get("decentralised") is True
     except (OSError, ValueError, AttributeError):
-        status = None
+        status, decentralised = None, False
     if status == "complete":
         return "it holds a complete run: pass --force to replace it, or name a new folder"
     if status == "diverged":
         return f"it holds a run that diverged: {DIVERGED_ADVICE}, or name a new folder"
+    if decentralised:  # no checkpoint to continue from
+        return (
+            "it holds an unfinished decentralised run, which keeps no checkpoint: pass "
+            "--force to start it again, or name a new folder"
+        )
     return "pass --resume to continue it or --force to replace it"
 
 

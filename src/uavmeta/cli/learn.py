@@ -264,7 +264,7 @@ def _train_decentralised(
     if resume:
         fail("--resume: decentralised runs keep no checkpoint; rerun with --force")
     from uavmeta.algos.decentral import check_decomposable
-    from uavmeta.runner.decentral import train_decentralised
+    from uavmeta.runner.decentral import LearnerLost, train_decentralised
     from uavmeta.runner.jobs import NonFiniteError, RunError, read_run_json, signal_name
     from uavmeta.runner.ray_session import RayUnavailable, check_address
 
@@ -308,6 +308,13 @@ def _train_decentralised(
             raise typer.Exit(code=128 + signum) from None
         except NonFiniteError as err:
             print(f"error: {err}", file=sys.stderr)
+            raise typer.Exit(code=1) from None
+        except LearnerLost as err:
+            print(
+                f"error: {err}; {out} is marked failed; decentralised runs keep no "
+                f"checkpoint, so start it again with: {command} --force",
+                file=sys.stderr,
+            )
             raise typer.Exit(code=1) from None
     s, c = doc["summary"], doc["comms_per_iteration"]
     lo, hi = s["final_G_ci95"]

@@ -40,8 +40,10 @@ import pandas as pd
 from uavmeta._io import json_bytes, parquet_bytes, write_bytes_atomic, write_json_atomic
 from uavmeta.runner.jobs import (
     NonFiniteError,
+    _mark_failed,
     check_replaceable,
     create_run_dir,
+    error_line,
     new_run_doc,
     release_run_dir,
 )
@@ -49,6 +51,7 @@ from uavmeta.runner.ray_session import ray_session, serialized_size
 
 __all__ = [
     "DroneLearner",
+    "LearnerLost",
     "actor_param_count",
     "comms_formulas",
     "comms_sizes",
@@ -141,6 +144,11 @@ class _InProcess:
         self.drones = []
 
 
+class LearnerLost(RuntimeError):
+    """A drone's learner actor died or became unreachable (its process was killed, its
+    node or the head stopped) or raised: one line naming the drone and Ray's error."""
+
+
 class _OnRay:
     """Drone learners as Ray actors (no CPU reserved: they wait most of the time)."""
 
@@ -154,11 +162,22 @@ class _OnRay:
             getattr(d, method).remote(*args)
             for d, args in zip(self.drones, args_per_drone, strict=True)
         ]
-        return self.ray.get(refs)
+        out = []
+        for drone, ref in enumerate(refs):  # one by one, to name the drone that failed
+            try:
+                out.append(self.ray.get(ref))
+            except self.ray.exceptions.RayError as err:
+                raise LearnerLost(
+                    f"the learner of drone {drone} failed in {method!r} ({error_line(err)})"
+                ) from None
+        return out
 
     def close(self):
         for d in self.drones:
-            self.ray.kill(d)
+            try:
+                self.ray.kill(d)
+            except Exception:  # noqa: BLE001 - a dead actor or head: nothing left to stop
+                pass
         self.drones = []
 
 
@@ -275,7 +294,8 @@ def train_decentralised(
     `--force` may not replace raises `uavmeta.runner.jobs.RunError` before Ray starts.
     Needs VD-RL's wall-time credit (ValueError naming the field otherwise). A NaN or inf
     raises `NonFiniteError`; Ctrl-C leaves run.json ``interrupted`` (no resume: rerun
-    with --force). Returns the run.json document.
+    with --force); a learner that dies or a head that stops raises `LearnerLost`, and
+    any error leaves run.json ``failed``. Returns the run.json document.
     """
     from uavmeta.algos.decentral import check_decomposable, combine_drone_aux, make_world
     from uavmeta.algos.networks import net_spec
@@ -384,6 +404,12 @@ def train_decentralised(
     except KeyboardInterrupt:
         if created:
             write_json_atomic({**doc, "status": "interrupted"}, out / "run.json")
+        raise
+    except NonFiniteError:
+        raise  # run.json says diverged already
+    except Exception as err:  # a lost learner, a full disk: never left "running" ever after
+        if created:
+            _mark_failed(doc, out, err, 0)
         raise
     finally:
         if bar is not None:
