@@ -24,6 +24,10 @@ from uavmeta.reproduce import QUICK, PartError, reproduce
 from uavmeta.reproduce.names import FIGURE_LABELS
 from uavmeta.reproduce.report import Claim, claims, render
 from uavmeta.reproduce.stats import (
+    clustered_gain,
+    clustered_quadratic,
+    clustered_slope,
+    clustered_speedup,
     interval,
     paired_gain,
     paired_speedup,
@@ -324,6 +328,94 @@ def test_claim_rule_on_a_decreasing_trend():
     assert c.value_agrees() == "n/a" and c.direction_agrees() == "yes"
     c = Claim("concave", "f", None, _iv(-0.1, -0.2, 0.01), "x", -1)
     assert c.direction_agrees() == "no"
+
+
+def _sweep_table(n_tasks=3, ns=(1, 2, 3, 4)):
+    """A `drone_sweep`-shaped table: every learner on the same tasks for every N, with a
+    task effect shared across N (what makes the rows of one task dependent)."""
+    rng = np.random.default_rng(1)
+    task_effect = rng.normal(0, 0.2, n_tasks)
+    rows = []
+    for algo, base in (("meta", 0.6), ("pre", 0.5), ("random", 0.55), ("iac", 0.4)):
+        for n in ns:
+            for t in range(n_tasks):
+                g = base + 0.02 * n + (task_effect[t] if algo == "meta" else 0.0)
+                g += rng.normal(0, 0.01)
+                conv = 100.0 if algo == "random" else float(20 * n + 10 * t)
+                rows.append(
+                    {
+                        "algo": algo,
+                        "n_drones": n,
+                        "task": t,
+                        "convergence_iteration": conv,
+                        "converged": conv < 100,
+                        "final_G": g,
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
+def test_clustered_statistics_have_the_group_as_the_unit():
+    # 3 tasks x 4 N: the per-task mean gain, then a t-interval over the 3 tasks
+    tasks = np.repeat(np.arange(3), 4)
+    ns = np.tile(np.arange(1, 5), 3).astype(float)
+    b = np.ones(12)
+    a = 1.0 + np.array([0.5, 0.0, -0.2])[tasks] + 0.01 * ns
+    g = clustered_gain(a, b, tasks)
+    per_task = (a / b - 1).reshape(3, 4).mean(1)
+    half = scipy.stats.t.ppf(0.975, 2) * per_task.std(ddof=1) / math.sqrt(3)
+    assert g["n"] == 3 and math.isclose(g["mean"], paired_gain(a, b)["mean"])
+    assert np.allclose(g["ci95"], [per_task.mean() - half, per_task.mean() + half])
+    assert paired_gain(a, b)["n"] == 12  # the pooled rows: what the sweep used to count
+    # slope: one fit per task (all with slope 2 here, offsets differ): mean = pooled slope
+    y = 2.0 * ns + np.array([0.0, 50.0, 100.0])[tasks]
+    s = clustered_slope(ns, y, tasks)
+    assert s["n"] == 3 and math.isclose(s["mean"], slope(ns, y)["mean"])
+    assert np.allclose(s["ci95"], [2.0, 2.0])
+    q = clustered_quadratic(ns, -(ns**2) + tasks, tasks)
+    assert q["n"] == 3 and math.isclose(q["mean"], -1.0)
+    # speed-up: the ratio of the pooled means, resampling whole tasks (n = tasks)
+    it_a, it_b = 10.0 * ns + tasks, 20.0 * ns + tasks
+    sp = clustered_speedup(it_a, it_b, tasks)
+    assert sp["n"] == 3 and math.isclose(sp["mean"], 1 - it_a.mean() / it_b.mean())
+
+
+def test_sweep_comparisons_over_every_n_count_tasks_and_match_the_auditor():
+    from uavmeta.reproduce.figures import _iterations_summary, _service_summary
+
+    data = _sweep_table()
+    sv, _ = _service_summary(data)
+    it, _ = _iterations_summary(data, 100)
+    for d in (sv["meta_over_iac"], sv["trend"]["meta"]["slope"], it["iac_minus_vdrl_slope"]):
+        assert d["n"] == 3  # tasks, not the 12 (N, task) rows
+    assert it["pre_faster_than_original"]["n"] == 3
+    # /work/trial17/tools/cluster_meta4.py's computation: per-task mean gain over N,
+    # then the t-interval over tasks
+    a = data[data.algo == "meta"].set_index(["n_drones", "task"]).final_G
+    c = data[data.algo == "iac"].set_index(["n_drones", "task"]).final_G.reindex(a.index)
+    per_task = (a / c - 1).groupby(level="task").mean().to_numpy()
+    half = scipy.stats.t.ppf(0.975, 2) * per_task.std(ddof=1) / math.sqrt(3)
+    assert np.allclose(
+        sv["meta_over_iac"]["ci95"], [per_task.mean() - half, per_task.mean() + half]
+    )
+
+
+def test_sweep_convergence_intervals_and_bands_stay_within_0_to_i():
+    from uavmeta.reproduce.figures import _iterations_summary
+
+    data = _sweep_table(n_tasks=2)
+    it, draw = _iterations_summary(data, 100)
+    for init in ("meta", "pre", "iac"):
+        for d in it["convergence_iteration"][init].values():
+            assert 0.0 <= d["ci95"][0] <= d["ci95"][1] <= 100.0
+    assert (
+        interval(data[data.algo == "meta"].query("n_drones == 1").convergence_iteration)["ci95"][0]
+        < 0
+    )  # unclipped, the 2-task interval goes below 0
+    fig = draw()
+    for band in fig.axes[0].collections:
+        ys = np.concatenate([p.vertices[:, 1] for p in band.get_paths()])
+        assert ys.min() >= 0.0 and ys.max() <= 100.0
 
 
 # ------------------------------------------------------------------ the real command

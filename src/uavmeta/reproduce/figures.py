@@ -33,14 +33,16 @@ from uavmeta.reproduce.recipes import (
     training,
 )
 from uavmeta.reproduce.stats import (
+    clustered_gain,
+    clustered_quadratic,
+    clustered_slope,
+    clustered_speedup,
     count_interval,
     interval,
     paired_gain,
     paired_speedup,
-    quadratic_term,
     ratio_interval,
     share_interval,
-    slope,
 )
 from uavmeta.runner.metrics import convergence_counted, tail_mean
 from uavmeta.runner.plots import smoothed_curves
@@ -721,12 +723,29 @@ def _per_n(data: pd.DataFrame, column: str, bounds=None) -> dict:
     }
 
 
-def _paired(data: pd.DataFrame, column: str, a: str, b: str) -> np.ndarray:
-    """Per (N, task) column of algo `a` and of `b`, aligned -> ([R], [R])."""
+def _paired(data: pd.DataFrame, column: str, a: str, b: str) -> tuple[np.ndarray, ...]:
+    """Per (N, task) column of algo `a` and of `b`, aligned, with each row's N and task
+    -> ([R], [R], [R], [R])."""
     pa = data[data.algo == a].set_index(["n_drones", "task"])[column]
     pb = data[data.algo == b].set_index(["n_drones", "task"])[column]
     pb = pb.reindex(pa.index)
-    return pa.to_numpy(float), pb.to_numpy(float)
+    ns, tasks = (pa.index.get_level_values(k).to_numpy() for k in ("n_drones", "task"))
+    return pa.to_numpy(float), pb.to_numpy(float), ns.astype(float), tasks
+
+
+def _sweep_gain(data: pd.DataFrame, column: str, a: str, b: str) -> dict:
+    """Gain of `a` over `b` over every N, the unseen task as the unit (the sweep adapts
+    on the same tasks for every N): `clustered_gain`, n = the number of tasks."""
+    pa, pb, _, tasks = _paired(data, column, a, b)
+    return clustered_gain(pa, pb, tasks)
+
+
+def _sweep_trend(data: pd.DataFrame, column: str, init: str) -> dict:
+    """Slope and quadratic term of `column` on N for `init`, the task as the unit (one
+    fit per task, `clustered_slope` / `clustered_quadratic`)."""
+    d = data[data.algo == init]
+    x, y, t = d.n_drones.to_numpy(float), d[column].to_numpy(float), d.task.to_numpy()
+    return {"slope": clustered_slope(x, y, t), "quadratic": clustered_quadratic(x, y, t)}
 
 
 def _sweep_draw(data: pd.DataFrame, column: str, ylabel: str, title: str, bounds=None):
@@ -753,27 +772,22 @@ def _sweep_draw(data: pd.DataFrame, column: str, ylabel: str, title: str, bounds
 
 
 def _slope_diff(data: pd.DataFrame, column: str, a: str, b: str) -> dict:
-    """Slope over N of the per-task difference ``a - b`` (= slope(a) - slope(b), paired)."""
-    pa, pb = _paired(data, column, a, b)
-    ns = data[data.algo == a].set_index(["n_drones", "task"]).index.get_level_values(0)
-    return slope(np.asarray(ns, float), pa - pb)
+    """Slope over N of the per-task difference ``a - b`` (= slope(a) - slope(b), paired),
+    the task as the unit (`clustered_slope`)."""
+    pa, pb, ns, tasks = _paired(data, column, a, b)
+    return clustered_slope(ns, pa - pb, tasks)
 
 
-def iterations_vs_drones(ctx: Context) -> FigureResult:
-    """[meta3] Iterations to converge on unseen tasks against the number of drones, for
-    the meta-trained, pre-trained and original VD-RL and for IAC."""
-    data = drone_sweep(ctx)
+def _iterations_summary(data: pd.DataFrame, iterations: int) -> tuple[dict, Callable]:
+    """meta3's summary (without the figure's label and drone counts) and drawing from
+    `drone_sweep`'s table; iterations: the adaptation's I."""
     col = "convergence_iteration"
-
-    def trend(init):
-        d = data[data.algo == init]
-        return {"slope": slope(d.n_drones, d[col]), "quadratic": quadratic_term(d.n_drones, d[col])}
-
+    # A convergence iteration lies in 0..I, as in meta-convergence (`count_interval`).
+    most = (0.0, float(iterations))
+    pa, pb, _, tasks = _paired(data, col, "pre", "random")
     summary = {
-        "paper_figure": "meta3",
-        "drones": list(ctx.budget.sweep_drones),
-        "iterations": ctx.budget.adapt_iterations,
-        "convergence_iteration": _per_n(data, col),
+        "iterations": int(iterations),
+        "convergence_iteration": _per_n(data, col, most),
         "converged": {
             init: {
                 str(n): int(g.converged.sum())
@@ -781,40 +795,40 @@ def iterations_vs_drones(ctx: Context) -> FigureResult:
             }
             for init in META_INITS
         },
-        "trend": {init: trend(init) for init in META_INITS},
+        "trend": {init: _sweep_trend(data, col, init) for init in META_INITS},
         "iac_minus_vdrl_slope": _slope_diff(data, col, "iac", "random"),
         "original_minus_meta_slope": _slope_diff(data, col, "random", "meta"),
-        "pre_faster_than_original": paired_speedup(*_paired(data, col, "pre", "random")),
-        "note": "non-converged runs count as I (the adaptation's iterations)",
+        "pre_faster_than_original": clustered_speedup(pa, pb, tasks),
+        "note": "non-converged runs count as I (the adaptation's iterations); trends and "
+        "pooled comparisons over N have the unseen task as the unit (n = tasks)",
     }
     draw = _sweep_draw(
-        data, col, "iterations to converge", "Convergence on unseen tasks vs number of DBSs"
+        data, col, "iterations to converge", "Convergence on unseen tasks vs number of DBSs", most
     )
+    return summary, draw
+
+
+def iterations_vs_drones(ctx: Context) -> FigureResult:
+    """[meta3] Iterations to converge on unseen tasks against the number of drones, for
+    the meta-trained, pre-trained and original VD-RL and for IAC."""
+    data = drone_sweep(ctx)
+    summary, draw = _iterations_summary(data, ctx.budget.adapt_iterations)
+    summary = {"paper_figure": "meta3", "drones": list(ctx.budget.sweep_drones), **summary}
     return FigureResult("iterations-vs-drones", data, summary, draw)
 
 
-def service_vs_drones(ctx: Context) -> FigureResult:
-    """[meta4] Final served share (G) on unseen tasks against the number of drones, for
-    the same algorithms as iterations-vs-drones."""
-    data = drone_sweep(ctx)
+def _service_summary(data: pd.DataFrame) -> tuple[dict, Callable]:
+    """meta4's summary (without the figure's label and drone counts) and drawing from
+    `drone_sweep`'s table."""
     col = "final_G"
     summary = {
-        "paper_figure": "meta4",
-        "drones": list(ctx.budget.sweep_drones),
         "final_G": _per_n(data, col, G_BOUNDS),
-        "trend": {
-            init: {
-                "slope": slope(data[data.algo == init].n_drones, data[data.algo == init][col]),
-                "quadratic": quadratic_term(
-                    data[data.algo == init].n_drones, data[data.algo == init][col]
-                ),
-            }
-            for init in META_INITS
-        },
-        "meta_over_random": paired_gain(*_paired(data, col, "meta", "random")),
-        "meta_over_pre": paired_gain(*_paired(data, col, "meta", "pre")),
-        "meta_over_iac": paired_gain(*_paired(data, col, "meta", "iac")),
-        "note": "paired over (N, unseen task)",
+        "trend": {init: _sweep_trend(data, col, init) for init in META_INITS},
+        "meta_over_random": _sweep_gain(data, col, "meta", "random"),
+        "meta_over_pre": _sweep_gain(data, col, "meta", "pre"),
+        "meta_over_iac": _sweep_gain(data, col, "meta", "iac"),
+        "note": "paired per (N, unseen task); trends and gains over every N have the unseen "
+        "task as the unit (the same tasks for every N; n = tasks)",
     }
     draw = _sweep_draw(
         data,
@@ -823,6 +837,15 @@ def service_vs_drones(ctx: Context) -> FigureResult:
         "Served share on unseen tasks vs number of DBSs",
         G_BOUNDS,
     )
+    return summary, draw
+
+
+def service_vs_drones(ctx: Context) -> FigureResult:
+    """[meta4] Final served share (G) on unseen tasks against the number of drones, for
+    the same algorithms as iterations-vs-drones."""
+    data = drone_sweep(ctx)
+    summary, draw = _service_summary(data)
+    summary = {"paper_figure": "meta4", "drones": list(ctx.budget.sweep_drones), **summary}
     return FigureResult("service-vs-drones", data, summary, draw)
 
 

@@ -3,6 +3,11 @@
 Every quantity is a mean with a 95% Student-t interval (`uavmeta.stats.mean_ci95`) over
 independent units (seeds, or unseen tasks), and comparisons are paired: the two
 algorithms ran on the same worlds, so the interval is that of the per-unit differences.
+
+Where one unit gives several rows (the drone-count sweep adapts on the same unseen tasks
+for every N), the ``clustered_*`` functions reduce the rows to one value per unit first,
+so n is the number of units, not of rows: rows of one task share its layout and
+requests, and counting them as independent makes the interval too narrow.
 """
 
 from __future__ import annotations
@@ -21,6 +26,10 @@ from uavmeta.stats import (
 )
 
 __all__ = [
+    "clustered_gain",
+    "clustered_quadratic",
+    "clustered_slope",
+    "clustered_speedup",
     "count_interval",
     "interval",
     "paired_gain",
@@ -82,6 +91,71 @@ def paired_speedup(a, b) -> dict:
     ratio, lo, hi = ratio_of_means_ci95(a, b)
     n = finite_pairs(a, b)[0].size
     return {"mean": 1.0 - ratio, "ci95": [1.0 - hi, 1.0 - lo], "n": n}
+
+
+def _group_means(values, groups) -> np.ndarray:
+    """Mean of the finite `values` [R] within each group of `groups` [R] (labels) ->
+    [G], groups in sorted order; NaN for a group without a finite value."""
+    v = np.asarray(values, dtype=float).ravel()
+    keys, inv = np.unique(np.asarray(groups).ravel(), return_inverse=True)
+    ok = np.isfinite(v)
+    sums = np.bincount(inv[ok], weights=v[ok], minlength=keys.size)
+    counts = np.bincount(inv[ok], minlength=keys.size)
+    out = np.full(keys.size, math.nan)
+    np.divide(sums, counts, out=out, where=counts > 0)
+    return out
+
+
+def clustered_gain(a, b, groups) -> dict:
+    """`paired_gain` with the group as the unit: a, b, groups [R] (rows of paired
+    values, e.g. one per (N, unseen task), and each row's task) -> the per-row gains
+    ``a_i / b_i - 1``, their mean within each group [G], and the t-`interval` over the G
+    groups (n = G). The mean equals `paired_gain`'s when every group has as many rows."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gains = np.where(b != 0, a / b - 1.0, np.nan)
+    return interval(_group_means(gains, groups))
+
+
+def clustered_speedup(a, b, groups) -> dict:
+    """`paired_speedup` with the group as the unit: a, b, groups [R] (iterations to
+    converge per row, e.g. per (N, unseen task), and each row's task) -> each group's
+    mean of a and of b over its pairs, then the ratio of the means over the G groups with
+    the paired bootstrap interval that resamples whole groups (n = G). With as many rows
+    in every group the ratio is that of the pooled rows."""
+    x, y = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    both = np.isfinite(x) & np.isfinite(y)  # a group's means over the same pairs
+    x, y = np.where(both, x, np.nan), np.where(both, y, np.nan)
+    return paired_speedup(_group_means(x, groups), _group_means(y, groups))
+
+
+def _group_coefficient(x, y, groups, degree: int) -> dict:
+    """The leading coefficient of a least-squares polynomial of `degree` in x fitted to
+    each group's finite rows (x, y, groups [R]; a group with fewer than degree + 1
+    distinct x gives none) -> `interval` over the groups."""
+    x, y, g = (np.asarray(v).ravel() for v in (x, y, groups))
+    x, y = x.astype(float), y.astype(float)
+    coefs = []
+    for key in np.unique(g):
+        m = (g == key) & np.isfinite(x) & np.isfinite(y)
+        if np.unique(x[m]).size > degree:
+            coefs.append(float(np.polyfit(x[m], y[m], degree)[0]))
+    return interval(coefs)
+
+
+def clustered_slope(x, y, groups) -> dict:
+    """Slope of y on x with the group as the unit: x, y, groups [R] (e.g. N, a per-task
+    value and the task) -> each group's least-squares slope, and the t-`interval` over
+    the groups (n = G groups with at least 2 distinct x). The mean equals the pooled
+    slope's (`slope`) when every group has the same x values."""
+    return _group_coefficient(x, y, groups, 1)
+
+
+def clustered_quadratic(x, y, groups) -> dict:
+    """`quadratic_term` with the group as the unit: each group's coefficient c of
+    ``y ~ a + b x + c x^2`` (groups with at least 3 distinct x), and the t-`interval`
+    over the groups (n = G)."""
+    return _group_coefficient(x, y, groups, 2)
 
 
 def slope(x, y) -> dict:
