@@ -418,6 +418,31 @@ def test_sweep_convergence_intervals_and_bands_stay_within_0_to_i():
         assert ys.min() >= 0.0 and ys.max() <= 100.0
 
 
+def test_arrival_times_are_clipped_and_seeds_that_never_got_there_are_counted():
+    import warnings
+
+    from uavmeta.reproduce.figures import _arrival_interval
+
+    nan = np.nan
+    t = np.array([[10.0, 400.0], [5.0, nan], [nan, nan]])  # [S=3, E=2]; seed 2: never
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # np.nanmean of an all-NaN row warned here
+        d = _arrival_interval(t, 1800.0)
+    assert d["n"] == 2 and d["seeds_without"] == 1 and d["episodes_with"] == 3
+    assert math.isclose(d["mean"], (205.0 + 5.0) / 2)
+    assert d["ci95"][0] == 0.0 and interval([205.0, 5.0])["ci95"][0] < 0
+    assert d["ci95"][1] <= 1800.0
+
+
+def test_every_line_of_the_convergence_figure_has_its_own_style():
+    from uavmeta.reproduce.figures import COLORS, STYLES
+    from uavmeta.reproduce.recipes import CONVERGENCE_ALGOS
+
+    styles = [(COLORS[k], STYLES.get(k, "-")) for k in CONVERGENCE_ALGOS]
+    assert len(set(styles)) == len(styles)
+    assert ("random" in CONVERGENCE_ALGOS) and ("greedy" in CONVERGENCE_ALGOS)
+
+
 # ------------------------------------------------------------------ the real command
 
 

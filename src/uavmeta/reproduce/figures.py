@@ -122,6 +122,8 @@ def _drone(n: int) -> str:
     return f"DBS {n + 1}"
 
 
+# Each line of the convergence figure has its own (colour, line style) (`STYLES`): the
+# two heuristics were both grey and dashed, which the legend could not tell apart.
 COLORS = {
     "vdrl": "C0",
     "qmix": "C1",
@@ -130,10 +132,12 @@ COLORS = {
     "ippo": "C4",
     "mappo": "C5",
     "random": "0.5",
-    "greedy": "C7",
+    "greedy": "C8",
     "meta": "C0",
     "pre": "C1",
 }
+STYLES = {"random": "--", "greedy": ":"}
+"""Line style of the convergence figure's heuristics (the learners: solid)."""
 LABELS = {
     "vdrl": "VD-RL",
     "qmix": "QMIX",
@@ -151,6 +155,25 @@ INIT_COLORS = {**COLORS, "random": "C3"}
 
 
 # ------------------------------------------------------------------ 2-drone VD-RL figures
+
+
+def _arrival_interval(times, horizon: float) -> dict:
+    """A drone's arrival time at one of its clusters, seconds: times [S, E] (per seed and
+    episode; NaN where the drone did not get there) -> `interval` over the seeds of each
+    seed's mean over the episodes where it got there, clipped to 0..`horizon` (the
+    mission time: an arrival lies within the mission), with ``seeds_without`` (seeds in
+    none of whose episodes it got there: not in n) and ``episodes_with`` (of S E)."""
+    t = np.asarray(times, dtype=float)
+    got = np.isfinite(t)
+    count = got.sum(1)
+    # Per-seed mean without np.nanmean, whose all-NaN rows warn on the terminal.
+    per_seed = np.full(t.shape[0], np.nan)
+    np.divide(np.where(got, t, 0.0).sum(1), count, out=per_seed, where=count > 0)
+    return {
+        **interval(per_seed, bounds=(0.0, float(horizon))),
+        "seeds_without": int(np.sum(count == 0)),
+        "episodes_with": int(got.sum()),
+    }
 
 
 def service_over_time(ctx: Context) -> FigureResult:
@@ -189,8 +212,10 @@ def service_over_time(ctx: Context) -> FigureResult:
         "episodes_per_seed": 8,
         "final_share": {_drone(i): share_interval(share[:, i, -1]) for i in range(n)},
         "team_G": share_interval(share[:, :, -1].sum(1)),
-        "first_arrival_s": {_drone(i): interval(np.nanmean(first[..., i], 1)) for i in range(n)},
-        "second_arrival_s": {_drone(i): interval(np.nanmean(second[..., i], 1)) for i in range(n)},
+        "first_arrival_s": {_drone(i): _arrival_interval(first[..., i], horizon) for i in range(n)},
+        "second_arrival_s": {
+            _drone(i): _arrival_interval(second[..., i], horizon) for i in range(n)
+        },
     }
 
     def draw():
@@ -424,8 +449,7 @@ def convergence(ctx: Context) -> FigureResult:
         fig, ax = new_figure(figsize=(7.5, 4.4))
         for label, c in curves.items():
             x, ma, w = smoothed_curves(c)
-            ls = "--" if label in ("random", "greedy") else "-"
-            _band(ax, x, ma, LABELS[label], COLORS[label], bounds=(0, 1), ls=ls)
+            _band(ax, x, ma, LABELS[label], COLORS[label], bounds=(0, 1), ls=STYLES.get(label, "-"))
         ax.axhline(
             oracle.mean(), color="k", ls="--", lw=1, label=f"oracle (mean) {oracle.mean():.3f}"
         )
