@@ -247,6 +247,7 @@ def _fake_summaries():
             "vdrl_over_iac": _iv(0.5, 0.4, 0.6),  # the paper's 53.2% inside
             "as_written_over_iac": _iv(-0.5, -0.6, -0.4),
             "vdrl_faster_than_qmix": x,
+            "vdrl_faster_than_iac": x,
         },
         "meta-convergence": {
             "iterations": 600,
@@ -269,6 +270,7 @@ def _fake_summaries():
             "meta_over_pre": x,
             "meta_over_iac": {"mean": None, "ci95": [None, None], "n": 0},  # NaN in JSON
         },
+        "value-within-iterations": {"V2_minus_V1_s0": x},
     }
 
 
@@ -300,12 +302,8 @@ def test_report_has_one_row_per_claim_with_the_agreement_rule():
     # a number JSON wrote as null reads n/a in the table, as everywhere else, not "nan"
     no_number = next(ln for ln in table if ln.startswith("| meta4 (all N): meta-trained +53.2%"))
     assert "n/a [n/a, n/a] (n=0)" in no_number and "nan" not in text
-    assert (
-        rows[
-            "meta2: the meta-trained VD-RL's service equals the original's (gain 0)"
-        ].value_agrees()
-        == "no"
-    )
+    equal = next(c for c in cl if c.text.startswith("meta2: the meta-trained VD-RL's service"))
+    assert equal.value_agrees() == "no"
     assert "value agrees" in text and "inside our 95% confidence interval" in text
     assert "G / oracle" in text and "split into its causes" in text
     for name in FIGURE_LABELS:
@@ -416,6 +414,56 @@ def test_sweep_convergence_intervals_and_bands_stay_within_0_to_i():
     for band in fig.axes[0].collections:
         ys = np.concatenate([p.vertices[:, 1] for p in band.get_paths()])
         assert ys.min() >= 0.0 and ys.max() <= 100.0
+
+
+def test_a_speedup_where_neither_learner_converged_is_not_measured():
+    never = np.zeros(2, bool)
+    sp = paired_speedup([100, 100], [100, 100], (never, never))
+    assert math.isnan(sp["mean"]) and sp["converged"] == [0, 0]
+    c = Claim("30.6% faster", "f", 0.306, sp, "%", +1)
+    assert c.value_agrees() == "n/a (not measured)" == c.direction_agrees()
+    from uavmeta.reproduce.report import _ours
+
+    assert "not measured" in _ours(c) and "+0.0%" not in _ours(c)
+    s = _fake_summaries()
+    s["convergence"]["vdrl_faster_than_qmix"] = sp
+    text = render(s, {}, command="c", budget=QUICK, wall_s=1, parts_s=1)
+    assert "(1 not measured)" in text and "+0.0% [+0.0%, +0.0%]" not in text
+    # one converged run is a measurement (the other counts as I)
+    sp = paired_speedup([60, 100], [100, 100], (np.array([True, False]), never))
+    assert math.isclose(sp["mean"], 0.2) and sp["converged"] == [1, 0]
+
+
+def test_an_equality_claim_with_an_interval_wider_than_its_margin_is_inconclusive():
+    from uavmeta.reproduce.report import SERVICE_MARGIN
+
+    wide = Claim("equal", "f", 0.0, _iv(-0.125, -1.713, 1.463, 2), "%", None, margin=0.056)
+    assert wide.value_agrees() == "inconclusive"
+    narrow = Claim("equal", "f", 0.0, _iv(-0.018, -0.04, 0.034), "%", None, margin=0.056)
+    assert narrow.value_agrees() == "yes"
+    apart = Claim("equal", "f", 0.0, _iv(0.2, 0.1, 0.3), "%", None, margin=0.056)
+    assert apart.value_agrees() == "no"
+    rows = {c.text: c for c in claims(_fake_summaries())}
+    equal = next(c for t, c in rows.items() if t.startswith("meta2: the meta-trained VD-RL's"))
+    assert equal.margin == SERVICE_MARGIN
+
+
+def test_the_report_has_the_similar_speed_and_value_gap_claims_in_the_papers_words():
+    s = _fake_summaries()
+    texts = {c.text: c for c in claims(s)}
+    # VDRL3: "the proposed VD-RL algorithm has a similar convergence speed to the IAC
+    # algorithm": an equality claim on the speed-up, with a margin
+    similar = next(c for t, c in texts.items() if "similar convergence speed to the IAC" in t)
+    assert similar.ours == s["convergence"]["vdrl_faster_than_iac"]
+    assert similar.margin is not None and similar.sign is None and similar.paper == 0.0
+    # VDRL2: "V_2(S_0) at DBS 2 is much larger than V_1(S_0) at DBS 1": only the sign
+    gap = next(c for t, c in texts.items() if "much larger than" in t)
+    assert gap.figure == "value-within-iterations" and gap.sign == 1
+    assert gap.ours == s["value-within-iterations"]["V2_minus_V1_s0"]
+    assert '"much" is not tested' in gap.text
+    # meta3: "only slightly improves": the row says that only the sign is tested
+    slightly = next(c for t, c in texts.items() if "only slightly improves" in t)
+    assert '"only slightly" is not tested' in slightly.text
 
 
 def test_arrival_times_are_clipped_and_seeds_that_never_got_there_are_counted():

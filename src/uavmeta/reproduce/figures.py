@@ -118,6 +118,13 @@ def _tail(curves) -> np.ndarray:
     return tail_mean(np.asarray(curves, dtype=float))
 
 
+def _speedup(convs: dict, a: str, b: str) -> dict:
+    """`paired_speedup` of learner `a` over `b` from ``convs`` (learner ->
+    `convergence_counted`'s (iterations [U], converged [U])), with the converged counts,
+    so that a pair of learners neither of which converged reads "not measured"."""
+    return paired_speedup(convs[a][0], convs[b][0], (convs[a][1], convs[b][1]))
+
+
 def _drone(n: int) -> str:
     return f"DBS {n + 1}"
 
@@ -440,8 +447,8 @@ def convergence(ctx: Context) -> FigureResult:
         "algorithms": per_algo,
         "vdrl_over_iac": paired_gain(finals["vdrl"], finals["iac"]),
         "as_written_over_iac": paired_gain(finals["as_written"], finals["iac"]),
-        "vdrl_faster_than_qmix": paired_speedup(convs["vdrl"][0], convs["qmix"][0]),
-        "vdrl_faster_than_iac": paired_speedup(convs["vdrl"][0], convs["iac"][0]),
+        "vdrl_faster_than_qmix": _speedup(convs, "vdrl", "qmix"),
+        "vdrl_faster_than_iac": _speedup(convs, "vdrl", "iac"),
         "note": "convergence: docs/model.md section 5.12; a run that does not converge counts as I",
     }
 
@@ -687,8 +694,8 @@ def meta_convergence(ctx: Context) -> FigureResult:
             }
             for k in curves
         },
-        "meta_faster_than_random": paired_speedup(convs["meta"][0], convs["random"][0]),
-        "meta_faster_than_pre": paired_speedup(convs["meta"][0], convs["pre"][0]),
+        "meta_faster_than_random": _speedup(convs, "meta", "random"),
+        "meta_faster_than_pre": _speedup(convs, "meta", "pre"),
         "meta_over_random": paired_gain(finals["meta"], finals["random"]),
         "meta_over_pre": paired_gain(finals["meta"], finals["pre"]),
         "meta_over_iac": paired_gain(finals["meta"], finals["iac"]),
@@ -809,6 +816,7 @@ def _iterations_summary(data: pd.DataFrame, iterations: int) -> tuple[dict, Call
     # A convergence iteration lies in 0..I, as in meta-convergence (`count_interval`).
     most = (0.0, float(iterations))
     pa, pb, _, tasks = _paired(data, col, "pre", "random")
+    ca, cb, _, _ = _paired(data, "converged", "pre", "random")
     summary = {
         "iterations": int(iterations),
         "convergence_iteration": _per_n(data, col, most),
@@ -822,7 +830,7 @@ def _iterations_summary(data: pd.DataFrame, iterations: int) -> tuple[dict, Call
         "trend": {init: _sweep_trend(data, col, init) for init in META_INITS},
         "iac_minus_vdrl_slope": _slope_diff(data, col, "iac", "random"),
         "original_minus_meta_slope": _slope_diff(data, col, "random", "meta"),
-        "pre_faster_than_original": clustered_speedup(pa, pb, tasks),
+        "pre_faster_than_original": clustered_speedup(pa, pb, tasks, (ca > 0, cb > 0)),
         "note": "non-converged runs count as I (the adaptation's iterations); trends and "
         "pooled comparisons over N have the unseen task as the unit (n = tasks)",
     }

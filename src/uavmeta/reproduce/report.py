@@ -26,12 +26,27 @@ AGREEMENT_RULE = (
     "paper's sign); `n/a` for absolute iteration counts, which have no direction. "
     "Intervals are Student-t intervals over seeds (training) or unseen tasks "
     "(adaptation), of paired per-seed or per-task values where two algorithms are compared; "
+    "rows over every N (meta3, meta4) have the unseen task as the unit, n = the tasks "
+    "(the sweep adapts on the same tasks for every N); "
     "a speed-up ('x% faster': 1 - the ratio of the mean iterations to converge) has the "
     "paired bootstrap interval of that ratio. "
     "A wide interval (few seeds) agrees with many values, so where our interval also holds "
     "0 (no effect at all) for a claim with a direction, the value is **inconclusive**, not "
-    "agreeing: read both columns, and n, together."
+    "agreeing: read both columns, and n, together. "
+    "A claim of equality ('equal', 'similar') agrees only if our whole interval also lies "
+    "within its margin of the paper's value: the smallest difference of that quantity the "
+    "paper itself reports as a difference (5.6% for service, meta4; 30.6% for a speed-up, "
+    "VDRL3); an interval that holds the value but is wider is **inconclusive**. "
+    "A speed-up between two learners neither of which converged on any unit is **not "
+    "measured** (every count is the horizon): both columns read `n/a (not measured)`."
 )
+
+SERVICE_MARGIN = 0.056
+"""Equivalence margin of an equality claim on service (relative gain): meta4's +5.6%,
+the smallest service gain the paper reports as a gain."""
+SPEEDUP_MARGIN = 0.306
+"""Equivalence margin of an equality claim on convergence speed: VDRL3's 30.6%, the
+smallest speed-up the paper reports as a speed-up."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,33 +60,52 @@ class Claim:
     unit: str  # "%" (fractions shown as percent), "iterations" or a slope's unit
     sign: int | None  # +1 / -1: the direction the paper reports; None: no direction
     note: str = ""  # shown after our measurement (e.g. how many runs converged)
+    # An equality claim's equivalence margin (same unit as paper): it agrees only if our
+    # whole interval lies within paper -+ margin (`SERVICE_MARGIN`, `SPEEDUP_MARGIN`).
+    margin: float | None = None
 
     def _bounds(self) -> tuple[float, float]:
         lo, hi = self.ours["ci95"]
         return _num(lo), _num(hi)
 
+    def measured(self) -> bool:
+        """False for a speed-up between two learners neither of which converged on any
+        unit (``ours["converged"] == [0, 0]``, `paired_speedup`): nothing was measured."""
+        return list(self.ours.get("converged", [1])) != [0, 0]
+
     def value_agrees(self) -> str:
         """`"yes"` if the paper's value lies in our 95% interval (and, for a claim with a
-        direction, that interval excludes 0), "inconclusive" if it lies in an interval
-        that holds 0, "no" otherwise ("no (no interval)" without a finite one); "n/a" for a
-        claim without a value."""
+        direction, that interval excludes 0; for an equality claim, with a `margin`, the
+        interval lies within paper -+ margin), "inconclusive" if it lies in an interval
+        that holds 0 (or, for an equality claim, is wider than the margin), "no" otherwise
+        ("no (no interval)" without a finite one); "n/a" for a claim without a value,
+        "n/a (not measured)" when not `measured`."""
         lo, hi = self._bounds()
         if self.paper is None:
             return "n/a"
+        if not self.measured():
+            return "n/a (not measured)"
         if not (math.isfinite(lo) and math.isfinite(hi)):
             return "no (no interval)"
         if not lo <= self.paper <= hi:
             return "no"
         if self.sign is not None and lo <= 0.0 <= hi:
             return "inconclusive"  # the interval cannot tell the paper's effect from none
+        if self.margin is not None and not (
+            self.paper - self.margin <= lo and hi <= self.paper + self.margin
+        ):
+            return "inconclusive"  # too wide to tell equality from a real difference
         return "yes"
 
     def direction_agrees(self) -> str:
         """`"yes"` if our whole 95% interval has the sign the paper claims, "no" if not
-        ("no (no interval)" without a finite one), "n/a" for a claim without a direction."""
+        ("no (no interval)" without a finite one), "n/a" for a claim without a direction,
+        "n/a (not measured)" when not `measured`."""
         lo, hi = self._bounds()
         if self.sign is None:
             return "n/a"
+        if not self.measured():
+            return "n/a (not measured)"
         if not (math.isfinite(lo) and math.isfinite(hi)):
             return "no (no interval)"
         return "yes" if (lo > 0 if self.sign > 0 else hi < 0) else "no"
@@ -96,6 +130,8 @@ def _fmt(x: float, unit: str) -> str:
 def _ours(c: Claim) -> str:
     lo, hi = c.ours["ci95"]
     note = f"; {c.note}" if c.note else ""
+    if not c.measured():
+        return f"not measured: neither learner converged on any unit (n={c.ours['n']}{note})"
     interval_text = f"[{_fmt(lo, c.unit)}, {_fmt(hi, c.unit)}]"
     return f"{_fmt(c.ours['mean'], c.unit)} {interval_text} (n={c.ours['n']}{note})"
 
@@ -118,6 +154,16 @@ def claims(s: dict) -> list[Claim]:
             cv["vdrl_faster_than_qmix"],
             "%",
             1,
+        ),
+        Claim(
+            'VD-RL "has a similar convergence speed to the IAC algorithm" '
+            "(speed-up 0, within -+30.6%)",
+            "convergence",
+            0.0,
+            cv["vdrl_faster_than_iac"],
+            "%",
+            None,
+            margin=SPEEDUP_MARGIN,
         ),
         Claim(
             "VD-RL converges in about 1300 iterations",
@@ -186,12 +232,13 @@ def claims(s: dict) -> list[Claim]:
             1,
         ),
         Claim(
-            "meta2: the meta-trained VD-RL's service equals the original's (gain 0)",
+            "meta2: the meta-trained VD-RL's service equals the original's (gain 0, within -+5.6%)",
             "meta-convergence",
             0.0,
             mc["meta_over_random"],
             "%",
             None,
+            margin=SERVICE_MARGIN,
         ),
         Claim(
             "meta2: meta-trained +9.2% service over the pre-trained VD-RL",
@@ -242,7 +289,8 @@ def claims(s: dict) -> list[Claim]:
             1,
         ),
         Claim(
-            "meta3: pre-trained only slightly faster than the original (speed-up > 0)",
+            'meta3: the pre-trained VD-RL "only slightly improves" the original\'s convergence '
+            'speed (tested: speed-up > 0; "only slightly" is not tested)',
             "iterations-vs-drones",
             None,
             it["pre_faster_than_original"],
@@ -264,6 +312,15 @@ def claims(s: dict) -> list[Claim]:
             sv["trend"]["meta"]["quadratic"],
             "G/DBS^2",
             -1,
+        ),
+        Claim(
+            'VDRL2: V_2(S_0) "at DBS 2 is much larger than" V_1(S_0) "at DBS 1" '
+            '(tested: V_2 - V_1 > 0; "much" is not tested)',
+            "value-within-iterations",
+            None,
+            s["value-within-iterations"]["V2_minus_V1_s0"],
+            "value",
+            1,
         ),
     ]
     return out
@@ -332,13 +389,20 @@ def render(
         )
     agree = sum(c.value_agrees() == "yes" for c in cl)
     unsure = sum(c.value_agrees() == "inconclusive" for c in cl)
+    unmeasured = sum(not c.measured() for c in cl if c.paper is not None)
     direc = sum(c.direction_agrees() == "yes" for c in cl)
     n_val = sum(c.paper is not None for c in cl)
     n_dir = sum(c.sign is not None for c in cl)
     lines += [
         "",
         f"Values agree for {agree} of {n_val} numeric claims"
-        + (f" ({unsure} more inconclusive: our interval also holds 0)" if unsure else "")
+        + (
+            f" ({unsure} more inconclusive: our interval also holds 0, or is too wide "
+            "to show an equality)"
+            if unsure
+            else ""
+        )
+        + (f" ({unmeasured} not measured)" if unmeasured else "")
         + f"; directions for {direc} of {n_dir}.",
         "",
     ]

@@ -78,19 +78,30 @@ def paired_gain(a, b) -> dict:
         return interval(np.where(b != 0, a / b - 1.0, np.nan))
 
 
-def paired_speedup(a, b) -> dict:
+def paired_speedup(a, b, converged=None) -> dict:
     """How much faster `a` converges than `b`: ``1 - mean(a) / mean(b)`` (a, b [n]:
     iterations to converge on the same units), what "x% fewer iterations" states, with
     the 95% paired bootstrap interval of the ratio of means
     (`uavmeta.stats.ratio_of_means_ci95`) -> ``{"mean", "ci95", "n"}``.
 
+    converged: optional ``(converged_a, converged_b)``, bool [n] each (whether each run
+    converged); the result then also has ``"converged": [count_a, count_b]``. If neither
+    learner converged on any unit, every iteration count is the horizon, so the 0% that
+    the ratio gives is not a measurement: mean and interval are NaN instead.
+
     Not the mean of the per-unit ``1 - a_i / b_i``: the units where `b` converges at once
     dominate that mean (seen on 10 tasks: b converged at iteration 50, the earliest the
     rule allows, on 6 of them, where a took up to 1500; that mean was -607% [-1295%,
     +81%], the ratio of the means -29%)."""
-    ratio, lo, hi = ratio_of_means_ci95(a, b)
     n = finite_pairs(a, b)[0].size
-    return {"mean": 1.0 - ratio, "ci95": [1.0 - hi, 1.0 - lo], "n": n}
+    counts = None
+    if converged is not None:
+        counts = [int(np.sum(np.asarray(c, dtype=bool))) for c in converged]
+        if counts == [0, 0]:
+            return {"mean": math.nan, "ci95": [math.nan, math.nan], "n": n, "converged": counts}
+    ratio, lo, hi = ratio_of_means_ci95(a, b)
+    out = {"mean": 1.0 - ratio, "ci95": [1.0 - hi, 1.0 - lo], "n": n}
+    return out if counts is None else {**out, "converged": counts}
 
 
 def _group_means(values, groups) -> np.ndarray:
@@ -117,16 +128,17 @@ def clustered_gain(a, b, groups) -> dict:
     return interval(_group_means(gains, groups))
 
 
-def clustered_speedup(a, b, groups) -> dict:
+def clustered_speedup(a, b, groups, converged=None) -> dict:
     """`paired_speedup` with the group as the unit: a, b, groups [R] (iterations to
     converge per row, e.g. per (N, unseen task), and each row's task) -> each group's
     mean of a and of b over its pairs, then the ratio of the means over the G groups with
     the paired bootstrap interval that resamples whole groups (n = G). With as many rows
-    in every group the ratio is that of the pooled rows."""
+    in every group the ratio is that of the pooled rows. converged: as in
+    `paired_speedup`, per row."""
     x, y = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
     both = np.isfinite(x) & np.isfinite(y)  # a group's means over the same pairs
     x, y = np.where(both, x, np.nan), np.where(both, y, np.nan)
-    return paired_speedup(_group_means(x, groups), _group_means(y, groups))
+    return paired_speedup(_group_means(x, groups), _group_means(y, groups), converged)
 
 
 def _group_coefficient(x, y, groups, degree: int) -> dict:
