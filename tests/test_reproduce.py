@@ -24,6 +24,10 @@ from uavmeta.reproduce import QUICK, PartError, reproduce
 from uavmeta.reproduce.names import FIGURE_LABELS
 from uavmeta.reproduce.report import Claim, claims, render
 from uavmeta.reproduce.stats import (
+    clustered_gain,
+    clustered_quadratic,
+    clustered_slope,
+    clustered_speedup,
     interval,
     paired_gain,
     paired_speedup,
@@ -243,6 +247,7 @@ def _fake_summaries():
             "vdrl_over_iac": _iv(0.5, 0.4, 0.6),  # the paper's 53.2% inside
             "as_written_over_iac": _iv(-0.5, -0.6, -0.4),
             "vdrl_faster_than_qmix": x,
+            "vdrl_faster_than_iac": x,
         },
         "meta-convergence": {
             "iterations": 600,
@@ -265,6 +270,7 @@ def _fake_summaries():
             "meta_over_pre": x,
             "meta_over_iac": {"mean": None, "ci95": [None, None], "n": 0},  # NaN in JSON
         },
+        "value-within-iterations": {"V2_minus_V1_s0": x},
     }
 
 
@@ -296,12 +302,8 @@ def test_report_has_one_row_per_claim_with_the_agreement_rule():
     # a number JSON wrote as null reads n/a in the table, as everywhere else, not "nan"
     no_number = next(ln for ln in table if ln.startswith("| meta4 (all N): meta-trained +53.2%"))
     assert "n/a [n/a, n/a] (n=0)" in no_number and "nan" not in text
-    assert (
-        rows[
-            "meta2: the meta-trained VD-RL's service equals the original's (gain 0)"
-        ].value_agrees()
-        == "no"
-    )
+    equal = next(c for c in cl if c.text.startswith("meta2: the meta-trained VD-RL's service"))
+    assert equal.value_agrees() == "no"
     assert "value agrees" in text and "inside our 95% confidence interval" in text
     assert "G / oracle" in text and "split into its causes" in text
     for name in FIGURE_LABELS:
@@ -324,6 +326,169 @@ def test_claim_rule_on_a_decreasing_trend():
     assert c.value_agrees() == "n/a" and c.direction_agrees() == "yes"
     c = Claim("concave", "f", None, _iv(-0.1, -0.2, 0.01), "x", -1)
     assert c.direction_agrees() == "no"
+
+
+def _sweep_table(n_tasks=3, ns=(1, 2, 3, 4)):
+    """A `drone_sweep`-shaped table: every learner on the same tasks for every N, with a
+    task effect shared across N (what makes the rows of one task dependent)."""
+    rng = np.random.default_rng(1)
+    task_effect = rng.normal(0, 0.2, n_tasks)
+    rows = []
+    for algo, base in (("meta", 0.6), ("pre", 0.5), ("random", 0.55), ("iac", 0.4)):
+        for n in ns:
+            for t in range(n_tasks):
+                g = base + 0.02 * n + (task_effect[t] if algo == "meta" else 0.0)
+                g += rng.normal(0, 0.01)
+                conv = 100.0 if algo == "random" else float(20 * n + 10 * t)
+                rows.append(
+                    {
+                        "algo": algo,
+                        "n_drones": n,
+                        "task": t,
+                        "convergence_iteration": conv,
+                        "converged": conv < 100,
+                        "final_G": g,
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
+def test_clustered_statistics_have_the_group_as_the_unit():
+    # 3 tasks x 4 N: the per-task mean gain, then a t-interval over the 3 tasks
+    tasks = np.repeat(np.arange(3), 4)
+    ns = np.tile(np.arange(1, 5), 3).astype(float)
+    b = np.ones(12)
+    a = 1.0 + np.array([0.5, 0.0, -0.2])[tasks] + 0.01 * ns
+    g = clustered_gain(a, b, tasks)
+    per_task = (a / b - 1).reshape(3, 4).mean(1)
+    half = scipy.stats.t.ppf(0.975, 2) * per_task.std(ddof=1) / math.sqrt(3)
+    assert g["n"] == 3 and math.isclose(g["mean"], paired_gain(a, b)["mean"])
+    assert np.allclose(g["ci95"], [per_task.mean() - half, per_task.mean() + half])
+    assert paired_gain(a, b)["n"] == 12  # the pooled rows: what the sweep used to count
+    # slope: one fit per task (all with slope 2 here, offsets differ): mean = pooled slope
+    y = 2.0 * ns + np.array([0.0, 50.0, 100.0])[tasks]
+    s = clustered_slope(ns, y, tasks)
+    assert s["n"] == 3 and math.isclose(s["mean"], slope(ns, y)["mean"])
+    assert np.allclose(s["ci95"], [2.0, 2.0])
+    q = clustered_quadratic(ns, -(ns**2) + tasks, tasks)
+    assert q["n"] == 3 and math.isclose(q["mean"], -1.0)
+    # speed-up: the ratio of the pooled means, resampling whole tasks (n = tasks)
+    it_a, it_b = 10.0 * ns + tasks, 20.0 * ns + tasks
+    sp = clustered_speedup(it_a, it_b, tasks)
+    assert sp["n"] == 3 and math.isclose(sp["mean"], 1 - it_a.mean() / it_b.mean())
+
+
+def test_sweep_comparisons_over_every_n_count_tasks_and_match_the_auditor():
+    from uavmeta.reproduce.figures import _iterations_summary, _service_summary
+
+    data = _sweep_table()
+    sv, _ = _service_summary(data)
+    it, _ = _iterations_summary(data, 100)
+    for d in (sv["meta_over_iac"], sv["trend"]["meta"]["slope"], it["iac_minus_vdrl_slope"]):
+        assert d["n"] == 3  # tasks, not the 12 (N, task) rows
+    assert it["pre_faster_than_original"]["n"] == 3
+    # /work/trial17/tools/cluster_meta4.py's computation: per-task mean gain over N,
+    # then the t-interval over tasks
+    a = data[data.algo == "meta"].set_index(["n_drones", "task"]).final_G
+    c = data[data.algo == "iac"].set_index(["n_drones", "task"]).final_G.reindex(a.index)
+    per_task = (a / c - 1).groupby(level="task").mean().to_numpy()
+    half = scipy.stats.t.ppf(0.975, 2) * per_task.std(ddof=1) / math.sqrt(3)
+    assert np.allclose(
+        sv["meta_over_iac"]["ci95"], [per_task.mean() - half, per_task.mean() + half]
+    )
+
+
+def test_sweep_convergence_intervals_and_bands_stay_within_0_to_i():
+    from uavmeta.reproduce.figures import _iterations_summary
+
+    data = _sweep_table(n_tasks=2)
+    it, draw = _iterations_summary(data, 100)
+    for init in ("meta", "pre", "iac"):
+        for d in it["convergence_iteration"][init].values():
+            assert 0.0 <= d["ci95"][0] <= d["ci95"][1] <= 100.0
+    assert (
+        interval(data[data.algo == "meta"].query("n_drones == 1").convergence_iteration)["ci95"][0]
+        < 0
+    )  # unclipped, the 2-task interval goes below 0
+    fig = draw()
+    for band in fig.axes[0].collections:
+        ys = np.concatenate([p.vertices[:, 1] for p in band.get_paths()])
+        assert ys.min() >= 0.0 and ys.max() <= 100.0
+
+
+def test_a_speedup_where_neither_learner_converged_is_not_measured():
+    never = np.zeros(2, bool)
+    sp = paired_speedup([100, 100], [100, 100], (never, never))
+    assert math.isnan(sp["mean"]) and sp["converged"] == [0, 0]
+    c = Claim("30.6% faster", "f", 0.306, sp, "%", +1)
+    assert c.value_agrees() == "n/a (not measured)" == c.direction_agrees()
+    from uavmeta.reproduce.report import _ours
+
+    assert "not measured" in _ours(c) and "+0.0%" not in _ours(c)
+    s = _fake_summaries()
+    s["convergence"]["vdrl_faster_than_qmix"] = sp
+    text = render(s, {}, command="c", budget=QUICK, wall_s=1, parts_s=1)
+    assert "(1 not measured)" in text and "+0.0% [+0.0%, +0.0%]" not in text
+    # one converged run is a measurement (the other counts as I)
+    sp = paired_speedup([60, 100], [100, 100], (np.array([True, False]), never))
+    assert math.isclose(sp["mean"], 0.2) and sp["converged"] == [1, 0]
+
+
+def test_an_equality_claim_with_an_interval_wider_than_its_margin_is_inconclusive():
+    from uavmeta.reproduce.report import SERVICE_MARGIN
+
+    wide = Claim("equal", "f", 0.0, _iv(-0.125, -1.713, 1.463, 2), "%", None, margin=0.056)
+    assert wide.value_agrees() == "inconclusive"
+    narrow = Claim("equal", "f", 0.0, _iv(-0.018, -0.04, 0.034), "%", None, margin=0.056)
+    assert narrow.value_agrees() == "yes"
+    apart = Claim("equal", "f", 0.0, _iv(0.2, 0.1, 0.3), "%", None, margin=0.056)
+    assert apart.value_agrees() == "no"
+    rows = {c.text: c for c in claims(_fake_summaries())}
+    equal = next(c for t, c in rows.items() if t.startswith("meta2: the meta-trained VD-RL's"))
+    assert equal.margin == SERVICE_MARGIN
+
+
+def test_the_report_has_the_similar_speed_and_value_gap_claims_in_the_papers_words():
+    s = _fake_summaries()
+    texts = {c.text: c for c in claims(s)}
+    # VDRL3: "the proposed VD-RL algorithm has a similar convergence speed to the IAC
+    # algorithm": an equality claim on the speed-up, with a margin
+    similar = next(c for t, c in texts.items() if "similar convergence speed to the IAC" in t)
+    assert similar.ours == s["convergence"]["vdrl_faster_than_iac"]
+    assert similar.margin is not None and similar.sign is None and similar.paper == 0.0
+    # VDRL2: "V_2(S_0) at DBS 2 is much larger than V_1(S_0) at DBS 1": only the sign
+    gap = next(c for t, c in texts.items() if "much larger than" in t)
+    assert gap.figure == "value-within-iterations" and gap.sign == 1
+    assert gap.ours == s["value-within-iterations"]["V2_minus_V1_s0"]
+    assert '"much" is not tested' in gap.text
+    # meta3: "only slightly improves": the row says that only the sign is tested
+    slightly = next(c for t, c in texts.items() if "only slightly improves" in t)
+    assert '"only slightly" is not tested' in slightly.text
+
+
+def test_arrival_times_are_clipped_and_seeds_that_never_got_there_are_counted():
+    import warnings
+
+    from uavmeta.reproduce.figures import _arrival_interval
+
+    nan = np.nan
+    t = np.array([[10.0, 400.0], [5.0, nan], [nan, nan]])  # [S=3, E=2]; seed 2: never
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # np.nanmean of an all-NaN row warned here
+        d = _arrival_interval(t, 1800.0)
+    assert d["n"] == 2 and d["seeds_without"] == 1 and d["episodes_with"] == 3
+    assert math.isclose(d["mean"], (205.0 + 5.0) / 2)
+    assert d["ci95"][0] == 0.0 and interval([205.0, 5.0])["ci95"][0] < 0
+    assert d["ci95"][1] <= 1800.0
+
+
+def test_every_line_of_the_convergence_figure_has_its_own_style():
+    from uavmeta.reproduce.figures import COLORS, STYLES
+    from uavmeta.reproduce.recipes import CONVERGENCE_ALGOS
+
+    styles = [(COLORS[k], STYLES.get(k, "-")) for k in CONVERGENCE_ALGOS]
+    assert len(set(styles)) == len(styles)
+    assert ("random" in CONVERGENCE_ALGOS) and ("greedy" in CONVERGENCE_ALGOS)
 
 
 # ------------------------------------------------------------------ the real command
