@@ -76,6 +76,24 @@ def test_bad_seeds_and_out_file_are_refused(tmp_path):
     assert res.exit_code == 2 and "--jobs: must be 1 or 2, got 3" in res.stderr
 
 
+def test_an_out_that_cannot_be_a_folder_is_one_line_exit_2(tmp_path, monkeypatch):
+    # Under a file, where nothing can be created, or empty (which as a path is ".", the
+    # working directory): one `error: --out ...` line, no traceback, nothing written.
+    f = tmp_path / "file"
+    f.write_text("x")
+    monkeypatch.chdir(tmp_path)
+    for value, says in [
+        (str(f / "sub"), f"--out {str(f / 'sub')!r}: {str(f)!r} is a file, not a directory"),
+        ("/proc/nope", "--out '/proc/nope': cannot write in directory '/proc'"),
+        ("", "--out: '' is empty; name a folder"),
+    ]:
+        res = CliRunner().invoke(app, ["reproduce", "convergence", "--quick", "--out", value])
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        assert res.exit_code == 2 and len(lines) == 1, res.stderr
+        assert lines[0].startswith(f"error: {says}"), lines
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     """value-decomposition and service-over-time in a tiny world (they share one part)."""

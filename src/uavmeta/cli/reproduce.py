@@ -11,7 +11,7 @@ from typing import Annotated
 import typer
 
 from uavmeta._host import fast_compile
-from uavmeta.cli._app import app, fail, plural
+from uavmeta.cli._app import app, fail, output_path, plural
 from uavmeta.reproduce.names import FIGURE_LABELS
 
 
@@ -25,8 +25,9 @@ def reproduce_cmd(
         ),
     ],
     out: Annotated[
-        Path, typer.Option("--out", help="Folder of the figures, REPORT.md and parts/.")
-    ] = Path("results"),
+        str,
+        typer.Option("--out", metavar="DIR", help="Folder of the figures, REPORT.md and parts/."),
+    ] = "results",
     seeds: Annotated[
         int | None,
         typer.Option("--seeds", help="Seeds 0..S-1 (default: 10, or 2 with --quick)."),
@@ -63,8 +64,9 @@ def reproduce_cmd(
         fail(f"--seeds: must be at least 1, got {seeds}")
     if jobs is not None and jobs not in (1, 2):
         fail(f"--jobs: must be 1 or 2, got {jobs}")
-    if out.exists() and not out.is_dir():
-        fail(f"--out: {str(out)!r} is a file, not a directory")
+    if not out.strip():  # as a Path it would be "." and fill the working directory
+        fail(f"--out: {out!r} is empty; name a folder")
+    out = output_path(Path(out), "dir", "--out", force=True)  # a folder that is added to
     if quick:
         fast_compile()
     from uavmeta.reproduce import BUDGETS, PartError, reproduce
