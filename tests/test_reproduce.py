@@ -173,12 +173,87 @@ def test_rerun_trains_nothing_and_leaves_parts_unchanged(tiny_run):
     assert after == before
 
 
+def _files(folder: Path) -> dict:
+    """Every file under `folder` -> (mtime, bytes): to see that nothing was written."""
+    return {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in folder.rglob("*") if p.is_file()}
+
+
 def test_part_of_another_budget_is_refused_before_any_work(tiny_run):
     out, _ = tiny_run
+    before = _files(out)
     other = dataclasses.replace(TINY, iterations=30)
+    with pytest.raises(PartError, match=r"made with another configuration") as err:
+        reproduce(["value-decomposition"], out, budget=other, progress=False)
+    # the folder's record names the budget field, with both values
+    assert "(budget 'tiny' differs in iterations: 20 then, 30 now)" in str(err.value)
+    assert _files(out) == before
+
+
+def test_the_part_check_still_names_a_config_field(tmp_path, tiny_run):
+    # A part that matches the folder's record but not the recipe (copied in by hand, say)
+    # is still refused by the part's own check, naming the config field.
+    import shutil
+
+    out = tmp_path / "r"
+    shutil.copytree(tiny_run[0] / "parts", out / "parts")
+    other = dataclasses.replace(TINY, iterations=30)
+    (out / "parts" / "reproduce.json").write_text(
+        json.dumps({"budget": dataclasses.asdict(other), "seeds": [0, 1]})
+    )
     with pytest.raises(PartError, match=r"vdrl-N2: made with another configuration") as err:
         reproduce(["value-decomposition"], out, budget=other, progress=False)
     assert "(train.iterations differs: 20 then, 30 now)" in str(err.value)  # both values
+
+
+def test_another_budget_or_seeds_in_the_same_out_is_refused_up_front(tmp_path):
+    """Part names carry only the drone count (N2 quick, N5 full): the folder's record is
+    what refuses the full budget in a --quick folder, and another --seeds, before any
+    work, with one line in the command line's words."""
+    from uavmeta.reproduce.parts import check_folder
+
+    out = tmp_path / "r"
+    check_folder(out, QUICK, range(2))  # what `reproduce ... --quick` writes first
+    record = out / "parts" / "reproduce.json"
+    assert json.loads(record.read_text())["budget"]["name"] == "quick"
+    before = _files(out)
+    for args, says in [
+        ([], "budget differs: --quick then, the full budget now"),
+        (["--quick", "--seeds", "3"], "--seeds differs: 2 then, 3 now"),
+        (["--seeds", "3"], "budget differs: --quick then, the full budget now; --seeds"),
+    ]:
+        res = CliRunner().invoke(app, ["reproduce", "convergence", *args, "--out", str(out)])
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        assert res.exit_code == 2 and len(lines) == 1, res.stderr
+        assert lines[0].startswith(f"error: --out {str(out)!r}: made with another configuration")
+        assert says in lines[0] and "unseen_tasks" not in lines[0]
+        assert _files(out) == before  # nothing written, the record included
+
+
+def test_a_folder_of_the_previous_version_is_judged_by_its_parts(tmp_path, tiny_run):
+    # No record (written by an older uavmeta): its parts' world and seeds and its figures'
+    # budget decide; a folder that agrees is used and gets the record.
+    import shutil
+
+    from uavmeta.reproduce.parts import check_folder
+
+    src, _ = tiny_run
+    out = tmp_path / "r"
+    shutil.copytree(src, out)
+    (out / "parts" / "reproduce.json").unlink()
+    before = _files(out)
+    with pytest.raises(PartError, match=r"--seeds differs: 2 then, 3 now"):
+        check_folder(out, TINY, range(3))
+    with pytest.raises(PartError, match=r"budget differs: budget 'tiny' then, --quick now"):
+        check_folder(out, QUICK, range(2))  # the figures' JSON say which budget
+    for f in out.glob("*.json"):
+        f.unlink()
+    before = _files(out)
+    with pytest.raises(PartError, match=r"budget differs: another world then, --quick now"):
+        check_folder(out, QUICK, range(2))  # the parts' world is neither budget's
+    assert _files(out) == before
+    doc = reproduce(["value-decomposition"], out, budget=TINY, progress=False)
+    assert doc["ran"] == [] and doc["loaded"] == ["vdrl-N2"]
+    assert json.loads((out / "parts" / "reproduce.json").read_text())["seeds"] == [0, 1]
 
 
 def test_interrupted_part_needs_resume_and_resume_finishes_it(tmp_path, tiny_run):

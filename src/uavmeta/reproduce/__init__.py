@@ -97,16 +97,19 @@ def reproduce(
     meta-learning figures; one jitted program keeps one core busy, so on 2 cores this
     about halves the wall time. Larger values act as 2. Returns {"figures": name ->
     summary, "ran": parts computed (by either process), "loaded": parts loaded from an
-    earlier invocation, "wall_s"}. Raises `PartError` for an unusable part on disk.
+    earlier invocation, "wall_s"}. Raises `PartError`, before any work, for a folder made
+    with another budget or seeds (`uavmeta.reproduce.parts.check_folder`), and for an
+    unusable part on disk.
     """
     from uavmeta._io import json_safe, write_json_atomic
-    from uavmeta.reproduce.parts import Store
+    from uavmeta.reproduce.parts import Store, check_folder
     from uavmeta.reproduce.recipes import Context
 
     t0 = time.perf_counter()
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     seeds = tuple(int(s) for s in (range(budget.seeds) if seeds is None else seeds))
+    # Before any work: the folder's parts must all be of this budget and these seeds.
+    check_folder(out, budget, seeds)
     store = Store(out, resume=resume, resume_command=command + " --resume", progress=progress)
     ctx = Context(store, budget, seeds)
     names = list(names)

@@ -25,9 +25,11 @@ from pathlib import Path
 from uavmeta._io import temp_prefix, umask_mode, write_json_atomic
 from uavmeta.config import read_config_tree
 
-__all__ = ["PartError", "Store"]
+__all__ = ["FOLDER_FILE", "PartError", "Store", "check_folder"]
 
 PART_FILE = "part.json"
+FOLDER_FILE = "reproduce.json"
+"""OUT/parts/FOLDER_FILE: the budget and seeds the output folder was made with."""
 
 
 class PartError(ValueError):
@@ -263,3 +265,140 @@ class Store:
         self.ran.append(name)
         self.used.append(name)
         return path
+
+
+# ---------------------------------------------------------------------- the folder
+
+
+def check_folder(out, budget, seeds) -> None:
+    """Refuse an output folder made with another budget or seeds, before any work.
+
+    out: the ``--out`` folder; budget: the `uavmeta.reproduce.budget.Budget`; seeds: the
+    seeds (ints). The first use of a folder writes ``OUT/parts/FOLDER_FILE`` (budget
+    fields and seeds); later uses must match it. Part names carry only the drone count,
+    so without this a full-budget run would train its ``*-N5`` parts beside a quick
+    folder's ``*-N2`` ones. A folder of an earlier version (parts, no record) is judged
+    by its parts' worlds and seeds and its figures' budget names, then gets the record.
+    Raises `PartError`: one line naming ``--quick``/budget and ``--seeds`` with both
+    values; nothing is written then.
+    """
+    now = {"budget": dataclasses.asdict(budget), "seeds": [int(s) for s in seeds]}
+    now = json.loads(json.dumps(now))  # tuples as JSON stores them
+    out = Path(out)
+    record = out / "parts" / FOLDER_FILE
+    if record.exists():
+        try:
+            then = json.loads(record.read_text())
+            diff = _record_differences(then, now)
+        except (OSError, ValueError, TypeError, KeyError, AttributeError) as err:
+            raise PartError(
+                f"{record}: unreadable ({err}); delete it if the folder's parts were made "
+                "with this budget and --seeds"
+            ) from None
+    else:
+        diff = _inferred_differences(out, budget, now["seeds"])
+    if diff:
+        raise PartError(
+            f"--out {str(out)!r}: made with another configuration ({'; '.join(diff)}); "
+            "use another --out, or the budget and --seeds it was made with"
+        )
+    if not record.exists():
+        record.parent.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(now, record)
+
+
+def _budget_phrase(name: str) -> str:
+    """A budget as the command line chooses it."""
+    return {"quick": "--quick", "full": "the full budget"}.get(name, f"budget {name!r}")
+
+
+def _seeds_phrase(seeds) -> str:
+    """Seeds as ``--seeds`` gives them (a count) when they are 0..S-1, else listed."""
+    from uavmeta.runner.jobs import seed_phrase
+
+    seeds = [int(s) for s in seeds]
+    return str(len(seeds)) if seeds == list(range(len(seeds))) else seed_phrase(seeds)
+
+
+def _record_differences(then: dict, now: dict) -> list[str]:
+    """What differs between two folder records, in the command line's words."""
+    out = []
+    a, b = then["budget"], now["budget"]
+    if a.get("name") != b.get("name"):
+        out.append(
+            f"budget differs: {_budget_phrase(a.get('name'))} then, {_budget_phrase(b['name'])} now"
+        )
+    elif a != b:  # the same name, other sizes (a `dataclasses.replace` of a budget)
+        from uavmeta.runner.checkpoints import spelled_value
+
+        keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        what = f"{_budget_phrase(b['name'])} differs in {', '.join(keys[:3])}"
+        if len(keys) == 1:
+            what += f": {spelled_value(a.get(keys[0]))} then, {spelled_value(b.get(keys[0]))} now"
+        out.append(what + (" ..." if len(keys) > 3 else ""))
+    if then["seeds"] != now["seeds"]:
+        out.append(
+            f"--seeds differs: {_seeds_phrase(then['seeds'])} then, "
+            f"{_seeds_phrase(now['seeds'])} now"
+        )
+    return out
+
+
+def _world(tree: dict) -> dict:
+    """A config tree's world without its drone count (which the part names carry)."""
+    return {k: v for k, v in (tree.get("world") or {}).items() if k != "n_drones"}
+
+
+def _inferred_differences(out: Path, budget, seeds: list[int]) -> list[str]:
+    """`_record_differences` for a folder with no record: from its parts (world, seeds
+    or number of unseen tasks) and its figures' ``budget``. Unreadable parts are left
+    to the per-part checks, which name them."""
+    from uavmeta.config import load_config
+    from uavmeta.reproduce.budget import BUDGETS
+    from uavmeta.reproduce.names import FIGURE_LABELS
+    from uavmeta.runner.checkpoints import config_differences
+
+    worlds, seed_lists, counts, names = [], [], [], set()
+    root = out / "parts"
+    for d in sorted(root.iterdir()) if root.is_dir() else []:
+        if d.name.endswith(".tmp"):  # a part being made, or left by a killed process
+            continue
+        try:
+            if (d / "run.json").is_file():
+                doc = json.loads((d / "run.json").read_text())
+                worlds.append(_world(read_config_tree(d / "config.yaml", run_dir=True)))
+                if doc.get("kind") == "train":
+                    seed_lists.append(doc["seeds"])
+                elif doc.get("kind") == "adapt":
+                    counts.append(int(doc["unseen_tasks"]))
+            elif (d / PART_FILE).is_file():
+                ident = json.loads((d / PART_FILE).read_text())["identity"]
+                worlds.append(_world(ident.get("config") or {}))
+                if "seeds" in ident:
+                    seed_lists.append(ident["seeds"])
+        except (OSError, ValueError, TypeError, KeyError, AttributeError):
+            continue
+    for name in FIGURE_LABELS:
+        try:
+            names.add(json.loads((out / f"{name}.json").read_text())["budget"])
+        except (OSError, ValueError, TypeError, KeyError):
+            continue
+    diff = []
+    world_now = _world(load_config("paper", budget.overrides()).model_dump(mode="json"))
+    other = [w for w in worlds if w and config_differences(w, world_now)]
+    then_names = sorted(n for n in names if n != budget.name)
+    if other or then_names:
+        if not then_names:  # name the budget whose world the parts have, if one does
+            for b in BUDGETS.values():
+                w = _world(load_config("paper", b.overrides()).model_dump(mode="json"))
+                if not config_differences(other[0], w):
+                    then_names = [b.name]
+        then = _budget_phrase(then_names[0]) if then_names else "another world"
+        diff.append(f"budget differs: {then} then, {_budget_phrase(budget.name)} now")
+    bad = [s for s in seed_lists if [int(x) for x in s] != seeds]
+    if bad:
+        diff.append(f"--seeds differs: {_seeds_phrase(bad[0])} then, {_seeds_phrase(seeds)} now")
+    elif any(c != len(seeds) for c in counts):  # adaptation parts say only how many
+        c = next(c for c in counts if c != len(seeds))
+        diff.append(f"--seeds differs: {c} then, {len(seeds)} now")
+    return diff
