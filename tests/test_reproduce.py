@@ -275,6 +275,79 @@ def test_interrupted_part_needs_resume_and_resume_finishes_it(tmp_path, tiny_run
     pd.testing.assert_frame_equal(a, b)
 
 
+def _dying_worker(monkeypatch, script: str, *args: str) -> None:
+    """Make `reproduce._Worker` start ``python -c script args`` instead of the worker."""
+    real = subprocess.Popen
+
+    def popen(argv, **kw):
+        return real([sys.executable, "-c", script, *args], **kw)
+
+    monkeypatch.setattr(subprocess, "Popen", popen)
+
+
+_KILLED_ON = (
+    "import json, os, shutil, signal, sys\n"
+    "src, dst = sys.argv[1:3]\n"
+    "if src != '-':\n"  # leave the part as SIGKILL does: run.json says running
+    "    shutil.copytree(src, dst)\n"
+    "    doc = json.load(open(dst + '/run.json'))\n"
+    "    json.dump({**doc, 'status': 'running'}, open(dst + '/run.json', 'w'))\n"
+    "os.kill(os.getpid(), signal.SIGKILL)\n"
+)
+
+
+def test_a_killed_second_process_leaves_its_running_part_to_be_resumed(
+    tmp_path, tiny_run, monkeypatch, capsys
+):
+    """The second process (jobs=2) dies by SIGKILL in the middle of vdrl-N2: the first
+    says it computes the parts here, and does, resuming vdrl-N2 as --resume would."""
+    from uavmeta.reproduce import _Worker
+    from uavmeta.reproduce.figures import FIGURES, write_figure
+    from uavmeta.reproduce.parts import Store
+    from uavmeta.reproduce.recipes import Context
+
+    src, _ = tiny_run
+    out = tmp_path / "r"
+    (out / "parts").mkdir(parents=True)
+    part = out / "parts" / "vdrl-N2"
+    _dying_worker(monkeypatch, _KILLED_ON, str(src / "parts" / "vdrl-N2"), str(part))
+    worker = _Worker(["value-decomposition"], out, TINY, (0, 1), False, False, "uavmeta")
+    store = Store(out, progress=False)
+    worker.join(store)
+    err = capsys.readouterr().err
+    assert "exit code -9" in err and "computed here (resuming vdrl-N2 from" in err
+    result = FIGURES["value-decomposition"][1](Context(store, TINY, (0, 1)))
+    assert store.ran == ["vdrl-N2"]
+    assert json.loads((part / "run.json").read_text())["status"] == "complete"
+    write_figure(out, result)
+    a = pd.read_csv(out / "value-decomposition.csv")
+    pd.testing.assert_frame_equal(a, pd.read_csv(src / "value-decomposition.csv"))
+
+
+def test_a_part_unfinished_before_the_second_process_started_still_needs_resume(
+    tmp_path, tiny_run, monkeypatch
+):
+    import shutil
+
+    from uavmeta.reproduce import _Worker
+    from uavmeta.reproduce.figures import FIGURES
+    from uavmeta.reproduce.parts import Store
+    from uavmeta.reproduce.recipes import Context
+
+    src, _ = tiny_run
+    out = tmp_path / "r"
+    part = out / "parts" / "vdrl-N2"
+    shutil.copytree(src / "parts" / "vdrl-N2", part)
+    doc = json.loads((part / "run.json").read_text())
+    (part / "run.json").write_text(json.dumps({**doc, "status": "running"}))
+    _dying_worker(monkeypatch, _KILLED_ON, "-", "-")
+    worker = _Worker(["value-decomposition"], out, TINY, (0, 1), False, False, "uavmeta")
+    store = Store(out, progress=False)
+    worker.join(store)
+    with pytest.raises(PartError, match="interrupted.*--resume"):
+        FIGURES["value-decomposition"][1](Context(store, TINY, (0, 1)))
+
+
 # ------------------------------------------------------------------------- statistics
 
 

@@ -183,8 +183,10 @@ def _figures(ctx, names, theirs, worker, out, budget, progress: bool) -> dict:
 class _Worker:
     """The second process of ``jobs=2`` (`uavmeta.reproduce.worker`), its output in
     ``out/parts/worker.log``. `join` waits for it (once) and reads the parts it made;
-    a worker that failed leaves its parts to this process, which then computes them
-    (or refuses them with the usual one-line messages). `stop` ends it if still running."""
+    a worker that failed leaves its parts to this process, which then computes them,
+    resuming (as ``--resume`` would, bit for bit) the run parts it started in this
+    invocation and left running or interrupted, and refusing the others with the usual
+    one-line messages. `stop` ends it if still running."""
 
     def __init__(self, names, out: Path, budget: Budget, seeds, resume, report, command):
         import dataclasses
@@ -198,6 +200,10 @@ class _Worker:
         self.log = parts / "worker.log"
         self.result = parts / "worker.json"
         self.result.unlink(missing_ok=True)
+        # what was there before: a part left unfinished by an earlier invocation still
+        # needs --resume, even if the worker dies on it
+        self._before = {p.name for p in parts.iterdir()}
+        self._parts = parts
         job = {
             "names": list(names),
             "out": str(out),
@@ -229,12 +235,43 @@ class _Worker:
         if self.result.exists():
             store.made_elsewhere.update(json.loads(self.result.read_text())["ran"])
         if code != 0:
+            done, left = self._new_parts()
+            store.made_elsewhere.update(done)  # its worker.json, never written, would say so
+            store.adopted.update(left)
+            resumed = f" (resuming {', '.join(left)} from where it stopped)" if left else ""
             print(
                 f"reproduce: the second process stopped with exit code {code} (log: "
-                f"{self.log}); its parts are computed here",
+                f"{self.log}); its parts are computed here{resumed}",
                 file=sys.stderr,
                 flush=True,
             )
+
+    def _new_parts(self) -> tuple[list[str], list[str]]:
+        """The parts made since the worker started -> (complete ones, run parts left
+        unfinished: run.json says running (killed, SIGKILL included) or interrupted
+        (stopped by a signal) and no live process holds them). Failed or diverged ones
+        are in neither and keep their usual messages."""
+        import json
+
+        from uavmeta.reproduce.parts import PART_FILE
+        from uavmeta.runner.jobs import in_use
+
+        done, left = [], []
+        for d in sorted(self._parts.iterdir()):
+            if d.name in self._before or not d.is_dir() or d.name.endswith(".tmp"):
+                continue
+            for fname in ("run.json", PART_FILE):
+                try:
+                    status = json.loads((d / fname).read_text()).get("status")
+                    break
+                except (OSError, ValueError, AttributeError):
+                    status = None  # missing or unreadable: the per-part check names it
+            if status == "complete":
+                done.append(d.name)
+            elif status in ("running", "interrupted") and (d / "run.json").is_file():
+                if not in_use(d):
+                    left.append(d.name)
+        return done, left
 
     def stop(self) -> None:
         import subprocess

@@ -61,6 +61,9 @@ class Store:
     # parts a second process computed in this invocation (`reproduce(..., jobs=2)`):
     # loading one counts it as computed
     made_elsewhere: set[str] = dataclasses.field(default_factory=set)
+    # run parts a second process of this invocation started and left unfinished when it
+    # died: resumed here, as with ``resume``, since this invocation began them
+    adopted: set[str] = dataclasses.field(default_factory=set)
 
     def path(self, name: str) -> Path:
         """Folder of part `name`."""
@@ -117,7 +120,7 @@ class Store:
             return "complete"
         if in_use(path):
             raise PartError(f"{path}: being computed by another process right now; wait for it")
-        if not self.resume:
+        if not self.resume and name not in self.adopted:
             raise PartError(
                 f"{path}: interrupted (status {doc.get('status')}); "
                 "continue it with --resume, or delete it to start it again"
@@ -131,6 +134,7 @@ class Store:
             self._loaded(name)
             return path
         self._say(name, "resuming" if status == "incomplete" else "computing")
+        self.adopted.discard(name)  # once: a second stop of it needs --resume as usual
         path.parent.mkdir(parents=True, exist_ok=True)
         start(
             path,

@@ -6,7 +6,8 @@ Started by `uavmeta.reproduce.reproduce` as ``python -m uavmeta.reproduce.worker
 with JOB a JSON object: names, out, budget (the `Budget` fields), seeds, resume,
 ablation, command, parent (the first process's pid). It writes ``parts/worker.json``
 (the parts it computed) and exits 0; a part it could not make is left to the first
-process, which computes (or refuses) it with the usual messages. It stops with the
+process, which computes it (resuming a run part it started and left running or
+interrupted) or refuses it with the usual messages. It stops with the
 first process: Linux delivers SIGTERM to it when its parent exits (``PR_SET_PDEATHSIG``),
 and SIGTERM, like Ctrl-C, checkpoints its running part.
 """
