@@ -80,6 +80,24 @@ def test_bad_seeds_and_out_file_are_refused(tmp_path):
     assert res.exit_code == 2 and "--jobs: must be 1 or 2, got 3" in res.stderr
 
 
+def test_an_out_that_cannot_be_a_folder_is_one_line_exit_2(tmp_path, monkeypatch):
+    # Under a file, where nothing can be created, or empty (which as a path is ".", the
+    # working directory): one `error: --out ...` line, no traceback, nothing written.
+    f = tmp_path / "file"
+    f.write_text("x")
+    monkeypatch.chdir(tmp_path)
+    for value, says in [
+        (str(f / "sub"), f"--out {str(f / 'sub')!r}: {str(f)!r} is a file, not a directory"),
+        ("/proc/nope", "--out '/proc/nope': cannot write in directory '/proc'"),
+        ("", "--out: '' is empty; name a folder"),
+    ]:
+        res = CliRunner().invoke(app, ["reproduce", "convergence", "--quick", "--out", value])
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        assert res.exit_code == 2 and len(lines) == 1, res.stderr
+        assert lines[0].startswith(f"error: {says}"), lines
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     """value-decomposition and service-over-time in a tiny world (they share one part)."""
@@ -159,12 +177,87 @@ def test_rerun_trains_nothing_and_leaves_parts_unchanged(tiny_run):
     assert after == before
 
 
+def _files(folder: Path) -> dict:
+    """Every file under `folder` -> (mtime, bytes): to see that nothing was written."""
+    return {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in folder.rglob("*") if p.is_file()}
+
+
 def test_part_of_another_budget_is_refused_before_any_work(tiny_run):
     out, _ = tiny_run
+    before = _files(out)
     other = dataclasses.replace(TINY, iterations=30)
+    with pytest.raises(PartError, match=r"made with another configuration") as err:
+        reproduce(["value-decomposition"], out, budget=other, progress=False)
+    # the folder's record names the budget field, with both values
+    assert "(budget 'tiny' differs in iterations: 20 then, 30 now)" in str(err.value)
+    assert _files(out) == before
+
+
+def test_the_part_check_still_names_a_config_field(tmp_path, tiny_run):
+    # A part that matches the folder's record but not the recipe (copied in by hand, say)
+    # is still refused by the part's own check, naming the config field.
+    import shutil
+
+    out = tmp_path / "r"
+    shutil.copytree(tiny_run[0] / "parts", out / "parts")
+    other = dataclasses.replace(TINY, iterations=30)
+    (out / "parts" / "reproduce.json").write_text(
+        json.dumps({"budget": dataclasses.asdict(other), "seeds": [0, 1]})
+    )
     with pytest.raises(PartError, match=r"vdrl-N2: made with another configuration") as err:
         reproduce(["value-decomposition"], out, budget=other, progress=False)
     assert "(train.iterations differs: 20 then, 30 now)" in str(err.value)  # both values
+
+
+def test_another_budget_or_seeds_in_the_same_out_is_refused_up_front(tmp_path):
+    """Part names carry only the drone count (N2 quick, N5 full): the folder's record is
+    what refuses the full budget in a --quick folder, and another --seeds, before any
+    work, with one line in the command line's words."""
+    from uavmeta.reproduce.parts import check_folder
+
+    out = tmp_path / "r"
+    check_folder(out, QUICK, range(2))  # what `reproduce ... --quick` writes first
+    record = out / "parts" / "reproduce.json"
+    assert json.loads(record.read_text())["budget"]["name"] == "quick"
+    before = _files(out)
+    for args, says in [
+        ([], "budget differs: --quick then, the full budget now"),
+        (["--quick", "--seeds", "3"], "--seeds differs: 2 then, 3 now"),
+        (["--seeds", "3"], "budget differs: --quick then, the full budget now; --seeds"),
+    ]:
+        res = CliRunner().invoke(app, ["reproduce", "convergence", *args, "--out", str(out)])
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        assert res.exit_code == 2 and len(lines) == 1, res.stderr
+        assert lines[0].startswith(f"error: --out {str(out)!r}: made with another configuration")
+        assert says in lines[0] and "unseen_tasks" not in lines[0]
+        assert _files(out) == before  # nothing written, the record included
+
+
+def test_a_folder_of_the_previous_version_is_judged_by_its_parts(tmp_path, tiny_run):
+    # No record (written by an older uavmeta): its parts' world and seeds and its figures'
+    # budget decide; a folder that agrees is used and gets the record.
+    import shutil
+
+    from uavmeta.reproduce.parts import check_folder
+
+    src, _ = tiny_run
+    out = tmp_path / "r"
+    shutil.copytree(src, out)
+    (out / "parts" / "reproduce.json").unlink()
+    before = _files(out)
+    with pytest.raises(PartError, match=r"--seeds differs: 2 then, 3 now"):
+        check_folder(out, TINY, range(3))
+    with pytest.raises(PartError, match=r"budget differs: budget 'tiny' then, --quick now"):
+        check_folder(out, QUICK, range(2))  # the figures' JSON say which budget
+    for f in out.glob("*.json"):
+        f.unlink()
+    before = _files(out)
+    with pytest.raises(PartError, match=r"budget differs: another world then, --quick now"):
+        check_folder(out, QUICK, range(2))  # the parts' world is neither budget's
+    assert _files(out) == before
+    doc = reproduce(["value-decomposition"], out, budget=TINY, progress=False)
+    assert doc["ran"] == [] and doc["loaded"] == ["vdrl-N2"]
+    assert json.loads((out / "parts" / "reproduce.json").read_text())["seeds"] == [0, 1]
 
 
 def test_interrupted_part_needs_resume_and_resume_finishes_it(tmp_path, tiny_run):
@@ -184,6 +277,79 @@ def test_interrupted_part_needs_resume_and_resume_finishes_it(tmp_path, tiny_run
     a = pd.read_csv(out / "value-decomposition.csv")
     b = pd.read_csv(src / "value-decomposition.csv")
     pd.testing.assert_frame_equal(a, b)
+
+
+def _dying_worker(monkeypatch, script: str, *args: str) -> None:
+    """Make `reproduce._Worker` start ``python -c script args`` instead of the worker."""
+    real = subprocess.Popen
+
+    def popen(argv, **kw):
+        return real([sys.executable, "-c", script, *args], **kw)
+
+    monkeypatch.setattr(subprocess, "Popen", popen)
+
+
+_KILLED_ON = (
+    "import json, os, shutil, signal, sys\n"
+    "src, dst = sys.argv[1:3]\n"
+    "if src != '-':\n"  # leave the part as SIGKILL does: run.json says running
+    "    shutil.copytree(src, dst)\n"
+    "    doc = json.load(open(dst + '/run.json'))\n"
+    "    json.dump({**doc, 'status': 'running'}, open(dst + '/run.json', 'w'))\n"
+    "os.kill(os.getpid(), signal.SIGKILL)\n"
+)
+
+
+def test_a_killed_second_process_leaves_its_running_part_to_be_resumed(
+    tmp_path, tiny_run, monkeypatch, capsys
+):
+    """The second process (jobs=2) dies by SIGKILL in the middle of vdrl-N2: the first
+    says it computes the parts here, and does, resuming vdrl-N2 as --resume would."""
+    from uavmeta.reproduce import _Worker
+    from uavmeta.reproduce.figures import FIGURES, write_figure
+    from uavmeta.reproduce.parts import Store
+    from uavmeta.reproduce.recipes import Context
+
+    src, _ = tiny_run
+    out = tmp_path / "r"
+    (out / "parts").mkdir(parents=True)
+    part = out / "parts" / "vdrl-N2"
+    _dying_worker(monkeypatch, _KILLED_ON, str(src / "parts" / "vdrl-N2"), str(part))
+    worker = _Worker(["value-decomposition"], out, TINY, (0, 1), False, False, "uavmeta")
+    store = Store(out, progress=False)
+    worker.join(store)
+    err = capsys.readouterr().err
+    assert "exit code -9" in err and "computed here (resuming vdrl-N2 from" in err
+    result = FIGURES["value-decomposition"][1](Context(store, TINY, (0, 1)))
+    assert store.ran == ["vdrl-N2"]
+    assert json.loads((part / "run.json").read_text())["status"] == "complete"
+    write_figure(out, result)
+    a = pd.read_csv(out / "value-decomposition.csv")
+    pd.testing.assert_frame_equal(a, pd.read_csv(src / "value-decomposition.csv"))
+
+
+def test_a_part_unfinished_before_the_second_process_started_still_needs_resume(
+    tmp_path, tiny_run, monkeypatch
+):
+    import shutil
+
+    from uavmeta.reproduce import _Worker
+    from uavmeta.reproduce.figures import FIGURES
+    from uavmeta.reproduce.parts import Store
+    from uavmeta.reproduce.recipes import Context
+
+    src, _ = tiny_run
+    out = tmp_path / "r"
+    part = out / "parts" / "vdrl-N2"
+    shutil.copytree(src / "parts" / "vdrl-N2", part)
+    doc = json.loads((part / "run.json").read_text())
+    (part / "run.json").write_text(json.dumps({**doc, "status": "running"}))
+    _dying_worker(monkeypatch, _KILLED_ON, "-", "-")
+    worker = _Worker(["value-decomposition"], out, TINY, (0, 1), False, False, "uavmeta")
+    store = Store(out, progress=False)
+    worker.join(store)
+    with pytest.raises(PartError, match="interrupted.*--resume"):
+        FIGURES["value-decomposition"][1](Context(store, TINY, (0, 1)))
 
 
 # ------------------------------------------------------------------------- statistics
