@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 import itertools
 import json
+import math
 import os
 
 import numpy as np
@@ -373,6 +374,57 @@ def test_a_stop_request_ends_the_search_with_its_best_plan_and_an_honest_bound(s
     assert not res.proven and res.served < optimum <= round(res.upper_bound * res.n_countable)
     assert plan_served(inst, res.plans) == (res.utility, res.served)
     assert res.served >= plan_served(inst, greedy_plans(inst))[1]
+
+
+def _latest_offset_by_loops(w) -> list:
+    """_World.latest_offset written as the loops of its comment (the code until
+    2026-12-21, minutes on a 50-drone world): the reference for the NumPy tables."""
+    out, n_c = [], w.n_clusters
+    for n in range(w.n_drones):
+        hover = [max([0.0] + [x - w.pass_time for x in w.delay[c][n]]) for c in range(n_c)]
+        hover.append(0.0)
+        reach = [
+            [0.0 if c == d else hover[d] + w.flight[d][c] for c in range(n_c)]
+            for d in range(n_c + 1)
+        ]
+        tables = [[[-math.inf] * n_c for _ in range(n_c + 1)], reach]
+        step = [[-math.inf if c == d else reach[d][c] for c in range(n_c)] for d in range(n_c + 1)]
+        for _ in range(2, w.K):
+            step = [
+                [
+                    max(
+                        (step[d][o] + hover[o] + w.flight[o][c] for o in range(n_c) if o != c),
+                        default=-math.inf,
+                    )
+                    for c in range(n_c)
+                ]
+                for d in range(n_c + 1)
+            ]
+            tables.append(
+                [
+                    [max(a, b) for a, b in zip(tables[-1][d], step[d], strict=True)]
+                    for d in range(n_c + 1)
+                ]
+            )
+        out.append(tables)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("kind", "seed", "size"),
+    [(0, 1, (2, 4, 5)), (1, 2, (3, 6, 7)), (0, 3, (2, 1, 4)), (1, 4, (3, 5, 2))],
+)
+def test_the_latest_offset_tables_equal_their_loops_bit_for_bit(kind, seed, size):
+    from uavmeta.oracle.search import _World
+
+    w = _World(random_world(kind, seed, *size))
+    assert w.latest_offset == _latest_offset_by_loops(w)
+
+
+def test_a_stop_is_reported_even_when_the_clock_ran_out_as_well():
+    inst = tight_world(12, 3, 6, 5)
+    res = anytime_search(inst, time_limit=1e-9, batch=64, should_stop=lambda: True)
+    assert res.stopped_by == "interrupt"
 
 
 def test_ctrl_c_in_the_oracle_command_prints_the_best_plan_so_far(tmp_path):

@@ -143,7 +143,7 @@ def oracle_cmd(
         check_seed("--seed", seed)
         cfg = load_cfg(preset or "paper", overrides)
         inst = generate_instance(cfg, seed)
-        source = f"preset {preset} seed {seed}"
+        source = f"preset {preset or 'paper'} seed {seed}"
 
     from uavmeta.oracle import oracle_utility
 

@@ -138,7 +138,7 @@ def anytime_search(
     # Initial population: greedy, the caller's plans, and random cluster sequences (the
     # simulator turns their masked entries into "home", so what survives is feasible).
     # Everything is scored in batches of exactly `batch` plans: one jit compilation.
-    seeds = [plans_array(greedy_plans(inst), n_d, width)]
+    seeds = [plans_array(greedy_plans(inst, world), n_d, width)]
     seeds += [plans_array(p, n_d, width) for p in extra_plans]
     seeds += [plans_array(p, n_d, width) for p in random_feasible_plans(inst, rng, 8)]
     randoms = rng.integers(0, n_c, (batch - len(seeds) % batch, n_d, width)).astype(np.int32)
@@ -174,7 +174,9 @@ def anytime_search(
         )
     if elite_g[0] >= target - 1e-9:
         stopped_by = "proof"
-    elif interrupted:
+    elif interrupted or (should_stop is not None and should_stop()):
+        # a stop asked for while the clock also ran out (a search set up for minutes in
+        # a big world) is still the stop: the caller exits as stopped
         stopped_by = "interrupt"
     else:
         stopped_by = "time" if nodes_left() else "nodes"

@@ -206,44 +206,27 @@ class _World:
         # than the one it leaves (the mask); a user requesting later than that cannot be
         # served by n there.
         self.latest_offset: list[list[list[list[float]]]] = []
+        # In NumPy, in the order of the float64 sums written out above: a Python loop over
+        # (from, via, to) took minutes on a 50-drone, 100-cluster world.
+        flight = np.asarray(self.flight, np.float64)  # [C+1, C+1], O last
+        to_c = flight[:, :n_c]  # [C+1, C]: flight[d][c]
+        other = ~np.eye(n_c, dtype=bool)  # via o != c: a flight leaves its cluster
         for n in range(n_d):
-            hover = [
-                max([0.0] + [x - self.pass_time for x in self.delay[c][n]]) for c in range(n_c)
-            ] + [0.0]  # no hover at O
-            reach_r = [
-                [
-                    0.0 if c == d else hover[d] + self.flight[d][c]  # c = d: this landing
-                    for c in range(n_c)
-                ]
-                for d in range(n_c + 1)
-            ]
-            tables = [[[-math.inf] * n_c for _ in range(n_c + 1)], reach_r]
-            step = [
-                [-math.inf if c == d else reach_r[d][c] for c in range(n_c)] for d in range(n_c + 1)
-            ]  # exactly r flights
+            hover = np.array(
+                [max([0.0] + [x - self.pass_time for x in self.delay[c][n]]) for c in range(n_c)]
+                + [0.0]  # no hover at O
+            )
+            reach_r = hover[:, None] + to_c  # [d, c]: hover at d, then the flight to c
+            reach_r[np.arange(n_c), np.arange(n_c)] = 0.0  # c = d: this landing
+            tables = [np.full((n_c + 1, n_c), -np.inf), reach_r]
+            step = reach_r.copy()  # exactly r flights
+            step[np.arange(n_c), np.arange(n_c)] = -np.inf
             for _ in range(2, self.K):
-                step = [
-                    [
-                        max(
-                            (
-                                step[d][o] + hover[o] + self.flight[o][c]
-                                for o in range(n_c)
-                                if o != c
-                            ),
-                            default=-math.inf,
-                        )
-                        for c in range(n_c)
-                    ]
-                    for d in range(n_c + 1)
-                ]
-                prev = tables[-1]
-                tables.append(
-                    [
-                        [max(a, b) for a, b in zip(prev[d], step[d], strict=True)]
-                        for d in range(n_c + 1)
-                    ]
-                )
-            self.latest_offset.append(tables)
+                # step[d][o] + hover[o] + flight[o][c], summed left to right, max over o != c
+                via = (step + hover[None, :n_c])[:, :, None] + to_c[None, :n_c, :]
+                step = np.where(other[None], via, -np.inf).max(axis=1)
+                tables.append(np.maximum(tables[-1], step))
+            self.latest_offset.append([t.tolist() for t in tables])
         self._service_cache: dict[tuple[int, int, int], float] = {}
 
     # -- the rules of docs/model.md section 4.4 on bit masks ------------------------
@@ -402,11 +385,12 @@ def plan_served(inst: Instance, plans: Sequence[Sequence[int]]) -> tuple[float, 
     return out.utility, served
 
 
-def greedy_plans(inst: Instance) -> tuple[tuple[int, ...], ...]:
+def greedy_plans(inst: Instance, world: _World | None = None) -> tuple[tuple[int, ...], ...]:
     """The plans the greedy heuristic flies (nearest allowed unvisited cluster, ties to the
-    smaller index, home when none), as cluster lists per drone."""
+    smaller index, home when none), as cluster lists per drone. world: `inst`'s tables,
+    when the caller has them (seconds to build in a big world)."""
     n_c = inst.n_clusters
-    w = _World(inst)
+    w = world if world is not None else _World(inst)
     taken: list[list[int]] = [[] for _ in range(inst.n_drones)]
 
     def decide(n, location, departure, flights, visited, mask):
@@ -568,7 +552,7 @@ def branch_and_bound(
     deadline = math.inf if time_limit is None else start + time_limit
     search = _Search(w, deadline, node_limit, should_stop)
     # Incumbents, scored by the reference simulator (the ground truth).
-    candidates = [greedy_plans(inst), *(tuple(tuple(p) for p in x) for x in incumbents)]
+    candidates = [greedy_plans(inst, w), *(tuple(tuple(p) for p in x) for x in incumbents)]
     for plans in candidates:
         _, served = plan_served(inst, plans)
         if served > search.best:
