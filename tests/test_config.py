@@ -266,7 +266,9 @@ def test_config_fields_states_ranges_and_choices():
     assert rows["world.speed"].allowed == "x > 0, finite"
     assert rows["world.altitude_step"].allowed == "x >= 0, finite"
     assert rows["tasks.p_min"].allowed == "0 <= x <= 1"
-    assert rows["channel.tx_power_dbm"].allowed == "finite"
+    assert rows["channel.mu_los_db"].allowed == "finite"
+    # beyond +-300 dB the linear power overflows or underflows (a traceback once)
+    assert rows["channel.tx_power_dbm"].allowed == "-300.0 <= x <= 300.0"
     assert rows["channel.convention"].allowed == "one of: paper, physical"
     assert rows["algo.shared_network"].type == "bool"
     assert rows["network.actor_hidden"].allowed == "a list, each 1 <= x <= 4096"
@@ -280,7 +282,9 @@ def test_config_fields_states_ranges_and_choices():
         ("world.n_drones", "0"),
         ("world.speed", "0"),  # "x > 0"
         ("tasks.p_min", "1.01"),
-        ("channel.tx_power_dbm", ".inf"),  # "finite"
+        ("channel.mu_los_db", ".inf"),  # "finite"
+        ("channel.tx_power_dbm", "301"),
+        ("channel.noise_dbm_per_hz", "-301"),
         ("channel.convention", "both"),
     ],
 )

@@ -74,7 +74,7 @@ def test_available_memory_is_positive_and_below_physical():
 def test_a_run_that_would_not_fit_is_refused_before_it_starts(tmp_path):
     cfg = load_config("paper", TINY)
     assert check_memory(cfg, 1, 1) == estimate_memory(cfg, 1, 1)
-    with pytest.raises(MemoryRefusal, match=r"needs about .* GiB \(estimate\), .* available"):
+    with pytest.raises(MemoryRefusal, match=r"needs about .* GiB \(estimate\) and .* available"):
         check_memory(cfg, 10**6, 65536)
     res = CliRunner().invoke(
         app,
@@ -90,12 +90,16 @@ def test_the_check_keeps_a_tenth_of_the_memory_free(monkeypatch):
 
     cfg = load_config("paper", TINY)
     need = estimate_memory(cfg, 100)
-    monkeypatch.setattr(scale, "available_memory", lambda: int(need / 0.95))
+    run = need + scale.RUN_ALLOWANCE  # the arrays, and what compiling and running add
+    monkeypatch.setattr(scale, "available_memory", lambda: int(need / 0.85))
+    with pytest.raises(MemoryRefusal, match=r"and 0.50 GiB more to compile and run"):
+        check_memory(cfg, 100)  # the arrays alone would fit in 90%, the whole run not
+    monkeypatch.setattr(scale, "available_memory", lambda: int(run / 0.95))
     with pytest.raises(MemoryRefusal, match=r"more than 90% of the .* available; use fewer "):
         check_memory(cfg, 100)  # fits in what is available, but not in 90% of it
     with pytest.raises(MemoryRefusal, match=r"use fewer seeds \(the grid's seeds:\) or"):
         check_memory(cfg, 100, seeds_name="seeds (the grid's seeds:)")
-    monkeypatch.setattr(scale, "available_memory", lambda: int(need / 0.85))
+    monkeypatch.setattr(scale, "available_memory", lambda: int(run / 0.85))
     assert check_memory(cfg, 100) == need
     monkeypatch.setattr(scale, "available_memory", lambda: 0)  # unknown: no refusal
     assert check_memory(cfg, 100) == need

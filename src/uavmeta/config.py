@@ -184,10 +184,12 @@ class ChannelConfig(_Section):
     """`paper`: kappa=20 and the printed sigmas; `physical`: kappa=10, sigmas read as variances."""
     carrier_hz: float = Field(2e9, gt=0, allow_inf_nan=False)
     """f_c, carrier frequency, Hz."""
-    tx_power_dbm: float = Field(20.0, allow_inf_nan=False)
-    """P, user transmit power, dBm."""
-    noise_dbm_per_hz: float = Field(-170.0, allow_inf_nan=False)
-    """N0, noise power spectral density, dBm/Hz."""
+    # Within +-300 dB the linear values (1e-33 .. 1e27) and their ratio stay finite
+    # and positive in float64; beyond, 10**(x/10) overflows or underflows to 0.
+    tx_power_dbm: float = Field(20.0, ge=-300.0, le=300.0, allow_inf_nan=False)
+    """P, user transmit power, dBm (-300..300)."""
+    noise_dbm_per_hz: float = Field(-170.0, ge=-300.0, le=300.0, allow_inf_nan=False)
+    """N0, noise power spectral density, dBm/Hz (-300..300)."""
     bandwidth_hz: float = Field(1e6, gt=0, allow_inf_nan=False)
     """B, resource-block bandwidth, Hz."""
     los_a: float = Field(12.08, gt=0, allow_inf_nan=False)

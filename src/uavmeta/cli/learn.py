@@ -331,7 +331,11 @@ def evaluate_cmd(
     run_dir: Annotated[Path, typer.Argument(help="A run directory written by uavmeta train.")],
     episodes: Annotated[
         int | None,
-        typer.Option("--episodes", help="Fresh episodes per seed (default: train.eval_episodes)."),
+        typer.Option(
+            "--episodes",
+            help="Fresh episodes per seed (default: train.eval_episodes); the CI is over "
+            "seeds, so more episodes refine each seed's G, not the interval's width.",
+        ),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     eval_seed: Annotated[

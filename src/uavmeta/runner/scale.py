@@ -29,6 +29,7 @@ import numpy as np
 __all__ = [
     "BIG_WORLD",
     "MEMORY_HEADROOM",
+    "RUN_ALLOWANCE",
     "MemoryRefusal",
     "available_memory",
     "bench_scale",
@@ -151,6 +152,14 @@ available: whole runs of many seeds have measured up to 10% above the estimate
 (docs/scale.md), and the rest of the machine needs some too."""
 
 
+RUN_ALLOWANCE = 512 * 2**20
+"""Bytes `check_memory` adds to the estimate: what a run's process gains beyond its
+arrays once the check has passed (compiling the program, XLA's buffers and runtime):
+measured 0.47 GiB on a tiny world of 2,300 seeds (peak 2.19 GiB, estimate 1.34 GiB, the
+process at 0.38 GiB when it checked). Without it a run accepted just under the limit of
+a small machine or container did not fit."""
+
+
 def check_memory(
     cfg,
     n_seeds: int,
@@ -159,17 +168,18 @@ def check_memory(
     seeds_name: str = "--seeds",
 ) -> int:
     """The estimate of `estimate_memory`, or `MemoryRefusal` with a one-line message
-    (estimate, available, what to lower: `seeds_name` or the episodes) when it exceeds
-    `MEMORY_HEADROOM` of `available_memory`."""
+    (estimate, available, what to lower: `seeds_name` or the episodes) when it, plus
+    `RUN_ALLOWANCE`, exceeds `MEMORY_HEADROOM` of `available_memory`."""
     need = estimate_memory(cfg, n_seeds, episodes, algo)
     have = available_memory()
-    if have and need > MEMORY_HEADROOM * have:
+    if have and need + RUN_ALLOWANCE > MEMORY_HEADROOM * have:
         n_ep = episodes if episodes is not None else cfg.train.episodes_per_iteration
         name = algo or cfg.algo.name
         raise MemoryRefusal(
             f"memory: {name} on {n_seeds} seed(s) x {n_ep} episode(s) per iteration of a "
-            f"world with {world_label(cfg)} needs about {_gib(need)} (estimate), "
-            f"more than {MEMORY_HEADROOM:.0%} of the {_gib(have)} available; use fewer "
+            f"world with {world_label(cfg)} needs about {_gib(need)} (estimate) and "
+            f"{_gib(RUN_ALLOWANCE)} more to compile and run, more than "
+            f"{MEMORY_HEADROOM:.0%} of the {_gib(have)} available; use fewer "
             f"{seeds_name} or train.episodes_per_iteration"
         )
     return need
