@@ -412,7 +412,8 @@ def render(
         "",
         f"{cv['drones']} DBSs, {cv['iterations']} iterations, final G = mean G of the last 10% "
         f"of the iterations; the oracle's G on the same worlds: {_iv(cv['oracle_G'])} "
-        "(the best plan the search found in its time limit: a lower bound on the optimum).",
+        "(the best plan the search found within its node limit, the same however loaded "
+        "the machine: a lower bound on the optimum).",
         "",
         "| algorithm | final G [95% CI] | G / oracle [95% CI] | iterations to converge "
         "| converged |",
