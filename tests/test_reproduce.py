@@ -593,8 +593,12 @@ def test_a_speedup_where_neither_learner_converged_is_not_measured():
     assert "not measured" in _ours(c) and "+0.0%" not in _ours(c)
     s = _fake_summaries()
     s["convergence"]["vdrl_faster_than_qmix"] = sp
+    # and one inconclusive row (an equality too wide to show): both asides in one parenthesis
+    s["meta-convergence"]["meta_over_random"] = {"mean": 0.0, "ci95": [-0.5, 0.5], "n": 2}
     text = render(s, {}, command="c", budget=QUICK, wall_s=1, parts_s=1)
-    assert "(1 not measured)" in text and "+0.0% [+0.0%, +0.0%]" not in text
+    assert "+0.0% [+0.0%, +0.0%]" not in text
+    count = next(line for line in text.splitlines() if line.startswith("Values agree"))
+    assert "1 not measured)" in count and ") (" not in count, count  # one parenthesis
     # one converged run is a measurement (the other counts as I)
     sp = paired_speedup([60, 100], [100, 100], (np.array([True, False]), never))
     assert math.isclose(sp["mean"], 0.2) and sp["converged"] == [1, 0]

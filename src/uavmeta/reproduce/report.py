@@ -393,16 +393,18 @@ def render(
     direc = sum(c.direction_agrees() == "yes" for c in cl)
     n_val = sum(c.paper is not None for c in cl)
     n_dir = sum(c.sign is not None for c in cl)
+    asides = []  # one parenthesis after the count
+    if unsure:
+        asides.append(
+            f"{unsure} more inconclusive: our interval also holds 0, or is too wide to "
+            "show an equality"
+        )
+    if unmeasured:
+        asides.append(f"{unmeasured} not measured")
     lines += [
         "",
         f"Values agree for {agree} of {n_val} numeric claims"
-        + (
-            f" ({unsure} more inconclusive: our interval also holds 0, or is too wide "
-            "to show an equality)"
-            if unsure
-            else ""
-        )
-        + (f" ({unmeasured} not measured)" if unmeasured else "")
+        + (f" ({'; '.join(asides)})" if asides else "")
         + f"; directions for {direc} of {n_dir}.",
         "",
     ]
