@@ -463,3 +463,18 @@ def test_a_cell_folder_without_cell_json_trains_again_and_a_held_one_fails_alone
     assert any("failed" in line and "in use by another uavmeta process" in line for line in lines)
     assert (two / "cell.json").is_file() and not (one / "cell.json").exists()
     assert len(pd.read_parquet(out / "results.parquet")) == 1
+
+
+def test_the_command_validates_the_grid_s_cells_once(tmp_path, monkeypatch):
+    # a grid of thousands of cells takes tens of seconds to expand: not twice
+    from uavmeta.runner import ray_sweep
+
+    spec = _grid(tmp_path, algorithms=["greedy"], seeds=1, iterations=2, set=TINY_SET)
+    out = tmp_path / "sweep"
+    run_sweep(load_grid(spec), out, executor=in_process_executor, log=lambda _: None)
+    calls = []
+    real = ray_sweep.expand_cells
+    monkeypatch.setattr(ray_sweep, "expand_cells", lambda g: calls.append(1) or real(g))
+    res = _sweep([spec, "--out", out])  # every cell done: Ray is not started
+    assert res.exit_code == 0, res.output
+    assert len(calls) == 1

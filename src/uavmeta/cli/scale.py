@@ -93,7 +93,9 @@ def sweep_cmd(
     stop = None
     try:
         with stop_raises() as stop:  # a signal unwinds: tasks cancelled, local Ray shut down
-            doc = run_sweep(grid, out, address=address, log=_stderr, tensorboard=tensorboard)
+            doc = run_sweep(
+                grid, out, address=address, log=_stderr, tensorboard=tensorboard, cells=cells
+            )
     except (RayUnavailable, RunError) as err:  # RunError: another sweep runs in `out`
         fail(str(err))
     except KeyboardInterrupt:

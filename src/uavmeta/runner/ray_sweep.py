@@ -570,8 +570,12 @@ def run_sweep(
     log=print,
     executor=None,
     tensorboard=None,
+    cells: list[Cell] | None = None,
 ) -> dict:
     """Run every cell of `grid` not already finished in `out`, then merge.
+
+    cells: `expand_cells` of `grid`, when the caller has them (a grid of thousands of
+    cells takes tens of seconds to validate); None: expanded here.
 
     `executor(cells)` yields ``(cell, result or exception)`` as cells finish; the
     default, `ray_executor` of `address` (a running cluster ``HOST:PORT``, or None for
@@ -592,14 +596,14 @@ def run_sweep(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with run_dir_lock(out):  # a second sweep on `out` would train and write every cell again
-        return _run_sweep(grid, out, address, executor, log, tensorboard)
+        return _run_sweep(grid, out, address, executor, log, tensorboard, cells)
 
 
-def _run_sweep(grid, out: Path, address, executor, log, tensorboard) -> dict:
+def _run_sweep(grid, out: Path, address, executor, log, tensorboard, cells) -> dict:
     from uavmeta.runner.jobs import RunError
     from uavmeta.runner.ray_session import resolve_address
 
-    cells = expand_cells(grid)
+    cells = expand_cells(grid) if cells is None else cells
     t0 = time.perf_counter()
     rows: dict[str, list[dict]] = {}
     pending = []
