@@ -421,6 +421,27 @@ def test_the_latest_offset_tables_equal_their_loops_bit_for_bit(kind, seed, size
     assert w.latest_offset == _latest_offset_by_loops(w)
 
 
+@pytest.mark.parametrize(
+    ("kind", "seed", "size"),
+    [(0, 0, (1, 3, 4)), (0, 12, (2, 2, 4)), (1, 3, (2, 2, 4)), (1, 16, (1, 3, 4))],
+)
+def test_a_link_of_rate_zero_keeps_the_bound_admissible(kind, seed, size):
+    # a user the drone cannot serve: an endless hover (inf); a cluster not reachable
+    # (-inf) must stay so, not -inf + inf = NaN, which once "proved" a worse plan
+    import dataclasses
+
+    from uavmeta.oracle.search import _World
+
+    inst = random_world(kind, seed, *size)
+    rate = np.array(inst.rate, dtype=float)
+    rate[np.random.default_rng(seed).random(rate.shape) < 0.3] = 0.0
+    inst = dataclasses.replace(inst, rate=rate)
+    with np.errstate(divide="ignore"):
+        assert not np.isnan(np.array(_World(inst).latest_offset)).any()
+        res = branch_and_bound(inst, time_limit=None)
+    assert res.proven and res.served == brute_force(inst)
+
+
 def test_a_stop_is_reported_even_when_the_clock_ran_out_as_well():
     inst = tight_world(12, 3, 6, 5)
     res = anytime_search(inst, time_limit=1e-9, batch=64, should_stop=lambda: True)

@@ -222,8 +222,12 @@ class _World:
             step = reach_r.copy()  # exactly r flights
             step[np.arange(n_c), np.arange(n_c)] = -np.inf
             for _ in range(2, self.K):
-                # step[d][o] + hover[o] + flight[o][c], summed left to right, max over o != c
-                via = (step + hover[None, :n_c])[:, :, None] + to_c[None, :n_c, :]
+                # step[d][o] + hover[o] + flight[o][c], summed left to right, max over o != c.
+                # An o not reachable (-inf) stays so where its hover is endless (a user of
+                # rate 0: inf), not -inf + inf = NaN, which would poison the max.
+                with np.errstate(invalid="ignore"):  # the NaN made here is masked out
+                    at_o = np.where(np.isneginf(step), -np.inf, step + hover[None, :n_c])
+                via = at_o[:, :, None] + to_c[None, :n_c, :]
                 step = np.where(other[None], via, -np.inf).max(axis=1)
                 tables.append(np.maximum(tables[-1], step))
             self.latest_offset.append([t.tolist() for t in tables])
