@@ -219,6 +219,12 @@ def test_another_budget_or_seeds_in_the_same_out_is_refused_up_front(tmp_path):
     check_folder(out, QUICK, range(2))  # what `reproduce ... --quick` writes first
     record = out / "parts" / "reproduce.json"
     assert json.loads(record.read_text())["budget"]["name"] == "quick"
+    # stopped before any part began: nothing to keep apart, the new choice is taken
+    check_folder(out, QUICK, range(3))
+    assert json.loads(record.read_text())["seeds"] == [0, 1, 2]
+    check_folder(out, QUICK, range(2))
+    (out / "parts" / "vdrl-N2").mkdir()  # a part begun: from now on the record holds
+    (out / "parts" / "vdrl-N2" / "run.json").write_text("{}")
     before = _files(out)
     for args, says in [
         ([], "budget differs: --quick then, the full budget now"),
@@ -616,6 +622,13 @@ def test_an_equality_claim_with_an_interval_wider_than_its_margin_is_inconclusiv
     rows = {c.text: c for c in claims(_fake_summaries())}
     equal = next(c for t, c in rows.items() if t.startswith("meta2: the meta-trained VD-RL's"))
     assert equal.margin == SERVICE_MARGIN
+    # one unit (--seeds 1: one unseen task) gives [m, m]: no interval, not certainty
+    for one in (
+        Claim("equal", "f", 0.0, _iv(0.0, 0.0, 0.0, 1), "%", None, margin=0.056),
+        Claim("grows", "f", None, _iv(0.08, 0.08, 0.08, 1), "G/DBS", 1),
+    ):
+        assert "yes" not in (one.value_agrees(), one.direction_agrees())
+    assert one.direction_agrees() == "no (no interval)"
 
 
 def test_the_report_has_the_similar_speed_and_value_gap_claims_in_the_papers_words():

@@ -76,6 +76,10 @@ def _sweep(args):
             {"algorithms": ["vdrl"], "grid": {"train.actor_lr": [0.1, 0.1]}},
             "grid.train.actor_lr=[0.1, 0.1]: lists a value twice",
         ),
+        (
+            {"algorithms": ["vdrl"], "grid": {"run.chunk_iterations": [1, 2]}},
+            "grid.run.chunk_iterations: run.* fields do not change what a cell trains",
+        ),
         (  # two spellings of one value: only the resolved configs tell
             {"algorithms": ["vdrl"], "set": TINY_SET, "grid": {"world.area_radius": [3e3, 3000]}},
             "resolve to the same config",
@@ -275,7 +279,7 @@ def test_an_address_that_is_not_host_port_is_refused_before_anything_is_written(
     lines = res.stderr.strip().splitlines()
     assert lines == [
         f"error: --address {address!r}: expected HOST:PORT of a Ray head "
-        "(or ray://HOST:PORT, or auto)"
+        "(or ray://HOST:PORT, auto or local)"
     ], lines
     assert not (tmp_path / "runs").exists()
 

@@ -64,7 +64,7 @@ def reproduce_cmd(
         fail(f"--seeds: must be at least 1, got {seeds}")
     if jobs is not None and jobs not in (1, 2):
         fail(f"--jobs: must be 1 or 2, got {jobs}")
-    if not out.strip():  # as a Path it would be "." and fill the working directory
+    if not out:  # as a Path it would be "." and fill the working directory
         fail(f"--out: {out!r} is empty; name a folder")
     out = output_path(Path(out), "dir", "--out", force=True)  # a folder that is added to
     if quick:

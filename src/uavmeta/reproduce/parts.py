@@ -301,14 +301,22 @@ def check_folder(out, budget, seeds) -> None:
             ) from None
     else:
         diff = _inferred_differences(out, budget, now["seeds"])
+    if diff and record.exists() and not _holds_parts(out / "parts"):
+        diff = []  # recorded, but stopped before any part began: nothing made to keep apart
     if diff:
         raise PartError(
             f"--out {str(out)!r}: made with another configuration ({'; '.join(diff)}); "
             "use another --out, or the budget and --seeds it was made with"
         )
-    if not record.exists():
+    if not record.exists() or _record_differences(json.loads(record.read_text()), now):
         record.parent.mkdir(parents=True, exist_ok=True)
         write_json_atomic(now, record)
+
+
+def _holds_parts(root: Path) -> bool:
+    """Whether the parts folder `root` holds a part, finished or begun (a folder; the
+    temporary ``*.tmp`` of a part being made counts too)."""
+    return root.is_dir() and any(p.is_dir() for p in root.iterdir())
 
 
 def _budget_phrase(name: str) -> str:

@@ -68,6 +68,12 @@ class Claim:
         lo, hi = self.ours["ci95"]
         return _num(lo), _num(hi)
 
+    def has_interval(self) -> bool:
+        """Whether our value has a 95% interval: finite bounds over at least 2 units (one
+        unit's [m, m] is no interval, and would read as certain)."""
+        lo, hi = self._bounds()
+        return math.isfinite(lo) and math.isfinite(hi) and self.ours.get("n", 2) >= 2
+
     def measured(self) -> bool:
         """False for a speed-up between two learners neither of which converged on any
         unit (``ours["converged"] == [0, 0]``, `paired_speedup`): nothing was measured."""
@@ -78,14 +84,14 @@ class Claim:
         direction, that interval excludes 0; for an equality claim, with a `margin`, the
         interval lies within paper -+ margin), "inconclusive" if it lies in an interval
         that holds 0 (or, for an equality claim, is wider than the margin), "no" otherwise
-        ("no (no interval)" without a finite one); "n/a" for a claim without a value,
+        ("no (no interval)" without `has_interval`); "n/a" for a claim without a value,
         "n/a (not measured)" when not `measured`."""
         lo, hi = self._bounds()
         if self.paper is None:
             return "n/a"
         if not self.measured():
             return "n/a (not measured)"
-        if not (math.isfinite(lo) and math.isfinite(hi)):
+        if not self.has_interval():
             return "no (no interval)"
         if not lo <= self.paper <= hi:
             return "no"
@@ -99,14 +105,14 @@ class Claim:
 
     def direction_agrees(self) -> str:
         """`"yes"` if our whole 95% interval has the sign the paper claims, "no" if not
-        ("no (no interval)" without a finite one), "n/a" for a claim without a direction,
-        "n/a (not measured)" when not `measured`."""
+        ("no (no interval)" without `has_interval`), "n/a" for a claim without a
+        direction, "n/a (not measured)" when not `measured`."""
         lo, hi = self._bounds()
         if self.sign is None:
             return "n/a"
         if not self.measured():
             return "n/a (not measured)"
-        if not (math.isfinite(lo) and math.isfinite(hi)):
+        if not self.has_interval():
             return "no (no interval)"
         return "yes" if (lo > 0 if self.sign > 0 else hi < 0) else "no"
 

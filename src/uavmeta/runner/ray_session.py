@@ -79,19 +79,20 @@ def check_address(address: str | None, timeout: float = CONNECT_TIMEOUT_S) -> No
     """Raise `RayUnavailable` (one line naming ``--address``, or ``RAY_ADDRESS`` when
     `address` is None and that names the cluster, and the value) unless the head at the
     address (``HOST:PORT`` or ``ray://HOST:PORT``) accepts a TCP connection within
-    `timeout` seconds, or when it is not of that form. No address and ``auto`` are left
-    to Ray. ``ray.init`` has no timeout of its own: given a port where nothing listens it
-    retries for minutes, deaf to SIGTERM."""
+    `timeout` seconds, or when it is not of that form. No address, ``auto`` and
+    ``local`` are left to Ray. ``ray.init`` has no timeout of its own: given a port
+    where nothing listens it retries for minutes, deaf to SIGTERM."""
     import socket
 
     address, flag = resolve_address(address)
-    if address is None or address == "auto":
+    if address is None or address in ("auto", "local"):  # Ray's own words: left to Ray
         return
     host, sep, port = address.removeprefix("ray://").rpartition(":")
     if not sep or not host or not port.isdigit():
         # Ray would fail on it only after the command has started writing
         raise RayUnavailable(
-            f"{flag} {address!r}: expected HOST:PORT of a Ray head (or ray://HOST:PORT, or auto)"
+            f"{flag} {address!r}: expected HOST:PORT of a Ray head (or ray://HOST:PORT, "
+            "auto or local)"
         )
     host = host.strip("[]")
     try:

@@ -154,6 +154,11 @@ class SweepGrid(BaseModel):
                 raise ValueError(f".{key}: use the top-level key {reserved[key]}: instead")
             if "." not in key:
                 raise ValueError(f".{key}: expected a dotted config field (section.field)")
+            if key.startswith("run."):  # the cell's identity leaves `run` out
+                raise ValueError(
+                    f".{key}: run.* fields do not change what a cell trains, so they make "
+                    "no axis; give them under set:"
+                )
             if not values:
                 raise ValueError(f".{key}: give at least one value")
             spelled = [json.dumps(v, sort_keys=True) for v in values]
