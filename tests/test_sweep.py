@@ -284,6 +284,19 @@ def test_an_address_that_is_not_host_port_is_refused_before_anything_is_written(
     assert not (tmp_path / "runs").exists()
 
 
+def test_the_cluster_is_named_by_where_it_came_from(monkeypatch):
+    from uavmeta.runner.ray_session import resolve_address
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    assert resolve_address(None) == (None, "--address")  # a local instance
+    assert resolve_address("h:1") == ("h:1", "--address")
+    monkeypatch.setenv("RAY_ADDRESS", "")  # empty: not set
+    assert resolve_address(None) == (None, "--address")
+    monkeypatch.setenv("RAY_ADDRESS", "h:2")
+    assert resolve_address(None) == ("h:2", "RAY_ADDRESS")
+    assert resolve_address("h:1") == ("h:1", "--address")  # --address wins
+
+
 def test_ray_address_names_the_cluster_when_no_address_is_given(tmp_path, monkeypatch):
     # Ray's own variable (set in a Ray Job's entrypoint): joined, not fought with a
     # local instance's num_cpus, and named in the refusal

@@ -72,7 +72,9 @@ def resolve_address(address: str | None) -> tuple[str | None, str]:
     by itself, and refuses a local instance's ``num_cpus`` when it is set."""
     if address is not None:
         return address, "--address"
-    return os.environ.get("RAY_ADDRESS") or None, "RAY_ADDRESS"
+    if named := os.environ.get("RAY_ADDRESS"):
+        return named, "RAY_ADDRESS"
+    return None, "--address"
 
 
 def check_address(address: str | None, timeout: float = CONNECT_TIMEOUT_S) -> None:
