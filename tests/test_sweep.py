@@ -495,3 +495,16 @@ def test_the_command_validates_the_grid_s_cells_once(tmp_path, monkeypatch):
     res = _sweep([spec, "--out", out])  # every cell done: Ray is not started
     assert res.exit_code == 0, res.output
     assert len(calls) == 1
+
+
+def test_a_yaml_date_on_an_axis_is_refused_in_one_line(tmp_path):
+    # YAML reads 2020-01-01 as a date, which JSON cannot write: a traceback once
+    grid = tmp_path / "grid.yaml"
+    grid.write_text("algorithms: [greedy]\ngrid:\n  world.speed: [2020-01-01, 3]\n")
+    res = _sweep([grid, "--out", tmp_path / "out"])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert (
+        len(lines) == 1 and "world.speed='2020-01-01': Input should be a valid number" in lines[0]
+    )
+    assert not (tmp_path / "out").exists()

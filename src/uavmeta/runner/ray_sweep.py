@@ -161,7 +161,7 @@ class SweepGrid(BaseModel):
                 )
             if not values:
                 raise ValueError(f".{key}: give at least one value")
-            spelled = [json.dumps(v, sort_keys=True) for v in values]
+            spelled = [json.dumps(v, sort_keys=True, default=str) for v in values]
             if len(set(spelled)) != len(spelled):
                 raise ValueError(f".{key}={values}: lists a value twice")
         return grid
@@ -284,7 +284,7 @@ def expand_cells(grid: SweepGrid) -> list[Cell]:
         for n, combo in itertools.product(counts, itertools.product(*(v for _, v in axes))):
             pairs = tuple((k, v) for (k, _), v in zip(axes, combo, strict=True))
             ov = [f"algo.name={algo}", *grid.set, f"world.n_drones={n}"]
-            ov += [f"{k}={json.dumps(v)}" for k, v in pairs]
+            ov += [f"{k}={json.dumps(v, default=str)}" for k, v in pairs]  # a YAML date too
             if grid.iterations is not None:
                 ov.append(f"train.iterations={grid.iterations}")
             label = Cell(algo, preset, n, pairs, (), (), {}).label()
