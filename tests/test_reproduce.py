@@ -31,9 +31,7 @@ from uavmeta.reproduce.stats import (
     interval,
     paired_gain,
     paired_speedup,
-    quadratic_term,
     share_interval,
-    slope,
 )
 
 TINY = dataclasses.replace(
@@ -381,19 +379,15 @@ def test_interval_and_paired_comparisons():
     assert sp["ci95"][0] < sp["mean"] < sp["ci95"][1]
 
 
-def test_slope_and_quadratic_term_recover_known_trends():
-    x = np.repeat(np.arange(1, 7), 3).astype(float)
+def test_the_per_task_trends_recover_known_trends():
+    x = np.tile(np.arange(1, 7), 4).astype(float)  # 4 tasks, N = 1..6 each
+    tasks = np.repeat(np.arange(4), 6)
     rng = np.random.default_rng(0)
-    y = 100 + 30 * x + rng.normal(0, 1, x.size)
-    s = slope(x, y)
-    ref = scipy.stats.linregress(x, y)  # the textbook interval: slope +- t_{0.975, n-2} se
-    half = scipy.stats.t.ppf(0.975, x.size - 2) * ref.stderr
-    assert math.isclose(s["mean"], ref.slope, rel_tol=1e-9)
-    assert np.allclose(s["ci95"], [ref.slope - half, ref.slope + half], rtol=1e-9)
-    assert 29 < s["mean"] < 31
-    q = quadratic_term(x, 1 - np.exp(-x / 2) + rng.normal(0, 0.001, x.size))
+    s = clustered_slope(x, 100 + 30 * x + rng.normal(0, 1, x.size), tasks)
+    assert s["n"] == 4 and 29 < s["mean"] < 31 and s["ci95"][0] < s["mean"] < s["ci95"][1]
+    q = clustered_quadratic(x, 1 - np.exp(-x / 2) + rng.normal(0, 0.001, x.size), tasks)
     assert q["ci95"][1] < 0  # concave: growth slows down
-    assert math.isnan(slope([1.0, 1.0, 1.0], [1.0, 2.0, 3.0])["ci95"][0])
+    assert clustered_slope([1.0, 1.0, 1.0], [1.0, 2.0, 3.0], [0, 0, 0])["n"] == 0  # one x
 
 
 # ------------------------------------------------------------------------------ report
@@ -540,7 +534,7 @@ def test_clustered_statistics_have_the_group_as_the_unit():
     # slope: one fit per task (all with slope 2 here, offsets differ): mean = pooled slope
     y = 2.0 * ns + np.array([0.0, 50.0, 100.0])[tasks]
     s = clustered_slope(ns, y, tasks)
-    assert s["n"] == 3 and math.isclose(s["mean"], slope(ns, y)["mean"])
+    assert s["n"] == 3 and math.isclose(s["mean"], scipy.stats.linregress(ns, y).slope)
     assert np.allclose(s["ci95"], [2.0, 2.0])
     q = clustered_quadratic(ns, -(ns**2) + tasks, tasks)
     assert q["n"] == 3 and math.isclose(q["mean"], -1.0)

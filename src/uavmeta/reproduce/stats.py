@@ -22,7 +22,6 @@ from uavmeta.stats import (
     finite_pairs,
     mean_ci95,
     ratio_of_means_ci95,
-    t_quantile_975,
 )
 
 __all__ = [
@@ -34,10 +33,8 @@ __all__ = [
     "interval",
     "paired_gain",
     "paired_speedup",
-    "quadratic_term",
     "ratio_interval",
     "share_interval",
-    "slope",
 ]
 
 
@@ -159,45 +156,12 @@ def clustered_slope(x, y, groups) -> dict:
     """Slope of y on x with the group as the unit: x, y, groups [R] (e.g. N, a per-task
     value and the task) -> each group's least-squares slope, and the t-`interval` over
     the groups (n = G groups with at least 2 distinct x). The mean equals the pooled
-    slope's (`slope`) when every group has the same x values."""
+    rows' least-squares slope when every group has the same x values."""
     return _group_coefficient(x, y, groups, 1)
 
 
 def clustered_quadratic(x, y, groups) -> dict:
-    """`quadratic_term` with the group as the unit: each group's coefficient c of
+    """The quadratic term with the group as the unit: each group's coefficient c of
     ``y ~ a + b x + c x^2`` (groups with at least 3 distinct x), and the t-`interval`
     over the groups (n = G)."""
     return _group_coefficient(x, y, groups, 2)
-
-
-def slope(x, y) -> dict:
-    """Least-squares slope of y on x with its 95% t-interval (n - 2 degrees of freedom):
-    ``{"mean", "ci95", "n"}``; NaN interval with fewer than 3 points or one x value."""
-    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
-    n = x.size
-    if n < 3 or np.ptp(x) == 0:
-        b = float(np.polyfit(x, y, 1)[0]) if n >= 2 and np.ptp(x) > 0 else math.nan
-        return {"mean": b, "ci95": [math.nan, math.nan], "n": int(n)}
-    xc = x - x.mean()
-    b = float(np.sum(xc * (y - y.mean())) / np.sum(xc**2))
-    resid = y - y.mean() - b * xc
-    se = math.sqrt(float(np.sum(resid**2)) / (n - 2) / float(np.sum(xc**2)))
-    half = t_quantile_975(n - 2) * se
-    return {"mean": b, "ci95": [b - half, b + half], "n": int(n)}
-
-
-def quadratic_term(x, y) -> dict:
-    """Coefficient c of ``y ~ a + b x + c x^2`` (least squares) with its 95% t-interval
-    (n - 3 degrees of freedom): c < 0 means y grows ever more slowly with x."""
-    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
-    n = x.size
-    if n < 4 or np.unique(x).size < 3:
-        return {"mean": math.nan, "ci95": [math.nan, math.nan], "n": int(n)}
-    design = np.stack([np.ones_like(x), x, x**2], axis=1)
-    beta, *_ = np.linalg.lstsq(design, y, rcond=None)
-    resid = y - design @ beta
-    s2 = float(np.sum(resid**2)) / (n - 3)
-    cov = s2 * np.linalg.inv(design.T @ design)
-    c, se = float(beta[2]), math.sqrt(max(0.0, float(cov[2, 2])))
-    half = t_quantile_975(n - 3) * se
-    return {"mean": c, "ci95": [c - half, c + half], "n": int(n)}
