@@ -290,6 +290,7 @@ def check_folder(out, budget, seeds) -> None:
     now = json.loads(json.dumps(now))  # tuples as JSON stores them
     out = Path(out)
     record = out / "parts" / FOLDER_FILE
+    then = None
     if record.exists():
         try:
             then = json.loads(record.read_text())
@@ -301,14 +302,14 @@ def check_folder(out, budget, seeds) -> None:
             ) from None
     else:
         diff = _inferred_differences(out, budget, now["seeds"])
-    if diff and record.exists() and not _holds_parts(out / "parts"):
+    if diff and then is not None and not _holds_parts(out / "parts"):
         diff = []  # recorded, but stopped before any part began: nothing made to keep apart
     if diff:
         raise PartError(
             f"--out {str(out)!r}: made with another configuration ({'; '.join(diff)}); "
             "use another --out, or the budget and --seeds it was made with"
         )
-    if not record.exists() or _record_differences(json.loads(record.read_text()), now):
+    if then != now:  # no record yet, or one of a run that made no part
         record.parent.mkdir(parents=True, exist_ok=True)
         write_json_atomic(now, record)
 
