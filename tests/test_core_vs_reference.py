@@ -402,6 +402,32 @@ def test_hand_worked_partial_service_and_tolerance():
         _assert_close(got, want)
 
 
+def test_hand_worked_request_at_arrival_is_served_and_request_at_t_is_counted():
+    # Exact ties, which the generated comparisons keep away from: cluster A is 50 s from
+    # O, T = 200 s, K = 2, one drone with plan [A]. u0 requests at 50 s, the drone's
+    # arrival: pending (t_u <= t), served at once (D = 5 <= pass time 10 s). u1 requests
+    # at T = 200 s: countable (t_u <= T), so A = 2, but never servable (the drone is home
+    # by T). r = [1/2, 0], G = 1/2; the oracle's optimum is the same plan and G.
+    from uavmeta.oracle import oracle_utility
+
+    users = [(True, 50.0, [5]), (True, 200.0, [5])]
+    inst = _world(200.0, users, ((0,),), max_steps=2, n_drones=1)
+    want = {
+        "G": 0.5,
+        "r": [0.5, 0.0],
+        "drones": [
+            {
+                "visits": [{"cluster": 0, "arrival": 50.0, "hover": 0.0, "served": [0]}],
+                "home": 100.0,
+            }
+        ],
+    }
+    for got in _both_engines(inst):
+        _assert_close(got, want)
+    best = oracle_utility(inst, time_limit=10.0)
+    assert best.proven and best.utility == pytest.approx(0.5) and best.n_countable == 2
+
+
 def test_hand_worked_current_cluster_is_never_re_picked():
     # One cluster (A, 50 s from O), T = 1000 s, K = 4, plan [A, A, A]. After landing at A
     # at 50 s (u0 served, D* = 0) the only cluster is the one the drone is at: the mask is

@@ -115,6 +115,13 @@ def test_two_inner_steps_compose_the_inner_map():
     np.testing.assert_allclose(g["actor"][0], 0.8**4 * 2.0, rtol=1e-6)
     np.testing.assert_allclose(g["critic"][0], 0.8**4 * 4.0 * 0.5, rtol=1e-6)
     assert metrics["G_outer"].shape == (1,)
+    # G_inner is the mean utility of the inner experiences, G_outer the adapted one's.
+    # With the utility read off the sampling parameters' first actor coordinate:
+    # experiences at 1.0 and 0.8 (one step), then 0.64 after the second step.
+    quad = {**_QUAD, "sample_fn": lambda params, task, key: (task, params["actor"][0])}
+    _, m = jax.jit(partial(meta_objective, tasks=one, keys=keys, inner_steps=2, **quad))(_THETA)
+    np.testing.assert_allclose(m["G_inner"], [0.9], rtol=1e-6)
+    np.testing.assert_allclose(m["G_outer"], [0.64], rtol=1e-6)
 
 
 def test_inner_update_signs_and_step_sizes():

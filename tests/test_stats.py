@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.stats import bootstrap
 
 from uavmeta.stats import (
     G_BOUNDS,
@@ -107,8 +108,27 @@ def test_ratio_of_means_is_paired_and_not_led_by_one_small_denominator():
         ratio_of_means_ci95([1.0, 2.0], [1.0])
 
 
+def test_ratio_of_means_interval_resamples_pairs_together():
+    # a follows b closely over widely varying units (paired runs on the same tasks): a
+    # paired bootstrap sees a ratio near 1.1 in every resample, an unpaired one (a and b
+    # resampled apart) spans several tenths.
+    b = np.array([100.0, 300.0, 500.0, 900.0, 1500.0, 2500.0])
+    a = 1.1 * b + np.array([3.0, -4.0, 2.0, -1.0, 5.0, -3.0])
+    ratio, lo, hi = ratio_of_means_ci95(a, b, resamples=2000)
+    assert lo < ratio < hi and hi - lo < 0.02
+    unpaired = bootstrap(
+        (a, b), _ratio_vec, paired=False, vectorized=True, n_resamples=2000, method="BCa",
+        rng=np.random.default_rng(0),
+    ).confidence_interval  # fmt: skip
+    assert unpaired.high - unpaired.low > 0.5
+
+
 def _ratio(u, v):
     return np.mean(u) / np.mean(v)
+
+
+def _ratio_vec(u, v, axis=-1):
+    return np.mean(u, axis=axis) / np.mean(v, axis=axis)
 
 
 def test_cluster_bootstrap_carries_the_spread_between_groups():
@@ -133,6 +153,11 @@ def test_cluster_bootstrap_carries_the_spread_between_groups():
         cluster_bootstrap_ci95(_ratio, [groups[0]], resamples=500)
     )
     assert all(math.isnan(v) for v in cluster_bootstrap_ci95(_ratio, [nan_group]))
+    # A 95% interval: of one group of 400 standard normals' mean, about 2 x 1.96 / 20
+    # wide (a 90% one would be 16% narrower).
+    draws = rng.standard_normal(400)
+    m_lo, m_hi = cluster_bootstrap_ci95(lambda u, v: np.mean(u), [(draws, draws)], 4000)
+    assert (m_hi - m_lo) / (2 * 1.96 * draws.std(ddof=1) / 20) == pytest.approx(1.0, abs=0.07)
     with pytest.raises(ValueError, match="pair"):
         cluster_bootstrap_ci95(_ratio, [(np.ones(2), np.ones(3))])
     with pytest.raises(ValueError, match="group 2: a and b must pair up, got 2 and 3"):
