@@ -82,6 +82,33 @@ def test_config_is_immutable():
     assert cfg.world.n_drones == 5
 
 
+def test_model_copy_and_with_overrides_validate_what_they_replace():
+    # pydantic's own model_copy keeps updated values unchecked: a notebook's
+    # `model_copy(update={"actor_lr": -0.5})` trained with a negative step size.
+    cfg = load_config("paper")
+    with pytest.raises(ConfigError, match=r"actor_lr=-0.5: Input should be greater than 0"):
+        cfg.train.model_copy(update={"actor_lr": -0.5})
+    with pytest.raises(ConfigError, match=r"world.n_drones=-5") as err:
+        cfg.model_copy(update={"world": {"n_drones": -5}})
+    assert err.value.field == "world.n_drones"
+    with pytest.raises(ConfigError, match="speed='fast'"):
+        cfg.world.model_copy(update={"speed": "fast"})
+    with pytest.raises(ConfigError, match="nope: unknown section"):
+        cfg.model_copy(update={"nope": 1})
+    # A section given as a dict becomes a section; the fields left out keep their values.
+    three = cfg.model_copy(update={"world": {**cfg.world.model_dump(), "n_drones": 3}})
+    assert isinstance(three.world, type(cfg.world)) and three.world.n_drones == 3
+    assert three.world.speed == cfg.world.speed and cfg.world.n_drones == 5
+    assert cfg.model_copy() == cfg and cfg.model_copy(deep=True) == cfg
+    # with_overrides: the --set strings, validated as load_config validates them.
+    four = cfg.with_overrides(["world.n_drones=4"])
+    assert four == load_config("paper", ["world.n_drones=4"]) and cfg.world.n_drones == 5
+    with pytest.raises(ConfigError, match=r"world.n_drone: unknown field \(did you mean"):
+        cfg.with_overrides(["world.n_drone=4"])
+    with pytest.raises(ConfigError, match="train.actor_lr=-1"):
+        cfg.with_overrides(["train.actor_lr=-1"])
+
+
 @pytest.mark.parametrize(
     ("override", "field", "value", "allowed"),
     [
@@ -585,3 +612,14 @@ def test_a_refused_value_names_the_preset_file_that_set_it(tmp_path):
     # a value an override set is the override's: no file named
     with pytest.raises(ConfigError, match=r"^world.n_drones=80: Input should be less"):
         load_config(str(tmp_path / "big.yaml"), ["world.n_drones=80"])
+
+
+def test_load_config_takes_a_path_object_and_names_a_preset_of_another_type():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "configs" / "paper.yaml"
+    assert load_config(path) == load_config(str(path))
+    with pytest.raises(
+        ConfigError, match="preset: expected a preset name or a YAML path, got int 5"
+    ):
+        load_config(5)

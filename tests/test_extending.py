@@ -385,3 +385,56 @@ def test_make_train_names_an_algo_that_is_neither_a_name_nor_an_algorithm():
     cfg = load_config("paper", TINY)
     with pytest.raises(TypeError, match="algo: expected a learner's name .*, got a dict"):
         make_train(cfg, {"name": "vdrl"})
+
+
+def test_the_python_api_names_a_bad_count_seed_world_or_parameter_tree():
+    # From a notebook these ran nothing (iterations=0), truncated (2.5), or failed deep
+    # inside vmap or XLA; each is now refused naming the argument, before any tracing.
+    from uavmeta.algos.train import evaluate_params, train_seeds
+    from uavmeta.env import instance_env_params
+    from uavmeta.meta.tasks import run_key
+    from uavmeta.scenario.instance import generate_instance
+
+    cfg = load_config("paper", [*TINY, "train.iterations=2"])
+    for bad in (0, -3, 2.5, "5", True):
+        with pytest.raises(
+            ValueError, match=rf"iterations: must be an integer of at least 1, got {bad!r}"
+        ):
+            make_train(cfg, iterations=bad)
+    with pytest.raises(
+        ValueError, match=r"seeds: expected a sequence of integer seeds \(range\(5\)"
+    ):
+        train_seeds(cfg, None, seeds=5)
+    with pytest.raises(ValueError, match="seeds: none given"):
+        train_seeds(cfg, None, seeds=[])
+    for bad in (2**32, 1.5, -1, True):  # 2**32 was seed 0's world, 1.5 seed 1's
+        with pytest.raises(
+            ValueError, match=rf"seed: must be an integer in 0..2\*\*32-1, got {bad!r}"
+        ):
+            generate_instance(cfg, bad)
+        with pytest.raises(ValueError, match="seed: must be an integer"):
+            run_key(bad)
+    # A world of another K would train with k/K scaled by the config's K.
+    other = instance_env_params(
+        generate_instance(load_config("paper", [*TINY, "world.max_steps=5"]), 0)
+    )
+    with pytest.raises(
+        ValueError, match=r"env: the world has N=2, C=3, K=5; the config has N=2, C=3, K=3"
+    ):
+        make_train(cfg, env=other)
+    params, _ = train_seeds(cfg, None, seeds=range(2))
+    with pytest.raises(ValueError, match=r"n_episodes: must be an integer of at least 1, got 0"):
+        evaluate_params(cfg, None, params, range(2), n_episodes=0)
+    with pytest.raises(ValueError, match="env: the world has"):
+        evaluate_params(cfg, None, params, range(2), 2, env=other)
+    one_seed = jax.tree.map(lambda x: x[0], params)
+    with pytest.raises(
+        ValueError, match=r"params\['actor'\]\[0\]\['b'\]: shape \[2, 8\], expected \[1, 2, 8\]"
+    ):
+        evaluate_params(cfg, None, one_seed, [0], n_episodes=2)
+    with pytest.raises(ValueError, match=r"expected \[3, 2, 8\] \(a leading axis of 3 seed"):
+        evaluate_params(cfg, None, params, range(3), n_episodes=2)
+    with pytest.raises(ValueError, match="not the parameters of 'iac'"):
+        evaluate_params(cfg, "iac", params, range(2), n_episodes=2)
+    g, _ = evaluate_params(cfg, None, params, range(2), n_episodes=3)
+    assert g.shape == (2, 3)

@@ -106,6 +106,11 @@ def test_saved_run_reloads_and_evaluates_to_the_same_numbers(tmp_path):
     assert (tmp_path / "map.png").stat().st_size > 1000
     with pytest.raises(RunError, match="exists"):
         train_run(cfg, "vdrl", [3], out, progress=False)
+    from uavmeta.algos.train import configured_algorithm
+
+    with pytest.raises(TypeError, match="algo: a run directory records its learner by name"):
+        train_run(cfg, configured_algorithm(cfg), [3], tmp_path / "obj", progress=False)
+    assert not (tmp_path / "obj").exists()
 
 
 def test_cli_train_evaluate_and_bad_input(tmp_path):

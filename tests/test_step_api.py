@@ -173,6 +173,11 @@ def test_masked_and_out_of_range_actions_send_the_drone_home():
     obs, state = reset(KEY, env)
     with pytest.raises(TypeError, match="action: expected an integer.*got float32"):
         jstep(KEY, state, np.float32(1.7), env)
+    # A config or an instance where the EnvParams belong is named, not an attribute.
+    with pytest.raises(TypeError, match="params: expected an EnvParams .* got Instance"):
+        reset(KEY, inst)
+    with pytest.raises(TypeError, match="params: expected an EnvParams .* got dict"):
+        jstep(KEY, state, 1, {"delay": env.delay})
 
 
 def test_observation_is_the_drone_state_and_the_mask():

@@ -1,9 +1,11 @@
 """Typed, validated, immutable configuration.
 
-A `Config` is a tree of frozen pydantic models, one section per layer of DESIGN.md.
-It is built once from a preset YAML file plus ``key=value`` overrides and never
-mutated afterwards; derived quantities are computed by functions (for example
-`channel_constants`), never stored beside the values they derive from.
+A `Config` is a tree of frozen pydantic models, one section per part of the model and
+of the learners. It is built once from a preset YAML file plus ``key=value`` overrides
+(`load_config`; `Config.with_overrides` varies one from Python) and never mutated
+afterwards: `model_copy(update=...)` validates what it replaces. Derived quantities are
+computed by functions (for example `channel_constants`), never stored beside the values
+they derive from.
 
 Bad input raises `ConfigError`, whose message names the offending field (dotted
 path), the value and what is allowed.
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 import re
 import typing
 from dataclasses import dataclass
@@ -58,7 +61,9 @@ __all__ = [
     "algo_defaults",
     "apply_overrides",
     "as_overrides",
+    "bundled_folder",
     "channel_constants",
+    "check_seed_value",
     "config_fields",
     "config_from_dict",
     "config_from_file",
@@ -112,6 +117,22 @@ class _Section(BaseModel):
         frozen=True, extra="forbid", use_attribute_docstrings=True, strict=False
     )
 
+    def model_copy(self, *, update: dict[str, Any] | None = None, deep: bool = False):
+        """A copy with the fields in `update` replaced, validated as a new section
+        would be: `ConfigError` names the refused field and value (pydantic's own
+        `model_copy` keeps updated values unchecked, so ``actor_lr=-0.5`` would train).
+        A section in `update` may be a section or a dict of its fields."""
+        if not update:
+            return super().model_copy(deep=deep)
+        data = {name: getattr(self, name) for name in type(self).model_fields}
+        data.update(update)
+        try:
+            new = type(self).model_validate(data)
+        except ValidationError as err:
+            first = ".".join(str(x) for x in err.errors()[0]["loc"]) or None
+            raise ConfigError(_format_validation_error(err), field=first) from None
+        return super(_Section, new).model_copy(deep=True) if deep else new
+
     @field_validator("*", mode="before")
     @classmethod
     def _booleans_and_numbers_apart(cls, value: Any, info) -> Any:
@@ -144,6 +165,20 @@ MAX_STEPS = 64
 SEED_LIMIT = 2**32
 """Seeds are 0..2**32-1: a seed becomes a 32-bit PRNG key, so a larger one would wrap
 around (2**32 would give seed 0's world) or overflow."""
+
+
+def check_seed_value(seed, name: str = "seed") -> int:
+    """`seed` as a Python int when it is an integer in 0..SEED_LIMIT-1, else
+    `ValueError` naming `name` and the value (a float would be truncated, a larger or
+    negative integer would wrap around to another seed's world)."""
+    import numpy as np
+
+    integral = isinstance(seed, int | np.integer) and not isinstance(seed, bool)
+    if not integral or not 0 <= seed < SEED_LIMIT:
+        raise ValueError(f"{name}: must be an integer in 0..2**32-1, got {seed!r}")
+    return int(seed)
+
+
 EVALUATION_STREAM = 10**6
 """Evaluation seed e draws its episodes from stream ``EVALUATION_STREAM + e`` of a
 training seed's key (`uavmeta.algos.train.evaluation_keys`), past every training stream."""
@@ -523,6 +558,12 @@ class Config(_Section):
     def _algo_by_name(cls, value: Any, handler) -> Any:
         return handler(_algo_section(value))
 
+    def with_overrides(self, overrides: list[str] | tuple[str, ...]) -> Config:
+        """This config with ``section.field=value`` overrides applied (the strings of
+        ``--set``), validated as `load_config` validates: `ConfigError` names the field.
+        The way to vary a config from Python; the config itself is never changed."""
+        return config_from_dict(apply_overrides(self.model_dump(), overrides))
+
 
 def channel_constants(channel: ChannelConfig) -> dict[str, float]:
     """Constants derived from the channel convention (docs/model.md section 2.5).
@@ -547,15 +588,22 @@ def channel_constants(channel: ChannelConfig) -> dict[str, float]:
 # ----------------------------------------------------------------------------- presets
 
 
-def _preset_dirs() -> list[Path]:
-    """Where preset YAML files live: inside the installed package, else the checkout
-    (an editable install), never both (a stray folder beside an installed package would
-    otherwise add presets)."""
-    packaged = resources.files("uavmeta") / "configs"
+def bundled_folder(name: str) -> Path | None:
+    """The folder `name` (``configs``, ``docs``, ``examples``) that ships with the
+    package: inside the installed package (a wheel carries it as ``uavmeta/NAME``), else
+    the checkout's (an editable install), never both (a stray folder beside an installed
+    package would otherwise add files). None where there is none."""
+    packaged = resources.files("uavmeta") / name
     if packaged.is_dir():
-        return [Path(str(packaged))]
-    checkout = Path(__file__).resolve().parents[2] / "configs"
-    return [checkout] if checkout.is_dir() else []
+        return Path(str(packaged))
+    checkout = Path(__file__).resolve().parents[2] / name
+    return checkout if checkout.is_dir() else None
+
+
+def _preset_dirs() -> list[Path]:
+    """Where preset YAML files live (`bundled_folder` ``configs``)."""
+    folder = bundled_folder("configs")
+    return [folder] if folder is not None else []
 
 
 def list_presets() -> list[str]:
@@ -1033,7 +1081,7 @@ def _preset_tree(
     return _merge(base, tree)
 
 
-def load_config(preset: str = "paper", overrides: list[str] | tuple[str, ...] = ()) -> Config:
+def load_config(preset: str | os.PathLike = "paper", overrides: list[str] | tuple[str, ...] = ()) -> Config:
     """Build a validated `Config` from a preset name (or YAML path) and overrides.
 
     A preset may start with ``extends: OTHER``: its sections are then laid over
@@ -1042,6 +1090,13 @@ def load_config(preset: str = "paper", overrides: list[str] | tuple[str, ...] = 
     that set it (``preset 'sub/child.yaml': world.n_drones=70: ...``) unless an override
     set it.
     """
+    if isinstance(preset, os.PathLike):
+        preset = os.fspath(preset)
+    if not isinstance(preset, str):
+        raise ConfigError(
+            f"preset: expected a preset name or a YAML path, got {type(preset).__name__} "
+            f"{preset!r}"
+        )
     sources: dict[str, str] = {}
     tree = _preset_tree(preset, sources=sources)
     set_here = {item.partition("=")[0].strip() for item in as_overrides(overrides)}

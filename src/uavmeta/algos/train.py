@@ -54,6 +54,8 @@ __all__ = [
     "EpisodeBatch",
     "TrainState",
     "Trainer",
+    "check_count",
+    "check_env_matches",
     "configured_algorithm",
     "episode_batch",
     "episode_envs",
@@ -166,10 +168,23 @@ def seed_keys(seeds) -> jax.Array:
     """Typed PRNG keys ``jax.random.key(s)`` for the integer seeds [S] -> [S]; a seed
     outside 0..2**32-1 is a `ValueError` (it would wrap around or overflow)."""
     values = np.asarray(seeds)
+    if values.ndim != 1:  # `seeds=5` would be one seed numbered 5, or fail inside vmap
+        raise ValueError(
+            f"seeds: expected a sequence of integer seeds (range(5) for five), got {seeds!r}"
+        )
     integral = values.dtype.kind in "iu"
     if values.size and not (integral and values.min() >= 0 and values.max() < SEED_LIMIT):
         raise ValueError(f"seeds: each must be an integer in 0..2**32-1, got {seeds!r}")
     return jax.vmap(jax.random.key)(jnp.asarray(values, jnp.uint32))
+
+
+def check_count(name: str, value) -> int:
+    """`value` as a Python int when it is an integer >= 1 (iterations, episodes, seeds
+    of a Python call), else `ValueError` naming `name` and the value: a float or a bool
+    would be truncated silently, and 0 or less would run nothing or fail inside XLA."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name}: must be an integer of at least 1, got {value!r}")
+    return int(value)
 
 
 def seed_env(key: jax.Array, cfg, env: EnvParams | None = None):
@@ -341,6 +356,23 @@ class Trainer:
     iterations: int  # the configured number of iterations, train.iterations
 
 
+def check_env_matches(env: EnvParams, cfg) -> None:
+    """`ValueError` unless the world `env` has the config's drones N, clusters C and
+    flights K (``cfg.world``): the networks are built from the config, the rollout from
+    the world, so a world with another K would train with the drone state's ``k/K``
+    scaled by the wrong K, and another N or C fail inside vmap."""
+    n_clusters, _, n_drones = np.shape(env.delay)[-3:]
+    have = (int(n_drones), int(n_clusters), int(env.max_steps))
+    w = cfg.world
+    want = (w.n_drones, w.n_clusters, w.max_steps)
+    if have != want:
+        raise ValueError(
+            "env: the world has N={}, C={}, K={}; the config has N={}, C={}, K={} (build "
+            "the config with the world's world.n_drones, world.n_clusters and "
+            "world.max_steps)".format(*have, *want)
+        )
+
+
 def make_trainer(
     cfg,
     algo: str | Algorithm | None = None,
@@ -366,6 +398,8 @@ def make_trainer(
     resample = cfg.tasks.mode == "resample"
     if env is not None and resample:
         raise ValueError("tasks.mode: 'resample' needs a task; pass no env to make_train")
+    if env is not None:
+        check_env_matches(env, cfg)
     update = algorithm.updater(cfg, spec) if algorithm.learns else None
     policy = algorithm.policy(spec)
 
@@ -447,6 +481,8 @@ def make_train(
     ``actor_loss``, ``entropy``, ``grad_norm`` [I] (NaN for heuristics) and
     ``nonfinite`` [I] int32 (`NONFINITE_QUANTITIES`). Vmap over keys for seeds.
     """
+    if iterations is not None:
+        check_count("iterations", iterations)
     trainer = make_trainer(cfg, algo, env=env)
     n_iter = int(iterations if iterations is not None else trainer.iterations)
 
@@ -468,8 +504,11 @@ def train_seeds(
 
     Returns (params with a leading seed axis S, metrics with leaves [S, I, ...]).
     """
+    keys = seed_keys(seeds)
+    if not len(keys):
+        raise ValueError("seeds: none given; name at least one seed")
     train = make_train(cfg, algo, env=env, iterations=iterations)
-    return jax.jit(jax.vmap(train))(seed_keys(seeds))
+    return jax.jit(jax.vmap(train))(keys)
 
 
 def evaluate_worlds(
@@ -490,9 +529,16 @@ def evaluate_worlds(
     eval_seed). Returns (world ``(layout, task, env0)`` with leaves [S, ...],
     `EpisodeBatch` with leaves [S, E, ...]).
     """
+    check_count("n_episodes", n_episodes)
+    if env is not None:
+        check_env_matches(env, cfg)
+    keys = seed_keys(seeds)
+    if not len(keys):
+        raise ValueError("seeds: none given; name at least one seed")
     algorithm = configured_algorithm(cfg, algo)
     spec = net_spec(cfg)
     policy = algorithm.policy(spec)
+    _check_seed_axis(params, algorithm, spec, len(keys))
 
     def one(key, p):
         world = seed_env(key, cfg, env)
@@ -500,7 +546,34 @@ def evaluate_worlds(
         pparams = algorithm.policy_params(p, world[2])
         return world, episode_batch(cfg, world, policy, pparams, k_real, k_roll, n_episodes, spec)
 
-    return jax.jit(jax.vmap(one))(seed_keys(seeds), params)
+    return jax.jit(jax.vmap(one))(keys, params)
+
+
+def _check_seed_axis(params, algorithm: Algorithm, spec: NetSpec, n_seeds: int) -> None:
+    """`ValueError` unless every leaf of `params` is [n_seeds, *the leaf of
+    ``algorithm.init``]: parameters of one seed (no seed axis), or of another number of
+    seeds, would fail inside vmap with a message about drone-sized axes."""
+    want = jax.eval_shape(lambda key: algorithm.init(key, spec), jax.random.key(0))
+    if jax.tree.structure(want) != jax.tree.structure(params):
+        raise ValueError(
+            f"params: not the parameters of {algorithm.name!r} for this config (another "
+            "algorithm's, or another network's?)"
+        )
+    got = jax.tree_util.tree_leaves_with_path(params)
+    for (path, leaf), w in zip(got, jax.tree.leaves(want), strict=True):
+        shape = tuple(np.shape(leaf))
+        if shape[:1] == (n_seeds,) and shape[1:] != w.shape:
+            raise ValueError(
+                f"params{jax.tree_util.keystr(path)}: shape {list(shape[1:])} per seed, "
+                f"expected {list(w.shape)}: not the parameters of {algorithm.name!r} for "
+                "this config (another algorithm's, or another network's?)"
+            )
+        if shape != (n_seeds, *w.shape):
+            raise ValueError(
+                f"params{jax.tree_util.keystr(path)}: shape {list(shape)}, expected "
+                f"{[n_seeds, *w.shape]} (a leading axis of {n_seeds} seed(s), as train_seeds "
+                "returns; give one seed's parameters p as jax.tree.map(lambda x: x[None], p))"
+            )
 
 
 def evaluate_params(

@@ -61,27 +61,50 @@ __all__ = [
 
 @pytree_dataclass
 class EnvParams:
-    """Everything a realization fixes, laid out per cluster for the event loop."""
+    """Everything a realization fixes, laid out per cluster for the event loop: C
+    clusters, L = C + 1 locations, M user slots per cluster (the largest cluster; the
+    rest padding), N drones.
 
-    flight_time: jax.Array  # [L, L] seconds between locations (index C is the depot O)
-    request_time: jax.Array  # [C, M] t_u of countable users (active, t_u <= T), else +inf
-    delay: jax.Array  # [C, M, N] transmission delay D_un = b_u / c_un, seconds (0 in padding)
-    user_index: jax.Array  # [C, M] int32 index of the user in the instance, -1 in padding
-    n_countable: jax.Array  # [] A = number of active users with t_u <= T (float)
-    mission_time: jax.Array  # [] T, seconds
-    pass_time: jax.Array  # [] 2 d_r / V, seconds spent crossing a service area
-    max_steps: int = static_field()  # K
+    Fields:
+
+    - ``flight_time``: [L, L] seconds between locations (index C is the depot O)
+    - ``request_time``: [C, M] t_u of countable users (active, t_u <= T), else +inf
+    - ``delay``: [C, M, N] transmission delay D_un = b_u / c_un, seconds (0 in padding)
+    - ``user_index``: [C, M] int32 index of the user in the instance, -1 in padding
+    - ``n_countable``: [] A = number of active users with t_u <= T (float)
+    - ``mission_time``: [] T, seconds
+    - ``pass_time``: [] 2 d_r / V, seconds spent crossing a service area
+    - ``max_steps``: K, the most flights a drone makes (a static int)
+    """
+
+    flight_time: jax.Array
+    request_time: jax.Array
+    delay: jax.Array
+    user_index: jax.Array
+    n_countable: jax.Array
+    mission_time: jax.Array
+    pass_time: jax.Array
+    max_steps: int = static_field()
 
 
 @pytree_dataclass
 class DroneView:
-    """What a drone knows when it decides: its own state only (docs/model.md section 5.1)."""
+    """What a drone knows when it decides: its own state only (docs/model.md section 5.1).
 
-    drone: jax.Array  # [] int32 drone index n
-    location: jax.Array  # [] int32 current location l (C = depot)
-    departure: jax.Array  # [] t_dep, seconds
-    flights: jax.Array  # [] int32 k, flights made so far
-    visited: jax.Array  # [C] bool clusters this drone has visited
+    Fields:
+
+    - ``drone``: [] int32 drone index n
+    - ``location``: [] int32 current location l (C = depot)
+    - ``departure``: [] t_dep, seconds
+    - ``flights``: [] int32 k, flights made so far
+    - ``visited``: [C] bool clusters this drone has visited
+    """
+
+    drone: jax.Array
+    location: jax.Array
+    departure: jax.Array
+    flights: jax.Array
+    visited: jax.Array
 
 
 Policy = Callable[[Any, DroneView, jax.Array, jax.Array], tuple[jax.Array, jax.Array]]
@@ -94,22 +117,39 @@ class Episode:
 
     Decision j of a drone is the choice of its (j+1)-th flight, made after j flights;
     its reward ``mu[n, j]`` is earned on arriving from that flight.
+
+    Fields:
+
+    - ``location``: [N, K] int32 location at decision j
+    - ``departure``: [N, K] departure time t_dep at decision j, seconds
+    - ``mask``: [N, K, L] bool allowed actions at decision j
+    - ``action``: [N, K] int32 action of decision j (C on invalid rows)
+    - ``logp``: [N, K] log-probability of the action under the policy
+    - ``valid``: [N, K] bool decision j was made (drone not home yet)
+    - ``arrival``: [N, K] arrival time of flight j, seconds (0 if none)
+    - ``hover``: [N, K] hover time after flight j, seconds
+    - ``n_served``: [N, K] int32 users served after flight j
+    - ``mu``: [N, K] service rate mu_{n, j+1} = n_served / max(1, A)
+    - ``home_time``: [N] time the drone landed at O, seconds
+    - ``served_by``: [C, M] int32 n * K + j of the serving flight, -1 if unserved
+    - ``reward``: [K] team rewards r_k = sum_n mu_{n,k}
+    - ``utility``: [] G = sum_k r_k
     """
 
-    location: jax.Array  # [N, K] int32 location at decision j
-    departure: jax.Array  # [N, K] departure time t_dep at decision j, seconds
-    mask: jax.Array  # [N, K, L] bool allowed actions at decision j
-    action: jax.Array  # [N, K] int32 action of decision j (C on invalid rows)
-    logp: jax.Array  # [N, K] log-probability of the action under the policy
-    valid: jax.Array  # [N, K] bool decision j was made (drone not home yet)
-    arrival: jax.Array  # [N, K] arrival time of flight j, seconds (0 if none)
-    hover: jax.Array  # [N, K] hover time after flight j, seconds
-    n_served: jax.Array  # [N, K] int32 users served after flight j
-    mu: jax.Array  # [N, K] service rate mu_{n, j+1} = n_served / max(1, A)
-    home_time: jax.Array  # [N] time the drone landed at O, seconds
-    served_by: jax.Array  # [C, M] int32 n * K + j of the serving flight, -1 if unserved
-    reward: jax.Array  # [K] team rewards r_k = sum_n mu_{n,k}
-    utility: jax.Array  # [] G = sum_k r_k
+    location: jax.Array
+    departure: jax.Array
+    mask: jax.Array
+    action: jax.Array
+    logp: jax.Array
+    valid: jax.Array
+    arrival: jax.Array
+    hover: jax.Array
+    n_served: jax.Array
+    mu: jax.Array
+    home_time: jax.Array
+    served_by: jax.Array
+    reward: jax.Array
+    utility: jax.Array
 
 
 def time_tolerance(mission_time):

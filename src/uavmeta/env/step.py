@@ -84,12 +84,23 @@ def observe(state: EnvState, params: EnvParams) -> Obs:
     }
 
 
+def _check_params(params) -> None:
+    """TypeError unless `params` is an `EnvParams` (at trace time: costs nothing); a
+    config or an instance would fail on a missing attribute."""
+    if not isinstance(params, EnvParams):
+        raise TypeError(
+            "params: expected an EnvParams (uavmeta.env.instance_env_params(inst) of an "
+            f"instance, docs/env.md), got {type(params).__name__}"
+        )
+
+
 def reset(key: jax.Array, params: EnvParams) -> tuple[Obs, EnvState]:
     """Start an episode: every drone at O at time 0, drone 0 to decide first.
 
     key: unused (the realization `params` fixes everything). Returns ``(obs, state)``.
     """
     del key
+    _check_params(params)
     state = initial_state(params)
     return observe(state, params), state
 
@@ -150,6 +161,7 @@ def step(
       int32 users served in this step}``.
     """
     del key
+    _check_params(params)
     action = jnp.asarray(action)
     if not jnp.issubdtype(action.dtype, jnp.integer):  # at trace time: costs nothing
         raise TypeError(

@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavmeta._pytree import pytree_dataclass
+from uavmeta.config import check_seed_value
 from uavmeta.env.core import EnvParams, make_env_params
 from uavmeta.scenario import (
     Layout,
@@ -96,8 +97,9 @@ class MetaTask:
 
 
 def run_key(seed: int) -> jax.Array:
-    """The typed PRNG key ``jax.random.key(seed)`` of a run."""
-    return jax.random.key(int(seed))
+    """The typed PRNG key ``jax.random.key(seed)`` of a run; seed: an integer in
+    0..2**32-1, else `ValueError`."""
+    return jax.random.key(check_seed_value(seed))
 
 
 def run_layout(key: jax.Array, cfg) -> Layout:

@@ -52,7 +52,7 @@ def oracle_utility(
 ) -> OracleResult:
     """The oracle line of one realization: best joint plan, its G, an upper bound, the gap.
 
-    inst: the realization (build one with `uavmeta.scenario.generate_instance` or
+    inst: the realization (build one with `uavmeta.scenario.instance.generate_instance` or
     `instance_from_arrays`). time_limit: seconds for the whole call (the first jit
     compilation of the anytime search counts). exact: run branch and bound first (None:
     when `exact_is_practical`). seed: RNG seed of the anytime moves. node_limit: also

@@ -220,6 +220,12 @@ def train_run(
     from uavmeta.algos.train import make_trainer, resolve_config, seed_keys
     from uavmeta.runner.metrics import metrics_table
 
+    if not isinstance(algo, str):  # run.json names the learner, so evaluate can load it
+        raise TypeError(
+            "algo: a run directory records its learner by name, so train_run takes a "
+            f"name or 'FILE.py:NAME', got {type(algo).__name__} (train_seeds and "
+            "make_train take an Algorithm)"
+        )
     cfg = resolve_config(cfg, algo)  # config.yaml records the options that ran
     out = Path(out)
     seeds = [int(s) for s in seeds]

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from uavmeta._io import write_json_atomic
-from uavmeta.config import MAX_CLUSTERS, MAX_DRONES, MAX_STEPS
+from uavmeta.config import MAX_CLUSTERS, MAX_DRONES, MAX_STEPS, check_seed_value
 
 __all__ = [
     "Instance",
@@ -356,14 +356,15 @@ def generate_instance(cfg, seed: int) -> Instance:
     """A random instance of config `cfg`: layout, task and realization from `seed`.
 
     The layout uses ``fold_in(key(seed), 0)``, the task 1 and the realization 2, so a
-    seed names one world reproducibly across engines and commands.
+    seed names one world reproducibly across engines and commands. seed: an integer in
+    0..2**32-1, else `ValueError`.
     """
     import jax
 
     from uavmeta.scenario.layout import sample_layout
     from uavmeta.scenario.tasks import sample_realization, sample_task
 
-    key = jax.random.key(int(seed))
+    key = jax.random.key(check_seed_value(seed))
     layout = sample_layout(jax.random.fold_in(key, 0), cfg.world)
     task = sample_task(jax.random.fold_in(key, 1), cfg)
     realization = sample_realization(jax.random.fold_in(key, 2), layout, task, cfg)
