@@ -218,3 +218,31 @@ def test_instance_file_mode_follows_the_umask(runner, tmp_path):
         os.umask(old)
     assert res.exit_code == 0, res.output
     assert stat.S_IMODE((tmp_path / "w.json").stat().st_mode) == 0o640
+
+
+def test_docs_lists_prints_and_finds_the_pages(runner):
+    res = runner.invoke(app, ["docs"])
+    assert res.exit_code == 0, res.output
+    assert "model" in res.stdout and "The uavmeta model" in res.stdout
+    assert "rloo.py" in res.stdout  # where the examples folder is
+    page = runner.invoke(app, ["docs", "docs/runs.md#resume"])  # as help texts name it
+    assert page.exit_code == 0 and page.stdout.startswith("# Runs you can trust")
+    where = runner.invoke(app, ["docs", "model", "--path"])
+    assert where.exit_code == 0 and Path(where.stdout.strip()).name == "model.md"
+    assert Path(where.stdout.strip()).is_file()
+    _refused(runner.invoke(app, ["docs", "modl"]), "did you mean 'model'?")
+
+
+def test_the_wheel_carries_every_page_of_docs():
+    # `uavmeta docs` and the pages help texts name must exist in a non-editable install:
+    # each docs/*.md is force-included by name (docs/figures is left out on purpose).
+    import tomllib
+
+    root = SRC.parent
+    included = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["hatch"]["build"]
+    included = included["targets"]["wheel"]["force-include"]
+    for page in sorted((root / "docs").glob("*.md")):
+        name = f"docs/{page.name}"
+        assert included.get(name) == f"uavmeta/{name}", f"pyproject.toml: add {name}"
+    assert included.get("examples") == "uavmeta/examples"
+    assert included.get("configs") == "uavmeta/configs"

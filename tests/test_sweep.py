@@ -17,6 +17,7 @@ from uavmeta.runner.jobs import LOCK_FILE
 from uavmeta.runner.ray_sweep import (
     SweepError,
     expand_cells,
+    grid_path,
     in_process_executor,
     load_grid,
     run_sweep,
@@ -508,3 +509,20 @@ def test_a_yaml_date_on_an_axis_is_refused_in_one_line(tmp_path):
         len(lines) == 1 and "world.speed='2020-01-01': Input should be a valid number" in lines[0]
     )
     assert not (tmp_path / "out").exists()
+
+
+def test_a_bundled_grid_is_found_by_name_and_a_wrong_name_is_refused(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # not the checkout: the name must not be a relative path
+    grid = load_grid("tiny")
+    assert grid == load_grid(grid_path("tiny")) and grid_path("tiny").name == "tiny.yaml"
+    with pytest.raises(
+        SweepError, match=r"'tny' is neither a file nor a bundled grid \(bundled: tiny"
+    ):
+        load_grid("tny")
+    # A file of that name, or a path, is read as a file.
+    (tmp_path / "tiny").write_text(json.dumps({"algorithms": ["greedy"]}))
+    assert load_grid("tiny").algorithms == ["greedy"]
+    with pytest.raises(SweepError, match="does not exist"):
+        load_grid("sub/tiny")
+    res = _sweep(["tny", "--out", tmp_path / "sw"])
+    assert res.exit_code == 2 and "bundled grid" in res.stderr and not (tmp_path / "sw").exists()

@@ -15,7 +15,17 @@ host_devices()  # one XLA host device per core; must run before XLA's first comp
 compilation_cache()  # later runs load what earlier ones compiled (docs/cli.md)
 
 # Importing a command module registers its commands on `app`.
-from uavmeta.cli import bench, config, learn, meta, oracle, reproduce, scale, sim  # noqa: F401
+from uavmeta.cli import (  # noqa: F401
+    bench,
+    config,
+    docs,
+    learn,
+    meta,
+    oracle,
+    reproduce,
+    scale,
+    sim,
+)
 from uavmeta.cli._app import app
 
 __all__ = ["app"]

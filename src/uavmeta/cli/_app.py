@@ -24,7 +24,8 @@ app = typer.Typer(
     help="Drone base-station trajectories by multi-agent RL and meta-learning (Hu et al. 2021)."
     "\n\nCommands that build a world take --preset and repeatable --set section.field=value;"
     " `uavmeta config fields` lists the fields. Bad input exits with code 2 and a one-line"
-    " `error:` message; docs/cli.md describes the conventions.",
+    " `error:` message; docs/cli.md describes the conventions. `uavmeta docs` lists the"
+    " pages of docs/ that help texts name, and prints them.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     **_HELP_STYLE,

@@ -42,7 +42,12 @@ def _stderr(line: str) -> None:
 @app.command("sweep")
 def sweep_cmd(
     grid_file: Annotated[
-        Path, typer.Argument(metavar="GRID.yaml", help="The grid (docs/scale.md shows one).")
+        Path,
+        typer.Argument(
+            metavar="GRID",
+            help="The grid: a .yaml file, or a bundled grid's name (tiny); docs/scale.md "
+            "shows one.",
+        ),
     ],
     address: AddressOpt = None,
     out: Annotated[

@@ -50,6 +50,7 @@ __all__ = [
     "cell_rows",
     "diverged_phrase",
     "expand_cells",
+    "grid_path",
     "in_process_executor",
     "load_grid",
     "pending_cells",
@@ -194,11 +195,31 @@ def _error_line(err: ValidationError, source: str) -> str:
     return f"{source}: " + "; ".join(parts)
 
 
+def grid_path(name) -> Path:
+    """The grid file `name` names: a path to a file, or the name of a grid that ships
+    with the package (``tiny``: ``configs/sweeps/tiny.yaml``), as a preset is named.
+    `SweepError` for a name that is neither."""
+    from uavmeta.config import bundled_folder
+
+    path = Path(name)
+    if path.suffix in (".yaml", ".yml") or path.exists() or len(path.parts) != 1:
+        return path
+    folder = bundled_folder("configs")
+    bundled = sorted(p.stem for p in (folder / "sweeps").glob("*.yaml")) if folder else []
+    if str(name) in bundled:
+        return folder / "sweeps" / f"{name}.yaml"
+    raise SweepError(
+        f"GRID: {str(name)!r} is neither a file nor a bundled grid "
+        f"(bundled: {', '.join(bundled) or 'none'}; a file needs its .yaml suffix)"
+    )
+
+
 def load_grid(path) -> SweepGrid:
-    """Read and validate a grid file; `SweepError` with one line naming the key."""
+    """Read and validate a grid file (a path, or a bundled grid's name: `grid_path`);
+    `SweepError` with one line naming the key."""
     from uavmeta.config import DuplicateKeyError, load_yaml_unique
 
-    path = Path(path)
+    path = grid_path(path)
     source = str(path)
     try:
         tree = load_yaml_unique(path.read_text(encoding="utf-8"))
