@@ -51,6 +51,26 @@ def test_train_metrics_shapes_and_fixed_world():
     np.testing.assert_allclose(env.flight_time, env2.flight_time, rtol=1e-5)
 
 
+def test_a_chunk_past_its_limit_leaves_the_state_as_the_limit_left_it():
+    # One compiled chunk length serves every chunk: run(state, 5, limit=3) must be
+    # exactly run(state, 3), or a last, shorter chunk would make an unrecorded update.
+    from uavmeta.algos.train import make_trainer
+
+    trainer = make_trainer(load_config("paper", TINY))
+    state = trainer.init(jax.random.key(4))
+    run = jax.jit(trainer.run, static_argnums=(1, 2))
+    three, m3 = run(state, 3, None)
+    capped, m5 = run(state, 5, 3)
+    assert int(capped.iteration) == 3 == int(three.iteration)
+    for a, b in zip(jax.tree.leaves(capped.params), jax.tree.leaves(three.params), strict=True):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(
+        jax.tree.leaves(capped.opt_state), jax.tree.leaves(three.opt_state), strict=True
+    ):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(m5["G"][:3], m3["G"])
+
+
 def test_heuristics_train_without_updates_and_seeds_are_independent():
     cfg = load_config("paper", TINY)
     _, m = train_seeds(cfg, "greedy", [0, 1])
@@ -66,6 +86,9 @@ def test_convergence_and_ci_helpers():
     curve = np.concatenate([np.linspace(0, 1, 200), np.ones(800)])
     it = convergence_iteration(curve)
     assert it is not None and 190 <= it <= 250
+    # Within 2% of the plateau, not 0.02 of G: the same curve at a plateau of 0.3
+    # converges at the same iteration (an absolute 0.02 would be 6.7% of it).
+    assert convergence_iteration(0.3 * curve) == it
     noisy = np.random.default_rng(0).uniform(0, 1, 1000)
     assert convergence_iteration(noisy) is None
     assert moving_average(np.arange(5.0), 2).tolist() == [0.5, 1.5, 2.5, 3.5]

@@ -858,6 +858,18 @@ def test_adapt_compare_refuses_runs_that_are_not_paired(reference_runs, tmp_path
     )
 
 
+def test_iterations_to_target_counts_like_the_convergence_iteration():
+    """1-based, the iteration at which the first window that reaches the target ends:
+    a curve at the target from the start reaches it at the window (50), as it converges
+    there; ten iterations at 0 first move that to 60."""
+    from uavmeta.meta.adapt import iterations_to_target
+    from uavmeta.runner.metrics import convergence_iteration
+
+    assert iterations_to_target(np.ones(100), 1.0) == 50 == convergence_iteration(np.ones(100))
+    assert iterations_to_target(np.r_[np.zeros(10), np.ones(100)], 1.0) == 60
+    assert iterations_to_target(np.zeros(100), 1.0) is None
+
+
 def test_adaptation_intervals_stay_within_what_each_quantity_can_be():
     """Two curves, one settling at once and one never: the t-intervals reach far past
     0..I and [0, 1]; the summary clips them there."""

@@ -542,6 +542,10 @@ def test_clustered_statistics_have_the_group_as_the_unit():
     it_a, it_b = 10.0 * ns + tasks, 20.0 * ns + tasks
     sp = clustered_speedup(it_a, it_b, tasks)
     assert sp["n"] == 3 and math.isclose(sp["mean"], 1 - it_a.mean() / it_b.mean())
+    # A row without a gain (b = 0) is left out of its task's mean, not counted as 0:
+    # task 0 keeps its one defined gain (0.4), task 1 has 0.5 twice.
+    nan_row = clustered_gain([1.4, 1.0, 1.5, 1.5], [1.0, 0.0, 1.0, 1.0], [0, 0, 1, 1])
+    assert nan_row["n"] == 2 and math.isclose(nan_row["mean"], 0.45)
 
 
 def test_sweep_comparisons_over_every_n_count_tasks_and_match_the_auditor():
@@ -753,3 +757,37 @@ def test_two_processes_split_the_parts_and_give_the_one_process_figures(tmp_path
     one, two = tiny_run[0] / "value-decomposition.csv", out / "value-decomposition.csv"
     assert one.read_text() == two.read_text()
     assert (out / "trajectories.png").is_file()
+
+
+def test_the_convergence_summary_compares_each_pair_the_way_round_its_claim_reads(monkeypatch):
+    """The headline numbers from known curves: VD-RL's final G 0.6 against IAC's 0.4
+    is +50% (the paper's "+53.2% over IAC" row), and VD-RL settling at 100 iterations
+    against QMIX's 200 is 50% faster. Swapped arguments would read -33% and -100%."""
+    from types import SimpleNamespace
+
+    from uavmeta.reproduce import figures
+    from uavmeta.reproduce.recipes import CONVERGENCE_ALGOS
+    from uavmeta.runner.metrics import convergence_iteration
+
+    def ramp(final, settle, n=1000):  # linear to `final`, then flat
+        return np.r_[np.linspace(0.0, final, settle), np.full(n - settle, final)]
+
+    finals = {"vdrl": 0.6, "iac": 0.4, "as_written": 0.5, "qmix": 0.45}
+    settle = {"vdrl": 50, "qmix": 150}
+    shape = {k: ramp(finals.get(k, 0.3), settle.get(k, 300)) for k in CONVERGENCE_ALGOS}
+    seeds = 3
+    curves = {k: np.stack([c] * seeds) for k, c in shape.items()}
+    monkeypatch.setattr(figures, "convergence_runs", lambda ctx: curves)
+    monkeypatch.setattr(figures, "oracle_of_seeds", lambda ctx, n: [{"G": 0.8}] * seeds)
+    ctx = SimpleNamespace(budget=SimpleNamespace(main_drones=5), seeds=list(range(seeds)))
+    summary = figures.convergence(ctx).summary
+    assert summary["vdrl_over_iac"]["mean"] == pytest.approx(0.5)
+    assert summary["as_written_over_iac"]["mean"] == pytest.approx(0.25)
+    conv = {k: convergence_iteration(shape[k]) for k in ("vdrl", "qmix", "iac")}
+    assert conv["vdrl"] < conv["qmix"] < conv["iac"]
+    faster = summary["vdrl_faster_than_qmix"]["mean"]
+    assert faster == pytest.approx(1 - conv["vdrl"] / conv["qmix"]) and faster > 0
+    assert summary["vdrl_faster_than_iac"]["mean"] == pytest.approx(1 - conv["vdrl"] / conv["iac"])
+    vdrl = summary["algorithms"]["vdrl"]
+    assert vdrl["final_G"]["mean"] == pytest.approx(0.6)
+    assert vdrl["G_over_oracle"]["mean"] == pytest.approx(0.75)
