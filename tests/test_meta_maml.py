@@ -472,3 +472,26 @@ def test_float64_meta_gradient_checks_pass(float64_run):
     proc = float64_run
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
     assert "3 passed" in proc.stdout, proc.stdout[-2000:]
+
+
+def test_a_meta_chunk_past_its_limit_leaves_the_state_as_the_limit_left_it():
+    """As the trainers' chunks: ``run(state, layout, 5 iterations' tasks, limit=3)`` is
+    exactly ``run`` over the first 3, or the last, shorter chunk of a meta-training run
+    would make an unrecorded outer step."""
+    from uavmeta.config import load_config
+    from uavmeta.meta.maml import make_meta_trainer
+    from uavmeta.meta.tasks import run_key, run_layout
+
+    cfg = load_config("paper", [*TINY, "meta.tasks=2", "meta.first_order=true"])
+    trainer = make_meta_trainer(cfg)
+    key = run_key(3)
+    layout = jax.jit(run_layout, static_argnums=1)(key, cfg)
+    tasks = trainer.tasks(key, 0, 5)
+    state = trainer.init(key)
+    run = jax.jit(trainer.run, static_argnums=3)
+    three, m3 = run(state, layout, jax.tree.map(lambda x: x[:3], tasks), None)
+    capped, m5 = run(state, layout, tasks, 3)
+    assert int(capped.iteration) == 3 == int(three.iteration)
+    for a, b in zip(jax.tree.leaves(capped), jax.tree.leaves(three), strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(m5["meta_loss"][:3], m3["meta_loss"])

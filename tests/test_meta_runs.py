@@ -706,6 +706,10 @@ def test_compare_adaptation_groups_pools_the_curves_and_keeps_each_pair():
     # The spread between the layouts is in the interval: from one's 0.53 to the other's 1.
     r_lo, r_hi = conv["ratio_ci95"]
     assert r_lo <= 0.55 and r_hi >= 0.99
+    # So is the difference's: from layout 1's -55.8 iterations to layout 2's 0. A
+    # bootstrap of the 12 pooled curves would give about (-45, -11), excluding 0.
+    d_lo, d_hi = conv["difference_ci95"]
+    assert d_lo <= -50 and d_hi >= -1
     final = cmp["final_G"]
     assert final["difference_mean"] == pytest.approx((6 * 0.1 - 3 * 0.1) / 12)
     assert cmp["per_pair"][0] == compare_adaptations(*p1, resamples=1000)

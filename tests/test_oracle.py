@@ -23,6 +23,7 @@ from uavmeta.oracle import (
     greedy_plans,
     oracle_utility,
     plan_served,
+    relative_gap,
     root_upper_bound,
 )
 from uavmeta.scenario.instance import Instance, save_instance
@@ -120,8 +121,15 @@ def test_stopped_search_is_honest(seed, limit):
     best = brute_force(inst)
     res = branch_and_bound(inst, time_limit=None, node_limit=limit)
     assert res.served <= best <= res.upper_bound * max(1, res.n_countable) + 1e-9
+    assert res.gap == pytest.approx(relative_gap(res.utility, res.upper_bound))
     if res.proven:
         assert res.served == best
+
+
+def test_relative_gap_is_a_share_of_the_bound():
+    assert relative_gap(0.5, 0.6) == pytest.approx(1 / 6)  # not 0.2, a share of G
+    assert relative_gap(0.0, 0.4) == 1.0  # nothing found: the whole bound is the gap
+    assert relative_gap(0.3, 0.0) == 0.0 and relative_gap(0.6, 0.5) == 0.0
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
