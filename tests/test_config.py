@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pydantic
 import pytest
@@ -623,3 +624,20 @@ def test_load_config_takes_a_path_object_and_names_a_preset_of_another_type():
         ConfigError, match="preset: expected a preset name or a YAML path, got int 5"
     ):
         load_config(5)
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "world.mission_time=1e39",
+        "world.speed=5e-324",
+        "tasks.bits_max=1e39",
+        "train.actor_lr=1e-40",
+    ],
+)
+def test_a_value_float32_cannot_hold_is_refused_by_name(override):
+    # Finite in float64, but inf or 0 in the simulator's float32: G 0 without a word.
+    field, value = override.split("=")
+    with pytest.raises(ConfigError, match=rf"^{field}: {re.escape(repr(float(value)))} is outside"):
+        load_config("paper", [override])
+    assert load_config("paper", ["world.area_radius=1e30"]).world.area_radius == 1e30

@@ -243,6 +243,18 @@ def test_missing_file():
         load_instance("/nonexistent/instance.json")
 
 
+def test_a_key_given_twice_or_an_integer_json_cannot_read_is_refused_in_one_line(tmp_path):
+    # json keeps the last of two "T" keys, and raises a plain ValueError for an integer
+    # of more than 4300 digits: neither may pass silently or as a traceback.
+    f = tmp_path / "bad.json"
+    f.write_text(json.dumps(_good()).replace('"T": 1200.0', '"T": 1200.0, "T": 900.0'))
+    with pytest.raises(InstanceError, match=r"^file: .*: key 'T' given twice"):
+        load_instance(f)
+    f.write_text(json.dumps(_good()).replace('"T": 1200.0', '"T": ' + "9" * 5000))
+    with pytest.raises(InstanceError, match=r"^file: .* is not an instance \(Exceeds the limit"):
+        load_instance(f)
+
+
 def test_huge_number_in_file_is_refused_by_key(tmp_path):
     # 1e400 decodes to float('inf') in Python's json.
     f = tmp_path / "bad.json"

@@ -162,6 +162,8 @@ def test_cli_train_evaluate_and_bad_input(tmp_path):
         (["train", "--out", str(out)], "--out"),
         (["evaluate", str(tmp_path / "none")], "RUN_DIR"),
         (["evaluate", str(out), "--episodes", "0"], "--episodes"),
+        (["evaluate", str(out), "--episodes", "10000000000000"], "must be in 1..1,000,000"),
+        (["info", "--episodes", "3000000000"], "must be in 2..1,000,000"),
         (["train", "--address", "h:1", "--out", str(tmp_path / "x")], "--address"),
     ):
         res = r.invoke(app, bad)

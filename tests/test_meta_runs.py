@@ -431,6 +431,7 @@ def _cli(args):
         (["adapt", "--init", "Random", "--like", "nowhere"], "--init: 'Random' is neither"),
         (["adapt", "--init", "random", "--unseen-tasks", "0"], "--unseen-tasks"),
         (["adapt", "--init", "random", "--seeds", "0"], "--seeds"),
+        (["adapt", "--init", "random", "--seeds", "10000000000000"], "--unseen-tasks x --seeds"),
         (["adapt", "--init", "random", "--oracle-seconds", "0"], "--oracle-seconds"),
         (["adapt", "--init", "random", "--oracle-nodes", "0"], "--oracle-nodes"),
     ],

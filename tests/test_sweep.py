@@ -526,3 +526,7 @@ def test_a_bundled_grid_is_found_by_name_and_a_wrong_name_is_refused(tmp_path, m
         load_grid("sub/tiny")
     res = _sweep(["tny", "--out", tmp_path / "sw"])
     assert res.exit_code == 2 and "bundled grid" in res.stderr and not (tmp_path / "sw").exists()
+    # An empty --out would be the working directory, which the sweep would fill.
+    res = _sweep(["tiny", "--out", ""])
+    assert res.exit_code == 2 and "error: --out: '' is empty" in res.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny"]

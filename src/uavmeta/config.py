@@ -48,6 +48,7 @@ __all__ = [
     "IPPOConfig",
     "IacConfig",
     "MAPPOConfig",
+    "MAX_EPISODES",
     "MetaConfig",
     "NetworkConfig",
     "PPOConfig",
@@ -133,6 +134,21 @@ class _Section(BaseModel):
             raise ConfigError(_format_validation_error(err), field=first) from None
         return super(_Section, new).model_copy(deep=True) if deep else new
 
+    @field_validator("*", mode="after")
+    @classmethod
+    def _float32_range(cls, value: Any) -> Any:
+        # The simulator and the learners compute in float32: 1e39 s would be inf and
+        # 5e-324 m/s zero there, and a run would give G = 0 without a word.
+        values = value if isinstance(value, list | tuple) else (value,)
+        for v in values:
+            if isinstance(v, float) and math.isfinite(v) and v != 0.0:
+                if not FLOAT32_TINY <= abs(v) <= FLOAT32_MAX:
+                    raise ValueError(
+                        f"{v!r} is outside float32's range, in which the simulator computes "
+                        f"(a magnitude of {FLOAT32_TINY:.3g}..{FLOAT32_MAX:.3g}, or 0)"
+                    )
+        return value
+
     @field_validator("*", mode="before")
     @classmethod
     def _booleans_and_numbers_apart(cls, value: Any, info) -> Any:
@@ -162,6 +178,14 @@ MAX_CLUSTERS = 256
 """Most clusters a world may have (C)."""
 MAX_STEPS = 64
 """Most flights a drone may make (K): arrays of every episode carry a K axis."""
+FLOAT32_MAX = 3.4028234663852886e38
+"""Largest finite float32 (`numpy.finfo(numpy.float32).max`)."""
+FLOAT32_TINY = 1.1754943508222875e-38
+"""Smallest normal float32 (`numpy.finfo(numpy.float32).tiny`): below it a value
+loses precision, and below 1.4e-45 it is zero."""
+MAX_EPISODES = 1_000_000
+"""Most episodes an evaluation draws per seed (`train.eval_episodes`, ``--episodes``):
+they are all held at once, and their random numbers come from one 32-bit counter."""
 SEED_LIMIT = 2**32
 """Seeds are 0..2**32-1: a seed becomes a 32-bit PRNG key, so a larger one would wrap
 around (2**32 would give seed 0's world) or overflow."""
@@ -320,7 +344,7 @@ class TrainConfig(_Section):
     """Update rule applied to the gradients (Adam by default, as in the paper)."""
     entropy_coef: float = Field(0.0, ge=0, allow_inf_nan=False)
     """Weight of an entropy bonus on the actors (0: none, as in the paper)."""
-    eval_episodes: int = Field(100, ge=1, le=1_000_000)
+    eval_episodes: int = Field(100, ge=1, le=MAX_EPISODES)
     """Fresh episodes per seed used by `uavmeta evaluate` unless --episodes is given."""
 
 
@@ -1081,7 +1105,9 @@ def _preset_tree(
     return _merge(base, tree)
 
 
-def load_config(preset: str | os.PathLike = "paper", overrides: list[str] | tuple[str, ...] = ()) -> Config:
+def load_config(
+    preset: str | os.PathLike = "paper", overrides: list[str] | tuple[str, ...] = ()
+) -> Config:
     """Build a validated `Config` from a preset name (or YAML path) and overrides.
 
     A preset may start with ``extends: OTHER``: its sections are then laid over
@@ -1094,8 +1120,7 @@ def load_config(preset: str | os.PathLike = "paper", overrides: list[str] | tupl
         preset = os.fspath(preset)
     if not isinstance(preset, str):
         raise ConfigError(
-            f"preset: expected a preset name or a YAML path, got {type(preset).__name__} "
-            f"{preset!r}"
+            f"preset: expected a preset name or a YAML path, got {type(preset).__name__} {preset!r}"
         )
     sources: dict[str, str] = {}
     tree = _preset_tree(preset, sources=sources)

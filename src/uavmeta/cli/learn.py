@@ -25,7 +25,7 @@ from uavmeta.cli._app import (
     recorded_command,
     tensorboard_log,
 )
-from uavmeta.config import ALGO_CONFIGS, EVAL_SEED_LIMIT
+from uavmeta.config import ALGO_CONFIGS, EVAL_SEED_LIMIT, MAX_EPISODES
 
 ALGO_NAMES = tuple(ALGO_CONFIGS)
 """The library's algorithms, read from the config's registry of option sections so that
@@ -351,8 +351,8 @@ def evaluate_cmd(
 
     if not (run_dir / "run.json").is_file():
         fail(f"RUN_DIR: {str(run_dir)!r} is not a run directory (no run.json)")
-    if episodes is not None and episodes < 1:
-        fail(f"--episodes: must be at least 1, got {episodes}")
+    if episodes is not None and not 1 <= episodes <= MAX_EPISODES:
+        fail(f"--episodes: must be in 1..{MAX_EPISODES:,}, got {episodes}")
     check_seed("--eval-seed", eval_seed, limit=EVAL_SEED_LIMIT)
     from uavmeta.runner.runs import RunError
 

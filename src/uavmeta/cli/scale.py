@@ -50,9 +50,9 @@ def sweep_cmd(
         ),
     ],
     address: AddressOpt = None,
-    out: Annotated[
-        Path, typer.Option("--out", help="Sweep folder: cells/, results.parquet/.csv, PNG.")
-    ] = Path("runs/sweep"),
+    out: Annotated[  # a str: as a Path, '' would be "." and fill the working directory
+        str, typer.Option("--out", help="Sweep folder: cells/, results.parquet/.csv, PNG.")
+    ] = "runs/sweep",
     tensorboard: TensorBoardOpt = None,
 ) -> None:
     """Train a grid (algorithms x drone counts x presets x seeds x config fields) as Ray
@@ -79,6 +79,9 @@ def sweep_cmd(
         check_address(address)  # before anything is written; Ray would retry for minutes
     except (SweepError, RayUnavailable) as err:
         fail(str(err))
+    if not out:
+        fail(f"--out: {out!r} is empty; name a folder")
+    out = Path(out)
     if tensorboard is not None:
         output_path(tensorboard, "dir", "--tensorboard", force=True)
     output_path(out, "dir", "--out", force=True)

@@ -20,6 +20,7 @@ from uavmeta.cli._app import (
     output_path,
     plural,
 )
+from uavmeta.config import MAX_EPISODES
 
 
 @app.command("instance")
@@ -112,8 +113,8 @@ def info_cmd(
 ) -> None:
     """Scenario statistics of a preset over many random-feasible episodes."""
     cfg = load_cfg(preset, overrides)
-    if episodes < 2:
-        fail(f"--episodes: need at least 2, got {episodes}")
+    if not 2 <= episodes <= MAX_EPISODES:
+        fail(f"--episodes: must be in 2..{MAX_EPISODES:,}, got {episodes}")
     check_seed("--seed", seed)
     from uavmeta.env.stats import scenario_statistics
 

@@ -277,6 +277,23 @@ def parse_instance(doc: Any) -> Instance:
     )
 
 
+class _DuplicateKey(Exception):
+    def __init__(self, key: str):
+        super().__init__(key)
+        self.key = key
+
+
+def _unique_keys(pairs: list) -> dict:
+    """A JSON object as a dict; `_DuplicateKey` for a key given twice (json keeps the
+    last one, so a second ``"K"`` would silently win)."""
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKey(key)
+        out[key] = value
+    return out
+
+
 def load_instance(path: str | os.PathLike) -> Instance:
     """Read and validate an instance file; `InstanceError` names the offending key."""
     p = Path(path)
@@ -290,10 +307,16 @@ def load_instance(path: str | os.PathLike) -> Instance:
     try:
         # NaN and Infinity literals decode to floats; parse_instance then refuses them
         # by key, like every other non-finite number.
-        doc = json.loads(text)
+        doc = json.loads(text, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as err:
         msg = f"file: {str(p)!r} is not JSON ({err.msg}, line {err.lineno})"
         raise InstanceError(msg) from None
+    except _DuplicateKey as err:
+        raise InstanceError(
+            f"file: {str(p)!r}: key {err.key!r} given twice; give each key once"
+        ) from None
+    except ValueError as err:  # an integer of more than 4300 digits, say
+        raise InstanceError(f"file: {str(p)!r} is not an instance ({err})") from None
     except RecursionError:
         raise InstanceError(f"file: {str(p)!r} is nested too deeply to be an instance") from None
     return parse_instance(doc)
