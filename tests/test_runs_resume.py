@@ -743,6 +743,21 @@ def test_corrupted_checkpoints_are_refused_cleanly(tmp_path_factory, data):
         assert jax.tree.structure(loaded) == jax.tree.structure(state)
 
 
+def test_a_checkpoint_with_nan_is_refused_as_damage(tmp_path):
+    # Resumed, a NaN state made the run "diverged" and advised smaller step sizes.
+    import jax
+
+    state = {"w": np.arange(6, dtype=np.float32).reshape(2, 3), "i": np.asarray(3, np.int32)}
+    template = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), state)
+    ckpt = tmp_path / "c.npz"
+    save_checkpoint(ckpt, {"kind": "train"}, {**state, "w": state["w"] * np.nan}, {})
+    with pytest.raises(CheckpointError, match=r"state/\['w'\] holds NaN or inf \(a damaged file\)"):
+        load_checkpoint(ckpt, {"kind": "train"}, template)
+    save_checkpoint(ckpt, {"kind": "train"}, state, {"G": np.full((1, 3), np.nan)})
+    _, loaded, metrics = load_checkpoint(ckpt, {"kind": "train"}, template)  # metrics may
+    assert np.isnan(metrics["G"]).all() and loaded["i"] == 3  # hold NaN (heuristics' losses)
+
+
 def test_config_differences_names_fields():
     a = {"train": {"actor_lr": 1.0, "gamma": 1.0}, "world": {"n_drones": 2}}
     b = {"train": {"actor_lr": 2.0, "gamma": 1.0}, "world": {"n_drones": 2}}

@@ -191,6 +191,10 @@ def load_checkpoint(path, expect: dict, template) -> tuple[dict, Any, dict[str, 
                         f"{where}: {name} is {arr.dtype}{list(arr.shape)}, "
                         f"expected {np.dtype(leaf.dtype)}{list(leaf.shape)}"
                     )
+                if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+                    # a saved state is finite (the non-finite guard stops a run before
+                    # it saves), so this is damage: resumed, it would read as divergence
+                    raise CheckpointError(f"{where}: {name} holds NaN or inf (a damaged file)")
                 values.append(arr)
             metrics = {
                 k.removeprefix("metrics/"): z[k] for k in z.files if k.startswith("metrics/")
