@@ -615,6 +615,21 @@ def test_a_refused_value_names_the_preset_file_that_set_it(tmp_path):
         load_config(str(tmp_path / "big.yaml"), ["world.n_drones=80"])
 
 
+def test_an_unknown_or_self_nested_section_is_named_with_the_preset_that_has_it(tmp_path):
+    (tmp_path / "unknown.yaml").write_text("foo:\n  bar: 1\n")
+    (tmp_path / "nested.yaml").write_text("world:\n  world:\n    n_drones: 3\n")
+    (tmp_path / "child.yaml").write_text("extends: unknown.yaml\nworld:\n  n_drones: 2\n")
+    for name, says in [
+        ("unknown", "foo: unknown section"),
+        ("nested", "world.world: unknown field"),
+        ("child", "foo: unknown section"),  # down the chain: the file that has it
+    ]:
+        origin = "nested" if name == "nested" else "unknown"
+        path = str(tmp_path / f"{origin}.yaml")
+        with pytest.raises(ConfigError, match=rf"^preset {re.escape(repr(path))}: {says}"):
+            load_config(str(tmp_path / f"{name}.yaml"))
+
+
 def test_load_config_takes_a_path_object_and_names_a_preset_of_another_type():
     from pathlib import Path
 

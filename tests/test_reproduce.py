@@ -93,6 +93,12 @@ def test_an_out_that_cannot_be_a_folder_is_one_line_exit_2(tmp_path, monkeypatch
         lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
         assert res.exit_code == 2 and len(lines) == 1, res.stderr
         assert lines[0].startswith(f"error: {says}"), lines
+    # --resume of a folder that is not there (a typo) would start the whole budget.
+    res = CliRunner().invoke(app, ["reproduce", "convergence", "--out", "nope", "--resume"])
+    assert (
+        res.exit_code == 2
+        and "error: --out: 'nope' does not exist; nothing to resume" in res.stderr
+    )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 
 

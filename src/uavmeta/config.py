@@ -1128,9 +1128,15 @@ def load_config(
     try:
         return config_from_dict(apply_overrides(tree, overrides))
     except ConfigError as err:
-        if err.field is None or err.field in set_here or err.field not in sources:
+        if err.field is None or err.field in set_here:
             raise
-        raise ConfigError(f"preset {sources[err.field]!r}: {err}", field=err.field) from None
+        # An unknown section or a section nested in itself is named by its prefix
+        # (`foo`, `world.world`); the file is the one that set a value under it.
+        inside = (v for k, v in sources.items() if k.startswith(f"{err.field}."))
+        source = sources.get(err.field) or next(inside, None)
+        if source is None:
+            raise
+        raise ConfigError(f"preset {source!r}: {err}", field=err.field) from None
 
 
 # ----------------------------------------------------------------------- meta-training

@@ -66,6 +66,8 @@ def reproduce_cmd(
         fail(f"--jobs: must be 1 or 2, got {jobs}")
     if not out:  # as a Path it would be "." and fill the working directory
         fail(f"--out: {out!r} is empty; name a folder")
+    if resume and not Path(out).exists():  # a mistyped folder would start the whole budget
+        fail(f"--out: {out!r} does not exist; nothing to resume")
     out = output_path(Path(out), "dir", "--out", force=True)  # a folder that is added to
     if quick:
         fast_compile()
