@@ -246,3 +246,23 @@ def test_the_wheel_carries_every_page_of_docs():
         assert included.get(name) == f"uavmeta/{name}", f"pyproject.toml: add {name}"
     assert included.get("examples") == "uavmeta/examples"
     assert included.get("configs") == "uavmeta/configs"
+
+
+def test_resume_into_a_folder_that_cannot_be_written_is_refused_before_any_work(
+    runner, tmp_path, monkeypatch
+):
+    # It used to train, then fail on its first checkpoint with a traceback, and say
+    # run.json was marked failed when run.json could not be written either. Root writes
+    # anywhere, so the folder's permission is what os.access answers here.
+    run = tmp_path / "run"
+    run.mkdir()
+    real_access = os.access
+
+    def access(path, mode):
+        return not (Path(path) == run and mode & os.W_OK) and real_access(path, mode)
+
+    monkeypatch.setattr(os, "access", access)
+    for command in (["train"], ["meta-train"], ["pretrain", "--meta", str(tmp_path)]):
+        res = runner.invoke(app, [*command, "--out", str(run), "--resume", *TINY])
+        _refused(res, f"--out {str(run)!r}: directory {str(run)!r} is not writable")
+    assert list(run.iterdir()) == []

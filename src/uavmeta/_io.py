@@ -25,6 +25,7 @@ from typing import Any, Literal
 __all__ = [
     "NPZ_UNREADABLE",
     "OutputPathError",
+    "check_writable",
     "prepare_output",
     "json_bytes",
     "json_safe",
@@ -253,14 +254,22 @@ def _prepare_output(p: Path, value: str, kind: str, force: bool) -> Path:
                 f"{value}: cannot create directory {str(parent)!r} ({err.strerror})"
             ) from None
         print(f"note: created directory {parent}", file=sys.stderr)
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputPathError(f"{value}: directory {str(parent)!r} is not writable")
-    try:  # access() says yes to root everywhere, /proc included: try the real thing
-        fd, probe_file = tempfile.mkstemp(dir=parent, prefix=temp_prefix(p.name), suffix=".probe")
+    check_writable(parent, value, p.name)
+    return p
+
+
+def check_writable(folder: str | os.PathLike, value: str, name: str = "x") -> None:
+    """`OutputPathError` (``"{value}: directory ... is not writable"``) unless a file can
+    be created in `folder` now: the permission bits, then a real file (`name`'s temp
+    prefix), since access() says yes to root everywhere, /proc included."""
+    folder = Path(folder)
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{value}: directory {str(folder)!r} is not writable")
+    try:
+        fd, probe_file = tempfile.mkstemp(dir=folder, prefix=temp_prefix(name), suffix=".probe")
     except OSError as err:
         raise OutputPathError(
-            f"{value}: cannot write in directory {str(parent)!r} ({err.strerror})"
+            f"{value}: cannot write in directory {str(folder)!r} ({err.strerror})"
         ) from None
     os.close(fd)
     os.unlink(probe_file)
-    return p

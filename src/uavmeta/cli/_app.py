@@ -155,6 +155,13 @@ def check_run_out(out: Path, force: bool, resume: bool) -> None:
         fail(f"--out: {str(out)!r} is a file, not a run directory")
     if resume and not out.is_dir():
         fail(f"--out: {str(out)!r} does not exist; nothing to resume")
+    if resume:  # it writes checkpoints and run.json there: refused now, not mid-run
+        from uavmeta._io import OutputPathError, check_writable
+
+        try:
+            check_writable(out, f"--out {str(out)!r}", "checkpoint.npz")
+        except OutputPathError as err:
+            fail(str(err))
     if out.exists() and not force and not resume:
         fail(f"--out: {str(out)!r} exists; {_existing_out_advice(out)}")
 
