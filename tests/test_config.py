@@ -108,6 +108,13 @@ def test_model_copy_and_with_overrides_validate_what_they_replace():
         cfg.with_overrides(["world.n_drone=4"])
     with pytest.raises(ConfigError, match="train.actor_lr=-1"):
         cfg.with_overrides(["train.actor_lr=-1"])
+    # Another learner starts from its own options, as with load_config (trial 24).
+    assert cfg.with_overrides(["algo.name=ippo"]) == load_config("paper", ["algo.name=ippo"])
+    ippo = load_config("paper", ["algo.name=ippo", "algo.clip=0.1"])
+    assert (
+        ippo.with_overrides([]) == ippo
+        and ippo.with_overrides(["world.n_drones=3"]).algo == ippo.algo
+    )
 
 
 @pytest.mark.parametrize(

@@ -407,6 +407,13 @@ def test_the_python_api_names_a_bad_count_seed_world_or_parameter_tree():
         train_seeds(cfg, None, seeds=5)
     with pytest.raises(ValueError, match="seeds: none given"):
         train_seeds(cfg, None, seeds=[])
+    # A 0-d integer array names a seed, as a Python int does (trial 24).
+    assert np.array_equal(
+        generate_instance(cfg, np.array(3)).clusters, generate_instance(cfg, 3).clusters
+    )
+    assert np.array_equal(
+        jax.random.key_data(run_key(jnp.int32(3))), jax.random.key_data(run_key(3))
+    )
     for bad in (2**32, 1.5, -1, True):  # 2**32 was seed 0's world, 1.5 seed 1's
         with pytest.raises(
             ValueError, match=rf"seed: must be an integer in 0..2\*\*32-1, got {bad!r}"

@@ -211,6 +211,14 @@ def test_update_changes_every_network_and_is_deterministic(name, episodes):
     assert aux["v0_parts"].shape == (2,)
 
 
+def test_a_decay_horizon_past_float32_after_scaling_by_the_steps_still_builds():
+    # The horizon is scaled by epochs x minibatches: 2e38 validated, and its product
+    # (past float32's range) must not be refused by the config's own check (trial 24).
+    cfg = load_config("paper", [*TINY, "algo.name=ippo", "train.lr_decay_iterations=2e38"])
+    spec = net_spec(cfg)
+    assert ALGORITHMS["ippo"].updater(cfg, spec) is not None
+
+
 def test_one_epoch_one_minibatch_is_a_gradient_step_on_the_loss():
     opts = IPPOConfig(epochs=1, minibatches=1, gamma=0.9, lam=0.8)
     algorithm = ppo.ppo_algorithm("ippo", opts)

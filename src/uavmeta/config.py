@@ -43,6 +43,8 @@ __all__ = [
     "DuplicateKeyError",
     "EVALUATION_STREAM",
     "EVAL_SEED_LIMIT",
+    "FLOAT32_MAX",
+    "FLOAT32_TINY",
     "FieldRow",
     "HeuristicConfig",
     "IPPOConfig",
@@ -197,6 +199,9 @@ def check_seed_value(seed, name: str = "seed") -> int:
     negative integer would wrap around to another seed's world)."""
     import numpy as np
 
+    value = np.asarray(seed) if not isinstance(seed, int) else None
+    if value is not None and value.ndim == 0 and value.dtype.kind in "iu":
+        seed = int(value)  # a 0-d integer array (numpy or JAX) names a seed too
     integral = isinstance(seed, int | np.integer) and not isinstance(seed, bool)
     if not integral or not 0 <= seed < SEED_LIMIT:
         raise ValueError(f"{name}: must be an integer in 0..2**32-1, got {seed!r}")
@@ -586,7 +591,12 @@ class Config(_Section):
         """This config with ``section.field=value`` overrides applied (the strings of
         ``--set``), validated as `load_config` validates: `ConfigError` names the field.
         The way to vary a config from Python; the config itself is never changed."""
-        return config_from_dict(apply_overrides(self.model_dump(), overrides))
+        # Fields at their defaults are left out, so that algo.name=ippo starts from
+        # IPPO's options as `load_config` does, not from the current learner's; the
+        # learner's name stays (it is its own section's default).
+        tree = self.model_dump(exclude_defaults=True)
+        tree["algo"] = {**tree.get("algo", {}), "name": self.algo.name}
+        return config_from_dict(apply_overrides(tree, overrides))
 
 
 def channel_constants(channel: ChannelConfig) -> dict[str, float]:

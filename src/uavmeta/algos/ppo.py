@@ -58,7 +58,7 @@ from uavmeta.algos.ppo_losses import (
     window_team_reward,
 )
 from uavmeta.algos.vdrl import init_params as vdrl_init_params
-from uavmeta.config import IPPOConfig, MAPPOConfig, PPOConfig
+from uavmeta.config import FLOAT32_MAX, IPPOConfig, MAPPOConfig, PPOConfig
 from uavmeta.env.policies import masked_log_softmax
 
 __all__ = [
@@ -288,7 +288,9 @@ def make_ppo_update(
     slots = tc.episodes_per_iteration * spec.max_steps
     n_mb = min(opts.minibatches, slots)
     steps = opts.epochs * n_mb
-    tc_steps = tc.model_copy(update={"lr_decay_iterations": tc.lr_decay_iterations * steps})
+    # The decay counts optimiser steps; a horizon past float32's range is no decay at all.
+    horizon = min(tc.lr_decay_iterations * steps, FLOAT32_MAX)
+    tc_steps = tc.model_copy(update={"lr_decay_iterations": horizon})
     opt_a = make_optimizer(tc.actor_lr, tc_steps)
     opt_c = make_optimizer(tc.critic_lr, tc_steps)
     loss_grad = jax.value_and_grad(_samples_loss, has_aux=True)
