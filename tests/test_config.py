@@ -97,9 +97,13 @@ def test_model_copy_and_with_overrides_validate_what_they_replace():
     with pytest.raises(ConfigError, match="nope: unknown section"):
         cfg.model_copy(update={"nope": 1})
     # A section given as a dict becomes a section; the fields left out keep their values.
-    three = cfg.model_copy(update={"world": {**cfg.world.model_dump(), "n_drones": 3}})
+    slow = load_config("paper", ["world.speed=17", "train.actor_lr=0.002"])
+    three = slow.model_copy(update={"world": {"n_drones": 3}})
     assert isinstance(three.world, type(cfg.world)) and three.world.n_drones == 3
-    assert three.world.speed == cfg.world.speed and cfg.world.n_drones == 5
+    assert three.world.speed == 17.0 and slow.world.n_drones == 5  # not reset to 30
+    assert slow.model_copy(update={"train": {"iterations": 7}}).train.actor_lr == 0.002
+    # An option that follows from another follows again (lam has no effect with step).
+    assert cfg.algo.model_copy(update={"credit": "step"}).lam is None
     assert cfg.model_copy() == cfg and cfg.model_copy(deep=True) == cfg
     # with_overrides: the --set strings, validated as load_config validates them.
     four = cfg.with_overrides(["world.n_drones=4"])
@@ -108,8 +112,16 @@ def test_model_copy_and_with_overrides_validate_what_they_replace():
         cfg.with_overrides(["world.n_drone=4"])
     with pytest.raises(ConfigError, match="train.actor_lr=-1"):
         cfg.with_overrides(["train.actor_lr=-1"])
-    # Another learner starts from its own options, as with load_config (trial 24).
-    assert cfg.with_overrides(["algo.name=ippo"]) == load_config("paper", ["algo.name=ippo"])
+    # Another learner starts from its own options, and a switch turns its options on
+    # and off, as with load_config (trial 24).
+    for switch in (["algo.name=ippo"], ["algo.credit=step"]):
+        assert cfg.with_overrides(switch) == load_config("paper", switch)
+    step = load_config("paper", ["algo.credit=step"])
+    assert step.with_overrides(["algo.credit=wall_time"]) == cfg
+    iac = load_config("paper_iac")
+    assert iac.with_overrides(["algo.estimator=gae"]) == load_config(
+        "paper_iac", ["algo.estimator=gae"]
+    )
     ippo = load_config("paper", ["algo.name=ippo", "algo.clip=0.1"])
     assert (
         ippo.with_overrides([]) == ippo

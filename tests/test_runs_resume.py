@@ -747,15 +747,18 @@ def test_a_checkpoint_with_nan_is_refused_as_damage(tmp_path):
     # Resumed, a NaN state made the run "diverged" and advised smaller step sizes.
     import jax
 
-    state = {"w": np.arange(6, dtype=np.float32).reshape(2, 3), "i": np.asarray(3, np.int32)}
+    w = np.arange(6, dtype=np.float32).reshape(2, 3)
+    state = {"params": {"w": w}, "best": np.float32(np.inf), "i": np.asarray(3, np.int32)}
     template = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), state)
     ckpt = tmp_path / "c.npz"
-    save_checkpoint(ckpt, {"kind": "train"}, {**state, "w": state["w"] * np.nan}, {})
-    with pytest.raises(CheckpointError, match=r"state/\['w'\] holds NaN or inf \(a damaged file\)"):
+    save_checkpoint(ckpt, {"kind": "train"}, {**state, "params": {"w": w * np.nan}}, {})
+    with pytest.raises(CheckpointError, match=r"\['params'\]\['w'\] holds NaN or inf \(a damaged"):
         load_checkpoint(ckpt, {"kind": "train"}, template)
+    # Other state may be infinite (an optimiser's "best so far" starts at inf; trial 24),
+    # and metrics may hold NaN (the heuristics' losses).
     save_checkpoint(ckpt, {"kind": "train"}, state, {"G": np.full((1, 3), np.nan)})
-    _, loaded, metrics = load_checkpoint(ckpt, {"kind": "train"}, template)  # metrics may
-    assert np.isnan(metrics["G"]).all() and loaded["i"] == 3  # hold NaN (heuristics' losses)
+    _, loaded, metrics = load_checkpoint(ckpt, {"kind": "train"}, template)
+    assert np.isnan(metrics["G"]).all() and loaded["i"] == 3 and np.isinf(loaded["best"])
 
 
 def test_config_differences_names_fields():

@@ -83,6 +83,10 @@ def test_a_run_that_would_not_fit_is_refused_before_it_starts(tmp_path):
     )  # fmt: skip
     assert res.exit_code == 2 and res.stderr.startswith("error: memory: vdrl on 100000 seed(s)")
     assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
+    # bench scale sets train.episodes_per_iteration at every point: its bound, up front
+    # (past it, the first point raised the config's error as a traceback; trial 24).
+    res = CliRunner().invoke(app, ["bench", "scale", "--quick", "--episodes", "70000"])
+    assert res.exit_code == 2 and "error: --episodes: must be in 1..65536, got 70000" in res.stderr
 
 
 def test_the_check_keeps_a_tenth_of_the_memory_free(monkeypatch):

@@ -51,6 +51,7 @@ __all__ = [
     "IacConfig",
     "MAPPOConfig",
     "MAX_EPISODES",
+    "MAX_EPISODES_PER_ITERATION",
     "MetaConfig",
     "NetworkConfig",
     "PPOConfig",
@@ -124,17 +125,29 @@ class _Section(BaseModel):
         """A copy with the fields in `update` replaced, validated as a new section
         would be: `ConfigError` names the refused field and value (pydantic's own
         `model_copy` keeps updated values unchecked, so ``actor_lr=-0.5`` would train).
-        A section in `update` may be a section or a dict of its fields."""
+        A section in `update` may be a section or a dict of the fields to change (the
+        others keep their values)."""
         if not update:
             return super().model_copy(deep=deep)
-        data = {name: getattr(self, name) for name in type(self).model_fields}
-        data.update(update)
+        # Only the fields given when this section was made: the rest are defaults, or
+        # follow from the given ones (lam once credit is step), and must follow again.
+        data = self._given_fields()
+        for key, value in update.items():
+            current = getattr(self, key, None)
+            if isinstance(value, dict) and isinstance(current, _Section):
+                value = {**current._given_fields(), **value}  # the others keep their values
+            data[key] = value
         try:
             new = type(self).model_validate(data)
         except ValidationError as err:
             first = ".".join(str(x) for x in err.errors()[0]["loc"]) or None
             raise ConfigError(_format_validation_error(err), field=first) from None
         return super(_Section, new).model_copy(deep=True) if deep else new
+
+    def _given_fields(self) -> dict[str, Any]:
+        """The fields given when this section was made, with their values: the rest are
+        defaults, or follow from the given ones."""
+        return {name: getattr(self, name) for name in self.model_fields_set}
 
     @field_validator("*", mode="after")
     @classmethod
@@ -185,6 +198,8 @@ FLOAT32_MAX = 3.4028234663852886e38
 FLOAT32_TINY = 1.1754943508222875e-38
 """Smallest normal float32 (`numpy.finfo(numpy.float32).tiny`): below it a value
 loses precision, and below 1.4e-45 it is zero."""
+MAX_EPISODES_PER_ITERATION = 65536
+"""Most episodes a training iteration collects per seed (`train.episodes_per_iteration`)."""
 MAX_EPISODES = 1_000_000
 """Most episodes an evaluation draws per seed (`train.eval_episodes`, ``--episodes``):
 they are all held at once, and their random numbers come from one 32-bit counter."""
@@ -334,7 +349,7 @@ class TrainConfig(_Section):
 
     iterations: int = Field(2000, ge=1, le=10_000_000)
     """Number of updates; one iteration collects a batch of episodes and makes one update."""
-    episodes_per_iteration: int = Field(1, ge=1, le=65536)
+    episodes_per_iteration: int = Field(1, ge=1, le=MAX_EPISODES_PER_ITERATION)
     """Episodes collected per update (1 in the paper); losses average over them."""
     actor_lr: float = Field(1e-2, gt=0, allow_inf_nan=False)
     """Initial step size alpha_a of the policy networks."""
@@ -397,6 +412,12 @@ class _AlgoSection(_Section):
                 )
             out[option] = None
         return out
+
+    def _given_fields(self) -> dict[str, Any]:
+        # An option that `_applicable` made null (no effect with its switch) follows
+        # from the switch: given again, it would be refused once the switch changes.
+        given = super()._given_fields()
+        return {k: v for k, v in given.items() if not (k in self._only_with and v is None)}
 
 
 class VdrlConfig(_AlgoSection):
@@ -591,11 +612,13 @@ class Config(_Section):
         """This config with ``section.field=value`` overrides applied (the strings of
         ``--set``), validated as `load_config` validates: `ConfigError` names the field.
         The way to vary a config from Python; the config itself is never changed."""
-        # Fields at their defaults are left out, so that algo.name=ippo starts from
-        # IPPO's options as `load_config` does, not from the current learner's; the
-        # learner's name stays (it is its own section's default).
-        tree = self.model_dump(exclude_defaults=True)
-        tree["algo"] = {**tree.get("algo", {}), "name": self.algo.name}
+        # The fields that were given (the preset's and overrides' tree, as `load_config`
+        # read it): algo.name=ippo then starts from IPPO's options, and algo.credit=step
+        # drops lam, as they do there. The learner's name stays, even where given by
+        # default.
+        tree = self.model_dump(exclude_unset=True)
+        algo = self.algo.model_dump(include=set(self.algo._given_fields()))
+        tree["algo"] = {**algo, "name": self.algo.name}
         return config_from_dict(apply_overrides(tree, overrides))
 
 

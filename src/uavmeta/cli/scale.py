@@ -203,8 +203,10 @@ def bench_scale_cmd(
     """Training episodes/s and memory as N, C, U and K grow one at a time from the preset
     to N=50, C=100, U=10,000, K=20, and all at once (VD-RL, one seed). A world whose
     estimated memory exceeds what is available is skipped, with its estimate."""
-    if episodes < 1:
-        fail(f"--episodes: must be at least 1, got {episodes}")
+    from uavmeta.config import MAX_EPISODES_PER_ITERATION as most
+
+    if not 1 <= episodes <= most:  # train.episodes_per_iteration's bound: each point sets it
+        fail(f"--episodes: must be in 1..{most}, got {episodes}")
     if iterations < 1:
         fail(f"--iterations: must be at least 1, got {iterations}")
     cfg = load_cfg(preset, list(overrides or []))

@@ -191,9 +191,11 @@ def load_checkpoint(path, expect: dict, template) -> tuple[dict, Any, dict[str, 
                         f"{where}: {name} is {arr.dtype}{list(arr.shape)}, "
                         f"expected {np.dtype(leaf.dtype)}{list(leaf.shape)}"
                     )
-                if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-                    # a saved state is finite (the non-finite guard stops a run before
-                    # it saves), so this is damage: resumed, it would read as divergence
+                finite = arr.dtype.kind != "f" or np.all(np.isfinite(arr))
+                if "params" in name and not finite:
+                    # saved parameters are finite (the non-finite guard stops a run before
+                    # it saves), so this is damage: resumed, it would read as divergence.
+                    # Other state (an optimiser's "best so far" = inf, say) may be infinite.
                     raise CheckpointError(f"{where}: {name} holds NaN or inf (a damaged file)")
                 values.append(arr)
             metrics = {

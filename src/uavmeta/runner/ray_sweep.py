@@ -210,7 +210,7 @@ def grid_path(name) -> Path:
         return folder / "sweeps" / f"{name}.yaml"
     raise SweepError(
         f"GRID: {str(name)!r} is neither a file nor a bundled grid "
-        f"(bundled: {', '.join(bundled) or 'none'}; a file needs its .yaml suffix)"
+        f"(bundled: {', '.join(bundled) or 'none'})"
     )
 
 
