@@ -102,6 +102,9 @@ def test_model_copy_and_with_overrides_validate_what_they_replace():
     assert isinstance(three.world, type(cfg.world)) and three.world.n_drones == 3
     assert three.world.speed == 17.0 and slow.world.n_drones == 5  # not reset to 30
     assert slow.model_copy(update={"train": {"iterations": 7}}).train.actor_lr == 0.002
+    # A learner's own section keeps its learner (it read as VD-RL's without its name).
+    ippo = load_config("paper_ippo")
+    assert ippo.model_copy(update={"algo": {"gamma": 0.9}}).algo.name == "ippo"
     # An option that follows from another follows again (lam has no effect with step).
     assert cfg.algo.model_copy(update={"credit": "step"}).lam is None
     assert cfg.model_copy() == cfg and cfg.model_copy(deep=True) == cfg

@@ -445,3 +445,5 @@ def test_the_python_api_names_a_bad_count_seed_world_or_parameter_tree():
         evaluate_params(cfg, "iac", params, range(2), n_episodes=2)
     g, _ = evaluate_params(cfg, None, params, range(2), n_episodes=3)
     assert g.shape == (2, 3)
+    for ignored in ({}, None, ()):  # a heuristic ignores its parameters (trial 24)
+        assert evaluate_params(cfg, "greedy", ignored, range(2), n_episodes=2)[0].shape == (2, 2)

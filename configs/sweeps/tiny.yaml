@@ -1,5 +1,5 @@
 # A small sweep that runs in a few minutes on 2 cores (docs/scale.md):
-#   uavmeta sweep configs/sweeps/tiny.yaml --out runs/sweep-tiny
+#   uavmeta sweep tiny --out runs/sweep-tiny     (or this file by its path)
 # 2 algorithms x 2 drone counts = 4 cells, each one Ray task training 3 seeds at once.
 algorithms: [vdrl, greedy]
 presets: [paper]

@@ -416,7 +416,9 @@ class _AlgoSection(_Section):
     def _given_fields(self) -> dict[str, Any]:
         # An option that `_applicable` made null (no effect with its switch) follows
         # from the switch: given again, it would be refused once the switch changes.
-        given = super()._given_fields()
+        # The name always: a section of defaults (`algo_defaults`) given again as a
+        # dict without one would be read as VD-RL's.
+        given = {**super()._given_fields(), "name": self.name}
         return {k: v for k, v in given.items() if not (k in self._only_with and v is None)}
 
 

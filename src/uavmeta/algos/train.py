@@ -552,7 +552,10 @@ def evaluate_worlds(
 def _check_seed_axis(params, algorithm: Algorithm, spec: NetSpec, n_seeds: int) -> None:
     """`ValueError` unless every leaf of `params` is [n_seeds, *the leaf of
     ``algorithm.init``]: parameters of one seed (no seed axis), or of another number of
-    seeds, would fail inside vmap with a message about drone-sized axes."""
+    seeds, would fail inside vmap with a message about drone-sized axes. A heuristic
+    ignores its parameters: anything is accepted."""
+    if not algorithm.learns:
+        return
     want = jax.eval_shape(lambda key: algorithm.init(key, spec), jax.random.key(0))
     if jax.tree.structure(want) != jax.tree.structure(params):
         raise ValueError(
