@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import re
 import sys
 from pathlib import Path
 
@@ -414,9 +415,10 @@ def test_the_python_api_names_a_bad_count_seed_world_or_parameter_tree():
     assert np.array_equal(
         jax.random.key_data(run_key(jnp.int32(3))), jax.random.key_data(run_key(3))
     )
-    for bad in (2**32, 1.5, -1, True):  # 2**32 was seed 0's world, 1.5 seed 1's
+    for bad in (2**32, 1.5, -1, True, jax.random.key(0)):  # 2**32 was seed 0's world
         with pytest.raises(
-            ValueError, match=rf"seed: must be an integer in 0..2\*\*32-1, got {bad!r}"
+            ValueError,
+            match=rf"seed: must be an integer in 0..2\*\*32-1, got {re.escape(repr(bad))}",
         ):
             generate_instance(cfg, bad)
         with pytest.raises(ValueError, match="seed: must be an integer"):
@@ -445,5 +447,5 @@ def test_the_python_api_names_a_bad_count_seed_world_or_parameter_tree():
         evaluate_params(cfg, "iac", params, range(2), n_episodes=2)
     g, _ = evaluate_params(cfg, None, params, range(2), n_episodes=3)
     assert g.shape == (2, 3)
-    for ignored in ({}, None, ()):  # a heuristic ignores its parameters (trial 24)
+    for ignored in ({}, None, (), np.zeros(3)):  # a heuristic ignores its parameters
         assert evaluate_params(cfg, "greedy", ignored, range(2), n_episodes=2)[0].shape == (2, 2)

@@ -759,6 +759,10 @@ def test_a_checkpoint_with_nan_is_refused_as_damage(tmp_path):
     save_checkpoint(ckpt, {"kind": "train"}, state, {"G": np.full((1, 3), np.nan)})
     _, loaded, metrics = load_checkpoint(ckpt, {"kind": "train"}, template)
     assert np.isnan(metrics["G"]).all() and loaded["i"] == 3 and np.isinf(loaded["best"])
+    # But no saved state holds NaN: an optimiser moment with NaN is damage too (trial 25).
+    save_checkpoint(ckpt, {"kind": "train"}, {**state, "best": np.float32(np.nan)}, {})
+    with pytest.raises(CheckpointError, match=r"\['best'\] holds NaN or inf \(a damaged file\)"):
+        load_checkpoint(ckpt, {"kind": "train"}, template)
 
 
 def test_config_differences_names_fields():

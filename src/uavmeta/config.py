@@ -214,7 +214,10 @@ def check_seed_value(seed, name: str = "seed") -> int:
     negative integer would wrap around to another seed's world)."""
     import numpy as np
 
-    value = np.asarray(seed) if not isinstance(seed, int) else None
+    try:
+        value = np.asarray(seed) if not isinstance(seed, int) else None
+    except TypeError:  # a PRNG key, say: not a number at all
+        value = None
     if value is not None and value.ndim == 0 and value.dtype.kind in "iu":
         seed = int(value)  # a 0-d integer array (numpy or JAX) names a seed too
     integral = isinstance(seed, int | np.integer) and not isinstance(seed, bool)

@@ -539,6 +539,8 @@ def evaluate_worlds(
     spec = net_spec(cfg)
     policy = algorithm.policy(spec)
     _check_seed_axis(params, algorithm, spec, len(keys))
+    if not algorithm.learns:
+        params = {}  # ignored by a heuristic's policy: not mapped over, whatever it is
 
     def one(key, p):
         world = seed_env(key, cfg, env)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -147,6 +148,18 @@ def config_differences(stored: Any, current: Any, prefix: str = "") -> list[str]
     return [] if stored == current else [prefix or "config"]
 
 
+_PARAMS_LEAF = re.compile(r"(\.params|\['params'\])(\[|\.|$)")
+
+
+def _finite_as_saved(name: str, arr: np.ndarray) -> bool:
+    """Whether a saved float leaf could be as a run saved it: no NaN anywhere, and no
+    inf in the parameters (the non-finite guard stops a run first). Other state may be
+    infinite: an optimiser's "best so far" starts at inf."""
+    if np.isnan(arr).any():
+        return False
+    return not (_PARAMS_LEAF.search(name) and np.isinf(arr).any())
+
+
 def load_checkpoint(path, expect: dict, template) -> tuple[dict, Any, dict[str, np.ndarray]]:
     """Load a checkpoint and check it belongs to the run described by `expect`.
 
@@ -191,11 +204,9 @@ def load_checkpoint(path, expect: dict, template) -> tuple[dict, Any, dict[str, 
                         f"{where}: {name} is {arr.dtype}{list(arr.shape)}, "
                         f"expected {np.dtype(leaf.dtype)}{list(leaf.shape)}"
                     )
-                finite = arr.dtype.kind != "f" or np.all(np.isfinite(arr))
-                if "params" in name and not finite:
-                    # saved parameters are finite (the non-finite guard stops a run before
-                    # it saves), so this is damage: resumed, it would read as divergence.
-                    # Other state (an optimiser's "best so far" = inf, say) may be infinite.
+                if arr.dtype.kind == "f" and not _finite_as_saved(name, arr):
+                    # saved state is as the non-finite guard left it, so this is damage:
+                    # resumed, it would read as a divergence of the run
                     raise CheckpointError(f"{where}: {name} holds NaN or inf (a damaged file)")
                 values.append(arr)
             metrics = {
