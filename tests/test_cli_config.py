@@ -266,3 +266,37 @@ def test_resume_into_a_folder_that_cannot_be_written_is_refused_before_any_work(
         res = runner.invoke(app, [*command, "--out", str(run), "--resume", *TINY])
         _refused(res, f"--out {str(run)!r}: directory {str(run)!r} is not writable")
     assert list(run.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_an_installed_wheel_finds_its_docs_examples_and_bundled_grid(tmp_path):
+    """The wheel, not the checkout: built, unpacked as site-packages would hold it and
+    put first on the path, the package must find what its help texts name."""
+    import zipfile
+
+    root = SRC.parent
+    dist = tmp_path / "dist"
+    build = [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(dist), str(root)]
+    subprocess.run(build, check=True, capture_output=True)
+    site = tmp_path / "site"
+    with zipfile.ZipFile(next(dist.glob("uavmeta-*.whl"))) as wheel:
+        wheel.extractall(site)
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    probe = (
+        "import uavmeta; from uavmeta.config import bundled_folder;"
+        "from uavmeta.runner.ray_sweep import grid_path;"
+        "print(uavmeta.__file__); print(bundled_folder('examples') / 'rloo.py');"
+        "print(grid_path('tiny'))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", probe], env=env, cwd=tmp_path, capture_output=True, text=True
+    )
+    package, example, grid = out.stdout.split()
+    for path in (package, example, grid):
+        assert Path(path).is_file() and Path(path).is_relative_to(site), (path, out.stderr)
+    page = subprocess.run(
+        [sys.executable, "-m", "uavmeta", "docs", "docs/model.md", "--path"],
+        env=env, cwd=tmp_path, capture_output=True, text=True,
+    )  # fmt: skip
+    assert Path(page.stdout.strip()) == site / "uavmeta" / "docs" / "model.md", page.stderr
+    assert (next(site.glob("uavmeta-*.dist-info")) / "licenses" / "LICENSE").is_file()

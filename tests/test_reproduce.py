@@ -93,6 +93,13 @@ def test_an_out_that_cannot_be_a_folder_is_one_line_exit_2(tmp_path, monkeypatch
         lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
         assert res.exit_code == 2 and len(lines) == 1, res.stderr
         assert lines[0].startswith(f"error: {says}"), lines
+    # More seeds than memory holds: refused up front, as train refuses them (trial 22).
+    res = CliRunner().invoke(
+        app, ["reproduce", "convergence", "--out", "big", "--seeds", "10000000000000"]
+    )
+    assert res.exit_code == 2 and res.stderr.startswith(
+        "error: memory: vdrl on 10000000000000 seed(s)"
+    )
     # --resume of a folder that is not there (a typo) would start the whole budget.
     res = CliRunner().invoke(app, ["reproduce", "convergence", "--out", "nope", "--resume"])
     assert (

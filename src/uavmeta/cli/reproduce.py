@@ -68,6 +68,8 @@ def reproduce_cmd(
         fail(f"--out: {out!r} is empty; name a folder")
     if resume and not Path(out).exists():  # a mistyped folder would start the whole budget
         fail(f"--out: {out!r} does not exist; nothing to resume")
+    if seeds is not None:
+        _check_seeds_fit(seeds, quick)
     out = output_path(Path(out), "dir", "--out", force=True)  # a folder that is added to
     if quick:
         fast_compile()
@@ -104,3 +106,20 @@ def reproduce_cmd(
         f"({plural(len(doc['ran']), 'part')} computed, {len(doc['loaded'])} loaded; "
         f"{doc['wall_s']:.0f} s)"
     )
+
+
+def _check_seeds_fit(seeds: int, quick: bool) -> None:
+    """`fail` when the budget's largest world trained on `seeds` seeds at once would not
+    fit in memory (`uavmeta.runner.scale.check_memory`): every trained part trains its
+    seeds as one vmapped batch."""
+    from uavmeta.config import load_config
+    from uavmeta.reproduce import BUDGETS
+    from uavmeta.runner.scale import MemoryRefusal, check_memory
+
+    budget = BUDGETS["quick" if quick else "full"]
+    n = max(budget.main_drones, *budget.sweep_drones)
+    cfg = load_config("paper", [*budget.world, f"world.n_drones={n}"])
+    try:
+        check_memory(cfg, seeds)
+    except MemoryRefusal as err:
+        fail(str(err))
