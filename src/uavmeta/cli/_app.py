@@ -222,6 +222,18 @@ def output_path(path: Path, kind: Literal["file", "dir"], option: str, force: bo
         fail(str(err))
 
 
+def check_fits(cfg, n_seeds: int, algo: str | None = None, seeds_name: str = "--seeds") -> None:
+    """`uavmeta.runner.scale.check_memory` for a command: `fail` (exit 2) with its
+    one-line refusal when `n_seeds` runs of `cfg` trained at once would not fit. Call it
+    before the output path is made."""
+    from uavmeta.runner.scale import MemoryRefusal, check_memory
+
+    try:
+        check_memory(cfg, n_seeds, algo=algo, seeds_name=seeds_name)
+    except MemoryRefusal as err:
+        fail(str(err))
+
+
 TensorBoardOpt = Annotated[
     Path | None,
     typer.Option(

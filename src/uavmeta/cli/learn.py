@@ -16,6 +16,7 @@ from uavmeta.cli._app import (
     SetOpt,
     TensorBoardOpt,
     app,
+    check_fits,
     check_run_out,
     check_seed,
     fail,
@@ -109,12 +110,7 @@ def train_cmd(
     cfg = load_cfg(preset, ov)
     algo = own or cfg.algo.name  # your own learner reads the preset's algo section
     check_learner(cfg, algo)
-    from uavmeta.runner.scale import MemoryRefusal, check_memory
-
-    try:
-        check_memory(cfg, seeds, algo=algo)
-    except MemoryRefusal as err:
-        fail(str(err))
+    check_fits(cfg, seeds, algo=algo)
     if decentralised:
         return _train_decentralised(
             cfg,

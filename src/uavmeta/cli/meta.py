@@ -19,6 +19,7 @@ from uavmeta.cli._app import (
     added_folder,
     app,
     bench_app,
+    check_fits,
     check_run_out,
     check_seed,
     fail,
@@ -416,12 +417,8 @@ def adapt_cmd(
         ov.append(f"train.iterations={iterations}")
     cfg, seed_v, name, params, trained, preset = _adapt_config(init, like, preset, ov, seed)
     cache = oracle_cache if oracle_cache is not None else out.parent / "oracle-cache"
-    from uavmeta.runner.scale import MemoryRefusal, check_memory
-
-    try:  # every (task, seed) pair trains at once, as `train` trains its seeds
-        check_memory(cfg, unseen_tasks * seeds, seeds_name="--unseen-tasks x --seeds")
-    except MemoryRefusal as err:
-        fail(str(err))
+    # every (task, seed) pair trains at once, as `train` trains its seeds
+    check_fits(cfg, unseen_tasks * seeds, seeds_name="--unseen-tasks x --seeds")
     _check_out_writable(out, force, resume)
     added_folder(cache, "--oracle-cache", out)
     from uavmeta.meta.runs import adapt_run

@@ -11,7 +11,7 @@ from typing import Annotated
 import typer
 
 from uavmeta._host import fast_compile
-from uavmeta.cli._app import app, fail, output_path, plural
+from uavmeta.cli._app import app, check_fits, fail, output_path, plural
 from uavmeta.reproduce.names import FIGURE_LABELS
 
 
@@ -114,12 +114,7 @@ def _check_seeds_fit(seeds: int, quick: bool) -> None:
     seeds as one vmapped batch."""
     from uavmeta.config import load_config
     from uavmeta.reproduce import BUDGETS
-    from uavmeta.runner.scale import MemoryRefusal, check_memory
 
     budget = BUDGETS["quick" if quick else "full"]
     n = max(budget.main_drones, *budget.sweep_drones)
-    cfg = load_config("paper", [*budget.world, f"world.n_drones={n}"])
-    try:
-        check_memory(cfg, seeds)
-    except MemoryRefusal as err:
-        fail(str(err))
+    check_fits(load_config("paper", [*budget.world, f"world.n_drones={n}"]), seeds)
