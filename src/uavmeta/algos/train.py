@@ -178,6 +178,15 @@ def seed_keys(seeds) -> jax.Array:
     return jax.vmap(jax.random.key)(jnp.asarray(values, jnp.uint32))
 
 
+def _batch_keys(seeds) -> jax.Array:
+    """`seed_keys` of the seeds a batch trains or evaluates at once; `ValueError` for
+    none (a batch of zero seeds would run and return empty results)."""
+    keys = seed_keys(seeds)
+    if not len(keys):
+        raise ValueError("seeds: none given; name at least one seed")
+    return keys
+
+
 def check_count(name: str, value) -> int:
     """`value` as a Python int when it is an integer >= 1 (iterations, episodes, seeds
     of a Python call), else `ValueError` naming `name` and the value: a float or a bool
@@ -504,9 +513,7 @@ def train_seeds(
 
     Returns (params with a leading seed axis S, metrics with leaves [S, I, ...]).
     """
-    keys = seed_keys(seeds)
-    if not len(keys):
-        raise ValueError("seeds: none given; name at least one seed")
+    keys = _batch_keys(seeds)
     train = make_train(cfg, algo, env=env, iterations=iterations)
     return jax.jit(jax.vmap(train))(keys)
 
@@ -532,14 +539,13 @@ def evaluate_worlds(
     check_count("n_episodes", n_episodes)
     if env is not None:
         check_env_matches(env, cfg)
-    keys = seed_keys(seeds)
-    if not len(keys):
-        raise ValueError("seeds: none given; name at least one seed")
+    keys = _batch_keys(seeds)
     algorithm = configured_algorithm(cfg, algo)
     spec = net_spec(cfg)
     policy = algorithm.policy(spec)
-    _check_seed_axis(params, algorithm, spec, len(keys))
-    if not algorithm.learns:
+    if algorithm.learns:
+        _check_seed_axis(params, algorithm, spec, len(keys))
+    else:
         params = {}  # ignored by a heuristic's policy: not mapped over, whatever it is
 
     def one(key, p):
@@ -554,10 +560,7 @@ def evaluate_worlds(
 def _check_seed_axis(params, algorithm: Algorithm, spec: NetSpec, n_seeds: int) -> None:
     """`ValueError` unless every leaf of `params` is [n_seeds, *the leaf of
     ``algorithm.init``]: parameters of one seed (no seed axis), or of another number of
-    seeds, would fail inside vmap with a message about drone-sized axes. A heuristic
-    ignores its parameters: anything is accepted."""
-    if not algorithm.learns:
-        return
+    seeds, would fail inside vmap with a message about drone-sized axes."""
     want = jax.eval_shape(lambda key: algorithm.init(key, spec), jax.random.key(0))
     if jax.tree.structure(want) != jax.tree.structure(params):
         raise ValueError(
