@@ -13,11 +13,11 @@ import pytest
 
 from _instances import seed_env
 from uavmeta.algos.train import evaluate_params, make_train, seed_keys, train_seeds
-from uavmeta.config import load_config
+from uavmeta.config import ConfigError, load_config
 from uavmeta.env.core import plans_array, rollout
 from uavmeta.env.policies import plan_policy
 from uavmeta.runner.metrics import convergence_iteration, mean_ci95, moving_average
-from uavmeta.runner.runs import RunError, evaluate_run, load_run, train_run
+from uavmeta.runner.runs import RunError, evaluate_run, in_other_world, load_run, train_run
 
 TINY = [
     "world.n_drones=2",
@@ -127,6 +127,25 @@ def test_saved_run_reloads_and_evaluates_to_the_same_numbers(tmp_path):
     assert res["G_mean"] == pytest.approx(float(np.asarray(g_mem).mean()), abs=1e-6)
     assert res["seeds"] == 2 and res["episodes"] == 16
     assert (tmp_path / "map.png").stat().st_size > 1000
+    assert res["world_overrides"] == []
+    # The trained policies in another world: the parameters as trained, the config
+    # changed, and the same G as evaluating those parameters in that world directly.
+    slower = in_other_world(run, ["world.speed=12", "tasks.mode=resample"])
+    assert slower.cfg.world.speed == 12 and slower.cfg.tasks.mode == "resample"
+    assert run.cfg.world.speed == cfg.world.speed  # the loaded run is not changed
+    for a, b in zip(jax.tree.leaves(slower.params), jax.tree.leaves(run.params), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    other = evaluate_run(slower, 16)
+    g_other, _ = evaluate_params(slower.cfg, "vdrl", params, [3, 4], 16)
+    assert other["G_mean"] == pytest.approx(float(np.asarray(g_other).mean()), abs=1e-6)
+    assert other["G_mean"] != pytest.approx(res["G_mean"], abs=1e-6)
+    assert other["world_overrides"] == ["world.speed=12", "tasks.mode=resample"]
+    with pytest.raises(ValueError, match=r"train.actor_lr=1: an evaluation may change only"):
+        in_other_world(run, ["train.actor_lr=1"])
+    with pytest.raises(RunError, match=r"but the world with world.n_clusters=4 calls for"):
+        in_other_world(run, ["world.n_clusters=4"])  # the state and actions count clusters
+    with pytest.raises(ConfigError, match="world.speed"):
+        in_other_world(run, ["world.speed=-1"])
     with pytest.raises(RunError, match="exists"):
         train_run(cfg, "vdrl", [3], out, progress=False)
     from uavmeta.algos.train import configured_algorithm
@@ -151,11 +170,22 @@ def test_cli_train_evaluate_and_bad_input(tmp_path):
     res = r.invoke(app, ["evaluate", str(out), "--episodes", "4", "--json"])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.output.strip().splitlines()[-1])
-    assert set(doc) == {"algo", "G_mean", "G_ci95", "episodes", "seeds", "G_by_seed"}
+    keys = {"algo", "G_mean", "G_ci95", "episodes", "seeds", "G_by_seed", "world_overrides"}
+    assert set(doc) == keys
     assert doc["algo"] == "random" and doc["seeds"] == 2 and doc["episodes"] == 4
     assert doc["G_ci95"][0] <= doc["G_mean"] <= doc["G_ci95"][1]
     assert list(doc["G_by_seed"]) == ["0", "1"]  # per seed, for paired comparisons
     assert np.mean(list(doc["G_by_seed"].values())) == pytest.approx(doc["G_mean"])
+    res = r.invoke(app, ["evaluate", str(out), "--episodes", "4", "--set", "world.speed=12"])
+    assert res.exit_code == 0 and "random in the world with world.speed=12: G " in res.output
+    for bad, message in (
+        ("network.actor_hidden=[8]", "--set network.actor_hidden=[8]: an evaluation may change"),
+        ("algo.name=greedy", "--set algo.name=greedy: an evaluation may change only the"),
+        ("world.speeed=3", "world.speeed: unknown field (did you mean world.speed?)"),
+    ):
+        res = r.invoke(app, ["evaluate", str(out), "--set", bad])
+        assert res.exit_code == 2 and res.stderr.count("\n") == 1, (bad, res.output)
+        assert message in res.stderr, (bad, res.stderr)
     for bad, name in (
         (["train", "--algo", "ppo", "--out", str(tmp_path / "x")], "--algo"),
         (["train", "--seeds", "0", "--out", str(tmp_path / "x")], "--seeds"),

@@ -504,13 +504,24 @@ def test_refusals_that_need_a_run_directory(reference_runs, tmp_path):
     assert "--meta: " in res.stderr and "is not complete (status interrupted)" in res.stderr
     assert f"--out {stopped} " in res.stderr and res.stderr.rstrip().endswith("--resume")
     assert not (tmp_path / "p").exists()
-    # A meta-train run whose config.yaml no longer matches its tasks is refused, by
-    # pretrain --meta (it would pre-train on other tasks) and adapt --init alike.
+    # A meta-train run whose config.yaml was edited is refused by pretrain --meta (it
+    # would pre-train on other tasks), adapt --init and adapt --like alike: run.json's
+    # digest of the file as written no longer matches.
     edited = tmp_path / "edited-meta"
     shutil.copytree(meta, edited)
     text = (edited / "config.yaml").read_text()
     (edited / "config.yaml").write_text(text.replace(f"tasks: {J}\n", "tasks: 3\n", 1))
     assert (edited / "config.yaml").read_text() != text
+    init_random = ["adapt", "--init", "random", "--like", edited]
+    for argv in (["pretrain", "--meta", edited], ["adapt", "--init", edited], init_random):
+        res = _cli([*argv, "--out", tmp_path / "p"])
+        assert res.exit_code == 2 and res.stderr.count("\n") == 1, res.output
+        assert "config.yaml' has changed since the run wrote it" in res.stderr, res.stderr
+        assert not (tmp_path / "p").exists()
+    # In a run from before the digest, the same edit is caught by the task record.
+    doc = json.loads((edited / "run.json").read_text())
+    doc.pop("config_sha256")
+    (edited / "run.json").write_text(json.dumps(doc))
     for argv in (["pretrain", "--meta", edited], ["adapt", "--init", edited]):
         res = _cli([*argv, "--out", tmp_path / "p"])
         assert res.exit_code == 2 and res.stderr.count("\n") == 1, res.output

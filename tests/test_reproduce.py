@@ -220,6 +220,20 @@ def test_the_part_check_still_names_a_config_field(tmp_path, tiny_run):
     assert "(train.iterations differs: 20 then, 30 now)" in str(err.value)  # both values
 
 
+def test_a_part_whose_config_was_edited_is_refused_as_unreadable(tmp_path, tiny_run):
+    # The figure would otherwise be drawn from a run that config.yaml misdescribes.
+    import shutil
+
+    out = tmp_path / "r"
+    shutil.copytree(tiny_run[0], out)
+    config = out / "parts" / "vdrl-N2" / "config.yaml"
+    config.write_text(config.read_text() + "\n")  # the same values, but not the file it wrote
+    before = _files(out)
+    with pytest.raises(PartError, match=r"vdrl-N2: unreadable part \(.*has changed since"):
+        reproduce(["value-decomposition"], out, budget=TINY, progress=False)
+    assert _files(out) == before
+
+
 def test_another_budget_or_seeds_in_the_same_out_is_refused_up_front(tmp_path):
     """Part names carry only the drone count (N2 quick, N5 full): the folder's record is
     what refuses the full budget in a --quick folder, and another --seeds, before any

@@ -456,6 +456,14 @@ def test_a_hand_edited_run_json_or_config_is_refused_naming_the_file_and_entry(i
         "metrics_up": (lambda d: d.update(metrics="../x.parquet"), "'metrics' must be a file"),
         "status": (lambda d: d.update(status="done"), "'status' must be one of running"),
         "no_seeds": (lambda d: d.pop("seeds"), "the entry 'seeds' is missing"),
+        "iterations_str": (
+            lambda d: d.update(iterations="x"),
+            "'iterations' must be an integer of at least 0, got 'x'",
+        ),
+        "iteration_negative": (
+            lambda d: d.update(iteration=-5),
+            "'iteration' must be an integer of at least 0, got -5",
+        ),
     }
     for name, (edit, message) in cases.items():
         run = _edited_copy(base, name, edit)
@@ -469,11 +477,34 @@ def test_a_hand_edited_run_json_or_config_is_refused_naming_the_file_and_entry(i
     run = _edited_copy(base, "other_seeds", lambda d: d.update(seeds=[5, 6]))
     with pytest.raises(RunError, match=r"holds the seeds \[0, 1\], run.json lists \[5, 6\]"):
         load_run(run)
-    # Networks in config.yaml that params.npz does not hold: the message says which disagree.
+    # An edited config.yaml no longer says what the run ran with: evaluate, --resume and
+    # load_run refuse it by run.json's digest of the file as written, before its values
+    # are used (a speed or a user count fits the parameters and would evaluate silently).
     text = (base / "done" / "config.yaml").read_text()
+    assert len(json.loads((base / "done" / "run.json").read_text())["config_sha256"]) == 64
+    faster = text.replace("speed: 30.0\n", "speed: 20.0\n", 1)
+    assert faster != text
+    changed = "config.yaml' has changed since the run wrote it"
+    run = _edited_copy(base, "faster", config_text=faster)
+    with pytest.raises(RunError, match=re.escape(changed)):
+        load_run(run)
+    res = _cli(["evaluate", str(run)])
+    assert res.exit_code == 2 and res.stderr.count("\n") == 1, res.output
+    assert changed in res.stderr and "restore it" in res.stderr, res.stderr
+    run = _incomplete_copy(base, "faster_resume")
+    (run / "config.yaml").write_text(faster)
+    res = _cli(_resume_args(run, extra=["world.speed=20"]))  # even when the command agrees
+    assert res.exit_code == 2 and f"--resume: {str(run / 'config.yaml')!r}" in res.stderr
+    assert changed in res.stderr, res.stderr
+    bad_digest = _edited_copy(base, "bad_digest", lambda d: d.update(config_sha256="x"))
+    with pytest.raises(RunError, match="'config_sha256' must be a sha256 digest"):
+        load_run(bad_digest)
+    # Networks in config.yaml that params.npz does not hold, in a run from before the
+    # digest (none in run.json): the message says which disagree.
     wider = text.replace("actor_hidden:\n  - 16\n", "actor_hidden:\n  - 17\n", 1)
     assert wider != text
-    run = _edited_copy(base, "wider", config_text=wider)
+    no_digest = lambda d: d.pop("config_sha256")  # noqa: E731
+    run = _edited_copy(base, "wider", no_digest, config_text=wider)
     with pytest.raises(
         RunError,
         match=r"params.npz'.* has shape \[2, .*16\], but the run's "

@@ -103,10 +103,40 @@ def test_the_check_keeps_a_tenth_of_the_memory_free(monkeypatch):
         check_memory(cfg, 100)  # fits in what is available, but not in 90% of it
     with pytest.raises(MemoryRefusal, match=r"use fewer seeds \(the grid's seeds:\) or"):
         check_memory(cfg, 100, seeds_name="seeds (the grid's seeds:)")
+    with pytest.raises(MemoryRefusal, match=r"use fewer --seeds \(the budget's\)$"):
+        check_memory(cfg, 100, seeds_name="--seeds (the budget's)", episodes_name=None)
     monkeypatch.setattr(scale, "available_memory", lambda: int(run / 0.85))
     assert check_memory(cfg, 100) == need
     monkeypatch.setattr(scale, "available_memory", lambda: 0)  # unknown: no refusal
     assert check_memory(cfg, 100) == need
+
+
+def test_an_evaluation_counts_its_episodes_and_no_update(tmp_path, monkeypatch):
+    from uavmeta.runner import scale
+
+    cfg = load_config("paper", TINY)
+    train = memory_parts(cfg, 3, 64)
+    evaluation = memory_parts(cfg, 3, 64, evaluation=True)
+    for part in ("env", "episodes", "experience"):
+        assert evaluation[part] == train[part] > 0
+    assert evaluation["networks"] == train["networks"] // 8  # the parameters, once
+    assert evaluation["activations"] == evaluation["credit"] == 0 < train["credit"]
+    res = CliRunner().invoke(
+        app,
+        ["train", "--algo", "vdrl", "--seeds", 2, "--set", "train.iterations=2", "--quiet",
+         "--out", tmp_path / "run", *[a for t in TINY for a in ("--set", t)]],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    need = scale.estimate_memory(cfg, 2, 1000, evaluation=True) + scale.RUN_ALLOWANCE
+    monkeypatch.setattr(scale, "available_memory", lambda: int(need / scale.MEMORY_HEADROOM) + 1)
+    res = CliRunner().invoke(app, ["evaluate", str(tmp_path / "run"), "--episodes", "1000"])
+    assert res.exit_code == 0, res.output
+    (tmp_path / "run" / "trajectories.png").unlink()  # the refused one below writes none
+    res = CliRunner().invoke(app, ["evaluate", str(tmp_path / "run"), "--episodes", "10000"])
+    assert res.exit_code == 2 and res.stderr.count("\n") == 1, res.output
+    assert res.stderr.startswith("error: memory: evaluating vdrl on 2 seed(s) x 10000 episode")
+    assert res.stderr.rstrip().endswith("use fewer --episodes"), res.stderr
+    assert not (tmp_path / "run" / "trajectories.png").exists()
 
 
 def test_the_big_world_is_within_the_config_bounds_and_every_axis_reaches_it():

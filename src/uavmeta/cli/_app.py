@@ -222,14 +222,31 @@ def output_path(path: Path, kind: Literal["file", "dir"], option: str, force: bo
         fail(str(err))
 
 
-def check_fits(cfg, n_seeds: int, algo: str | None = None, seeds_name: str = "--seeds") -> None:
+def check_fits(
+    cfg,
+    n_seeds: int,
+    algo: str | None = None,
+    seeds_name: str = "--seeds",
+    episodes_name: str | None = "train.episodes_per_iteration",
+    eval_episodes: int | None = None,
+) -> None:
     """`uavmeta.runner.scale.check_memory` for a command: `fail` (exit 2) with its
-    one-line refusal when `n_seeds` runs of `cfg` trained at once would not fit. Call it
-    before the output path is made."""
+    one-line refusal when `n_seeds` runs of `cfg` trained at once (or, with
+    `eval_episodes`, evaluated on that many episodes each) would not fit. The refusal
+    names `seeds_name` and `episodes_name` (None: a command that cannot set the
+    episodes). Call it before the output path is made."""
     from uavmeta.runner.scale import MemoryRefusal, check_memory
 
     try:
-        check_memory(cfg, n_seeds, algo=algo, seeds_name=seeds_name)
+        check_memory(
+            cfg,
+            n_seeds,
+            episodes=eval_episodes,
+            algo=algo,
+            seeds_name=seeds_name,
+            episodes_name=episodes_name,
+            evaluation=eval_episodes is not None,
+        )
     except MemoryRefusal as err:
         fail(str(err))
 

@@ -341,9 +341,20 @@ def evaluate_cmd(
         Path | None,
         typer.Option("--map", help="Trajectory map PNG (default: RUN/trajectories.png)."),
     ] = None,
+    world: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            metavar="SECTION.FIELD=VALUE",
+            help="Evaluate in another world: change a world, channel or tasks field "
+            "(repeatable; the parameters stay as trained; docs/runs.md, Evaluating in "
+            "another world).",
+        ),
+    ] = None,
 ) -> None:
     """G of the trained policies over fresh episodes (mean, 95% CI over seeds) and a map."""
-    from uavmeta.runner.runs import evaluate_run, load_run
+    from uavmeta.config import ConfigError
+    from uavmeta.runner.runs import evaluate_run, in_other_world, load_run
 
     if not (run_dir / "run.json").is_file():
         fail(f"RUN_DIR: {str(run_dir)!r} is not a run directory (no run.json)")
@@ -358,14 +369,24 @@ def evaluate_cmd(
         fail(f"RUN_DIR: {err}")
     except (ValueError, KeyError, OSError) as err:
         fail(f"RUN_DIR: cannot load {str(run_dir)!r}: {err}")
+    if world:
+        try:
+            run = in_other_world(run, world)
+        except ConfigError as err:
+            fail(str(err))
+        except ValueError as err:  # RunError too: the world needs other networks
+            fail(f"--set {err}")
     n = episodes if episodes is not None else run.cfg.train.eval_episodes
+    # the run fixes its seeds: the episodes are what the user can lower
+    check_fits(run.cfg, len(run.seeds), run.algo, "--episodes", None, eval_episodes=n)
     map_path = output_path(map_png or run_dir / "trajectories.png", "file", "--map", force=True)
     doc = evaluate_run(run, n, eval_seed=eval_seed, map_path=map_path)
     if as_json:
         print(to_json(doc))
     else:
         lo, hi = doc["G_ci95"]
+        where = f" in the world with {' '.join(run.world_overrides)}" if world else ""
         print(
-            f"{doc['algo']}: G {doc['G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] "
+            f"{doc['algo']}{where}: G {doc['G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] "
             f"({plural(doc['seeds'], 'seed')} x {plural(n, 'episode')}); map {map_path}"
         )

@@ -296,9 +296,9 @@ def _adapted_learner(cfg):
 def _adapt_config(init: str, like: Path | None, preset: str | None, overrides, seed):
     """(cfg, seed, init name, params or None, trained tasks or None, preset) of `adapt`'s
     flags; the preset is the one run.json records: the flag's, or the run's own."""
-    from uavmeta.config import ConfigError, apply_overrides, config_from_dict, config_from_file
+    from uavmeta.config import ConfigError, apply_overrides, config_from_dict
     from uavmeta.meta.runs import load_init, read_complete_run_json
-    from uavmeta.runner.jobs import RunError
+    from uavmeta.runner.jobs import RunError, run_config_tree
 
     if init == "random":
         if like is None:
@@ -323,7 +323,7 @@ def _adapt_config(init: str, like: Path | None, preset: str | None, overrides, s
         if init == "random":
             # complete, as --init wants it (the same refusal for both)
             doc = read_complete_run_json(source, kinds=("meta-train", "pretrain"))
-            base = config_from_file(source / "config.yaml", run_dir=True)
+            base = config_from_dict(run_config_tree(source, doc))
             params, trained = None, None
         else:
             doc, base, params, trained = load_init(source)
@@ -511,14 +511,13 @@ def _paired_study(path: Path) -> tuple[dict, dict, list]:
     from oracle.json) of a complete adapt run."""
     import json
 
-    from uavmeta.config import ConfigError, read_config_tree
     from uavmeta.meta.runs import read_run_json
-    from uavmeta.runner.jobs import RunError, incomplete_refusal
+    from uavmeta.runner.jobs import RunError, incomplete_refusal, run_config_tree
 
     try:
         doc = read_run_json(path, kinds=("adapt",))
-        tree = read_config_tree(path / "config.yaml", run_dir=True)
-    except (RunError, ConfigError) as err:
+        tree = run_config_tree(path, doc)
+    except RunError as err:
         fail(f"RUN: {err}")
     if doc.get("status") != "complete":
         fail(f"RUN: {incomplete_refusal(doc, path)}")

@@ -117,4 +117,5 @@ def _check_seeds_fit(seeds: int, quick: bool) -> None:
 
     budget = BUDGETS["quick" if quick else "full"]
     n = max(budget.main_drones, *budget.sweep_drones)
-    check_fits(load_config("paper", [*budget.world, f"world.n_drones={n}"]), seeds)
+    cfg = load_config("paper", [*budget.world, f"world.n_drones={n}"])
+    check_fits(cfg, seeds, episodes_name=None)  # reproduce sets no episodes

@@ -30,15 +30,16 @@ from typing import Any
 
 import jax
 import numpy as np
-import yaml
 
 from uavmeta._io import json_bytes, npz_bytes, parquet_bytes, read_npz, write_bytes_atomic
 from uavmeta._plot import new_figure, png_bytes
 from uavmeta.runner.jobs import (
+    CONFIG_FILE,
     RunError,
     flat_params,
     incomplete_refusal,
     require_entries,
+    run_config_tree,
     unflat_params,
     with_article,
 )
@@ -95,14 +96,14 @@ def load_init(path, kinds=("meta-train", "pretrain")) -> tuple[dict, Any, dict, 
     """
     from uavmeta.algos.networks import net_spec
     from uavmeta.algos.train import configured_algorithm
-    from uavmeta.config import ConfigError, config_from_file
+    from uavmeta.config import ConfigError, config_from_dict
 
     path = Path(path)
     doc = read_complete_run_json(path, kinds=kinds)
     try:
-        cfg = config_from_file(path / "config.yaml", run_dir=True)
+        cfg = config_from_dict(run_config_tree(path, doc))
     except ConfigError as err:
-        raise RunError(str(err)) from None
+        raise RunError(f"{str(path / CONFIG_FILE)!r}: {err}") from None
     algorithm = configured_algorithm(cfg)
     spec = net_spec(cfg)
     template = jax.eval_shape(lambda: algorithm.init(jax.random.key(0), spec))
@@ -320,15 +321,11 @@ def _first_nonfinite(codes, i0: int, unit: str, seeds_per_task: int | None = Non
 
 def _start(out, identity: dict, info, force: bool, resume: bool, cfg, **entries) -> dict:
     """run.json of a new run directory, created atomically (or checked, on resume)."""
-    from uavmeta.runner.jobs import create_run_dir, new_run_doc, open_for_resume
+    from uavmeta.runner.jobs import create_run_dir, new_run_doc, new_run_files, open_for_resume
 
     if resume:
         return open_for_resume(out, identity)
-    doc = new_run_doc(identity, info, **entries)
-    files = {
-        "config.yaml": yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode(),
-        "run.json": json_bytes(doc),
-    }
+    doc, files = new_run_files(cfg, new_run_doc(identity, info, **entries))
     create_run_dir(out, files, force)
     return doc
 

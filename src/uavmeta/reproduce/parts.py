@@ -96,15 +96,15 @@ class Store:
         """``missing``, ``complete`` or ``incomplete`` for a run-directory part; PartError
         if it was made with another config or identity."""
         from uavmeta.runner.checkpoints import config_differences, differ_phrase
-        from uavmeta.runner.jobs import in_use
+        from uavmeta.runner.jobs import in_use, run_config_tree
 
         path = self.path(name)
         if not path.exists():
             return "missing"
         try:
             doc = json.loads((path / "run.json").read_text())
-            stored = read_config_tree(path / "config.yaml", run_dir=True)
-        except (OSError, ValueError) as err:  # ConfigError is a ValueError
+            stored = run_config_tree(path, doc)
+        except (OSError, ValueError) as err:  # RunError is a ValueError
             raise PartError(f"{path}: unreadable part ({err}); delete it to recompute") from None
         stored = {k: v for k, v in stored.items() if k != "run"}
         current = _config_doc(cfg)

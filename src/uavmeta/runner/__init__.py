@@ -7,12 +7,20 @@ from uavmeta.runner.metrics import (
     moving_average,
     t_quantile_975,
 )
-from uavmeta.runner.runs import Run, evaluate_run, load_run, save_run, train_run
+from uavmeta.runner.runs import (
+    Run,
+    evaluate_run,
+    in_other_world,
+    load_run,
+    save_run,
+    train_run,
+)
 
 __all__ = [
     "Run",
     "convergence_iteration",
     "evaluate_run",
+    "in_other_world",
     "load_run",
     "mean_ci95",
     "metrics_table",

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from uavmeta._io import json_bytes, parquet_bytes, write_bytes_atomic, write_json_atomic
+from uavmeta._io import parquet_bytes, write_bytes_atomic, write_json_atomic
 from uavmeta.runner.jobs import (
     NonFiniteError,
     _mark_failed,
@@ -45,6 +45,7 @@ from uavmeta.runner.jobs import (
     create_run_dir,
     error_line,
     new_run_doc,
+    new_run_files,
     release_run_dir,
 )
 from uavmeta.runner.ray_session import ray_session, serialized_size
@@ -301,7 +302,7 @@ def train_decentralised(
     from uavmeta.algos.networks import net_spec
     from uavmeta.algos.train import seed_keys
     from uavmeta.runner.metrics import metrics_table
-    from uavmeta.runner.runs import _config_yaml, _final_files, _first_nonfinite, run_summary
+    from uavmeta.runner.runs import _final_files, _first_nonfinite, run_summary
 
     check_decomposable(cfg)
     out = Path(out)
@@ -327,7 +328,7 @@ def train_decentralised(
         learners=n_drones,
     )
     check_replaceable(out, force)  # before Ray starts; create_run_dir comes after it
-    files = {"config.yaml": _config_yaml(cfg), "run.json": json_bytes(doc)}
+    doc, files = new_run_files(cfg, doc)
 
     world = make_world(cfg)
     keys = seed_keys(seeds)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import fcntl
+import hashlib
 import json
 import os
 import platform
@@ -35,10 +36,12 @@ from typing import Any
 
 import jax
 import numpy as np
+import yaml
 
 from uavmeta._host import cpu_info
 from uavmeta._io import (
     fsync_folder,
+    json_bytes,
     temp_prefix,
     to_json,
     umask_mode,
@@ -53,12 +56,14 @@ __all__ = [
     "check_replaceable",
     "concat_metrics",
     "create_run_dir",
+    "run_config_tree",
     "environment_info",
     "error_line",
     "flat_params",
     "in_use",
     "incomplete_refusal",
     "new_run_doc",
+    "new_run_files",
     "open_for_resume",
     "package_versions",
     "read_run_json",
@@ -73,6 +78,9 @@ __all__ = [
 ]
 
 CHECKPOINT_FILE = "checkpoint.npz"
+CONFIG_FILE = "config.yaml"
+CONFIG_DIGEST = "config_sha256"
+"""The run.json entry holding the sha256 of the run's config.yaml as it was written."""
 
 
 class RunError(ValueError):
@@ -359,7 +367,12 @@ _RUN_JSON_ENTRIES = {
         "a non-empty list of integers",
     ),
     "seed": (_is_int, "an integer"),
-    "iteration": (_is_int, "an integer"),
+    CONFIG_DIGEST: (
+        lambda v: isinstance(v, str) and len(v) == 64 and all(c in "0123456789abcdef" for c in v),
+        "a sha256 digest (64 hexadecimal digits)",
+    ),
+    "iteration": (lambda v: _is_int(v) and v >= 0, "an integer of at least 0"),
+    "iterations": (lambda v: _is_int(v) and v >= 0, "an integer of at least 0"),
     "metrics": (_is_relative_file, "a file name inside the run directory"),
     "command": (lambda v: isinstance(v, str), "a string"),
     "preset": (lambda v: isinstance(v, str), "a string"),
@@ -484,7 +497,6 @@ def open_for_resume(out, identity: dict) -> dict:
     """Check that `out` is an unfinished run of `identity`: every entry of it that
     run.json holds (kind, algorithm, seeds, ...) and the config without its ``run``
     section; return its run.json. `RunError` naming what differs, with both values."""
-    from uavmeta.config import ConfigError, read_config_tree
     from uavmeta.runner.checkpoints import config_differences, differ_phrase, spelled_value
 
     out = Path(out)
@@ -513,8 +525,8 @@ def open_for_resume(out, identity: dict) -> dict:
                 now += f" (position {i}: seed {a[i]} then, {b[i]} now)"
         raise RunError(f"--resume: {str(out)!r} has {key} {then}, this command {now}")
     try:
-        stored = read_config_tree(out / "config.yaml", run_dir=True)
-    except ConfigError as err:
+        stored = run_config_tree(out, doc)
+    except RunError as err:
         raise RunError(f"--resume: {err}") from None
     stored = {k: v for k, v in stored.items() if k != "run"}
     current = identity.get("config", {})
@@ -822,6 +834,41 @@ def _mark_failed(doc: dict, out: Path, err: Exception, iteration: int) -> None:
         write_json_atomic(failed, out / "run.json")
     except OSError:
         pass  # the disk that failed the run may refuse this too; the error still shows
+
+
+def new_run_files(cfg, doc: dict) -> tuple[dict, dict[str, bytes]]:
+    """The files of a new run directory for `create_run_dir`: ``config.yaml`` (every
+    field of `cfg`) and ``run.json`` (`doc` with ``config_sha256``, the digest of those
+    bytes, so that a later reader can tell an edited config.yaml: `run_config_tree`).
+    Returns (the run.json document, {file name: bytes})."""
+    config = yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode()
+    doc = {**doc, CONFIG_DIGEST: hashlib.sha256(config).hexdigest()}
+    return doc, {CONFIG_FILE: config, "run.json": json_bytes(doc)}
+
+
+def run_config_tree(path, doc: dict) -> dict:
+    """The raw config tree of run directory `path` (its ``config.yaml``), whose run.json
+    is `doc`. `RunError` naming the file when it is missing or damaged, or when it has
+    changed since the run wrote it (its sha256 differs from run.json's
+    ``config_sha256``): the run's results belong to the config it ran with, and an
+    edited file would silently describe another one. Runs written before the digest
+    existed are read unchecked."""
+    from uavmeta.config import ConfigError, read_config_tree
+
+    file = Path(path) / CONFIG_FILE
+    try:  # a damaged file first: that message says more than a digest's
+        tree = read_config_tree(file, run_dir=True)
+    except ConfigError as err:
+        raise RunError(str(err)) from None
+    written = doc.get(CONFIG_DIGEST)
+    if written is not None and hashlib.sha256(file.read_bytes()).hexdigest() != written:
+        raise RunError(
+            f"{str(file)!r} has changed since the run wrote it (its sha256 is not the "
+            f"{CONFIG_DIGEST} of run.json), so it no longer says what the run ran with; "
+            "restore it; a change belongs in a new run, or in --set where the command "
+            "takes one"
+        )
+    return tree
 
 
 def new_run_doc(identity: dict, info: dict | None, **entries) -> dict:

@@ -30,10 +30,8 @@ from pathlib import Path
 import jax
 import numpy as np
 import pandas as pd
-import yaml
 
 from uavmeta._io import (
-    json_bytes,
     npz_bytes,
     parquet_bytes,
     read_npz,
@@ -41,6 +39,7 @@ from uavmeta._io import (
     write_json_atomic,
 )
 from uavmeta.runner.jobs import (
+    CONFIG_FILE,
     Job,
     NonFiniteError,
     RunError,
@@ -49,10 +48,12 @@ from uavmeta.runner.jobs import (
     flat_params,
     incomplete_refusal,
     new_run_doc,
+    new_run_files,
     open_for_resume,
     read_run_json,
     release_run_dir,
     require_entries,
+    run_config_tree,
     run_job,
     stored_resume_command,
     unflat_params,
@@ -65,7 +66,9 @@ __all__ = [
     "Run",
     "RunError",
     "environment_info",
+    "EVALUATE_MAY_SET",
     "evaluate_run",
+    "in_other_world",
     "load_run",
     "run_summary",
     "save_run",
@@ -84,6 +87,7 @@ class Run:
     params: object  # parameter tree, leaves [S, ...] ({} for heuristics)
     metrics: pd.DataFrame  # one row per (seed, iteration)
     info: dict  # run.json
+    world_overrides: tuple[str, ...] = ()  # `in_other_world`: cfg is not the trained one
 
 
 def _param_template(cfg, algo: str, seeds):
@@ -127,10 +131,6 @@ def run_summary(table: pd.DataFrame) -> dict:
     }
 
 
-def _config_yaml(cfg) -> bytes:
-    return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode()
-
-
 def _final_files(out: Path, algo: str, seeds, params, table) -> None:
     """Write metrics.parquet, params.npz and curve.png atomically."""
 
@@ -168,8 +168,9 @@ def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: boo
         "summary": run_summary(table),
     }
     # run.json from the start (not yet complete), so that the directory is a run's
-    running = json_bytes({**doc, "status": "running"})
-    create_run_dir(out, {"config.yaml": _config_yaml(cfg), "run.json": running}, force)
+    running, files = new_run_files(cfg, {**doc, "status": "running"})
+    doc = {**running, "status": "complete"}
+    create_run_dir(out, files, force)
     try:
         _final_files(out, algo, seeds, params, table)
         write_json_atomic(doc, out / "run.json")
@@ -254,7 +255,7 @@ def train_run(
             mode=cfg.tasks.mode,
             metrics="metrics.parquet",
         )
-        files = {"config.yaml": _config_yaml(cfg), "run.json": json_bytes(doc)}
+        doc, files = new_run_files(cfg, doc)
         create_run_dir(out, files, force)
 
     def finish(state, metrics) -> dict:
@@ -281,7 +282,7 @@ def train_run(
 def load_run(path) -> Run:
     """Load a run directory written by `save_run` (config, metrics, parameters)."""
     from uavmeta.algos.plugins import is_spec, load_algorithm, source_digest
-    from uavmeta.config import ConfigError, config_from_file
+    from uavmeta.config import ConfigError, config_from_dict
 
     path = Path(path)
     info = read_run_json(path)
@@ -298,9 +299,9 @@ def load_run(path) -> Run:
         raise RunError(incomplete_refusal(info, path))
     require_entries(info, path, ("algo", "seeds"))
     try:
-        cfg = config_from_file(path / "config.yaml", run_dir=True)
+        cfg = config_from_dict(run_config_tree(path, info))
     except ConfigError as err:
-        raise RunError(str(err)) from None
+        raise RunError(f"{str(path / CONFIG_FILE)!r}: {err}") from None
     seeds = tuple(int(s) for s in info["seeds"])
     mfile = path / info.get("metrics", "metrics.parquet")
     if not mfile.is_file():  # pyarrow's error would say only the path
@@ -335,12 +336,48 @@ def load_run(path) -> Run:
     return Run(path, cfg, info["algo"], seeds, params, table, info)
 
 
+EVALUATE_MAY_SET = ("world", "channel", "tasks")
+"""The config sections `in_other_world` may change (``uavmeta evaluate --set``): the
+world a trained policy meets. The others fix the learner, its networks and its training."""
+
+
+def in_other_world(run: Run, overrides) -> Run:
+    """`run` with its config changed by `overrides` (``section.field=value`` strings, as
+    ``--set`` takes them, of the `EVALUATE_MAY_SET` sections only), so that
+    `evaluate_run` measures its trained policies in a world they were not trained in: a
+    faster drone, more users, the other channel convention, another task mode. The
+    parameters stay as trained. `ValueError` naming the override of another section;
+    `uavmeta.config.ConfigError` naming a bad field or value; `RunError` when the world
+    changed needs parameters of other shapes (another N or C: each drone has its network,
+    the state and the actions count the clusters)."""
+    overrides = tuple(str(item) for item in overrides)
+    for item in overrides:
+        section = item.split("=", 1)[0].split(".", 1)[0].strip()
+        if section not in EVALUATE_MAY_SET:
+            raise ValueError(
+                f"{item}: an evaluation may change only the {', '.join(EVALUATE_MAY_SET)} "
+                "sections (the others fix the learner, its networks and its training)"
+            )
+    cfg = run.cfg.with_overrides(overrides)
+    template = _param_template(cfg, run.algo, run.seeds)
+    changed = " ".join(overrides)
+    params = unflat_params(
+        flat_params(run.params),
+        template,
+        f"the run's parameters ({str(run.path / 'params.npz')!r})",
+        f"the world with {changed} calls for",
+    )
+    return dataclasses.replace(run, cfg=cfg, params=params, world_overrides=overrides)
+
+
 def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> dict:
     """G of `episodes` fresh episodes per seed with the run's final parameters.
 
     Returns ``{"algo", "G_mean", "G_ci95": [lo, hi], "episodes", "seeds", "G_by_seed":
-    {seed: G}}`` where the mean and interval are over seeds of each seed's mean G (listed
-    by seed, so that two runs evaluated on the same seeds compare paired). With
+    {seed: G}, "world_overrides": [...]}`` where the mean and interval are over seeds of
+    each seed's mean G (listed by seed, so that two runs evaluated on the same seeds
+    compare paired) and ``world_overrides`` lists the changes of `in_other_world` (empty:
+    the world the run was trained in). With
     `map_path`, draws the first episode of the first seed on its map (PNG).
     """
     from uavmeta.algos.train import evaluate_worlds
@@ -371,4 +408,5 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
         "episodes": int(episodes),
         "seeds": len(run.seeds),
         "G_by_seed": {str(seed): float(g) for seed, g in zip(run.seeds, per_seed, strict=True)},
+        "world_overrides": list(run.world_overrides),
     }

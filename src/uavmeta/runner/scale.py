@@ -52,7 +52,13 @@ def _nbytes(tree) -> int:
     return int(sum(math.prod(x.shape) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree)))
 
 
-def memory_parts(cfg, n_seeds: int, episodes: int | None = None, algo: str | None = None) -> dict:
+def memory_parts(
+    cfg,
+    n_seeds: int,
+    episodes: int | None = None,
+    algo: str | None = None,
+    evaluation: bool = False,
+) -> dict:
     """The terms of `estimate_memory` in bytes, by name (all for `n_seeds` seeds):
     ``env`` (EnvParams: one world, or one per episode in resample mode), ``episodes``
     (Episode [E, ...]), ``experience`` (Experience [E, ...]), ``networks`` (parameters x 8:
@@ -63,7 +69,9 @@ def memory_parts(cfg, n_seeds: int, episodes: int | None = None, algo: str | Non
     sum(hidden) per network, plus the actor's logits 3 x 4 E N K L) and ``credit`` (the
     wall-time credit's comparison of every decision with every flight, 9 E (N K)^2 bytes:
     a bool and two float32). Heuristics have no learner terms. `algo` defaults to the
-    config's ``algo.name``."""
+    config's ``algo.name``. With `evaluation` (`uavmeta evaluate`: `episodes` episodes per
+    seed rolled out once, no update) the networks count once and the update's
+    activations and credit not at all."""
     from uavmeta.algos.networks import net_spec
     from uavmeta.algos.train import configured_algorithm, episode_batch, resolve_config, seed_env
 
@@ -83,25 +91,32 @@ def memory_parts(cfg, n_seeds: int, episodes: int | None = None, algo: str | Non
     env, ep, exp, params = jax.eval_shape(shapes, jax.random.key(0))
     n, k, loc = spec.n_drones, cfg.world.max_steps, spec.n_locations
     ek = n_ep * n * k
-    learns = algorithm.learns
+    learns = algorithm.learns and not evaluation
     hidden = sum(spec.actor_hidden) + sum(spec.critic_hidden)
     parts = {
         "env": _nbytes(env),
         "episodes": _nbytes(ep),
         "experience": _nbytes(exp),
-        "networks": 8 * _nbytes(params) if learns else 0,
+        "networks": 8 * _nbytes(params) if learns else _nbytes(params) * evaluation,
         "activations": (2 * 4 * ek * hidden + 3 * 4 * ek * loc) if learns else 0,
         "credit": 9 * n_ep * (n * k) ** 2 if learns else 0,
     }
     return {name: int(v) * int(n_seeds) for name, v in parts.items()}
 
 
-def estimate_memory(cfg, n_seeds: int, episodes: int | None = None, algo: str | None = None) -> int:
+def estimate_memory(
+    cfg,
+    n_seeds: int,
+    episodes: int | None = None,
+    algo: str | None = None,
+    evaluation: bool = False,
+) -> int:
     """Bytes that training `n_seeds` seeds with `episodes` episodes per iteration (default
-    ``train.episodes_per_iteration``) holds at once: the sum of `memory_parts`. An
+    ``train.episodes_per_iteration``), or evaluating them on `episodes` episodes each
+    (`evaluation`), holds at once: the sum of `memory_parts`. An
     estimate from array shapes: XLA's own plan for the compiled program (reported beside
     it by ``uavmeta bench scale``) differs by its fusions and buffer reuse."""
-    return int(sum(memory_parts(cfg, n_seeds, episodes, algo).values()))
+    return int(sum(memory_parts(cfg, n_seeds, episodes, algo, evaluation).values()))
 
 
 def available_memory() -> int:
@@ -166,21 +181,26 @@ def check_memory(
     episodes: int | None = None,
     algo: str | None = None,
     seeds_name: str = "--seeds",
+    episodes_name: str | None = "train.episodes_per_iteration",
+    evaluation: bool = False,
 ) -> int:
-    """The estimate of `estimate_memory`, or `MemoryRefusal` with a one-line message
-    (estimate, available, what to lower: `seeds_name` or the episodes) when it, plus
-    `RUN_ALLOWANCE`, exceeds `MEMORY_HEADROOM` of `available_memory`."""
-    need = estimate_memory(cfg, n_seeds, episodes, algo)
+    """The estimate of `estimate_memory` (of training, or with `evaluation` of
+    evaluating), or `MemoryRefusal` with a one-line message (estimate, available, what
+    to lower: `seeds_name`, or `episodes_name` where the command can lower the episodes)
+    when it, plus `RUN_ALLOWANCE`, exceeds `MEMORY_HEADROOM` of `available_memory`."""
+    need = estimate_memory(cfg, n_seeds, episodes, algo, evaluation)
     have = available_memory()
     if have and need + RUN_ALLOWANCE > MEMORY_HEADROOM * have:
         n_ep = episodes if episodes is not None else cfg.train.episodes_per_iteration
         name = algo or cfg.algo.name
+        what = f"{name} on {n_seeds} seed(s) x {n_ep} episode(s) per iteration"
+        if evaluation:
+            what = f"evaluating {name} on {n_seeds} seed(s) x {n_ep} episode(s) each"
+        lower = seeds_name if episodes_name is None else f"{seeds_name} or {episodes_name}"
         raise MemoryRefusal(
-            f"memory: {name} on {n_seeds} seed(s) x {n_ep} episode(s) per iteration of a "
-            f"world with {world_label(cfg)} needs about {_gib(need)} (estimate) and "
-            f"{_gib(RUN_ALLOWANCE)} more to compile and run, more than "
-            f"{MEMORY_HEADROOM:.0%} of the {_gib(have)} available; use fewer "
-            f"{seeds_name} or train.episodes_per_iteration"
+            f"memory: {what} of a world with {world_label(cfg)} needs about {_gib(need)} "
+            f"(estimate) and {_gib(RUN_ALLOWANCE)} more to compile and run, more than "
+            f"{MEMORY_HEADROOM:.0%} of the {_gib(have)} available; use fewer {lower}"
         )
     return need
 
