@@ -165,14 +165,17 @@ def meta_curves_png(table, title: str) -> bytes:
         a2.plot(x, y, lw=1.5, label=label)
     a2.set_xlabel("meta-iteration")
     a2.set_ylabel(f"G (moving average {w})")
-    a2.legend(loc="lower right")
+    # Below the axes: inside, "lower right" covered the curves' dips.
+    a2.legend(loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=2, fontsize=9)
     for a in (a1, a2):
         a.grid(alpha=0.3)
     fig.suptitle(title)
     return png_bytes(fig)
 
 
-def curve_band_png(curves: np.ndarray, title: str, oracle: float | None = None) -> bytes:
+def curve_band_png(
+    curves: np.ndarray, title: str, oracle: float | None = None, xlabel: str = "iteration"
+) -> bytes:
     """PNG bytes: mean over curves [R, I] of the moving average of G
     (`uavmeta.runner.plots.curve_window`: 50, fewer under 250 iterations) with its 95%
     t-band clipped to [0, 1] (none for one curve), and a horizontal oracle line when
@@ -182,16 +185,17 @@ def curve_band_png(curves: np.ndarray, title: str, oracle: float | None = None) 
     x, ma, w = smoothed_curves(curves)
     mean, lo, hi = curve_band95(ma, G_BOUNDS)
     fig, ax = new_figure(figsize=(6, 3.6))
-    ax.plot(x, mean, lw=1.5, label=f"mean of {ma.shape[0]} runs")
+    r = ma.shape[0]
+    ax.plot(x, mean, lw=1.5, label="G" if r == 1 else f"mean of {r} runs")
     if lo is not None:
         ax.fill_between(x, lo, hi, alpha=0.3, label="95% CI")
     if oracle is not None:
         ax.axhline(oracle, color="k", ls="--", lw=1, label=f"oracle (mean) {oracle:.3f}")
-    ax.set_xlabel("iteration")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel(f"G (moving average, {w})")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, fontsize=8)
     return png_bytes(fig)
 
 
@@ -519,7 +523,12 @@ def pretrain_run(
         prints = m["task_fingerprint"].reshape(total, mc.tasks, steps)[:, :, 0]
         title = f"pre-training on the meta-training tasks, seed {seed}"
         _write_initialisation(out, cfg, seed, table, state, prints)
-        write_bytes_atomic(curve_band_png(cols["G"][None, :], title), out / "curves.png")
+        write_bytes_atomic(
+            curve_band_png(
+                cols["G"][None, :], title, xlabel="VD-RL update (one meta-training task each)"
+            ),
+            out / "curves.png",
+        )
         return {
             "summary": {
                 "updates": int(n),
@@ -676,7 +685,11 @@ def adapt_run(
         summary = adaptation_summary(g.reshape(n_tasks, n_seeds, -1), g_oracle, init)
         table = adapt_table(m, n_seeds)
         oracle_doc = [{"task": t, **o} for t, o in enumerate(oracle)]
-        title = f"adaptation from {init}: {n_tasks} unseen tasks x {n_seeds} seeds"
+        start = {"meta": "the meta-trained", "pre": "the pre-trained", "random": "a random"}
+        title = (
+            f"VD-RL from {start.get(init, init)} initialisation: "
+            f"{n_tasks} unseen tasks x {n_seeds} seeds"
+        )
         files = {
             "metrics.parquet": parquet_bytes(table),
             "oracle.json": json_bytes(oracle_doc),

@@ -45,7 +45,7 @@ from uavmeta.reproduce.stats import (
     share_interval,
 )
 from uavmeta.runner.metrics import convergence_counted, tail_mean
-from uavmeta.runner.plots import smoothed_curves
+from uavmeta.runner.plots import draw_route, route_spacing, smoothed_curves
 from uavmeta.stats import G_BOUNDS, curve_band95
 
 __all__ = ["FIGURES", "FigureResult", "write_figure"]
@@ -78,13 +78,24 @@ def write_figure(out: Path, result: FigureResult) -> dict[str, Path]:
 # ---------------------------------------------------------------------------- helpers
 
 
-def _band(ax, x, curves, label: str, color, bounds=None, lw: float = 1.5, ls="-") -> None:
+def _band(
+    ax, x, curves, label: str, color, bounds=None, lw: float = 1.5, ls="-", marker=None
+) -> None:
     """Mean over rows of `curves` [R, X] with its 95% t-band (`curve_band95`; none for
-    one row)."""
+    one row); `marker` every ~1/8 of the curve (a cue that does not need colour)."""
     mean, lo, hi = curve_band95(curves, bounds)
     if lo is not None:
         ax.fill_between(x, lo, hi, alpha=0.2, color=color, lw=0)
-    ax.plot(x, mean, color=color, lw=lw, ls=ls, label=label)
+    every = max(1, len(x) // 8)
+    ax.plot(x, mean, color=color, lw=lw, ls=ls, label=label, marker=marker, ms=4, markevery=every)
+
+
+def _legend_outside(ax, fontsize: float = 8, **kw) -> None:
+    """Legend to the right of the axes, so that it covers no line or band (the PNG is
+    cropped to what it draws, `png_bytes`, so it grows to hold it)."""
+    ax.legend(
+        fontsize=fontsize, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, **kw
+    )
 
 
 def _curves(table: pd.DataFrame, column: str, by: str = "seed") -> np.ndarray:
@@ -140,11 +151,23 @@ COLORS = {
     "mappo": "C5",
     "random": "0.5",
     "greedy": "C8",
-    "meta": "C0",
-    "pre": "C1",
 }
 STYLES = {"random": "--", "greedy": ":"}
 """Line style of the convergence figure's heuristics (the learners: solid)."""
+# A marker per learner, so that lines whose colours a colour-blind reader confuses
+# (tab10's green IAC and red "as written", blue VD-RL and purple IPPO under
+# deuteranopia) stay apart.
+MARKERS = {
+    "vdrl": "o",
+    "qmix": "s",
+    "iac": "^",
+    "as_written": "v",
+    "ippo": "D",
+    "mappo": "P",
+    "meta": "*",
+    "pre": "X",
+    "random": "o",
+}
 LABELS = {
     "vdrl": "VD-RL",
     "qmix": "QMIX",
@@ -158,7 +181,10 @@ LABELS = {
     "pre": "pre-trained VD-RL",
 }
 INIT_LABELS = {**LABELS, "random": "original VD-RL (random init)", "iac": "IAC"}
-INIT_COLORS = {**COLORS, "random": "C3"}
+# The original VD-RL of the meta figures is the convergence figure's VD-RL: the same
+# colour (C0); the two initialisations get colours no convergence line uses.
+INIT_COLORS = {**COLORS, "random": COLORS["vdrl"], "meta": "C6", "pre": "C9"}
+INIT_STYLES = {"pre": "-."}
 
 
 # ------------------------------------------------------------------ 2-drone VD-RL figures
@@ -230,11 +256,36 @@ def service_over_time(ctx: Context) -> FigureResult:
         for i in range(n):
             _band(ax, grid, share[:, i], _drone(i), f"C{i}", bounds=(0, 1))
         _band(ax, grid, share.sum(1), "team (G)", "k", bounds=(0, 1), lw=1.0, ls="--")
+        # The seed mean smooths each drone's steps away: mark its mean arrival at its
+        # first and second cluster (with the 95% interval over seeds), the asynchrony
+        # the paper's VDRL4 is about.
+        for i in range(n):
+            for key, marker in (("first_arrival_s", "v"), ("second_arrival_s", "s")):
+                a = summary[key][_drone(i)]
+                m = a.get("mean")
+                if m is None or not np.isfinite(m):
+                    continue
+                y = float(np.interp(m, grid, share[:, i].mean(0)))
+                lo, hi = a["ci95"]
+                ax.errorbar(
+                    [m],
+                    [y],
+                    xerr=[[m - lo], [hi - m]],
+                    fmt=marker,
+                    color=f"C{i}",
+                    ms=6,
+                    mec="k",
+                    mew=0.5,
+                    capsize=3,
+                    zorder=5,
+                )
+        ax.plot([], [], "v", color="0.5", mec="k", mew=0.5, label="arrival, 1st cluster (95% CI)")
+        ax.plot([], [], "s", color="0.5", mec="k", mew=0.5, label="arrival, 2nd cluster (95% CI)")
         ax.set_xlabel("mission time (s)")
         ax.set_ylabel("served share of users (cumulative)")
         ax.set_title(f"Served share over time, 2 DBSs, VD-RL ({s} seeds, 95% band)")
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper left")
+        _legend_outside(ax)
         return fig
 
     return FigureResult("service-over-time", data, summary, draw)
@@ -278,10 +329,20 @@ def value_decomposition(ctx: Context) -> FigureResult:
         def smooth(c):
             return smoothed_curves(c)[1]
 
-        _band(a1, x, ma, "V(S_0)", "k")
+        _band(a1, x, ma, r"$V(S_0)$", "k", lw=2.6)
+        # The parts are nearly equal (each estimates G): wide solid under thin dashed,
+        # so that neither hides the other.
         for i in range(n):
-            _band(a1, x, smooth(parts[i]), f"V_{i + 1}(s_{i + 1},0) ({_drone(i)})", f"C{i}")
-        _band(a1, x, n * smooth(g), f"{n} G (what V(S_0) estimates)", "0.5", ls=":")
+            _band(
+                a1,
+                x,
+                smooth(parts[i]),
+                rf"$V_{i + 1}(s_{{{i + 1},0}})$ ({_drone(i)})",
+                f"C{i}",
+                lw=2.6 if i == 0 else 1.3,
+                ls="-" if i == 0 else "--",
+            )
+        _band(a1, x, n * smooth(g), rf"${n}G$ (what $V(S_0)$ estimates)", "0.5", ls="--", lw=1.3)
         a1.set_ylabel(f"value (moving average {w})")
         a1.set_title("(a) value decomposition")
         _band(a2, x, smooth(g), "team utility G", "k", bounds=(0, 1))
@@ -293,7 +354,7 @@ def value_decomposition(ctx: Context) -> FigureResult:
             a.set_xlabel("training iteration")
             a.grid(alpha=0.3)
             a.legend(fontsize=8, loc="lower right")
-        fig.suptitle(f"VD-RL, 2 DBSs, {v0.shape[0]} seeds, 95% bands")
+        fig.suptitle(f"VD-RL, 2 DBSs, {v0.shape[0]} seeds, 95% bands", y=1.02)
         return fig
 
     return FigureResult("value-decomposition", data, summary, draw)
@@ -394,18 +455,38 @@ def value_within_iterations(ctx: Context) -> FigureResult:
     def draw():
         fig, ax = new_figure(figsize=(8, 3.8))
         x = np.arange(v.shape[1])
-        _band(ax, x, v, "V(S_k) = V_1 + V_2", "k")
-        _band(ax, x, v1, "V_1(s_1,k) (DBS 1)", "C0")
-        _band(ax, x, v2, "V_2(s_2,k) (DBS 2)", "C1")
+        # One episode per iteration: no line joins the last step of one to the next's S_0.
+        for j in range(len(its)):
+            cut = slice(j * k, (j + 1) * k)
+            first = j == 0
+            _band(ax, x[cut], v[:, cut], r"$V(S_k) = V_1 + V_2$" if first else None, "k")
+            _band(ax, x[cut], v1[:, cut], r"$V_1(s_{1,k})$ (DBS 1)" if first else None, "C0")
+            _band(
+                ax, x[cut], v2[:, cut], r"$V_2(s_{2,k})$ (DBS 2)" if first else None, "C1", ls="--"
+            )
         for j in range(1, len(its)):
             ax.axvline(j * k - 0.5, color="0.6", lw=0.8, ls=":")
         ax.set_xticks(x)
-        ax.set_xticklabels([f"{i}:{s}" for i in its for s in range(k)], fontsize=6, rotation=90)
-        ax.set_xlabel("iteration:step k within the iteration")
+        ax.set_xticklabels([str(s) for _ in its for s in range(k)], fontsize=7)
+        for j, i in enumerate(its):  # the iteration under its steps
+            ax.annotate(
+                f"iteration {i}",
+                (j * k + (k - 1) / 2, 0),
+                xycoords=("data", "axes fraction"),
+                xytext=(0, -20),
+                textcoords="offset points",
+                ha="center",
+                va="top",
+                fontsize=9,
+            )
+        ax.set_xlabel("step k within each iteration (one episode each)", labelpad=22)
         ax.set_ylabel("value (0 once a DBS is home)")
-        ax.set_title(f"Value decomposition within {len(its)} VD-RL iterations ({len(seeds)} seeds)")
+        ax.set_title(
+            f"Value decomposition within {len(its)} VD-RL iterations "
+            f"({len(seeds)} seeds, 95% bands)"
+        )
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        _legend_outside(ax)
         return fig
 
     return FigureResult("value-within-iterations", data, summary, draw)
@@ -456,7 +537,16 @@ def convergence(ctx: Context) -> FigureResult:
         fig, ax = new_figure(figsize=(7.5, 4.4))
         for label, c in curves.items():
             x, ma, w = smoothed_curves(c)
-            _band(ax, x, ma, LABELS[label], COLORS[label], bounds=(0, 1), ls=STYLES.get(label, "-"))
+            _band(
+                ax,
+                x,
+                ma,
+                LABELS[label],
+                COLORS[label],
+                bounds=(0, 1),
+                ls=STYLES.get(label, "-"),
+                marker=None if label in STYLES else MARKERS.get(label),
+            )
         ax.axhline(
             oracle.mean(), color="k", ls="--", lw=1, label=f"oracle (mean) {oracle.mean():.3f}"
         )
@@ -464,7 +554,7 @@ def convergence(ctx: Context) -> FigureResult:
         ax.set_ylabel(f"team utility G (moving average {w})")
         ax.set_title(f"Convergence, {n} DBSs, {len(ctx.seeds)} seeds, 95% bands")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="lower right", ncol=2)
+        _legend_outside(ax)
         return fig
 
     return FigureResult("convergence", data, summary, draw)
@@ -614,7 +704,10 @@ def trajectories(ctx: Context) -> FigureResult:
     }
 
     def draw():
+        from matplotlib.lines import Line2D
+
         fig, axes = new_figure(2, 3, figsize=(13, 8.6))
+        fig.set_layout_engine("constrained")
         titles = {
             ("meta", "early"): f"meta-trained, iteration {doc['early']}",
             ("meta", "final"): f"meta-trained, iteration {doc['final']}",
@@ -629,30 +722,38 @@ def trajectories(ctx: Context) -> FigureResult:
             ("pre", "early"): axes[1, 0],
             ("pre", "final"): axes[1, 1],
         }
+        n_drones = max(len(r) for r in panels.values())
+        step = route_spacing(np.concatenate([clusters, users]), n_drones)
         for key, ax in where.items():
-            ax.scatter(users[:, 0], users[:, 1], s=2, c="0.75")
-            ax.scatter(clusters[:, 0], clusters[:, 1], s=30, marker="s", c="k")
-            ax.scatter([0], [0], s=80, marker="*", c="r")
-            # Drones flying the same legs would hide each other: a small offset each.
-            shift = 0.008 * float(np.ptp(np.concatenate([clusters, users]), axis=0).max())
+            ax.scatter(users[:, 0], users[:, 1], s=2, c="0.75", zorder=1)
+            ax.scatter(clusters[:, 0], clusters[:, 1], s=30, marker="s", c="k", zorder=2)
+            home = []
             for dn, route in enumerate(panels[key]):
+                if not route:
+                    home.append(_drone(dn))
+                    continue
                 pts = np.array([(0.0, 0.0), *[tuple(clusters[i]) for i in route], (0.0, 0.0)])
-                pts = pts + shift * (dn - (len(panels[key]) - 1) / 2)
-                ax.plot(
-                    pts[:, 0], pts[:, 1], "-o", ms=3, lw=1.2, color=line_color(dn), label=_drone(dn)
-                )
+                # Drones flying the same legs would hide each other: each leg shifted
+                # across its direction, a different amount per drone; arrows: the order.
+                draw_route(ax, pts, line_color(dn), step * (dn - (n_drones - 1) / 2))
+            ax.scatter([0], [0], s=120, marker="*", c="r", edgecolors="k", lw=0.5, zorder=5)
             g = doc["G"]["oracle" if key[0] == "oracle" else f"{key[0]}_{key[1]}"]
-            ax.set_title(f"{titles[key]}: G = {g:.3f}", fontsize=9)
+            stays = f"\n{', '.join(home)} stay{'s' if len(home) == 1 else ''} at O" if home else ""
+            ax.set_title(f"{titles[key]}: G = {g:.3f}{stays}", fontsize=9)
             ax.set_aspect("equal")
             ax.set_xlabel("x (m)")
             ax.set_ylabel("y (m)")
-        axes[0, 0].legend(fontsize=7, loc="upper right")
         axes[1, 2].axis("off")
-        axes[1, 2].text(
-            0.0,
-            0.5,
-            "grey dots: users; black squares: clusters;\nred star: origin O; lines: DBS routes",
-            fontsize=9,
+        handles = [
+            Line2D([], [], color=line_color(dn), lw=1.5, label=_drone(dn)) for dn in range(n_drones)
+        ]
+        handles += [
+            Line2D([], [], ls="", marker="o", ms=3, color="0.75", label="users"),
+            Line2D([], [], ls="", marker="s", ms=6, color="k", label="clusters"),
+            Line2D([], [], ls="", marker="*", ms=11, color="r", mec="k", mew=0.5, label="origin O"),
+        ]
+        axes[1, 2].legend(
+            handles=handles, loc="center", fontsize=9, title="arrows: flight direction"
         )
         fig.suptitle("Trajectories on an unseen task")
         return fig
@@ -706,7 +807,17 @@ def meta_convergence(ctx: Context) -> FigureResult:
         fig, ax = new_figure(figsize=(7, 4.2))
         for init, c in curves.items():
             x, ma, w = smoothed_curves(c)
-            _band(ax, x, ma, INIT_LABELS[init], INIT_COLORS[init], bounds=(0, 1))
+            ls = INIT_STYLES.get(init, "-")
+            _band(
+                ax,
+                x,
+                ma,
+                INIT_LABELS[init],
+                INIT_COLORS[init],
+                bounds=(0, 1),
+                ls=ls,
+                marker=MARKERS.get(init),
+            )
         ax.axhline(
             oracle.mean(), color="k", ls="--", lw=1, label=f"oracle (mean) {oracle.mean():.3f}"
         )
@@ -714,7 +825,7 @@ def meta_convergence(ctx: Context) -> FigureResult:
         ax.set_ylabel(f"team utility G (moving average {w})")
         ax.set_title(f"Adaptation to {oracle.size} unseen tasks, {n} DBSs, 95% bands")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+        _legend_outside(ax)
         return fig
 
     return FigureResult("meta-convergence", data, summary, draw)
@@ -779,7 +890,9 @@ def _sweep_trend(data: pd.DataFrame, column: str, init: str) -> dict:
     return {"slope": clustered_slope(x, y, t), "quadratic": clustered_quadratic(x, y, t)}
 
 
-def _sweep_draw(data: pd.DataFrame, column: str, ylabel: str, title: str, bounds=None):
+def _sweep_draw(
+    data: pd.DataFrame, column: str, ylabel: str, title: str, bounds=None, horizon=None
+):
     def draw():
         fig, ax = new_figure(figsize=(6.4, 4))
         for init in META_INITS:
@@ -789,14 +902,25 @@ def _sweep_draw(data: pd.DataFrame, column: str, ylabel: str, title: str, bounds
             m = np.array([s["mean"] for s in stats])
             lo = np.array([s["ci95"][0] for s in stats])
             hi = np.array([s["ci95"][1] for s in stats])
-            ax.plot(ns, m, "-o", color=INIT_COLORS[init], label=INIT_LABELS[init])
+            ax.plot(
+                ns,
+                m,
+                marker=MARKERS.get(init, "o"),
+                ls=INIT_STYLES.get(init, "-"),
+                color=INIT_COLORS[init],
+                label=INIT_LABELS[init],
+            )
             ax.fill_between(ns, lo, hi, color=INIT_COLORS[init], alpha=0.2, lw=0)
+        if horizon is not None:  # a task that never converges counts as I: show where I is
+            ax.axhline(
+                horizon, color="0.3", ls=":", lw=1, label=f"horizon I = {horizon:g} (not converged)"
+            )
         ax.set_xticks(sorted(data["n_drones"].unique()))
         ax.set_xlabel("number of DBSs N")
         ax.set_ylabel(ylabel)
         ax.set_title(title)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        _legend_outside(ax)
         return fig
 
     return draw
@@ -835,7 +959,12 @@ def _iterations_summary(data: pd.DataFrame, iterations: int) -> tuple[dict, Call
         "pooled comparisons over N have the unseen task as the unit (n = tasks)",
     }
     draw = _sweep_draw(
-        data, col, "iterations to converge", "Convergence on unseen tasks vs number of DBSs", most
+        data,
+        col,
+        "iterations to converge",
+        "Convergence on unseen tasks vs number of DBSs",
+        most,
+        horizon=float(iterations),
     )
     return summary, draw
 

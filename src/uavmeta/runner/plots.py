@@ -10,6 +10,8 @@ from uavmeta.stats import G_BOUNDS, curve_band95
 
 __all__ = [
     "curve_window",
+    "draw_route",
+    "route_spacing",
     "learning_curve_figure",
     "plot_learning_curve",
     "plot_trajectories",
@@ -63,11 +65,43 @@ def learning_curve_figure(table, title: str = "", window: int = 50):
     if lo is not None:
         ax.fill_between(x, lo, hi, alpha=0.3, color="C0", label="95% CI")
     ax.set_xlabel("iteration")
-    ax.set_ylabel("G")
+    ax.set_ylabel("team utility G (served share)")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
+    # Outside the axes: "lower right" covered the early, wide part of the band.
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, fontsize=8)
     return fig
+
+
+def route_spacing(points, n_drones: int) -> float:
+    """Metres between neighbouring drones' routes on a map of `points` [P, 2] (metres):
+    `draw_route` shifts drone n's legs by ``(n - (N - 1) / 2)`` times it, so that drones
+    flying the same legs stay apart; 4% of the map's span across all N, 1.2% at least."""
+    span = float(np.ptp(np.asarray(points, dtype=float), axis=0).max())
+    return max(0.012, 0.04 / max(n_drones - 1, 1)) * span
+
+
+def draw_route(ax, pts, color, offset: float = 0.0, lw: float = 1.2) -> None:
+    """Draw a route (points [P, 2], metres) leg by leg, each leg shifted by `offset`
+    metres across its own direction (drones flying the same legs stay apart) with an
+    arrow at its middle (the direction of flight)."""
+    pts = np.asarray(pts, dtype=float)
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        d = b - a
+        length = float(np.hypot(*d))
+        if length == 0:
+            continue
+        normal = np.array([-d[1], d[0]]) / length
+        a2, b2 = a + offset * normal, b + offset * normal
+        ax.plot(*zip(a2, b2, strict=True), "-", lw=lw, color=color, zorder=3)
+        mid = (a2 + b2) / 2
+        ax.annotate(
+            "",
+            xy=mid + 0.02 * d,
+            xytext=mid,
+            zorder=4,
+            arrowprops={"arrowstyle": "-|>", "color": color, "lw": lw},
+        )
 
 
 def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -> None:
@@ -88,7 +122,7 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
     ax.scatter(clusters[:, 0], clusters[:, 1], s=40, marker="s", c="k", label="clusters")
     for c, (x, y) in enumerate(clusters):
         ax.annotate(str(c), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
-    ax.scatter([0], [0], s=80, marker="*", c="r", label="O")
+    step = route_spacing(np.concatenate([clusters, users]), n_drones)
     for n in range(n_drones):
         pts = [(0.0, 0.0)]
         for j in range(n_steps):
@@ -98,14 +132,27 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
             pts.append(tuple(clusters[a]))
         pts.append((0.0, 0.0))
         pts = np.asarray(pts)
-        ax.plot(pts[:, 0], pts[:, 1], "-o", ms=3, lw=1.2, color=line_color(n), label=f"drone {n}")
+        label = f"DBS {n + 1}" + (" (stays at O)" if len(pts) == 2 else "")
+        draw_route(ax, pts, line_color(n), step * (n - (n_drones - 1) / 2))
+        ax.plot([], [], "-", lw=1.2, color=line_color(n), label=label)
     if user_index is not None:
         idx = np.asarray(user_index)[ep["served_by"] >= 0]
         served_users[idx[idx >= 0]] = True
-        ax.scatter(users[served_users, 0], users[served_users, 1], s=4, c="g", label="served")
+        # Not green: tab10's third drone is green (C2).
+        ax.scatter(
+            users[served_users, 0],
+            users[served_users, 1],
+            s=10,
+            facecolors="none",
+            edgecolors="k",
+            lw=0.5,
+            label="served users",
+            zorder=4,
+        )
+    ax.scatter([0], [0], s=120, marker="*", c="r", edgecolors="k", lw=0.5, label="O", zorder=5)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title or f"G = {float(ep['utility']):.3f}")
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     write_bytes_atomic(png_bytes(fig), path)

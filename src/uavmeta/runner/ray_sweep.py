@@ -582,7 +582,8 @@ def sweep_figure(table: pd.DataFrame):
         ax.set_title(f"preset {Path(preset).stem}")
         ax.set_xlabel("drones N")
         ax.set_ylabel("final G (mean, 95% CI over seeds)")
-        ax.set_ylim(*G_BOUNDS)
+        # A margin beyond [0, 1]: an interval clipped at 0 or 1 keeps its cap visible.
+        ax.set_ylim(G_BOUNDS[0] - 0.03, G_BOUNDS[1] + 0.03)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     return fig

@@ -348,10 +348,20 @@ def plot_scale(rows: list[dict], path) -> None:
             xs, [(r["xla_bytes"] or 0) / 2**20 for r in pts], "v:", color="C4", label="XLA plan MiB"
         )
         twin.set_ylabel("memory (MiB)")
+        twin.set_ylim(bottom=0)  # from 0: a change of 1.4 -> 2.0 MiB is not a tenfold one
         if axis == "n_drones":
             lines = ax.get_legend_handles_labels()
             more = twin.get_legend_handles_labels()
-            ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize=7, loc="upper right")
+            # A figure legend below the panels: one on `ax` was drawn under the twin
+            # axes' markers (twinx axes are drawn after `ax`), which covered its text.
+            fig.legend(
+                lines[0] + more[0],
+                lines[1] + more[1],
+                fontsize=9,
+                loc="upper center",
+                bbox_to_anchor=(0.5, 0.0),
+                ncol=3,
+            )
     big = [r for r in rows if r["axis"] == "big world" and "skipped" not in r]
     if big:
         b = big[0]
