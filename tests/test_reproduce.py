@@ -123,6 +123,7 @@ def test_figure_end_to_end_writes_png_csv_json(tiny_run):
     for name in ("value-decomposition", "service-over-time"):
         png = (out / f"{name}.png").read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (out / f"{name}.pdf").read_bytes()[:5] == b"%PDF-"  # vector, for a paper
         summary = json.loads((out / f"{name}.json").read_text())
         assert summary["figure"] == name and summary["parts"] == ["vdrl-N2"]
         assert summary["budget"] == "tiny"
@@ -182,10 +183,13 @@ def test_rerun_trains_nothing_and_leaves_parts_unchanged(tiny_run):
     out, _ = tiny_run
     part = out / "parts" / "vdrl-N2"
     before = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in part.iterdir()}
+    pdf = (out / "value-decomposition.pdf").read_bytes()
     doc = reproduce(["value-decomposition"], out, budget=TINY, progress=False)
     assert doc["ran"] == [] and doc["loaded"] == ["vdrl-N2"]
     after = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in part.iterdir()}
     assert after == before
+    # drawn again from the same part: the same PDF, byte for byte (no creation date)
+    assert (out / "value-decomposition.pdf").read_bytes() == pdf
 
 
 def _files(folder: Path) -> dict:

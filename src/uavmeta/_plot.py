@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import io
 
-__all__ = ["line_color", "new_figure", "png_bytes"]
+__all__ = ["line_color", "new_figure", "pdf_bytes", "png_bytes"]
 
 
 def new_figure(nrows: int = 1, ncols: int = 1, *, figsize=(6, 3.6), dpi=None, squeeze=True):
@@ -28,6 +28,14 @@ def png_bytes(fig, dpi: int = 110) -> bytes:
     """The figure as PNG bytes at `dpi` dots per inch, cropped to what it draws."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    return buf.getvalue()
+
+
+def pdf_bytes(fig) -> bytes:
+    """The figure as vector PDF bytes (for a paper), cropped like `png_bytes`. The same
+    figure gives the same bytes: no creation date is stored."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="pdf", bbox_inches="tight", metadata={"CreationDate": None})
     return buf.getvalue()
 
 

@@ -50,7 +50,7 @@ def reproduce_cmd(
         ),
     ] = None,
 ) -> None:
-    """Reproduce a figure of the paper (PNG with 95% bands, tidy CSV, JSON summary), or
+    """Reproduce a figure of the paper (PNG and PDF with 95% bands, tidy CSV, JSON summary), or
     all of them and REPORT.md with every claim beside our measurement.
 
     Work is saved in parts under OUT/parts: re-running skips finished parts, and

@@ -2,7 +2,7 @@
 and a report that sets our numbers beside the paper's claims (docs/reproduce.md).
 
 `reproduce(names, out, budget=...)` computes the figures `names` (keys of `FIGURES`)
-into `out`: ``NAME.png``, ``NAME.csv`` and ``NAME.json`` per figure, the parts under
+into `out`: ``NAME.png``, ``NAME.pdf``, ``NAME.csv`` and ``NAME.json`` per figure, the parts under
 ``out/parts``, and with ``report=True`` the ablation and ``REPORT.md``.
 """
 

@@ -3,7 +3,7 @@
 A figure function asks the recipes for its parts (`uavmeta.reproduce.recipes`), turns
 them into a tidy table (one row per observation), a summary (means with 95% intervals,
 JSON-able) and a drawing with 95% bands over seeds or unseen tasks. `write_figure`
-writes ``NAME.csv``, ``NAME.json`` and ``NAME.png`` atomically.
+writes ``NAME.csv``, ``NAME.json``, ``NAME.png`` and ``NAME.pdf`` atomically.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from uavmeta._io import npz_bytes, read_npz, to_json, write_bytes_atomic, write_json_atomic
-from uavmeta._plot import line_color, new_figure, png_bytes
+from uavmeta._plot import line_color, new_figure, pdf_bytes, png_bytes
 from uavmeta.reproduce.names import FIGURE_LABELS
 from uavmeta.reproduce.recipes import (
     CONVERGENCE_ALGOS,
@@ -65,13 +65,16 @@ class FigureResult:
 
 
 def write_figure(out: Path, result: FigureResult) -> dict[str, Path]:
-    """Write ``OUT/NAME.csv``, ``NAME.json`` and ``NAME.png`` (each atomically)."""
+    """Write ``OUT/NAME.csv``, ``NAME.json``, ``NAME.png`` and ``NAME.pdf`` (the same
+    drawing as vector graphics, for a paper), each atomically."""
     out = Path(out)
-    paths = {ext: out / f"{result.name}.{ext}" for ext in ("csv", "json", "png")}
+    paths = {ext: out / f"{result.name}.{ext}" for ext in ("csv", "json", "png", "pdf")}
     write_bytes_atomic(result.data.to_csv(index=False).encode(), paths["csv"])
     doc = to_json({"figure": result.name, **result.summary}, indent=1)
     write_bytes_atomic((doc + "\n").encode(), paths["json"])
-    write_bytes_atomic(png_bytes(result.draw()), paths["png"])
+    fig = result.draw()
+    write_bytes_atomic(png_bytes(fig), paths["png"])
+    write_bytes_atomic(pdf_bytes(fig), paths["pdf"])
     return paths
 
 
