@@ -229,6 +229,15 @@ def test_unknown_preset_lists_the_allowed_ones(tmp_path):
         load_config(str(bad))
 
 
+def test_a_package_without_its_presets_says_so(monkeypatch):
+    # A copy of src/ without configs/ listed no presets: "allowed: " and nothing after.
+    from uavmeta import config
+
+    monkeypatch.setattr(config, "_preset_dirs", lambda: [])
+    with pytest.raises(ConfigError, match=r"'paper': this uavmeta has no bundled presets"):
+        load_config("paper")
+
+
 def test_every_field_has_a_docstring():
     sections = [f.annotation for n, f in Config.model_fields.items() if n != "algo"]
     for section in (Config, *sections, *ALGO_CONFIGS.values()):

@@ -696,6 +696,12 @@ def preset_path(name: str, relative_to: Path | None = None) -> Path:
         p = d / f"{name}.yaml"
         if p.is_file():
             return p
+    if not list_presets():  # a package copied without its configs/ folder
+        raise ConfigError(
+            f"preset: unknown preset {name!r}: this uavmeta has no bundled presets (no "
+            "configs/ folder inside the package or beside its src/; reinstall it from "
+            "its wheel, or with pip install -e . in a checkout), so only a .yaml path works"
+        )
     raise ConfigError(
         f"preset: unknown preset {name!r}; allowed: {', '.join(list_presets())} or a .yaml path"
     )
