@@ -88,7 +88,9 @@ def test_drone_losses_sum_to_the_joint_loss_and_give_its_gradient(cfg):
     total = sum(loss_n for (loss_n, _), _ in split)
     np.testing.assert_allclose(total, joint, rtol=1e-5)
     for n, ((_, aux_n), _) in enumerate(split):
-        np.testing.assert_allclose(aux_n["v0"], aux["v0_parts"][n], rtol=1e-6)
+        # float32 sums in another order: about 20 ulps apart with jax 0.8-0.10.1 (trial 26),
+        # as the loss and gradients above; a drone's wrong share would be far off
+        np.testing.assert_allclose(aux_n["v0"], aux["v0_parts"][n], rtol=1e-5)
     g_split = stack_drones([g for _, g in split])
     for a, b in zip(jax.tree.leaves(g_split), jax.tree.leaves(g_joint), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
