@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.metadata
 import json
 import os
+import signal
 import stat
 import subprocess
 import sys
@@ -103,6 +104,52 @@ def test_the_entry_point_loads_nothing_heavy_before_its_signal_handlers():
     )
     out = _fresh_python(script).splitlines()
     assert out == ["[]", "5 Config"], out
+
+
+def test_a_tilde_in_a_path_option_is_the_home_folder():
+    # bash leaves `--out=~/x` and `--out '~/x'` alone: the run went to ./~/x while the
+    # recorded resume command, made absolute, named $HOME/x (trial 28)
+    from uavmeta._entry import _expand_home
+    from uavmeta.cli._app import PATH_OPTIONS
+
+    home = os.path.expanduser("~")
+    argv = ["train", "--out=~/r", "--preset", "~/p.yaml", "--set", "world.x=~", "~"]
+    expanded = ["train", f"--out={home}/r", "--preset", f"{home}/p.yaml"]
+    assert _expand_home(argv, PATH_OPTIONS) == [*expanded, "--set", "world.x=~", "~"]
+    assert _expand_home(["--algo", "~/mine.py:ALGO"], PATH_OPTIONS)[1] == f"{home}/mine.py:ALGO"
+
+
+def _cli_process(args: list[str], env: dict | None = None, **kw) -> subprocess.CompletedProcess:
+    """``python -m uavmeta ARGS`` in a new process on this source (through `main`)."""
+    env = {**os.environ, "PYTHONPATH": str(SRC), **(env or {})}
+    if "stdout" not in kw:
+        kw["capture_output"] = True
+    return subprocess.run([sys.executable, "-m", "uavmeta", *args], env=env, **kw)
+
+
+def test_a_closed_pipe_ends_the_command_as_sigpipe_ends_unix_tools():
+    # `uavmeta ... | head -1` exited 1 with no word (typer's answer to a broken pipe)
+    read, write = os.pipe()
+    os.close(read)  # the reader is gone before the first line: every write breaks the pipe
+    try:
+        res = _cli_process(["config", "fields"], stdout=write, stderr=subprocess.PIPE, text=True)
+    finally:
+        os.close(write)
+    assert res.returncode == -signal.SIGPIPE, res  # as the shell reports it: 141
+    assert "Traceback" not in res.stderr, res.stderr
+
+
+def test_text_the_terminal_cannot_encode_is_escaped_not_a_traceback():
+    # train's last line names its --out: with a "ü" in it and stdout in ASCII it was a
+    # UnicodeEncodeError traceback and exit 1 after the run had completed (trial 28)
+    script = (
+        "import uavmeta.cli, uavmeta._entry\n"
+        "uavmeta.cli.app = lambda prog_name: print('wrote runs/\u00fc r')\n"
+        "uavmeta._entry.main()\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(SRC), "PYTHONIOENCODING": "ascii"}
+    res = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True)
+    assert res.returncode == 0 and res.stdout == b"wrote runs/\\xfc r\n", res
 
 
 def test_version_and_help_do_not_import_jax():

@@ -184,3 +184,16 @@ def test_a_name_of_the_longest_legal_length_is_written_and_a_longer_path_is_name
     too_long = tmp_path.joinpath(*["d" * 200] * 30, "x.json")  # past PATH_MAX
     with pytest.raises(OutputPathError, match="-o '.*': File name too long"):
         prepare_output(too_long, "file", "-o", force=False)
+
+
+def test_a_progress_bar_in_a_log_writes_whole_lines(capsys):
+    # tqdm's redraws begin with a carriage return: a log file got one endless line
+    # (trial 28). Under pytest stderr is captured, as a log file is: not a terminal.
+    from uavmeta._progress import progress_bar
+
+    for _ in progress_bar(range(3), desc="train vdrl", unit="it"):
+        pass
+    err = capsys.readouterr().err
+    assert "\r" not in err and err.endswith("\n"), repr(err)
+    lines = err.splitlines()
+    assert lines[0].startswith("train vdrl:   0%") and "3/3" in lines[-1], lines

@@ -50,10 +50,40 @@ def stopped_with_hint(hint: str) -> Iterator[None]:
             signal.signal(sig, handler)
 
 
+def _expand_home(argv: list[str], path_options) -> list[str]:
+    """`argv` with a leading ``~`` of every value of `path_options` (``--out=~/x``,
+    ``--out '~/x'``) expanded to the home folder. The shell leaves those two forms alone;
+    a literal ``~`` folder would take the run, while the recorded resume command, made
+    absolute, named the home folder."""
+    out, expand_next = [], False
+    for arg in argv:
+        option, eq, value = arg.partition("=")
+        if expand_next:
+            arg = os.path.expanduser(arg)
+        elif eq and option in path_options:
+            arg = f"{option}={os.path.expanduser(value)}"
+        expand_next = arg in path_options
+        out.append(arg)
+    return out
+
+
 def main() -> None:
-    """Run the command line (the ``[project.scripts]`` entry point)."""
+    """Run the command line (the ``[project.scripts]`` entry point).
+
+    Besides the signal handlers: a reader that closes the pipe (``uavmeta ... | head``)
+    ends the process as it ends other Unix tools, by SIGPIPE (exit 141), not with exit 1
+    and no word; text that the terminal's encoding cannot show (a path with ``ü`` under
+    ``PYTHONIOENCODING=ascii``) is written with backslash escapes, not a traceback after
+    the work is done; and a ``~`` in a path option means the home folder
+    (`_expand_home`)."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _stop)
+    signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(AttributeError, ValueError):  # not a TextIOWrapper
+            stream.reconfigure(errors="backslashreplace")
     from uavmeta.cli import app
+    from uavmeta.cli._app import PATH_OPTIONS
 
+    sys.argv[1:] = _expand_home(sys.argv[1:], PATH_OPTIONS)
     app(prog_name="uavmeta")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import shlex
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -11,7 +10,7 @@ from typing import Annotated
 import typer
 
 from uavmeta._host import fast_compile
-from uavmeta.cli._app import app, check_fits, fail, output_path, plural
+from uavmeta.cli._app import app, check_fits, fail, output_path, plural, recorded_command
 from uavmeta.reproduce.names import FIGURE_LABELS
 
 
@@ -78,8 +77,8 @@ def reproduce_cmd(
 
     budget = BUDGETS["quick" if quick else "full"]
     names = list(FIGURE_LABELS) if figure == "all" else [figure]
-    argv = [a for a in sys.argv[1:] if a != "--resume"]
-    command = "uavmeta " + shlex.join(argv) if argv else f"uavmeta reproduce {figure}"
+    # paths made absolute, so that the hint works when pasted from another folder
+    command = recorded_command(drop=("--resume",))
     from uavmeta._entry import stopped_with_hint
 
     try:

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import json
-import shlex
 import signal
 import sys
 import tempfile
@@ -22,6 +21,7 @@ from uavmeta.cli._app import (
     fail,
     load_cfg,
     output_path,
+    recorded_command,
 )
 
 AddressOpt = Annotated[
@@ -110,7 +110,7 @@ def sweep_cmd(
         signum = (stop.signum if stop is not None else None) or signal.SIGINT
         kept = len(cells) - len(pending_cells(cells, out))
         # the same command skips the finished cells (sweep.json need not exist yet)
-        command = "uavmeta " + shlex.join(sys.argv[1:])
+        command = recorded_command(drop=())
         _stderr(
             f"{signal_name(signum)}: stopped, {kept}/{len(cells)} cells finished in "
             f"{out / 'cells'}; continue with: {command}"

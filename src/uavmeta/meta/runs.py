@@ -23,7 +23,6 @@ Directories (besides ``run.json``, ``config.yaml`` and ``checkpoint.npz``):
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -666,9 +665,9 @@ def adapt_run(
         insts = [task_instance(k, layout, cfg_a) for k in ukeys]
         bar = None
         if progress:  # the searches can take longer than the training: show them
-            from tqdm import tqdm
+            from uavmeta._progress import progress_bar
 
-            bar = tqdm(total=n_tasks, desc="oracle", unit="task", file=sys.stderr)
+            bar = progress_bar(total=n_tasks, desc="oracle", unit="task")
         try:
             oracle = oracle_lines(
                 insts,

@@ -8,6 +8,7 @@ into `out`: ``NAME.png``, ``NAME.pdf``, ``NAME.csv`` and ``NAME.json`` per figur
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -119,7 +120,11 @@ def reproduce(
         worker = _Worker(theirs, out, budget, seeds, resume, report, command)
         if progress:
             what = ", ".join(theirs) + (" and the ablation" if report else "")
-            print(f"reproduce: a second process computes {what} (log: {worker.log})", flush=True)
+            print(
+                f"reproduce: a second process computes {what} (log: {worker.log})",
+                file=sys.stderr,
+                flush=True,
+            )
     try:
         summaries = _figures(ctx, names, theirs, worker, out, budget, progress)
         if report and worker is not None:
@@ -176,7 +181,7 @@ def _figures(ctx, names, theirs, worker, out, budget, progress: bool) -> dict:
         write_figure(out, result)
         summaries[name] = json.loads((out / f"{name}.json").read_text())
         if progress:
-            print(f"reproduce: wrote {out / name}.png/.csv/.json", flush=True)
+            print(f"reproduce: wrote {out / name}.png/.pdf/.csv/.json", file=sys.stderr, flush=True)
     return {n: summaries[n] for n in names}
 
 
@@ -193,7 +198,6 @@ class _Worker:
         import json
         import os
         import subprocess
-        import sys
 
         parts = Path(out) / "parts"
         parts.mkdir(parents=True, exist_ok=True)
@@ -226,7 +230,6 @@ class _Worker:
     def join(self, store) -> None:
         """Wait for the worker and credit its parts to `store` (`Store.made_elsewhere`)."""
         import json
-        import sys
 
         if self._joined:
             return

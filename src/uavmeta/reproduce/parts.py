@@ -72,9 +72,9 @@ class Store:
     def bar(self, iterable, desc: str, total: int | None = None):
         """`iterable` with a progress bar on stderr (none when ``progress`` is off): the
         parts that do not go through the long-command driver show their progress too."""
-        from tqdm import tqdm
+        from uavmeta._progress import progress_bar
 
-        return tqdm(iterable, desc=desc, total=total, file=sys.stderr, disable=not self.progress)
+        return progress_bar(iterable, desc=desc, total=total, disable=not self.progress)
 
     def _loaded(self, name: str) -> None:
         """Record (once per process) that part `name` was loaded from disk."""

@@ -348,13 +348,9 @@ def train_decentralised(
             actors = learners.call("policy", [()] * n_drones)
             setup_bytes = sum(serialized_size(a) for a in actors)
             if progress:
-                import sys
+                from uavmeta._progress import progress_bar
 
-                from tqdm import tqdm
-
-                bar = tqdm(
-                    total=total, desc="train vdrl (decentralised)", unit="it", file=sys.stderr
-                )
+                bar = progress_bar(total=total, desc="train vdrl (decentralised)", unit="it")
             for i in range(total):
                 team_actor = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *actors)
                 batches, world_m = step(state, keys, jnp.asarray(i, jnp.int32), team_actor)

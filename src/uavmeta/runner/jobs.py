@@ -710,11 +710,9 @@ def run_job(
         if status is not None:
             status(None)
         if progress:
-            from tqdm import tqdm
+            from uavmeta._progress import progress_bar
 
-            bar = tqdm(
-                total=job.total, initial=start, desc=job.desc, unit=job.unit, file=sys.stderr
-            )
+            bar = progress_bar(total=job.total, initial=start, desc=job.desc, unit=job.unit)
         last_ckpt = time.monotonic()
         for i0, i1 in bounds:
             args = chunk_args(runner, i0, i1)
