@@ -189,7 +189,7 @@ def test_a_name_of_the_longest_legal_length_is_written_and_a_longer_path_is_name
 def test_a_progress_bar_in_a_log_writes_whole_lines(capsys):
     # tqdm's redraws begin with a carriage return: a log file got one endless line
     # (trial 28). Under pytest stderr is captured, as a log file is: not a terminal.
-    from uavmeta._progress import progress_bar
+    from uavmeta._terminal import progress_bar
 
     for _ in progress_bar(range(3), desc="train vdrl", unit="it"):
         pass
@@ -197,3 +197,20 @@ def test_a_progress_bar_in_a_log_writes_whole_lines(capsys):
     assert "\r" not in err and err.endswith("\n"), repr(err)
     lines = err.splitlines()
     assert lines[0].startswith("train vdrl:   0%") and "3/3" in lines[-1], lines
+
+
+def test_a_table_printed_to_a_pipe_keeps_its_words_whole(capsys):
+    # rich gave a file or pipe 80 columns: adapt-compare's table split
+    # "convergence_iteration" and "20.0" across lines (trial 28)
+    from rich.table import Table
+
+    from uavmeta._terminal import table_console
+
+    table = Table(title="comparison")
+    for name in ("quantity", "A mean [95% CI]", "B mean [95% CI]", "A - B [95% CI]", "A / B"):
+        table.add_column(name)
+    table.add_row("convergence_iteration", "20.0 [12.5, 27.5]", "40.0 [30.1, 49.9]",
+                  "-20.0 [-31.2, -8.8]", "0.500 [0.350, 0.700]")  # fmt: skip
+    table_console().print(table)
+    out = capsys.readouterr().out
+    assert "convergence_iteration" in out and "-20.0 [-31.2, -8.8]" in out, out

@@ -143,8 +143,9 @@ def _print_meta_table(out: Path, title: str, columns: dict[str, str]) -> None:
     """Ten rows of a run's metrics.parquet: block means of the given columns."""
     import numpy as np
     import pandas as pd
-    from rich.console import Console
     from rich.table import Table
+
+    from uavmeta._terminal import table_console
 
     table = pd.read_parquet(out / "metrics.parquet")
     n = len(table)
@@ -156,7 +157,7 @@ def _print_meta_table(out: Path, title: str, columns: dict[str, str]) -> None:
     for a, b in zip(edges[:-1], edges[1:], strict=True):
         block = table.iloc[a:b]
         t.add_row(f"{a + 1}-{b}", *(f"{block[c].mean():.4f}" for c in columns))
-    Console(stderr=False).print(t)
+    table_console().print(t)
 
 
 @app.command("meta-train")
@@ -445,8 +446,9 @@ def adapt_cmd(
         oracle_cache=cache,
     )
     s = doc["summary"]
-    from rich.console import Console
     from rich.table import Table
+
+    from uavmeta._terminal import table_console
 
     t = Table(title=f"adaptation from {name}: {unseen_tasks} unseen tasks x {seeds} seeds")
     t.add_column("quantity")
@@ -464,7 +466,7 @@ def adapt_cmd(
     ):
         lo, hi = s[f"{key}_ci95"]
         t.add_row(label, _four(s[f"{key}_mean"]), f"[{_four(lo)}, {_four(hi)}]")
-    Console().print(t)
+    table_console().print(t)
     zero = s["oracle_zero_tasks"]
     if zero:
         print(
@@ -649,8 +651,9 @@ def adapt_compare_cmd(
             cmp = compare_adaptation_groups(pairs)
     except ValueError as err:
         fail(f"RUN_B: {err}")
-    from rich.console import Console
     from rich.table import Table
+
+    from uavmeta._terminal import table_console
 
     a, b = cmp["a_init"], cmp["b_init"]
     pooled = f", {cmp['pairs']} pairs of studies pooled" if len(pairs) > 1 else ""
@@ -669,7 +672,7 @@ def adapt_compare_cmd(
             f"{q['ratio_of_means']:.3f} [{r_lo:.3f}, {r_hi:.3f}]",
             f"{q['a_lower']}/{cmp['curves']}",
         )
-    console = Console()
+    console = table_console()
     console.print(t)
     if len(pairs) > 1:
         console.print(f"intervals: {cmp['interval']}")

@@ -156,9 +156,9 @@ def _check_sweep_memory(cells, grid_file) -> None:
 
 
 def _print_sweep(doc: dict) -> None:
-    from rich.console import Console
     from rich.table import Table
 
+    from uavmeta._terminal import table_console
     from uavmeta.stats import G_BOUNDS, mean_ci95
 
     table = doc["table"]
@@ -180,7 +180,7 @@ def _print_sweep(doc: dict) -> None:
             f"{conv}/{len(grp)}" + (f" ({n_div} diverged)" if n_div else ""),
             f"{grp['wall_s'].iloc[0]:.1f}",
         )
-    Console(width=140).print(view)
+    table_console().print(view)
     print(f"wrote {doc['results']}, {doc['csv']} and {doc['summary']}")
 
 
@@ -211,9 +211,9 @@ def bench_scale_cmd(
         fail(f"--iterations: must be at least 1, got {iterations}")
     cfg = load_cfg(preset, list(overrides or []))
     png = output_path(png, "file", "--png", force=True)
-    from rich.console import Console
     from rich.table import Table
 
+    from uavmeta._terminal import table_console
     from uavmeta.runner.scale import bench_scale, plot_scale, rows_json
 
     rows = bench_scale(cfg, quick=quick, episodes=episodes, iterations=iterations, log=_stderr)
@@ -249,7 +249,7 @@ def bench_scale_cmd(
             f"{(r['xla_bytes'] or 0) / 2**20:.1f}",
             f"{r['compile_s']:.1f}",
         )
-    Console(width=140).print(view)
+    table_console().print(view)
     plot_scale(rows, png)
     _stderr(f"wrote {png}")
     print(rows_json(rows))
@@ -283,9 +283,9 @@ def bench_comms_cmd(
         check_decomposable(cfg)
     except ValueError as err:
         fail(str(err))
-    from rich.console import Console
     from rich.table import Table
 
+    from uavmeta._terminal import table_console
     from uavmeta.algos.networks import net_spec
     from uavmeta.runner.decentral import (
         actor_param_count,
@@ -334,7 +334,7 @@ def bench_comms_cmd(
             f"{measured['messages']:.0f}" if ours else "-",
             f"{wire:,.0f}" if ours else "-",
         )
-    Console(width=140).print(view)
+    table_console().print(view)
     print(
         f"simulator traffic, the same for every method: own trajectories "
         f"{sizes['experience']:,} B down, actors {sizes['policy']:,} B up; "

@@ -122,8 +122,9 @@ def info_cmd(
     if as_json:
         typer.echo(to_json(stats))
         return
-    from rich.console import Console
     from rich.table import Table
+
+    from uavmeta._terminal import table_console
 
     def shown(value: float, fmt: str, unit: str = "") -> str:
         return "n/a" if math.isnan(value) else format(value, fmt) + unit  # a mean over nothing
@@ -149,7 +150,7 @@ def info_cmd(
     ]
     for name, value in rows:
         table.add_row(name, value)
-    Console().print(table)
+    table_console().print(table)
     from uavmeta.env.stats import degenerate_reasons
 
     reasons = degenerate_reasons(stats)

@@ -665,7 +665,7 @@ def adapt_run(
         insts = [task_instance(k, layout, cfg_a) for k in ukeys]
         bar = None
         if progress:  # the searches can take longer than the training: show them
-            from uavmeta._progress import progress_bar
+            from uavmeta._terminal import progress_bar
 
             bar = progress_bar(total=n_tasks, desc="oracle", unit="task")
         try:

@@ -72,7 +72,7 @@ class Store:
     def bar(self, iterable, desc: str, total: int | None = None):
         """`iterable` with a progress bar on stderr (none when ``progress`` is off): the
         parts that do not go through the long-command driver show their progress too."""
-        from uavmeta._progress import progress_bar
+        from uavmeta._terminal import progress_bar
 
         return progress_bar(iterable, desc=desc, total=total, disable=not self.progress)
 

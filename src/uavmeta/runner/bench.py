@@ -178,8 +178,9 @@ def env_figures(
 
 def bench_env(cfg, preset: str = "paper", quick: bool = False) -> dict:
     """Print the table of `env_figures` and its JSON line; returns the figures."""
-    from rich.console import Console
     from rich.table import Table
+
+    from uavmeta._terminal import table_console
 
     seconds = 2.0 if quick else 8.0
     r = env_figures(cfg, seconds=seconds, ref_seconds=seconds)
@@ -199,7 +200,7 @@ def bench_env(cfg, preset: str = "paper", quick: bool = False) -> dict:
             name, f"{r[rate]:,.0f}", f"{r[rate] / ref:.1f}x", f"{r[first]:.1f}" if first else "-"
         )
     table.add_row("reference (plain Python)", f"{ref:,.0f}", "1.0x", "-")
-    Console(width=120).print(table)
+    table_console().print(table)
     print(
         f"resample: {r['resample_ratio']:.2f}x the jax.random draws in the same process",
         flush=True,
@@ -284,9 +285,9 @@ def _previous_vdrl():
 
 def bench_train(cfg, quick: bool = False) -> dict:
     """Print the training table, then one JSON line (see the module docstring)."""
-    from rich.console import Console
     from rich.table import Table
 
+    from uavmeta._terminal import table_console
     from uavmeta.algos.train import train_seeds
 
     iters = 100 if quick else 500
@@ -337,7 +338,7 @@ def bench_train(cfg, quick: bool = False) -> dict:
         f"{full_iters / times[1]:.1f}",
         f"{10 * full_iters / times[1]:,.0f}",
     )
-    Console(width=140).print(table)
+    table_console().print(table)
     base, one, best = rows[1][1], rows[2][1], rows[3][1]
     ratio = best["episodes_per_s"] / base["episodes_per_s"]
     print(

@@ -348,7 +348,7 @@ def train_decentralised(
             actors = learners.call("policy", [()] * n_drones)
             setup_bytes = sum(serialized_size(a) for a in actors)
             if progress:
-                from uavmeta._progress import progress_bar
+                from uavmeta._terminal import progress_bar
 
                 bar = progress_bar(total=total, desc="train vdrl (decentralised)", unit="it")
             for i in range(total):

@@ -710,7 +710,7 @@ def run_job(
         if status is not None:
             status(None)
         if progress:
-            from uavmeta._progress import progress_bar
+            from uavmeta._terminal import progress_bar
 
             bar = progress_bar(total=job.total, initial=start, desc=job.desc, unit=job.unit)
         last_ckpt = time.monotonic()
