@@ -200,6 +200,9 @@ def test_info_on_a_world_without_flights_says_why_and_averages_nothing(runner):
     res = runner.invoke(app, [*argv, "--json"])
     stats = json.loads(res.stdout)
     assert stats["mean_flight_leg_s"] is None and stats["mean_hover_s"] is None
+    # with --json too: in the object, and on stderr (trial 28: --json dropped it)
+    assert len(stats["degenerate"]) >= 1 and "100.0% of decisions" in " ".join(stats["degenerate"])
+    assert res.stderr.startswith("warning: degenerate preset"), res.stderr
 
 
 def test_degenerate_reasons_name_the_side_of_the_range():

@@ -116,11 +116,14 @@ def info_cmd(
     if not 2 <= episodes <= MAX_EPISODES:
         fail(f"--episodes: must be in 2..{MAX_EPISODES:,}, got {episodes}")
     check_seed("--seed", seed)
-    from uavmeta.env.stats import scenario_statistics
+    from uavmeta.env.stats import degenerate_reasons, scenario_statistics
 
     stats = scenario_statistics(cfg, episodes, seed)
+    reasons = degenerate_reasons(stats)
+    if reasons:  # on stderr with --json too: a script reading the JSON still sees it
+        typer.echo(f"warning: degenerate preset: {'; '.join(reasons)}", err=True)
     if as_json:
-        typer.echo(to_json(stats))
+        typer.echo(to_json({**stats, "degenerate": reasons}))
         return
     from rich.table import Table
 
@@ -151,8 +154,3 @@ def info_cmd(
     for name, value in rows:
         table.add_row(name, value)
     table_console().print(table)
-    from uavmeta.env.stats import degenerate_reasons
-
-    reasons = degenerate_reasons(stats)
-    if reasons:
-        typer.echo(f"warning: degenerate preset: {'; '.join(reasons)}", err=True)
