@@ -152,6 +152,15 @@ def test_text_the_terminal_cannot_encode_is_escaped_not_a_traceback():
     assert res.returncode == 0 and res.stdout == b"wrote runs/\\xfc r\n", res
 
 
+def test_a_platform_jax_cannot_start_is_one_line_not_a_traceback():
+    # JAX_PLATFORMS=cuda on a node without a GPU: a bare AssertionError from JAX's first
+    # computation, deep in a traceback (trial 28); a name JAX does not know, likewise
+    res = _cli_process(["config", "fields"], env={"JAX_PLATFORMS": "nosuch"}, text=True)
+    assert res.returncode == 2 and res.stdout == "", res
+    assert res.stderr.startswith("error: JAX_PLATFORMS='nosuch': JAX cannot start it")
+    assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr, res.stderr
+
+
 def test_version_and_help_do_not_import_jax():
     script = (
         "import sys\n"

@@ -67,6 +67,29 @@ def _expand_home(argv: list[str], path_options) -> list[str]:
     return out
 
 
+def _check_jax_platforms() -> None:
+    """Exit 2 with one line when ``JAX_PLATFORMS`` names a platform JAX cannot start
+    here (``cuda`` on a machine without a GPU, a cluster's node of another kind): JAX
+    answers its first computation with a bare AssertionError deep in a traceback. Only
+    when the variable names something other than ``cpu``, the package's platform."""
+    platforms = os.environ.get("JAX_PLATFORMS", "").strip()
+    if platforms.lower() in ("", "cpu"):
+        return
+    import jax
+
+    try:
+        jax.devices()
+    except Exception as err:  # noqa: BLE001 (JAX raises AssertionError, RuntimeError, ...)
+        why = " ".join(str(err).split())[:200] or type(err).__name__
+        print(
+            f"error: JAX_PLATFORMS={platforms!r}: JAX cannot start it on this machine "
+            f"({why}); unset it (JAX then takes what it finds) or install JAX for that "
+            "platform",
+            file=sys.stderr,
+        )
+        sys.exit(2)
+
+
 def main() -> None:
     """Run the command line (the ``[project.scripts]`` entry point).
 
@@ -82,8 +105,9 @@ def main() -> None:
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(AttributeError, ValueError):  # not a TextIOWrapper
             stream.reconfigure(errors="backslashreplace")
-    from uavmeta.cli import app
+    from uavmeta.cli import app  # sets XLA's flags, which must come before JAX starts
     from uavmeta.cli._app import PATH_OPTIONS
 
+    _check_jax_platforms()
     sys.argv[1:] = _expand_home(sys.argv[1:], PATH_OPTIONS)
     app(prog_name="uavmeta")
