@@ -52,6 +52,25 @@ def test_instance_is_reproducible_and_plans_are_feasible(runner, tmp_path):
     assert "note:" not in res.stderr  # flown as written: nothing to say
 
 
+def test_a_dash_is_stdout_for_instance_and_stdin_for_simulate_and_oracle(
+    runner, tmp_path, monkeypatch
+):
+    # `-o -` wrote a file named "-", which `simulate -` then read instead of stdin
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(app, ["instance", "--seed", "7", "--plans", "random", "-o", "-"])
+    assert res.exit_code == 0 and not (tmp_path / "-").exists(), res.output
+    assert res.stderr.startswith("wrote stdout: 5 drones")
+    runner.invoke(app, ["instance", "--seed", "7", "--plans", "random", "-o", "a.json"])
+    assert res.stdout == (tmp_path / "a.json").read_text()  # the bytes of the file
+    piped = runner.invoke(app, ["simulate", "-"], input=res.stdout)
+    from_file = runner.invoke(app, ["simulate", "a.json"])
+    assert piped.exit_code == 0 and piped.stdout == from_file.stdout, piped.output
+    bad = runner.invoke(app, ["simulate", "-"], input="{")
+    assert bad.exit_code == 2 and bad.stderr.startswith("error: file: stdin is not JSON")
+    bad = runner.invoke(app, ["oracle", "-", "--write-plan"], input=res.stdout)
+    assert bad.exit_code == 2 and "--write-plan: not with FILE - (stdin)" in bad.stderr
+
+
 def test_an_instance_of_a_resample_mode_preset_says_which_realization_it_holds(runner, tmp_path):
     fixed, resample = tmp_path / "f.json", tmp_path / "r.json"
     res = runner.invoke(app, ["instance", "--seed", "3", "-o", str(fixed), *SMALL])

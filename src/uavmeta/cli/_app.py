@@ -294,11 +294,18 @@ def tensorboard_log(path: Path | None, resume: bool = False, out: Path | None = 
         log.close()
 
 
+STDIO = "-"
+"""The file name that means stdin (an instance to read) or stdout (one to write)."""
+
+
 def load_instance_or_fail(path: Path):
-    """Read and validate an instance file, or `fail` naming the offending key."""
-    from uavmeta.scenario.instance import InstanceError, load_instance
+    """Read and validate an instance file (``-``: stdin), or `fail` naming the offending
+    key."""
+    from uavmeta.scenario.instance import InstanceError, instance_from_json, load_instance
 
     try:
+        if str(path) == STDIO:
+            return instance_from_json(sys.stdin.read(), "stdin")
         return load_instance(path)
     except InstanceError as err:
         fail(str(err))

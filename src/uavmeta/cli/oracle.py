@@ -15,6 +15,7 @@ import typer
 from uavmeta._io import to_json
 from uavmeta.cli._app import (
     PRESET_METAVAR,
+    STDIO,
     SetOpt,
     app,
     check_seed,
@@ -85,7 +86,9 @@ def _format_text(res, source: str) -> str:
 def oracle_cmd(
     file: Annotated[
         Path | None,
-        typer.Argument(help="Instance file (format in docs/cli.md); or use --preset/--seed."),
+        typer.Argument(
+            help="Instance file (format in docs/cli.md), - for stdin; or use --preset/--seed."
+        ),
     ] = None,
     preset: Annotated[
         str | None,
@@ -130,6 +133,8 @@ def oracle_cmd(
         fail(f"--node-limit: must be a positive number of nodes, got {node_limit}")
     if write_plan and file is None:
         fail("--write-plan: needs an instance FILE to write the plan into")
+    if write_plan and str(file) == STDIO:
+        fail("--write-plan: not with FILE - (stdin): give the file to write the plan into")
     from uavmeta.scenario.instance import generate_instance
 
     if file is not None:

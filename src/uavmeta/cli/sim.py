@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from uavmeta._io import to_json
+from uavmeta._io import json_bytes, to_json
 from uavmeta.cli._app import (
+    STDIO,
     PresetOpt,
     SetOpt,
     app,
@@ -30,7 +32,8 @@ def instance_cmd(
         typer.Option(
             "-o",
             "--output",
-            help="Instance file to write (replaced if it exists; a missing folder is created).",
+            help="Instance file to write (replaced if it exists; a missing folder is "
+            "created), or - for stdout.",
         ),
     ],
     preset: PresetOpt = "paper",
@@ -45,8 +48,10 @@ def instance_cmd(
     if plans not in (None, "random"):
         fail(f"--plans: unknown value {plans!r}; allowed: random")
     check_seed("--seed", seed)
-    output_path(output, "file", "-o", force=True)
-    from uavmeta.scenario.instance import generate_instance, save_instance
+    to_stdout = str(output) == STDIO
+    if not to_stdout:
+        output_path(output, "file", "-o", force=True)
+    from uavmeta.scenario.instance import generate_instance, instance_to_dict, save_instance
 
     inst = generate_instance(cfg, seed)
     if cfg.tasks.mode == "resample":  # an instance is one realization, whatever the mode
@@ -63,9 +68,13 @@ def instance_cmd(
 
         rng = np.random.default_rng(seed)
         inst = inst.with_plans(random_feasible_plans(inst, rng, count=1)[0])
-    save_instance(inst, output)
+    if to_stdout:
+        sys.stdout.buffer.write(json_bytes(instance_to_dict(inst)))
+        sys.stdout.flush()
+    else:
+        save_instance(inst, output)
     typer.echo(
-        f"wrote {output}: {plural(inst.n_drones, 'drone')}, "
+        f"wrote {'stdout' if to_stdout else output}: {plural(inst.n_drones, 'drone')}, "
         f"{plural(inst.n_clusters, 'cluster')}, {plural(inst.n_users, 'user')} "
         f"({int(inst.active.sum())} active)" + (", random plans" if plans else ""),
         err=True,
@@ -74,7 +83,9 @@ def instance_cmd(
 
 @app.command("simulate")
 def simulate_cmd(
-    file: Annotated[Path, typer.Argument(help="Instance file (JSON; format in docs/cli.md).")],
+    file: Annotated[
+        Path, typer.Argument(help="Instance file (JSON; format in docs/cli.md), or - for stdin.")
+    ],
     engine: Annotated[str, typer.Option(help="jax (fast core) or reference (plain Python).")] = (
         "jax"
     ),

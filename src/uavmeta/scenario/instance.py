@@ -26,6 +26,7 @@ __all__ = [
     "USER_KEYS",
     "generate_instance",
     "instance_from_arrays",
+    "instance_from_json",
     "instance_to_dict",
     "load_instance",
     "parse_instance",
@@ -304,21 +305,28 @@ def load_instance(path: str | os.PathLike) -> Instance:
     except UnicodeDecodeError as err:
         msg = f"file: {str(p)!r} is not JSON (not UTF-8 text: byte {err.start})"
         raise InstanceError(msg) from None
+    return instance_from_json(text, repr(str(p)))
+
+
+def instance_from_json(text: str, source: str = "the instance") -> Instance:
+    """Parse and validate the JSON `text` of an instance (docs/model.md section 7), read
+    from `source` (named in messages: a quoted path, ``stdin``); `InstanceError` names
+    the offending key."""
     try:
         # NaN and Infinity literals decode to floats; parse_instance then refuses them
         # by key, like every other non-finite number.
         doc = json.loads(text, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as err:
-        msg = f"file: {str(p)!r} is not JSON ({err.msg}, line {err.lineno})"
+        msg = f"file: {source} is not JSON ({err.msg}, line {err.lineno})"
         raise InstanceError(msg) from None
     except _DuplicateKey as err:
         raise InstanceError(
-            f"file: {str(p)!r}: key {err.key!r} given twice; give each key once"
+            f"file: {source}: key {err.key!r} given twice; give each key once"
         ) from None
     except ValueError as err:  # an integer of more than 4300 digits, say
-        raise InstanceError(f"file: {str(p)!r} is not an instance ({err})") from None
+        raise InstanceError(f"file: {source} is not an instance ({err})") from None
     except RecursionError:
-        raise InstanceError(f"file: {str(p)!r} is nested too deeply to be an instance") from None
+        raise InstanceError(f"file: {source} is nested too deeply to be an instance") from None
     return parse_instance(doc)
 
 
