@@ -681,7 +681,14 @@ def run_job(
             bar.close()
         # `finish` may draw a bar of its own (adapt's oracle searches): end its line first
         after_bar = "\n" if progress and host.get("finishing") else ""
-        where = f"checkpoint at iteration {it}/{job.total}" if it > 0 else "nothing to keep yet"
+        # a stop before the first chunk saved iteration 0, unless it came before the
+        # initial state existed; --resume takes either ("nothing to keep" read as a
+        # contradiction of the resume hint beside it; trial 28)
+        where = (
+            f"checkpoint at iteration {it}/{job.total}"
+            if saved["iteration"] >= 0
+            else "before its first iteration"
+        )
         print(
             f"{after_bar}{signal_name(signum)}: stopped, {where} in {out}; resume with: {hint}",
             file=sys.stderr,

@@ -641,7 +641,8 @@ def _run_sweep(grid, out: Path, address, executor, log, tensorboard, cells) -> d
         else:
             pending.append(cell)
     log(
-        f"sweep: {len(cells)} cells x {len(grid.seed_list())} seeds; "
+        f"sweep: {len(cells)} cell{'s' * (len(cells) != 1)} x {len(grid.seed_list())} "
+        f"seed{'s' * (len(grid.seed_list()) != 1)}; "
         f"{len(rows)} already done, {len(pending)} to run"
     )
     failed: dict[str, str] = {}
