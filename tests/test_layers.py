@@ -10,7 +10,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "uavmeta"
 
 LAYERS = {
     # utilities: no uavmeta imports beyond their own layer
-    "_io": 0, "_pytree": 0, "_random": 0, "_host": 0, "_plot": 0, "stats": 0,
+    "_io": 0, "_pytree": 0, "_random": 0, "_host": 0, "_plot": 0, "_terminal": 0, "stats": 0,
     "config": 1,
     "scenario": 2,
     "env": 3,
