@@ -231,7 +231,9 @@ def test_a_part_whose_config_was_edited_is_refused_as_unreadable(tmp_path, tiny_
     out = tmp_path / "r"
     shutil.copytree(tiny_run[0], out)
     config = out / "parts" / "vdrl-N2" / "config.yaml"
-    config.write_text(config.read_text() + "\n")  # the same values, but not the file it wrote
+    text = config.read_text()
+    config.write_text(text.replace("speed: 30.0\n", "speed: 20.0\n", 1))
+    assert config.read_text() != text
     before = _files(out)
     with pytest.raises(PartError, match=r"vdrl-N2: unreadable part \(.*has changed since"):
         reproduce(["value-decomposition"], out, budget=TINY, progress=False)

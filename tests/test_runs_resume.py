@@ -496,6 +496,10 @@ def test_a_hand_edited_run_json_or_config_is_refused_naming_the_file_and_entry(i
     res = _cli(_resume_args(run, extra=["world.speed=20"]))  # even when the command agrees
     assert res.exit_code == 2 and f"--resume: {str(run / 'config.yaml')!r}" in res.stderr
     assert changed in res.stderr, res.stderr
+    # Its content counts, not its bytes: other line endings (a git checkout on Windows)
+    # and a comment leave the config, and the run, as they were (trial 29).
+    crlf = _edited_copy(base, "crlf", config_text=text.replace("\n", "\r\n") + "# a note\n")
+    assert load_run(crlf).cfg == load_run(base / "done").cfg
     bad_digest = _edited_copy(base, "bad_digest", lambda d: d.update(config_sha256="x"))
     with pytest.raises(RunError, match="'config_sha256' must be a sha256 digest"):
         load_run(bad_digest)

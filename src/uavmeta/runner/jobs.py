@@ -841,23 +841,36 @@ def _mark_failed(doc: dict, out: Path, err: Exception, iteration: int) -> None:
         pass  # the disk that failed the run may refuse this too; the error still shows
 
 
+def config_digest(tree: dict) -> str:
+    """sha256 of a config tree's content (what YAML reads from ``config.yaml``), in
+    canonical JSON: the same for the file as written, its copy with other line endings
+    (a git checkout on Windows) or with a comment added; another for any changed
+    value."""
+    canonical = json.dumps(tree, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
 def new_run_files(cfg, doc: dict) -> tuple[dict, dict[str, bytes]]:
     """The files of a new run directory for `create_run_dir`: ``config.yaml`` (every
-    field of `cfg`) and ``run.json`` (`doc` with ``config_sha256``, the digest of those
-    bytes, so that a later reader can tell an edited config.yaml: `run_config_tree`).
-    Returns (the run.json document, {file name: bytes})."""
+    field of `cfg`) and ``run.json`` (`doc` with ``config_sha256``, the `config_digest`
+    of that file's content, so that a later reader can tell an edited config.yaml:
+    `run_config_tree`). Returns (the run.json document, {file name: bytes})."""
+    from uavmeta.config import load_yaml_unique
+
     config = yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode()
-    doc = {**doc, CONFIG_DIGEST: hashlib.sha256(config).hexdigest()}
+    # the digest of what a reader will parse from these bytes, not of the dump's input
+    digest = config_digest(load_yaml_unique(config.decode()))
+    doc = {**doc, CONFIG_DIGEST: digest}
     return doc, {CONFIG_FILE: config, "run.json": json_bytes(doc)}
 
 
 def run_config_tree(path, doc: dict) -> dict:
     """The raw config tree of run directory `path` (its ``config.yaml``), whose run.json
-    is `doc`. `RunError` naming the file when it is missing or damaged, or when it has
-    changed since the run wrote it (its sha256 differs from run.json's
-    ``config_sha256``): the run's results belong to the config it ran with, and an
-    edited file would silently describe another one. Runs written before the digest
-    existed are read unchecked."""
+    is `doc`. `RunError` naming the file when it is missing or damaged, or when its
+    content has changed since the run wrote it (its `config_digest` differs from
+    run.json's ``config_sha256``; line endings and comments do not count): the run's
+    results belong to the config it ran with, and an edited file would silently
+    describe another one. Runs written before the digest existed are read unchecked."""
     from uavmeta.config import ConfigError, read_config_tree
 
     file = Path(path) / CONFIG_FILE
@@ -866,12 +879,12 @@ def run_config_tree(path, doc: dict) -> dict:
     except ConfigError as err:
         raise RunError(str(err)) from None
     written = doc.get(CONFIG_DIGEST)
-    if written is not None and hashlib.sha256(file.read_bytes()).hexdigest() != written:
+    if written is not None and config_digest(tree) != written:
         raise RunError(
-            f"{str(file)!r} has changed since the run wrote it (its sha256 is not the "
-            f"{CONFIG_DIGEST} of run.json), so it no longer says what the run ran with; "
-            "restore it; a change belongs in a new run, or in --set where the command "
-            "takes one"
+            f"{str(file)!r} has changed since the run wrote it (its content's sha256 is "
+            f"not the {CONFIG_DIGEST} of run.json), so it no longer says what the run ran "
+            "with; restore it; a change belongs in a new run, or in --set where the "
+            "command takes one"
         )
     return tree
 
