@@ -117,6 +117,10 @@ def test_a_tilde_in_a_path_option_is_the_home_folder():
     expanded = ["train", f"--out={home}/r", "--preset", f"{home}/p.yaml"]
     assert _expand_home(argv, PATH_OPTIONS) == [*expanded, "--set", "world.x=~", "~"]
     assert _expand_home(["--algo", "~/mine.py:ALGO"], PATH_OPTIONS)[1] == f"{home}/mine.py:ALGO"
+    for option in ("--map", "--png", "-o"):  # outputs of evaluate, bench scale, instance
+        assert _expand_home([option, "~/x"], PATH_OPTIONS) == [option, f"{home}/x"]
+    assert _expand_home(["--", "--out", "~/x"], PATH_OPTIONS) == ["--", "--out", "~/x"]
+    assert _expand_home(["--out", "--", "x"], PATH_OPTIONS) == ["--out", "--", "x"]
 
 
 def _cli_process(args: list[str], env: dict | None = None, **kw) -> subprocess.CompletedProcess:

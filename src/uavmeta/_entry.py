@@ -56,11 +56,15 @@ def _expand_home(argv: list[str], path_options) -> list[str]:
     a literal ``~`` folder would take the run, while the recorded resume command, made
     absolute, named the home folder."""
     out, expand_next = [], False
-    for arg in argv:
+    for i, arg in enumerate(argv):
+        if arg == "--" and not expand_next:  # the rest are arguments, not options
+            return out + argv[i:]
         option, eq, value = arg.partition("=")
         if expand_next:
-            arg = os.path.expanduser(arg)
-        elif eq and option in path_options:
+            out.append(os.path.expanduser(arg))
+            expand_next = False
+            continue
+        if eq and option in path_options:
             arg = f"{option}={os.path.expanduser(value)}"
         expand_next = arg in path_options
         out.append(arg)

@@ -98,8 +98,13 @@ PATH_OPTIONS = (
     "--like",
     "--oracle-cache",
     "--tensorboard",
+    "--map",
+    "--png",
+    "-o",
+    "--output",
 )
-"""Options whose value may be a file or folder, made absolute in a recorded command."""
+"""Options whose value may be a file or folder: made absolute in a recorded command, and
+a leading ``~`` the home folder (`uavmeta._entry`)."""
 
 
 def _absolute_value(option: str, value: str) -> str:
@@ -110,6 +115,8 @@ def _absolute_value(option: str, value: str) -> str:
     if option == "--preset" and not value.endswith((".yaml", ".yml")):
         return value  # a bundled preset's name
     if option in ("--init", "--like") and value == "random":
+        return value
+    if value == "-":  # stdin or stdout (`instance -o -`), not a file named "-"
         return value
     return str(Path(value).expanduser().resolve())
 
