@@ -159,6 +159,24 @@ def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_c
     np.testing.assert_allclose([v for _, v in sorted(g)], mean_g.to_numpy(), rtol=1e-6)
 
 
+def test_a_reader_of_stderr_that_goes_away_leaves_the_run_running(tmp_path, xla_cache):
+    # `uavmeta train ... 2>&1 | head -1`: the progress bar's next line broke the pipe,
+    # which killed the run (SIGPIPE) or failed it (trial 29); a bar is no reason to stop
+    read, write = os.pipe()
+    os.close(read)  # gone before the first line: every write to stderr breaks the pipe
+    out = tmp_path / "run"
+    try:
+        res = subprocess.run(
+            _train_argv(out, 40), env=_env(xla_cache), stdout=subprocess.PIPE, stderr=write,
+            text=True, timeout=300,
+        )  # fmt: skip
+    finally:
+        os.close(write)
+    assert res.returncode == 0, res
+    assert res.stdout.startswith("vdrl: final G "), res.stdout
+    assert json.loads((out / "run.json").read_text())["status"] == "complete"
+
+
 def test_sigint_during_compilation_and_training_saves_and_resumes(tmp_path, xla_cache):
     env = _env(tmp_path / "cold-cache")  # a cold cache: the first SIGINT lands in XLA
     out = tmp_path / "run"

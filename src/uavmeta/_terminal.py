@@ -11,29 +11,64 @@ columns, breaking words and numbers across lines; `table_console` gives it room.
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 from typing import Any
 
-__all__ = ["LOG_INTERVAL_S", "progress_bar", "table_console"]
+__all__ = ["LOG_INTERVAL_S", "progress_bar", "say", "stderr_may_close", "table_console"]
 
 LOG_INTERVAL_S = 30.0
 """Seconds between two lines of a progress bar written to a log (not a terminal)."""
 
 
-class _Lines:
-    """A text stream for tqdm that turns each in-place redraw into a line of its own."""
+_GONE = (BrokenPipeError, ValueError)  # the reader went away; the stream was closed
 
-    def __init__(self, stream) -> None:
-        self._stream = stream
+
+class _Guarded:
+    """A text stream for tqdm that drops what cannot be written (a progress bar is no
+    reason to stop the work) and, with `lines`, turns each in-place redraw into a line of
+    its own."""
+
+    def __init__(self, stream, lines: bool) -> None:
+        self._stream, self._lines = stream, lines
         self.encoding = getattr(stream, "encoding", "utf-8")
 
     def write(self, text: str) -> None:
-        line = text.replace("\r", "").rstrip()
-        if line:
-            self._stream.write(line + "\n")
+        if self._lines:
+            text = text.replace("\r", "").rstrip()
+            text = text + "\n" if text else ""
+        with contextlib.suppress(*_GONE):
+            self._stream.write(text)
 
     def flush(self) -> None:
-        self._stream.flush()
+        with contextlib.suppress(*_GONE):
+            self._stream.flush()
+
+
+def say(text: str, end: str = "\n") -> None:
+    """Print `text` to stderr (a note, a status line), dropped if stderr is gone."""
+    with contextlib.suppress(*_GONE):
+        print(text, end=end, file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def stderr_may_close() -> Iterator[None]:
+    """While inside, a reader of stderr that goes away (``uavmeta train ... 2>&1 | head``,
+    a log reader that dies) leaves the work running: SIGPIPE, which the command line
+    otherwise lets end the process (`uavmeta._entry.main`), is ignored, and `say` and
+    `progress_bar` drop what they cannot write. Outside the main thread, which alone may
+    set signal handlers, it changes nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGPIPE, old)
 
 
 def progress_bar(iterable=None, **kwargs: Any):
@@ -44,8 +79,9 @@ def progress_bar(iterable=None, **kwargs: Any):
     from tqdm import tqdm
 
     if sys.stderr.isatty():
-        return tqdm(iterable, file=sys.stderr, **kwargs)
-    return tqdm(iterable, file=_Lines(sys.stderr), mininterval=LOG_INTERVAL_S, **kwargs)
+        return tqdm(iterable, file=_Guarded(sys.stderr, lines=False), **kwargs)
+    file = _Guarded(sys.stderr, lines=True)
+    return tqdm(iterable, file=file, mininterval=LOG_INTERVAL_S, **kwargs)
 
 
 def table_console():

@@ -48,6 +48,7 @@ from uavmeta._io import (
     write_bytes_atomic,
     write_json_atomic,
 )
+from uavmeta._terminal import say, stderr_may_close
 
 __all__ = [
     "Job",
@@ -599,13 +600,12 @@ def _status_line(progress: bool, desc: str):
     def status(seconds):
         if seconds is None:
             if state["shown"] and tty:
-                print(file=sys.stderr, flush=True)
+                say("")
             return
         if not tty and seconds - state["last"] < 10.0:
             return
         state["shown"], state["last"] = True, seconds
-        end = "\r" if tty else "\n"
-        print(f"{desc}: compiling ... {seconds:.0f} s", end=end, file=sys.stderr, flush=True)
+        say(f"{desc}: compiling ... {seconds:.0f} s", end="\r" if tty else "\n")
 
     return status
 
@@ -689,10 +689,7 @@ def run_job(
             if saved["iteration"] >= 0
             else "before its first iteration"
         )
-        print(
-            f"{after_bar}{signal_name(signum)}: stopped, {where} in {out}; resume with: {hint}",
-            file=sys.stderr,
-        )
+        say(f"{after_bar}{signal_name(signum)}: stopped, {where} in {out}; resume with: {hint}")
 
     def chunk_args(runner, i0: int, i1: int) -> tuple:
         # The chunk's end is data: a chunk that starts off the grid of multiples of
@@ -701,7 +698,12 @@ def run_job(
         return (np.int32(i1), *inputs)
 
     t_start = time.perf_counter()
-    with run_dir_lock(out), _failure_marked(doc, out, saved, hint), ChunkRunner(on_stop) as runner:
+    with (
+        stderr_may_close(),
+        run_dir_lock(out),
+        _failure_marked(doc, out, saved, hint),
+        ChunkRunner(on_stop) as runner,
+    ):
         status = _status_line(progress, job.desc)
         if host["state"] is None:
             # One compiled program, not one per eager op: a run's setup would otherwise
