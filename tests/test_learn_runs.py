@@ -142,7 +142,7 @@ def test_saved_run_reloads_and_evaluates_to_the_same_numbers(tmp_path):
     assert other["world_overrides"] == ["world.speed=12", "tasks.mode=resample"]
     with pytest.raises(ValueError, match=r"train.actor_lr=1: an evaluation may change only"):
         in_other_world(run, ["train.actor_lr=1"])
-    with pytest.raises(RunError, match=r"but the world with world.n_clusters=4 calls for"):
+    with pytest.raises(RunError, match=r"^world.n_clusters=4: the trained networks do not fit"):
         in_other_world(run, ["world.n_clusters=4"])  # the state and actions count clusters
     with pytest.raises(ConfigError, match="world.speed"):
         in_other_world(run, ["world.speed=-1"])
@@ -178,6 +178,7 @@ def test_cli_train_evaluate_and_bad_input(tmp_path):
     assert np.mean(list(doc["G_by_seed"].values())) == pytest.approx(doc["G_mean"])
     res = r.invoke(app, ["evaluate", str(out), "--episodes", "4", "--set", "world.speed=12"])
     assert res.exit_code == 0 and "random in the world with world.speed=12: G " in res.output
+    assert res.output.rstrip().endswith(f"map {out / 'trajectories-other-world.png'}")
     for bad, message in (
         ("network.actor_hidden=[8]", "--set network.actor_hidden=[8]: an evaluation may change"),
         ("algo.name=greedy", "--set algo.name=greedy: an evaluation may change only the"),

@@ -339,7 +339,11 @@ def evaluate_cmd(
     ] = 0,
     map_png: Annotated[
         Path | None,
-        typer.Option("--map", help="Trajectory map PNG (default: RUN/trajectories.png)."),
+        typer.Option(
+            "--map",
+            help="Trajectory map PNG (default: RUN/trajectories.png; with --set, "
+            "RUN/trajectories-other-world.png).",
+        ),
     ] = None,
     world: Annotated[
         list[str] | None,
@@ -379,7 +383,9 @@ def evaluate_cmd(
     n = episodes if episodes is not None else run.cfg.train.eval_episodes
     # the run fixes its seeds: the episodes are what the user can lower
     check_fits(run.cfg, len(run.seeds), run.algo, "--episodes", None, eval_episodes=n)
-    map_path = output_path(map_png or run_dir / "trajectories.png", "file", "--map", force=True)
+    # the map of another world does not replace the run's own
+    default_map = "trajectories-other-world.png" if world else "trajectories.png"
+    map_path = output_path(map_png or run_dir / default_map, "file", "--map", force=True)
     doc = evaluate_run(run, n, eval_seed=eval_seed, map_path=map_path)
     if as_json:
         print(to_json(doc))

@@ -361,12 +361,15 @@ def in_other_world(run: Run, overrides) -> Run:
     cfg = run.cfg.with_overrides(overrides)
     template = _param_template(cfg, run.algo, run.seeds)
     changed = " ".join(overrides)
-    params = unflat_params(
-        flat_params(run.params),
-        template,
-        f"the run's parameters ({str(run.path / 'params.npz')!r})",
-        f"the world with {changed} calls for",
-    )
+    try:
+        params = unflat_params(
+            flat_params(run.params),
+            template,
+            f"the run's parameters ({str(run.path / 'params.npz')!r})",
+            f"the world with {changed} calls for",
+        )
+    except RunError as err:
+        raise RunError(f"{changed}: the trained networks do not fit this world ({err})") from None
     return dataclasses.replace(run, cfg=cfg, params=params, world_overrides=overrides)
 
 
@@ -394,12 +397,13 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
         # The first episode of the first seed, drawn on the world it ran in.
         layout, _, env0 = jax.tree.map(lambda x: x[0], worlds)
         first = jax.tree.map(lambda x: x[0, 0], batch.episodes)
+        other = f" in the world with {' '.join(run.world_overrides)}" if run.world_overrides else ""
         plot_trajectories(
             first,
             layout,
             map_path,
             user_index=env0.user_index,
-            title=f"{run.algo}, seed {run.seeds[0]}: G = {float(first.utility):.3f}",
+            title=f"{run.algo}, seed {run.seeds[0]}{other}: G = {float(first.utility):.3f}",
         )
     return {
         "algo": run.algo,
