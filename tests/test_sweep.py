@@ -5,6 +5,7 @@ test_ray.py."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -341,14 +342,16 @@ def test_a_stopped_sweep_shuts_its_executor_and_prints_the_command_that_continue
     )
     out = tmp_path / "out"
     monkeypatch.setattr(ray_sweep, "ray_executor", stopping_executor)
-    monkeypatch.setattr(sys, "argv", ["uavmeta", "sweep", str(grid), "--out", str(out)])
+    # given relative, the grid and --out are named absolute in the hint (trial 29)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["uavmeta", "sweep", grid.name, "--out", "out"])
     before = signal.getsignal(signal.SIGINT)
-    res = _sweep([grid, "--out", out])
+    res = _sweep([grid.name, "--out", "out"])
     assert res.exit_code == 130, res.output
     assert closed == [None]
     last = res.stderr.strip().splitlines()[-1]
     assert last == (
-        f"SIGINT: stopped, 1/2 cells finished in {out / 'cells'}; "
+        f"SIGINT: stopped, 1/2 cells finished in {Path('out') / 'cells'}; "
         f"continue with: uavmeta sweep {grid} --out {out}"
     ), last
     assert len(list((out / "cells").iterdir())) == 1

@@ -74,11 +74,12 @@ def stderr_may_close() -> Iterator[None]:
 def progress_bar(iterable=None, **kwargs: Any):
     """A `tqdm.tqdm` bar over `iterable` (or updated by hand) on stderr, with tqdm's
     keyword arguments (``total``, ``initial``, ``desc``, ``unit``, ``disable``). In a
-    terminal it redraws in place; in a log, one line at most every `LOG_INTERVAL_S`
-    seconds, and one at the end."""
+    terminal or a notebook it redraws in place; in a log, one line at most every
+    `LOG_INTERVAL_S` seconds, and one at the end."""
     from tqdm import tqdm
 
-    if sys.stderr.isatty():
+    # a notebook's stderr is no terminal, but it shows a bar redrawn in place
+    if sys.stderr.isatty() or "ipykernel" in sys.modules:
         return tqdm(iterable, file=_Guarded(sys.stderr, lines=False), **kwargs)
     file = _Guarded(sys.stderr, lines=True)
     return tqdm(iterable, file=file, mininterval=LOG_INTERVAL_S, **kwargs)

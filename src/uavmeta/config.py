@@ -933,6 +933,12 @@ def as_overrides(overrides) -> tuple[str, ...]:
     return items
 
 
+def override_section(item: str) -> str:
+    """The section an override ``section.field=value`` sets (``world``), for commands
+    that allow only some sections."""
+    return item.split("=", 1)[0].split(".", 1)[0].strip()
+
+
 def apply_overrides(tree: dict[str, Any], overrides: list[str] | tuple[str, ...]) -> dict[str, Any]:
     """Return a copy of a raw config tree with ``section.field=value`` overrides applied
     (`overrides` as `as_overrides` reads it: one string is one override).

@@ -121,11 +121,13 @@ def _absolute_value(option: str, value: str) -> str:
     return str(Path(value).expanduser().resolve())
 
 
-def recorded_command(drop=("--resume", "--force")) -> str:
+def recorded_command(drop=("--resume", "--force"), files=()) -> str:
     """This command line as run.json records it and resume hints print it: ``uavmeta``
     and `sys.argv` without the flags in `drop`, each path given to one of `PATH_OPTIONS`
-    made absolute (a preset or learner file, a run directory), so that the command
-    works when pasted from another folder. Names (``paper``, ``vdrl``, ``random``) stay."""
+    made absolute (a preset or learner file, a run directory), and so each argument that
+    is one of `files` and names an existing file (``sweep GRID``), so that the command
+    works when pasted from another folder. Names (``paper``, ``vdrl``, ``random``,
+    ``tiny``) stay."""
     import shlex
 
     out = []
@@ -136,6 +138,8 @@ def recorded_command(drop=("--resume", "--force")) -> str:
             out.append(f"{option}={_absolute_value(option, value)}")
         elif arg in PATH_OPTIONS and (nxt := next(it, None)) is not None:
             out += [arg, _absolute_value(arg, nxt)]
+        elif arg in files and Path(arg).is_file():
+            out.append(str(Path(arg).resolve()))
         else:
             out.append(arg)
     return "uavmeta " + shlex.join(out)
@@ -233,15 +237,15 @@ def check_fits(
     cfg,
     n_seeds: int,
     algo: str | None = None,
-    seeds_name: str = "--seeds",
+    seeds_name: str | None = "--seeds",
     episodes_name: str | None = "train.episodes_per_iteration",
     eval_episodes: int | None = None,
 ) -> None:
     """`uavmeta.runner.scale.check_memory` for a command: `fail` (exit 2) with its
     one-line refusal when `n_seeds` runs of `cfg` trained at once (or, with
     `eval_episodes`, evaluated on that many episodes each) would not fit. The refusal
-    names `seeds_name` and `episodes_name` (None: a command that cannot set the
-    episodes). Call it before the output path is made."""
+    names `seeds_name` and `episodes_name` (None: a command that cannot set that
+    number). Call it before the output path is made."""
     from uavmeta.runner.scale import MemoryRefusal, check_memory
 
     try:

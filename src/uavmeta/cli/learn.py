@@ -382,7 +382,7 @@ def evaluate_cmd(
             fail(f"--set {err}")
     n = episodes if episodes is not None else run.cfg.train.eval_episodes
     # the run fixes its seeds: the episodes are what the user can lower
-    check_fits(run.cfg, len(run.seeds), run.algo, "--episodes", None, eval_episodes=n)
+    check_fits(run.cfg, len(run.seeds), run.algo, None, "--episodes", eval_episodes=n)
     # the map of another world does not replace the run's own
     default_map = "trajectories-other-world.png" if world else "trajectories.png"
     map_path = output_path(map_png or run_dir / default_map, "file", "--map", force=True)

@@ -30,6 +30,7 @@ from uavmeta.cli._app import (
     recorded_command,
     tensorboard_log,
 )
+from uavmeta.config import override_section
 
 OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create (runs/NAME).")]
 SeedOpt = Annotated[
@@ -234,7 +235,7 @@ def pretrain_cmd(
     check_run_out(out, force, resume)
     if meta is not None:
         # The run section never changes a result: it may be set; nothing else may.
-        run_ov = [o for o in overrides or () if o.split("=", 1)[0].strip().startswith("run.")]
+        run_ov = [o for o in overrides or () if override_section(o) == "run"]
         given = [
             name
             for name, v in (
@@ -331,7 +332,7 @@ def _adapt_config(init: str, like: Path | None, preset: str | None, overrides, s
     except (RunError, ConfigError) as err:
         fail(f"{what}: {err}")
     for item in overrides or ():
-        if item.split("=", 1)[0].split(".", 1)[0].strip() not in ADAPT_MAY_SET:
+        if override_section(item) not in ADAPT_MAY_SET:
             fail(
                 f"--set {item}: not with {what} RUN, which fixes every section but "
                 f"{' and '.join(ADAPT_MAY_SET)} (the learner, its networks and the tasks)"

@@ -110,7 +110,7 @@ def sweep_cmd(
         signum = (stop.signum if stop is not None else None) or signal.SIGINT
         kept = len(cells) - len(pending_cells(cells, out))
         # the same command skips the finished cells (sweep.json need not exist yet)
-        command = recorded_command(drop=())
+        command = recorded_command(drop=(), files=(str(grid_file),))
         _stderr(
             f"{signal_name(signum)}: stopped, {kept}/{len(cells)} cells finished in "
             f"{out / 'cells'}; continue with: {command}"

@@ -350,10 +350,11 @@ def in_other_world(run: Run, overrides) -> Run:
     `uavmeta.config.ConfigError` naming a bad field or value; `RunError` when the world
     changed needs parameters of other shapes (another N or C: each drone has its network,
     the state and the actions count the clusters)."""
+    from uavmeta.config import override_section
+
     overrides = tuple(str(item) for item in overrides)
     for item in overrides:
-        section = item.split("=", 1)[0].split(".", 1)[0].strip()
-        if section not in EVALUATE_MAY_SET:
+        if override_section(item) not in EVALUATE_MAY_SET:
             raise ValueError(
                 f"{item}: an evaluation may change only the {', '.join(EVALUATE_MAY_SET)} "
                 "sections (the others fix the learner, its networks and its training)"

@@ -97,7 +97,7 @@ def memory_parts(
         "env": _nbytes(env),
         "episodes": _nbytes(ep),
         "experience": _nbytes(exp),
-        "networks": 8 * _nbytes(params) if learns else _nbytes(params) * evaluation,
+        "networks": 8 * _nbytes(params) if learns else (_nbytes(params) if evaluation else 0),
         "activations": (2 * 4 * ek * hidden + 3 * 4 * ek * loc) if learns else 0,
         "credit": 9 * n_ep * (n * k) ** 2 if learns else 0,
     }
@@ -180,13 +180,14 @@ def check_memory(
     n_seeds: int,
     episodes: int | None = None,
     algo: str | None = None,
-    seeds_name: str = "--seeds",
+    seeds_name: str | None = "--seeds",
     episodes_name: str | None = "train.episodes_per_iteration",
     evaluation: bool = False,
 ) -> int:
     """The estimate of `estimate_memory` (of training, or with `evaluation` of
     evaluating), or `MemoryRefusal` with a one-line message (estimate, available, what
-    to lower: `seeds_name`, or `episodes_name` where the command can lower the episodes)
+    to lower: `seeds_name` and `episodes_name`, each None where the command cannot lower
+    it)
     when it, plus `RUN_ALLOWANCE`, exceeds `MEMORY_HEADROOM` of `available_memory`."""
     need = estimate_memory(cfg, n_seeds, episodes, algo, evaluation)
     have = available_memory()
@@ -196,7 +197,7 @@ def check_memory(
         what = f"{name} on {n_seeds} seed(s) x {n_ep} episode(s) per iteration"
         if evaluation:
             what = f"evaluating {name} on {n_seeds} seed(s) x {n_ep} episode(s) each"
-        lower = seeds_name if episodes_name is None else f"{seeds_name} or {episodes_name}"
+        lower = " or ".join(name for name in (seeds_name, episodes_name) if name)
         raise MemoryRefusal(
             f"memory: {what} of a world with {world_label(cfg)} needs about {_gib(need)} "
             f"(estimate) and {_gib(RUN_ALLOWANCE)} more to compile and run, more than "
