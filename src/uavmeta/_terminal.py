@@ -47,6 +47,9 @@ class _Guarded:
         with contextlib.suppress(*_GONE):
             self._stream.flush()
 
+    def __getattr__(self, name: str) -> Any:  # fileno, isatty: tqdm sizes the bar by them
+        return getattr(self._stream, name)
+
 
 def say(text: str, end: str = "\n") -> None:
     """Print `text` to stderr (a note, a status line), dropped if stderr is gone."""
