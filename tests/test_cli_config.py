@@ -139,7 +139,7 @@ def test_a_closed_pipe_ends_the_command_as_sigpipe_ends_unix_tools():
         res = _cli_process(["config", "fields"], stdout=write, stderr=subprocess.PIPE, text=True)
     finally:
         os.close(write)
-    assert res.returncode == -signal.SIGPIPE, res  # as the shell reports it: 141
+    assert res.returncode == 128 + signal.SIGPIPE, res  # 141, as for a tool killed by it
     assert "Traceback" not in res.stderr, res.stderr
 
 
@@ -159,10 +159,16 @@ def test_text_the_terminal_cannot_encode_is_escaped_not_a_traceback():
 def test_a_platform_jax_cannot_start_is_one_line_not_a_traceback():
     # JAX_PLATFORMS=cuda on a node without a GPU: a bare AssertionError from JAX's first
     # computation, deep in a traceback (trial 28); a name JAX does not know, likewise
-    res = _cli_process(["config", "fields"], env={"JAX_PLATFORMS": "nosuch"}, text=True)
-    assert res.returncode == 2 and res.stdout == "", res
-    assert res.stderr.startswith("error: JAX_PLATFORMS='nosuch': JAX cannot start it")
-    assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr, res.stderr
+    for platforms in ("nosuch", "CPU"):  # JAX's names are case-sensitive
+        env = {"JAX_PLATFORMS": platforms}
+        res = _cli_process(["info", "--episodes", "2"], env=env, text=True)
+        assert res.returncode == 2 and res.stdout == "", res
+        assert res.stderr.startswith(f"error: JAX_PLATFORMS={platforms!r}: JAX cannot start")
+        assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr, res.stderr
+    # what computes nothing still works (and starts no JAX): help on a login node, say
+    for argv in (["--version"], ["train", "--help"], ["config", "fields"], ["docs"]):
+        res = _cli_process(argv, env={"JAX_PLATFORMS": "nosuch"}, text=True)
+        assert res.returncode == 0 and res.stdout, (argv, res.stderr)
 
 
 def test_version_and_help_do_not_import_jax():

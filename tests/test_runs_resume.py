@@ -164,17 +164,20 @@ def test_a_reader_of_stderr_that_goes_away_leaves_the_run_running(tmp_path, xla_
     # which killed the run (SIGPIPE) or failed it (trial 29); a bar is no reason to stop
     read, write = os.pipe()
     os.close(read)  # gone before the first line: every write to stderr breaks the pipe
-    out = tmp_path / "run"
+    env = _env(xla_cache)
+    del env["PYTHONUNBUFFERED"]  # stderr's buffer kept the bytes, and a later flush died
     try:
-        res = subprocess.run(
-            _train_argv(out, 40), env=_env(xla_cache), stdout=subprocess.PIPE, stderr=write,
-            text=True, timeout=300,
-        )  # fmt: skip
+        # the decentralised trainer has a loop and a bar of its own (trial 30)
+        for name, extra in (("run", []), ("dec", ["--decentralised"])):
+            res = subprocess.run(
+                _train_argv(tmp_path / name, 40, extra), env=env, stdout=subprocess.PIPE,
+                stderr=write, text=True, timeout=300,
+            )  # fmt: skip
+            assert res.returncode == 0, (name, res)
+            assert res.stdout.startswith("vdrl"), res.stdout
+            assert json.loads((tmp_path / name / "run.json").read_text())["status"] == "complete"
     finally:
         os.close(write)
-    assert res.returncode == 0, res
-    assert res.stdout.startswith("vdrl: final G "), res.stdout
-    assert json.loads((out / "run.json").read_text())["status"] == "complete"
 
 
 def test_sigint_during_compilation_and_training_saves_and_resumes(tmp_path, xla_cache):
@@ -518,6 +521,15 @@ def test_a_hand_edited_run_json_or_config_is_refused_naming_the_file_and_entry(i
     # and a comment leave the config, and the run, as they were (trial 29).
     crlf = _edited_copy(base, "crlf", config_text=text.replace("\n", "\r\n") + "# a note\n")
     assert load_run(crlf).cfg == load_run(base / "done").cfg
+    # A run whose digest is of the file's bytes (written by this session's first version)
+    import hashlib
+
+    by_bytes = hashlib.sha256((base / "done" / "config.yaml").read_bytes()).hexdigest()
+    assert load_run(_edited_copy(base, "by_bytes", lambda d: d.update(config_sha256=by_bytes)))
+    # An edit that JSON cannot hold (a YAML date) is an edit too, not a traceback
+    dated = _edited_copy(base, "dated", config_text=text + "note: 2020-01-01\n")
+    with pytest.raises(RunError, match=re.escape(changed)):
+        load_run(dated)
     bad_digest = _edited_copy(base, "bad_digest", lambda d: d.update(config_sha256="x"))
     with pytest.raises(RunError, match="'config_sha256' must be a sha256 digest"):
         load_run(bad_digest)

@@ -71,20 +71,66 @@ def _expand_home(argv: list[str], path_options) -> list[str]:
     return out
 
 
-def _check_jax_platforms() -> None:
+class _GuardedStream:
+    """sys.stdout or sys.stderr of the command line, whose reader may go away
+    (``uavmeta ... | head``, ``2>&1 | head``, a log reader that dies).
+
+    A write to a broken pipe, or a stream closed under it, points the file descriptor
+    at /dev/null, so that everything after it (the bytes the stream still holds, later
+    notes, progress bars) goes nowhere instead of raising. On stderr the work then goes
+    on: a progress line is no reason to stop a run. On stdout, where a command writes
+    its results once its work is saved, the command ends with exit code 141, as a Unix
+    tool killed by SIGPIPE does, not with typer's silent 1."""
+
+    def __init__(self, stream, fd: int) -> None:
+        self._stream, self._fd = stream, fd
+
+    def _gone(self) -> None:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, self._fd)
+        os.close(null)
+        if self._fd == 1:
+            raise SystemExit(128 + signal.SIGPIPE)
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except (BrokenPipeError, ValueError):
+            self._gone()
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except (BrokenPipeError, ValueError):
+            self._gone()
+
+    def __getattr__(self, name: str):  # encoding, isatty, fileno, buffer ...
+        return getattr(self._stream, name)
+
+
+_NO_JAX = ("--help", "-h", "--version")
+"""Arguments of a command line that runs no computation (with ``config`` and ``docs``)."""
+
+
+def _check_jax_platforms(argv: list[str]) -> None:
     """Exit 2 with one line when ``JAX_PLATFORMS`` names a platform JAX cannot start
     here (``cuda`` on a machine without a GPU, a cluster's node of another kind): JAX
     answers its first computation with a bare AssertionError deep in a traceback. Only
-    when the variable names something other than ``cpu``, the package's platform."""
-    platforms = os.environ.get("JAX_PLATFORMS", "").strip()
-    if platforms.lower() in ("", "cpu"):
+    when the variable is set to something other than ``cpu``, and not for the command
+    lines that compute nothing (help, version, ``config``, ``docs``), so that those
+    stay fast and work on a login node."""
+    platforms = os.environ.get("JAX_PLATFORMS", "")
+    if platforms in ("", "cpu"):  # JAX's names are case-sensitive: "CPU" is checked
+        return
+    if not argv or argv[0] in ("config", "docs") or any(a in _NO_JAX for a in argv):
         return
     import jax
 
     try:
         jax.devices()
     except Exception as err:  # noqa: BLE001 (JAX raises AssertionError, RuntimeError, ...)
-        why = " ".join(str(err).split())[:200] or type(err).__name__
+        why = " ".join(str(err).split()) or type(err).__name__
         print(
             f"error: JAX_PLATFORMS={platforms!r}: JAX cannot start it on this machine "
             f"({why}); unset it (JAX then takes what it finds) or install JAX for that "
@@ -97,21 +143,26 @@ def _check_jax_platforms() -> None:
 def main() -> None:
     """Run the command line (the ``[project.scripts]`` entry point).
 
-    Besides the signal handlers: a reader that closes the pipe (``uavmeta ... | head``)
-    ends the process as it ends other Unix tools, by SIGPIPE (exit 141), not with exit 1
-    and no word; text that the terminal's encoding cannot show (a path with ``ü`` under
-    ``PYTHONIOENCODING=ascii``) is written with backslash escapes, not a traceback after
-    the work is done; and a ``~`` in a path option means the home folder
-    (`_expand_home`)."""
+    Besides the signal handlers: a reader that goes away ends the command, if it read
+    stdout, with exit code 141 as it ends other Unix tools, and leaves the work running,
+    if it read stderr (`_GuardedStream`); text that the terminal's encoding cannot show
+    (a path with ``ü`` under ``PYTHONIOENCODING=ascii``) is written with backslash
+    escapes, not a traceback after the work is done; a ``~`` in a path option means the
+    home folder (`_expand_home`); and a ``JAX_PLATFORMS`` JAX cannot start is one line
+    (`_check_jax_platforms`)."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _stop)
-    signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(AttributeError, ValueError):  # not a TextIOWrapper
             stream.reconfigure(errors="backslashreplace")
+    sys.stdout = _GuardedStream(sys.stdout, 1)
+    sys.stderr = _GuardedStream(sys.stderr, 2)
     from uavmeta.cli import app  # sets XLA's flags, which must come before JAX starts
     from uavmeta.cli._app import PATH_OPTIONS
 
-    _check_jax_platforms()
+    _check_jax_platforms(sys.argv[1:])
     sys.argv[1:] = _expand_home(sys.argv[1:], PATH_OPTIONS)
-    app(prog_name="uavmeta")
+    try:
+        app(prog_name="uavmeta")
+    finally:  # a broken stdout shows here, not in the interpreter's last flush (exit 120)
+        sys.stdout.flush()

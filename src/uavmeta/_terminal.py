@@ -12,13 +12,10 @@ columns, breaking words and numbers across lines; `table_console` gives it room.
 from __future__ import annotations
 
 import contextlib
-import signal
 import sys
-import threading
-from collections.abc import Iterator
 from typing import Any
 
-__all__ = ["LOG_INTERVAL_S", "progress_bar", "say", "stderr_may_close", "table_console"]
+__all__ = ["LOG_INTERVAL_S", "progress_bar", "say", "table_console"]
 
 LOG_INTERVAL_S = 30.0
 """Seconds between two lines of a progress bar written to a log (not a terminal)."""
@@ -28,9 +25,10 @@ _GONE = (BrokenPipeError, ValueError)  # the reader went away; the stream was cl
 
 
 class _Guarded:
-    """A text stream for tqdm that drops what cannot be written (a progress bar is no
-    reason to stop the work) and, with `lines`, turns each in-place redraw into a line of
-    its own."""
+    """A text stream for tqdm in a log that drops what cannot be written (a progress bar
+    is no reason to stop the work; the command line guards its streams itself,
+    `uavmeta._entry`, this covers the Python API) and, with `lines`, turns each in-place
+    redraw into a line of its own."""
 
     def __init__(self, stream, lines: bool) -> None:
         self._stream, self._lines = stream, lines
@@ -57,23 +55,6 @@ def say(text: str, end: str = "\n") -> None:
         print(text, end=end, file=sys.stderr, flush=True)
 
 
-@contextlib.contextmanager
-def stderr_may_close() -> Iterator[None]:
-    """While inside, a reader of stderr that goes away (``uavmeta train ... 2>&1 | head``,
-    a log reader that dies) leaves the work running: SIGPIPE, which the command line
-    otherwise lets end the process (`uavmeta._entry.main`), is ignored, and `say` and
-    `progress_bar` drop what they cannot write. Outside the main thread, which alone may
-    set signal handlers, it changes nothing."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGPIPE, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGPIPE, old)
-
-
 def progress_bar(iterable=None, **kwargs: Any):
     """A `tqdm.tqdm` bar over `iterable` (or updated by hand) on stderr, with tqdm's
     keyword arguments (``total``, ``initial``, ``desc``, ``unit``, ``disable``). In a
@@ -81,9 +62,10 @@ def progress_bar(iterable=None, **kwargs: Any):
     `LOG_INTERVAL_S` seconds, and one at the end."""
     from tqdm import tqdm
 
-    # a notebook's stderr is no terminal, but it shows a bar redrawn in place
+    # a notebook's stderr is no terminal, but it shows a bar redrawn in place; tqdm
+    # sizes a bar to the terminal only when its file is sys.stderr itself
     if sys.stderr.isatty() or "ipykernel" in sys.modules:
-        return tqdm(iterable, file=_Guarded(sys.stderr, lines=False), **kwargs)
+        return tqdm(iterable, file=sys.stderr, **kwargs)
     file = _Guarded(sys.stderr, lines=True)
     return tqdm(iterable, file=file, mininterval=LOG_INTERVAL_S, **kwargs)
 

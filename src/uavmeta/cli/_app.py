@@ -131,6 +131,7 @@ def recorded_command(drop=("--resume", "--force"), files=()) -> str:
     import shlex
 
     out = []
+    wanted = {Path(f).resolve() for f in files}  # `./grid.yaml` is the argument `grid.yaml`
     it = iter(a for a in sys.argv[1:] if a not in drop)
     for arg in it:
         option, eq, value = arg.partition("=")
@@ -138,7 +139,7 @@ def recorded_command(drop=("--resume", "--force"), files=()) -> str:
             out.append(f"{option}={_absolute_value(option, value)}")
         elif arg in PATH_OPTIONS and (nxt := next(it, None)) is not None:
             out += [arg, _absolute_value(arg, nxt)]
-        elif arg in files and Path(arg).is_file():
+        elif wanted and Path(arg).is_file() and Path(arg).resolve() in wanted:
             out.append(str(Path(arg).resolve()))
         else:
             out.append(arg)
@@ -316,6 +317,8 @@ def load_instance_or_fail(path: Path):
 
     try:
         if str(path) == STDIO:
+            if sys.stdin.isatty():  # typed by mistake, it would look like a hang
+                print("note: reading the instance from stdin (end with Ctrl-D)", file=sys.stderr)
             return instance_from_json(sys.stdin.read(), "stdin")
         return load_instance(path)
     except InstanceError as err:

@@ -48,7 +48,7 @@ from uavmeta._io import (
     write_bytes_atomic,
     write_json_atomic,
 )
-from uavmeta._terminal import say, stderr_may_close
+from uavmeta._terminal import say
 
 __all__ = [
     "Job",
@@ -699,7 +699,6 @@ def run_job(
 
     t_start = time.perf_counter()
     with (
-        stderr_may_close(),
         run_dir_lock(out),
         _failure_marked(doc, out, saved, hint),
         ChunkRunner(on_stop) as runner,
@@ -881,7 +880,14 @@ def run_config_tree(path, doc: dict) -> dict:
     except ConfigError as err:
         raise RunError(str(err)) from None
     written = doc.get(CONFIG_DIGEST)
-    if written is not None and config_digest(tree) != written:
+    try:
+        now = config_digest(tree)
+    except (TypeError, ValueError):  # a hand edit JSON cannot hold (a date, a numeric key)
+        now = None
+    # a run written while the digest was of the file's bytes (2026-12-21, within one
+    # session's commits) matches by those
+    unchanged = written in (now, hashlib.sha256(file.read_bytes()).hexdigest())
+    if written is not None and not unchanged:
         raise RunError(
             f"{str(file)!r} has changed since the run wrote it (its content's sha256 is "
             f"not the {CONFIG_DIGEST} of run.json), so it no longer says what the run ran "
