@@ -69,7 +69,8 @@ def instance_cmd(
         rng = np.random.default_rng(seed)
         inst = inst.with_plans(random_feasible_plans(inst, rng, count=1)[0])
     if to_stdout:
-        sys.stdout.buffer.write(json_bytes(instance_to_dict(inst)))
+        # as text, through the command line's guarded stdout (a reader may go away)
+        sys.stdout.write(json_bytes(instance_to_dict(inst)).decode())
         sys.stdout.flush()
     else:
         save_instance(inst, output)
