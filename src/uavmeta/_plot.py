@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import io
 
-__all__ = ["line_color", "new_figure", "pdf_bytes", "png_bytes"]
+__all__ = ["legend_beside", "line_color", "new_figure", "pdf_bytes", "png_bytes"]
 
 
 def new_figure(nrows: int = 1, ncols: int = 1, *, figsize=(6, 3.6), dpi=None, squeeze=True):
@@ -37,6 +37,12 @@ def pdf_bytes(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="pdf", bbox_inches="tight", metadata={"CreationDate": None})
     return buf.getvalue()
+
+
+def legend_beside(ax, fontsize: float = 8) -> None:
+    """The legend of `ax` to the right of the axes, so that it covers no line or band
+    (`png_bytes` and `pdf_bytes` crop to what is drawn, so the image grows to hold it)."""
+    ax.legend(fontsize=fontsize, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
 
 
 def line_color(index: int):

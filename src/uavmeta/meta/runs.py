@@ -31,7 +31,7 @@ import jax
 import numpy as np
 
 from uavmeta._io import json_bytes, npz_bytes, parquet_bytes, read_npz, write_bytes_atomic
-from uavmeta._plot import new_figure, png_bytes
+from uavmeta._plot import legend_beside, new_figure, png_bytes
 from uavmeta.runner.jobs import (
     CONFIG_FILE,
     RunError,
@@ -194,7 +194,7 @@ def curve_band_png(
     ax.set_ylabel(f"G (moving average, {w})")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, fontsize=8)
+    legend_beside(ax)
     return png_bytes(fig)
 
 

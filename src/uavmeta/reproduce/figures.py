@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from uavmeta._io import npz_bytes, read_npz, to_json, write_bytes_atomic, write_json_atomic
-from uavmeta._plot import line_color, new_figure, pdf_bytes, png_bytes
+from uavmeta._plot import legend_beside, line_color, new_figure, pdf_bytes, png_bytes
 from uavmeta.reproduce.names import FIGURE_LABELS
 from uavmeta.reproduce.recipes import (
     CONVERGENCE_ALGOS,
@@ -45,7 +45,7 @@ from uavmeta.reproduce.stats import (
     share_interval,
 )
 from uavmeta.runner.metrics import convergence_counted, tail_mean
-from uavmeta.runner.plots import draw_route, route_spacing, smoothed_curves
+from uavmeta.runner.plots import draw_route, route_offsets, smoothed_curves
 from uavmeta.stats import G_BOUNDS, curve_band95
 
 __all__ = ["FIGURES", "FigureResult", "write_figure"]
@@ -91,14 +91,6 @@ def _band(
         ax.fill_between(x, lo, hi, alpha=0.2, color=color, lw=0)
     every = max(1, len(x) // 8)
     ax.plot(x, mean, color=color, lw=lw, ls=ls, label=label, marker=marker, ms=4, markevery=every)
-
-
-def _legend_outside(ax, fontsize: float = 8, **kw) -> None:
-    """Legend to the right of the axes, so that it covers no line or band (the PNG is
-    cropped to what it draws, `png_bytes`, so it grows to hold it)."""
-    ax.legend(
-        fontsize=fontsize, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, **kw
-    )
 
 
 def _curves(table: pd.DataFrame, column: str, by: str = "seed") -> np.ndarray:
@@ -288,7 +280,7 @@ def service_over_time(ctx: Context) -> FigureResult:
         ax.set_ylabel("served share of users (cumulative)")
         ax.set_title(f"Served share over time, 2 DBSs, VD-RL ({s} seeds, 95% band)")
         ax.grid(alpha=0.3)
-        _legend_outside(ax)
+        legend_beside(ax)
         return fig
 
     return FigureResult("service-over-time", data, summary, draw)
@@ -489,7 +481,7 @@ def value_within_iterations(ctx: Context) -> FigureResult:
             f"({len(seeds)} seeds, 95% bands)"
         )
         ax.grid(alpha=0.3)
-        _legend_outside(ax)
+        legend_beside(ax)
         return fig
 
     return FigureResult("value-within-iterations", data, summary, draw)
@@ -557,7 +549,7 @@ def convergence(ctx: Context) -> FigureResult:
         ax.set_ylabel(f"team utility G (moving average {w})")
         ax.set_title(f"Convergence, {n} DBSs, {len(ctx.seeds)} seeds, 95% bands")
         ax.grid(alpha=0.3)
-        _legend_outside(ax)
+        legend_beside(ax)
         return fig
 
     return FigureResult("convergence", data, summary, draw)
@@ -726,7 +718,7 @@ def trajectories(ctx: Context) -> FigureResult:
             ("pre", "final"): axes[1, 1],
         }
         n_drones = max(len(r) for r in panels.values())
-        step = route_spacing(np.concatenate([clusters, users]), n_drones)
+        offsets = route_offsets(np.concatenate([clusters, users]), n_drones)
         for key, ax in where.items():
             ax.scatter(users[:, 0], users[:, 1], s=2, c="0.75", zorder=1)
             ax.scatter(clusters[:, 0], clusters[:, 1], s=30, marker="s", c="k", zorder=2)
@@ -738,7 +730,7 @@ def trajectories(ctx: Context) -> FigureResult:
                 pts = np.array([(0.0, 0.0), *[tuple(clusters[i]) for i in route], (0.0, 0.0)])
                 # Drones flying the same legs would hide each other: each leg shifted
                 # across its direction, a different amount per drone; arrows: the order.
-                draw_route(ax, pts, line_color(dn), step * (dn - (n_drones - 1) / 2))
+                draw_route(ax, pts, line_color(dn), offsets[dn])
             ax.scatter([0], [0], s=120, marker="*", c="r", edgecolors="k", lw=0.5, zorder=5)
             g = doc["G"]["oracle" if key[0] == "oracle" else f"{key[0]}_{key[1]}"]
             stays = f"\n{', '.join(home)} stay{'s' if len(home) == 1 else ''} at O" if home else ""
@@ -828,7 +820,7 @@ def meta_convergence(ctx: Context) -> FigureResult:
         ax.set_ylabel(f"team utility G (moving average {w})")
         ax.set_title(f"Adaptation to {oracle.size} unseen tasks, {n} DBSs, 95% bands")
         ax.grid(alpha=0.3)
-        _legend_outside(ax)
+        legend_beside(ax)
         return fig
 
     return FigureResult("meta-convergence", data, summary, draw)
@@ -923,7 +915,7 @@ def _sweep_draw(
         ax.set_ylabel(ylabel)
         ax.set_title(title)
         ax.grid(alpha=0.3)
-        _legend_outside(ax)
+        legend_beside(ax)
         return fig
 
     return draw

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from uavmeta._io import write_bytes_atomic
-from uavmeta._plot import line_color, new_figure, png_bytes
+from uavmeta._plot import legend_beside, line_color, new_figure, png_bytes
 from uavmeta.stats import G_BOUNDS, curve_band95
 
 __all__ = [
     "curve_window",
     "draw_route",
-    "route_spacing",
+    "route_offsets",
     "learning_curve_figure",
     "plot_learning_curve",
     "plot_trajectories",
@@ -69,16 +69,17 @@ def learning_curve_figure(table, title: str = "", window: int = 50):
     ax.set_title(title)
     ax.grid(alpha=0.3)
     # Outside the axes: "lower right" covered the early, wide part of the band.
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, fontsize=8)
+    legend_beside(ax)
     return fig
 
 
-def route_spacing(points, n_drones: int) -> float:
-    """Metres between neighbouring drones' routes on a map of `points` [P, 2] (metres):
-    `draw_route` shifts drone n's legs by ``(n - (N - 1) / 2)`` times it, so that drones
-    flying the same legs stay apart; 4% of the map's span across all N, 1.2% at least."""
+def route_offsets(points, n_drones: int) -> np.ndarray:
+    """[N] metres by which `draw_route` shifts each drone's legs on a map of `points`
+    [P, 2] (metres), so that drones flying the same legs stay apart: centred on 0, all N
+    together 4% of the map's span wide, neighbours 1.2% of it apart at least."""
     span = float(np.ptp(np.asarray(points, dtype=float), axis=0).max())
-    return max(0.012, 0.04 / max(n_drones - 1, 1)) * span
+    spacing = max(0.012, 0.04 / max(n_drones - 1, 1)) * span
+    return spacing * (np.arange(n_drones) - (n_drones - 1) / 2)
 
 
 def draw_route(ax, pts, color, offset: float = 0.0, lw: float = 1.2) -> None:
@@ -122,7 +123,7 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
     ax.scatter(clusters[:, 0], clusters[:, 1], s=40, marker="s", c="k", label="clusters")
     for c, (x, y) in enumerate(clusters):
         ax.annotate(str(c), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
-    step = route_spacing(np.concatenate([clusters, users]), n_drones)
+    offsets = route_offsets(np.concatenate([clusters, users]), n_drones)
     for n in range(n_drones):
         pts = [(0.0, 0.0)]
         for j in range(n_steps):
@@ -133,7 +134,7 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
         pts.append((0.0, 0.0))
         pts = np.asarray(pts)
         label = f"DBS {n + 1}" + (" (stays at O)" if len(pts) == 2 else "")
-        draw_route(ax, pts, line_color(n), step * (n - (n_drones - 1) / 2))
+        draw_route(ax, pts, line_color(n), offsets[n])
         ax.plot([], [], "-", lw=1.2, color=line_color(n), label=label)
     if user_index is not None:
         idx = np.asarray(user_index)[ep["served_by"] >= 0]
@@ -154,5 +155,5 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title or f"G = {float(ep['utility']):.3f}")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    legend_beside(ax, fontsize=7)
     write_bytes_atomic(png_bytes(fig), path)
