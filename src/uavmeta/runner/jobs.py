@@ -56,8 +56,8 @@ __all__ = [
     "RunError",
     "check_replaceable",
     "concat_metrics",
+    "config_digest",
     "create_run_dir",
-    "run_config_tree",
     "environment_info",
     "error_line",
     "flat_params",
@@ -70,6 +70,7 @@ __all__ = [
     "read_run_json",
     "release_run_dir",
     "require_entries",
+    "run_config_tree",
     "run_dir_lock",
     "run_job",
     "signal_name",
@@ -81,7 +82,7 @@ __all__ = [
 CHECKPOINT_FILE = "checkpoint.npz"
 CONFIG_FILE = "config.yaml"
 CONFIG_DIGEST = "config_sha256"
-"""The run.json entry holding the sha256 of the run's config.yaml as it was written."""
+"""The run.json entry holding the `config_digest` of the run's config.yaml as written."""
 
 
 class RunError(ValueError):
@@ -880,14 +881,11 @@ def run_config_tree(path, doc: dict) -> dict:
     except ConfigError as err:
         raise RunError(str(err)) from None
     written = doc.get(CONFIG_DIGEST)
-    try:
-        now = config_digest(tree)
-    except (TypeError, ValueError):  # a hand edit JSON cannot hold (a date, a numeric key)
-        now = None
+    if written is None or written == _content_digest(tree):
+        return tree
     # a run written while the digest was of the file's bytes (2026-12-21, within one
     # session's commits) matches by those
-    unchanged = written in (now, hashlib.sha256(file.read_bytes()).hexdigest())
-    if written is not None and not unchanged:
+    if written != hashlib.sha256(file.read_bytes()).hexdigest():
         raise RunError(
             f"{str(file)!r} has changed since the run wrote it (its content's sha256 is "
             f"not the {CONFIG_DIGEST} of run.json), so it no longer says what the run ran "
@@ -895,6 +893,15 @@ def run_config_tree(path, doc: dict) -> dict:
             "command takes one"
         )
     return tree
+
+
+def _content_digest(tree: dict) -> str | None:
+    """`config_digest` of a tree read back from a file, or None for a hand edit that
+    JSON cannot hold (a date, a numeric key): that is no tree the package wrote."""
+    try:
+        return config_digest(tree)
+    except (TypeError, ValueError):
+        return None
 
 
 def new_run_doc(identity: dict, info: dict | None, **entries) -> dict:

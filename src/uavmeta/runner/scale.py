@@ -187,8 +187,7 @@ def check_memory(
     """The estimate of `estimate_memory` (of training, or with `evaluation` of
     evaluating), or `MemoryRefusal` with a one-line message (estimate, available, what
     to lower: `seeds_name` and `episodes_name`, each None where the command cannot lower
-    it)
-    when it, plus `RUN_ALLOWANCE`, exceeds `MEMORY_HEADROOM` of `available_memory`."""
+    it) when it, plus `RUN_ALLOWANCE`, exceeds `MEMORY_HEADROOM` of `available_memory`."""
     need = estimate_memory(cfg, n_seeds, episodes, algo, evaluation)
     have = available_memory()
     if have and need + RUN_ALLOWANCE > MEMORY_HEADROOM * have:
