@@ -57,13 +57,13 @@ def _expand_home(argv: list[str], path_options) -> list[str]:
     absolute, named the home folder."""
     out, expand_next = [], False
     for i, arg in enumerate(argv):
-        if arg == "--" and not expand_next:  # the rest are arguments, not options
-            return out + argv[i:]
-        option, eq, value = arg.partition("=")
         if expand_next:
             out.append(os.path.expanduser(arg))
             expand_next = False
             continue
+        if arg == "--":  # the rest are arguments, not options
+            return out + argv[i:]
+        option, eq, value = arg.partition("=")
         if eq and option in path_options:
             arg = f"{option}={os.path.expanduser(value)}"
         expand_next = arg in path_options

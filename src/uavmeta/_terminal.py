@@ -24,28 +24,27 @@ LOG_INTERVAL_S = 30.0
 _GONE = (BrokenPipeError, ValueError)  # the reader went away; the stream was closed
 
 
-class _Guarded:
-    """A text stream for tqdm in a log that drops what cannot be written (a progress bar
-    is no reason to stop the work; the command line guards its streams itself,
-    `uavmeta._entry`, this covers the Python API) and, with `lines`, turns each in-place
-    redraw into a line of its own."""
+class _Lines:
+    """A text stream for tqdm in a log: each in-place redraw becomes a line of its own,
+    and what cannot be written is dropped (a progress bar is no reason to stop the work;
+    the command line guards its streams itself, `uavmeta._entry`, this covers the Python
+    API)."""
 
-    def __init__(self, stream, lines: bool) -> None:
-        self._stream, self._lines = stream, lines
+    def __init__(self, stream) -> None:
+        self._stream = stream
         self.encoding = getattr(stream, "encoding", "utf-8")
 
     def write(self, text: str) -> None:
-        if self._lines:
-            text = text.replace("\r", "").rstrip()
-            text = text + "\n" if text else ""
-        with contextlib.suppress(*_GONE):
-            self._stream.write(text)
+        line = text.replace("\r", "").rstrip()
+        if line:
+            with contextlib.suppress(*_GONE):
+                self._stream.write(line + "\n")
 
     def flush(self) -> None:
         with contextlib.suppress(*_GONE):
             self._stream.flush()
 
-    def __getattr__(self, name: str) -> Any:  # fileno, isatty: tqdm sizes the bar by them
+    def __getattr__(self, name: str) -> Any:  # fileno, isatty, ...
         return getattr(self._stream, name)
 
 
@@ -66,8 +65,7 @@ def progress_bar(iterable=None, **kwargs: Any):
     # sizes a bar to the terminal only when its file is sys.stderr itself
     if sys.stderr.isatty() or "ipykernel" in sys.modules:
         return tqdm(iterable, file=sys.stderr, **kwargs)
-    file = _Guarded(sys.stderr, lines=True)
-    return tqdm(iterable, file=file, mininterval=LOG_INTERVAL_S, **kwargs)
+    return tqdm(iterable, file=_Lines(sys.stderr), mininterval=LOG_INTERVAL_S, **kwargs)
 
 
 def table_console():
