@@ -824,3 +824,19 @@ def test_the_convergence_summary_compares_each_pair_the_way_round_its_claim_read
     vdrl = summary["algorithms"]["vdrl"]
     assert vdrl["final_G"]["mean"] == pytest.approx(0.6)
     assert vdrl["G_over_oracle"]["mean"] == pytest.approx(0.75)
+
+
+def test_quick_compile_flags_are_set_before_the_memory_check_starts_xla(tmp_path, monkeypatch):
+    # `--seeds` runs a memory estimate, whose shapes start XLA: set after it, --quick's
+    # flags were silently ignored (XLA reads them once)
+    import uavmeta.cli.reproduce as command
+
+    order = []
+    monkeypatch.setattr(command, "fast_compile", lambda: order.append("flags"))
+    monkeypatch.setattr(command, "_check_seeds_fit", lambda seeds, quick: order.append("memory"))
+    (tmp_path / "file").write_text("")  # --out refused next: nothing is computed
+    res = CliRunner().invoke(
+        app,
+        ["reproduce", "convergence", "--quick", "--seeds", "2", "--out", str(tmp_path / "file")],
+    )
+    assert res.exit_code == 2 and order == ["flags", "memory"], (order, res.output)

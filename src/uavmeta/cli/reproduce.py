@@ -67,11 +67,11 @@ def reproduce_cmd(
         fail(f"--out: {out!r} is empty; name a folder")
     if resume and not Path(out).exists():  # a mistyped folder would start the whole budget
         fail(f"--out: {out!r} does not exist; nothing to resume")
+    if quick:  # before anything starts XLA, the memory check's shapes included
+        fast_compile()
     if seeds is not None:
         _check_seeds_fit(seeds, quick)
     out = output_path(Path(out), "dir", "--out", force=True)  # a folder that is added to
-    if quick:
-        fast_compile()
     from uavmeta.reproduce import BUDGETS, PartError, reproduce
     from uavmeta.runner.jobs import NonFiniteError, RunError
 
