@@ -224,7 +224,7 @@ def test_the_part_check_still_names_a_config_field(tmp_path, tiny_run):
     assert "(train.iterations differs: 20 then, 30 now)" in str(err.value)  # both values
 
 
-def test_a_part_whose_config_was_edited_is_refused_as_unreadable(tmp_path, tiny_run):
+def test_a_part_whose_config_was_edited_is_refused_naming_the_edit(tmp_path, tiny_run):
     # The figure would otherwise be drawn from a run that config.yaml misdescribes.
     import shutil
 
@@ -235,8 +235,9 @@ def test_a_part_whose_config_was_edited_is_refused_as_unreadable(tmp_path, tiny_
     config.write_text(text.replace("speed: 30.0\n", "speed: 20.0\n", 1))
     assert config.read_text() != text
     before = _files(out)
-    with pytest.raises(PartError, match=r"vdrl-N2: unreadable part \(.*has changed since"):
+    with pytest.raises(PartError, match=r"part vdrl-N2 cannot be used: .*has changed since") as err:
         reproduce(["value-decomposition"], out, budget=TINY, progress=False)
+    assert "unreadable" not in str(err.value)  # the part is readable: it was edited
     assert _files(out) == before
 
 

@@ -96,16 +96,21 @@ class Store:
         """``missing``, ``complete`` or ``incomplete`` for a run-directory part; PartError
         if it was made with another config or identity."""
         from uavmeta.runner.checkpoints import config_differences, differ_phrase
-        from uavmeta.runner.jobs import in_use, run_config_tree
+        from uavmeta.runner.jobs import RunError, in_use, run_config_tree
 
         path = self.path(name)
         if not path.exists():
             return "missing"
         try:
             doc = json.loads((path / "run.json").read_text())
-            stored = run_config_tree(path, doc)
-        except (OSError, ValueError) as err:  # RunError is a ValueError
+        except (OSError, ValueError) as err:
             raise PartError(f"{path}: unreadable part ({err}); delete it to recompute") from None
+        try:
+            stored = run_config_tree(path, doc)
+        except RunError as err:  # an edited or damaged config.yaml: its message says which
+            raise PartError(
+                f"part {name} cannot be used: {err}; or delete the part to recompute"
+            ) from None
         stored = {k: v for k, v in stored.items() if k != "run"}
         current = _config_doc(cfg)
         diff = config_differences(stored, current)
