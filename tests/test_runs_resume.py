@@ -675,6 +675,56 @@ def test_a_run_directory_in_use_is_neither_replaced_nor_resumed_by_another_proce
     assert not _in_use_elsewhere(out)  # ... until it lets go
 
 
+def test_replacers_racing_for_one_run_directory_leave_one_run_and_clear_refusals(tmp_path):
+    """Three processes replace (--force) one run directory at the same moment. Before,
+    each checked that nobody held it and then deleted it, so the losers met a
+    half-deleted tree: OSError, FileNotFoundError, or the refusal that the folder "holds
+    files but no run.json". Now exactly one wins, whole, and the others are refused as
+    the folder being in use or created meanwhile."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "run.json").write_text("{}")
+    for i in range(3000):  # a long delete, as a big --tensorboard folder inside makes
+        (out / f"event{i}").write_text("")
+    go = tmp_path / "go"
+    code = (
+        "import os, pathlib, sys, time\n"
+        "from uavmeta.runner.jobs import RunError, create_run_dir\n"
+        "print('ready', flush=True)\n"
+        f"while not os.path.exists({str(go)!r}): time.sleep(0.001)\n"
+        "try:\n"
+        f"    create_run_dir({str(out)!r}, {{'run.json': sys.argv[1].encode()}}, force=True)\n"
+        "    print('won')\n"
+        "except RunError as err:\n"
+        "    print('refused', err)\n"
+    )
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", code, f'{{"writer": {i}}}'],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(3)
+    ]
+    for p in procs:
+        assert p.stdout.readline().strip() == "ready"
+    go.touch()
+    results = [p.communicate(timeout=120) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [err for _, err in results]  # no traceback
+    lines = [res.strip() for res, _ in results]
+    winners = [i for i, line in enumerate(lines) if line == "won"]
+    assert len(winners) == 1, lines
+    for line in lines:
+        assert line == "won" or (
+            "in use by another uavmeta process" in line
+            or "by another uavmeta process just now" in line
+        ), line
+    assert sorted(p.name for p in out.iterdir()) == [".lock", "run.json"]
+    assert json.loads((out / "run.json").read_text()) == {"writer": winners[0]}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["go", "run"]  # no temporaries
+
+
 def _in_use_elsewhere(out: Path) -> bool:
     """Whether another process finds run directory `out` in use (a fresh interpreter)."""
     code = f"from uavmeta.runner.jobs import in_use; print(in_use({str(out)!r}))"

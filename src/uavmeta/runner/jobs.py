@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import fcntl
 import hashlib
 import json
@@ -236,11 +237,16 @@ def in_use(out) -> bool:
 def _take_lock(out: Path) -> tuple[int, int]:
     """Lock run directory `out` for this process (re-entrant); RunError when another
     process holds it. Returns the lock's key in `_HELD_LOCKS`."""
+    return _take_lock_anew(out)[0]
+
+
+def _take_lock_anew(out: Path) -> tuple[tuple[int, int], bool]:
+    """`_take_lock`, and whether this call took the lock (False: it was held already)."""
     fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT, umask_mode("file"))
     key = _lock_key(fd)
     if key in _HELD_LOCKS:
         os.close(fd)
-        return key
+        return key, False
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -250,7 +256,7 @@ def _take_lock(out: Path) -> tuple[int, int]:
             "or name another folder"
         ) from None
     _HELD_LOCKS[key] = fd
-    return key
+    return key, True
 
 
 @contextlib.contextmanager
@@ -290,8 +296,8 @@ def release_run_dir(out) -> None:
 def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
     """Create the directory `out` holding `files` atomically: a temporary sibling renamed
     into place. An existing `out` is replaced only when `force`, and only a run directory
-    (`replace_refusal`); `RunError` otherwise, before anything is written. Modes follow
-    the user's umask."""
+    (`replace_refusal`); `RunError` otherwise, before anything is written, and also when
+    another process takes or creates `out` meanwhile. Modes follow the user's umask."""
     out = Path(out)
     check_replaceable(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -302,21 +308,69 @@ def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
             write_bytes_atomic(data, tmp / name)  # fsynced, with the umask's mode
         tmp.chmod(umask_mode("dir"))
         lock = _take_lock(tmp)  # held from the first moment the run directory exists
-        if out.exists():
+        if out.is_dir() and not out.is_symlink():
             if not force:
                 raise RunError(f"--out: {str(out)!r} exists; pass --force to replace it")
-            if out.is_dir():
-                check_replaceable(out, force)  # again: another process may have started
-                shutil.rmtree(out)
-            else:
+            _replace_run_dir(out, tmp)
+        else:
+            if out.exists() or out.is_symlink():
+                if not force:
+                    raise RunError(f"--out: {str(out)!r} exists; pass --force to replace it")
                 out.unlink()
-        os.replace(tmp, out)
+            _rename_into_place(tmp, out)
     except BaseException:
         if lock is not None:
             _release(lock)
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     fsync_folder(out.parent)  # the run directory's rename survives a power cut
+
+
+def _replace_run_dir(out: Path, new: Path) -> None:
+    """Put directory `new` where the run directory `out` is, holding `out`'s lock all the
+    while: a second process replacing or resuming `out` at the same moment is refused
+    as "in use" (RunError), and none sees a half-deleted run. The old tree is moved
+    aside (one rename) before it is deleted, so `out` is missing only between two
+    renames."""
+    try:
+        old_lock, taken = _take_lock_anew(out)
+    except FileNotFoundError:  # another process moved it away between our looks
+        raise _taken_meanwhile(out) from None
+    try:
+        if why := replace_refusal(out):  # again, now that nobody else can start in it
+            raise RunError(f"--out: {str(out)!r} {why}")
+        trash = Path(
+            tempfile.mkdtemp(prefix=temp_prefix(out.name), suffix=".old.tmp", dir=out.parent)
+        )
+        os.rename(out, trash)  # onto the empty folder mkdtemp made: atomic on POSIX
+        try:
+            _rename_into_place(new, out)
+        except BaseException:
+            with contextlib.suppress(OSError):  # the old run back, unless out is taken
+                os.rename(trash, out)
+            raise
+    finally:
+        if taken:
+            _release(old_lock)
+    shutil.rmtree(trash, ignore_errors=True)  # the new run is in place whatever is left
+
+
+def _rename_into_place(tmp: Path, out: Path) -> None:
+    """Rename directory `tmp` to the missing `out`; RunError when another process has
+    created `out` meanwhile (the rename would replace its files)."""
+    try:
+        os.rename(tmp, out)
+    except OSError as err:
+        if err.errno in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR, errno.EISDIR):
+            raise _taken_meanwhile(out) from None
+        raise
+
+
+def _taken_meanwhile(out: Path) -> RunError:
+    return RunError(
+        f"--out: {str(out)!r} was created or replaced by another uavmeta process just now; "
+        "name another folder, or wait for that run to end"
+    )
 
 
 def with_article(kind: str) -> str:
