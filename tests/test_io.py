@@ -199,6 +199,18 @@ def test_a_progress_bar_in_a_log_writes_whole_lines(capsys):
     assert lines[0].startswith("train vdrl:   0%") and "3/3" in lines[-1], lines
 
 
+def test_a_progress_bar_in_a_log_is_not_redrawn_sooner_than_its_interval():
+    # tqdm's monitor thread redraws a bar that has not been drawn for `maxinterval`
+    # (10 s by default), so a log got a line every 10-20 s, not every 30 (trial 31)
+    from uavmeta._terminal import LOG_INTERVAL_S, progress_bar
+
+    bar = progress_bar(total=3)
+    try:
+        assert bar.mininterval == LOG_INTERVAL_S and bar.maxinterval >= LOG_INTERVAL_S
+    finally:
+        bar.close()
+
+
 def test_a_table_printed_to_a_pipe_keeps_its_words_whole(capsys):
     # rich gave a file or pipe 80 columns: adapt-compare's table split
     # "convergence_iteration" and "20.0" across lines (trial 28)

@@ -65,7 +65,14 @@ def progress_bar(iterable=None, **kwargs: Any):
     # sizes a bar to the terminal only when its file is sys.stderr itself
     if sys.stderr.isatty() or "ipykernel" in sys.modules:
         return tqdm(iterable, file=sys.stderr, **kwargs)
-    return tqdm(iterable, file=_Lines(sys.stderr), mininterval=LOG_INTERVAL_S, **kwargs)
+    # maxinterval too: tqdm's monitor thread would otherwise force a line every 10 s
+    return tqdm(
+        iterable,
+        file=_Lines(sys.stderr),
+        mininterval=LOG_INTERVAL_S,
+        maxinterval=LOG_INTERVAL_S,
+        **kwargs,
+    )
 
 
 def table_console():
