@@ -622,6 +622,40 @@ def _counting_job(chunk: int, total: int, on_chunk=None):
     )
 
 
+def test_run_json_says_running_and_its_checkpoint_while_a_resumed_run_goes_on(tmp_path):
+    """Polled while a resumed run goes on, run.json said what the last session left
+    (``failed`` with its error, an old iteration), and after a SIGKILL it named an
+    iteration older than the checkpoint. Now it says ``running`` from the resume on,
+    follows each checkpoint, and the completed run keeps no ``error``."""
+    from uavmeta.runner.jobs import create_run_dir, new_run_doc, run_job
+
+    class Failure(Exception):
+        pass
+
+    def fail_at_six(metrics, i0):
+        if i0 == 6:
+            raise Failure("a full disk")
+
+    seen = []
+
+    def poll(metrics, i0):  # after chunk i0 has run, before its checkpoint
+        doc = json.loads((out / "run.json").read_text())
+        seen.append((i0, doc["status"], doc.get("iteration"), "error" in doc))
+
+    out = tmp_path / "run"
+    job = _counting_job(3, 12, on_chunk=fail_at_six)
+    doc = new_run_doc(job.identity, None, algo="vdrl", seeds=[0])
+    create_run_dir(out, {"run.json": json.dumps(doc).encode()}, force=False)
+    with pytest.raises(Failure):
+        run_job(job, out, doc, resume=False, progress=False)
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["status"] == "failed" and doc["iteration"] == 6 and "error" in doc
+    final = run_job(_counting_job(3, 12, on_chunk=poll), out, doc, resume=True, progress=False)
+    assert seen == [(6, "running", 6, False), (9, "running", 9, False)]
+    assert final["status"] == "complete" and "error" not in final
+    assert final["rows"] == list(range(12))
+
+
 def test_a_resume_with_another_chunk_length_labels_every_row_right(tmp_path):
     """The first chunk of a run resumed with another ``run.chunk_iterations`` starts off
     the grid of the new length; it must stop at the grid, not run a whole chunk."""
@@ -941,6 +975,37 @@ def test_tensorboard_resume_logs_every_step_once_and_ignores_a_cut_record(tmp_pa
     assert not (tmp_path / "never").exists()
     TensorBoardLog(tmp_path / "never").close()  # no scalar, no file
     assert not (tmp_path / "never").exists()
+
+
+def test_tensorboard_resume_reads_back_only_the_sessions_it_needs(tmp_path, monkeypatch):
+    """A resume read every event file of the run into lists (seconds and hundreds of MB
+    after a long run) to learn its last steps; it now reads from the newest file back,
+    only as far as the first step it logs, and keeps one step per tag."""
+    import os
+
+    from uavmeta.runner import tensorboard
+    from uavmeta.runner.tensorboard import TensorBoardLog, read_scalars
+
+    def rows(first, last):
+        it = np.arange(first, last + 1)
+        return pd.DataFrame({"seed": 0, "iteration": it, "G": it * 1.0, "v0": it * 2.0})
+
+    tb = tmp_path / "tb"
+    for n, (first, last) in enumerate([(1, 100), (101, 150), (151, 180)]):
+        with TensorBoardLog(tb, resume=n > 0) as log:  # sessions stopped at a checkpoint
+            log.log_table(rows(first, last))
+        for f in tb.iterdir():  # file times a second apart, oldest session first
+            if f.stat().st_mtime_ns > 10**9 * (1_700_000_000 + n):
+                os.utime(f, ns=(10**9 * (1_700_000_000 + n),) * 2)
+    read = []
+    scalars = tensorboard._scalars
+    monkeypatch.setattr(tensorboard, "_scalars", lambda f: read.append(f) or scalars(f))
+    with TensorBoardLog(tb, resume=True) as log:  # killed at 180, resumed from 140
+        log.log_table(rows(141, 200))
+    assert len(read) == 2  # the sessions of steps 151-180 and 101-150, not 1-100
+    monkeypatch.undo()
+    g = read_scalars(tb)
+    assert sorted(s for s, _ in g["G"]) == list(range(1, 201)) == sorted(s for s, _ in g["v0"])
 
 
 def test_a_curve_with_nan_never_counts_as_converged():

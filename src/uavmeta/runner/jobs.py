@@ -723,14 +723,15 @@ def run_job(
         metrics = concat_metrics(chunks_done, job.metrics_axis)
         save_checkpoint(ckpt_path, header, host["state"], metrics)
         saved["iteration"] = iteration
+        # run.json follows the checkpoint, so that after a SIGKILL it names the iteration
+        # --resume starts from, and the time spent up to it
+        write_json_atomic(_running_doc(doc, iteration, t_start), out / "run.json")
 
     def on_stop(signum: int) -> None:
         it = job.iteration(host["state"]) if host["state"] is not None else 0
         checkpoint(it)
-        spent = float(doc.get("wall_s_before_resume", 0.0)) + time.perf_counter() - t_start
         write_json_atomic(
-            {**doc, "status": "interrupted", "iteration": it, "wall_s_before_resume": spent},
-            out / "run.json",
+            {**_running_doc(doc, it, t_start), "status": "interrupted"}, out / "run.json"
         )
         if bar is not None:
             bar.close()
@@ -758,6 +759,9 @@ def run_job(
         _failure_marked(doc, out, saved, hint),
         ChunkRunner(on_stop) as runner,
     ):
+        if resume:  # no longer interrupted or failed while it runs again
+            doc = {k: v for k, v in doc.items() if k != "error"}
+            write_json_atomic(_running_doc(doc, start, None), out / "run.json")
         status = _status_line(progress, job.desc)
         if host["state"] is None:
             # One compiled program, not one per eager op: a run's setup would otherwise
@@ -820,6 +824,17 @@ def run_job(
         final.pop("wall_s_before_resume", None)
         runner.call(write_json_atomic, final, out / "run.json")
     return final
+
+
+def _running_doc(doc: dict, iteration: int, t_start: float | None) -> dict:
+    """run.json of a run going on from `doc` (its document when this session started):
+    ``status: running`` at checkpoint `iteration`, with ``wall_s_before_resume`` the wall
+    time of the earlier sessions plus this one's since `t_start` (`time.perf_counter`;
+    None: none yet)."""
+    spent = float(doc.get("wall_s_before_resume", 0.0))
+    if t_start is not None:
+        spent += time.perf_counter() - t_start
+    return {**doc, "status": "running", "iteration": iteration, "wall_s_before_resume": spent}
 
 
 def _kept(state):

@@ -13,7 +13,9 @@ a live view of the same numbers, written as each chunk finishes. Two ways in:
 
 With ``resume=True`` a step already in the event files under the directory is not
 written again, so a run resumed after a hard kill (whose last chunks ran, and were
-logged, after its last checkpoint) logs every step once. tensorboardX writes the files
+logged, after its last checkpoint) logs every step once. To learn which steps those are
+it reads the event files from the newest back, only as far as the first step it is
+about to log: the earlier sessions of a long run are not read again. tensorboardX writes the files
 (no TensorFlow or PyTorch needed); view them with ``tensorboard --logdir DIR``.
 """
 
@@ -30,7 +32,7 @@ from tensorboardX.event_file_writer import EventsWriter
 from tensorboardX.proto import event_pb2
 from tensorboardX.summary import scalar
 
-__all__ = ["INDEX_COLUMNS", "TensorBoardLog", "read_scalars"]
+__all__ = ["INDEX_COLUMNS", "TensorBoardLog", "last_steps", "read_scalars"]
 
 # Columns of a metrics table that say which row it is, not what was measured.
 INDEX_COLUMNS = ("seed", "task", "iteration", "meta_iteration", "task_fingerprint")
@@ -43,21 +45,18 @@ class TensorBoardLog:
     context manager). Metrics named in `skip` are not logged. The event file is created
     at the first scalar, so a command refused before its first chunk leaves no trace.
     `resume`: skip the (tag, step) pairs at or below each tag's last step already logged
-    under ``logdir``.
+    under ``logdir`` (`last_steps`, read at the first scalar).
     """
 
     def __init__(self, logdir, skip: tuple[str, ...] = ("nonfinite",), resume: bool = False):
         self.logdir = Path(logdir)
         self.skip = skip
         self.writer = None
-        self.logged_through: dict[str, int] = {}
-        if resume and self.logdir.is_dir():
-            self.logged_through = {
-                tag: max(step for step, _ in points)
-                for tag, points in read_scalars(self.logdir).items()
-            }
+        self.logged_through: dict[str, int] | None = None if resume else {}
 
     def _add(self, tag: str, value: float, step: int) -> None:
+        if self.logged_through is None:  # the first step of a resumed run: what precedes
+            self.logged_through = last_steps(self.logdir, since=step)
         if not np.isfinite(value) or step <= self.logged_through.get(tag, 0):
             return
         if self.writer is None:
@@ -128,17 +127,47 @@ def read_scalars(logdir) -> dict[str, list[tuple[int, float]]]:
     TensorBoard ignores it.
     """
     out: dict[str, list[tuple[int, float]]] = {}
-    for f in sorted(Path(logdir).rglob("events.out.tfevents.*")):
-        data = f.read_bytes()
-        pos = 0
-        while pos + 12 <= len(data):
-            (length,) = struct.unpack("<Q", data[pos : pos + 8])
-            if pos + 12 + length + 4 > len(data):
-                break
-            payload = data[pos + 12 : pos + 12 + length]
-            pos += 12 + length + 4
-            event = event_pb2.Event()
-            event.ParseFromString(payload)
-            for value in event.summary.value:
-                out.setdefault(value.tag, []).append((int(event.step), float(value.simple_value)))
+    for f in sorted(Path(logdir).rglob(EVENT_FILES)):
+        for tag, step, value in _scalars(f):
+            out.setdefault(tag, []).append((step, value))
     return out
+
+
+def last_steps(logdir, since: int) -> dict[str, int]:
+    """tag -> the last step logged under `logdir`, for a run resumed at step `since`.
+
+    Each session of a run writes its own event file, and logs only steps after those of
+    the sessions before it. The files are read from the most recently written back, and
+    the reading stops after the first file that starts at or before `since`: every
+    older file holds only steps before it, which the resumed run does not log again.
+    Memory: one entry per tag."""
+    files = [(f.stat().st_mtime_ns, f) for f in Path(logdir).rglob(EVENT_FILES)]
+    last: dict[str, int] = {}
+    for _, f in sorted(files, reverse=True):
+        first = None
+        for tag, step, _ in _scalars(f):
+            first = step if first is None else min(first, step)
+            last[tag] = max(last.get(tag, step), step)
+        if first is not None and first <= since:
+            break
+    return last
+
+
+EVENT_FILES = "events.out.tfevents.*"
+
+
+def _scalars(file: Path):
+    """(tag, step, value) of every scalar in one event file, in write order; a record
+    cut short at the end is ignored."""
+    data = file.read_bytes()
+    pos = 0
+    while pos + 12 <= len(data):
+        (length,) = struct.unpack("<Q", data[pos : pos + 8])
+        if pos + 12 + length + 4 > len(data):
+            break
+        payload = data[pos + 12 : pos + 12 + length]
+        pos += 12 + length + 4
+        event = event_pb2.Event()
+        event.ParseFromString(payload)
+        for value in event.summary.value:
+            yield value.tag, int(event.step), float(value.simple_value)
