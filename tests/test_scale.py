@@ -22,6 +22,7 @@ from uavmeta.runner.scale import (
     check_memory,
     estimate_memory,
     memory_parts,
+    metrics_row_bytes,
     plot_scale,
     scale_points,
 )
@@ -59,8 +60,30 @@ def test_estimate_counts_the_arrays_training_builds(mode):
     assert estimate_memory(cfg, 3, 5) == sum(parts.values())
     # linear in seeds; heuristics hold no networks
     assert estimate_memory(cfg, 6, 5) == 2 * estimate_memory(cfg, 3, 5)
+    assert parts["metrics"] == 3 * cfg.train.iterations * metrics_row_bytes(n)
     greedy = memory_parts(cfg, 3, 5, algo="greedy")
     assert greedy["networks"] == greedy["credit"] == greedy["activations"] == 0
+    assert greedy["metrics"] == parts["metrics"]  # a heuristic's run records them too
+
+
+def test_a_run_whose_metrics_would_not_fit_is_refused_naming_iterations(tmp_path, monkeypatch):
+    """A run keeps its metrics until it ends, then builds its table from them: 10^7
+    iterations of 10 seeds passed the check (it counted one iteration's arrays) and
+    would have run out of memory after all its training, and on every --resume (trial
+    31)."""
+    from uavmeta.runner import scale
+
+    monkeypatch.setattr(scale, "available_memory", lambda: 16 * 2**30)
+    res = CliRunner().invoke(
+        app, ["train", "--seeds", 10, "--iterations", 10**7, "--out", tmp_path / "run"]
+    )
+    assert res.exit_code == 2 and not (tmp_path / "run").exists(), res.output
+    assert "for the metrics of its 10000000 iterations, held until it ends" in res.stderr
+    assert res.stderr.rstrip().endswith("use fewer --seeds or --iterations"), res.stderr
+    cfg = load_config("paper", ["train.iterations=2000"])
+    assert check_memory(cfg, 10) < 2**30  # the paper's runs are far from it
+    rows = 10 * 60_000  # trial 31: a peak of 843 MB, 461 MB of it before the metrics grew
+    assert 0.9 * (843 - 461) * 2**20 / rows < metrics_row_bytes(5) < 1.5 * 843 * 2**20 / rows
 
 
 def test_available_memory_is_positive_and_below_physical():
@@ -104,7 +127,9 @@ def test_the_check_keeps_a_tenth_of_the_memory_free(monkeypatch):
     with pytest.raises(MemoryRefusal, match=r"use fewer seeds \(the grid's seeds:\) or"):
         check_memory(cfg, 100, seeds_name="seeds (the grid's seeds:)")
     with pytest.raises(MemoryRefusal, match=r"use fewer --seeds \(the budget's\)$"):
-        check_memory(cfg, 100, seeds_name="--seeds (the budget's)", episodes_name=None)
+        check_memory(
+            cfg, 100, seeds_name="--seeds (the budget's)", episodes_name=None, iterations_name=None
+        )
     monkeypatch.setattr(scale, "available_memory", lambda: int(run / 0.85))
     assert check_memory(cfg, 100) == need
     monkeypatch.setattr(scale, "available_memory", lambda: 0)  # unknown: no refusal
@@ -121,6 +146,7 @@ def test_an_evaluation_counts_its_episodes_and_no_update(tmp_path, monkeypatch):
         assert evaluation[part] == train[part] > 0
     assert evaluation["networks"] == train["networks"] // 8  # the parameters, once
     assert evaluation["activations"] == evaluation["credit"] == 0 < train["credit"]
+    assert evaluation["metrics"] == 0 < train["metrics"]
     res = CliRunner().invoke(
         app,
         ["train", "--algo", "vdrl", "--seeds", 2, "--set", "train.iterations=2", "--quiet",

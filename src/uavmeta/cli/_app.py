@@ -241,12 +241,13 @@ def check_fits(
     seeds_name: str | None = "--seeds",
     episodes_name: str | None = "train.episodes_per_iteration",
     eval_episodes: int | None = None,
+    iterations_name: str | None = "--iterations",
 ) -> None:
     """`uavmeta.runner.scale.check_memory` for a command: `fail` (exit 2) with its
     one-line refusal when `n_seeds` runs of `cfg` trained at once (or, with
     `eval_episodes`, evaluated on that many episodes each) would not fit. The refusal
-    names `seeds_name` and `episodes_name` (None: a command that cannot set that
-    number). Call it before the output path is made."""
+    names `seeds_name`, `episodes_name` and `iterations_name` (None: a command that
+    cannot set that number). Call it before the output path is made."""
     from uavmeta.runner.scale import MemoryRefusal, check_memory
 
     try:
@@ -258,6 +259,7 @@ def check_fits(
             seeds_name=seeds_name,
             episodes_name=episodes_name,
             evaluation=eval_episodes is not None,
+            iterations_name=iterations_name,
         )
     except MemoryRefusal as err:
         fail(str(err))

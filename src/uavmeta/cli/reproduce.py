@@ -116,5 +116,8 @@ def _check_seeds_fit(seeds: int, quick: bool) -> None:
 
     budget = BUDGETS["quick" if quick else "full"]
     n = max(budget.main_drones, *budget.sweep_drones)
-    cfg = load_config("paper", [*budget.world, f"world.n_drones={n}"])
-    check_fits(cfg, seeds, episodes_name=None)  # reproduce sets no episodes
+    longest = max(budget.iterations, budget.adapt_iterations)
+    cfg = load_config(
+        "paper", [*budget.world, f"world.n_drones={n}", f"train.iterations={longest}"]
+    )
+    check_fits(cfg, seeds, episodes_name=None, iterations_name=None)  # the budget sets them

@@ -150,6 +150,7 @@ def _check_sweep_memory(cells, grid_file) -> None:
             len(largest.seeds),
             algo=largest.algo,
             seeds_name="seeds (the grid's seeds:)",
+            iterations_name="train.iterations",
         )
     except MemoryRefusal as err:
         fail(f"{grid_file}: cell {largest.label()}: {err}")

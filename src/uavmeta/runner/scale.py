@@ -30,12 +30,14 @@ __all__ = [
     "BIG_WORLD",
     "MEMORY_HEADROOM",
     "RUN_ALLOWANCE",
+    "TABLE_COPIES",
     "MemoryRefusal",
     "available_memory",
     "bench_scale",
     "check_memory",
     "estimate_memory",
     "memory_parts",
+    "metrics_row_bytes",
     "plot_scale",
     "scale_points",
 ]
@@ -66,12 +68,13 @@ def memory_parts(
     last chunk's state for a checkpoint or a stop while the next chunk computes its own,
     and the gradient and the update), ``activations`` (each hidden layer's
     output over the experience, kept for the backward pass, and its gradient: 2 x 4 E N K
-    sum(hidden) per network, plus the actor's logits 3 x 4 E N K L) and ``credit`` (the
+    sum(hidden) per network, plus the actor's logits 3 x 4 E N K L), ``credit`` (the
     wall-time credit's comparison of every decision with every flight, 9 E (N K)^2 bytes:
-    a bool and two float32). Heuristics have no learner terms. `algo` defaults to the
-    config's ``algo.name``. With `evaluation` (`uavmeta evaluate`: `episodes` episodes per
-    seed rolled out once, no update) the networks count once and the update's
-    activations and credit not at all."""
+    a bool and two float32) and ``metrics`` (the run's metrics, held until it ends:
+    ``train.iterations`` x `metrics_row_bytes`). Heuristics have no learner terms.
+    `algo` defaults to the config's ``algo.name``. With `evaluation` (`uavmeta
+    evaluate`: `episodes` episodes per seed rolled out once, no update) the networks
+    count once and the update's activations, credit and metrics not at all."""
     from uavmeta.algos.networks import net_spec
     from uavmeta.algos.train import configured_algorithm, episode_batch, resolve_config, seed_env
 
@@ -100,8 +103,26 @@ def memory_parts(
         "networks": 8 * _nbytes(params) if learns else (_nbytes(params) if evaluation else 0),
         "activations": (2 * 4 * ek * hidden + 3 * 4 * ek * loc) if learns else 0,
         "credit": 9 * n_ep * (n * k) ** 2 if learns else 0,
+        "metrics": 0 if evaluation else int(cfg.train.iterations) * metrics_row_bytes(n),
     }
     return {name: int(v) * int(n_seeds) for name, v in parts.items()}
+
+
+TABLE_COPIES = 4.5
+"""Peak memory of a run's last step (the metrics table, its parquet bytes, the summary
+and the learning curve) in sizes of the float64 table: measured 3.8-4.2 over 10^6 rows
+with N = 5 and N = 20 (2026-12-21)."""
+
+
+def metrics_row_bytes(n_drones: int) -> int:
+    """Bytes a run holds for the metrics of one seed and iteration by its end: the m = 7
+    + 2 N values (G, v0, the two losses, entropy, gradient norm, the non-finite bits,
+    each drone's service and value) as float32 twice (the chunks so far and their
+    concatenation for a checkpoint), then the table of m + 2 float64 columns
+    `TABLE_COPIES` times. About 820 B for N = 5; trial runs of 10 seeds x 60,000
+    iterations peaked at 700-770 B per row."""
+    m = 7 + 2 * int(n_drones)
+    return int(2 * 4 * m + TABLE_COPIES * 8 * (m + 2))
 
 
 def estimate_memory(
@@ -183,12 +204,15 @@ def check_memory(
     seeds_name: str | None = "--seeds",
     episodes_name: str | None = "train.episodes_per_iteration",
     evaluation: bool = False,
+    iterations_name: str | None = "--iterations",
 ) -> int:
     """The estimate of `estimate_memory` (of training, or with `evaluation` of
     evaluating), or `MemoryRefusal` with a one-line message (estimate, available, what
-    to lower: `seeds_name` and `episodes_name`, each None where the command cannot lower
-    it) when it, plus `RUN_ALLOWANCE`, exceeds `MEMORY_HEADROOM` of `available_memory`."""
-    need = estimate_memory(cfg, n_seeds, episodes, algo, evaluation)
+    to lower: `seeds_name`, `episodes_name` and, where the metrics are most of it,
+    `iterations_name`, each None where the command cannot lower it) when it, plus
+    `RUN_ALLOWANCE`, exceeds `MEMORY_HEADROOM` of `available_memory`."""
+    parts = memory_parts(cfg, n_seeds, episodes, algo, evaluation)
+    need = int(sum(parts.values()))
     have = available_memory()
     if have and need + RUN_ALLOWANCE > MEMORY_HEADROOM * have:
         n_ep = episodes if episodes is not None else cfg.train.episodes_per_iteration
@@ -196,11 +220,19 @@ def check_memory(
         what = f"{name} on {n_seeds} seed(s) x {n_ep} episode(s) per iteration"
         if evaluation:
             what = f"evaluating {name} on {n_seeds} seed(s) x {n_ep} episode(s) each"
-        lower = " or ".join(name for name in (seeds_name, episodes_name) if name)
+        names = (seeds_name, episodes_name)
+        metrics = ""
+        if parts["metrics"] > need / 2:
+            names = (seeds_name, iterations_name)
+            metrics = (
+                f", of which {_gib(parts['metrics'])} for the metrics of its "
+                f"{cfg.train.iterations} iterations, held until it ends"
+            )
+        lower = " or ".join(name for name in names if name)
         raise MemoryRefusal(
             f"memory: {what} of a world with {world_label(cfg)} needs about {_gib(need)} "
-            f"(estimate) and {_gib(RUN_ALLOWANCE)} more to compile and run, more than "
-            f"{MEMORY_HEADROOM:.0%} of the {_gib(have)} available; use fewer {lower}"
+            f"(estimate{metrics}) and {_gib(RUN_ALLOWANCE)} more to compile and run, more "
+            f"than {MEMORY_HEADROOM:.0%} of the {_gib(have)} available; use fewer {lower}"
         )
     return need
 
