@@ -656,6 +656,33 @@ def test_run_json_says_running_and_its_checkpoint_while_a_resumed_run_goes_on(tm
     assert final["rows"] == list(range(12))
 
 
+def test_checkpoints_that_take_long_to_write_come_less_often(tmp_path, monkeypatch):
+    """A checkpoint holds every metric so far, so a long run's grows with it: written
+    every run.checkpoint_seconds whatever it cost, it came to take most of a run. Once
+    one takes a while, the next waits 20 times as long."""
+    import time as _time
+
+    from uavmeta.runner import checkpoints
+    from uavmeta.runner.jobs import CHECKPOINT_COST, create_run_dir, new_run_doc, run_job
+
+    written = []
+    save = checkpoints.save_checkpoint
+
+    def slow_save(path, header, state, metrics):
+        written.append(header["iteration"])
+        _time.sleep(0.2)  # a big checkpoint: the next is due in 20 x 0.2 = 4 s
+        save(path, header, state, metrics)
+
+    monkeypatch.setattr(checkpoints, "save_checkpoint", slow_save)
+    out = tmp_path / "run"
+    job = _counting_job(3, 30)  # checkpoint_seconds 0: after every chunk, were it cheap
+    doc = new_run_doc(job.identity, None, algo="vdrl", seeds=[0])
+    create_run_dir(out, {"run.json": json.dumps(doc).encode()}, force=False)
+    final = run_job(job, out, doc, resume=False, progress=False)
+    assert final["rows"] == list(range(30)) and CHECKPOINT_COST == 20
+    assert written[0] == 3 and written[-1] == 30 and len(written) <= 3, written
+
+
 def test_a_resume_with_another_chunk_length_labels_every_row_right(tmp_path):
     """The first chunk of a run resumed with another ``run.chunk_iterations`` starts off
     the grid of the new length; it must stop at the grid, not run a whole chunk."""

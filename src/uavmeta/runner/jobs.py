@@ -665,6 +665,12 @@ def _status_line(progress: bool, desc: str):
     return status
 
 
+CHECKPOINT_COST = 20.0
+"""A run checkpoints every ``run.checkpoint_seconds``, or every this many times the last
+checkpoint's write time where that is longer (a checkpoint holds the metrics so far,
+which grow with the run): at most about 5% of a run goes to checkpoints."""
+
+
 def run_job(
     job: Job,
     out,
@@ -781,6 +787,7 @@ def run_job(
 
             bar = progress_bar(total=job.total, initial=start, desc=job.desc, unit=job.unit)
         last_ckpt = time.monotonic()
+        interval = job.checkpoint_seconds
         for i0, i1 in bounds:
             args = chunk_args(runner, i0, i1)
             new_state, metrics = runner.call(_ready(compiled), host["state"], *args)
@@ -807,9 +814,13 @@ def run_job(
                 job.on_chunk(metrics, i0)
             if bar is not None:
                 bar.update(n)
-            if time.monotonic() - last_ckpt >= job.checkpoint_seconds or i1 == job.total:
+            if time.monotonic() - last_ckpt >= interval or i1 == job.total:
+                t_ckpt = time.monotonic()
                 runner.call(checkpoint, i1)
                 last_ckpt = time.monotonic()
+                # a checkpoint holds every metric so far: once writing it takes long, it
+                # comes less often, so that it never takes more than a twentieth of a run
+                interval = max(job.checkpoint_seconds, CHECKPOINT_COST * (last_ckpt - t_ckpt))
         if bar is not None:
             bar.close()
             bar = None
