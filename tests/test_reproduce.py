@@ -390,6 +390,53 @@ def test_a_part_unfinished_before_the_second_process_started_still_needs_resume(
         FIGURES["value-decomposition"][1](Context(store, TINY, (0, 1)))
 
 
+def test_a_part_another_process_is_computing_is_neither_deleted_nor_computed_twice(tmp_path):
+    """A second reproduce into the same --out deleted the first one's temporary folder
+    as a stopped process's, so the first died with a traceback (trial 32). Now the
+    second is refused while the first holds its part, and a part that another process
+    put in place meanwhile is used, not a traceback."""
+    import shutil
+    import subprocess
+    import sys
+
+    from uavmeta.reproduce.parts import PartError, Store
+
+    out = tmp_path / "r"
+    go = tmp_path / "go"
+    code = (
+        "import os, pathlib, time\n"
+        "from uavmeta.reproduce.parts import Store\n"
+        "def fn(folder):\n"
+        "    print('computing', flush=True)\n"
+        f"    while not os.path.exists({str(go)!r}): time.sleep(0.01)\n"
+        "    (folder / 'data.csv').write_text('a\\n1\\n')\n"
+        f"Store(pathlib.Path({str(out)!r}), progress=False).compute('x-N2', {{'k': 1}}, fn)\n"
+        "print('done', flush=True)\n"
+    )
+    first = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert first.stdout.readline().strip() == "computing"
+        store = Store(out, progress=False)
+        with pytest.raises(PartError, match="x-N2: being computed by another process"):
+            store.compute("x-N2", {"k": 1}, lambda folder: None)
+    finally:
+        go.touch()
+        rest, _ = first.communicate(timeout=60)
+    assert first.returncode == 0 and rest.strip() == "done"
+    part = out / "parts" / "x-N2"
+    assert sorted(p.name for p in part.iterdir()) == ["data.csv", "part.json"]
+    assert sorted(p.name for p in (out / "parts").iterdir()) == ["x-N2"]
+
+    def made_meanwhile(folder):  # as if another process finished the same part first
+        (folder / "data.csv").write_text("mine")
+        shutil.copytree(part, out / "parts" / "y-N2")
+        (out / "parts" / "y-N2" / "data.csv").write_text("theirs")
+
+    assert store.compute("y-N2", {"k": 1}, made_meanwhile) == out / "parts" / "y-N2"
+    assert (out / "parts" / "y-N2" / "data.csv").read_text() == "theirs"
+    assert sorted(p.name for p in (out / "parts").iterdir()) == ["x-N2", "y-N2"]
+
+
 # ------------------------------------------------------------------------- statistics
 
 

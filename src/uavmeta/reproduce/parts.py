@@ -13,6 +13,7 @@ whole, so an interruption leaves either nothing or the complete part.
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
 import os
 import shutil
@@ -26,6 +27,11 @@ from uavmeta._io import temp_prefix, umask_mode, write_json_atomic
 from uavmeta.config import read_config_tree
 
 __all__ = ["FOLDER_FILE", "PartError", "Store", "check_folder"]
+
+STALE_AFTER_S = 10.0
+"""A part's temporary folder that no process holds is deleted as left by a stopped
+process once it is this old: a younger one may belong to a process that has made it and
+is about to lock it."""
 
 PART_FILE = "part.json"
 FOLDER_FILE = "reproduce.json"
@@ -255,19 +261,32 @@ class Store:
                 )
             self._loaded(name)
             return path
-        self._say(name, "computing")
+        from uavmeta.runner.jobs import LOCK_FILE, in_use, run_dir_lock
+
         path.parent.mkdir(parents=True, exist_ok=True)
-        # left by a process stopped at once
-        for stale in path.parent.glob(f"{temp_prefix(name)}*.tmp"):
-            shutil.rmtree(stale, ignore_errors=True)
+        for other in path.parent.glob(f"{temp_prefix(name)}*.tmp"):
+            if in_use(other):  # another process makes it now: its lock says so
+                raise PartError(f"{path}: being computed by another process right now; wait for it")
+            if time.time() - other.stat().st_mtime > STALE_AFTER_S:
+                shutil.rmtree(other, ignore_errors=True)  # left by a process stopped at once
+        self._say(name, "computing")
         tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(name), suffix=".tmp", dir=path.parent))
         t0 = time.perf_counter()
         try:
-            fn(tmp)
-            doc = {"identity": ident, "status": "complete", "wall_s": time.perf_counter() - t0}
-            write_json_atomic(doc, tmp / PART_FILE)
-            tmp.chmod(umask_mode("dir"))
-            os.replace(tmp, path)
+            with run_dir_lock(tmp):  # held until the part is in place
+                fn(tmp)
+                doc = {"identity": ident, "status": "complete", "wall_s": time.perf_counter() - t0}
+                write_json_atomic(doc, tmp / PART_FILE)
+                tmp.chmod(umask_mode("dir"))
+                try:
+                    os.rename(tmp, path)
+                except OSError as err:
+                    if err.errno not in (errno.ENOTEMPTY, errno.EEXIST):
+                        raise
+                    # another process made the same part meanwhile: use that one
+                    shutil.rmtree(tmp, ignore_errors=True)
+                    return self.compute(name, identity, fn)
+                (path / LOCK_FILE).unlink(missing_ok=True)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
