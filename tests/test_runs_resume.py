@@ -218,6 +218,21 @@ def test_sigint_during_compilation_and_training_saves_and_resumes(tmp_path, xla_
     assert m and int(m.group(1)) > 0, err
     assert read_header(out / "checkpoint.npz")["iteration"] == int(m.group(1))
 
+    # A closed terminal or a dropped ssh session (SIGHUP) stops it the same way; it
+    # killed the run with no checkpoint and left it "running" (trial 32).
+    proc = subprocess.Popen(
+        [*argv, "--resume"], env=_env(xla_cache), stderr=subprocess.PIPE, text=True
+    )
+    while json.loads((out / "run.json").read_text())["status"] != "running":
+        assert time.monotonic() < deadline + 300 and proc.poll() is None
+        time.sleep(0.05)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGHUP)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 129, err
+    assert err.strip().splitlines()[-1].startswith("SIGHUP: stopped, checkpoint at"), err
+    assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
+
 
 def test_nonfinite_guard_names_iteration_seed_and_quantity(tmp_path, xla_cache):
     out = tmp_path / "run"

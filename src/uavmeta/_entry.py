@@ -20,6 +20,8 @@ import signal
 import sys
 from collections.abc import Iterator
 
+from uavmeta._terminal import STOP_SIGNALS
+
 
 def _exit_on(signum: int, after: str = "") -> None:
     """Print ``SIGINT: stopped`` (and `after`) on a line of its own, exit 128 + signum."""
@@ -42,7 +44,7 @@ def stopped_with_hint(hint: str) -> Iterator[None]:
     def stop(signum, frame) -> None:  # noqa: ARG001
         _exit_on(signum, f"; resume with: {hint}")
 
-    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    old = {sig: signal.signal(sig, stop) for sig in STOP_SIGNALS}
     try:
         yield
     finally:
@@ -150,7 +152,7 @@ def main() -> None:
     escapes, not a traceback after the work is done; a ``~`` in a path option means the
     home folder (`_expand_home`); and a ``JAX_PLATFORMS`` JAX cannot start is one line
     (`_check_jax_platforms`)."""
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in STOP_SIGNALS:
         signal.signal(sig, _stop)
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(AttributeError, ValueError):  # not a TextIOWrapper

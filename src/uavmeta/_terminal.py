@@ -12,10 +12,16 @@ columns, breaking words and numbers across lines; `table_console` gives it room.
 from __future__ import annotations
 
 import contextlib
+import signal
 import sys
 from typing import Any
 
 __all__ = ["LOG_INTERVAL_S", "progress_bar", "say", "table_console"]
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""The signals that stop a command as Ctrl-C does (a checkpoint first, where there is
+one; exit 128 + the signal): SIGINT (Ctrl-C), SIGTERM (``kill``, a job scheduler) and
+SIGHUP (the terminal closed, an ssh session dropped)."""
 
 LOG_INTERVAL_S = 30.0
 """Seconds between two lines of a progress bar written to a log (not a terminal)."""

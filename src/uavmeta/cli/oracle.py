@@ -13,6 +13,7 @@ from typing import Annotated
 import typer
 
 from uavmeta._io import to_json
+from uavmeta._terminal import STOP_SIGNALS
 from uavmeta.cli._app import (
     PRESET_METAVAR,
     STDIO,
@@ -37,11 +38,11 @@ _STOPS = {
 
 @contextlib.contextmanager
 def _stop_requests() -> Iterator[Callable[[], int | None]]:
-    """While open, SIGINT and SIGTERM ask the search to stop with its best plan instead
+    """While open, `STOP_SIGNALS` ask the search to stop with its best plan instead
     of ending the process; yields a function returning the signal received (or None). A
     second signal ends the process at once (the handler that was there before)."""
     got: list[int] = []
-    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    before = {s: signal.getsignal(s) for s in STOP_SIGNALS}
 
     def handler(signum, frame):
         if got:  # asked twice: stop now

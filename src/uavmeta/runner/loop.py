@@ -3,10 +3,11 @@
 A jitted scan over thousands of iterations holds the interpreter until it ends: no
 progress, no Ctrl-C, no checkpoints, no NaN checks (and a SIGINT that reaches XLA while
 it compiles can crash the process). So every long command here runs its work in
-chunks, each chunk in a worker thread, while the main thread watches for SIGINT and
-SIGTERM. A signal is answered within a fraction of a second, compilation included: the
-command's ``on_stop`` saves the last completed state and the process exits with
-128 + the signal number (130 for Ctrl-C) without waiting for XLA.
+chunks, each chunk in a worker thread, while the main thread watches for SIGINT, SIGTERM
+and SIGHUP (`uavmeta._terminal.STOP_SIGNALS`). A signal is answered within a fraction
+of a second, compilation included: the command's ``on_stop`` saves the last completed
+state and the process exits with 128 + the signal number (130 for Ctrl-C) without
+waiting for XLA.
 
 `ChunkRunner` is shared by training, meta-training, adaptation and figure regeneration.
 Commands whose driver only waits on Ray (sweeps, decentralised training) use
@@ -26,11 +27,13 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
+from uavmeta._terminal import STOP_SIGNALS
+
 __all__ = ["ChunkRunner", "StopSignal", "Stopped", "chunk_bounds", "stop_raises"]
 
 
 class Stopped(KeyboardInterrupt):
-    """SIGINT or SIGTERM that arrived inside `stop_raises`; `signum` says which."""
+    """A signal of `STOP_SIGNALS` that arrived inside `stop_raises`; `signum` says which."""
 
     def __init__(self, signum: int):
         super().__init__(signum)
@@ -46,9 +49,10 @@ class StopSignal:
 
 @contextlib.contextmanager
 def stop_raises() -> Iterator[StopSignal]:
-    """While inside, SIGINT and SIGTERM raise `Stopped` in the main thread instead of
-    ending the process at once, so the ``finally`` blocks on the way out run (Ray tasks
-    cancelled, a local Ray instance shut down) before the command prints its line.
+    """While inside, `STOP_SIGNALS` (SIGINT, SIGTERM, SIGHUP) raise `Stopped` in the main
+    thread instead of ending the process at once, so the ``finally`` blocks on the way
+    out run (Ray tasks cancelled, a local Ray instance shut down) before the command
+    prints its line.
 
     Read the signal from the yielded `StopSignal`, not from the exception: a signal that
     lands inside a Ray call comes out as a plain KeyboardInterrupt. The first signal puts
@@ -59,7 +63,7 @@ def stop_raises() -> Iterator[StopSignal]:
     if threading.current_thread() is not threading.main_thread():
         yield stop
         return
-    old = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    old = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
 
     def restore() -> None:
         for sig, handler in old.items():
@@ -96,7 +100,7 @@ def chunk_bounds(start: int, total: int, chunk: int) -> list[tuple[int, int]]:
 
 
 class ChunkRunner:
-    """Run callables in a worker thread while SIGINT/SIGTERM stay answerable.
+    """Run callables in a worker thread while `STOP_SIGNALS` stay answerable.
 
     Use as a context manager (it installs the signal handlers and restores the old
     ones). ``call(fn, *args, status=None)`` returns ``fn(*args)``; while it waits,
@@ -117,7 +121,7 @@ class ChunkRunner:
 
     def __enter__(self) -> ChunkRunner:
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig in STOP_SIGNALS:
                 self._old[sig] = signal.signal(sig, self._handler)
         return self
 
