@@ -641,7 +641,8 @@ def test_run_json_says_running_and_its_checkpoint_while_a_resumed_run_goes_on(tm
     """Polled while a resumed run goes on, run.json said what the last session left
     (``failed`` with its error, an old iteration), and after a SIGKILL it named an
     iteration older than the checkpoint. Now it says ``running`` from the resume on,
-    follows each checkpoint, and the completed run keeps no ``error``."""
+    follows each checkpoint, and the completed run keeps no ``error``. A temporary file
+    left by a kill is deleted by the next session."""
     from uavmeta.runner.jobs import create_run_dir, new_run_doc, run_job
 
     class Failure(Exception):
@@ -665,27 +666,38 @@ def test_run_json_says_running_and_its_checkpoint_while_a_resumed_run_goes_on(tm
         run_job(job, out, doc, resume=False, progress=False)
     doc = json.loads((out / "run.json").read_text())
     assert doc["status"] == "failed" and doc["iteration"] == 6 and "error" in doc
+    # what a kill in the middle of writing a checkpoint leaves, for ever (trial 31)
+    (out / ".checkpoint.npz.k2j4h1.tmp").write_bytes(b"half a checkpoint")
+    (out / "tb").mkdir()
+    (out / "tb" / ".keep.tmp").write_text("not the run's")
     final = run_job(_counting_job(3, 12, on_chunk=poll), out, doc, resume=True, progress=False)
     assert seen == [(6, "running", 6, False), (9, "running", 9, False)]
     assert final["status"] == "complete" and "error" not in final
     assert final["rows"] == list(range(12))
+    assert not list(out.glob(".*.tmp")) and (out / "tb" / ".keep.tmp").exists()
 
 
 def test_checkpoints_that_take_long_to_write_come_less_often(tmp_path, monkeypatch):
     """A checkpoint holds every metric so far, so a long run's grows with it: written
     every run.checkpoint_seconds whatever it cost, it came to take most of a run. Once
-    one takes a while, the next waits 20 times as long."""
+    one takes more than half a second, the next waits 20 times as long."""
     import time as _time
 
     from uavmeta.runner import checkpoints
-    from uavmeta.runner.jobs import CHECKPOINT_COST, create_run_dir, new_run_doc, run_job
+    from uavmeta.runner.jobs import (
+        CHECKPOINT_COST,
+        CHECKPOINT_SLOW_S,
+        create_run_dir,
+        new_run_doc,
+        run_job,
+    )
 
     written = []
     save = checkpoints.save_checkpoint
 
     def slow_save(path, header, state, metrics):
         written.append(header["iteration"])
-        _time.sleep(0.2)  # a big checkpoint: the next is due in 20 x 0.2 = 4 s
+        _time.sleep(0.6)  # a big checkpoint: the next is due in 20 x 0.6 = 12 s
         save(path, header, state, metrics)
 
     monkeypatch.setattr(checkpoints, "save_checkpoint", slow_save)
@@ -694,7 +706,7 @@ def test_checkpoints_that_take_long_to_write_come_less_often(tmp_path, monkeypat
     doc = new_run_doc(job.identity, None, algo="vdrl", seeds=[0])
     create_run_dir(out, {"run.json": json.dumps(doc).encode()}, force=False)
     final = run_job(job, out, doc, resume=False, progress=False)
-    assert final["rows"] == list(range(30)) and CHECKPOINT_COST == 20
+    assert final["rows"] == list(range(30)) and CHECKPOINT_COST == 20 and CHECKPOINT_SLOW_S < 0.6
     assert written[0] == 3 and written[-1] == 30 and len(written) <= 3, written
 
 

@@ -666,9 +666,13 @@ def _status_line(progress: bool, desc: str):
 
 
 CHECKPOINT_COST = 20.0
-"""A run checkpoints every ``run.checkpoint_seconds``, or every this many times the last
-checkpoint's write time where that is longer (a checkpoint holds the metrics so far,
-which grow with the run): at most about 5% of a run goes to checkpoints."""
+"""A run checkpoints every ``run.checkpoint_seconds``; once a checkpoint takes more than
+`CHECKPOINT_SLOW_S` to write (it holds the metrics so far, which grow with the run),
+every this many times that write time where that is longer: then at most about 5% of a
+run goes to checkpoints."""
+
+CHECKPOINT_SLOW_S = 0.5
+"""Seconds of a checkpoint's write below which the cadence stays as configured."""
 
 
 def run_job(
@@ -765,6 +769,7 @@ def run_job(
         _failure_marked(doc, out, saved, hint),
         ChunkRunner(on_stop) as runner,
     ):
+        _remove_temporaries(out)
         if resume:  # no longer interrupted or failed while it runs again
             doc = {k: v for k, v in doc.items() if k != "error"}
             write_json_atomic(_running_doc(doc, start, None), out / "run.json")
@@ -820,7 +825,9 @@ def run_job(
                 last_ckpt = time.monotonic()
                 # a checkpoint holds every metric so far: once writing it takes long, it
                 # comes less often, so that it never takes more than a twentieth of a run
-                interval = max(job.checkpoint_seconds, CHECKPOINT_COST * (last_ckpt - t_ckpt))
+                took = last_ckpt - t_ckpt
+                if took > CHECKPOINT_SLOW_S:
+                    interval = max(job.checkpoint_seconds, CHECKPOINT_COST * took)
         if bar is not None:
             bar.close()
             bar = None
@@ -835,6 +842,16 @@ def run_job(
         final.pop("wall_s_before_resume", None)
         runner.call(write_json_atomic, final, out / "run.json")
     return final
+
+
+def _remove_temporaries(out: Path) -> None:
+    """Delete the temporary files (``.NAME.*.tmp``, `write_bytes_atomic`'s) that a process
+    killed while writing one left in run directory `out`; call it holding the run's lock,
+    when no other process can be writing there."""
+    for tmp in out.glob(".*.tmp"):
+        if tmp.is_file() and not tmp.is_symlink():
+            with contextlib.suppress(OSError):
+                tmp.unlink()
 
 
 def _running_doc(doc: dict, iteration: int, t_start: float | None) -> dict:
