@@ -281,7 +281,42 @@ def test_oracle_lines_are_cached_under_both_limits(tmp_path):
     assert again["cached"] and again["utility"] == first["utility"]
     timed = oracle_lines([inst], 20.0, cache_dir=tmp_path)[0]
     assert not timed["cached"] and timed["node_limit"] is None
-    assert len(list(tmp_path.iterdir())) == 2
+    assert len(list(tmp_path.glob("*.json"))) == 2
+
+
+def test_studies_sharing_the_oracle_cache_at_once_compute_each_entry_once(tmp_path, monkeypatch):
+    """Two adaptation studies run at once into one cache both searched every task, so
+    their oracle lines differed (the second write won) and adapt-compare refused them
+    (trial 32). Each entry is now computed under a lock: the second waits, then reads."""
+    import threading
+    import time
+
+    from uavmeta import oracle
+    from uavmeta.meta.adapt import oracle_lines
+
+    searched = []
+    real = oracle.oracle_utility
+
+    def slow(inst, **kw):
+        searched.append(1)
+        time.sleep(0.5)  # the first study is still searching when the second asks
+        return real(inst, **kw)
+
+    monkeypatch.setattr(oracle, "oracle_utility", slow)
+    inst = tight_world(12, 3, 6, 5)
+    lines = [None, None]
+
+    def study(k):
+        lines[k] = oracle_lines([inst], 20.0, cache_dir=tmp_path, node_limit=200)[0]
+
+    threads = [threading.Thread(target=study, args=(k,)) for k in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert len(searched) == 1, searched
+    assert sorted(line["cached"] for line in lines) == [False, True]
+    assert lines[0]["utility"] == lines[1]["utility"]
 
 
 # -- the command ------------------------------------------------------------------------

@@ -820,6 +820,48 @@ def _in_use_elsewhere(out: Path) -> bool:
     return res.stdout.strip() == "True"
 
 
+def test_a_run_replaced_while_it_is_read_or_evaluated_is_said_to_be(tmp_path, monkeypatch):
+    """`evaluate RUN` while `train --force --out RUN` replaced it wrote the old run's map
+    into the new run, and a reader caught mid-replacement said a file was missing, as
+    of a damaged run (trial 32). Both now say the run was replaced."""
+    import shutil
+
+    from uavmeta.runner import runs
+    from uavmeta.runner.jobs import release_run_dir
+    from uavmeta.runner.runs import RunError, evaluate_run, load_run, save_run
+
+    cfg = load_config("paper", [*TINY, "train.iterations=3"])
+    params, metrics = train_seeds(cfg, "vdrl", [0, 1])
+    out = tmp_path / "run"
+    save_run(out, cfg, "vdrl", [0, 1], params, metrics, info={})
+    release_run_dir(out)
+
+    def replace_it():  # what --force does: a new directory in the old one's place
+        shutil.move(out, tmp_path / "old")
+        shutil.copytree(tmp_path / "old", out)
+
+    run = load_run(out)
+    replace_it()
+    with pytest.raises(
+        RunError, match=r"was replaced by another process .* while it was evaluated"
+    ):
+        evaluate_run(run, 2, map_path=out / "trajectories.png")
+    assert not (out / "trajectories.png").exists()
+    assert evaluate_run(run, 2, map_path=tmp_path / "elsewhere.png")["seeds"] == 2
+
+    real = runs._load_run
+
+    def replaced_midway(path):
+        shutil.rmtree(tmp_path / "old")
+        replace_it()
+        (path / "params.npz").unlink()  # as when the new run has not written it yet
+        return real(path)
+
+    monkeypatch.setattr(runs, "_load_run", replaced_midway)
+    with pytest.raises(RunError, match=r"was replaced by another process .* while it was read"):
+        load_run(out)
+
+
 def test_a_run_saved_from_memory_loads_and_evaluates_also_without_a_kind(tmp_path):
     """save_run after train_seeds writes a run that load_run reads back; a run.json of
     a train run without ``kind`` (save_run wrote none before 2026-12-21) still loads."""

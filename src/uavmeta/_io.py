@@ -12,6 +12,8 @@ is written as ``null``, never as the ``NaN`` that strict parsers refuse).
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import math
 import os
@@ -26,6 +28,7 @@ __all__ = [
     "NPZ_UNREADABLE",
     "OutputPathError",
     "check_writable",
+    "exclusive_lock",
     "prepare_output",
     "json_bytes",
     "json_safe",
@@ -56,6 +59,20 @@ NPZ_UNREADABLE = (
 )
 """What numpy raises on reading a damaged .npz (NotImplementedError: zipfile on a
 corrupted version or compression field; zlib.error: a damaged compressed member)."""
+
+
+@contextlib.contextmanager
+def exclusive_lock(path: str | os.PathLike):
+    """Hold an exclusive ``flock`` on the file `path` (created if missing) while the
+    block runs, waiting for another process that holds it: for work that two processes
+    must not do at once, such as computing one cache entry. The kernel drops the lock
+    when the process ends, SIGKILL included."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, umask_mode("file"))
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
 
 
 def temp_prefix(name: str) -> str:

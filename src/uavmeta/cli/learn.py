@@ -386,7 +386,10 @@ def evaluate_cmd(
     # the map of another world does not replace the run's own
     default_map = "trajectories-other-world.png" if world else "trajectories.png"
     map_path = output_path(map_png or run_dir / default_map, "file", "--map", force=True)
-    doc = evaluate_run(run, n, eval_seed=eval_seed, map_path=map_path)
+    try:
+        doc = evaluate_run(run, n, eval_seed=eval_seed, map_path=map_path)
+    except RunError as err:  # the run directory was replaced meanwhile
+        fail(f"RUN_DIR: {err}")
     if as_json:
         print(to_json(doc))
     else:

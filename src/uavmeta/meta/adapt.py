@@ -35,6 +35,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from uavmeta._io import exclusive_lock, write_json_atomic
+
 __all__ = [
     "Adapter",
     "adaptation_config",
@@ -343,37 +345,44 @@ def oracle_lines(
     instance: utility, upper_bound, proven, method, seconds, time_limit, node_limit,
     stopped_by, cached.
     """
-    from uavmeta._io import write_json_atomic
-    from uavmeta.oracle import oracle_utility
-
     out = []
     for i, inst in enumerate(instances):
-        path = None
-        if cache_dir is not None:
-            path = Path(cache_dir) / f"{_instance_digest(inst, time_limit, node_limit)}.json"
-            if path.is_file():
-                try:
-                    doc = json.loads(path.read_text())
-                    out.append({**doc, "cached": True})
-                    if progress is not None:
-                        progress(i + 1, len(instances))
-                    continue
-                except (OSError, ValueError):
-                    pass  # a damaged cache entry is recomputed
-        res = oracle_utility(inst, time_limit=time_limit, node_limit=node_limit)
-        doc = {
-            "utility": float(res.utility),
-            "upper_bound": float(res.upper_bound),
-            "proven": bool(res.proven),
-            "method": res.method,
-            "seconds": float(res.seconds),
-            "time_limit": float(time_limit),
-            "node_limit": node_limit,
-            "stopped_by": res.stopped_by,
-        }
-        if path is not None:
-            write_json_atomic(doc, path)
-        out.append({**doc, "cached": False})
+        if cache_dir is None:
+            out.append(_oracle_line(inst, time_limit, node_limit, None))
+        else:
+            digest = _instance_digest(inst, time_limit, node_limit)
+            # studies that share the cache and run at once compute each entry once:
+            # the second waits for the first's search, then reads its result
+            with exclusive_lock(Path(cache_dir) / f".{digest}.lock"):
+                out.append(
+                    _oracle_line(inst, time_limit, node_limit, Path(cache_dir) / f"{digest}.json")
+                )
         if progress is not None:
             progress(i + 1, len(instances))
     return out
+
+
+def _oracle_line(inst, time_limit: float, node_limit: int | None, path: Path | None) -> dict:
+    """One line of `oracle_lines`: read from the cache file `path` where it holds one,
+    else computed (and written there, unless `path` is None)."""
+    from uavmeta.oracle import oracle_utility
+
+    if path is not None and path.is_file():
+        try:
+            return {**json.loads(path.read_text()), "cached": True}
+        except (OSError, ValueError):
+            pass  # a damaged cache entry is recomputed
+    res = oracle_utility(inst, time_limit=time_limit, node_limit=node_limit)
+    doc = {
+        "utility": float(res.utility),
+        "upper_bound": float(res.upper_bound),
+        "proven": bool(res.proven),
+        "method": res.method,
+        "seconds": float(res.seconds),
+        "time_limit": float(time_limit),
+        "node_limit": node_limit,
+        "stopped_by": res.stopped_by,
+    }
+    if path is not None:
+        write_json_atomic(doc, path)
+    return {**doc, "cached": False}

@@ -24,6 +24,7 @@ last checkpoint, bit for bit as if it had never stopped.
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 from pathlib import Path
 
@@ -67,6 +68,7 @@ __all__ = [
     "RunError",
     "environment_info",
     "EVALUATE_MAY_SET",
+    "dir_identity",
     "evaluate_run",
     "in_other_world",
     "load_run",
@@ -88,6 +90,7 @@ class Run:
     metrics: pd.DataFrame  # one row per (seed, iteration)
     info: dict  # run.json
     world_overrides: tuple[str, ...] = ()  # `in_other_world`: cfg is not the trained one
+    dir_identity: tuple[int, int] | None = None  # `dir_identity` of `path` as loaded
 
 
 def _param_template(cfg, algo: str, seeds):
@@ -280,11 +283,45 @@ def train_run(
 
 
 def load_run(path) -> Run:
-    """Load a run directory written by `save_run` (config, metrics, parameters)."""
+    """Load a run directory written by `save_run` (config, metrics, parameters).
+
+    `RunError` naming the file and entry for a run that is incomplete or damaged, and
+    saying so for a directory another process replaced (``--force``) while it was read,
+    whose files would otherwise look missing or mismatched."""
+    path = Path(path)
+    before = dir_identity(path)
+    try:
+        run = _load_run(path)
+    except (RunError, OSError):
+        if dir_identity(path) != before:
+            raise RunError(_replaced_while(path, "read")) from None
+        raise
+    if dir_identity(path) != before:
+        raise RunError(_replaced_while(path, "read"))
+    return dataclasses.replace(run, dir_identity=before)
+
+
+def dir_identity(path) -> tuple[int, int] | None:
+    """(device, inode) of the directory `path`, None where it is missing: a run directory
+    replaced by another process (``--force``) is a new directory with a new identity."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino
+
+
+def _replaced_while(path: Path, doing: str) -> str:
+    return (
+        f"{str(path)!r} was replaced by another process (a --force) while it was {doing}; "
+        "run the command again to use the new run"
+    )
+
+
+def _load_run(path: Path) -> Run:
     from uavmeta.algos.plugins import is_spec, load_algorithm, source_digest
     from uavmeta.config import ConfigError, config_from_dict
 
-    path = Path(path)
     info = read_run_json(path)
     if info.get("kind", "train") != "train":
         raise RunError(f"{str(path)!r} is {with_article(info['kind'])} run; expected a train run")
@@ -394,6 +431,11 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
     m, lo, hi = mean_ci95(per_seed, bounds=G_BOUNDS)
     if map_path is not None:
         from uavmeta.runner.plots import plot_trajectories
+
+        inside = Path(map_path).resolve().is_relative_to(Path(run.path).resolve())
+        if inside and run.dir_identity is not None and dir_identity(run.path) != run.dir_identity:
+            # the map would go into another run, which never flew these routes
+            raise RunError(_replaced_while(Path(run.path), "evaluated") + "; no map written")
 
         # The first episode of the first seed, drawn on the world it ran in.
         layout, _, env0 = jax.tree.map(lambda x: x[0], worlds)
