@@ -20,7 +20,7 @@ import signal
 import sys
 from collections.abc import Iterator
 
-from uavmeta._terminal import STOP_SIGNALS
+from uavmeta._terminal import STOP_SIGNALS, STREAM_GONE
 
 
 def _exit_on(signum: int, after: str = "") -> None:
@@ -97,14 +97,14 @@ class _GuardedStream:
     def write(self, text: str) -> int:
         try:
             return self._stream.write(text)
-        except (BrokenPipeError, ValueError):
+        except STREAM_GONE:
             self._gone()
             return len(text)
 
     def flush(self) -> None:
         try:
             self._stream.flush()
-        except (BrokenPipeError, ValueError):
+        except STREAM_GONE:
             self._gone()
 
     def __getattr__(self, name: str):  # encoding, isatty, fileno, buffer ...

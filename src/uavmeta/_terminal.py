@@ -27,7 +27,9 @@ LOG_INTERVAL_S = 30.0
 """Seconds between two lines of a progress bar written to a log (not a terminal)."""
 
 
-_GONE = (BrokenPipeError, ValueError)  # the reader went away; the stream was closed
+STREAM_GONE = (BrokenPipeError, ValueError)
+"""What writing to a stream raises when its reader went away (a closed pipe) or it was
+closed."""
 
 
 class _Lines:
@@ -43,11 +45,11 @@ class _Lines:
     def write(self, text: str) -> None:
         line = text.replace("\r", "").rstrip()
         if line:
-            with contextlib.suppress(*_GONE):
+            with contextlib.suppress(*STREAM_GONE):
                 self._stream.write(line + "\n")
 
     def flush(self) -> None:
-        with contextlib.suppress(*_GONE):
+        with contextlib.suppress(*STREAM_GONE):
             self._stream.flush()
 
     def __getattr__(self, name: str) -> Any:  # fileno, isatty, ...
@@ -56,7 +58,7 @@ class _Lines:
 
 def say(text: str, end: str = "\n") -> None:
     """Print `text` to stderr (a note, a status line), dropped if stderr is gone."""
-    with contextlib.suppress(*_GONE):
+    with contextlib.suppress(*STREAM_GONE):
         print(text, end=end, file=sys.stderr, flush=True)
 
 
