@@ -30,6 +30,7 @@ import platform
 import shutil
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -720,6 +721,7 @@ def run_job(
     saved = {"iteration": start if host["state"] is not None else -1}
     hint = resume_command or f"uavmeta ... --out {out} --resume"
     bar = None
+    run_json_lock = threading.Lock()
 
     def checkpoint(iteration: int) -> None:
         if host["state"] is None or saved["iteration"] == iteration:
@@ -734,15 +736,22 @@ def run_job(
         save_checkpoint(ckpt_path, header, host["state"], metrics)
         saved["iteration"] = iteration
         # run.json follows the checkpoint, so that after a SIGKILL it names the iteration
-        # --resume starts from, and the time spent up to it
-        write_json_atomic(_running_doc(doc, iteration, t_start), out / "run.json")
+        # --resume starts from, and the time spent up to it; not once a stop has begun
+        # (on_stop runs in the main thread, maybe while the worker is here, and its
+        # "interrupted" must be the last word)
+        with run_json_lock:
+            if not host.get("stopping"):
+                write_json_atomic(_running_doc(doc, iteration, t_start), out / "run.json")
 
     def on_stop(signum: int) -> None:
+        with run_json_lock:
+            host["stopping"] = True
         it = job.iteration(host["state"]) if host["state"] is not None else 0
         checkpoint(it)
-        write_json_atomic(
-            {**_running_doc(doc, it, t_start), "status": "interrupted"}, out / "run.json"
-        )
+        with run_json_lock:
+            write_json_atomic(
+                {**_running_doc(doc, it, t_start), "status": "interrupted"}, out / "run.json"
+            )
         if bar is not None:
             bar.close()
         # `finish` may draw a bar of its own (adapt's oracle searches): end its line first
