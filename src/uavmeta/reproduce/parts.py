@@ -267,7 +267,11 @@ class Store:
         for other in path.parent.glob(f"{temp_prefix(name)}*.tmp"):
             if in_use(other):  # another process makes it now: its lock says so
                 raise PartError(f"{path}: being computed by another process right now; wait for it")
-            if time.time() - other.stat().st_mtime > STALE_AFTER_S:
+            try:
+                age = time.time() - other.stat().st_mtime
+            except OSError:  # gone meanwhile: its process put it in place, or removed it
+                continue
+            if age > STALE_AFTER_S:
                 shutil.rmtree(other, ignore_errors=True)  # left by a process stopped at once
         self._say(name, "computing")
         tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(name), suffix=".tmp", dir=path.parent))
