@@ -306,8 +306,8 @@ def test_studies_sharing_the_oracle_cache_at_once_compute_each_entry_once(tmp_pa
     inst = tight_world(12, 3, 6, 5)
     lines = [None, None]
 
-    def study(k):
-        lines[k] = oracle_lines([inst], 20.0, cache_dir=tmp_path, node_limit=200)[0]
+    def study(k):  # into a cache folder that does not exist yet
+        lines[k] = oracle_lines([inst], 20.0, cache_dir=tmp_path / "c", node_limit=200)[0]
 
     threads = [threading.Thread(target=study, args=(k,)) for k in range(2)]
     for t in threads:

@@ -66,7 +66,8 @@ def exclusive_lock(path: str | os.PathLike):
     """Hold an exclusive ``flock`` on the file `path` (created if missing) while the
     block runs, waiting for another process that holds it: for work that two processes
     must not do at once, such as computing one cache entry. The kernel drops the lock
-    when the process ends, SIGKILL included."""
+    when the process ends, SIGKILL included. Its folder is created if missing."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     fd = os.open(path, os.O_RDWR | os.O_CREAT, umask_mode("file"))
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
