@@ -143,6 +143,19 @@ def test_a_closed_pipe_ends_the_command_as_sigpipe_ends_unix_tools():
     assert "Traceback" not in res.stderr, res.stderr
 
 
+def test_a_terminal_that_hung_up_ends_the_command_as_sighup_does():
+    # After SIGHUP a command that goes on to print its result (the oracle's best plan)
+    # met EIO on the terminal and ended in a traceback, exit 1 (trial 33)
+    master, slave = os.openpty()
+    os.close(master)  # the terminal is gone: every write to it fails with EIO
+    try:
+        res = _cli_process(["config", "fields"], stdout=slave, stderr=subprocess.PIPE, text=True)
+    finally:
+        os.close(slave)
+    assert res.returncode == 128 + signal.SIGHUP, res  # 129
+    assert "Traceback" not in res.stderr, res.stderr
+
+
 def test_text_the_terminal_cannot_encode_is_escaped_not_a_traceback():
     # train's last line names its --out: with a "ü" in it and stdout in ASCII it was a
     # UnicodeEncodeError traceback and exit 1 after the run had completed (trial 28)

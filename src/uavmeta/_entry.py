@@ -20,7 +20,7 @@ import signal
 import sys
 from collections.abc import Iterator
 
-from uavmeta._terminal import STOP_SIGNALS, STREAM_GONE
+from uavmeta._terminal import STOP_SIGNALS, stream_gone
 
 
 def _exit_on(signum: int, after: str = "") -> None:
@@ -77,35 +77,39 @@ class _GuardedStream:
     """sys.stdout or sys.stderr of the command line, whose reader may go away
     (``uavmeta ... | head``, ``2>&1 | head``, a log reader that dies).
 
-    A write to a broken pipe, or a stream closed under it, points the file descriptor
-    at /dev/null, so that everything after it (the bytes the stream still holds, later
-    notes, progress bars) goes nowhere instead of raising. On stderr the work then goes
-    on: a progress line is no reason to stop a run. On stdout, where a command writes
-    its results once its work is saved, the command ends with exit code 141, as a Unix
-    tool killed by SIGPIPE does, not with typer's silent 1."""
+    A write to a broken pipe, a stream closed under it, or a terminal that hung up
+    (EIO, after SIGHUP) points the file descriptor at /dev/null, so that everything
+    after it (the bytes the stream still holds, later notes, progress bars) goes nowhere
+    instead of raising. On stderr the work then goes on: a progress line is no reason to
+    stop a run. On stdout, where a command writes its results once its work is saved,
+    the command ends with exit code 141 (129 for the terminal), as a Unix tool killed by
+    SIGPIPE (SIGHUP) does, not with typer's silent 1 or a traceback."""
 
     def __init__(self, stream, fd: int) -> None:
         self._stream, self._fd = stream, fd
 
-    def _gone(self) -> None:
+    def _gone(self, err: BaseException) -> None:
+        signum = stream_gone(err)
+        if signum is None:
+            raise err
         null = os.open(os.devnull, os.O_WRONLY)
         os.dup2(null, self._fd)
         os.close(null)
         if self._fd == 1:
-            raise SystemExit(128 + signal.SIGPIPE)
+            raise SystemExit(128 + signum) from None
 
     def write(self, text: str) -> int:
         try:
             return self._stream.write(text)
-        except STREAM_GONE:
-            self._gone()
+        except (OSError, ValueError) as err:
+            self._gone(err)
             return len(text)
 
     def flush(self) -> None:
         try:
             self._stream.flush()
-        except STREAM_GONE:
-            self._gone()
+        except (OSError, ValueError) as err:
+            self._gone(err)
 
     def __getattr__(self, name: str):  # encoding, isatty, fileno, buffer ...
         return getattr(self._stream, name)

@@ -12,6 +12,7 @@ columns, breaking words and numbers across lines; `table_console` gives it room.
 from __future__ import annotations
 
 import contextlib
+import errno
 import signal
 import sys
 from typing import Any
@@ -29,7 +30,28 @@ LOG_INTERVAL_S = 30.0
 
 STREAM_GONE = (BrokenPipeError, ValueError)
 """What writing to a stream raises when its reader went away (a closed pipe) or it was
-closed."""
+closed; a terminal that hung up raises an `OSError` of errno EIO (`stream_gone`)."""
+
+
+def stream_gone(err: BaseException) -> int | None:
+    """The signal whose exit code a command writing to a stream whose reader is gone
+    ends with, when writing raised `err` for that reason: SIGPIPE for a closed pipe or
+    stream, SIGHUP for a terminal that hung up (EIO). None for any other error."""
+    if isinstance(err, STREAM_GONE):
+        return signal.SIGPIPE
+    if isinstance(err, OSError) and err.errno == errno.EIO:
+        return signal.SIGHUP
+    return None
+
+
+@contextlib.contextmanager
+def _unless_gone():
+    """Drop a write whose stream is gone (`stream_gone`); raise any other error."""
+    try:
+        yield
+    except (OSError, ValueError) as err:
+        if stream_gone(err) is None:
+            raise
 
 
 class _Lines:
@@ -45,11 +67,11 @@ class _Lines:
     def write(self, text: str) -> None:
         line = text.replace("\r", "").rstrip()
         if line:
-            with contextlib.suppress(*STREAM_GONE):
+            with _unless_gone():
                 self._stream.write(line + "\n")
 
     def flush(self) -> None:
-        with contextlib.suppress(*STREAM_GONE):
+        with _unless_gone():
             self._stream.flush()
 
     def __getattr__(self, name: str) -> Any:  # fileno, isatty, ...
@@ -58,7 +80,7 @@ class _Lines:
 
 def say(text: str, end: str = "\n") -> None:
     """Print `text` to stderr (a note, a status line), dropped if stderr is gone."""
-    with contextlib.suppress(*STREAM_GONE):
+    with _unless_gone():
         print(text, end=end, file=sys.stderr, flush=True)
 
 
