@@ -666,6 +666,7 @@ def test_run_json_says_running_and_its_checkpoint_while_a_resumed_run_goes_on(tm
         run_job(job, out, doc, resume=False, progress=False)
     doc = json.loads((out / "run.json").read_text())
     assert doc["status"] == "failed" and doc["iteration"] == 6 and "error" in doc
+    assert doc["wall_s_before_resume"] > 0  # the failed session's time is kept (trial 33)
     # what a kill in the middle of writing a checkpoint leaves, for ever (trial 31)
     (out / ".checkpoint.npz.k2j4h1.tmp").write_bytes(b"half a checkpoint")
     (out / "tb").mkdir()

@@ -775,7 +775,9 @@ def run_job(
     t_start = time.perf_counter()
     with (
         run_dir_lock(out),
-        _failure_marked(doc, out, saved, hint),
+        _failure_marked(
+            lambda: _running_doc(doc, max(saved["iteration"], 0), t_start), out, saved, hint
+        ),
         ChunkRunner(on_stop) as runner,
     ):
         _remove_temporaries(out)
@@ -820,7 +822,8 @@ def run_job(
                     if saved["iteration"] == i0 and i0 > 0
                     else "no iteration completed cleanly (the checkpoint holds the initial state)"
                 )
-                write_json_atomic({**doc, "status": "diverged", "iteration": i0}, out / "run.json")
+                diverged = {**_running_doc(doc, i0, t_start), "status": "diverged"}
+                write_json_atomic(diverged, out / "run.json")
                 raise NonFiniteError(f"{job.identity.get('kind', 'run')}: {problem}; {kept}")
             host["state"] = _kept(new_state)
             chunks_done.append(metrics)
@@ -835,8 +838,9 @@ def run_job(
                 # a checkpoint holds every metric so far: once writing it takes long, it
                 # comes less often, so that it never takes more than a twentieth of a run
                 took = last_ckpt - t_ckpt
-                if took > CHECKPOINT_SLOW_S:
-                    interval = max(job.checkpoint_seconds, CHECKPOINT_COST * took)
+                interval = job.checkpoint_seconds
+                if took > CHECKPOINT_SLOW_S:  # again each time: one slow write, one wait
+                    interval = max(interval, CHECKPOINT_COST * took)
         if bar is not None:
             bar.close()
             bar = None
@@ -916,16 +920,19 @@ _OWN_LEARNER_NOTE = (
 
 
 @contextlib.contextmanager
-def _failure_marked(doc: dict, out: Path, saved: dict, hint: str):
+def _failure_marked(current_doc: Callable[[], dict], out: Path, saved: dict, hint: str):
     """Marks run.json ``status: failed`` when the block raises anything but a stop, a
     divergence (run.json says so already) or a refusal: a full disk or a bug in a
-    learner, that would otherwise leave the run "running" ever after."""
+    learner, that would otherwise leave the run "running" ever after. `current_doc()`
+    gives run.json as it stands (`_running_doc`: the wall time so far, kept for the
+    resume)."""
     try:
         yield
     except (NonFiniteError, RunError):
         raise
     except Exception as err:
         it = max(saved["iteration"], 0)
+        doc = current_doc()  # with the wall time up to now
         _mark_failed(doc, out, err, it)
         own = _OWN_LEARNER_NOTE if "algo_source_sha256" in doc else ""
         print(
