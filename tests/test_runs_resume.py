@@ -814,6 +814,34 @@ def test_replacers_racing_for_one_run_directory_leave_one_run_and_clear_refusals
     assert sorted(p.name for p in tmp_path.iterdir()) == ["go", "run"]  # no temporaries
 
 
+def test_force_through_a_symlink_replaces_the_run_where_it_is_and_clears_leftovers(tmp_path):
+    """--force on a link to a run directory (runs kept on another disk) replaced the
+    link with a new directory and left the old run at the target (trial 33); it now
+    replaces the target. Temporary folders a stopped replacement left beside a run
+    (held by no process, older than STALE_AFTER_S) go with the next one."""
+    import os
+
+    from uavmeta.runner.jobs import STALE_AFTER_S, create_run_dir, release_run_dir
+
+    disk = tmp_path / "disk"
+    create_run_dir(disk / "run", {"run.json": b'{"old": 1}'})
+    release_run_dir(disk / "run")
+    link = tmp_path / "run"
+    link.symlink_to(disk / "run")
+    stale = disk / ".run.k3j2.old.tmp"  # what a kill in the middle of a replacement left
+    stale.mkdir()
+    (stale / "params.npz").write_bytes(b"an old run's")
+    young = disk / ".run.x8q1.tmp"  # maybe another process's, about to take its lock
+    young.mkdir()
+    old = 1_700_000_000
+    os.utime(stale, (old, old))
+    create_run_dir(link, {"run.json": b'{"new": 1}'}, force=True)
+    release_run_dir(disk / "run")
+    assert link.is_symlink() and (disk / "run" / "run.json").read_bytes() == b'{"new": 1}'
+    assert not stale.exists() and young.exists() and STALE_AFTER_S < 60
+    assert sorted(p.name for p in disk.iterdir()) == [".run.x8q1.tmp", "run"]
+
+
 def _in_use_elsewhere(out: Path) -> bool:
     """Whether another process finds run directory `out` in use (a fresh interpreter)."""
     code = f"from uavmeta.runner.jobs import in_use; print(in_use({str(out)!r}))"
@@ -1076,9 +1104,12 @@ def test_tensorboard_resume_logs_every_step_once_and_ignores_a_cut_record(tmp_pa
 
 def test_tensorboard_resume_reads_back_only_the_sessions_it_needs(tmp_path, monkeypatch):
     """A resume read every event file of the run into lists (seconds and hundreds of MB
-    after a long run) to learn its last steps; it now reads from the newest file back,
-    only as far as the first step it logs, and keeps one step per tag."""
+    after a long run) to learn its last steps; it now reads from the latest session
+    back, only as far as the first step it logs, and keeps one step per tag. The
+    sessions go by their files' first steps, not their times, which a copy changes: by
+    the times, a resume logged the steps of a newer session again (trial 33)."""
     import os
+    from collections import Counter
 
     from uavmeta.runner import tensorboard
     from uavmeta.runner.tensorboard import TensorBoardLog, read_scalars
@@ -1088,18 +1119,27 @@ def test_tensorboard_resume_reads_back_only_the_sessions_it_needs(tmp_path, monk
         return pd.DataFrame({"seed": 0, "iteration": it, "G": it * 1.0, "v0": it * 2.0})
 
     tb = tmp_path / "tb"
+    files = []
     for n, (first, last) in enumerate([(1, 100), (101, 150), (151, 180)]):
         with TensorBoardLog(tb, resume=n > 0) as log:  # sessions stopped at a checkpoint
             log.log_table(rows(first, last))
-        for f in tb.iterdir():  # file times a second apart, oldest session first
-            if f.stat().st_mtime_ns > 10**9 * (1_700_000_000 + n):
-                os.utime(f, ns=(10**9 * (1_700_000_000 + n),) * 2)
-    read = []
+        (new,) = set(tb.iterdir()) - set(files)
+        files.append(new)
+    for age, f in enumerate(files):  # the oldest session's file now looks the newest
+        os.utime(f, ns=(10**9 * (1_700_000_000 - age),) * 2)
+    records = Counter()
     scalars = tensorboard._scalars
-    monkeypatch.setattr(tensorboard, "_scalars", lambda f: read.append(f) or scalars(f))
+
+    def counted(f):
+        for record in scalars(f):
+            records[f] += 1
+            yield record
+
+    monkeypatch.setattr(tensorboard, "_scalars", counted)
     with TensorBoardLog(tb, resume=True) as log:  # killed at 180, resumed from 140
         log.log_table(rows(141, 200))
-    assert len(read) == 2  # the sessions of steps 151-180 and 101-150, not 1-100
+    # every file's first record (its first step), then the two latest sessions' whole
+    assert [records[f] for f in files] == [1, 1 + 2 * 50, 1 + 2 * 30], records
     monkeypatch.undo()
     g = read_scalars(tb)
     assert sorted(s for s, _ in g["G"]) == list(range(1, 201)) == sorted(s for s, _ in g["v0"])

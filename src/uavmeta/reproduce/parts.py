@@ -28,11 +28,6 @@ from uavmeta.config import read_config_tree
 
 __all__ = ["FOLDER_FILE", "PartError", "Store", "check_folder"]
 
-STALE_AFTER_S = 10.0
-"""A part's temporary folder that no process holds is deleted as left by a stopped
-process once it is this old: a younger one may belong to a process that has made it and
-is about to lock it."""
-
 PART_FILE = "part.json"
 FOLDER_FILE = "reproduce.json"
 """OUT/parts/FOLDER_FILE: the budget and seeds the output folder was made with."""
@@ -147,12 +142,21 @@ class Store:
         self._say(name, "resuming" if status == "incomplete" else "computing")
         self.adopted.discard(name)  # once: a second stop of it needs --resume as usual
         path.parent.mkdir(parents=True, exist_ok=True)
-        start(
-            path,
-            resume=status == "incomplete",
-            progress=self.progress,
-            resume_command=self.resume_command,
-        )
+        from uavmeta.runner.jobs import RunError, in_use
+
+        try:
+            start(
+                path,
+                resume=status == "incomplete",
+                progress=self.progress,
+                resume_command=self.resume_command,
+            )
+        except RunError:
+            if status == "missing" and in_use(path):  # another command began it just now
+                raise PartError(
+                    f"{path}: being computed by another process right now; wait for it"
+                ) from None
+            raise
         self.ran.append(name)
         self.used.append(name)
         return path
@@ -261,18 +265,11 @@ class Store:
                 )
             self._loaded(name)
             return path
-        from uavmeta.runner.jobs import LOCK_FILE, in_use, run_dir_lock
+        from uavmeta.runner.jobs import LOCK_FILE, remove_stale_siblings, run_dir_lock
 
         path.parent.mkdir(parents=True, exist_ok=True)
-        for other in path.parent.glob(f"{temp_prefix(name)}*.tmp"):
-            if in_use(other):  # another process makes it now: its lock says so
-                raise PartError(f"{path}: being computed by another process right now; wait for it")
-            try:
-                age = time.time() - other.stat().st_mtime
-            except OSError:  # gone meanwhile: its process put it in place, or removed it
-                continue
-            if age > STALE_AFTER_S:
-                shutil.rmtree(other, ignore_errors=True)  # left by a process stopped at once
+        if remove_stale_siblings(path):  # another process makes it now: its lock says so
+            raise PartError(f"{path}: being computed by another process right now; wait for it")
         self._say(name, "computing")
         tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(name), suffix=".tmp", dir=path.parent))
         t0 = time.perf_counter()

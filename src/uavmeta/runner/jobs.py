@@ -71,6 +71,7 @@ __all__ = [
     "package_versions",
     "read_run_json",
     "release_run_dir",
+    "remove_stale_siblings",
     "require_entries",
     "run_config_tree",
     "run_dir_lock",
@@ -300,8 +301,11 @@ def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
     (`replace_refusal`); `RunError` otherwise, before anything is written, and also when
     another process takes or creates `out` meanwhile. Modes follow the user's umask."""
     out = Path(out)
+    if out.is_symlink() and out.is_dir():  # a link to where runs are kept: replace there
+        out = out.resolve()
     check_replaceable(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_siblings(out)
     tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(out.name), suffix=".tmp", dir=out.parent))
     lock = None
     try:
@@ -347,13 +351,44 @@ def _replace_run_dir(out: Path, new: Path) -> None:
         try:
             _rename_into_place(new, out)
         except BaseException:
-            with contextlib.suppress(OSError):  # the old run back, unless out is taken
+            try:  # the old run back ...
                 os.rename(trash, out)
+            except OSError:  # ... unless another process's run is there now
+                shutil.rmtree(trash, ignore_errors=True)
             raise
-    finally:
+    except BaseException:
         if taken:
             _release(old_lock)
+        raise
+    _release(old_lock)  # the old directory is gone, whoever held its lock here
     shutil.rmtree(trash, ignore_errors=True)  # the new run is in place whatever is left
+
+
+STALE_AFTER_S = 10.0
+"""A temporary folder (``.NAME.*.tmp``) that no process holds is deleted as left by a
+stopped process once it is this old: a younger one may belong to a process that has
+just made it and is about to lock it."""
+
+
+def remove_stale_siblings(out) -> list[Path]:
+    """Delete the temporary folders beside `out` (``.NAME.*.tmp``: a run directory or a
+    part being made, or an old one being deleted) that a stopped process left: held by
+    no process and older than `STALE_AFTER_S`. Returns those that a live process holds."""
+    out = Path(out)
+    held = []
+    for other in out.parent.glob(f"{temp_prefix(out.name)}*.tmp"):
+        if not other.is_dir() or other.is_symlink():
+            continue
+        if in_use(other):
+            held.append(other)
+            continue
+        try:
+            age = time.time() - other.stat().st_mtime
+        except OSError:  # gone meanwhile: its process put it in place, or removed it
+            continue
+        if age > STALE_AFTER_S:
+            shutil.rmtree(other, ignore_errors=True)
+    return held
 
 
 def _rename_into_place(tmp: Path, out: Path) -> None:

@@ -14,9 +14,10 @@ a live view of the same numbers, written as each chunk finishes. Two ways in:
 With ``resume=True`` a step already in the event files under the directory is not
 written again, so a run resumed after a hard kill (whose last chunks ran, and were
 logged, after its last checkpoint) logs every step once. To learn which steps those are
-it reads the event files from the newest back, only as far as the first step it is
-about to log: the earlier sessions of a long run are not read again. tensorboardX writes the files
-(no TensorFlow or PyTorch needed); view them with ``tensorboard --logdir DIR``.
+it reads the event files from the latest session back (by their first step), only as
+far as the first step it is about to log: the earlier sessions of a long run are not
+read again. tensorboardX writes the files (no TensorFlow or PyTorch needed); view them
+with ``tensorboard --logdir DIR``.
 """
 
 from __future__ import annotations
@@ -137,18 +138,22 @@ def last_steps(logdir, since: int) -> dict[str, int]:
     """tag -> the last step logged under `logdir`, for a run resumed at step `since`.
 
     Each session of a run writes its own event file, and logs only steps after those of
-    the sessions before it. The files are read from the most recently written back, and
-    the reading stops after the first file that starts at or before `since`: every
-    older file holds only steps before it, which the resumed run does not log again.
+    the sessions before it. The files are read from the one whose first step is the
+    latest back (the order of the sessions, whatever the files' times say after a copy;
+    of two that start at one step, the one written last). The reading stops after the
+    first file that starts at or before `since`: every file before it holds only steps
+    before it, which the resumed run does not log again.
     Memory: one entry per tag."""
-    files = [(f.stat().st_mtime_ns, f) for f in Path(logdir).rglob(EVENT_FILES)]
+    firsts = []
+    for f in Path(logdir).rglob(EVENT_FILES):
+        first = next(_scalars(f), None)  # reads the file's first records only
+        if first is not None:  # two that start alike (a new run in the same folder):
+            firsts.append((first[1], f.stat().st_mtime_ns, str(f), f))  # the later
     last: dict[str, int] = {}
-    for _, f in sorted(files, reverse=True):
-        first = None
+    for first, _, _, f in sorted(firsts, reverse=True):
         for tag, step, _ in _scalars(f):
-            first = step if first is None else min(first, step)
             last[tag] = max(last.get(tag, step), step)
-        if first is not None and first <= since:
+        if first <= since:
             break
     return last
 
@@ -157,17 +162,15 @@ EVENT_FILES = "events.out.tfevents.*"
 
 
 def _scalars(file: Path):
-    """(tag, step, value) of every scalar in one event file, in write order; a record
-    cut short at the end is ignored."""
-    data = file.read_bytes()
-    pos = 0
-    while pos + 12 <= len(data):
-        (length,) = struct.unpack("<Q", data[pos : pos + 8])
-        if pos + 12 + length + 4 > len(data):
-            break
-        payload = data[pos + 12 : pos + 12 + length]
-        pos += 12 + length + 4
-        event = event_pb2.Event()
-        event.ParseFromString(payload)
-        for value in event.summary.value:
-            yield value.tag, int(event.step), float(value.simple_value)
+    """(tag, step, value) of every scalar in one event file, in write order, read as they
+    come; a record cut short at the end is ignored."""
+    with open(file, "rb") as fh:
+        while len(head := fh.read(12)) == 12:
+            (length,) = struct.unpack("<Q", head[:8])
+            payload = fh.read(length)
+            if len(payload) < length or len(fh.read(4)) < 4:
+                return
+            event = event_pb2.Event()
+            event.ParseFromString(payload)
+            for value in event.summary.value:
+                yield value.tag, int(event.step), float(value.simple_value)
