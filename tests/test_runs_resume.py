@@ -643,7 +643,7 @@ def test_run_json_says_running_and_its_checkpoint_while_a_resumed_run_goes_on(tm
     iteration older than the checkpoint. Now it says ``running`` from the resume on,
     follows each checkpoint, and the completed run keeps no ``error``. A temporary file
     left by a kill is deleted by the next session."""
-    from uavmeta.runner.jobs import create_run_dir, new_run_doc, run_job
+    from uavmeta.runner.jobs import run_job
 
     class Failure(Exception):
         pass
@@ -659,12 +659,7 @@ def test_run_json_says_running_and_its_checkpoint_while_a_resumed_run_goes_on(tm
         seen.append((i0, doc["status"], doc.get("iteration"), "error" in doc))
 
     out = tmp_path / "run"
-    job = _counting_job(3, 12, on_chunk=fail_at_six)
-    doc = new_run_doc(job.identity, None, algo="vdrl", seeds=[0])
-    create_run_dir(out, {"run.json": json.dumps(doc).encode()}, force=False)
-    with pytest.raises(Failure):
-        run_job(job, out, doc, resume=False, progress=False)
-    doc = json.loads((out / "run.json").read_text())
+    doc = _failed_run(out, _counting_job(3, 12, on_chunk=fail_at_six), Failure)
     assert doc["status"] == "failed" and doc["iteration"] == 6 and "error" in doc
     assert doc["wall_s_before_resume"] > 0  # the failed session's time is kept (trial 33)
     # what a kill in the middle of writing a checkpoint leaves, for ever (trial 31)
@@ -676,6 +671,18 @@ def test_run_json_says_running_and_its_checkpoint_while_a_resumed_run_goes_on(tm
     assert final["status"] == "complete" and "error" not in final
     assert final["rows"] == list(range(12))
     assert not list(out.glob(".*.tmp")) and (out / "tb" / ".keep.tmp").exists()
+
+
+def _failed_run(out: Path, job, failure: type[Exception]) -> dict:
+    """Run `job`, whose ``on_chunk`` raises `failure`, in a new run directory `out`;
+    returns its run.json after the failure."""
+    from uavmeta.runner.jobs import create_run_dir, new_run_doc, run_job
+
+    doc = new_run_doc(job.identity, None, algo="vdrl", seeds=[0])
+    create_run_dir(out, {"run.json": json.dumps(doc).encode()}, force=False)
+    with pytest.raises(failure):
+        run_job(job, out, doc, resume=False, progress=False)
+    return json.loads((out / "run.json").read_text())
 
 
 def test_checkpoints_that_take_long_to_write_come_less_often(tmp_path, monkeypatch):
@@ -714,7 +721,7 @@ def test_checkpoints_that_take_long_to_write_come_less_often(tmp_path, monkeypat
 def test_a_resume_with_another_chunk_length_labels_every_row_right(tmp_path):
     """The first chunk of a run resumed with another ``run.chunk_iterations`` starts off
     the grid of the new length; it must stop at the grid, not run a whole chunk."""
-    from uavmeta.runner.jobs import create_run_dir, new_run_doc, run_job
+    from uavmeta.runner.jobs import run_job
 
     class Failure(Exception):
         pass
@@ -724,12 +731,7 @@ def test_a_resume_with_another_chunk_length_labels_every_row_right(tmp_path):
             raise Failure("stopped after iteration 6")
 
     out = tmp_path / "run"
-    job = _counting_job(3, 10, on_chunk=fail_after_six)
-    doc = new_run_doc(job.identity, None, algo="vdrl", seeds=[0])
-    create_run_dir(out, {"run.json": json.dumps(doc).encode()}, force=False)
-    with pytest.raises(Failure):
-        run_job(job, out, doc, resume=False, progress=False)
-    doc = json.loads((out / "run.json").read_text())
+    doc = _failed_run(out, _counting_job(3, 10, on_chunk=fail_after_six), Failure)
     assert doc["status"] == "failed" and doc["iteration"] == 3  # checkpoint before on_chunk
     final = run_job(_counting_job(4, 10), out, doc, resume=True, progress=False)
     assert final["rows"] == list(range(10)), final["rows"]
