@@ -42,16 +42,9 @@ def test_a_relative_xdg_cache_home_is_ignored(bare_env, monkeypatch):
 
 
 def test_the_environment_wins(bare_env, monkeypatch):
-    # A folder of one's own is kept as the default one is: it had no size bound and
-    # missed the short compiles (trial 31); a bound the environment sets wins.
     monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(bare_env / "mine"))
-    monkeypatch.setenv("JAX_COMPILATION_CACHE_MAX_SIZE", "-1")
     assert compilation_cache() == str(bare_env / "mine")
-    assert os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] == "0"
-    assert os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"] == "-1"
-    monkeypatch.delenv("JAX_COMPILATION_CACHE_MAX_SIZE")
-    assert compilation_cache() == str(bare_env / "mine")
-    assert os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"] == str(COMPILATION_CACHE_MAX_BYTES)
+    assert "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ
     monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "")  # empty: the cache is off
     assert compilation_cache() is None
     assert os.environ["JAX_COMPILATION_CACHE_DIR"] == ""

@@ -95,11 +95,9 @@ def compilation_cache() -> str | None:
     ``$XDG_CACHE_HOME/uavmeta/jax`` (``~/.cache/uavmeta/jax`` where that is unset or
     relative); every program is kept, however short its compile (a command's eager
     set-up compiles many small ones), within `COMPILATION_CACHE_MAX_BYTES`.
-    ``JAX_COMPILATION_CACHE_DIR`` set, even empty (which turns the cache off), chooses
-    the folder (set to a file, the cache is turned off with one note on stderr), kept
-    by the same two rules unless ``JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS`` or
-    ``JAX_COMPILATION_CACHE_MAX_SIZE`` say otherwise; a folder that cannot be created
-    means no cache. Returns the folder used, or None.
+    ``JAX_COMPILATION_CACHE_DIR`` set, even empty (which turns the cache off), wins
+    (set to a file, it is turned off with one note on stderr); so does a folder that
+    cannot be created (no cache). Returns the folder used, or None.
     Takes effect only before JAX's first compilation.
     """
     if "JAX_COMPILATION_CACHE_DIR" in os.environ:
@@ -113,8 +111,6 @@ def compilation_cache() -> str | None:
             )
             os.environ["JAX_COMPILATION_CACHE_DIR"] = ""
             return None
-        if chosen:
-            _cache_defaults()  # a folder of one's own is kept as the default one is
         return chosen or None
     base = os.environ.get("XDG_CACHE_HOME", "")
     if not os.path.isabs(base):  # the XDG rule: a relative path is to be ignored
@@ -127,15 +123,9 @@ def compilation_cache() -> str | None:
     if not os.access(folder, os.W_OK):
         return None
     os.environ["JAX_COMPILATION_CACHE_DIR"] = folder
-    _cache_defaults()
-    return folder
-
-
-def _cache_defaults() -> None:
-    """Every program cached however short its compile, within
-    `COMPILATION_CACHE_MAX_BYTES`, unless the environment sets either."""
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(COMPILATION_CACHE_MAX_BYTES))
+    return folder
 
 
 def _add_xla_flags(setting: str, flags: str) -> None:
