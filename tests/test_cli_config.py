@@ -145,15 +145,32 @@ def test_a_closed_pipe_ends_the_command_as_sigpipe_ends_unix_tools():
 
 def test_a_terminal_that_hung_up_ends_the_command_as_sighup_does():
     # After SIGHUP a command that goes on to print its result (the oracle's best plan)
-    # met EIO on the terminal and ended in a traceback, exit 1 (trial 33)
+    # met EIO on the terminal and ended in a traceback, exit 1 (trial 33). EIO counts
+    # as a gone reader only on what was a terminal when the command started (trial 34).
+    code = (
+        "import sys\n"
+        "from uavmeta._entry import _GuardedStream\n"
+        "out = _GuardedStream(sys.stdout, 1)\n"
+        "print('ready', file=sys.stderr, flush=True)\n"
+        "sys.stdin.readline()  # until the terminal has hung up\n"
+        "out.write('the result\\n' * 1000)\n"
+        "out.flush()\n"
+    )
     master, slave = os.openpty()
-    os.close(master)  # the terminal is gone: every write to it fails with EIO
+    env = {**os.environ, "PYTHONPATH": str(SRC)}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=slave,
+        stderr=subprocess.PIPE, text=True, env=env,
+    )  # fmt: skip
+    os.close(slave)
     try:
-        res = _cli_process(["config", "fields"], stdout=slave, stderr=subprocess.PIPE, text=True)
+        assert proc.stderr.readline().strip() == "ready"
+        os.close(master)  # the terminal hangs up: every write to it now fails with EIO
+        _, err = proc.communicate("go\n", timeout=60)
     finally:
-        os.close(slave)
-    assert res.returncode == 128 + signal.SIGHUP, res  # 129
-    assert "Traceback" not in res.stderr, res.stderr
+        proc.kill()
+    assert proc.returncode == 128 + signal.SIGHUP, err  # 129
+    assert "Traceback" not in err, err
 
 
 def test_text_the_terminal_cannot_encode_is_escaped_not_a_traceback():

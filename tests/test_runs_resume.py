@@ -1147,6 +1147,32 @@ def test_tensorboard_resume_reads_back_only_the_sessions_it_needs(tmp_path, monk
     assert sorted(s for s, _ in g["G"]) == list(range(1, 201)) == sorted(s for s, _ in g["v0"])
 
 
+def test_tensorboard_resume_of_a_second_run_in_one_folder_and_a_damaged_file(tmp_path):
+    """A new run into a folder that holds another run's sessions (a --force with the same
+    --tensorboard DIR) adds to it; ordered by first steps, its resume took the other
+    run's later session for its own and logged nothing more (trial 34). A damaged
+    record length made the reader ask for terabytes (OverflowError) instead of stopping
+    there."""
+    from uavmeta.runner.tensorboard import TensorBoardLog, last_steps, read_scalars
+
+    def rows(first, last):
+        it = np.arange(first, last + 1)
+        return pd.DataFrame({"seed": 0, "iteration": it, "G": it * 1.0})
+
+    tb = tmp_path / "tb"
+    for first, last, created in [(1, 100, 1_700_000_000), (81, 200, 1_700_000_100)]:
+        with TensorBoardLog(tb, resume=first > 1) as log:  # run X, resumed once
+            log.log_table(rows(first, last))
+        (new,) = [f for f in tb.iterdir() if not f.name.split(".")[3].startswith("17000")]
+        new.rename(tb / f"events.out.tfevents.{created}.host.1.x")
+    with TensorBoardLog(tb) as log:  # run Y, a new run into the same folder, killed at 50
+        log.log_table(rows(1, 50))
+    assert last_steps(tb, since=31) == {"G": 50}  # Y's own session, not X's to 200
+    damaged = tb / "events.out.tfevents.1600000000.host.2.x"  # older than every session
+    damaged.write_bytes(b"\xff" * 8 + b"\0" * 4 + b"not a record")
+    assert sorted(read_scalars(tb)) == ["G"] and last_steps(tb, since=0) == {"G": 200}
+
+
 def test_a_curve_with_nan_never_counts_as_converged():
     from uavmeta.runner.metrics import convergence_iteration
 

@@ -87,9 +87,13 @@ class _GuardedStream:
 
     def __init__(self, stream, fd: int) -> None:
         self._stream, self._fd = stream, fd
+        try:  # asked now: once a terminal has hung up, the question fails
+            self._terminal = os.isatty(fd)
+        except OSError:
+            self._terminal = False
 
     def _gone(self, err: BaseException) -> None:
-        signum = stream_gone(err)
+        signum = stream_gone(err, terminal=self._terminal)
         if signum is None:
             raise err
         null = os.open(os.devnull, os.O_WRONLY)

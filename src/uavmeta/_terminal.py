@@ -33,13 +33,14 @@ STREAM_GONE = (BrokenPipeError, ValueError)
 closed; a terminal that hung up raises an `OSError` of errno EIO (`stream_gone`)."""
 
 
-def stream_gone(err: BaseException) -> int | None:
+def stream_gone(err: BaseException, terminal: bool = False) -> int | None:
     """The signal whose exit code a command writing to a stream whose reader is gone
     ends with, when writing raised `err` for that reason: SIGPIPE for a closed pipe or
-    stream, SIGHUP for a terminal that hung up (EIO). None for any other error."""
+    stream, SIGHUP for a `terminal` that hung up (EIO; on a file, EIO is a failing disk,
+    no gone reader). None for any other error."""
     if isinstance(err, STREAM_GONE):
         return signal.SIGPIPE
-    if isinstance(err, OSError) and err.errno == errno.EIO:
+    if terminal and isinstance(err, OSError) and err.errno == errno.EIO:
         return signal.SIGHUP
     return None
 

@@ -353,7 +353,12 @@ def _replace_run_dir(out: Path, new: Path) -> None:
         except BaseException:
             try:  # the old run back ...
                 os.rename(trash, out)
-            except OSError:  # ... unless another process's run is there now
+            except OSError as err:  # ... unless another process's run is there now
+                if err.errno not in _TAKEN_ERRNOS:
+                    raise RunError(
+                        f"--out: the run {str(out)!r} replaces could not be put back after "
+                        f"a failure ({err}); it is in {str(trash)!r}"
+                    ) from None
                 shutil.rmtree(trash, ignore_errors=True)
             raise
     except BaseException:
@@ -397,9 +402,13 @@ def _rename_into_place(tmp: Path, out: Path) -> None:
     try:
         os.rename(tmp, out)
     except OSError as err:
-        if err.errno in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR, errno.EISDIR):
+        if err.errno in _TAKEN_ERRNOS:
             raise _taken_meanwhile(out) from None
         raise
+
+
+_TAKEN_ERRNOS = (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR, errno.EISDIR)
+"""What renaming a folder onto a path raises when another process has put one there."""
 
 
 def _taken_meanwhile(out: Path) -> RunError:

@@ -14,8 +14,8 @@ a live view of the same numbers, written as each chunk finishes. Two ways in:
 With ``resume=True`` a step already in the event files under the directory is not
 written again, so a run resumed after a hard kill (whose last chunks ran, and were
 logged, after its last checkpoint) logs every step once. To learn which steps those are
-it reads the event files from the latest session back (by their first step), only as
-far as the first step it is about to log: the earlier sessions of a long run are not
+it reads the event files from the latest session back (by the time in their names),
+only as far as the first step it is about to log: the earlier sessions of a long run are not
 read again. tensorboardX writes the files (no TensorFlow or PyTorch needed); view them
 with ``tensorboard --logdir DIR``.
 """
@@ -138,24 +138,33 @@ def last_steps(logdir, since: int) -> dict[str, int]:
     """tag -> the last step logged under `logdir`, for a run resumed at step `since`.
 
     Each session of a run writes its own event file, and logs only steps after those of
-    the sessions before it. The files are read from the one whose first step is the
-    latest back (the order of the sessions, whatever the files' times say after a copy;
-    of two that start at one step, the one written last). The reading stops after the
-    first file that starts at or before `since`: every file before it holds only steps
-    before it, which the resumed run does not log again.
+    the sessions before it. The files are read from the latest session back: by the
+    creation time in their names (``events.out.tfevents.<seconds>...``, which a copy
+    keeps, unlike the files' own times), then within a second by their first step. The
+    reading stops after the first file that starts at or before `since`: every file
+    before it holds only steps before it, which the resumed run does not log again.
     Memory: one entry per tag."""
-    firsts = []
+    order = []
     for f in Path(logdir).rglob(EVENT_FILES):
         first = next(_scalars(f), None)  # reads the file's first records only
-        if first is not None:  # two that start alike (a new run in the same folder):
-            firsts.append((first[1], f.stat().st_mtime_ns, str(f), f))  # the later
+        if first is not None:
+            order.append((_created(f), first[1], str(f), f))
     last: dict[str, int] = {}
-    for first, _, _, f in sorted(firsts, reverse=True):
+    for _, first, _, f in sorted(order, reverse=True):
         for tag, step, _ in _scalars(f):
             last[tag] = max(last.get(tag, step), step)
         if first <= since:
             break
     return last
+
+
+def _created(file: Path) -> int:
+    """The creation time (seconds) in an event file's name; its modification time where
+    the name holds none."""
+    parts = file.name.split(".")
+    if len(parts) > 3 and parts[3].isdigit():
+        return int(parts[3])
+    return int(file.stat().st_mtime)
 
 
 EVENT_FILES = "events.out.tfevents.*"
@@ -165,8 +174,11 @@ def _scalars(file: Path):
     """(tag, step, value) of every scalar in one event file, in write order, read as they
     come; a record cut short at the end is ignored."""
     with open(file, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
         while len(head := fh.read(12)) == 12:
             (length,) = struct.unpack("<Q", head[:8])
+            if fh.tell() + length + 4 > size:  # cut short, or a damaged length
+                return
             payload = fh.read(length)
             if len(payload) < length or len(fh.read(4)) < 4:
                 return
