@@ -356,8 +356,8 @@ def _replace_run_dir(out: Path, new: Path) -> None:
             except OSError as err:  # ... unless another process's run is there now
                 if err.errno not in _TAKEN_ERRNOS:
                     raise RunError(
-                        f"--out: the run {str(out)!r} replaces could not be put back after "
-                        f"a failure ({err}); it is in {str(trash)!r}"
+                        f"--out: the run that {str(out)!r} held could not be put back "
+                        f"after a failure ({err}); it is in {str(trash)!r}"
                     ) from None
                 shutil.rmtree(trash, ignore_errors=True)
             raise
