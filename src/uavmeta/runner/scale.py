@@ -119,8 +119,8 @@ def metrics_row_bytes(n_drones: int) -> int:
     + 2 N values (G, v0, the two losses, entropy, gradient norm, the non-finite bits,
     each drone's service and value) as float32 twice (the chunks so far and their
     concatenation for a checkpoint), then the table of m + 2 float64 columns
-    `TABLE_COPIES` times. About 820 B for N = 5; trial runs of 10 seeds x 60,000
-    iterations peaked at 700-770 B per row."""
+    `TABLE_COPIES` times. About 820 B for N = 5 and 2,140 for N = 20, against 701 and
+    1,685 measured over 10^6 rows (the last step's peak plus the float32 metrics)."""
     m = 7 + 2 * int(n_drones)
     return int(2 * 4 * m + TABLE_COPIES * 8 * (m + 2))
 
