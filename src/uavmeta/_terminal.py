@@ -17,7 +17,15 @@ import signal
 import sys
 from typing import Any
 
-__all__ = ["LOG_INTERVAL_S", "progress_bar", "say", "table_console"]
+__all__ = [
+    "LOG_INTERVAL_S",
+    "STOP_SIGNALS",
+    "STREAM_GONE",
+    "progress_bar",
+    "say",
+    "stream_gone",
+    "table_console",
+]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """The signals that stop a command as Ctrl-C does (a checkpoint first, where there is

@@ -313,14 +313,13 @@ def create_run_dir(out, files: dict[str, bytes], force: bool = False) -> None:
             write_bytes_atomic(data, tmp / name)  # fsynced, with the umask's mode
         tmp.chmod(umask_mode("dir"))
         lock = _take_lock(tmp)  # held from the first moment the run directory exists
+        exists = out.exists() or out.is_symlink()
+        if exists and not force:
+            raise RunError(f"--out: {str(out)!r} exists; pass --force to replace it")
         if out.is_dir() and not out.is_symlink():
-            if not force:
-                raise RunError(f"--out: {str(out)!r} exists; pass --force to replace it")
             _replace_run_dir(out, tmp)
         else:
-            if out.exists() or out.is_symlink():
-                if not force:
-                    raise RunError(f"--out: {str(out)!r} exists; pass --force to replace it")
+            if exists:  # a file, or a link to no directory
                 out.unlink()
             _rename_into_place(tmp, out)
     except BaseException:
