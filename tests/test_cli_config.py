@@ -143,6 +143,37 @@ def test_a_closed_pipe_ends_the_command_as_sigpipe_ends_unix_tools():
     assert "Traceback" not in res.stderr, res.stderr
 
 
+def test_a_command_started_without_stdout_runs_and_says_so_once():
+    # `uavmeta info >&-`: Python sets sys.stdout to None, and the first print ended the
+    # command in an AttributeError traceback, exit 120; the first file it opened would
+    # have taken descriptor 1 (the previous session's list of what was left alone)
+    code = (
+        "import os, sys\n"
+        "from uavmeta._entry import _open_closed_std_streams\n"
+        "opened = _open_closed_std_streams()\n"
+        "fd = os.open(os.devnull, os.O_RDONLY)\n"
+        "print('x' * 100, flush=True)\n"
+        "print(opened, fd > 2, sys.stdin.read() == '', file=sys.stderr)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(SRC)}
+
+    def close_stdin_and_stdout() -> None:
+        os.close(0)
+        os.close(1)
+
+    res = subprocess.run(
+        [sys.executable, "-c", code], env=env, stderr=subprocess.PIPE, text=True,
+        preexec_fn=close_stdin_and_stdout,
+    )  # fmt: skip
+    assert res.returncode == 0 and res.stderr == "['stdin', 'stdout'] True True\n", res
+    res = _cli_process(
+        ["config", "fields"], stdout=None, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: os.close(1),
+    )  # fmt: skip
+    assert res.returncode == 0, res
+    assert res.stderr == "note: stdout is closed: what this command prints there is lost\n"
+
+
 def test_a_terminal_that_hung_up_ends_the_command_as_sighup_does():
     # After SIGHUP a command that goes on to print its result (the oracle's best plan)
     # met EIO on the terminal and ended in a traceback, exit 1 (trial 33). EIO counts

@@ -150,6 +150,26 @@ def _check_jax_platforms(argv: list[str]) -> None:
         sys.exit(2)
 
 
+def _open_closed_std_streams() -> list[str]:
+    """Point each of file descriptors 0, 1 and 2 that the command was started without
+    (``uavmeta ... >&-``; Python then sets that `sys` stream to None) at /dev/null, and
+    give `sys` a stream on it. Else the first file the command opens (a checkpoint, a
+    log) takes the free number, and whatever a library writes to stdout or stderr lands
+    in it; and the first print is an AttributeError (exit 120). Returns the names of the
+    streams so opened."""
+    opened = []
+    for fd, name, mode in ((0, "stdin", "r"), (1, "stdout", "w"), (2, "stderr", "w")):
+        if getattr(sys, name) is not None:
+            continue
+        null = os.open(os.devnull, os.O_RDONLY if mode == "r" else os.O_WRONLY)
+        if null != fd:
+            os.dup2(null, fd)
+            os.close(null)
+        setattr(sys, name, open(fd, mode, encoding="utf-8", closefd=False))  # noqa: SIM115
+        opened.append(name)
+    return opened
+
+
 def main() -> None:
     """Run the command line (the ``[project.scripts]`` entry point).
 
@@ -157,9 +177,13 @@ def main() -> None:
     stdout, with exit code 141 as it ends other Unix tools, and leaves the work running,
     if it read stderr (`_GuardedStream`); text that the terminal's encoding cannot show
     (a path with ``ü`` under ``PYTHONIOENCODING=ascii``) is written with backslash
-    escapes, not a traceback after the work is done; a ``~`` in a path option means the
-    home folder (`_expand_home`); and a ``JAX_PLATFORMS`` JAX cannot start is one line
-    (`_check_jax_platforms`)."""
+    escapes, not a traceback after the work is done; a standard stream the command was
+    started without reads or writes /dev/null (`_open_closed_std_streams`); a ``~`` in a
+    path option means the home folder (`_expand_home`); and a ``JAX_PLATFORMS`` JAX
+    cannot start is one line (`_check_jax_platforms`)."""
+    closed = _open_closed_std_streams()
+    if "stdout" in closed and "stderr" not in closed:
+        print("note: stdout is closed: what this command prints there is lost", file=sys.stderr)
     for sig in STOP_SIGNALS:
         signal.signal(sig, _stop)
     for stream in (sys.stdout, sys.stderr):
