@@ -76,7 +76,10 @@ def initial_entropy(run: Path) -> float:
 
 
 def ci(lo_hi, fmt="{:.3f}") -> str:
-    """``[lo, hi]`` formatted with `fmt`."""
+    """``[lo, hi]`` formatted with `fmt`; ``(no interval)`` where a bound is NaN or null
+    (Fieller's set of a ratio over a few units can be unbounded)."""
+    if any(v is None or v != v for v in lo_hi):
+        return "(no interval)"
     return "[" + ", ".join(fmt.format(v) for v in lo_hi) + "]"
 
 

@@ -33,6 +33,7 @@ from uavmeta.reproduce.stats import (
     paired_speedup,
     share_interval,
 )
+from uavmeta.stats import ratio_of_means_ci95
 
 TINY = dataclasses.replace(
     QUICK,
@@ -449,15 +450,23 @@ def test_interval_and_paired_comparisons():
     sh = share_interval([0.0, 0.05, 0.9])
     assert sh["ci95"] == [0.0, 1.0] and math.isclose(sh["mean"], 0.95 / 3)
     assert interval([0.0, 0.05, 0.9])["ci95"][0] < 0
-    g = paired_gain([1.5, 2.0], [1.0, 1.0])  # gains 0.5 and 1.0
+    g = paired_gain([1.5, 2.0], [1.0, 1.0])  # 3.5 / 2 - 1
     assert math.isclose(g["mean"], 0.75)
+    # Gains too are ratios of the means, not the per-unit ratios' mean (here 1.0, led by
+    # the unit where b is small), and a unit with b = 0 is not dropped (trial 35).
+    assert math.isclose(paired_gain([0.3, 0.8], [0.1, 0.8])["mean"], 1.1 / 0.9 - 1)
+    assert paired_gain([0.5, 0.5], [0.0, 0.25])["n"] == 2
     sp = paired_speedup([50, 100], [100, 100])  # 1 - 150 / 200
     assert math.isclose(sp["mean"], 0.25) and sp["n"] == 2
     # The ratio of the means, as "x% fewer iterations" states, not the per-unit ratios'
     # mean (here -1.3, led by the unit where b converged within 2 iterations).
-    sp = paired_speedup([10, 400, 300], [2, 420, 320])
-    assert math.isclose(sp["mean"], 1 - 710 / 742)
+    sp = paired_speedup([10, 400, 300, 350, 450, 500], [2, 420, 320, 380, 430, 480])
+    assert math.isclose(sp["mean"], 1 - 2010 / 2032)
     assert sp["ci95"][0] < sp["mean"] < sp["ci95"][1]
+    # Two units that vary this much give no interval (Fieller's set is unbounded), where
+    # a bootstrap claimed one from the 3 resamples two units have.
+    sp = paired_speedup([100, 200], [300, 250])
+    assert all(math.isnan(v) for v in sp["ci95"]) and math.isclose(sp["mean"], 1 - 300 / 550)
 
 
 def test_the_per_task_trends_recover_known_trends():
@@ -623,10 +632,12 @@ def test_clustered_statistics_have_the_group_as_the_unit():
     it_a, it_b = 10.0 * ns + tasks, 20.0 * ns + tasks
     sp = clustered_speedup(it_a, it_b, tasks)
     assert sp["n"] == 3 and math.isclose(sp["mean"], 1 - it_a.mean() / it_b.mean())
-    # A row without a gain (b = 0) is left out of its task's mean, not counted as 0:
-    # task 0 keeps its one defined gain (0.4), task 1 has 0.5 twice.
-    nan_row = clustered_gain([1.4, 1.0, 1.5, 1.5], [1.0, 0.0, 1.0, 1.0], [0, 0, 1, 1])
-    assert nan_row["n"] == 2 and math.isclose(nan_row["mean"], 0.45)
+    # A row with b = 0 counts in its task's means like any other (task 0: a 1.2, b 0.5);
+    # a row with a NaN is left out of both of its task's means.
+    zero_row = clustered_gain([1.4, 1.0, 1.5, 1.5], [1.0, 0.0, 1.0, 1.0], [0, 0, 1, 1])
+    assert zero_row["n"] == 2 and math.isclose(zero_row["mean"], (1.2 + 1.5) / 1.5 - 1)
+    nan_row = clustered_gain([1.4, 1.0, 1.5, 1.5], [1.0, math.nan, 1.0, 1.0], [0, 0, 1, 1])
+    assert math.isclose(nan_row["mean"], (1.4 + 1.5) / 2.0 - 1)
 
 
 def test_sweep_comparisons_over_every_n_count_tasks_and_match_the_auditor():
@@ -638,15 +649,14 @@ def test_sweep_comparisons_over_every_n_count_tasks_and_match_the_auditor():
     for d in (sv["meta_over_iac"], sv["trend"]["meta"]["slope"], it["iac_minus_vdrl_slope"]):
         assert d["n"] == 3  # tasks, not the 12 (N, task) rows
     assert it["pre_faster_than_original"]["n"] == 3
-    # /work/trial17/tools/cluster_meta4.py's computation: per-task mean gain over N,
-    # then the t-interval over tasks
+    # each task's means over N, then the gain of the means over the 3 tasks
     a = data[data.algo == "meta"].set_index(["n_drones", "task"]).final_G
     c = data[data.algo == "iac"].set_index(["n_drones", "task"]).final_G.reindex(a.index)
-    per_task = (a / c - 1).groupby(level="task").mean().to_numpy()
-    half = scipy.stats.t.ppf(0.975, 2) * per_task.std(ddof=1) / math.sqrt(3)
-    assert np.allclose(
-        sv["meta_over_iac"]["ci95"], [per_task.mean() - half, per_task.mean() + half]
-    )
+    per_task_a = a.groupby(level="task").mean().to_numpy()
+    per_task_c = c.groupby(level="task").mean().to_numpy()
+    ratio, lo, hi = ratio_of_means_ci95(per_task_a, per_task_c)
+    assert np.allclose(sv["meta_over_iac"]["mean"], ratio - 1.0)
+    assert np.allclose(sv["meta_over_iac"]["ci95"], [lo - 1.0, hi - 1.0], equal_nan=True)
 
 
 def test_sweep_convergence_intervals_and_bands_stay_within_0_to_i():

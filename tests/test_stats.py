@@ -1,5 +1,5 @@
-"""Intervals over seeds: the Student-t interval, clipped to the bounds of G; the paired
-bootstrap interval of a ratio of means; the two-stage bootstrap of grouped pairs."""
+"""Intervals over seeds: the Student-t interval, clipped to the bounds of G, and Fieller's
+interval of a ratio of paired means."""
 
 from __future__ import annotations
 
@@ -7,11 +7,10 @@ import math
 
 import numpy as np
 import pytest
-from scipy.stats import bootstrap
+from scipy.stats import ttest_1samp
 
 from uavmeta.stats import (
     G_BOUNDS,
-    cluster_bootstrap_ci95,
     curve_band95,
     finite_pairs,
     mean_ci95,
@@ -84,84 +83,55 @@ def test_curve_band_is_the_t_interval_at_every_point_clipped_to_its_bounds():
 
 
 def test_ratio_of_means_is_paired_and_not_led_by_one_small_denominator():
-    # Unit 0 of b converged at once: the per-unit ratios' mean (5.5) is that unit alone.
-    a, b = [10.0, 400.0, 300.0, 500.0], [1.0, 420.0, 320.0, 480.0]
-    ratio, lo, hi = ratio_of_means_ci95(a, b, resamples=2000)
-    assert ratio == pytest.approx(1210.0 / 1221.0)
-    assert np.mean(np.divide(a, b)) > 3.0
+    # Unit 0 of b converged at once: the per-unit ratios' mean (2.48) is led by it.
+    a, b = [10.0, 400.0, 300.0, 500.0, 450.0, 350.0], [1.0, 420.0, 320.0, 480.0, 430.0, 380.0]
+    ratio, lo, hi = ratio_of_means_ci95(a, b)
+    assert ratio == pytest.approx(2010.0 / 2031.0)
+    assert np.mean(np.divide(a, b)) > 2.4
     assert lo < ratio < hi
-    # Paired: the same shift of every pair moves the ratio, not the pairing's spread.
-    same, s_lo, s_hi = ratio_of_means_ci95([2.0, 4.0], [2.0, 4.0])
-    assert (same, s_lo, s_hi) == (1.0, 1.0, 1.0)
-    # Proportional pairs: every resample has the same ratio. Pairs shifted by a
-    # constant are not: their ratio moves with the resample's mean of b.
+    # No spread of the ratio: identical or proportional pairs give a point. Pairs
+    # shifted by a constant do not: their ratio moves with the mean of b.
+    assert ratio_of_means_ci95([2.0, 4.0], [2.0, 4.0]) == (1.0, 1.0, 1.0)
     assert ratio_of_means_ci95([3.0, 6.0, 9.0], [1.0, 2.0, 3.0]) == (3.0, 3.0, 3.0)
-    base = [100.0, 300.0, 500.0, 900.0, 1500.0]
+    base = [300.0, 500.0, 700.0, 900.0, 1100.0]
     shifted, sh_lo, sh_hi = ratio_of_means_ci95([v + 100.0 for v in base], base)
-    assert shifted == pytest.approx(1.0 + 100.0 / 660.0)
+    assert shifted == pytest.approx(1.0 + 100.0 / 700.0)
     assert sh_lo < shifted < sh_hi
     assert math.isnan(ratio_of_means_ci95([1.0], [0.0])[0])
     assert ratio_of_means_ci95([1.0, math.nan], [2.0, 5.0])[0] == pytest.approx(0.5)
-    # The same numbers give the same interval (fixed resampling seed).
-    assert ratio_of_means_ci95(a, b, resamples=2000) == (ratio, lo, hi)
     with pytest.raises(ValueError, match="pair"):
         ratio_of_means_ci95([1.0, 2.0], [1.0])
 
 
-def test_ratio_of_means_interval_resamples_pairs_together():
-    # a follows b closely over widely varying units (paired runs on the same tasks): a
-    # paired bootstrap sees a ratio near 1.1 in every resample, an unpaired one (a and b
-    # resampled apart) spans several tenths.
-    b = np.array([100.0, 300.0, 500.0, 900.0, 1500.0, 2500.0])
+def test_fieller_interval_is_the_set_of_ratios_a_paired_t_test_keeps():
+    # r is in the interval exactly when the t-test of the differences a_i - r b_i does
+    # not reject a mean of 0 at 5%: scanned over a grid, against scipy's t-test.
+    rng = np.random.default_rng(4)
+    b = rng.gamma(2.0, 275.0, 8)
+    a = 0.5 * b * rng.lognormal(0.0, 0.6, 8)
+    ratio, lo, hi = ratio_of_means_ci95(a, b)
+    assert ratio == pytest.approx(a.mean() / b.mean()) and lo < ratio < hi
+    grid = np.linspace(lo - 0.5, hi + 0.5, 2001)
+    kept = np.array([ttest_1samp(a - r * b, 0.0).pvalue >= 0.05 for r in grid])
+    assert grid[kept].min() == pytest.approx(lo, abs=0.001)
+    assert grid[kept].max() == pytest.approx(hi, abs=0.001)
+    assert kept[(grid > lo + 0.001) & (grid < hi - 0.001)].all()
+
+
+def test_ratio_of_means_interval_is_paired_and_none_where_few_pairs_say_nothing():
+    # a follows b closely over widely varying units (paired runs on the same tasks):
+    # the ratio is near 1.1 whatever the unit. The same values paired otherwise (b
+    # reversed) have the same ratio of means and a much wider interval.
+    b = np.array([300.0, 450.0, 600.0, 700.0, 900.0, 1200.0])
     a = 1.1 * b + np.array([3.0, -4.0, 2.0, -1.0, 5.0, -3.0])
-    ratio, lo, hi = ratio_of_means_ci95(a, b, resamples=2000)
+    ratio, lo, hi = ratio_of_means_ci95(a, b)
     assert lo < ratio < hi and hi - lo < 0.02
-    unpaired = bootstrap(
-        (a, b), _ratio_vec, paired=False, vectorized=True, n_resamples=2000, method="BCa",
-        rng=np.random.default_rng(0),
-    ).confidence_interval  # fmt: skip
-    assert unpaired.high - unpaired.low > 0.5
-
-
-def _ratio(u, v):
-    return np.mean(u) / np.mean(v)
-
-
-def _ratio_vec(u, v, axis=-1):
-    return np.mean(u, axis=axis) / np.mean(v, axis=axis)
-
-
-def test_cluster_bootstrap_carries_the_spread_between_groups():
-    # Two groups of 50 pairs: a is about 1 in one, 3 in the other, with little spread
-    # inside each. Pooled pairs alone look like a precise ratio near 2; the groups say
-    # that a second group could as well have been like either.
-    rng = np.random.default_rng(1)
-    groups = [(1.0 + 0.01 * rng.standard_normal(50), np.ones(50)),
-              (3.0 + 0.01 * rng.standard_normal(50), np.ones(50))]  # fmt: skip
-    x, y = np.concatenate([g[0] for g in groups]), np.concatenate([g[1] for g in groups])
-    _, p_lo, p_hi = ratio_of_means_ci95(x, y, resamples=2000)
-    lo, hi = cluster_bootstrap_ci95(_ratio, groups, resamples=2000)
-    assert lo < 1.1 and hi > 2.9  # from all-first-group to all-second-group draws
-    assert p_lo > 1.7 and p_hi < 2.3
-    assert cluster_bootstrap_ci95(_ratio, groups, resamples=2000) == (lo, hi)  # fixed seed
-    # One group: a plain bootstrap of its pairs, near the ratio's own interval.
-    one_lo, one_hi = cluster_bootstrap_ci95(_ratio, groups[:1], resamples=2000)
-    assert 0.99 < one_lo < 1.0 < one_hi < 1.01
-    # Non-finite pairs are dropped; a group with none left is dropped.
-    nan_group = (np.array([math.nan, math.nan]), np.array([1.0, 1.0]))
-    assert cluster_bootstrap_ci95(_ratio, [groups[0], nan_group], resamples=500) == (
-        cluster_bootstrap_ci95(_ratio, [groups[0]], resamples=500)
-    )
-    assert all(math.isnan(v) for v in cluster_bootstrap_ci95(_ratio, [nan_group]))
-    # A 95% interval: of one group of 400 standard normals' mean, about 2 x 1.96 / 20
-    # wide (a 90% one would be 16% narrower).
-    draws = rng.standard_normal(400)
-    m_lo, m_hi = cluster_bootstrap_ci95(lambda u, v: np.mean(u), [(draws, draws)], 4000)
-    assert (m_hi - m_lo) / (2 * 1.96 * draws.std(ddof=1) / 20) == pytest.approx(1.0, abs=0.07)
-    with pytest.raises(ValueError, match="pair"):
-        cluster_bootstrap_ci95(_ratio, [(np.ones(2), np.ones(3))])
-    with pytest.raises(ValueError, match="group 2: a and b must pair up, got 2 and 3"):
-        cluster_bootstrap_ci95(_ratio, [groups[0], (np.ones(2), np.ones(3))])
+    mixed, m_lo, m_hi = ratio_of_means_ci95(a, b[::-1])
+    assert mixed == pytest.approx(ratio) and m_hi - m_lo > 0.5
+    # Two pairs that vary a lot do not tell mean(b) from 0 at 95%: every ratio passes
+    # the test, so there is no interval (the BCa bootstrap said [0.33, 0.80] for these).
+    ratio, lo, hi = ratio_of_means_ci95([100.0, 200.0], [300.0, 250.0])
+    assert ratio == pytest.approx(300.0 / 550.0) and math.isnan(lo) and math.isnan(hi)
 
 
 def test_finite_pairs_drops_a_pair_when_either_value_is_not_finite():

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 
@@ -14,7 +13,6 @@ from scipy.special import stdtrit
 __all__ = [
     "G_BOUNDS",
     "RATIO_BOUNDS",
-    "cluster_bootstrap_ci95",
     "curve_band95",
     "finite_pairs",
     "mean_ci95",
@@ -101,85 +99,43 @@ def finite_pairs(a, b) -> tuple[np.ndarray, np.ndarray]:
     return x[keep], y[keep]
 
 
-def ratio_of_means_ci95(a, b, resamples: int = 10_000) -> tuple[float, float, float]:
-    """``(ratio, lo, hi)``: ``mean(a) / mean(b)`` of paired samples a, b [n] and its 95%
-    paired bootstrap interval (`scipy.stats.bootstrap`, BCa, `resamples` resamples of
-    the pairs, fixed seed 0, so the same numbers give the same interval).
+def ratio_of_means_ci95(a, b) -> tuple[float, float, float]:
+    """``(ratio, lo, hi)``: ``mean(a) / mean(b)`` of paired samples a, b [n] and Fieller's
+    95% interval of the ratio of their true means.
 
     What "a takes 60% of b's iterations" states. Unlike the mean of the per-pair ratios
-    ``a_i / b_i``, one pair with a small ``b_i`` cannot dominate it. Pairs with a
-    non-finite value are dropped. No pair, or ``mean(b) = 0``: NaN. Identical pairs or a
-    single pair, or more generally pairs with ``a_i = ratio * b_i`` for every i: every
-    resample gives the same ratio, so ``lo = hi = ratio``. Plain Python floats.
-    """
-    from scipy.stats import DegenerateDataWarning, bootstrap
+    ``a_i / b_i``, one pair with a small ``b_i`` cannot dominate it. The interval is the
+    set of ratios r whose paired differences ``a_i - r b_i`` have a mean that the 95%
+    Student-t interval does not reject as 0: ``(mean(a) - r mean(b))^2 <= t^2 / n *
+    (s_aa - 2 r s_ab + r^2 s_bb)`` with the sample (co)variances and t the 0.975 quantile
+    with n - 1 degrees of freedom (E. C. Fieller, J. R. Stat. Soc. B 16, 1954). With few
+    pairs it says less than a bootstrap and keeps closer to its 95%: on skewed iteration
+    counts (`benchmarks/interval_coverage.py`, results/interval_coverage.txt) it held the
+    true ratio in 98%, 95%, 92% and 92% of draws at n = 3, 5, 10 and 20 (no interval in
+    74% and 20% of them at n = 3 and 5), the BCa bootstrap in 68%, 77%, 85% and 88%.
 
+    Pairs with a non-finite value are dropped. No pair, or ``mean(b) = 0``: all NaN. A
+    single pair, or pairs with ``a_i = ratio * b_i`` for every i (no spread of the
+    ratio): ``lo = hi = ratio``. Where ``mean(b)`` itself is not told apart from 0 at
+    95% (two or three pairs that vary a lot, typically) the set of such r is unbounded:
+    the interval is then NaN, "no interval", as few pairs say. Plain Python floats.
+    """
     x, y = finite_pairs(a, b)
-    if x.size == 0 or y.mean() == 0:
+    n = x.size
+    if n == 0 or y.mean() == 0:
         return math.nan, math.nan, math.nan
-    ratio = float(x.mean() / y.mean())
-    # Only proportional pairs give every resample the same ratio (pairs that differ by
-    # a constant do not: their ratio moves with the mean of b).
-    if x.size < 2 or np.allclose(x, ratio * y, rtol=1e-12, atol=0.0):
+    mx, my = float(x.mean()), float(y.mean())
+    ratio = mx / my
+    if n < 2 or np.allclose(x, ratio * y, rtol=1e-12, atol=0.0):
         return ratio, ratio, ratio
-    # A resample of only b = 0 pairs has no ratio (NaN), and BCa then cannot make an
-    # interval: it is NaN, said as "no interval", not as warnings on the user's terminal.
-    with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", DegenerateDataWarning)
-        boot = bootstrap(
-            (x, y),
-            lambda u, v, axis=-1: np.mean(u, axis=axis) / np.mean(v, axis=axis),
-            paired=True,
-            vectorized=True,
-            n_resamples=resamples,
-            method="BCa",
-            rng=np.random.default_rng(0),
-        )
-    lo, hi = (float(v) for v in boot.confidence_interval)
-    return ratio, lo, hi
-
-
-def cluster_bootstrap_ci95(
-    stat, groups, resamples: int = 10_000, seed: int = 0
-) -> tuple[float, float]:
-    """``(lo, hi)``: the 95% percentile interval of ``stat(x, y)`` over a two-stage
-    bootstrap of paired samples that come in groups.
-
-    groups: a list of G pairs ``(x_g, y_g)``, each of paired arrays [n_g] (non-finite
-    pairs dropped). Each of `resamples` resamples draws G groups with replacement, then
-    within every drawn group n_g of its pairs with replacement, and evaluates
-    ``stat(x, y)`` (two 1-D arrays -> float) on the pooled draw. For samples that share
-    something within a group (the adaptations of one meta-training run: its
-    initialisation is one draw, whatever the number of curves), this interval carries
-    the spread between groups, which a bootstrap of the pooled pairs leaves out; with
-    few groups it is wide, which is what few groups say. Resampling both stages
-    slightly overstates the within-group part (conservative). Fixed `seed`: the same
-    data give the same interval. A group left empty by the filter is dropped; no group
-    left: NaN. Plain Python floats.
-    """
-    clean = []
-    for i, (x, y) in enumerate(groups):
-        try:
-            x, y = finite_pairs(x, y)
-        except ValueError as err:
-            raise ValueError(f"group {i + 1}: {err}") from None
-        if x.size:
-            clean.append((x, y))
-    if not clean:
-        return math.nan, math.nan
-    rng = np.random.default_rng(seed)
-    n_groups = len(clean)
-    values = np.empty(resamples)
-    for r in range(resamples):
-        xs, ys = [], []
-        for g in rng.integers(n_groups, size=n_groups):
-            x, y = clean[g]
-            idx = rng.integers(x.size, size=x.size)
-            xs.append(x[idx])
-            ys.append(y[idx])
-        values[r] = stat(np.concatenate(xs), np.concatenate(ys))
-    values = values[np.isfinite(values)]
-    if values.size == 0:
-        return math.nan, math.nan
-    lo, hi = np.percentile(values, [2.5, 97.5])
-    return float(lo), float(hi)
+    cov = np.cov(x, y, ddof=1)
+    t2 = t_quantile_975(n - 1) ** 2 / n
+    # (mx - r my)^2 - t2 (s_aa - 2 r s_ab + r^2 s_bb) <= 0, a quadratic in r
+    qa = my * my - t2 * cov[1, 1]
+    qb = -2.0 * (mx * my - t2 * cov[0, 1])
+    qc = mx * mx - t2 * cov[0, 0]
+    if qa <= 0.0:  # unbounded: the whole line, or all of it but an interval
+        return ratio, math.nan, math.nan
+    root = math.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0))  # >= 0: the ratio itself is in it
+    lo, hi = (-qb - root) / (2.0 * qa), (-qb + root) / (2.0 * qa)
+    return ratio, min(lo, ratio), max(hi, ratio)

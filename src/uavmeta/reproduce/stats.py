@@ -68,18 +68,23 @@ def count_interval(values, most: int) -> dict:
 
 
 def paired_gain(a, b) -> dict:
-    """Relative gain of `a` over `b`, per unit: ``a_i / b_i - 1`` [n] -> `interval`
-    (units where b_i = 0 are dropped)."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return interval(np.where(b != 0, a / b - 1.0, np.nan))
+    """Relative gain of `a` over `b` on the same units (a, b [n], e.g. final G per seed):
+    ``mean(a) / mean(b) - 1``, what "+53% service over IAC" states, with Fieller's 95%
+    interval of the ratio of means (`uavmeta.stats.ratio_of_means_ci95`) ->
+    ``{"mean", "ci95", "n"}`` (n: the pairs with finite values; none is dropped for a
+    small b_i). The same estimator as `paired_speedup`'s: the mean of the per-unit
+    ratios ``a_i / b_i`` is led by the units where b_i is small (VD-RL over the greedy
+    heuristic on ten worlds: 298% that way, 245% by the means)."""
+    ratio, lo, hi = ratio_of_means_ci95(a, b)
+    return {"mean": ratio - 1.0, "ci95": [lo - 1.0, hi - 1.0], "n": finite_pairs(a, b)[0].size}
 
 
 def paired_speedup(a, b, converged=None) -> dict:
     """How much faster `a` converges than `b`: ``1 - mean(a) / mean(b)`` (a, b [n]:
     iterations to converge on the same units), what "x% fewer iterations" states, with
-    the 95% paired bootstrap interval of the ratio of means
-    (`uavmeta.stats.ratio_of_means_ci95`) -> ``{"mean", "ci95", "n"}``.
+    Fieller's 95% interval of the ratio of means (`uavmeta.stats.ratio_of_means_ci95`;
+    NaN, no interval, where a few units leave it unbounded) -> ``{"mean", "ci95",
+    "n"}``.
 
     converged: optional ``(converged_a, converged_b)``, bool [n] each (whether each run
     converged); the result then also has ``"converged": [count_a, count_b]``. If neither
@@ -116,20 +121,21 @@ def _group_means(values, groups) -> np.ndarray:
 
 def clustered_gain(a, b, groups) -> dict:
     """`paired_gain` with the group as the unit: a, b, groups [R] (rows of paired
-    values, e.g. one per (N, unseen task), and each row's task) -> the per-row gains
-    ``a_i / b_i - 1``, their mean within each group [G], and the t-`interval` over the G
-    groups (n = G). The mean equals `paired_gain`'s when every group has as many rows."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gains = np.where(b != 0, a / b - 1.0, np.nan)
-    return interval(_group_means(gains, groups))
+    values, e.g. one per (N, unseen task), and each row's task) -> each group's mean of
+    a and of b over its pairs, then the gain of the means over the G groups with its
+    interval (n = G). With as many rows in every group the gain is that of the pooled
+    rows."""
+    x, y = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    both = np.isfinite(x) & np.isfinite(y)  # a group's means over the same pairs
+    x, y = np.where(both, x, np.nan), np.where(both, y, np.nan)
+    return paired_gain(_group_means(x, groups), _group_means(y, groups))
 
 
 def clustered_speedup(a, b, groups, converged=None) -> dict:
     """`paired_speedup` with the group as the unit: a, b, groups [R] (iterations to
     converge per row, e.g. per (N, unseen task), and each row's task) -> each group's
     mean of a and of b over its pairs, then the ratio of the means over the G groups with
-    the paired bootstrap interval that resamples whole groups (n = G). With as many rows
+    Fieller's interval over them (n = G). With as many rows
     in every group the ratio is that of the pooled rows. converged: as in
     `paired_speedup`, per row."""
     x, y = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
