@@ -16,9 +16,9 @@ setting with the CLI's defaults, in ``OUT/L<L>/``:
     uavmeta adapt --init random --like meta --out adapt-random
 
 then compares meta against random, meta against pre-trained and pre-trained against
-random within each seed (`uavmeta.meta.adapt.compare_adaptations`) and over all seeds
-pooled (`compare_adaptation_groups`: intervals from a bootstrap of the seeds, then of
-the curves; what `uavmeta adapt-compare OUT/L{0,1,2}/adapt-{meta,random}` prints). The
+random within each seed (`uavmeta.meta.adapt.compare_adaptations`: intervals over the
+unseen tasks) and over all seeds pooled (`compare_adaptation_groups`: intervals over
+the seeds; what `uavmeta adapt-compare OUT/L{0,1,2}/adapt-{meta,random}` prints). The
 oracle stops at ``--oracle-nodes`` plans per task (600 s cap), so its lines do not
 depend on the machine's load. A complete run directory is kept, an interrupted one
 resumed. Results go to ``benchmarks/results/meta_seeds.json``.
@@ -66,14 +66,9 @@ def summarise(per_seed: dict[int, dict], entropies: dict[int, dict]) -> dict:
 
     rows = {}
     for seed, s in per_seed.items():
+        # per_curve kept: the intervals can be made again from the file, by another rule
         rows[str(seed)] = {
-            **{
-                i: {
-                    **{k: v for k, v in s[i].items() if k != "per_curve"},
-                    "initial_entropy": entropies[seed][i],
-                }
-                for i in INITS
-            },
+            **{i: {**s[i], "initial_entropy": entropies[seed][i]} for i in INITS},
             "pairs": {f"{a}/{b}": slim(compare_adaptations(s[a], s[b])) for a, b in PAIRS},
         }
     pooled = {}
@@ -109,9 +104,10 @@ def seeds_markdown(doc: dict) -> str:
     caption = (
         f"\n{s['tasks']} unseen tasks x {s['seeds']} seeds per meta-training seed, "
         f"{s['iterations']} adaptation iterations, oracle {s['oracle_nodes']:,} plans per "
-        "task; entropy in nats per decision. A seed's ratios have 95% paired bootstrap "
-        "intervals over its curves and its differences 95% t-intervals; the pooled row's "
-        "intervals come from a bootstrap of the seeds, then of the curves within each.\n"
+        "task; entropy in nats per decision. A seed's intervals are over its unseen tasks "
+        "(each task's mean over its seeds): 95% t-intervals of the means and differences, "
+        "Fieller's for the ratios; the pooled row's are over the meta-training seeds "
+        "(n/a: too few seeds for an interval).\n"
         f"Tables: `python benchmarks/meta_seeds.py --markdown`; rows: `{COMMAND}`.\n"
     )
     return "\n".join(a) + "\n\n" + "\n".join(b) + "\n" + caption

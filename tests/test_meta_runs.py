@@ -659,11 +659,14 @@ def _summary(init: str, per_curve: dict, tasks: int = 2, seeds: int = 3) -> dict
     return {"init": init, "tasks": tasks, "seeds": seeds, "iterations": 100, "per_curve": per_curve}
 
 
-def test_compare_adaptations_pairs_curve_by_curve():
+def test_compare_adaptations_pairs_curve_by_curve_with_the_task_as_the_unit():
+    # The seeds of one unseen task share its layout, requests and oracle: the intervals
+    # are over the task means, not over the curves as if independent (trial 35).
     from uavmeta.meta.adapt import COMPARED, compare_adaptations
+    from uavmeta.stats import mean_ci95
 
     a = {
-        "convergence_iteration": [50, 60, 70, 80, 90, 100],
+        "convergence_iteration": [50, 60, 55, 65, 60, 70],  # tasks' means 55, 60, 65
         "iterations_to_95pct_oracle": [10, 20, 30, 40, 50, 60],
         "final_G": [0.5, 0.6, 0.7, 0.8, 0.9, 1.0],
         "G_over_oracle": [1.0] * 6,
@@ -674,28 +677,56 @@ def test_compare_adaptations_pairs_curve_by_curve():
         "final_G": [0.5, 0.5, 0.5, 0.5, 0.5, 0.5],
         "G_over_oracle": [1.0] * 6,
     }
-    cmp = compare_adaptations(_summary("meta", a), _summary("pre", b), resamples=2000)
+    sa, sb = _summary("meta", a, tasks=3, seeds=2), _summary("pre", b, tasks=3, seeds=2)
+    cmp = compare_adaptations(sa, sb)
     assert cmp["a_init"] == "meta" and cmp["b_init"] == "pre" and cmp["curves"] == 6
+    assert cmp["interval_unit"] == "task"
     conv = cmp["convergence_iteration"]
-    # a - b per curve: -50, -40, ..., 0 -> mean -25; ratio of means 75 / 100
-    assert conv["difference_mean"] == pytest.approx(-25.0)
-    assert conv["ratio_of_means"] == pytest.approx(0.75)
-    assert conv["a_lower"] == 5  # the last curve ties
+    assert conv["difference_mean"] == pytest.approx(-40.0)
+    assert conv["ratio_of_means"] == pytest.approx(0.6)
+    assert conv["a_lower"] == 6  # counted over the curves
     lo, hi = conv["difference_ci95"]
-    assert lo < -25.0 < hi < 0.0
-    r_lo, r_hi = conv["ratio_ci95"]
-    assert r_lo < 0.75 < r_hi < 1.0
+    assert (lo, hi) == pytest.approx(mean_ci95([-45.0, -40.0, -35.0])[1:])  # 3 tasks
+    pooled = mean_ci95(np.subtract(a["convergence_iteration"], 100.0))  # 6 curves
+    assert hi - lo > 1.5 * (pooled[2] - pooled[1])
+    r_lo, r_hi = conv["ratio_ci95"]  # b has no spread: Fieller's is the t-interval / 100
+    assert (r_lo, r_hi) == pytest.approx((0.6 + lo / 100 + 0.4, 0.6 + hi / 100 + 0.4))
     reach = cmp["iterations_to_95pct_oracle"]
     assert reach["ratio_of_means"] == pytest.approx(35.0 / 20.0) and reach["a_lower"] == 1
     same = cmp["G_over_oracle"]  # identical curves: no spread, a point interval
     assert same["difference_ci95"] == [0.0, 0.0] and same["ratio_ci95"] == [1.0, 1.0]
     assert set(COMPARED) <= set(cmp)
-    with pytest.raises(ValueError, match="seeds 3 against 2"):
-        compare_adaptations(_summary("meta", a), _summary("pre", b, tasks=3, seeds=2))
+    # one task: its seeds are the unit
+    one = compare_adaptations(_summary("meta", a, 1, 6), _summary("pre", b, 1, 6))
+    assert one["interval_unit"] == "seed"
+    assert one["convergence_iteration"]["difference_ci95"] == pytest.approx(pooled[1:])
+    with pytest.raises(ValueError, match="seeds 2 against 3"):
+        compare_adaptations(sa, _summary("pre", b, tasks=2, seeds=3))
+
+
+def test_adaptation_intervals_are_over_the_unseen_tasks():
+    # Two seeds of each of three tasks, the seeds of a task alike: 6 curves, 3 units.
+    from uavmeta.meta.adapt import adaptation_summary
+    from uavmeta.stats import mean_ci95
+
+    levels = np.array([0.5, 0.6, 0.7])
+    noise = np.array([[0.01, -0.01]] * 3)
+    curves = np.broadcast_to((levels[:, None] + noise)[..., None], (3, 2, 200))
+    s = adaptation_summary(curves, np.ones(3), "x")
+    assert s["interval_unit"] == "task" and s["tasks"] == 3
+    assert s["final_G_mean"] == pytest.approx(levels.mean())
+    assert s["final_G_ci95"] == pytest.approx(mean_ci95(levels)[1:])
+    assert s["G_over_oracle_ci95"] == pytest.approx(mean_ci95(levels)[1:])
+    pooled = mean_ci95((levels[:, None] + noise).ravel())
+    assert s["final_G_ci95"][1] - s["final_G_ci95"][0] > 1.5 * (pooled[2] - pooled[1])
+    one = adaptation_summary(curves[:1], np.ones(1), "x")  # one task: over its seeds
+    assert one["interval_unit"] == "seed"
+    assert one["final_G_ci95"] == pytest.approx(mean_ci95(0.5 + noise[0])[1:])
 
 
 def test_compare_adaptation_groups_pools_the_curves_and_keeps_each_pair():
     from uavmeta.meta.adapt import COMPARED, compare_adaptation_groups, compare_adaptations
+    from uavmeta.stats import mean_ci95
 
     def curves(conv, final):
         return {
@@ -710,21 +741,24 @@ def test_compare_adaptation_groups_pools_the_curves_and_keeps_each_pair():
           _summary("random", curves([100, 120, 110, 130, 100, 150], [0.7] * 6)))  # fmt: skip
     p2 = (_summary("meta", curves([100] * 6, [0.6, 0.7] * 3)),
           _summary("random", curves([100] * 6, [0.7] * 6)))  # fmt: skip
-    cmp = compare_adaptation_groups([p1, p2], resamples=1000)
+    cmp = compare_adaptation_groups([p1, p2])
     assert cmp["pairs"] == 2 and cmp["curves"] == 12 and cmp["a_init"] == "meta"
     conv = cmp["convergence_iteration"]
     assert conv["ratio_of_means"] == pytest.approx((375 + 600) / (710 + 600))
     assert conv["a_mean"] == pytest.approx(975 / 12) and conv["a_lower"] == 6
-    # The spread between the layouts is in the interval: from one's 0.53 to the other's 1.
-    r_lo, r_hi = conv["ratio_ci95"]
-    assert r_lo <= 0.55 and r_hi >= 0.99
-    # So is the difference's: from layout 1's -55.8 iterations to layout 2's 0. A
-    # bootstrap of the 12 pooled curves would give about (-45, -11), excluding 0.
+    # The unit is the pair (one meta-training run): two pairs as unlike as layout 1's
+    # 0.53 and layout 2's 1 do not tell the mean of B from 0, so the ratio has no
+    # interval, and the difference's spans both (layout 1's -55.8 iterations, layout
+    # 2's 0). The 12 pooled curves as independent would give about (-45, -11).
+    assert all(math.isnan(v) for v in conv["ratio_ci95"])
     d_lo, d_hi = conv["difference_ci95"]
-    assert d_lo <= -50 and d_hi >= -1
+    assert d_lo <= -56 and d_hi >= 0
+    assert (d_lo, d_hi) == pytest.approx(
+        mean_ci95([375 / 6 - 710 / 6, 0.0], bounds=(-100.0, 100.0))[1:]
+    )
     final = cmp["final_G"]
     assert final["difference_mean"] == pytest.approx((6 * 0.1 - 3 * 0.1) / 12)
-    assert cmp["per_pair"][0] == compare_adaptations(*p1, resamples=1000)
+    assert cmp["per_pair"][0] == compare_adaptations(*p1)
     assert set(COMPARED) <= set(cmp)
     with pytest.raises(ValueError, match="different initialisations: meta against pre"):
         compare_adaptation_groups([p1, (p2[0], {**p2[1], "init": "pre"})])
@@ -749,8 +783,8 @@ def test_single_and_pooled_comparisons_leave_out_the_same_non_finite_curves():
     # Curve 3's task has oracle G 0 (G / oracle NaN in study a); curve 6's is inf in b.
     a = _summary("meta", curves([0.9, 0.8, math.nan, 0.9, 0.8, 0.9]))
     b = _summary("random", curves([1.0, 1.0, 1.0, 0.7, 1.0, math.inf]))
-    one = compare_adaptations(a, b, resamples=500)["G_over_oracle"]
-    pooled = compare_adaptation_groups([(a, b)], resamples=500)["G_over_oracle"]
+    one = compare_adaptations(a, b)["G_over_oracle"]
+    pooled = compare_adaptation_groups([(a, b)])["G_over_oracle"]
     assert one["a_mean"] == pytest.approx(3.4 / 4) and one["b_mean"] == pytest.approx(3.7 / 4)
     assert one["difference_mean"] == pytest.approx(-0.3 / 4)
     assert one["ratio_of_means"] == pytest.approx(3.4 / 3.7) and one["a_lower"] == 3
@@ -901,7 +935,7 @@ def test_adaptation_intervals_stay_within_what_each_quantity_can_be():
     from uavmeta.meta.adapt import compare_adaptations
 
     swapped = adaptation_summary(np.stack([rising, flat])[:, None, :], np.array([0.8, 1.0]), "y")
-    diff = compare_adaptations(s, swapped, resamples=200)["convergence_iteration"]
+    diff = compare_adaptations(s, swapped)["convergence_iteration"]
     lo, hi = diff["difference_ci95"]
     assert -200.0 <= lo < diff["difference_mean"] < hi <= 200.0, diff  # differences of 0..I
 
@@ -927,7 +961,7 @@ def test_a_task_the_oracle_cannot_serve_is_left_out_of_the_oracle_quantities_ali
     assert s["converged"] == 4 and s["per_curve"]["convergence_iteration"][2:] == [50, 50]
     assert s["final_G_mean"] == pytest.approx(np.mean([*finals, 0, 0]))
     other = adaptation_summary(curves * 0.5, np.array([0.9, 0.0]), "y")
-    cmp = compare_adaptations(s, other, resamples=200)
+    cmp = compare_adaptations(s, other)
     for name in ("G_over_oracle", "iterations_to_95pct_oracle"):
         assert cmp[name]["a_mean"] == pytest.approx(s[f"{name}_mean"]), name
         assert cmp[name]["b_mean"] == pytest.approx(other[f"{name}_mean"]), name

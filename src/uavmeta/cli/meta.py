@@ -401,7 +401,9 @@ def adapt_cmd(
 
     VD-RL runs for I iterations on each unseen task (fixed mode, one realization each)
     with --seeds seeds. Reports the convergence iteration, iterations to 95% of the
-    oracle's G, final G and G/oracle as means with 95% intervals over tasks x seeds.
+    oracle's G, final G and G/oracle as means over the tasks x seeds curves, with 95%
+    intervals over the unseen tasks (each task's mean over its seeds: the seeds of one
+    task share it, so they are not independent; docs/meta.md).
     """
     check_run_out(out, force, resume)
     if unseen_tasks < 1:
@@ -454,7 +456,7 @@ def adapt_cmd(
     t = Table(title=f"adaptation from {name}: {unseen_tasks} unseen tasks x {seeds} seeds")
     t.add_column("quantity")
     t.add_column("mean", justify="right")
-    t.add_column("95% CI", justify="right")
+    t.add_column(f"95% CI over {s['interval_unit']}s", justify="right")
     for key, label in (
         ("convergence_iteration", f"convergence iteration ({s['converged']} converged)"),
         (
@@ -496,6 +498,7 @@ def adapt_cmd(
             "G_over_oracle_ci95",
             "oracle_G_mean",
             "oracle_curves",
+            "interval_unit",
             "iterations",
             "tasks",
             "seeds",
@@ -588,12 +591,12 @@ def adapt_compare_cmd(
     """Compare two adaptation studies of the same unseen tasks and seeds, curve by curve.
 
     For each quantity of `uavmeta adapt`: both means, the mean paired difference A - B
-    with its 95% t-interval, the ratio of the means A / B with a 95% paired bootstrap
-    interval, and on how many curves A is below B (docs/meta.md). With several pairs
-    (e.g. meta against random for each of three meta-training seeds:
-    runs/L{0,1,2}/adapt-{meta,random}), the curves are pooled and the intervals come
-    from a bootstrap of the pairs, then of the curves within each, so that they carry
-    how much one meta-training run differs from another; each pair is shown too.
+    with its 95% t-interval, the ratio of the means A / B with Fieller's 95% interval,
+    both over the unseen tasks (each task's mean over its seeds), and on how many
+    curves A is below B (docs/meta.md). With several pairs (e.g. meta against random
+    for each of three meta-training seeds: runs/L{0,1,2}/adapt-{meta,random}), the unit
+    is the pair, one meta-training run: the intervals are over the pairs' means, wide
+    with few pairs, as few meta-training runs are; each pair is shown too.
     """
     from uavmeta.meta.adapt import COMPARED, compare_adaptation_groups, compare_adaptations
     from uavmeta.runner.checkpoints import config_differences, differ_phrase
@@ -657,27 +660,30 @@ def adapt_compare_cmd(
     from uavmeta._terminal import table_console
 
     a, b = cmp["a_init"], cmp["b_init"]
-    pooled = f", {cmp['pairs']} pairs of studies pooled" if len(pairs) > 1 else ""
-    t = Table(title=f"{a} (A) against {b} (B): {cmp['curves']} paired curves{pooled}")
+    if len(pairs) > 1:
+        unit = f"{cmp['pairs']} pairs of studies pooled, intervals over the pairs"
+    else:
+        n_units = pairs[0][0]["tasks"] if cmp["interval_unit"] == "task" else pairs[0][0]["seeds"]
+        unit = f"intervals over {plural(n_units, cmp['interval_unit'])}"
+    t = Table(title=f"{a} (A) against {b} (B): {cmp['curves']} paired curves, {unit}")
     for col in ("quantity", "A", "B", "A - B [95% CI]", "A / B [95% CI]", "A lower"):
         # names wrap rather than end in "..." on a narrow terminal or in a log (80 columns)
         t.add_column(col, justify="left" if col == "quantity" else "right", overflow="fold")
     for name in COMPARED:
         q = cmp[name]
-        (lo, hi), (r_lo, r_hi) = q["difference_ci95"], q["ratio_ci95"]
         t.add_row(
             name,
             f"{q['a_mean']:.4f}",
             f"{q['b_mean']:.4f}",
-            f"{q['difference_mean']:.4f} [{lo:.4f}, {hi:.4f}]",
-            f"{q['ratio_of_means']:.3f} [{r_lo:.3f}, {r_hi:.3f}]",
+            _with_interval(q["difference_mean"], q["difference_ci95"], 4),
+            _with_interval(q["ratio_of_means"], q["ratio_ci95"], 3),
             f"{q['a_lower']}/{cmp['curves']}",
         )
     console = table_console()
     console.print(t)
     if len(pairs) > 1:
         console.print(f"intervals: {cmp['interval']}")
-        per = Table(title="each pair alone (paired intervals over its curves)")
+        per = Table(title="each pair alone (paired intervals over its tasks)")
         per.add_column("pair", justify="right")
         per.add_column("RUN_A", overflow="fold")
         # G is never near zero, so it compares by difference; iteration counts by ratio.
@@ -690,14 +696,22 @@ def adapt_compare_cmd(
             for name in COMPARED:
                 q = c[name]
                 if name in by_difference:
-                    (lo, hi), v = q["difference_ci95"], q["difference_mean"]
+                    cells.append(_with_interval(q["difference_mean"], q["difference_ci95"], 3))
                 else:
-                    (lo, hi), v = q["ratio_ci95"], q["ratio_of_means"]
-                cells.append(f"{v:.3f} [{lo:.3f}, {hi:.3f}]")
+                    cells.append(_with_interval(q["ratio_of_means"], q["ratio_ci95"], 3))
             per.add_row(str(k + 1), str(runs[2 * k]), *cells)
         console.print(per)
     if as_json:
         print(to_json(cmp))
+
+
+def _with_interval(value: float, ci95, digits: int) -> str:
+    """``value [lo, hi]`` with `digits` decimals, or ``value (no interval)`` where the
+    interval is NaN (Fieller's set of a ratio over a few units can be unbounded)."""
+    lo, hi = (math.nan if v is None else float(v) for v in ci95)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return f"{value:.{digits}f} (no interval)"
+    return f"{value:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
 @bench_app.command("meta")

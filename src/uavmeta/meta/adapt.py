@@ -19,8 +19,8 @@ Each (task, seed) curve gives a convergence iteration (`uavmeta.runner.metrics.
 convergence_iteration`; a curve that does not converge counts as I), the iterations to
 reach 95% of the oracle's G on the task (the first iteration at which the moving
 average, window 50, of G reaches it; never: I), the final G (mean of the last 10% of
-iterations) and final G / oracle G. `adaptation_summary` averages over the T x S curves
-with 95% t-intervals.
+iterations) and final G / oracle G. `adaptation_summary` averages over the T x S curves,
+with 95% t-intervals over the T tasks (each task's mean over its seeds).
 """
 
 from __future__ import annotations
@@ -119,15 +119,47 @@ def iterations_to_target(curve, target: float, window: int = 50) -> int | None:
     return int(hit[0]) + min(window, np.asarray(curve).size)
 
 
+def task_means(values, tasks: int) -> np.ndarray:
+    """Per-task means of per-curve values [T * S] (task-major, as `adaptation_summary`
+    lists them) -> [T], each over the task's finite values (NaN where it has none)."""
+    v = np.asarray(values, dtype=float).reshape(tasks, -1)
+    ok = np.isfinite(v)
+    counts = ok.sum(axis=1)
+    sums = np.where(ok, v, 0.0).sum(axis=1)
+    return np.divide(sums, counts, out=np.full(tasks, np.nan), where=counts > 0)
+
+
+def task_interval(values, tasks: int, bounds=None) -> tuple[float, float, float]:
+    """``(mean, lo, hi)`` of per-curve values [T * S] (task-major; non-finite ones left
+    out): the mean of the T per-task means and its 95% t-interval over them
+    (`uavmeta.stats.mean_ci95`, clipped to `bounds`), the unseen task being the unit:
+    the seeds of one task share its layout, requests and oracle. Pooling the T x S
+    curves as independent made the interval too narrow: it held the true mean in 58% of
+    the draws of `benchmarks/interval_coverage.py` (T = 20, S = 10, as much spread
+    between tasks as between seeds), the interval over the tasks in 95%. With one task (T = 1) the
+    interval is over its seeds: it then speaks of that task only (``interval_unit``).
+    The mean is that of the task means, the interval's centre: the mean over the curves
+    when every task has as many finite values (a task lacks G / oracle for all its seeds
+    or for none)."""
+    from uavmeta.stats import mean_ci95
+
+    v = np.asarray(values, dtype=float)
+    units = task_means(v, tasks) if tasks > 1 else v
+    return mean_ci95(units[np.isfinite(units)], bounds)
+
+
 def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> dict:
     """Summary of the study's learning curves.
 
     curves [T, S, I] G per task, seed and iteration; oracle_g [T] the oracle's G of each
-    task. Returns a dict with, for each quantity, the mean and 95% t-interval over the
-    T x S curves: convergence_iteration (non-converged count as I; ``converged`` is how
-    many converged), iterations_to_95pct_oracle (never: I; ``reached_95pct_oracle``),
-    final_G (mean of the last 10% of iterations), G_over_oracle, plus tasks, seeds,
-    iterations and the per-curve values.
+    task. Returns a dict with, for each quantity, the mean over the T x S curves and its
+    95% t-interval with the task as the unit (`task_interval`: the S seeds of a task
+    share its layout, requests and oracle, so the curves are not independent; n is the
+    number of tasks): convergence_iteration (non-converged count as I; ``converged`` is
+    how many curves converged), iterations_to_95pct_oracle (never: I;
+    ``reached_95pct_oracle``), final_G (mean of the last 10% of iterations),
+    G_over_oracle, plus ``interval_unit``, tasks, seeds, iterations and the per-curve
+    values (task-major).
 
     A task whose oracle G is 0 (no plan serves a request) has no G / oracle and no 95%
     of it to reach: its curves are NaN there, and both quantities are over the other
@@ -135,7 +167,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
     `compare_adaptations` leaves out non-finite values.
     """
     from uavmeta.runner.metrics import convergence_counted, tail_mean
-    from uavmeta.stats import G_BOUNDS, RATIO_BOUNDS, mean_ci95
+    from uavmeta.stats import G_BOUNDS, RATIO_BOUNDS
 
     c = np.asarray(curves, dtype=float)
     n_t, n_s, n_i = c.shape
@@ -160,10 +192,9 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
 
     has_oracle = np.repeat(served, n_s)  # per curve, task-major
 
-    def stat(name, values, bounds, curves=None):
-        # clipped to what the quantity can be: few curves give t-intervals past it
-        values = np.asarray(values, dtype=float)
-        m, lo, hi = mean_ci95(values if curves is None else values[curves], bounds)
+    def stat(name, values, bounds):
+        # clipped to what the quantity can be: few tasks give t-intervals past it
+        m, lo, hi = task_interval(values, n_t, bounds)
         return {f"{name}_mean": m, f"{name}_ci95": [lo, hi]}
 
     counts = (0.0, float(n_i))
@@ -171,13 +202,14 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
         "init": init,
         **stat("convergence_iteration", conv, counts),
         "converged": int(n_conv),
-        **stat("iterations_to_95pct_oracle", reach, counts, has_oracle),
+        **stat("iterations_to_95pct_oracle", reach, counts),
         "reached_95pct_oracle": int(n_reach),
         **stat("final_G", final, G_BOUNDS),
-        **stat("G_over_oracle", ratio, RATIO_BOUNDS, has_oracle),
+        **stat("G_over_oracle", ratio, RATIO_BOUNDS),
         "oracle_G_mean": float(np.mean(oracle_g)),
         "oracle_curves": int(has_oracle.sum()),
         "oracle_zero_tasks": [int(t) for t in np.nonzero(~served)[0]],
+        "interval_unit": "task" if n_t > 1 else "seed",
         "tasks": int(n_t),
         "seeds": int(n_s),
         "iterations": int(n_i),
@@ -204,77 +236,115 @@ def _mean(values: np.ndarray) -> float:
     return float(values.mean()) if values.size else float("nan")
 
 
-def compare_adaptations(a: dict, b: dict, resamples: int = 10_000) -> dict:
+def _paired_task_means(a: dict, b: dict, name: str) -> tuple[np.ndarray, np.ndarray, int]:
+    """Quantity `name` of two paired `adaptation_summary` dicts as per-task means over
+    the curves finite in both -> ``(a [U], b [U], lower)``: the U units (the tasks; the
+    seeds when there is one task) with a finite pair, and on how many curves a's value
+    is below b's."""
+    from uavmeta.stats import finite_pairs
+
+    x = np.asarray(a["per_curve"][name], dtype=float)
+    y = np.asarray(b["per_curve"][name], dtype=float)
+    if x.shape != y.shape:
+        raise ValueError(f"{name}: {x.size} curves against {y.size}")
+    both = np.isfinite(x) & np.isfinite(y)
+    x, y = np.where(both, x, np.nan), np.where(both, y, np.nan)
+    lower = int(np.sum(x[both] < y[both]))
+    tasks = int(a["tasks"])
+    if tasks > 1:
+        x, y = task_means(x, tasks), task_means(y, tasks)
+    return *finite_pairs(x, y), lower
+
+
+def _compared(x: np.ndarray, y: np.ndarray, span: float | None, lower: int) -> dict:
+    """The comparison of paired unit values x, y [U] of one quantity: means, the mean
+    difference with its 95% t-interval (clipped to -+`span`), the ratio of the means
+    with Fieller's 95% interval (`uavmeta.stats.ratio_of_means_ci95`), and `lower`."""
+    from uavmeta.stats import mean_ci95, ratio_of_means_ci95
+
+    m, lo, hi = mean_ci95(x - y, None if span is None else (-span, span))
+    ratio, r_lo, r_hi = ratio_of_means_ci95(x, y)
+    return {
+        "a_mean": _mean(x),
+        "b_mean": _mean(y),
+        "difference_mean": m,
+        "difference_ci95": [lo, hi],
+        "ratio_of_means": ratio,
+        "ratio_ci95": [r_lo, r_hi],
+        "a_lower": lower,
+    }
+
+
+def _spans(iterations: int) -> dict:
+    """What a difference of each quantity can be: of iteration counts in 0..I, of G in
+    [0, 1] (G / oracle has no upper bound)."""
+    n_i = float(iterations)
+    return {"convergence_iteration": n_i, "iterations_to_95pct_oracle": n_i, "final_G": 1.0}
+
+
+def compare_adaptations(a: dict, b: dict) -> dict:
     """Paired comparison of two adaptation studies of the same unseen tasks and seeds.
 
     `a`, `b`: `adaptation_summary` dicts whose curves are paired (the same T x S (task,
     seed) pairs, in the same order: studies of one meta-training run's tasks, whatever
     the initialisation). For each quantity of `COMPARED`, returns ``{"a_mean",
     "b_mean", "difference_mean", "difference_ci95": [lo, hi], "ratio_of_means",
-    "ratio_ci95": [lo, hi], "a_lower": count}``: the mean per-curve difference a - b
-    with its 95% t-interval over the curves, the ratio of the two means (what "a
-    converges in 60% of b's iterations" states) with a 95% paired bootstrap interval
-    (`uavmeta.stats.ratio_of_means_ci95`, `resamples` resamples of the curves),
-    and the number of curves where a's value is below b's. A curve with a non-finite
-    value of a quantity in either study (G / oracle on a task whose oracle G is 0) is
-    left out of that quantity, as `compare_adaptation_groups` leaves it out. Also
-    ``"curves"``, ``"a_init"``, ``"b_init"``. Raises ValueError when the studies are not
-    paired.
+    "ratio_ci95": [lo, hi], "a_lower": count}``, with the unseen task as the unit, as in
+    `adaptation_summary` (`task_interval`): each task's mean over its seeds in a and in
+    b, then the mean difference a - b of the T task means with its 95% t-interval, and
+    the ratio of the means (what "a converges in 60% of b's iterations" states) with
+    Fieller's 95% interval (`uavmeta.stats.ratio_of_means_ci95`); ``a_lower`` counts
+    the curves where a's value is below b's. With one task, the seeds are the unit. A
+    curve with a non-finite value of a quantity in either study (G / oracle on a task
+    whose oracle G is 0) is left out of that quantity. Also ``"curves"``,
+    ``"interval_unit"``, ``"a_init"``, ``"b_init"``. Raises ValueError when the studies
+    are not paired.
     """
-    from uavmeta.stats import finite_pairs, mean_ci95, ratio_of_means_ci95
-
     shape = ("tasks", "seeds", "iterations")
     if any(a[k] != b[k] for k in shape):
         theirs = ", ".join(f"{k} {a[k]} against {b[k]}" for k in shape if a[k] != b[k])
         raise ValueError(f"the studies are not paired: {theirs}")
-    out: dict = {"a_init": a["init"], "b_init": b["init"], "curves": a["tasks"] * a["seeds"]}
-    n_i = float(a["iterations"])
-    # what a difference can be: of iteration counts in 0..I, of G in [0, 1]
-    spans = {"convergence_iteration": n_i, "iterations_to_95pct_oracle": n_i, "final_G": 1.0}
+    out: dict = {
+        "a_init": a["init"],
+        "b_init": b["init"],
+        "curves": a["tasks"] * a["seeds"],
+        "interval_unit": "task" if a["tasks"] > 1 else "seed",
+    }
+    spans = _spans(a["iterations"])
     for name in COMPARED:
-        x, y = finite_pairs(a["per_curve"][name], b["per_curve"][name])
-        span = spans.get(name)
-        m, lo, hi = mean_ci95(x - y, None if span is None else (-span, span))
-        ratio, r_lo, r_hi = ratio_of_means_ci95(x, y, resamples)
-        out[name] = {
-            "a_mean": _mean(x),
-            "b_mean": _mean(y),
-            "difference_mean": m,
-            "difference_ci95": [lo, hi],
-            "ratio_of_means": ratio,
-            "ratio_ci95": [r_lo, r_hi],
-            "a_lower": int(np.sum(x < y)),
-        }
+        x, y, lower = _paired_task_means(a, b, name)
+        out[name] = _compared(x, y, spans.get(name), lower)
     return out
 
 
-def compare_adaptation_groups(pairs, resamples: int = 10_000) -> dict:
+def compare_adaptation_groups(pairs) -> dict:
     """Paired comparison pooled over several pairs of adaptation studies.
 
     pairs: a list of ``(a, b)`` `adaptation_summary` dicts, each pair paired as
     `compare_adaptations` asks (typically one pair per meta-training run, that is per
     layout and its tasks). Every curve of one pair shares that pair's initialisations,
-    so the curves are grouped, and one meta-training run is a sample of one however many
-    curves adapt from it. Returns, for each quantity of `COMPARED`, the same fields as
-    `compare_adaptations` over all curves pooled (``a_mean``, ``b_mean``,
-    ``difference_mean``, ``ratio_of_means``, ``a_lower``), with both intervals from
-    `uavmeta.stats.cluster_bootstrap_ci95` (pairs of studies, then curves within each):
-    they carry the spread between meta-training runs. Also ``"a_init"``, ``"b_init"``,
-    ``"curves"`` (all of them), ``"pairs"`` (how many), ``"interval"`` (how the
-    intervals were made) and ``"per_pair"``: `compare_adaptations` of each pair alone.
-    Raises ValueError when a pair is not paired, the pairs compare different
-    initialisations (``meta`` against ``random`` in one, ``pre`` in another), or their
-    studies have different numbers of iterations (a curve that never converges counts as
-    its I).
+    so one meta-training run is a sample of one however many curves adapt from it: the
+    unit here is the pair. Returns, for each quantity of `COMPARED`, the fields of
+    `compare_adaptations` over the pairs' means (each the mean of its task means): the
+    mean difference with its 95% t-interval over the P pairs, the ratio of the means
+    with Fieller's interval over them, and ``a_lower`` over all curves. With a handful
+    of pairs these intervals are wide, or none (NaN: the ratio's set is unbounded), which
+    is what a handful of meta-training runs can say. One pair: its own comparison, task
+    by task. Also ``"a_init"``, ``"b_init"``, ``"curves"`` (all of them), ``"pairs"``
+    (how many), ``"interval"`` (how the intervals were made) and ``"per_pair"``:
+    `compare_adaptations` of each pair alone. Raises ValueError when a pair is not
+    paired, the pairs compare different initialisations (``meta`` against ``random`` in
+    one, ``pre`` in another), or their studies have different numbers of iterations (a
+    curve that never converges counts as its I).
     """
-    from uavmeta.stats import cluster_bootstrap_ci95, finite_pairs
+    from uavmeta.stats import finite_pairs
 
     if not pairs:
         raise ValueError("no pair of studies to compare")
     per_pair = []
     for i, (a, b) in enumerate(pairs):
         try:
-            per_pair.append(compare_adaptations(a, b, resamples))
+            per_pair.append(compare_adaptations(a, b))
         except ValueError as err:
             raise ValueError(f"pair {i + 1}: {err}") from None
     inits = {(c["a_init"], c["b_init"]) for c in per_pair}
@@ -293,32 +363,20 @@ def compare_adaptation_groups(pairs, resamples: int = 10_000) -> dict:
         "b_init": per_pair[0]["b_init"],
         "curves": sum(c["curves"] for c in per_pair),
         "pairs": len(pairs),
-        "interval": "two-stage bootstrap: pairs of studies, then curves within each",
     }
-    for name in COMPARED:
-        groups = [
-            (np.asarray(a["per_curve"][name], float), np.asarray(b["per_curve"][name], float))
-            for a, b in pairs
-        ]
-        xk, yk = finite_pairs(
-            np.concatenate([g[0] for g in groups]), np.concatenate([g[1] for g in groups])
-        )
-        ratio = float(xk.mean() / yk.mean()) if xk.size and yk.mean() != 0 else float("nan")
-        d_lo, d_hi = cluster_bootstrap_ci95(lambda u, v: np.mean(u - v), groups, resamples)
-        r_lo, r_hi = cluster_bootstrap_ci95(
-            lambda u, v: np.mean(u) / np.mean(v) if np.mean(v) != 0 else np.nan,
-            groups,
-            resamples,
-        )
-        out[name] = {
-            "a_mean": _mean(xk),
-            "b_mean": _mean(yk),
-            "difference_mean": _mean(xk - yk),
-            "difference_ci95": [d_lo, d_hi],
-            "ratio_of_means": ratio,
-            "ratio_ci95": [r_lo, r_hi],
-            "a_lower": int(np.sum(xk < yk)),
-        }
+    if len(pairs) == 1:
+        out["interval"] = f"one pair: over its {per_pair[0]['interval_unit']}s"
+        out.update({name: per_pair[0][name] for name in COMPARED})
+    else:
+        out["interval"] = "over the pairs' means (t; Fieller for ratios)"
+        spans = _spans(lengths[0])
+        for name in COMPARED:
+            x, y, lower = [], [], 0
+            for c in per_pair:
+                x.append(c[name]["a_mean"])
+                y.append(c[name]["b_mean"])
+                lower += c[name]["a_lower"]
+            out[name] = _compared(*finite_pairs(x, y), spans.get(name), lower)
     out["per_pair"] = per_pair
     return out
 

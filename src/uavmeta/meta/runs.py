@@ -17,7 +17,7 @@ Directories (besides ``run.json``, ``config.yaml`` and ``checkpoint.npz``):
 - pretrain: ``init.npz``, ``tasks.npz`` (as meta-train's: the same tasks),
   ``metrics.parquet`` (one row per VD-RL update), ``curves.png``;
 - adapt: ``metrics.parquet`` (one row per task, seed and iteration), ``oracle.json``,
-  ``curves.png`` (mean G and 95% band over tasks x seeds, with the mean oracle line),
+  ``curves.png`` (mean G and 95% band over the unseen tasks, with the mean oracle line),
   and the summary in ``run.json``.
 """
 
@@ -173,19 +173,25 @@ def meta_curves_png(table, title: str) -> bytes:
 
 
 def curve_band_png(
-    curves: np.ndarray, title: str, oracle: float | None = None, xlabel: str = "iteration"
+    curves: np.ndarray,
+    title: str,
+    oracle: float | None = None,
+    xlabel: str = "iteration",
+    unit: str = "run",
 ) -> bytes:
     """PNG bytes: mean over curves [R, I] of the moving average of G
     (`uavmeta.runner.plots.curve_window`: 50, fewer under 250 iterations) with its 95%
     t-band clipped to [0, 1] (none for one curve), and a horizontal oracle line when
-    given."""
+    given. `unit`: what a row of `curves` is, for the legend (``"mean of 20 tasks"``:
+    an adaptation study passes each task's mean curve over its seeds, the task being
+    the unit of its intervals)."""
     from uavmeta.runner.plots import smoothed_curves
 
     x, ma, w = smoothed_curves(curves)
     mean, lo, hi = curve_band95(ma, G_BOUNDS)
     fig, ax = new_figure(figsize=(6, 3.6))
     r = ma.shape[0]
-    ax.plot(x, mean, lw=1.5, label="G" if r == 1 else f"mean of {r} runs")
+    ax.plot(x, mean, lw=1.5, label="G" if r == 1 else f"mean of {r} {unit}s")
     if lo is not None:
         ax.fill_between(x, lo, hi, alpha=0.3, label="95% CI")
     if oracle is not None:
@@ -692,7 +698,14 @@ def adapt_run(
         files = {
             "metrics.parquet": parquet_bytes(table),
             "oracle.json": json_bytes(oracle_doc),
-            "curves.png": curve_band_png(g, title, oracle=float(g_oracle.mean())),
+            # the band over the tasks (each task's mean over its seeds), as the summary's
+            # intervals; over the seeds when there is one task
+            "curves.png": curve_band_png(
+                g.reshape(n_tasks, n_seeds, -1).mean(axis=1) if n_tasks > 1 else g,
+                title,
+                oracle=float(g_oracle.mean()),
+                unit="task" if n_tasks > 1 else "seed",
+            ),
         }
         for name, data in files.items():
             write_bytes_atomic(data, out / name)
