@@ -5,6 +5,7 @@ what it says."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import importlib.util
 import re
 import sys
@@ -154,7 +155,6 @@ def test_the_command_line_trains_evaluates_and_resumes_a_learner_of_ones_own(tmp
 
     from typer.testing import CliRunner
 
-    from uavmeta.algos import plugins
     from uavmeta.cli import app
 
     mine = tmp_path / "my_rloo.py"
@@ -190,7 +190,6 @@ def test_the_command_line_trains_evaluates_and_resumes_a_learner_of_ones_own(tmp
     assert f"note: the learner's file {str(mine)!r} has changed since" in res.stderr
     # A run whose learner no longer loads is refused with one line, naming the file.
     mine.unlink()
-    plugins._module.cache_clear()
     doc["status"] = "complete"
     (run / "run.json").write_text(json.dumps(doc))
     res = r.invoke(app, ["evaluate", str(run)])
@@ -242,6 +241,33 @@ def test_a_learner_file_imports_the_modules_beside_it(tmp_path):
     # but a file there named like an installed package (pandas.py) must not shadow it
     assert sys.path[-1] == str(folder)
     sys.path.remove(str(folder))
+
+
+def test_an_edited_learner_file_is_imported_again_and_its_run_records_what_ran(tmp_path):
+    # A notebook that edits its learner file trained the first version for the rest of
+    # the session, while the run recorded the sha256 of the edited file (trial 36).
+    from uavmeta.algos import plugins
+
+    mine = tmp_path / "edited.py"
+    first = "import dataclasses\nfrom uavmeta.algos import vdrl\n"
+    mine.write_text(first + "ALGO = dataclasses.replace(vdrl.ALGO, name='v1')\n")
+    spec = f"{mine}:ALGO"
+    assert plugins.load_algorithm(spec).name == "v1"
+    v1 = plugins.load_algorithm(spec)
+    assert plugins.load_algorithm(spec) is v1  # unchanged: not imported again
+    mine.write_text(first + "ALGO = dataclasses.replace(vdrl.ALGO, name='v2')\n")
+    assert plugins.load_algorithm(spec).name == "v2"
+    assert plugins.source_digest(spec) == hashlib.sha256(mine.read_bytes()).hexdigest()
+    # an edit that does not import leaves the last good version in use, not half of it
+    mine.write_text(first + "ALGO = dataclasses.replace(vdrl.ALGO, name='v3')\n1 / 0\n")
+    with pytest.raises(ValueError, match="ZeroDivisionError"):
+        plugins.load_algorithm(spec)
+    mine.write_text(first + "ALGO = dataclasses.replace(vdrl.ALGO, name='v4')\n")
+    mine.write_text(mine.read_text() + "raise KeyboardInterrupt\n")
+    with pytest.raises(KeyboardInterrupt):
+        plugins.load_algorithm(spec)
+    name = next(k for k, m in sys.modules.items() if getattr(m, "__file__", "") == str(mine))
+    assert sys.modules[name].ALGO.name == "v2"
 
 
 def test_a_learner_file_that_exits_on_import_is_refused_in_one_line(tmp_path):
@@ -388,15 +414,19 @@ def test_make_train_names_an_algo_that_is_neither_a_name_nor_an_algorithm():
         make_train(cfg, {"name": "vdrl"})
 
 
-def test_the_python_api_names_a_bad_count_seed_world_or_parameter_tree():
+def test_the_python_api_names_a_bad_count_seed_world_or_parameter_tree(tmp_path):
     # From a notebook these ran nothing (iterations=0), truncated (2.5), or failed deep
     # inside vmap or XLA; each is now refused naming the argument, before any tracing.
     from uavmeta.algos.train import evaluate_params, train_seeds
     from uavmeta.env import instance_env_params
     from uavmeta.meta.tasks import run_key
+    from uavmeta.runner import train_run
     from uavmeta.scenario.instance import generate_instance
 
     cfg = load_config("paper", [*TINY, "train.iterations=2"])
+    with pytest.raises(ValueError, match="seeds: expected a sequence of integer seeds"):
+        train_run(cfg, "vdrl", 2, tmp_path / "run")  # a TypeError of int() (trial 36)
+    assert not (tmp_path / "run").exists()
     for bad in (0, -3, 2.5, "5", True):
         with pytest.raises(
             ValueError, match=rf"iterations: must be an integer of at least 1, got {bad!r}"
