@@ -96,3 +96,23 @@ def test_a_second_process_loads_what_the_first_compiled(bare_env):
     assert first, "the first process wrote no cache entry"
     subprocess.run([sys.executable, "-c", _PROGRAM], env=env, check=True, timeout=300)
     assert entries() == first  # nothing compiled again
+
+
+def test_python_turns_the_cache_on_after_jax_has_compiled(bare_env):
+    # From a notebook the only way was the private compilation_cache(), which sets
+    # environment variables JAX has read already once it is imported (trial 36).
+    code = (
+        "import os, jax, uavmeta\n"
+        "jax.jit(lambda x: x + 1)(1.0)  # JAX imported and compiling, no cache yet\n"
+        "assert 'enable_compilation_cache' in dir(uavmeta) and 'load_config' in dir(uavmeta)\n"
+        "folder = uavmeta.enable_compilation_cache()\n"
+        "jax.jit(lambda x: x * 3 + 2)(1.0)\n"
+        "print(folder, len(os.listdir(folder)))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in _CACHE_VARS}
+    env["XDG_CACHE_HOME"] = str(bare_env / "xdg")
+    env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    folder, entries = res.stdout.split()
+    assert folder == str(bare_env / "xdg" / "uavmeta" / "jax") and int(entries) >= 1

@@ -115,6 +115,7 @@ def test_saved_run_reloads_and_evaluates_to_the_same_numbers(tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp left
     run = load_run(out)
     assert run.algo == "vdrl" and run.seeds == (3, 4) and len(run.metrics) == 2 * 30
+    assert repr(run) == f"Run({str(out)!r}, algo='vdrl', seeds=[3, 4], 30 iterations, complete)"
     assert doc["summary"]["final_G_mean"] == pytest.approx(
         run.metrics.groupby("seed")["G"].apply(lambda g: g.iloc[-3:].mean()).mean()
     )
@@ -296,6 +297,38 @@ LEARN_WORLD = [
     "train.iterations=3000",
     "train.actor_lr=3e-3",
 ]
+
+
+def test_train_seeds_and_evaluate_params_keep_their_compiled_programs(tmp_path):
+    # A notebook cell run again compiled everything again: each call jitted a new
+    # closure (trial 36). The same config and learner reuse the program; another config,
+    # or a learner file that has changed, builds a new one.
+    from uavmeta.algos import train as train_module
+
+    cfg = load_config("paper", [*TINY, "train.iterations=3"])
+    programs = train_module._train_program
+    before = programs.cache_info()
+    p1, _ = train_seeds(cfg, None, [0, 1])
+    train_seeds(cfg, None, [2, 3])  # other seeds of as many: the same program
+    assert programs.cache_info().hits == before.hits + 1
+    assert programs.cache_info().misses == before.misses + 1
+    train_seeds(cfg.with_overrides(["train.actor_lr=0.001"]), None, [0, 1])
+    assert programs.cache_info().misses == before.misses + 2
+    g1, _ = evaluate_params(cfg, None, p1, [0, 1], 4)
+    hits = train_module._evaluation_program.cache_info().hits
+    g2, _ = evaluate_params(cfg, None, p1, [0, 1], 4)
+    assert train_module._evaluation_program.cache_info().hits == hits + 1
+    np.testing.assert_array_equal(np.asarray(g1), np.asarray(g2))
+    mine = tmp_path / "mine.py"
+    body = "import dataclasses\nfrom uavmeta.algos import vdrl\nALGO = vdrl.ALGO{}\n"
+    mine.write_text(body.format(""))
+    train_seeds(cfg, f"{mine}:ALGO", [0, 1])
+    misses = programs.cache_info().misses
+    train_seeds(cfg, f"{mine}:ALGO", [0, 1])
+    assert programs.cache_info().misses == misses
+    mine.write_text(body.format("  # edited"))
+    train_seeds(cfg, f"{mine}:ALGO", [0, 1])
+    assert programs.cache_info().misses == misses + 1
 
 
 def _share_reaching_optimum(overrides, seeds=range(10)) -> tuple[int, np.ndarray, np.ndarray]:

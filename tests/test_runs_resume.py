@@ -295,11 +295,18 @@ def test_nonfinite_guard_names_iteration_seed_and_quantity(tmp_path, xla_cache):
     ],
 )
 def test_same_seed_and_config_give_identical_metrics(algo):
-    # Two separately built and compiled trainings (train_seeds builds afresh each call).
+    # Two separately built and compiled trainings (train_seeds keeps its program; these
+    # are built apart), and train_seeds' own.
+    import jax
+
+    from uavmeta.algos.train import make_train, seed_keys
+
     cfg = load_config("paper", [*TINY, "train.iterations=10"])
-    _, m1 = train_seeds(cfg, algo, [0, 1])
-    _, m2 = train_seeds(cfg, algo, [0, 1])
+    _, m1 = jax.jit(jax.vmap(make_train(cfg, algo)))(seed_keys([0, 1]))
+    _, m2 = jax.jit(jax.vmap(make_train(cfg, algo)))(seed_keys([0, 1]))
+    _, m3 = train_seeds(cfg, algo, [0, 1])
     for k in m1:
+        np.testing.assert_array_equal(np.asarray(m1[k]), np.asarray(m3[k]), err_msg=k)
         np.testing.assert_array_equal(np.asarray(m1[k]), np.asarray(m2[k]), err_msg=k)
 
 

@@ -2,7 +2,9 @@
 
 Reference implementation of Hu, Chen, Saad, Poor and Cui, "Distributed Multi-agent Meta
 Learning for Trajectory Design in Wireless Drone Networks", IEEE JSAC 2021. The config
-API (`Config`, `ConfigError`, `load_config`) is re-exported here; the rest lives in its
+API (`Config`, `ConfigError`, `load_config`) is re-exported here, with
+`enable_compilation_cache` (the command line's compilation cache, for a script or a
+notebook); the rest lives in its
 layer: `uavmeta.env` (the simulator's reset/step), `uavmeta.algos.train` (`make_train`,
 `train_seeds`), `uavmeta.algos.base` (`Algorithm`), `uavmeta.meta`, `uavmeta.oracle`
 (README.md and docs/ say which does what).
@@ -16,7 +18,7 @@ if TYPE_CHECKING:
 
 __version__ = "0.1.0"
 
-__all__ = ["Config", "ConfigError", "__version__", "load_config"]
+__all__ = ["Config", "ConfigError", "__version__", "enable_compilation_cache", "load_config"]
 
 _FROM_CONFIG = ("Config", "ConfigError", "load_config")
 
@@ -28,4 +30,14 @@ def __getattr__(name: str):
         from uavmeta import config
 
         return getattr(config, name)
+    if name == "enable_compilation_cache":
+        from uavmeta._host import enable_compilation_cache
+
+        return enable_compilation_cache
     raise AttributeError(f"module 'uavmeta' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    """The module's names with the ones `__getattr__` imports on first use, so that
+    ``dir(uavmeta)`` and a notebook's tab completion list them."""
+    return sorted({*globals(), *__all__})

@@ -128,6 +128,31 @@ def compilation_cache() -> str | None:
     return folder
 
 
+def enable_compilation_cache() -> str | None:
+    """Turn on the persistent compilation cache of the ``uavmeta`` command in this Python
+    process (a script, a notebook), whether JAX is imported yet or has compiled already:
+    programs compiled from now on are kept in the folder `compilation_cache` chooses,
+    with its rules, and later sessions load them instead of compiling again. Returns
+    the folder, or None where the environment turns the cache off or no folder can be
+    made. A ``JAX_COMPILATION_CACHE_DIR`` set before JAX was imported is JAX's already,
+    with JAX's own rules (docs/cli.md)."""
+    chosen_before = "JAX_COMPILATION_CACHE_DIR" in os.environ
+    folder = compilation_cache()
+    if folder is None or chosen_before or "jax" not in sys.modules:
+        return folder  # JAX reads the environment when it is imported
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update(
+        "jax_persistent_cache_min_compile_time_secs",
+        float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
+    )
+    jax.config.update(
+        "jax_compilation_cache_max_size", int(os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"])
+    )
+    return folder
+
+
 def _add_xla_flags(setting: str, flags: str) -> None:
     """Append `flags` to XLA_FLAGS unless XLA_FLAGS already mentions `setting` (a flag the
     user chose wins)."""

@@ -28,6 +28,7 @@ episode draws a fresh realization of the seed's task. Parameters start from
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from functools import partial
@@ -42,7 +43,7 @@ from uavmeta.algos import iac, ppo, qmix, vdrl
 from uavmeta.algos.base import Algorithm, make_optimizer, step_size
 from uavmeta.algos.heuristics import greedy_policy, random_feasible_policy, stay_home_policy
 from uavmeta.algos.networks import NetSpec, net_spec
-from uavmeta.algos.plugins import is_spec, load_algorithm
+from uavmeta.algos.plugins import is_spec, load_algorithm, source_digest
 from uavmeta.algos.rollout import collect
 from uavmeta.config import EVAL_SEED_LIMIT, EVALUATION_STREAM, SEED_LIMIT
 from uavmeta.env.core import EnvParams, make_env_params
@@ -502,6 +503,30 @@ def make_train(
     return train
 
 
+CACHED_PROGRAMS = 8
+"""How many batch programs of `train_seeds` and of `evaluate_worlds` a process keeps
+compiled (each kind), so that a second call with the same config and learner (a notebook
+cell run again) compiles nothing."""
+
+
+def _cached_program(factory, cfg, algo, *args):
+    """``factory(cfg, algo, *args, source)``, the jitted batch program, kept by
+    `functools.lru_cache` under its arguments; a learner file's `source` (the sha256 of
+    the code imported) is part of the key, so an edited file compiles anew. A config or
+    learner that cannot be hashed (an `Algorithm` holding a list) is built each time."""
+    source = source_digest(algo) if is_spec(algo) else None
+    try:
+        hash((cfg, algo, *args))
+    except TypeError:
+        return factory.__wrapped__(cfg, algo, *args, source)
+    return factory(cfg, algo, *args, source)
+
+
+@functools.lru_cache(maxsize=CACHED_PROGRAMS)
+def _train_program(cfg, algo, iterations, source):  # noqa: ARG001 (source: the cache key)
+    return jax.jit(jax.vmap(make_train(cfg, algo, iterations=iterations)))
+
+
 def train_seeds(
     cfg,
     algo: str | Algorithm | None,
@@ -509,11 +534,16 @@ def train_seeds(
     env: EnvParams | None = None,
     iterations: int | None = None,
 ):
-    """Train every seed at once: ``jit(vmap(train))(seed_keys(seeds))``.
+    """Train every seed at once: ``jit(vmap(train))(seed_keys(seeds))``; `algo` None is
+    ``cfg.algo.name``.
 
-    Returns (params with a leading seed axis S, metrics with leaves [S, I, ...]).
+    Returns (params with a leading seed axis S, metrics with leaves [S, I, ...]). The
+    compiled program is kept (`CACHED_PROGRAMS` of them, without `env`): the same call
+    again, or with other seeds of as many, compiles nothing.
     """
     keys = _batch_keys(seeds)
+    if env is None:
+        return _cached_program(_train_program, cfg, algo, iterations)(keys)
     train = make_train(cfg, algo, env=env, iterations=iterations)
     return jax.jit(jax.vmap(train))(keys)
 
@@ -542,11 +572,24 @@ def evaluate_worlds(
     keys = _batch_keys(seeds)
     algorithm = configured_algorithm(cfg, algo)
     spec = net_spec(cfg)
-    policy = algorithm.policy(spec)
     if algorithm.learns:
         _check_seed_axis(params, algorithm, spec, len(keys))
     else:
         params = {}  # ignored by a heuristic's policy: not mapped over, whatever it is
+    if env is None:  # kept compiled, as `train_seeds`' program
+        program = _cached_program(_evaluation_program, cfg, algo, n_episodes, eval_seed)
+        return program(keys, params)
+    return _evaluation_program.__wrapped__(cfg, algo, n_episodes, eval_seed, None, env)(
+        keys, params
+    )
+
+
+@functools.lru_cache(maxsize=CACHED_PROGRAMS)
+def _evaluation_program(cfg, algo, n_episodes, eval_seed, source, env=None):  # noqa: ARG001
+    """`evaluate_worlds`' jitted program: (keys [S], params [S, ...]) -> its result."""
+    algorithm = configured_algorithm(cfg, algo)
+    spec = net_spec(cfg)
+    policy = algorithm.policy(spec)
 
     def one(key, p):
         world = seed_env(key, cfg, env)
@@ -554,7 +597,7 @@ def evaluate_worlds(
         pparams = algorithm.policy_params(p, world[2])
         return world, episode_batch(cfg, world, policy, pparams, k_real, k_roll, n_episodes, spec)
 
-    return jax.jit(jax.vmap(one))(keys, params)
+    return jax.jit(jax.vmap(one))
 
 
 def _check_seed_axis(params, algorithm: Algorithm, spec: NetSpec, n_seeds: int) -> None:
