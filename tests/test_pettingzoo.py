@@ -57,6 +57,37 @@ def test_random_masked_actions_give_the_cores_G(seed):
     assert 0.0 <= g_aec <= 1.0
 
 
+def test_a_reset_builds_the_world_once_per_seed_and_compiles_it_once():
+    # Every reset drew the world op by op (a dozen compilations, 0.5 s: trial 36).
+    from uavmeta.env.core import make_env_params
+    from uavmeta.env.pettingzoo import _world_builder
+    from uavmeta.scenario import sample_layout, sample_realization, sample_task
+
+    e = raw_env(overrides=TINY, seed=3)
+    e.reset(seed=3)
+    first = e.params
+    e.reset()
+    assert e.params is first  # fixed mode: the seed's one realization, kept
+    e.reset(seed=4)
+    assert e.params is not first
+    r = raw_env(overrides=[*TINY, "tasks.mode=resample"], seed=3)
+    r.reset(seed=3)
+    before = r.params
+    r.reset()
+    assert not np.array_equal(np.asarray(before.delay), np.asarray(r.params.delay))
+    assert _world_builder(r.cfg)._cache_size() == 1  # one program for every reset
+    # the same world as drawn op by op: layout, then task, then realization 2
+    key = jax.random.key(4)
+    layout = sample_layout(jax.random.fold_in(key, 0), e.cfg.world)
+    task = sample_task(jax.random.fold_in(key, 1), e.cfg)
+    real = sample_realization(jax.random.fold_in(key, 2), layout, task, e.cfg)
+    eager = make_env_params(layout, real, e.cfg)
+    for name in ("flight_time", "request_time", "delay", "user_index", "n_countable"):
+        np.testing.assert_allclose(
+            np.asarray(getattr(e.params, name)), np.asarray(getattr(eager, name)), rtol=1e-5
+        )
+
+
 def test_team_rewards_and_rendering():
     e = raw_env(overrides=TINY, seed=4, reward="team", render_mode="rgb_array")
     e.reset(seed=4)

@@ -74,6 +74,25 @@ def _jitted():
     return jax.jit(env_reset), jax.jit(env_step)
 
 
+@functools.lru_cache(maxsize=8)
+def _world_builder(cfg):
+    """``build(world_seed, episode) -> (layout, EnvParams)`` of config `cfg`, jitted: a
+    reset drew its world op by op, about a dozen small compilations each time (0.5 s a
+    reset against under 10 ms for a whole episode's steps; trial 36). The episode
+    counter matters in ``resample`` mode only."""
+    resample = cfg.tasks.mode == "resample"
+
+    def build(world_seed, episode):
+        key = jax.random.key(world_seed)
+        layout = sample_layout(jax.random.fold_in(key, 0), cfg.world)
+        task = sample_task(jax.random.fold_in(key, 1), cfg)
+        k_real = jax.random.fold_in(key, 1000 + episode) if resample else jax.random.fold_in(key, 2)
+        real = sample_realization(k_real, layout, task, cfg)
+        return layout, make_env_params(layout, real, cfg)
+
+    return jax.jit(build)
+
+
 def env(
     preset: str = "paper",
     overrides: list[str] | tuple[str, ...] | str = (),
@@ -141,14 +160,16 @@ class UavmetaAEC(AECEnv):
     # ------------------------------------------------------------------ the world
 
     def _make_world(self):
-        key = jax.random.key(self._world_seed)
-        layout = sample_layout(jax.random.fold_in(key, 0), self.cfg.world)
-        task = sample_task(jax.random.fold_in(key, 1), self.cfg)
-        k_real = jax.random.fold_in(key, 2)
-        if self.cfg.tasks.mode == "resample":
-            k_real = jax.random.fold_in(key, 1000 + self._episode)
-        real = sample_realization(k_real, layout, task, self.cfg)
-        return layout, make_env_params(layout, real, self.cfg)
+        """(layout, EnvParams) of this episode: in ``fixed`` mode the world seed's one
+        realization, built once per seed; in ``resample`` mode a fresh one."""
+        resample = self.cfg.tasks.mode == "resample"
+        if not resample and self._world is not None and self._world[0] == self._world_seed:
+            return self._world[1]
+        world = _world_builder(self.cfg)(
+            np.uint32(self._world_seed), np.uint32(self._episode if resample else 0)
+        )
+        self._world = (self._world_seed, world)
+        return world
 
     def _obs_of(self, obs) -> dict:
         return {

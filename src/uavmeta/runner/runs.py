@@ -92,6 +92,16 @@ class Run:
     world_overrides: tuple[str, ...] = ()  # `in_other_world`: cfg is not the trained one
     dir_identity: tuple[int, int] | None = None  # `dir_identity` of `path` as loaded
 
+    def __repr__(self) -> str:
+        """One line, not every parameter array and metric (a notebook prints the repr of
+        a cell's last value: 66,753 characters for a 2-seed run; trial 36)."""
+        iterations = self.info.get("iterations", "?")
+        other = f", in another world {list(self.world_overrides)}" if self.world_overrides else ""
+        return (
+            f"Run({str(self.path)!r}, algo={self.algo!r}, seeds={list(self.seeds)}, "
+            f"{iterations} iterations, {self.info.get('status', '?')}{other})"
+        )
+
 
 def _param_template(cfg, algo: str, seeds):
     from uavmeta.algos.networks import net_spec
@@ -232,6 +242,7 @@ def train_run(
         )
     cfg = resolve_config(cfg, algo)  # config.yaml records the options that ran
     out = Path(out)
+    keys = seed_keys(seeds)  # first: `seeds=2` is refused in words, not a TypeError
     seeds = [int(s) for s in seeds]
     total = int(cfg.train.iterations)
     chunk = int(cfg.run.chunk_iterations)
@@ -245,7 +256,6 @@ def train_run(
     if is_spec(algo):  # --resume must continue with the same code
         identity["algo_source_sha256"] = source_digest(algo)
     trainer = make_trainer(cfg, algo)
-    keys = seed_keys(seeds)
 
     if resume:
         doc = open_for_resume(out, identity)
