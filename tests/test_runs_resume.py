@@ -159,6 +159,42 @@ def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_c
     np.testing.assert_allclose([v for _, v in sorted(g)], mean_g.to_numpy(), rtol=1e-6)
 
 
+def test_a_stop_in_python_raises_after_the_checkpoint_and_the_session_goes_on(tmp_path, xla_cache):
+    # From Python (a notebook's kernel), Ctrl-C during train_run ended the whole process
+    # with os._exit(130): no exception, every variable of the session lost (trial 36).
+    out = tmp_path / "run"
+    code = (
+        "import json, signal, sys\n"
+        "from uavmeta import load_config\n"
+        "from uavmeta.runner import train_run\n"
+        "from uavmeta.runner.loop import Stopped\n"
+        f"cfg = load_config('paper', {[*TINY, *CHUNKED, 'train.iterations=100000']!r})\n"
+        "try:\n"
+        f"    train_run(cfg, 'vdrl', range(2), {str(out)!r}, progress=False)\n"
+        "except Stopped as stop:\n"
+        "    assert isinstance(stop, KeyboardInterrupt) and stop.signum == signal.SIGINT\n"
+        "    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler\n"
+        f"    doc = json.load(open({str(out / 'run.json')!r}))\n"
+        "    print('alive', doc['status'], doc['iteration'] > 0, flush=True)\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], env=_env(xla_cache), stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 300
+    while not (out / "checkpoint.npz").exists():
+        assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    stdout, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert stdout == "alive interrupted True\n", (stdout, err)
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("SIGINT: stopped, checkpoint at iteration "), err
+    assert last.endswith("resume with: the same call with resume=True"), err
+
+
 def test_a_reader_of_stderr_that_goes_away_leaves_the_run_running(tmp_path, xla_cache):
     # `uavmeta train ... 2>&1 | head -1`: the progress bar's next line broke the pipe,
     # which killed the run (SIGPIPE) or failed it (trial 29); a bar is no reason to stop

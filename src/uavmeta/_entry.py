@@ -20,7 +20,7 @@ import signal
 import sys
 from collections.abc import Iterator
 
-from uavmeta._terminal import STOP_SIGNALS, stream_gone
+from uavmeta._terminal import STOP_SIGNALS, mark_command_line, stream_gone
 
 
 def _exit_on(signum: int, after: str = "") -> None:
@@ -181,6 +181,7 @@ def main() -> None:
     started without reads or writes /dev/null (`_open_closed_std_streams`); a ``~`` in a
     path option means the home folder (`_expand_home`); and a ``JAX_PLATFORMS`` JAX
     cannot start is one line (`_check_jax_platforms`)."""
+    mark_command_line()  # a stop ends this process once its work is saved
     closed = _open_closed_std_streams()
     if "stdout" in closed and "stderr" not in closed:
         print("note: stdout is closed: what this command prints there is lost", file=sys.stderr)

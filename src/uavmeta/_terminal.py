@@ -21,6 +21,8 @@ __all__ = [
     "LOG_INTERVAL_S",
     "STOP_SIGNALS",
     "STREAM_GONE",
+    "in_command_line",
+    "mark_command_line",
     "progress_bar",
     "say",
     "stream_gone",
@@ -34,6 +36,20 @@ SIGHUP (the terminal closed, an ssh session dropped)."""
 
 LOG_INTERVAL_S = 30.0
 """Seconds between two lines of a progress bar written to a log (not a terminal)."""
+
+_command_line = {"on": False}
+
+
+def mark_command_line() -> None:
+    """Say that this process is the ``uavmeta`` command (`uavmeta._entry.main` does): a
+    stop then ends the process once its work is saved. In any other process (Python, a
+    notebook's kernel) a stop raises instead, so that the caller's state survives."""
+    _command_line["on"] = True
+
+
+def in_command_line() -> bool:
+    """Whether this process is the ``uavmeta`` command (`mark_command_line`)."""
+    return _command_line["on"]
 
 
 STREAM_GONE = (BrokenPipeError, ValueError)

@@ -62,4 +62,7 @@ def main(job: dict) -> None:
 
 
 if __name__ == "__main__":
+    from uavmeta._terminal import mark_command_line
+
+    mark_command_line()  # a process of its own: a stop saves the part, then ends it
     main(json.loads(sys.argv[1]))

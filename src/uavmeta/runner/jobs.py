@@ -50,7 +50,7 @@ from uavmeta._io import (
     write_bytes_atomic,
     write_json_atomic,
 )
-from uavmeta._terminal import say
+from uavmeta._terminal import in_command_line, say
 
 __all__ = [
     "Job",
@@ -762,7 +762,12 @@ def run_job(
         if start > 0 and metrics_np:
             chunks_done.append(metrics_np)
     saved = {"iteration": start if host["state"] is not None else -1}
-    hint = resume_command or f"uavmeta ... --out {out} --resume"
+    if resume_command is not None:
+        hint = resume_command
+    elif in_command_line():
+        hint = f"uavmeta ... --out {out} --resume"
+    else:  # called from Python: a stop raises there, and the same call resumes
+        hint = "the same call with resume=True"
     bar = None
     run_json_lock = threading.Lock()
 

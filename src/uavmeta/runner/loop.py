@@ -7,7 +7,10 @@ chunks, each chunk in a worker thread, while the main thread watches for SIGINT,
 and SIGHUP (`uavmeta._terminal.STOP_SIGNALS`). A signal is answered within a fraction
 of a second, compilation included: the command's ``on_stop`` saves the last completed
 state and the process exits with 128 + the signal number (130 for Ctrl-C) without
-waiting for XLA.
+waiting for XLA. Called from Python instead (a script, a notebook's kernel: any
+process but the ``uavmeta`` command, `uavmeta._terminal.in_command_line`), the stop
+raises `Stopped`, a KeyboardInterrupt, once the state is saved: the caller's session
+survives, and the chunk XLA was running finishes in the background, its result unused.
 
 `ChunkRunner` is shared by training, meta-training, adaptation and figure regeneration.
 Commands whose driver only waits on Ray (sweeps, decentralised training) use
@@ -33,7 +36,8 @@ __all__ = ["ChunkRunner", "StopSignal", "Stopped", "chunk_bounds", "stop_raises"
 
 
 class Stopped(KeyboardInterrupt):
-    """A signal of `STOP_SIGNALS` that arrived inside `stop_raises`; `signum` says which."""
+    """A signal of `STOP_SIGNALS` that arrived inside `stop_raises`, or inside a
+    `ChunkRunner` outside the command line; `signum` says which."""
 
     def __init__(self, signum: int):
         super().__init__(signum)
@@ -106,12 +110,18 @@ class ChunkRunner:
     ones). ``call(fn, *args, status=None)`` returns ``fn(*args)``; while it waits,
     ``status(seconds_waited)`` is called about every 0.5 s. When a signal arrives,
     ``on_stop(signum)`` runs in the main thread (it should save what can be saved and
-    print one line), then the process exits with ``128 + signum`` at once, without
-    waiting for the worker.
+    print one line), then, with `exit_process`, the process exits with ``128 + signum``
+    at once, without waiting for the worker; without it, `Stopped` is raised (and the
+    handlers are restored on the way out). `exit_process` defaults to whether this
+    process is the ``uavmeta`` command (`uavmeta._terminal.in_command_line`): a
+    notebook's kernel must not die of a Ctrl-C.
     """
 
-    def __init__(self, on_stop: Callable[[int], None]):
+    def __init__(self, on_stop: Callable[[int], None], exit_process: bool | None = None):
+        from uavmeta._terminal import in_command_line
+
         self.on_stop = on_stop
+        self.exit_process = in_command_line() if exit_process is None else exit_process
         self.signum: int | None = None
         self._old: dict[int, Any] = {}
         self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1)
@@ -132,7 +142,7 @@ class ChunkRunner:
         self.check()
 
     def check(self) -> None:
-        """Stop now (``on_stop`` then exit) if a signal has arrived."""
+        """Stop now (``on_stop``, then exit or raise `Stopped`) if a signal has arrived."""
         if self.signum is not None:
             signum, self.signum = self.signum, None
             try:
@@ -140,7 +150,9 @@ class ChunkRunner:
             finally:
                 sys.stdout.flush()
                 sys.stderr.flush()
-                os._exit(128 + signum)  # XLA may still be busy in the worker thread
+                if self.exit_process:
+                    os._exit(128 + signum)  # XLA may still be busy in the worker thread
+            raise Stopped(signum)
 
     def call(self, fn: Callable, *args, status: Callable[[float], None] | None = None):
         """``fn(*args)`` in the worker thread; exceptions propagate; signals stop."""

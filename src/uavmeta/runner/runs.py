@@ -226,8 +226,10 @@ def train_run(
     Every ``cfg.run.chunk_iterations`` iterations control returns here for the progress
     bar (tqdm on stderr when `progress`), the non-finite guard, `on_chunk(metrics, i0)`
     and, at most every ``cfg.run.checkpoint_seconds``, a checkpoint
-    (`uavmeta.runner.jobs.run_job`). SIGINT/SIGTERM save a checkpoint, print how to
-    resume (`resume_command`) and exit 130/143. A NaN or inf raises `NonFiniteError`
+    (`uavmeta.runner.jobs.run_job`). SIGINT/SIGTERM/SIGHUP save a checkpoint and print
+    how to resume (`resume_command`); then the ``uavmeta`` command exits 130/143/129,
+    and any other caller gets `uavmeta.runner.loop.Stopped` (a KeyboardInterrupt), so a
+    notebook's kernel survives (docs/runs.md). A NaN or inf raises `NonFiniteError`
     after saving the last good state. Returns the run.json document.
     """
     from uavmeta.algos.plugins import is_spec, source_digest
