@@ -212,6 +212,14 @@ def plural(count: int, noun: str, plural_form: str | None = None) -> str:
     return f"{count} {word}"
 
 
+def ci_text(lo: float, hi: float, n: int, unit: str = "seed") -> str:
+    """``[95% CI lo, hi]`` with four decimals, or ``(no interval: 1 seed)`` where `n` is
+    1: one value's interval is the value itself, which would read as certain."""
+    if n < 2:
+        return f"(no interval: {plural(n, unit)})"
+    return f"[95% CI {lo:.4f}, {hi:.4f}]"
+
+
 def load_cfg(preset: str, overrides: list[str] | None):
     """Load a validated config or `fail` with the field named."""
     from uavmeta.config import ConfigError, load_config

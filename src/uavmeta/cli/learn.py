@@ -19,6 +19,7 @@ from uavmeta.cli._app import (
     check_fits,
     check_run_out,
     check_seed,
+    ci_text,
     fail,
     load_cfg,
     output_path,
@@ -157,7 +158,7 @@ def train_cmd(
     s = doc["summary"]
     lo, hi = s["final_G_ci95"]
     print(
-        f"{algo}: final G {s['final_G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] over "
+        f"{algo}: final G {s['final_G_mean']:.4f} {ci_text(lo, hi, seeds)} over "
         f"{plural(seeds, 'seed')}; converged {s['converged_seeds']}/{seeds}; "
         f"{doc['wall_s']:.1f} s; wrote {out}"
     )
@@ -316,7 +317,7 @@ def _train_decentralised(
     lo, hi = s["final_G_ci95"]
     print(
         f"{algo} (decentralised, {doc['learners']} learners): final G {s['final_G_mean']:.4f} "
-        f"[95% CI {lo:.4f}, {hi:.4f}] over {plural(seeds, 'seed')}; {c['messages']:.0f} "
+        f"{ci_text(lo, hi, seeds)} over {plural(seeds, 'seed')}; {c['messages']:.0f} "
         f"messages and {c['bytes_to_drones'] + c['bytes_from_drones']:,.0f} bytes per "
         f"iteration; {doc['wall_s']:.1f} s; wrote {out}"
     )
@@ -396,6 +397,6 @@ def evaluate_cmd(
         lo, hi = doc["G_ci95"]
         where = f" in the world with {' '.join(run.world_overrides)}" if world else ""
         print(
-            f"{doc['algo']}{where}: G {doc['G_mean']:.4f} [95% CI {lo:.4f}, {hi:.4f}] "
+            f"{doc['algo']}{where}: G {doc['G_mean']:.4f} {ci_text(lo, hi, doc['seeds'])} "
             f"({plural(doc['seeds'], 'seed')} x {plural(n, 'episode')}); map {map_path}"
         )
