@@ -123,7 +123,11 @@ def episodes_markdown(doc: dict, iterations: int = 2000) -> str:
 
     The wall time to convergence of a seed is its convergence iteration times the run's
     wall time per iteration (all seeds trained together, compilation spread over the
-    iterations, so an upper bound); the median is over the seeds that converged."""
+    iterations, so an upper bound). The median is over all seeds, a seed that did not
+    converge counting as the run's iterations (docs/model.md 5.12): over the converged
+    ones alone, a learner that converged on 2 seeds of 10 ranked by those 2 (trial 35).
+    Where half the seeds or more did not converge the median is that count, shown as
+    ">= I"."""
     n = len(doc["seeds"])
     lines = [
         "| algorithm | E | final G [95% CI] | converged | median iterations to "
@@ -134,20 +138,23 @@ def episodes_markdown(doc: dict, iterations: int = 2000) -> str:
     rows = [r for r in _rows(doc, iterations) if r["algo"] not in HEURISTICS]
     for r in sorted(rows, key=lambda r: (list(ALGORITHMS).index(r["algo"]), r["episodes"])):
         conv = [c for c in r["converged"] if c is not None]
+        counted = [r["iterations"] if c is None else c for c in r["converged"]]
         per_it = r["wall_s"] / r["iterations"]
-        if conv:
-            med = float(np.median(conv))
-            at = f"{med:.0f} | {med * r['episodes']:.0f} | {per_it:.3f} | {med * per_it:.0f}"
-        else:
-            at = f"- | - | {per_it:.3f} | -"
+        med = float(np.median(counted))
+        at = f"{med:.0f} | {med * r['episodes']:.0f} | {per_it:.3f} | {med * per_it:.0f}"
+        if 2 * len(conv) <= n:  # the median is a seed that did not converge
+            at = " | ".join(f">= {v}" for v in at.split(" | ")[:2]) + f" | {per_it:.3f} | "
+            at += f">= {med * per_it:.0f}"
         lines.append(
             f"| {r['algo']} | {r['episodes']} | {g_ci(r['final_G'])} | "
             f"{len(conv)}/{n} | {at} | {r['wall_s']:.0f} |"
         )
     lines += [
         "",
-        "Wall s to convergence = convergence iteration x (wall s / iterations) of the "
-        "run, 10 seeds trained together, compilation included.",
+        "Medians over the 10 seeds, a seed that did not converge counting as the 2000 "
+        "iterations (>= where that is the median); wall s to convergence = convergence "
+        "iteration x (wall s / iterations) of the run, 10 seeds trained together, "
+        "compilation included.",
         "Table: `python benchmarks/quality.py --markdown episodes`; rows: "
         f"`{COMMAND} --episodes 1 16 64`.",
     ]
