@@ -28,6 +28,7 @@ from uavmeta.reproduce.stats import (
     clustered_quadratic,
     clustered_slope,
     clustered_speedup,
+    convergence_interval,
     interval,
     paired_gain,
     paired_speedup,
@@ -447,6 +448,10 @@ def test_interval_and_paired_comparisons():
     assert iv["n"] == 3 and iv["mean"] == 2.0
     assert math.isclose(iv["ci95"][1] - 2.0, 4.302653 / math.sqrt(3), rel_tol=1e-5)
     # A share's interval is clipped to [0, 1]; the mean is not moved.
+    # A convergence iteration is at least the rule's window, 50: two runs at 50 and 130
+    # of 200 give [50, 200], not an interval reaching to 0 (trial 35).
+    assert convergence_interval([50, 130], 200)["ci95"] == [50.0, 200.0]
+    assert convergence_interval([20, 30], 30)["ci95"][0] == 30.0  # min(window, I)
     sh = share_interval([0.0, 0.05, 0.9])
     assert sh["ci95"] == [0.0, 1.0] and math.isclose(sh["mean"], 0.95 / 3)
     assert interval([0.0, 0.05, 0.9])["ci95"][0] < 0

@@ -37,14 +37,14 @@ from uavmeta.reproduce.stats import (
     clustered_quadratic,
     clustered_slope,
     clustered_speedup,
-    count_interval,
+    convergence_interval,
     interval,
     paired_gain,
     paired_speedup,
     ratio_interval,
     share_interval,
 )
-from uavmeta.runner.metrics import convergence_counted, tail_mean
+from uavmeta.runner.metrics import CONVERGENCE_WINDOW, convergence_counted, tail_mean
 from uavmeta.runner.plots import draw_route, route_offsets, smoothed_curves
 from uavmeta.stats import G_BOUNDS, curve_band95
 
@@ -509,7 +509,7 @@ def convergence(ctx: Context) -> FigureResult:
         k: {
             "final_G": share_interval(finals[k]),
             "G_over_oracle": ratio_interval(finals[k] / oracle),
-            "convergence_iteration": count_interval(convs[k][0], curves[k].shape[1]),
+            "convergence_iteration": convergence_interval(convs[k][0], curves[k].shape[1]),
             "converged": int(convs[k][1].sum()),
         }
         for k in curves
@@ -785,7 +785,7 @@ def meta_convergence(ctx: Context) -> FigureResult:
             k: {
                 "final_G": share_interval(finals[k]),
                 "G_over_oracle": ratio_interval(finals[k] / oracle),
-                "convergence_iteration": count_interval(convs[k][0], curves[k].shape[1]),
+                "convergence_iteration": convergence_interval(convs[k][0], curves[k].shape[1]),
                 "converged": int(convs[k][1].sum()),
             }
             for k in curves
@@ -932,8 +932,8 @@ def _iterations_summary(data: pd.DataFrame, iterations: int) -> tuple[dict, Call
     """meta3's summary (without the figure's label and drone counts) and drawing from
     `drone_sweep`'s table; iterations: the adaptation's I."""
     col = "convergence_iteration"
-    # A convergence iteration lies in 0..I, as in meta-convergence (`count_interval`).
-    most = (0.0, float(iterations))
+    # A convergence iteration lies in 50..I, as in meta-convergence (`convergence_interval`).
+    most = (float(min(CONVERGENCE_WINDOW, iterations)), float(iterations))
     pa, pb, _, tasks = _paired(data, col, "pre", "random")
     ca, cb, _, _ = _paired(data, "converged", "pre", "random")
     summary = {

@@ -29,6 +29,7 @@ __all__ = [
     "clustered_quadratic",
     "clustered_slope",
     "clustered_speedup",
+    "convergence_interval",
     "count_interval",
     "interval",
     "paired_gain",
@@ -61,10 +62,20 @@ def ratio_interval(values) -> dict:
     return interval(values, bounds=RATIO_BOUNDS)
 
 
-def count_interval(values, most: int) -> dict:
-    """`interval` of a count in 0..`most` (a convergence iteration, with `most`
+def count_interval(values, most: int, least: int = 0) -> dict:
+    """`interval` of a count in `least`..`most` (a convergence iteration, with `most`
     iterations in all), clipped to that range."""
-    return interval(values, bounds=(0.0, float(most)))
+    return interval(values, bounds=(float(least), float(most)))
+
+
+def convergence_interval(values, iterations: int) -> dict:
+    """`count_interval` of convergence iterations of runs of `iterations` iterations:
+    from the earliest the rule can answer (its window, 50: a curve flat from the start)
+    to `iterations` (a run that does not converge counts as that), so that few runs give
+    no interval reaching below 50 (trial 35: ``90 [0, 100]``)."""
+    from uavmeta.runner.metrics import CONVERGENCE_WINDOW
+
+    return count_interval(values, iterations, min(CONVERGENCE_WINDOW, iterations))
 
 
 def paired_gain(a, b) -> dict:

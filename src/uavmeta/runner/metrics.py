@@ -10,6 +10,7 @@ import pandas as pd
 from uavmeta.stats import mean_ci95, t_quantile_975
 
 __all__ = [
+    "CONVERGENCE_WINDOW",
     "convergence_counted",
     "convergence_iteration",
     "mean_ci95",
@@ -47,8 +48,13 @@ def tail_mean(curve, frac: float = 0.1):
     return x[..., -tail_length(x.shape[-1], frac) :].mean(axis=-1)
 
 
+CONVERGENCE_WINDOW = 50
+"""The moving average's window of the convergence rule (docs/model.md section 5.12): the
+earliest iteration at which a curve can have converged."""
+
+
 def convergence_iteration(
-    curve, window: int = 50, tol: float = 0.02, plateau_frac: float = 0.1
+    curve, window: int = CONVERGENCE_WINDOW, tol: float = 0.02, plateau_frac: float = 0.1
 ) -> int | None:
     """Convergence iteration of a learning curve `curve` [I] of G (docs/model.md section 5.12).
 
