@@ -166,7 +166,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
     curves (``oracle_curves`` of them; ``oracle_zero_tasks`` lists the tasks), as
     `compare_adaptations` leaves out non-finite values.
     """
-    from uavmeta.runner.metrics import convergence_counted, tail_mean
+    from uavmeta.runner.metrics import CONVERGENCE_WINDOW, convergence_counted, tail_mean
     from uavmeta.stats import G_BOUNDS, RATIO_BOUNDS
 
     c = np.asarray(curves, dtype=float)
@@ -197,7 +197,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
         m, lo, hi = task_interval(values, n_t, bounds)
         return {f"{name}_mean": m, f"{name}_ci95": [lo, hi]}
 
-    counts = (0.0, float(n_i))
+    counts = (float(min(CONVERGENCE_WINDOW, n_i)), float(n_i))  # neither is before 50
     return {
         "init": init,
         **stat("convergence_iteration", conv, counts),

@@ -118,10 +118,16 @@ def run_summary(table: pd.DataFrame) -> dict:
     every seed (None: not converged), with their means and 95% intervals over seeds.
 
     As everywhere (docs/model.md section 5.12), a seed that does not converge counts as
-    I in ``convergence_mean`` and its interval, which is clipped to 0..I like every
-    interval of a bounded quantity; ``converged_seeds`` says how many did converge.
+    I in ``convergence_mean`` and its interval, which is clipped to 50..I like every
+    interval of a bounded quantity (from the rule's window, 50, the earliest a run can
+    converge); ``converged_seeds`` says how many did converge.
     """
-    from uavmeta.runner.metrics import convergence_counted, mean_ci95, tail_mean
+    from uavmeta.runner.metrics import (
+        CONVERGENCE_WINDOW,
+        convergence_counted,
+        mean_ci95,
+        tail_mean,
+    )
 
     finals, curves = [], []
     for _, g in table.sort_values("iteration").groupby("seed"):
@@ -130,7 +136,8 @@ def run_summary(table: pd.DataFrame) -> dict:
         curves.append(curve)
     m, lo, hi = mean_ci95(finals, bounds=G_BOUNDS)
     counted, converged = convergence_counted(curves)
-    cm, clo, chi = mean_ci95(counted, bounds=(0.0, float(len(curves[0]))))
+    n_i = len(curves[0])  # no run converges before the rule's window (nor after I)
+    cm, clo, chi = mean_ci95(counted, bounds=(float(min(CONVERGENCE_WINDOW, n_i)), float(n_i)))
     return {
         "final_G": finals,
         "final_G_mean": m,
