@@ -190,8 +190,10 @@ def levers_markdown(doc: dict) -> str:
     caption = (
         f"\n{s['tasks']} unseen tasks x {s['seeds']} seeds, {s['iterations']} adaptation "
         f"iterations, oracle {s['oracle_seconds']:g} s per task; entropy in nats per "
-        "decision; ratios with 95% paired bootstrap intervals, differences with 95% "
-        f"t-intervals over the curves.\nTables: `python benchmarks/meta_levers.py "
+        "decision; intervals as `uavmeta adapt-compare` made them when the rows ran (until "
+        "2026-12-21 over the curves, ratios by a paired bootstrap; since, over the unseen "
+        "tasks, ratios by Fieller's interval)."
+        f"\nTables: `python benchmarks/meta_levers.py "
         f"--markdown{size}`; rows: `{COMMAND}{size}`.\n"
     )
     return "\n".join(a) + "\n\n" + "\n".join(b) + "\n" + caption
