@@ -148,11 +148,13 @@ def load_results(path: Path, keep: bool, **identity) -> dict:
 
 
 def save_results(path: Path, doc: dict, sort_keys: bool = False) -> None:
-    """Write `doc` as JSON to `path` atomically (`uavmeta._io.write_bytes_atomic`), so an
-    interrupted benchmark leaves the previous file or the new one, never half of one."""
-    from uavmeta._io import write_bytes_atomic
+    """Write `doc` as strict JSON to `path` atomically (`uavmeta._io.write_bytes_atomic`),
+    so an interrupted benchmark leaves the previous file or the new one, never half of
+    one; a NaN (an interval there is not) is null, as in every file the package writes."""
+    from uavmeta._io import json_safe, write_bytes_atomic
 
-    write_bytes_atomic((json.dumps(doc, indent=1, sort_keys=sort_keys) + "\n").encode(), path)
+    text = json.dumps(json_safe(doc), indent=1, sort_keys=sort_keys, allow_nan=False)
+    write_bytes_atomic((text + "\n").encode(), path)
 
 
 def mean_ci(values, bounds=None) -> str:

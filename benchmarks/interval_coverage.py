@@ -15,9 +15,9 @@ Run: ``python benchmarks/interval_coverage.py [--draws 2000] [--seed 0]``.
    0.03). The t-interval over the 200 curves pooled (the package before) against the
    t-interval over the 20 task means (`task_interval`, the package now).
 
-Each row prints the share of draws whose interval holds the truth, and for Fieller how
-many draws gave no interval (an unbounded set; counted as covering, as the whole line
-does). The last line is JSON.
+Each row prints the share of draws whose interval holds the truth; for Fieller, among
+the draws that gave an interval, and the share that gave none (an unbounded set, said as
+"no interval"). The last line is JSON.
 """
 
 from __future__ import annotations
@@ -69,7 +69,6 @@ def ratio_rows(draws: int, seed: int) -> list[dict]:
             _, lo, hi = ratio_of_means_ci95(*_pairs(rng, n))
             if math.isnan(lo):
                 unbounded += 1
-                fieller += 1
             else:
                 fieller += lo <= TRUE_RATIO <= hi
         bca = 0
@@ -79,7 +78,7 @@ def ratio_rows(draws: int, seed: int) -> list[dict]:
         rows.append(
             {
                 "n": n,
-                "fieller": fieller / draws,
+                "fieller": fieller / (draws - unbounded) if unbounded < draws else math.nan,
                 "fieller_no_interval": unbounded / draws,
                 "bca": bca / (draws // 10),
             }
@@ -110,7 +109,7 @@ def main() -> None:
         parser.error(f"--draws: at least 10, got {args.draws}")
     ratios = ratio_rows(args.draws, args.seed)
     print("ratio of means, true 0.5: share of 95% intervals that hold it")
-    print(f"{'n':>4} {'Fieller':>8} {'(none)':>8} {'BCa':>8}")
+    print(f"{'n':>4} {'Fieller':>8} {'no int.':>8} {'BCa':>8}")
     for r in ratios:
         none = r["fieller_no_interval"]
         print(f"{r['n']:>4} {r['fieller']:>8.3f} {none:>8.3f} {r['bca']:>8.3f}")

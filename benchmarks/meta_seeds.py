@@ -101,13 +101,21 @@ def seeds_markdown(doc: dict) -> str:
     if pooled:
         lines.append((f"pooled ({len(rows)} seeds)", pooled))
     b += [targets_row(name, p, reach="meta/pre") for name, p in lines]
+    # rows stored with their per-curve values were summarised by the rules of 2026-12-21
+    by_task = all("per_curve" in r["meta"] for r in rows.values())
+    how = (
+        "A seed's intervals are over its unseen tasks (each task's mean over its seeds): "
+        "95% t-intervals of the means and differences, Fieller's for the ratios; the pooled "
+        "row's are over the meta-training seeds ((no interval): too few seeds to bound it)."
+        if by_task
+        else "A seed's ratios have 95% paired bootstrap intervals over its curves and its "
+        "differences 95% t-intervals; the pooled row's intervals come from a bootstrap of "
+        "the seeds, then of the curves within each (the rules before 2026-12-21)."
+    )
     caption = (
         f"\n{s['tasks']} unseen tasks x {s['seeds']} seeds per meta-training seed, "
         f"{s['iterations']} adaptation iterations, oracle {s['oracle_nodes']:,} plans per "
-        "task; entropy in nats per decision. A seed's intervals are over its unseen tasks "
-        "(each task's mean over its seeds): 95% t-intervals of the means and differences, "
-        "Fieller's for the ratios; the pooled row's are over the meta-training seeds "
-        "(n/a: too few seeds for an interval).\n"
+        f"task; entropy in nats per decision. {how}\n"
         f"Tables: `python benchmarks/meta_seeds.py --markdown`; rows: `{COMMAND}`.\n"
     )
     return "\n".join(a) + "\n\n" + "\n".join(b) + "\n" + caption

@@ -126,8 +126,8 @@ def episodes_markdown(doc: dict, iterations: int = 2000) -> str:
     iterations, so an upper bound). The median is over all seeds, a seed that did not
     converge counting as the run's iterations (docs/model.md 5.12): over the converged
     ones alone, a learner that converged on 2 seeds of 10 ranked by those 2 (trial 35).
-    Where half the seeds or more did not converge the median is that count, shown as
-    ">= I"."""
+    Where half the seeds or more did not converge the median is at least halfway to
+    that count, a lower bound, shown with ">="."""
     n = len(doc["seeds"])
     lines = [
         "| algorithm | E | final G [95% CI] | converged | median iterations to "

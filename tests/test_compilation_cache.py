@@ -105,6 +105,7 @@ def test_python_turns_the_cache_on_after_jax_has_compiled(bare_env):
         "import os, jax, uavmeta\n"
         "jax.jit(lambda x: x + 1)(1.0)  # JAX imported and compiling, no cache yet\n"
         "assert 'enable_compilation_cache' in dir(uavmeta) and 'load_config' in dir(uavmeta)\n"
+        "import uavmeta.cli  # sets the variable after JAX's import (trial 37)\n"
         "folder = uavmeta.enable_compilation_cache()\n"
         "jax.jit(lambda x: x * 3 + 2)(1.0)\n"
         "print(folder, len(os.listdir(folder)))\n"

@@ -184,9 +184,9 @@ def test_cli_train_evaluate_and_bad_input(tmp_path):
     # one seed has no interval, and says so rather than print [m, m] (trial 35)
     one = tmp_path / "one"
     res = r.invoke(app, [*args[:4], "1", "--out", str(one), *args[7:]])
-    assert res.exit_code == 0 and "(no interval: 1 seed) over 1 seed" in res.output, res.output
+    assert res.exit_code == 0 and "(no interval) over 1 seed;" in res.output, res.output
     res = r.invoke(app, ["evaluate", str(one), "--episodes", "4"])
-    assert res.exit_code == 0 and "(no interval: 1 seed) (1 seed x 4 episodes)" in res.output
+    assert res.exit_code == 0 and "(no interval) (1 seed x 4 episodes)" in res.output
     for bad, message in (
         ("network.actor_hidden=[8]", "--set network.actor_hidden=[8]: an evaluation may change"),
         ("algo.name=greedy", "--set algo.name=greedy: an evaluation may change only the"),

@@ -655,8 +655,13 @@ def test_damaged_or_wrong_kind_runs_are_refused_in_one_line(reference_runs, tmp_
 # ------------------------------------------------------------- paired comparisons
 
 
-def _summary(init: str, per_curve: dict, tasks: int = 2, seeds: int = 3) -> dict:
-    return {"init": init, "tasks": tasks, "seeds": seeds, "iterations": 100, "per_curve": per_curve}
+def _summary(
+    init: str, per_curve: dict, tasks: int = 2, seeds: int = 3, iterations: int = 200
+) -> dict:
+    return {
+        "init": init, "tasks": tasks, "seeds": seeds, "iterations": iterations,
+        "per_curve": per_curve,
+    }  # fmt: skip
 
 
 def test_compare_adaptations_pairs_curve_by_curve_with_the_task_as_the_unit():
@@ -754,7 +759,7 @@ def test_compare_adaptation_groups_pools_the_curves_and_keeps_each_pair():
     d_lo, d_hi = conv["difference_ci95"]
     assert d_lo <= -56 and d_hi >= 0
     assert (d_lo, d_hi) == pytest.approx(
-        mean_ci95([375 / 6 - 710 / 6, 0.0], bounds=(-100.0, 100.0))[1:]
+        mean_ci95([375 / 6 - 710 / 6, 0.0], bounds=(-150.0, 150.0))[1:]  # 50..200
     )
     final = cmp["final_G"]
     assert final["difference_mean"] == pytest.approx((6 * 0.1 - 3 * 0.1) / 12)
@@ -810,19 +815,19 @@ def test_adapt_compare_prints_the_paired_differences(reference_runs, tmp_path):
     ref = json.loads((reference_runs / "adapt" / "run.json").read_text())
     summary = json.loads(json.dumps(ref["summary"]))
     summary["init"] = "random"
-    summary["per_curve"]["convergence_iteration"] = [
-        c + 10 for c in summary["per_curve"]["convergence_iteration"]
-    ]
+    # (a run of I = 40 iterations cannot converge: every count is 40, in both)
+    summary["per_curve"]["final_G"] = [g - 0.01 for g in summary["per_curve"]["final_G"]]
     other = _altered_adapt_run(reference_runs, tmp_path / "b", summary=summary, init="random")
     res = _cli(["adapt-compare", reference_runs / "adapt", other, "--json"])
     assert res.exit_code == 0, res.output
     cmp = json.loads(res.output.strip().splitlines()[-1])
-    conv = cmp["convergence_iteration"]
+    final = cmp["final_G"]
     assert cmp["a_init"] == "meta" and cmp["b_init"] == "random" and cmp["curves"] == T * S
-    assert conv["difference_mean"] == pytest.approx(-10.0)
-    assert conv["difference_ci95"] == pytest.approx([-10.0, -10.0])
-    assert conv["a_lower"] == T * S
-    assert cmp["final_G"]["difference_mean"] == 0.0
+    assert cmp["interval_unit"] == "task" and f"intervals over {T} tasks" in res.output
+    assert final["difference_mean"] == pytest.approx(0.01)
+    assert final["difference_ci95"] == pytest.approx([0.01, 0.01])
+    assert final["a_lower"] == 0
+    assert cmp["convergence_iteration"]["difference_mean"] == 0.0
     # A complete run whose summary is gone says so (it said "not complete (status complete)").
     bare = _altered_adapt_run(reference_runs, tmp_path / "c", summary={}, init="random")
     res = _cli(["adapt-compare", reference_runs / "adapt", bare])

@@ -562,7 +562,7 @@ def test_report_has_one_row_per_claim_with_the_agreement_rule():
     )
     # a number JSON wrote as null reads n/a in the table, as everywhere else, not "nan"
     no_number = next(ln for ln in table if ln.startswith("| meta4 (all N): meta-trained +53.2%"))
-    assert "n/a [n/a, n/a] (n=0)" in no_number and "nan" not in text
+    assert "n/a (no interval) (n=0)" in no_number and "nan" not in text
     equal = next(c for c in cl if c.text.startswith("meta2: the meta-trained VD-RL's service"))
     assert equal.value_agrees() == "no"
     assert "value agrees" in text and "inside our 95% confidence interval" in text

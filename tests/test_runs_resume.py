@@ -84,6 +84,49 @@ def _same_run_files(a: Path, b: Path) -> None:
             np.testing.assert_array_equal(za[k], zb[k], err_msg=k)
 
 
+def test_a_stop_in_python_waits_for_the_step_in_progress_and_a_second_stops_at_once():
+    # From Python, raising at once left the step running: adapt's final files were
+    # written after run.json said interrupted and the lock was gone, and a script hung
+    # at exit until the chunk ended (trial 37).
+    import threading
+
+    from uavmeta.runner.loop import ChunkRunner, Stopped
+
+    stops, done = [], []
+
+    def step(seconds: float):
+        time.sleep(seconds)
+        done.append(seconds)
+
+    def signal_me(after: float, times: int = 1) -> None:
+        def send():
+            for _ in range(times):
+                time.sleep(after)
+                signal.raise_signal(signal.SIGINT)
+
+        threading.Thread(target=send, daemon=True).start()
+
+    with pytest.raises(Stopped) as stopped:
+        with ChunkRunner(stops.append, exit_process=False) as runner:
+            signal_me(0.2)
+            runner.call(step, 1.0)  # the first signal lets this end ...
+            assert done == [1.0] and stops == []
+            runner.call(step, 0.0)  # ... and stops before the next
+    assert stopped.value.signum == signal.SIGINT and stops == [signal.SIGINT]
+    assert done == [1.0] and stopped.value.__context__ is None
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    done.clear()
+    with pytest.raises(Stopped):
+        with ChunkRunner(stops.append, exit_process=False) as runner:
+            signal_me(0.2, times=2)
+            runner.call(step, 3.0)  # a second signal stops it at once
+    assert done == []
+    with ChunkRunner(stops.append, exit_process=False) as runner:
+        runner.call(step, 0.0)
+        signal.raise_signal(signal.SIGINT)  # after the last step: nothing to stop
+    assert len(stops) == 2
+
+
 def test_chunk_bounds_are_absolute():
     assert chunk_bounds(0, 45, 20) == [(0, 20), (20, 40), (40, 45)]
     assert chunk_bounds(27, 45, 20) == [(27, 40), (40, 45)]

@@ -107,15 +107,24 @@ def test_fieller_interval_is_the_set_of_ratios_a_paired_t_test_keeps():
     # r is in the interval exactly when the t-test of the differences a_i - r b_i does
     # not reject a mean of 0 at 5%: scanned over a grid, against scipy's t-test.
     rng = np.random.default_rng(4)
-    b = rng.gamma(2.0, 275.0, 8)
-    a = 0.5 * b * rng.lognormal(0.0, 0.6, 8)
+    b = rng.gamma(2.0, 275.0, 12)
+    a = 0.5 * b * rng.lognormal(0.0, 0.6, 12)
     ratio, lo, hi = ratio_of_means_ci95(a, b)
-    assert ratio == pytest.approx(a.mean() / b.mean()) and lo < ratio < hi
+    assert ratio == pytest.approx(a.mean() / b.mean()) and 0.0 < lo < ratio < hi
     grid = np.linspace(lo - 0.5, hi + 0.5, 2001)
     kept = np.array([ttest_1samp(a - r * b, 0.0).pvalue >= 0.05 for r in grid])
     assert grid[kept].min() == pytest.approx(lo, abs=0.001)
     assert grid[kept].max() == pytest.approx(hi, abs=0.001)
     assert kept[(grid > lo + 0.001) & (grid < hi - 0.001)].all()
+    # Iteration counts and G cannot be negative, nor can their ratio: where the test
+    # keeps ratios below 0 the interval stops at 0 (a speed-up above 100% otherwise).
+    rng = np.random.default_rng(4)
+    b = rng.gamma(2.0, 275.0, 8)
+    a = 0.5 * b * rng.lognormal(0.0, 0.6, 8)
+    _, lo, hi = ratio_of_means_ci95(a, b)
+    assert lo == 0.0 and ttest_1samp(a + 0.01 * b, 0.0).pvalue >= 0.05  # r = -0.01 kept
+    _, lo, _ = ratio_of_means_ci95(a - 400.0, b)  # values that can be negative: not clipped
+    assert lo < 0.0
 
 
 def test_ratio_of_means_interval_is_paired_and_none_where_few_pairs_say_nothing():

@@ -136,19 +136,23 @@ def enable_compilation_cache() -> str | None:
     the folder, or None where the environment turns the cache off or no folder can be
     made. A ``JAX_COMPILATION_CACHE_DIR`` set before JAX was imported is JAX's already,
     with JAX's own rules (docs/cli.md)."""
-    chosen_before = "JAX_COMPILATION_CACHE_DIR" in os.environ
     folder = compilation_cache()
-    if folder is None or chosen_before or "jax" not in sys.modules:
+    if folder is None or "jax" not in sys.modules:
         return folder  # JAX reads the environment when it is imported
     import jax
 
+    if jax.config.jax_compilation_cache_dir:  # JAX has a folder already (its import's)
+        return jax.config.jax_compilation_cache_dir
+    # the environment as it is now (the variables set after JAX's import, by
+    # `compilation_cache` or the user), JAX's own defaults where unset
     jax.config.update("jax_compilation_cache_dir", folder)
     jax.config.update(
         "jax_persistent_cache_min_compile_time_secs",
-        float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
+        float(os.environ.get("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")),
     )
     jax.config.update(
-        "jax_compilation_cache_max_size", int(os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"])
+        "jax_compilation_cache_max_size",
+        int(os.environ.get("JAX_COMPILATION_CACHE_MAX_SIZE", "-1")),
     )
     return folder
 

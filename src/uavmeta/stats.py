@@ -111,23 +111,28 @@ def ratio_of_means_ci95(a, b) -> tuple[float, float, float]:
     with n - 1 degrees of freedom (E. C. Fieller, J. R. Stat. Soc. B 16, 1954). With few
     pairs it says less than a bootstrap and keeps closer to its 95%: on skewed iteration
     counts (`benchmarks/interval_coverage.py`, results/interval_coverage.txt) it held the
-    true ratio in 98%, 95%, 92% and 92% of draws at n = 3, 5, 10 and 20 (no interval in
-    74% and 20% of them at n = 3 and 5), the BCa bootstrap in 68%, 77%, 85% and 88%.
+    true ratio in 94%, 94%, 92% and 92% of the draws that gave an interval at n = 3, 5,
+    10 and 20 (none in 74% and 20% of the draws at n = 3 and 5), the BCa bootstrap,
+    which always gives one, in 68%, 77%, 85% and 88%.
 
     Pairs with a non-finite value are dropped. No pair, or ``mean(b) = 0``: all NaN. A
     single pair, or pairs with ``a_i = ratio * b_i`` for every i (no spread of the
     ratio): ``lo = hi = ratio``. Where ``mean(b)`` itself is not told apart from 0 at
     95% (two or three pairs that vary a lot, typically) the set of such r is unbounded:
-    the interval is then NaN, "no interval", as few pairs say. Plain Python floats.
+    the interval is then NaN, "no interval", as few pairs say. For samples that cannot be
+    negative (iteration counts, G) the interval is clipped at 0 from below, as the ratio
+    cannot be less. Plain Python floats.
     """
     x, y = finite_pairs(a, b)
     n = x.size
     if n == 0 or y.mean() == 0:
         return math.nan, math.nan, math.nan
-    mx, my = float(x.mean()), float(y.mean())
-    ratio = mx / my
+    ratio = float(x.mean() / y.mean())
     if n < 2 or np.allclose(x, ratio * y, rtol=1e-12, atol=0.0):
         return ratio, ratio, ratio
+    scale = float(max(np.abs(x).max(), np.abs(y).max()))  # r is scale-free; squares of
+    x, y = x / scale, y / scale  # 1e200 are not
+    mx, my = float(x.mean()), float(y.mean())
     cov = np.cov(x, y, ddof=1)
     t2 = t_quantile_975(n - 1) ** 2 / n
     # (mx - r my)^2 - t2 (s_aa - 2 r s_ab + r^2 s_bb) <= 0, a quadratic in r
@@ -137,5 +142,7 @@ def ratio_of_means_ci95(a, b) -> tuple[float, float, float]:
     if qa <= 0.0:  # unbounded: the whole line, or all of it but an interval
         return ratio, math.nan, math.nan
     root = math.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0))  # >= 0: the ratio itself is in it
-    lo, hi = (-qb - root) / (2.0 * qa), (-qb + root) / (2.0 * qa)
+    lo, hi = float((-qb - root) / (2.0 * qa)), float((-qb + root) / (2.0 * qa))
+    if (x >= 0).all() and (y >= 0).all():  # a ratio of quantities that cannot be negative
+        lo = max(lo, 0.0)
     return ratio, min(lo, ratio), max(hi, ratio)

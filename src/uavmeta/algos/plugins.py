@@ -86,7 +86,9 @@ def _file_module(where: str):
     if added:
         sys.path.insert(0, folder)
     try:
-        exec(compile(source, str(path), "exec"), module.__dict__)  # the bytes digested
+        # the bytes digested, compiled as Python would (not with this module's
+        # `from __future__ import annotations`: trial 37)
+        exec(compile(source, str(path), "exec", dont_inherit=True), module.__dict__)
     except BaseException as err:
         # a half-run module is never the one in use: the one imported before stays
         if known is not None:

@@ -51,12 +51,14 @@ from uavmeta.scenario import sample_layout, sample_realization, sample_task
 
 __all__ = [
     "ALGORITHMS",
+    "CACHED_PROGRAMS",
     "NONFINITE_QUANTITIES",
     "EpisodeBatch",
     "TrainState",
     "Trainer",
     "check_count",
     "check_env_matches",
+    "clear_compiled_programs",
     "configured_algorithm",
     "episode_batch",
     "episode_envs",
@@ -507,6 +509,14 @@ CACHED_PROGRAMS = 8
 """How many batch programs of `train_seeds` and of `evaluate_worlds` a process keeps
 compiled (each kind), so that a second call with the same config and learner (a notebook
 cell run again) compiles nothing."""
+
+
+def clear_compiled_programs() -> None:
+    """Forget the programs `train_seeds` and `evaluate_params` keep (`CACHED_PROGRAMS`):
+    for a learner defined in a notebook that reads a global value, which its kept
+    program has traced in (a learner file that changes is traced again by itself)."""
+    _train_program.cache_clear()
+    _evaluation_program.cache_clear()
 
 
 def _cached_program(factory, cfg, algo, *args):

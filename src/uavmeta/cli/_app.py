@@ -212,11 +212,12 @@ def plural(count: int, noun: str, plural_form: str | None = None) -> str:
     return f"{count} {word}"
 
 
-def ci_text(lo: float, hi: float, n: int, unit: str = "seed") -> str:
-    """``[95% CI lo, hi]`` with four decimals, or ``(no interval: 1 seed)`` where `n` is
-    1: one value's interval is the value itself, which would read as certain."""
+def ci_text(lo: float, hi: float, n: int) -> str:
+    """``[95% CI lo, hi]`` with four decimals, or ``(no interval)`` where `n`, the count
+    of units the caller prints beside it, is 1: one value's interval is the value
+    itself, which would read as certain."""
     if n < 2:
-        return f"(no interval: {plural(n, unit)})"
+        return "(no interval)"
     return f"[95% CI {lo:.4f}, {hi:.4f}]"
 
 

@@ -8,7 +8,9 @@
   fields``);
 - ``seed`` (0): the world, an integer in 0..2**32-1 (ValueError otherwise). Seed s is
   the world of ``uavmeta instance --seed s`` and of training seed s: layout
-  ``fold_in(key(s), 0)``, task 1, realization 2. ``reset(seed=s)`` switches to world s
+  ``fold_in(key(s), 0)``, task 1, realization 2 (the same draws; built by one compiled
+  program, its times and delays agree with an op-by-op build to float32 rounding,
+  about 2e-6 relative). ``reset(seed=s)`` switches to world s
   (the same check). In ``fixed`` mode every reset replays the
   world's realization; in ``resample`` mode every reset draws a fresh realization of
   its task (episode e uses ``fold_in(key(s), 1000 + e)``);

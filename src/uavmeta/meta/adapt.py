@@ -276,9 +276,11 @@ def _compared(x: np.ndarray, y: np.ndarray, span: float | None, lower: int) -> d
 
 
 def _spans(iterations: int) -> dict:
-    """What a difference of each quantity can be: of iteration counts in 0..I, of G in
-    [0, 1] (G / oracle has no upper bound)."""
-    n_i = float(iterations)
+    """What a difference of each quantity can be: of iteration counts in 50..I (the
+    rule's window to I), of G in [0, 1] (G / oracle has no upper bound)."""
+    from uavmeta.runner.metrics import CONVERGENCE_WINDOW
+
+    n_i = float(iterations - min(CONVERGENCE_WINDOW, iterations))
     return {"convergence_iteration": n_i, "iterations_to_95pct_oracle": n_i, "final_G": 1.0}
 
 
@@ -366,9 +368,11 @@ def compare_adaptation_groups(pairs) -> dict:
     }
     if len(pairs) == 1:
         out["interval"] = f"one pair: over its {per_pair[0]['interval_unit']}s"
+        out["interval_unit"] = per_pair[0]["interval_unit"]
         out.update({name: per_pair[0][name] for name in COMPARED})
     else:
         out["interval"] = "over the pairs' means (t; Fieller for ratios)"
+        out["interval_unit"] = "pair"
         spans = _spans(lengths[0])
         for name in COMPARED:
             x, y, lower = [], [], 0

@@ -111,7 +111,12 @@ def reproduce(
     seeds = tuple(int(s) for s in (range(budget.seeds) if seeds is None else seeds))
     # Before any work: the folder's parts must all be of this budget and these seeds.
     check_folder(out, budget, seeds)
-    store = Store(out, resume=resume, resume_command=command + " --resume", progress=progress)
+    # From Python a stop raises, and its line names the call to make again (run_job's
+    # hint without a command); the command line names its own command.
+    from uavmeta._terminal import in_command_line
+
+    hint = command + " --resume" if in_command_line() else None
+    store = Store(out, resume=resume, resume_command=hint, progress=progress)
     ctx = Context(store, budget, seeds)
     names = list(names)
     theirs = [n for n in names if n not in META_FIGURES]

@@ -139,7 +139,11 @@ def _ours(c: Claim) -> str:
     note = f"; {c.note}" if c.note else ""
     if not c.measured():
         return f"not measured: neither learner converged on any unit (n={c.ours['n']}{note})"
-    interval_text = f"[{_fmt(lo, c.unit)}, {_fmt(hi, c.unit)}]"
+    bounds = (_num(lo), _num(hi))
+    if all(math.isfinite(v) for v in bounds):
+        interval_text = f"[{_fmt(lo, c.unit)}, {_fmt(hi, c.unit)}]"
+    else:  # as everywhere: none, not "[n/a, n/a]" (Fieller's set can be unbounded)
+        interval_text = "(no interval)"
     return f"{_fmt(c.ours['mean'], c.unit)} {interval_text} (n={c.ours['n']}{note})"
 
 
@@ -351,7 +355,7 @@ def _iv(d: dict, digits: int = 3) -> str:
     if not math.isfinite(m):
         return "n/a"
     if not (math.isfinite(lo) and math.isfinite(hi)):
-        return f"{f.format(m)} [no interval]"
+        return f"{f.format(m)} (no interval)"
     return f"{f.format(m)} [{f.format(lo)}, {f.format(hi)}]"
 
 

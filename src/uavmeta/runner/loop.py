@@ -8,9 +8,11 @@ and SIGHUP (`uavmeta._terminal.STOP_SIGNALS`). A signal is answered within a fra
 of a second, compilation included: the command's ``on_stop`` saves the last completed
 state and the process exits with 128 + the signal number (130 for Ctrl-C) without
 waiting for XLA. Called from Python instead (a script, a notebook's kernel: any
-process but the ``uavmeta`` command, `uavmeta._terminal.in_command_line`), the stop
-raises `Stopped`, a KeyboardInterrupt, once the state is saved: the caller's session
-survives, and the chunk XLA was running finishes in the background, its result unused.
+process but the ``uavmeta`` command, `uavmeta._terminal.in_command_line`), the step in
+progress (a chunk, a checkpoint, the final files) ends first, so that nothing runs or
+writes after the stop; then the state is saved and `Stopped`, a KeyboardInterrupt, is
+raised, and the caller's session goes on. A second signal stops at once, leaving that
+step to end in a background thread.
 
 `ChunkRunner` is shared by training, meta-training, adaptation and figure regeneration.
 Commands whose driver only waits on Ray (sweeps, decentralised training) use
@@ -108,13 +110,19 @@ class ChunkRunner:
 
     Use as a context manager (it installs the signal handlers and restores the old
     ones). ``call(fn, *args, status=None)`` returns ``fn(*args)``; while it waits,
-    ``status(seconds_waited)`` is called about every 0.5 s. When a signal arrives,
-    ``on_stop(signum)`` runs in the main thread (it should save what can be saved and
-    print one line), then, with `exit_process`, the process exits with ``128 + signum``
-    at once, without waiting for the worker; without it, `Stopped` is raised (and the
-    handlers are restored on the way out). `exit_process` defaults to whether this
-    process is the ``uavmeta`` command (`uavmeta._terminal.in_command_line`): a
-    notebook's kernel must not die of a Ctrl-C.
+    ``status(seconds_waited)`` is called about every 0.5 s.
+
+    When a signal arrives and `exit_process` holds (the ``uavmeta`` command), it stops
+    at once: ``on_stop(signum)`` runs in the main thread (it should save what can be
+    saved and print one line), then the process exits with ``128 + signum`` without
+    waiting for the worker. Otherwise (Python, a notebook's kernel, which must not die of
+    a Ctrl-C) the call in progress is let finish, so that nothing runs or writes after
+    the stop; at the next `call` ``on_stop`` runs and `Stopped` is raised, with the
+    handlers restored on the way out. A second signal while it waits stops at once
+    (``on_stop``, then `Stopped`), leaving that call to end in the background. A signal
+    after the last call, once the work is done, stops nothing. `exit_process` defaults
+    to whether this process is the ``uavmeta`` command
+    (`uavmeta._terminal.in_command_line`).
     """
 
     def __init__(self, on_stop: Callable[[int], None], exit_process: bool | None = None):
@@ -123,11 +131,14 @@ class ChunkRunner:
         self.on_stop = on_stop
         self.exit_process = in_command_line() if exit_process is None else exit_process
         self.signum: int | None = None
+        self._signals = 0  # how many arrived: a second one stops at once
+        self._said = False
         self._old: dict[int, Any] = {}
         self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1)
 
     def _handler(self, signum, frame):  # noqa: ARG002
         self.signum = signum
+        self._signals += 1
 
     def __enter__(self) -> ChunkRunner:
         if threading.current_thread() is threading.main_thread():
@@ -135,24 +146,39 @@ class ChunkRunner:
                 self._old[sig] = signal.signal(sig, self._handler)
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *exc) -> None:
         for sig, old in self._old.items():
             signal.signal(sig, old)
         self._pool.shutdown(wait=False)
-        self.check()
+        if self.exit_process:
+            self.check()
+        # in Python, a signal after the last call stops nothing: the work is done
 
-    def check(self) -> None:
-        """Stop now (``on_stop``, then exit or raise `Stopped`) if a signal has arrived."""
-        if self.signum is not None:
-            signum, self.signum = self.signum, None
-            try:
-                self.on_stop(signum)
-            finally:
-                sys.stdout.flush()
-                sys.stderr.flush()
-                if self.exit_process:
-                    os._exit(128 + signum)  # XLA may still be busy in the worker thread
-            raise Stopped(signum)
+    def check(self, between_calls: bool = True) -> None:
+        """Stop (``on_stop``, then exit or raise `Stopped`) if a signal has arrived: at
+        once from the command line; from Python between two calls, or on a second
+        signal (`between_calls` False: a call is in progress)."""
+        if self.signum is None:
+            return
+        if not (self.exit_process or between_calls or self._signals > 1):
+            if not self._said:  # the call in progress ends first
+                self._said = True
+                print(
+                    f"{signal.Signals(self.signum).name}: stopping once the step in progress "
+                    "ends (again to stop now)",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            return
+        signum, self.signum = self.signum, None
+        try:
+            self.on_stop(signum)
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            if self.exit_process:
+                os._exit(128 + signum)  # XLA may still be busy in the worker thread
+        raise Stopped(signum) from None
 
     def call(self, fn: Callable, *args, status: Callable[[float], None] | None = None):
         """``fn(*args)`` in the worker thread; exceptions propagate; signals stop."""
@@ -163,7 +189,7 @@ class ChunkRunner:
             try:
                 return fut.result(timeout=0.05)
             except concurrent.futures.TimeoutError:
-                self.check()
+                self.check(between_calls=False)
                 now = time.monotonic()
                 if status is not None and now - last >= 0.5:
                     status(now - t0)

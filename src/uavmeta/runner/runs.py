@@ -251,6 +251,8 @@ def train_run(
         )
     cfg = resolve_config(cfg, algo)  # config.yaml records the options that ran
     out = Path(out)
+    if hasattr(seeds, "__iter__") and not isinstance(seeds, str):
+        seeds = list(seeds)  # a generator is read once
     keys = seed_keys(seeds)  # first: `seeds=2` is refused in words, not a TypeError
     seeds = [int(s) for s in seeds]
     total = int(cfg.train.iterations)
