@@ -268,6 +268,13 @@ def test_an_edited_learner_file_is_imported_again_and_its_run_records_what_ran(t
         plugins.load_algorithm(spec)
     name = next(k for k, m in sys.modules.items() if getattr(m, "__file__", "") == str(mine))
     assert sys.modules[name].ALGO.name == "v2"
+    # compiled as Python compiles it, not with this package's `from __future__ import
+    # annotations` (trial 37): annotations stay objects
+    mine.write_text(
+        first + "ALGO = vdrl.ALGO\ndef f(x: int) -> int: ...\nANN = f.__annotations__\n"
+    )
+    plugins.load_algorithm(spec)
+    assert sys.modules[name].ANN == {"x": int, "return": int}
 
 
 def test_a_learner_file_that_exits_on_import_is_refused_in_one_line(tmp_path):
@@ -427,6 +434,8 @@ def test_the_python_api_names_a_bad_count_seed_world_or_parameter_tree(tmp_path)
     with pytest.raises(ValueError, match="seeds: expected a sequence of integer seeds"):
         train_run(cfg, "vdrl", 2, tmp_path / "run")  # a TypeError of int() (trial 36)
     assert not (tmp_path / "run").exists()
+    doc = train_run(cfg, "vdrl", (s for s in (0, 1)), tmp_path / "gen", progress=False)
+    assert doc["seeds"] == [0, 1]  # a generator is read once, not refused (trial 37)
     for bad in (0, -3, 2.5, "5", True):
         with pytest.raises(
             ValueError, match=rf"iterations: must be an integer of at least 1, got {bad!r}"
