@@ -156,19 +156,16 @@ def test_a_command_started_without_stdout_runs_and_says_so_once():
         "print(opened, fd > 2, sys.stdin.read() == '', file=sys.stderr)\n"
     )
     env = {**os.environ, "PYTHONPATH": str(SRC)}
-
-    def close_stdin_and_stdout() -> None:
-        os.close(0)
-        os.close(1)
-
+    # the shell closes them (a preexec_fn would fork this multithreaded JAX process)
+    closed = 'exec "$0" "$@" <&- >&-'
     res = subprocess.run(
-        [sys.executable, "-c", code], env=env, stderr=subprocess.PIPE, text=True,
-        preexec_fn=close_stdin_and_stdout,
+        ["bash", "-c", closed, sys.executable, "-c", code], env=env, stderr=subprocess.PIPE,
+        text=True,
     )  # fmt: skip
     assert res.returncode == 0 and res.stderr == "['stdin', 'stdout'] True True\n", res
-    res = _cli_process(
-        ["config", "fields"], stdout=None, stderr=subprocess.PIPE, text=True,
-        preexec_fn=lambda: os.close(1),
+    res = subprocess.run(
+        ["bash", "-c", 'exec "$0" "$@" >&-', sys.executable, "-m", "uavmeta", "config", "fields"],
+        env=env, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     assert res.returncode == 0, res
     assert res.stderr == "note: stdout is closed: what this command prints there is lost\n"

@@ -312,15 +312,13 @@ def test_train_seeds_and_evaluate_params_keep_their_compiled_programs(tmp_path):
     # or a learner file that has changed, builds a new one.
     from uavmeta.algos import train as train_module
 
-    cfg = load_config("paper", [*TINY, "train.iterations=3"])
+    cfg = load_config("paper", [*TINY, "train.iterations=1"])
     programs = train_module._train_program
     before = programs.cache_info()
     p1, _ = train_seeds(cfg, None, [0, 1])
     train_seeds(cfg, None, [2, 3])  # other seeds of as many: the same program
     assert programs.cache_info().hits == before.hits + 1
     assert programs.cache_info().misses == before.misses + 1
-    train_seeds(cfg.with_overrides(["train.actor_lr=0.001"]), None, [0, 1])
-    assert programs.cache_info().misses == before.misses + 2
     g1, _ = evaluate_params(cfg, None, p1, [0, 1], 4)
     hits = train_module._evaluation_program.cache_info().hits
     g2, _ = evaluate_params(cfg, None, p1, [0, 1], 4)

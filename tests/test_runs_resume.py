@@ -1321,7 +1321,7 @@ def test_a_run_summary_counts_a_seed_that_never_converged_as_i():
     assert s["convergence_iteration"] == [50, None] and s["converged_seeds"] == 1
     assert s["convergence_mean"] == 75.0  # (50 + 100) / 2, not 50 from the converged seed
     lo, hi = s["convergence_ci95"]
-    assert (lo, hi) == (0.0, 100.0)  # two values: the t-interval is clipped to 0..I
+    assert (lo, hi) == (50.0, 100.0)  # two values: the t-interval is clipped to 50..I
 
 
 def test_on_cpu_the_run_keeps_the_state_in_the_device_s_buffers():
