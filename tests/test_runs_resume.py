@@ -120,11 +120,22 @@ def test_a_stop_in_python_waits_for_the_step_in_progress_and_a_second_stops_at_o
         with ChunkRunner(stops.append, exit_process=False) as runner:
             signal_me(0.2, times=2)
             runner.call(step, 3.0)  # a second signal stops it at once
-    assert done == []
-    with ChunkRunner(stops.append, exit_process=False) as runner:
-        runner.call(step, 0.0)
-        signal.raise_signal(signal.SIGINT)  # after the last step: nothing to stop
-    assert len(stops) == 2
+    assert done == [] and len(stops) == 2
+    with pytest.raises(Stopped) as stopped:  # a scheduler's SIGTERM: at once (trial 38)
+        with ChunkRunner(stops.append, exit_process=False) as runner:
+            threading.Timer(0.2, signal.raise_signal, (signal.SIGTERM,)).start()
+            runner.call(step, 3.0)
+    assert stopped.value.signum == signal.SIGTERM and done == [] and len(stops) == 3
+    # Once only the results remain to be written, a Ctrl-C lets the run complete and
+    # still stops the caller, with nothing left to save (a loop over runs ends there).
+    written = []  # not `done`: the steps stopped at once above still end in the background
+    with pytest.raises(Stopped):
+        with ChunkRunner(stops.append, exit_process=False) as runner:
+            runner.finishing = True
+            signal_me(0.1)
+            runner.call(lambda: (time.sleep(0.5), written.append("files")))
+            runner.call(written.append, "run.json")  # both written
+    assert written == ["files", "run.json"] and len(stops) == 3
 
 
 def test_chunk_bounds_are_absolute():

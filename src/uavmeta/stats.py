@@ -125,14 +125,16 @@ def ratio_of_means_ci95(a, b) -> tuple[float, float, float]:
     """
     x, y = finite_pairs(a, b)
     n = x.size
-    if n == 0 or y.mean() == 0:
+    if n == 0 or not np.any(y):
         return math.nan, math.nan, math.nan
-    ratio = float(x.mean() / y.mean())
+    scale = float(max(np.abs(x).max(), np.abs(y).max()))  # r is scale-free; squares and
+    x, y = x / scale, y / scale  # sums of 1e200 are not
+    mx, my = float(x.mean()), float(y.mean())
+    if my == 0:
+        return math.nan, math.nan, math.nan
+    ratio = mx / my
     if n < 2 or np.allclose(x, ratio * y, rtol=1e-12, atol=0.0):
         return ratio, ratio, ratio
-    scale = float(max(np.abs(x).max(), np.abs(y).max()))  # r is scale-free; squares of
-    x, y = x / scale, y / scale  # 1e200 are not
-    mx, my = float(x.mean()), float(y.mean())
     cov = np.cov(x, y, ddof=1)
     t2 = t_quantile_975(n - 1) ** 2 / n
     # (mx - r my)^2 - t2 (s_aa - 2 r s_ab + r^2 s_bb) <= 0, a quadratic in r

@@ -3,8 +3,9 @@ checkpointed, resumable loops of jitted chunks.
 
 All three go through the one driver of long commands, `uavmeta.runner.jobs.run_job`
 (run directory created atomically, chunks in a worker thread, SIGINT/SIGTERM answered at
-once with a checkpoint and one line naming the resume command, then exit 130/143 from
-the command line or `uavmeta.runner.loop.Stopped` raised in any other caller, the
+with a checkpoint and one line naming the resume command, then exit 130/143 from the
+command line or `uavmeta.runner.loop.Stopped` raised in any other caller (a Ctrl-C
+there first lets the step in progress end), the
 non-finite guard, a checkpoint at most every ``run.checkpoint_seconds``). Their tasks
 come from the one compiled sampler of `uavmeta.meta.tasks` and enter each chunk as data
 (``Job.inputs``); every key is a function of the absolute iteration, so a resumed run

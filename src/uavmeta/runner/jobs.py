@@ -7,9 +7,11 @@ chunk, how to finish) and `run_job` does the rest:
 - a new run directory appears atomically with ``config.yaml`` and ``run.json``
   (``status: running``); ``--resume`` checks the stored identity (kind, algorithm,
   seeds, config without its ``run`` section) and continues from ``checkpoint.npz``;
-- chunks run in a worker thread (`uavmeta.runner.loop.ChunkRunner`), so SIGINT/SIGTERM
-  are answered at once, compilation included: the last completed state is saved, one
-  line says where and how to resume, and the process exits with 130/143;
+- chunks run in a worker thread (`uavmeta.runner.loop.ChunkRunner`), so SIGINT, SIGTERM
+  and SIGHUP are answered, compilation included: the last completed state is saved, one
+  line says where and how to resume, and the ``uavmeta`` command exits with 130/143/129
+  at once (from Python `Stopped` is raised; a Ctrl-C first lets the step in progress
+  end);
 - after each chunk the guard looks for non-finite values; a checkpoint is written at
   most every ``checkpoint_seconds`` (and at the end);
 - while XLA compiles the progress line says so; the bar's rate and time left count only
@@ -894,6 +896,7 @@ def run_job(
             bar = None
         wall = time.perf_counter() - t_start
         host["finishing"] = True
+        runner.finishing = True  # from Python a Ctrl-C now lets the results be written
         extra = runner.call(
             job.finish, host["state"], concat_metrics(chunks_done, job.metrics_axis)
         )

@@ -8,11 +8,10 @@ and SIGHUP (`uavmeta._terminal.STOP_SIGNALS`). A signal is answered within a fra
 of a second, compilation included: the command's ``on_stop`` saves the last completed
 state and the process exits with 128 + the signal number (130 for Ctrl-C) without
 waiting for XLA. Called from Python instead (a script, a notebook's kernel: any
-process but the ``uavmeta`` command, `uavmeta._terminal.in_command_line`), the step in
-progress (a chunk, a checkpoint, the final files) ends first, so that nothing runs or
-writes after the stop; then the state is saved and `Stopped`, a KeyboardInterrupt, is
-raised, and the caller's session goes on. A second signal stops at once, leaving that
-step to end in a background thread.
+process but the ``uavmeta`` command, `uavmeta._terminal.in_command_line`), the stop
+saves the state and raises `Stopped`, a KeyboardInterrupt, and the caller's session goes
+on; a Ctrl-C first lets the step in progress end, so that nothing runs or writes after
+it (`ChunkRunner` has the rules).
 
 `ChunkRunner` is shared by training, meta-training, adaptation and figure regeneration.
 Commands whose driver only waits on Ray (sweeps, decentralised training) use
@@ -32,7 +31,7 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from uavmeta._terminal import STOP_SIGNALS
+from uavmeta._terminal import STOP_SIGNALS, say
 
 __all__ = ["ChunkRunner", "StopSignal", "Stopped", "chunk_bounds", "stop_raises"]
 
@@ -116,12 +115,17 @@ class ChunkRunner:
     at once: ``on_stop(signum)`` runs in the main thread (it should save what can be
     saved and print one line), then the process exits with ``128 + signum`` without
     waiting for the worker. Otherwise (Python, a notebook's kernel, which must not die of
-    a Ctrl-C) the call in progress is let finish, so that nothing runs or writes after
-    the stop; at the next `call` ``on_stop`` runs and `Stopped` is raised, with the
-    handlers restored on the way out. A second signal while it waits stops at once
-    (``on_stop``, then `Stopped`), leaving that call to end in the background. A signal
-    after the last call, once the work is done, stops nothing. `exit_process` defaults
-    to whether this process is the ``uavmeta`` command
+    a stop) `Stopped` is raised after ``on_stop``, with the handlers restored:
+
+    - SIGTERM and SIGHUP (a scheduler, a closed terminal: a kill may follow) and a
+      second SIGINT stop at once, leaving the call in progress to end in the background;
+    - a first SIGINT (Ctrl-C) lets the call in progress end, so that nothing runs or
+      writes after the stop, and stops at the next `call`;
+    - once `finishing` is set (the work is done and its results are being written), a
+      first SIGINT lets them be written and the run complete, then raises `Stopped`
+      (without ``on_stop``: nothing is left to save), so that a loop over runs stops.
+
+    `exit_process` defaults to whether this process is the ``uavmeta`` command
     (`uavmeta._terminal.in_command_line`).
     """
 
@@ -131,6 +135,7 @@ class ChunkRunner:
         self.on_stop = on_stop
         self.exit_process = in_command_line() if exit_process is None else exit_process
         self.signum: int | None = None
+        self.finishing = False  # set by the caller once only the results remain to write
         self._signals = 0  # how many arrived: a second one stops at once
         self._said = False
         self._old: dict[int, Any] = {}
@@ -152,24 +157,32 @@ class ChunkRunner:
         self._pool.shutdown(wait=False)
         if self.exit_process:
             self.check()
-        # in Python, a signal after the last call stops nothing: the work is done
+        elif self.signum is not None and exc_type is None:
+            # the work completed before the stop could take effect: it is saved whole,
+            # and the caller still stops (a Ctrl-C is not lost in a loop over runs)
+            signum, self.signum = self.signum, None
+            say(f"{signal.Signals(signum).name}: stopped after the run completed")
+            raise Stopped(signum)
+
+    def _at_once(self) -> bool:
+        """Whether the signal that arrived stops now, from Python, mid-call."""
+        return self.signum != signal.SIGINT or self._signals > 1
 
     def check(self, between_calls: bool = True) -> None:
         """Stop (``on_stop``, then exit or raise `Stopped`) if a signal has arrived: at
-        once from the command line; from Python between two calls, or on a second
-        signal (`between_calls` False: a call is in progress)."""
+        once from the command line; from Python as the class docstring says
+        (`between_calls` False: a call is in progress)."""
         if self.signum is None:
             return
-        if not (self.exit_process or between_calls or self._signals > 1):
-            if not self._said:  # the call in progress ends first
-                self._said = True
-                print(
-                    f"{signal.Signals(self.signum).name}: stopping once the step in progress "
-                    "ends (again to stop now)",
-                    file=sys.stderr,
-                    flush=True,
-                )
-            return
+        if not self.exit_process and not self._at_once():
+            if between_calls and not self.finishing:
+                pass  # the call Ctrl-C waited for has ended: stop now
+            else:
+                if not self._said:
+                    self._said = True
+                    what = "the run completes" if self.finishing else "the step in progress ends"
+                    say(f"\nSIGINT: stopping once {what} (again to stop now)")
+                return
         signum, self.signum = self.signum, None
         try:
             self.on_stop(signum)

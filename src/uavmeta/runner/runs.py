@@ -235,8 +235,9 @@ def train_run(
     and, at most every ``cfg.run.checkpoint_seconds``, a checkpoint
     (`uavmeta.runner.jobs.run_job`). SIGINT/SIGTERM/SIGHUP save a checkpoint and print
     how to resume (`resume_command`); then the ``uavmeta`` command exits 130/143/129,
-    and any other caller gets `uavmeta.runner.loop.Stopped` (a KeyboardInterrupt), so a
-    notebook's kernel survives (docs/runs.md). A NaN or inf raises `NonFiniteError`
+    and any other caller gets `uavmeta.runner.loop.Stopped` (a KeyboardInterrupt; a
+    Ctrl-C first lets the step in progress end), so a notebook's kernel survives
+    (docs/runs.md). A NaN or inf raises `NonFiniteError`
     after saving the last good state. Returns the run.json document.
     """
     from uavmeta.algos.plugins import is_spec, source_digest
