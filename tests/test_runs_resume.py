@@ -8,6 +8,7 @@ each process does not pay the full compile time.
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import random
@@ -126,8 +127,25 @@ def test_a_stop_in_python_waits_for_the_step_in_progress_and_a_second_stops_at_o
             threading.Timer(0.2, signal.raise_signal, (signal.SIGTERM,)).start()
             runner.call(step, 3.0)
     assert stopped.value.signum == signal.SIGTERM and done == [] and len(stops) == 3
+
     # Once only the results remain to be written, a Ctrl-C lets the run complete and
     # still stops the caller, with nothing left to save (a loop over runs ends there).
+    # A stderr whose reader is gone: the waiting line is dropped, the stop still happens
+    # (a bare print raised BrokenPipeError and marked the run failed: trial 38).
+    class Gone(io.StringIO):
+        def write(self, text):
+            raise BrokenPipeError
+
+    real_stderr, sys.stderr = sys.stderr, Gone()
+    try:
+        with pytest.raises(Stopped):
+            with ChunkRunner(stops.append, exit_process=False) as runner:
+                signal_me(0.1)
+                runner.call(time.sleep, 0.4)
+                runner.call(time.sleep, 0.0)
+    finally:
+        sys.stderr = real_stderr
+    assert len(stops) == 4
     written = []  # not `done`: the steps stopped at once above still end in the background
     with pytest.raises(Stopped):
         with ChunkRunner(stops.append, exit_process=False) as runner:
@@ -135,7 +153,7 @@ def test_a_stop_in_python_waits_for_the_step_in_progress_and_a_second_stops_at_o
             signal_me(0.1)
             runner.call(lambda: (time.sleep(0.5), written.append("files")))
             runner.call(written.append, "run.json")  # both written
-    assert written == ["files", "run.json"] and len(stops) == 3
+    assert written == ["files", "run.json"] and len(stops) == 4
 
 
 def test_chunk_bounds_are_absolute():
