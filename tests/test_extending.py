@@ -434,8 +434,6 @@ def test_the_python_api_names_a_bad_count_seed_world_or_parameter_tree(tmp_path)
     with pytest.raises(ValueError, match="seeds: expected a sequence of integer seeds"):
         train_run(cfg, "vdrl", 2, tmp_path / "run")  # a TypeError of int() (trial 36)
     assert not (tmp_path / "run").exists()
-    doc = train_run(cfg, "vdrl", (s for s in (0, 1)), tmp_path / "gen", progress=False)
-    assert doc["seeds"] == [0, 1]  # a generator is read once, not refused (trial 37)
     for bad in (0, -3, 2.5, "5", True):
         with pytest.raises(
             ValueError, match=rf"iterations: must be an integer of at least 1, got {bad!r}"

@@ -306,6 +306,7 @@ LEARN_WORLD = [
 ]
 
 
+@pytest.mark.slow  # five compilations
 def test_train_seeds_and_evaluate_params_keep_their_compiled_programs(tmp_path):
     # A notebook cell run again compiled everything again: each call jitted a new
     # closure (trial 36). The same config and learner reuse the program; another config,
@@ -334,6 +335,9 @@ def test_train_seeds_and_evaluate_params_keep_their_compiled_programs(tmp_path):
     mine.write_text(body.format("  # edited"))
     train_seeds(cfg, f"{mine}:ALGO", [0, 1])
     assert programs.cache_info().misses == misses + 1
+    # train_run reads a generator of seeds once, not refused (trial 37)
+    doc = train_run(cfg, "vdrl", (s for s in (0, 1)), tmp_path / "gen", progress=False)
+    assert doc["seeds"] == [0, 1]
 
 
 def _share_reaching_optimum(overrides, seeds=range(10)) -> tuple[int, np.ndarray, np.ndarray]:

@@ -231,6 +231,8 @@ def test_sigkill_at_a_random_moment_then_resume_is_bit_identical(tmp_path, xla_c
     np.testing.assert_allclose([v for _, v in sorted(g)], mean_g.to_numpy(), rtol=1e-6)
 
 
+# -m slow: a whole training run; the ChunkRunner test above covers the rule itself
+@pytest.mark.slow
 def test_a_stop_in_python_raises_after_the_checkpoint_and_the_session_goes_on(tmp_path, xla_cache):
     # From Python (a notebook's kernel), Ctrl-C during train_run ended the whole process
     # with os._exit(130): no exception, every variable of the session lost (trial 36).
@@ -267,6 +269,8 @@ def test_a_stop_in_python_raises_after_the_checkpoint_and_the_session_goes_on(tm
     assert last.endswith("resume with: the same call with resume=True"), err
 
 
+# -m slow: a whole training run; test_cli_config's pipe tests cover the stream itself
+@pytest.mark.slow
 def test_a_reader_of_stderr_that_goes_away_leaves_the_run_running(tmp_path, xla_cache):
     # `uavmeta train ... 2>&1 | head -1`: the progress bar's next line broke the pipe,
     # which killed the run (SIGPIPE) or failed it (trial 29); a bar is no reason to stop
