@@ -15,6 +15,7 @@ __all__ = [
     "RATIO_BOUNDS",
     "curve_band95",
     "finite_pairs",
+    "group_means",
     "mean_ci95",
     "ratio_of_means_ci95",
     "t_quantile_975",
@@ -86,6 +87,20 @@ def curve_band95(curves, bounds: tuple[float, float] | None = None):
     if bounds is not None:
         lo, hi = np.clip(lo, *bounds), np.clip(hi, *bounds)
     return mean, lo, hi
+
+
+def group_means(values, groups) -> np.ndarray:
+    """Mean of the finite `values` [R] within each group of `groups` [R] (labels) ->
+    [G], groups in sorted order; NaN for a group without a finite value. The unit of an
+    interval over clustered rows: a task's seeds, a task's drone counts."""
+    v = np.asarray(values, dtype=float).ravel()
+    keys, inv = np.unique(np.asarray(groups).ravel(), return_inverse=True)
+    ok = np.isfinite(v)
+    sums = np.bincount(inv[ok], weights=v[ok], minlength=keys.size)
+    counts = np.bincount(inv[ok], minlength=keys.size)
+    out = np.full(keys.size, math.nan)
+    np.divide(sums, counts, out=out, where=counts > 0)
+    return out
 
 
 def finite_pairs(a, b) -> tuple[np.ndarray, np.ndarray]:

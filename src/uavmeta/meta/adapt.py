@@ -121,12 +121,12 @@ def iterations_to_target(curve, target: float, window: int = 50) -> int | None:
 
 def task_means(values, tasks: int) -> np.ndarray:
     """Per-task means of per-curve values [T * S] (task-major, as `adaptation_summary`
-    lists them) -> [T], each over the task's finite values (NaN where it has none)."""
-    v = np.asarray(values, dtype=float).reshape(tasks, -1)
-    ok = np.isfinite(v)
-    counts = ok.sum(axis=1)
-    sums = np.where(ok, v, 0.0).sum(axis=1)
-    return np.divide(sums, counts, out=np.full(tasks, np.nan), where=counts > 0)
+    lists them) -> [T], each over the task's finite values (NaN where it has none;
+    `uavmeta.stats.group_means` with the task as the group)."""
+    from uavmeta.stats import group_means
+
+    v = np.asarray(values, dtype=float).ravel()
+    return group_means(v, np.repeat(np.arange(tasks), v.size // tasks))
 
 
 def task_interval(values, tasks: int, bounds=None) -> tuple[float, float, float]:
@@ -166,7 +166,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
     curves (``oracle_curves`` of them; ``oracle_zero_tasks`` lists the tasks), as
     `compare_adaptations` leaves out non-finite values.
     """
-    from uavmeta.runner.metrics import CONVERGENCE_WINDOW, convergence_counted, tail_mean
+    from uavmeta.runner.metrics import convergence_bounds, convergence_counted, tail_mean
     from uavmeta.stats import G_BOUNDS, RATIO_BOUNDS
 
     c = np.asarray(curves, dtype=float)
@@ -197,7 +197,7 @@ def adaptation_summary(curves, oracle_g, init: str, fraction: float = 0.95) -> d
         m, lo, hi = task_interval(values, n_t, bounds)
         return {f"{name}_mean": m, f"{name}_ci95": [lo, hi]}
 
-    counts = (float(min(CONVERGENCE_WINDOW, n_i)), float(n_i))  # neither is before 50
+    counts = convergence_bounds(n_i)  # iterations to 95% of the oracle: likewise
     return {
         "init": init,
         **stat("convergence_iteration", conv, counts),
@@ -278,10 +278,10 @@ def _compared(x: np.ndarray, y: np.ndarray, span: float | None, lower: int) -> d
 def _spans(iterations: int) -> dict:
     """What a difference of each quantity can be: of iteration counts in 50..I (the
     rule's window to I), of G in [0, 1] (G / oracle has no upper bound)."""
-    from uavmeta.runner.metrics import CONVERGENCE_WINDOW
+    from uavmeta.runner.metrics import convergence_bounds
 
-    n_i = float(iterations - min(CONVERGENCE_WINDOW, iterations))
-    return {"convergence_iteration": n_i, "iterations_to_95pct_oracle": n_i, "final_G": 1.0}
+    lo, hi = convergence_bounds(iterations)
+    return {"convergence_iteration": hi - lo, "iterations_to_95pct_oracle": hi - lo, "final_G": 1.0}
 
 
 def compare_adaptations(a: dict, b: dict) -> dict:

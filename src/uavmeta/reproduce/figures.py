@@ -44,7 +44,7 @@ from uavmeta.reproduce.stats import (
     ratio_interval,
     share_interval,
 )
-from uavmeta.runner.metrics import CONVERGENCE_WINDOW, convergence_counted, tail_mean
+from uavmeta.runner.metrics import convergence_bounds, convergence_counted, tail_mean
 from uavmeta.runner.plots import draw_route, route_offsets, smoothed_curves
 from uavmeta.stats import G_BOUNDS, curve_band95
 
@@ -933,7 +933,7 @@ def _iterations_summary(data: pd.DataFrame, iterations: int) -> tuple[dict, Call
     `drone_sweep`'s table; iterations: the adaptation's I."""
     col = "convergence_iteration"
     # A convergence iteration lies in 50..I, as in meta-convergence (`convergence_interval`).
-    most = (float(min(CONVERGENCE_WINDOW, iterations)), float(iterations))
+    most = convergence_bounds(iterations)
     pa, pb, _, tasks = _paired(data, col, "pre", "random")
     ca, cb, _, _ = _paired(data, "converged", "pre", "random")
     summary = {

@@ -20,6 +20,7 @@ from uavmeta.stats import (
     G_BOUNDS,
     RATIO_BOUNDS,
     finite_pairs,
+    group_means,
     mean_ci95,
     ratio_of_means_ci95,
 )
@@ -30,7 +31,6 @@ __all__ = [
     "clustered_slope",
     "clustered_speedup",
     "convergence_interval",
-    "count_interval",
     "interval",
     "paired_gain",
     "paired_speedup",
@@ -62,20 +62,15 @@ def ratio_interval(values) -> dict:
     return interval(values, bounds=RATIO_BOUNDS)
 
 
-def count_interval(values, most: int, least: int = 0) -> dict:
-    """`interval` of a count in `least`..`most` (a convergence iteration, with `most`
-    iterations in all), clipped to that range."""
-    return interval(values, bounds=(float(least), float(most)))
-
-
 def convergence_interval(values, iterations: int) -> dict:
-    """`count_interval` of convergence iterations of runs of `iterations` iterations:
+    """`interval` of convergence iterations of runs of `iterations` iterations, clipped
     from the earliest the rule can answer (its window, 50: a curve flat from the start)
     to `iterations` (a run that does not converge counts as that), so that few runs give
-    no interval reaching below 50 (trial 35: ``90 [0, 100]``)."""
-    from uavmeta.runner.metrics import CONVERGENCE_WINDOW
+    no interval reaching below 50 (trial 35: ``90 [0, 100]``;
+    `uavmeta.runner.metrics.convergence_bounds`)."""
+    from uavmeta.runner.metrics import convergence_bounds
 
-    return count_interval(values, iterations, min(CONVERGENCE_WINDOW, iterations))
+    return interval(values, bounds=convergence_bounds(iterations))
 
 
 def paired_gain(a, b) -> dict:
@@ -117,17 +112,13 @@ def paired_speedup(a, b, converged=None) -> dict:
     return out if counts is None else {**out, "converged": counts}
 
 
-def _group_means(values, groups) -> np.ndarray:
-    """Mean of the finite `values` [R] within each group of `groups` [R] (labels) ->
-    [G], groups in sorted order; NaN for a group without a finite value."""
-    v = np.asarray(values, dtype=float).ravel()
-    keys, inv = np.unique(np.asarray(groups).ravel(), return_inverse=True)
-    ok = np.isfinite(v)
-    sums = np.bincount(inv[ok], weights=v[ok], minlength=keys.size)
-    counts = np.bincount(inv[ok], minlength=keys.size)
-    out = np.full(keys.size, math.nan)
-    np.divide(sums, counts, out=out, where=counts > 0)
-    return out
+def _paired_group_means(a, b, groups) -> tuple[np.ndarray, np.ndarray]:
+    """Each group's mean of `a` and of `b` [R] over the rows where both are finite, so
+    that a group's two means cover the same pairs -> ([G], [G])."""
+    x, y = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    both = np.isfinite(x) & np.isfinite(y)
+    x, y = np.where(both, x, np.nan), np.where(both, y, np.nan)
+    return group_means(x, groups), group_means(y, groups)
 
 
 def clustered_gain(a, b, groups) -> dict:
@@ -136,10 +127,7 @@ def clustered_gain(a, b, groups) -> dict:
     a and of b over its pairs, then the gain of the means over the G groups with its
     interval (n = G). With as many rows in every group the gain is that of the pooled
     rows."""
-    x, y = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
-    both = np.isfinite(x) & np.isfinite(y)  # a group's means over the same pairs
-    x, y = np.where(both, x, np.nan), np.where(both, y, np.nan)
-    return paired_gain(_group_means(x, groups), _group_means(y, groups))
+    return paired_gain(*_paired_group_means(a, b, groups))
 
 
 def clustered_speedup(a, b, groups, converged=None) -> dict:
@@ -149,10 +137,7 @@ def clustered_speedup(a, b, groups, converged=None) -> dict:
     Fieller's interval over them (n = G). With as many rows
     in every group the ratio is that of the pooled rows. converged: as in
     `paired_speedup`, per row."""
-    x, y = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
-    both = np.isfinite(x) & np.isfinite(y)  # a group's means over the same pairs
-    x, y = np.where(both, x, np.nan), np.where(both, y, np.nan)
-    return paired_speedup(_group_means(x, groups), _group_means(y, groups), converged)
+    return paired_speedup(*_paired_group_means(a, b, groups), converged)
 
 
 def _group_coefficient(x, y, groups, degree: int) -> dict:

@@ -11,6 +11,7 @@ from uavmeta.stats import mean_ci95, t_quantile_975
 
 __all__ = [
     "CONVERGENCE_WINDOW",
+    "convergence_bounds",
     "convergence_counted",
     "convergence_iteration",
     "mean_ci95",
@@ -51,6 +52,14 @@ def tail_mean(curve, frac: float = 0.1):
 CONVERGENCE_WINDOW = 50
 """The moving average's window of the convergence rule (docs/model.md section 5.12): the
 earliest iteration at which a curve can have converged."""
+
+
+def convergence_bounds(iterations: int) -> tuple[float, float]:
+    """``(lo, hi)``: the values a convergence iteration of a run of `iterations` can
+    take, a run that does not converge counting as `iterations`: from the rule's window
+    (`CONVERGENCE_WINDOW`; all of them when the run is shorter) to `iterations`. What
+    its intervals are clipped to."""
+    return float(min(CONVERGENCE_WINDOW, iterations)), float(iterations)
 
 
 def convergence_iteration(

@@ -123,7 +123,7 @@ def run_summary(table: pd.DataFrame) -> dict:
     converge); ``converged_seeds`` says how many did converge.
     """
     from uavmeta.runner.metrics import (
-        CONVERGENCE_WINDOW,
+        convergence_bounds,
         convergence_counted,
         mean_ci95,
         tail_mean,
@@ -136,8 +136,7 @@ def run_summary(table: pd.DataFrame) -> dict:
         curves.append(curve)
     m, lo, hi = mean_ci95(finals, bounds=G_BOUNDS)
     counted, converged = convergence_counted(curves)
-    n_i = len(curves[0])  # no run converges before the rule's window (nor after I)
-    cm, clo, chi = mean_ci95(counted, bounds=(float(min(CONVERGENCE_WINDOW, n_i)), float(n_i)))
+    cm, clo, chi = mean_ci95(counted, bounds=convergence_bounds(len(curves[0])))
     return {
         "final_G": finals,
         "final_G_mean": m,
