@@ -47,7 +47,8 @@ from uavmeta.algos.plugins import is_spec, load_algorithm, source_digest
 from uavmeta.algos.rollout import collect
 from uavmeta.config import EVAL_SEED_LIMIT, EVALUATION_STREAM, SEED_LIMIT
 from uavmeta.env.core import EnvParams, make_env_params
-from uavmeta.scenario import sample_layout, sample_realization, sample_task
+from uavmeta.scenario import sample_realization
+from uavmeta.scenario.worlds import seed_layout, seed_realization, seed_task
 
 __all__ = [
     "ALGORITHMS",
@@ -203,11 +204,10 @@ def seed_env(key: jax.Array, cfg, env: EnvParams | None = None):
     """The world ``(Layout, Task, EnvParams of the fixed realization)`` of one seed's key
     (module docstring). A given `env` replaces the fixed realization (one world for every
     seed); the layout and task stay the seed's."""
-    layout = sample_layout(jax.random.fold_in(key, 0), cfg.world)
-    task = sample_task(jax.random.fold_in(key, 1), cfg)
+    layout, task = seed_layout(key, cfg), seed_task(key, cfg)
     if env is not None:
         return layout, task, env
-    real = sample_realization(jax.random.fold_in(key, 2), layout, task, cfg)
+    real = seed_realization(key, layout, task, cfg)
     return layout, task, make_env_params(layout, real, cfg)
 
 

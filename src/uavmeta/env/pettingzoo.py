@@ -50,8 +50,8 @@ from uavmeta.config import load_config
 from uavmeta.env.core import drone_state, make_env_params
 from uavmeta.env.step import reset as env_reset
 from uavmeta.env.step import step as env_step
-from uavmeta.scenario.layout import sample_layout
-from uavmeta.scenario.tasks import sample_realization, sample_task
+from uavmeta.scenario.tasks import sample_realization
+from uavmeta.scenario.worlds import seed_layout, seed_realization, seed_task
 
 __all__ = ["UavmetaAEC", "env", "raw_env"]
 
@@ -86,10 +86,11 @@ def _world_builder(cfg):
 
     def build(world_seed, episode):
         key = jax.random.key(world_seed)
-        layout = sample_layout(jax.random.fold_in(key, 0), cfg.world)
-        task = sample_task(jax.random.fold_in(key, 1), cfg)
-        k_real = jax.random.fold_in(key, 1000 + episode) if resample else jax.random.fold_in(key, 2)
-        real = sample_realization(k_real, layout, task, cfg)
+        layout, task = seed_layout(key, cfg), seed_task(key, cfg)
+        if resample:
+            real = sample_realization(jax.random.fold_in(key, 1000 + episode), layout, task, cfg)
+        else:
+            real = seed_realization(key, layout, task, cfg)
         return layout, make_env_params(layout, real, cfg)
 
     return jax.jit(build)

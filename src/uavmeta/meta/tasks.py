@@ -51,10 +51,10 @@ from uavmeta.scenario import (
     Layout,
     Realization,
     Task,
-    sample_layout,
     sample_realization,
     sample_task,
 )
+from uavmeta.scenario.worlds import seed_layout
 
 __all__ = [
     "ADAPT_STREAM",
@@ -103,8 +103,8 @@ def run_key(seed: int) -> jax.Array:
 
 
 def run_layout(key: jax.Array, cfg) -> Layout:
-    """The layout of a run: the same as an ordinary training seed's (``fold_in(key, 0)``)."""
-    return sample_layout(jax.random.fold_in(key, 0), cfg.world)
+    """The layout of a run: the same as an ordinary training seed's (`seed_layout`)."""
+    return seed_layout(key, cfg)
 
 
 def task_realization(task_key: jax.Array, layout: Layout, cfg) -> tuple[Task, Realization]:

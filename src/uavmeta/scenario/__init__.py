@@ -9,6 +9,7 @@ from uavmeta.scenario.channel import (
 )
 from uavmeta.scenario.layout import Layout, cluster_slots, sample_layout
 from uavmeta.scenario.tasks import Realization, Task, sample_realization, sample_task
+from uavmeta.scenario.worlds import seed_world
 
 __all__ = [
     "Layout",
@@ -22,5 +23,6 @@ __all__ = [
     "sample_realization",
     "sample_shadowing",
     "sample_task",
+    "seed_world",
     "user_rates",
 ]

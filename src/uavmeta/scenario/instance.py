@@ -386,17 +386,13 @@ def instance_from_arrays(*, layout, realization, world, origin=(0.0, 0.0), plans
 def generate_instance(cfg, seed: int) -> Instance:
     """A random instance of config `cfg`: layout, task and realization from `seed`.
 
-    The layout uses ``fold_in(key(seed), 0)``, the task 1 and the realization 2, so a
-    seed names one world reproducibly across engines and commands. seed: an integer in
+    The draws are `uavmeta.scenario.worlds.seed_world` of ``key(seed)``, so a seed names
+    one world reproducibly across engines and commands. seed: an integer in
     0..2**32-1, else `ValueError`.
     """
     import jax
 
-    from uavmeta.scenario.layout import sample_layout
-    from uavmeta.scenario.tasks import sample_realization, sample_task
+    from uavmeta.scenario.worlds import seed_world
 
-    key = jax.random.key(check_seed_value(seed))
-    layout = sample_layout(jax.random.fold_in(key, 0), cfg.world)
-    task = sample_task(jax.random.fold_in(key, 1), cfg)
-    realization = sample_realization(jax.random.fold_in(key, 2), layout, task, cfg)
+    layout, _, realization = seed_world(jax.random.key(check_seed_value(seed)), cfg)
     return instance_from_arrays(layout=layout, realization=realization, world=cfg.world)
