@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from uavmeta.stats import estimate_text, interval_text
+
 INITS = ("meta", "pre", "random")
 """The three initialisations of an adaptation study."""
 
@@ -75,17 +77,9 @@ def initial_entropy(run: Path) -> float:
     return float(m.loc[m.iteration == m.iteration.min(), "entropy"].mean())
 
 
-def ci(lo_hi, fmt="{:.3f}") -> str:
-    """``[lo, hi]`` formatted with `fmt`; ``(no interval)`` where a bound is NaN or null
-    (Fieller's set of a ratio over a few units can be unbounded)."""
-    if any(v is None or v != v for v in lo_hi):
-        return "(no interval)"
-    return "[" + ", ".join(fmt.format(v) for v in lo_hi) + "]"
-
-
 def ratio(q: dict) -> str:
     """``0.77 [0.60, 0.96]``: a compared quantity's ratio of means and its interval."""
-    return f"{q['ratio_of_means']:.2f} {ci(q['ratio_ci95'], '{:.2f}')}"
+    return estimate_text(q["ratio_of_means"], q["ratio_ci95"], "{:.2f}")
 
 
 def init_row(label: str, init: str, r: dict) -> str:
@@ -95,9 +89,9 @@ def init_row(label: str, init: str, r: dict) -> str:
     return (
         f"| {label} | {init} | {r['initial_entropy']:.3f} "
         f"| {r['convergence_iteration_mean']:.0f} "
-        f"{ci(r['convergence_iteration_ci95'], '{:.0f}')} ({r['converged']}) "
+        f"{interval_text(r['convergence_iteration_ci95'], '{:.0f}')} ({r['converged']}) "
         f"| {r['iterations_to_95pct_oracle_mean']:.0f} ({r['reached_95pct_oracle']}) "
-        f"| {r['final_G_mean']:.3f} {ci(r['final_G_ci95'])} "
+        f"| {r['final_G_mean']:.3f} {interval_text(r['final_G_ci95'])} "
         f"| {r['G_over_oracle_mean']:.3f} |"
     )
 
@@ -111,6 +105,6 @@ def targets_row(label: str, pairs: dict, reach: str) -> str:
     return (
         f"| {label} | {ratio(mr['convergence_iteration'])} "
         f"| {ratio(mp['convergence_iteration'])} "
-        f"| {d['difference_mean']:+.3f} {ci(d['difference_ci95'], '{:+.3f}')} "
+        f"| {d['difference_mean']:+.3f} {interval_text(d['difference_ci95'], '{:+.3f}')} "
         f"| {ratio(pairs[reach]['iterations_to_95pct_oracle'])} |"
     )

@@ -12,7 +12,9 @@ from scipy.stats import ttest_1samp
 from uavmeta.stats import (
     G_BOUNDS,
     curve_band95,
+    estimate_text,
     finite_pairs,
+    interval_text,
     mean_ci95,
     ratio_of_means_ci95,
     t_quantile_975,
@@ -149,3 +151,18 @@ def test_finite_pairs_drops_a_pair_when_either_value_is_not_finite():
     assert x.dtype == y.dtype == np.float64
     with pytest.raises(ValueError, match="got 2 and 1 values"):
         finite_pairs([1, 2], [3])
+
+
+def test_interval_text_writes_bounds_or_says_there_is_none():
+    assert interval_text((0.25, 0.5)) == "[0.250, 0.500]"
+    assert interval_text([1.0, 2.0], "{:+.1f}") == "[+1.0, +2.0]"
+    assert interval_text((0.1, 0.2), lambda x: f"{100 * x:.0f}%") == "[10%, 20%]"
+    for unbounded in [(math.nan, 1.0), (0.0, math.inf), (None, None)]:  # None: JSON's NaN
+        assert interval_text(unbounded) == "(no interval)"
+
+
+def test_estimate_text_puts_the_value_before_its_interval_and_na_for_no_value():
+    assert estimate_text(0.77, (0.17, 1.13), "{:.2f}") == "0.77 [0.17, 1.13]"
+    assert estimate_text(2.37, (math.nan, math.nan), "{:.2f}") == "2.37 (no interval)"
+    assert estimate_text(None, (0.0, 1.0)) == "n/a"
+    assert estimate_text(math.nan, (0.0, 1.0)) == "n/a"

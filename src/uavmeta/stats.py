@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -10,12 +11,17 @@ import numpy as np
 # a quarter of scipy.stats' second at every command's start.
 from scipy.special import stdtrit
 
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
 __all__ = [
     "G_BOUNDS",
     "RATIO_BOUNDS",
     "curve_band95",
+    "estimate_text",
     "finite_pairs",
     "group_means",
+    "interval_text",
     "mean_ci95",
     "ratio_of_means_ci95",
     "t_quantile_975",
@@ -163,3 +169,29 @@ def ratio_of_means_ci95(a, b) -> tuple[float, float, float]:
     if (x >= 0).all() and (y >= 0).all():  # a ratio of quantities that cannot be negative
         lo = max(lo, 0.0)
     return ratio, min(lo, ratio), max(hi, ratio)
+
+
+def _as_float(x) -> float:
+    return math.nan if x is None else float(x)  # JSON writes NaN as null
+
+
+def interval_text(ci95, fmt: str | Callable[[float], str] = "{:.3f}") -> str:
+    """An interval ``(lo, hi)`` as ``[lo, hi]``, each bound written by `fmt` (a format
+    string such as ``"{:.2f}"`` or a function of one float); ``(no interval)`` where a
+    bound is NaN, infinite or None (a JSON null): Fieller's set of a ratio over a few
+    units can be unbounded, and one unit's ``[m, m]`` would read as certain."""
+    lo, hi = (_as_float(v) for v in ci95)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return "(no interval)"
+    write = fmt if callable(fmt) else fmt.format
+    return f"[{write(lo)}, {write(hi)}]"
+
+
+def estimate_text(value, ci95, fmt: str | Callable[[float], str] = "{:.3f}") -> str:
+    """``value [lo, hi]`` or ``value (no interval)`` (`interval_text`), the value written by
+    `fmt` too; ``n/a`` for a NaN or None value (a quantity that was not measured)."""
+    value = _as_float(value)
+    if not math.isfinite(value):
+        return "n/a"
+    write = fmt if callable(fmt) else fmt.format
+    return f"{write(value)} {interval_text(ci95, fmt)}"

@@ -31,6 +31,7 @@ from uavmeta.cli._app import (
     tensorboard_log,
 )
 from uavmeta.config import override_section
+from uavmeta.stats import estimate_text
 
 OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create (runs/NAME).")]
 SeedOpt = Annotated[
@@ -675,8 +676,8 @@ def adapt_compare_cmd(
             name,
             f"{q['a_mean']:.4f}",
             f"{q['b_mean']:.4f}",
-            _with_interval(q["difference_mean"], q["difference_ci95"], 4),
-            _with_interval(q["ratio_of_means"], q["ratio_ci95"], 3),
+            estimate_text(q["difference_mean"], q["difference_ci95"], "{:.4f}"),
+            estimate_text(q["ratio_of_means"], q["ratio_ci95"]),
             f"{q['a_lower']}/{cmp['curves']}",
         )
     console = table_console()
@@ -696,22 +697,13 @@ def adapt_compare_cmd(
             for name in COMPARED:
                 q = c[name]
                 if name in by_difference:
-                    cells.append(_with_interval(q["difference_mean"], q["difference_ci95"], 3))
+                    cells.append(estimate_text(q["difference_mean"], q["difference_ci95"]))
                 else:
-                    cells.append(_with_interval(q["ratio_of_means"], q["ratio_ci95"], 3))
+                    cells.append(estimate_text(q["ratio_of_means"], q["ratio_ci95"]))
             per.add_row(str(k + 1), str(runs[2 * k]), *cells)
         console.print(per)
     if as_json:
         print(to_json(cmp))
-
-
-def _with_interval(value: float, ci95, digits: int) -> str:
-    """``value [lo, hi]`` with `digits` decimals, or ``value (no interval)`` where the
-    interval is NaN (Fieller's set of a ratio over a few units can be unbounded)."""
-    lo, hi = (math.nan if v is None else float(v) for v in ci95)
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        return f"{value:.{digits}f} (no interval)"
-    return f"{value:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
 @bench_app.command("meta")

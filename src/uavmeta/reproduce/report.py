@@ -16,6 +16,7 @@ import numpy as np
 
 from uavmeta._io import write_bytes_atomic
 from uavmeta.reproduce.stats import interval
+from uavmeta.stats import estimate_text, interval_text
 
 __all__ = ["AGREEMENT_RULE", "Claim", "ablation_split", "claims", "write_report"]
 
@@ -139,12 +140,8 @@ def _ours(c: Claim) -> str:
     note = f"; {c.note}" if c.note else ""
     if not c.measured():
         return f"not measured: neither learner converged on any unit (n={c.ours['n']}{note})"
-    bounds = (_num(lo), _num(hi))
-    if all(math.isfinite(v) for v in bounds):
-        interval_text = f"[{_fmt(lo, c.unit)}, {_fmt(hi, c.unit)}]"
-    else:  # as everywhere: none, not "[n/a, n/a]" (Fieller's set can be unbounded)
-        interval_text = "(no interval)"
-    return f"{_fmt(c.ours['mean'], c.unit)} {interval_text} (n={c.ours['n']}{note})"
+    interval = interval_text((lo, hi), lambda x: _fmt(x, c.unit))
+    return f"{_fmt(c.ours['mean'], c.unit)} {interval} (n={c.ours['n']}{note})"
 
 
 def _converged(entry: dict, horizon: int) -> str:
@@ -350,13 +347,7 @@ def ablation_split(runs: dict, steps) -> list[dict]:
 
 
 def _iv(d: dict, digits: int = 3) -> str:
-    m, lo, hi = _num(d["mean"]), _num(d["ci95"][0]), _num(d["ci95"][1])
-    f = f"{{:.{digits}f}}"
-    if not math.isfinite(m):
-        return "n/a"
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        return f"{f.format(m)} (no interval)"
-    return f"{f.format(m)} [{f.format(lo)}, {f.format(hi)}]"
+    return estimate_text(d["mean"], d["ci95"], f"{{:.{digits}f}}")
 
 
 def render(
