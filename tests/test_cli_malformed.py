@@ -391,6 +391,8 @@ def test_any_preset_text_is_a_config_or_a_config_error(content):
 
 @settings(max_examples=60, deadline=None)
 @given(override=st.text(max_size=40))
+@example(override="0\n0=")  # a key with a newline was echoed raw (found by this test)
+@example(override="world.n_drones.x\ny=3")
 def test_any_override_is_a_config_or_a_config_error(override):
     try:
         load_config("paper", [override])
@@ -458,3 +460,11 @@ def test_adapt_checks_its_oracle_options_before_any_work(tmp_path):
         res = RUNNER.invoke(app, [*base, *extra])
         _assert_refused(res, ["notes.txt"], tmp_path)
         assert res.stderr.startswith(f"error: {said}"), res.stderr
+
+
+def test_a_yaml_key_with_a_newline_is_named_on_one_line(tmp_path):
+    preset = tmp_path / "odd.yaml"
+    preset.write_text('extends: paper\nworld:\n  "n_dr\\nones": 3\n')
+    with pytest.raises(ConfigError) as err:
+        load_config(str(preset))
+    assert str(err.value) == "world.'n_dr\\nones': unknown field (did you mean world.n_drones?)"

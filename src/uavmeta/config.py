@@ -140,7 +140,7 @@ class _Section(BaseModel):
         try:
             new = type(self).model_validate(data)
         except ValidationError as err:
-            first = ".".join(str(x) for x in err.errors()[0]["loc"]) or None
+            first = _dotted(err.errors()[0]["loc"]) or None
             raise ConfigError(_format_validation_error(err), field=first) from None
         return super(_Section, new).model_copy(deep=True) if deep else new
 
@@ -887,11 +887,18 @@ def _short_repr(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def _dotted(loc) -> str:
+    """A validation error's location as ``section.field``; a key that holds a newline or
+    another unprintable character (``--set $'a\\nb=1'``, a quoted YAML key) is written as
+    its repr, so that the message stays one line."""
+    return ".".join(str(x) if str(x).isprintable() else repr(str(x)) for x in loc)
+
+
 def _format_validation_error(err: ValidationError) -> str:
     """One line naming each offending field (dotted), its value and what is allowed."""
     parts = []
     for e in err.errors():
-        loc = ".".join(str(x) for x in e["loc"]) or "config"
+        loc = _dotted(e["loc"]) or "config"
         msg = " ".join(str(e["msg"]).split())
         if e["type"] == "extra_forbidden":
             kind = "section" if len(e["loc"]) == 1 else "field"
@@ -911,7 +918,7 @@ def _set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
     for p in parts[:-1]:
         child = node.setdefault(p, {})
         if not isinstance(child, dict):
-            raise ConfigError(f"{key}: {p!r} is a value, not a section")
+            raise ConfigError(f"{_dotted(parts)}: {p!r} is a value, not a section")
         node = child
     node[parts[-1]] = value
 
@@ -980,7 +987,7 @@ def config_from_dict(tree: dict[str, Any]) -> Config:
     try:
         return Config.model_validate(_yaml_floats(tree))
     except ValidationError as err:
-        first = ".".join(str(x) for x in err.errors()[0]["loc"]) or None
+        first = _dotted(err.errors()[0]["loc"]) or None
         raise ConfigError(_format_validation_error(err), field=first) from None
     except RecursionError:  # a YAML alias that contains itself
         raise ConfigError("config: nested too deeply (a YAML alias refers to itself?)") from None
