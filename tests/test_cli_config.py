@@ -201,6 +201,64 @@ def test_a_terminal_that_hung_up_ends_the_command_as_sighup_does():
     assert "Traceback" not in err, err
 
 
+def _with_file_limit(argv: list[str], kib: int, **kw) -> subprocess.CompletedProcess:
+    """`argv` under ``ulimit -f kib``: a write past it fails with EFBIG, as one to a full
+    disk fails with ENOSPC (Python ignores SIGXFSZ, so the write returns the error)."""
+    env = {**os.environ, "PYTHONPATH": str(SRC)}
+    return subprocess.run(
+        ["bash", "-c", f'ulimit -f {kib}; exec "$0" "$@"', *argv], env=env, text=True, **kw
+    )
+
+
+def test_a_full_log_file_ends_the_notes_not_the_work(tmp_path):
+    # A job whose stderr log sat on a full disk failed at its first progress line, and
+    # its error went to the same full log (trial 39): the notes stop, the work goes on.
+    code = (
+        "import sys\n"
+        "from uavmeta._entry import _GuardedStream\n"
+        "from uavmeta._terminal import say\n"
+        "say('x' * 4000)  # the Python API's note, unguarded by the command line\n"
+        "sys.stderr = _GuardedStream(sys.stderr, 2)\n"
+        "for _ in range(10):\n"
+        "    print('progress ' * 100, file=sys.stderr, flush=True)\n"
+        "print('the result')\n"
+    )
+    with open(tmp_path / "log.txt", "w") as log:
+        res = _with_file_limit([sys.executable, "-c", code], 1, stderr=log, capture_output=False,
+                               stdout=subprocess.PIPE)  # fmt: skip
+    assert res.returncode == 0 and res.stdout == "the result\n", res
+    assert (tmp_path / "log.txt").stat().st_size <= 1024
+
+
+def test_results_that_cannot_be_written_are_said_on_stderr_exit_1(tmp_path):
+    with open(tmp_path / "fields.txt", "w") as out:
+        argv = [sys.executable, "-m", "uavmeta", "config", "fields"]
+        res = _with_file_limit(argv, 1, stdout=out, stderr=subprocess.PIPE)
+    assert res.returncode == 1, res
+    assert res.stderr == "error: cannot write to standard output: File too large\n", res.stderr
+
+
+def test_a_file_that_cannot_be_written_is_one_line_naming_it(tmp_path):
+    # A full disk outside the run drivers (an instance file, a run's first files) was a
+    # traceback, exit 1 (trial 39); the error of the machine is one line, and a run that
+    # fails later says which run and how to resume, once
+    target = tmp_path / "world.json"
+    argv = [sys.executable, "-m", "uavmeta", "instance", "--seed", "0", "-o", str(target)]
+    res = _with_file_limit(argv, 1, capture_output=True)
+    assert res.returncode == 1, res
+    assert res.stderr == f"error: File too large: {str(target)!r}\n", res.stderr
+    assert list(tmp_path.iterdir()) == []  # no temporary file left
+    out = tmp_path / "run"
+    argv = [sys.executable, "-m", "uavmeta", "train", "--algo", "greedy", "--seeds", "1",
+            "--iterations", "2", "--out", str(out), "--quiet"]  # fmt: skip
+    argv += sum([["--set", o] for o in ("world.n_drones=2", "world.n_clusters=3")], [])
+    res = _with_file_limit(argv, 2, capture_output=True)  # room for run.json, not more
+    assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr
+    errors = [line for line in res.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and errors[0].startswith("error: train failed (OSError"), errors
+    assert json.loads((out / "run.json").read_text())["status"] == "failed"
+
+
 def test_text_the_terminal_cannot_encode_is_escaped_not_a_traceback():
     # train's last line names its --out: with a "ü" in it and stdout in ASCII it was a
     # UnicodeEncodeError traceback and exit 1 after the run had completed (trial 28)

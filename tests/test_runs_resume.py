@@ -703,6 +703,7 @@ def test_a_run_that_fails_says_so_in_run_json(tmp_path):
     final files are written) leaves run.json ``failed`` with the error, not ``running``."""
     import jax.numpy as jnp
 
+    from uavmeta._terminal import reported
     from uavmeta.runner.jobs import Job, create_run_dir, new_run_doc, run_job
 
     def full_disk(state, metrics):
@@ -720,8 +721,9 @@ def test_a_run_that_fails_says_so_in_run_json(tmp_path):
     doc = new_run_doc(job.identity, None, algo="vdrl", seeds=[0])
     out = tmp_path / "run"
     create_run_dir(out, {"run.json": json.dumps(doc).encode()}, force=False)
-    with pytest.raises(OSError, match="No space"):
+    with pytest.raises(OSError, match="No space") as raised:
         run_job(job, out, doc, resume=False, progress=False)
+    assert reported(raised.value)  # its error: line is out: the command line adds none
     stored = json.loads((out / "run.json").read_text())
     assert stored["status"] == "failed", stored
     assert stored["error"] == "OSError: [Errno 28] No space left on device"

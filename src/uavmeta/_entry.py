@@ -15,12 +15,20 @@ with the config): importing it first would leave those 0.4 s without the handler
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import signal
 import sys
 from collections.abc import Iterator
 
-from uavmeta._terminal import STOP_SIGNALS, mark_command_line, stream_gone
+from uavmeta._terminal import (
+    FILE_FULL_ERRNOS,
+    STOP_SIGNALS,
+    file_full,
+    mark_command_line,
+    reported,
+    stream_gone,
+)
 
 
 def _exit_on(signum: int, after: str = "") -> None:
@@ -73,6 +81,23 @@ def _expand_home(argv: list[str], path_options) -> list[str]:
     return out
 
 
+ENVIRONMENT_ERRNOS = FILE_FULL_ERRNOS | {
+    code
+    for code in (getattr(errno, n, None) for n in ("EROFS", "EACCES", "EPERM", "ENAMETOOLONG"))
+    if code is not None
+}
+"""Errors of the machine, not of the program (a full disk or quota, a file-size limit, a
+failing device, a read-only or forbidden folder, a name too long): the command line says
+them in one ``error:`` line, exit code 1, without the traceback."""
+
+
+def os_error_text(err: OSError) -> str:
+    """``No space left on device: '/scratch/runs/a/run.json'``: the error and its file."""
+    what = err.strerror or str(err)
+    files = [repr(str(f)) for f in (err.filename, err.filename2) if f is not None]
+    return f"{what}: {' -> '.join(files)}" if files else what
+
+
 class _GuardedStream:
     """sys.stdout or sys.stderr of the command line, whose reader may go away
     (``uavmeta ... | head``, ``2>&1 | head``, a log reader that dies).
@@ -83,7 +108,11 @@ class _GuardedStream:
     instead of raising. On stderr the work then goes on: a progress line is no reason to
     stop a run. On stdout, where a command writes its results once its work is saved,
     the command ends with exit code 141 (129 for the terminal), as a Unix tool killed by
-    SIGPIPE (SIGHUP) does, not with typer's silent 1 or a traceback."""
+    SIGPIPE (SIGHUP) does, not with typer's silent 1 or a traceback.
+
+    A write to a file that cannot grow (a full disk or quota, ``ulimit -f``: `file_full`)
+    does the same on stderr: the notes stop, the run goes on. On stdout the results are
+    lost, so the command says so on stderr and ends with exit code 1."""
 
     def __init__(self, stream, fd: int) -> None:
         self._stream, self._fd = stream, fd
@@ -94,13 +123,23 @@ class _GuardedStream:
 
     def _gone(self, err: BaseException) -> None:
         signum = stream_gone(err, terminal=self._terminal)
-        if signum is None:
+        full = signum is None and file_full(err)
+        if signum is None and not full:
             raise err
+        self._to_devnull()
+        if self._fd != 1:
+            return  # stderr: the notes end, the work goes on
+        if full:  # the results cannot be written: say so where it can still be read
+            sys.stderr.write(f"error: cannot write to standard output: {err.strerror}\n")
+            sys.stderr.flush()
+            raise SystemExit(1) from None
+        raise SystemExit(128 + signum) from None
+
+    def _to_devnull(self) -> None:
+        # the bytes the stream still buffers, and every later write, go nowhere
         null = os.open(os.devnull, os.O_WRONLY)
         os.dup2(null, self._fd)
         os.close(null)
-        if self._fd == 1:
-            raise SystemExit(128 + signum) from None
 
     def write(self, text: str) -> int:
         try:
@@ -199,5 +238,11 @@ def main() -> None:
     sys.argv[1:] = _expand_home(sys.argv[1:], PATH_OPTIONS)
     try:
         app(prog_name="uavmeta")
+    except OSError as err:
+        if err.errno not in ENVIRONMENT_ERRNOS:
+            raise  # a bug: its traceback is what a report needs
+        if not reported(err):
+            print(f"error: {os_error_text(err)}", file=sys.stderr)
+        raise SystemExit(1) from None
     finally:  # a broken stdout shows here, not in the interpreter's last flush (exit 120)
         sys.stdout.flush()

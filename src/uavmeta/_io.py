@@ -149,6 +149,11 @@ def write_atomic(path: str | os.PathLike, write, durable: bool = False) -> None:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, p)
+    except OSError as err:
+        Path(tmp).unlink(missing_ok=True)
+        if err.filename is None:  # a write to the open file names none: name `path`
+            raise OSError(err.errno, err.strerror, str(p)) from err
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -21,7 +21,10 @@ __all__ = [
     "LOG_INTERVAL_S",
     "STOP_SIGNALS",
     "STREAM_GONE",
+    "file_full",
     "in_command_line",
+    "mark_reported",
+    "reported",
     "mark_command_line",
     "progress_bar",
     "say",
@@ -69,13 +72,42 @@ def stream_gone(err: BaseException, terminal: bool = False) -> int | None:
     return None
 
 
+FILE_FULL_ERRNOS = frozenset(
+    code
+    for code in (getattr(errno, name, None) for name in ("ENOSPC", "EDQUOT", "EFBIG", "EIO"))
+    if code is not None
+)
+"""The errors of a write to a file that cannot take more bytes: a full disk (ENOSPC), a
+full quota (EDQUOT), a file-size limit (EFBIG, ``ulimit -f``) or a failing device (EIO)."""
+
+
+def file_full(err: BaseException) -> bool:
+    """Whether a write raised `err` because the file under the stream cannot grow
+    (`FILE_FULL_ERRNOS`). On stderr that ends the notes and progress lines, not the work:
+    a cluster job's log often sits in a full home quota while the run writes to scratch."""
+    return isinstance(err, OSError) and err.errno in FILE_FULL_ERRNOS
+
+
+def mark_reported(err: BaseException) -> BaseException:
+    """Note on `err` that its `error:` line has been printed (a run driver says which run
+    failed and how to resume it), so that the command line does not print another."""
+    err.uavmeta_reported = True  # type: ignore[attr-defined]
+    return err
+
+
+def reported(err: BaseException) -> bool:
+    """Whether `mark_reported` was called on `err`."""
+    return getattr(err, "uavmeta_reported", False) is True
+
+
 @contextlib.contextmanager
 def _unless_gone():
-    """Drop a write whose stream is gone (`stream_gone`); raise any other error."""
+    """Drop a diagnostic write (a note, a progress line) whose stream is gone
+    (`stream_gone`) or whose file is full (`file_full`); raise any other error."""
     try:
         yield
     except (OSError, ValueError) as err:
-        if stream_gone(err) is None:
+        if stream_gone(err) is None and not file_full(err):
             raise
 
 

@@ -163,6 +163,10 @@ def check_run_out(out: Path, force: bool, resume: bool) -> None:
     (or --force), --resume an existing run directory; never both flags."""
     if resume and force:
         fail("--resume and --force: choose one (continue the run, or replace it)")
+    try:
+        out.exists()
+    except OSError as err:  # a path the system cannot even look up (a name too long)
+        fail(f"--out: {str(out)!r}: {err.strerror or err}")
     if out.exists() and not out.is_dir():
         fail(f"--out: {str(out)!r} is a file, not a run directory")
     if resume and not out.is_dir():

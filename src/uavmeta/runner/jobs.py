@@ -52,7 +52,7 @@ from uavmeta._io import (
     write_bytes_atomic,
     write_json_atomic,
 )
-from uavmeta._terminal import in_command_line, say
+from uavmeta._terminal import in_command_line, mark_reported, say
 
 __all__ = [
     "Job",
@@ -992,6 +992,7 @@ def _failure_marked(current_doc: Callable[[], dict], out: Path, saved: dict, hin
             f"is gone, resume with: {hint}{own}",
             file=sys.stderr,
         )
+        mark_reported(err)
         raise
 
 
