@@ -226,3 +226,45 @@ def test_a_table_printed_to_a_pipe_keeps_its_words_whole(capsys):
     table_console().print(table)
     out = capsys.readouterr().out
     assert "convergence_iteration" in out and "-20.0 [-31.2, -8.8]" in out, out
+
+
+def test_a_file_system_without_locks_runs_unlocked_and_says_so_once(tmp_path, monkeypatch, capsys):
+    # Lustre without -o flock: every run ended in a 60-line traceback of ENOSYS (trial 39)
+    import errno
+    import fcntl
+
+    from uavmeta import _io
+    from uavmeta.runner.jobs import in_use, run_dir_lock
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOSYS, "Function not implemented")
+
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    monkeypatch.setattr(_io, "_warned_no_locks", set())
+    out = tmp_path / "run"
+    out.mkdir()
+    with run_dir_lock(out):
+        assert not in_use(out)
+    with _io.exclusive_lock(tmp_path / "cache.lock"):
+        pass
+    err = capsys.readouterr().err
+    assert err == (
+        f"note: the file system of {str(out)!r} has no file locks (Function not implemented): "
+        "two uavmeta processes using it at once are not kept apart\n"
+        f"note: the file system of {str(tmp_path)!r} has no file locks (Function not "
+        "implemented): two uavmeta processes using it at once are not kept apart\n"
+    )
+
+
+def test_a_lock_error_other_than_no_locks_is_raised(tmp_path, monkeypatch):
+    import errno
+    import fcntl
+
+    from uavmeta._io import exclusive_lock
+
+    def bad_descriptor(fd, op):
+        raise OSError(errno.EBADF, "Bad file descriptor")
+
+    monkeypatch.setattr(fcntl, "flock", bad_descriptor)
+    with pytest.raises(OSError, match="Bad file descriptor"), exclusive_lock(tmp_path / "x"):
+        pass

@@ -13,6 +13,7 @@ is written as ``null``, never as the ``NaN`` that strict parsers refuse).
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import json
 import math
@@ -29,6 +30,7 @@ __all__ = [
     "OutputPathError",
     "check_writable",
     "exclusive_lock",
+    "lock_file",
     "prepare_output",
     "json_bytes",
     "json_safe",
@@ -61,6 +63,40 @@ NPZ_UNREADABLE = (
 corrupted version or compression field; zlib.error: a damaged compressed member)."""
 
 
+NO_LOCKS_ERRNOS = frozenset(
+    code
+    for code in (getattr(errno, n, None) for n in ("ENOLCK", "ENOSYS", "EOPNOTSUPP", "ENOTSUP"))
+    if code is not None
+)
+"""What ``flock`` raises on a file system that has no file locks (Lustre mounted without
+``-o flock``, some FUSE and SMB mounts)."""
+
+_warned_no_locks: set[str] = set()
+
+
+def lock_file(fd: int, path: str | os.PathLike, wait: bool) -> bool:
+    """Take an exclusive ``flock`` on the open file `fd` (the file `path`): wait for it
+    with `wait`, else raise `BlockingIOError` when another process holds it. True once
+    locked; False where the file system has no locks (`NO_LOCKS_ERRNOS`), after one
+    ``note:`` on stderr per folder: the work goes on unlocked, since refusing every run on
+    such a cluster disk would help nobody, but two processes are then not kept apart."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as err:
+        if err.errno not in NO_LOCKS_ERRNOS:
+            raise
+        folder = str(Path(path).parent)
+        if folder not in _warned_no_locks:
+            _warned_no_locks.add(folder)
+            print(
+                f"note: the file system of {folder!r} has no file locks ({err.strerror}): "
+                "two uavmeta processes using it at once are not kept apart",
+                file=sys.stderr,
+            )
+        return False
+    return True
+
+
 @contextlib.contextmanager
 def exclusive_lock(path: str | os.PathLike):
     """Hold an exclusive ``flock`` on the file `path` (created if missing) while the
@@ -70,7 +106,7 @@ def exclusive_lock(path: str | os.PathLike):
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fd = os.open(path, os.O_RDWR | os.O_CREAT, umask_mode("file"))
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        lock_file(fd, path, wait=True)
         yield
     finally:
         os.close(fd)

@@ -46,6 +46,7 @@ from uavmeta._host import cpu_info
 from uavmeta._io import (
     fsync_folder,
     json_bytes,
+    lock_file,
     temp_prefix,
     to_json,
     umask_mode,
@@ -229,10 +230,11 @@ def in_use(out) -> bool:
         if _lock_key(fd) in _HELD_LOCKS:
             return False
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            locked = lock_file(fd, Path(out) / LOCK_FILE, wait=False)
         except BlockingIOError:
             return True
-        fcntl.flock(fd, fcntl.LOCK_UN)
+        if locked:
+            fcntl.flock(fd, fcntl.LOCK_UN)
         return False
     finally:
         os.close(fd)
@@ -252,7 +254,7 @@ def _take_lock_anew(out: Path) -> tuple[tuple[int, int], bool]:
         os.close(fd)
         return key, False
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        lock_file(fd, out / LOCK_FILE, wait=False)  # unlocked where the disk has no locks
     except BlockingIOError:
         os.close(fd)
         raise RunError(
