@@ -117,3 +117,39 @@ def test_python_turns_the_cache_on_after_jax_has_compiled(bare_env):
     assert res.returncode == 0, res.stderr
     folder, entries = res.stdout.split()
     assert folder == str(bare_env / "xdg" / "uavmeta" / "jax") and int(entries) >= 1
+
+
+def test_an_entry_cut_short_is_removed_once_with_a_note_not_warned_of_ever_after(bare_env):
+    # JAX writes an entry in place and never replaces one: an entry cut short by a full
+    # disk or `ulimit -f` made every later command warn and compile again (trial 39)
+    env = {k: v for k, v in os.environ.items() if k not in _CACHE_VARS}
+    env["XDG_CACHE_HOME"] = str(bare_env / "xdg")
+    folder = bare_env / "xdg" / "uavmeta" / "jax"
+    subprocess.run([sys.executable, "-c", _PROGRAM], env=env, check=True, timeout=300)
+    lambdas = [p for p in folder.iterdir() if p.name.startswith("jit__lambda-")]
+    whole = {p: p.read_bytes() for p in lambdas if p.name.endswith("-cache")}
+    assert whole, sorted(p.name for p in folder.iterdir())
+    for entry, content in whole.items():
+        entry.write_bytes(content[: len(content) // 2])
+    for expected in ("note: the compilation cache", ""):  # the note once, then nothing
+        res = subprocess.run(
+            [sys.executable, "-c", _PROGRAM], env=env, capture_output=True, text=True, timeout=300
+        )
+        assert res.returncode == 0 and "Warning" not in res.stderr, res.stderr
+        assert res.stderr.startswith(expected) and res.stderr.count("\n") == bool(expected)
+    assert {p: p.read_bytes() for p in whole} == whole  # written anew after the removal
+
+
+def test_removing_a_programs_entries_spares_the_other_programs(tmp_path):
+    from uavmeta._host import remove_damaged_cache_entries
+
+    names = ["jit_stage-ab-cache", "jit_stage-ab-atime", "jit_stage-cd-cache",
+             "jit_stages-ef-cache", "jit_rollout-ab-cache", "jit_st[a]ge-x-cache"]  # fmt: skip
+    for name in names:
+        (tmp_path / name).write_bytes(b"x")
+    removed = remove_damaged_cache_entries("jit_stage", str(tmp_path))
+    assert sorted(os.path.basename(p) for p in removed) == sorted(names[:3])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names[3:])
+    assert remove_damaged_cache_entries("jit_st[a]ge", str(tmp_path)) == [
+        str(tmp_path / "jit_st[a]ge-x-cache")
+    ]

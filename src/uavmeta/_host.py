@@ -5,14 +5,19 @@ can call it first and `uavmeta --help` stays free of JAX)."""
 from __future__ import annotations
 
 import functools
+import glob
 import os
+import re
 import sys
+import warnings
 
 __all__ = [
     "COMPILATION_CACHE_MAX_BYTES",
     "FAST_COMPILE_XLA_FLAGS",
     "compilation_cache",
     "cpu_info",
+    "remove_damaged_cache_entries",
+    "watch_compilation_cache",
     "fast_compile",
     "host_devices",
 ]
@@ -137,6 +142,8 @@ def enable_compilation_cache() -> str | None:
     made. A ``JAX_COMPILATION_CACHE_DIR`` set before JAX was imported is JAX's already,
     with JAX's own rules (docs/cli.md)."""
     folder = compilation_cache()
+    if folder is not None:
+        watch_compilation_cache()
     if folder is None or "jax" not in sys.modules:
         return folder  # JAX reads the environment when it is imported
     import jax
@@ -155,6 +162,62 @@ def enable_compilation_cache() -> str | None:
         int(os.environ.get("JAX_COMPILATION_CACHE_MAX_SIZE", "-1")),
     )
     return folder
+
+
+_DAMAGED_CACHE_ENTRY = re.compile(r"Error reading persistent compilation cache entry for '([^']+)'")
+
+
+def remove_damaged_cache_entries(name: str, folder: str) -> list[str]:
+    """Delete the compilation cache entries of program `name` in `folder`: the files
+    ``NAME-cache``, ``NAME-<hash>-cache`` and their ``-atime`` twins. JAX writes an entry
+    in place, not atomically, and never replaces one: an entry cut short by a full disk
+    or ``ulimit -f`` made every later command warn and compile that program again. A
+    program's other entries go too (a recompile), since JAX's warning names the program
+    only. Returns the paths removed."""
+    removed = []
+    stem = glob.escape(os.path.join(folder, name))
+    for pattern in (f"{stem}-cache", f"{stem}-*-cache", f"{stem}-atime", f"{stem}-*-atime"):
+        for path in glob.glob(pattern):
+            try:
+                os.unlink(path)
+            except OSError:
+                continue  # another process removed it, or the folder is read-only
+            removed.append(path)
+    return removed
+
+
+def watch_compilation_cache() -> None:
+    """Repair the persistent compilation cache when JAX finds a damaged entry: its
+    warning (``Error reading persistent compilation cache entry for 'jit_rollout': ...
+    truncated stream``, at every command from then on) becomes one ``note:`` naming the
+    folder, and the entry is deleted (`remove_damaged_cache_entries`), so the program's
+    next compile writes it anew. Other warnings are shown as before. Idempotent."""
+    shown = warnings.showwarning
+    if getattr(shown, "uavmeta_cache_watch", False):
+        return
+    said: set[str] = set()
+
+    def showwarning(message, category, filename, lineno, file=None, line=None):
+        found = _DAMAGED_CACHE_ENTRY.search(str(message))
+        folder = os.environ.get("JAX_COMPILATION_CACHE_DIR", "")
+        if "jax" in sys.modules:  # the folder JAX writes to, where it was set in Python
+            folder = sys.modules["jax"].config.jax_compilation_cache_dir or folder
+        if found is None or not folder:
+            return shown(message, category, filename, lineno, file, line)
+        removed = remove_damaged_cache_entries(found.group(1), folder)
+        if found.group(1) in said:
+            return None  # one note per program, however many of its entries were damaged
+        said.add(found.group(1))
+        print(
+            f"note: the compilation cache {folder!r} held a damaged entry for "
+            f"{found.group(1)!r} (a write cut short by a full disk?); "
+            + ("removed it, compiling again" if removed else "compiling again"),
+            file=sys.stderr,
+        )
+        return None
+
+    showwarning.uavmeta_cache_watch = True  # type: ignore[attr-defined]
+    warnings.showwarning = showwarning
 
 
 def _add_xla_flags(setting: str, flags: str) -> None:

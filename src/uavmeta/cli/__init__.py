@@ -9,10 +9,11 @@ argument; nothing is written on failure. Output paths are checked before any wor
 
 from __future__ import annotations
 
-from uavmeta._host import compilation_cache, host_devices
+from uavmeta._host import compilation_cache, host_devices, watch_compilation_cache
 
 host_devices()  # one XLA host device per core; must run before XLA's first computation
-compilation_cache()  # later runs load what earlier ones compiled (docs/cli.md)
+if compilation_cache() is not None:  # later runs load what earlier ones compiled (docs/cli.md)
+    watch_compilation_cache()  # and a damaged entry is removed, not warned of ever after
 
 # Importing a command module registers its commands on `app`.
 from uavmeta.cli import (  # noqa: F401
