@@ -268,3 +268,18 @@ def test_a_lock_error_other_than_no_locks_is_raised(tmp_path, monkeypatch):
     monkeypatch.setattr(fcntl, "flock", bad_descriptor)
     with pytest.raises(OSError, match="Bad file descriptor"), exclusive_lock(tmp_path / "x"):
         pass
+
+
+def test_a_parquet_file_in_a_folder_whose_name_is_not_utf8_is_read(tmp_path):
+    # pyarrow encodes a path as UTF-8: `evaluate` of a run in "lat\xe9" (a name made on
+    # a Latin-1 system) failed with "surrogates not allowed" (trial 39)
+    import pandas as pd
+
+    from uavmeta._io import parquet_bytes, read_parquet
+
+    folder = tmp_path / os.fsdecode(b"lat\xe9")
+    folder.mkdir()
+    table = pd.DataFrame({"seed": [0, 1], "G": [0.5, 0.25]})
+    write_bytes_atomic(parquet_bytes(table), folder / "metrics.parquet")
+    pd.testing.assert_frame_equal(read_parquet(folder / "metrics.parquet"), table)
+    assert list(read_parquet(folder / "metrics.parquet", columns=["G"]).columns) == ["G"]

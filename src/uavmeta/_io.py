@@ -37,6 +37,7 @@ __all__ = [
     "npz_bytes",
     "parquet_bytes",
     "read_npz",
+    "read_parquet",
     "temp_prefix",
     "to_json",
     "umask_mode",
@@ -216,6 +217,17 @@ def npz_bytes(arrays: dict) -> bytes:
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     return buf.getvalue()
+
+
+def read_parquet(path: str | os.PathLike, columns: list[str] | None = None):
+    """The Parquet file at `path` as a pandas DataFrame (only `columns`, if given). The
+    file is opened here and pyarrow reads the open file: given the path, pyarrow encodes
+    it as UTF-8 and fails on a folder name that is not (``lat\\xe9``, made on another
+    system)."""
+    import pandas as pd
+
+    with open(path, "rb") as fh:
+        return pd.read_parquet(fh, columns=columns)
 
 
 def parquet_bytes(table) -> bytes:

@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from uavmeta._io import to_json
+from uavmeta._io import read_parquet, to_json
 from uavmeta.cli._app import (
     PRESET_METAVAR,
     PresetOpt,
@@ -144,12 +144,11 @@ def _launch(
 def _print_meta_table(out: Path, title: str, columns: dict[str, str]) -> None:
     """Ten rows of a run's metrics.parquet: block means of the given columns."""
     import numpy as np
-    import pandas as pd
     from rich.table import Table
 
     from uavmeta._terminal import table_console
 
-    table = pd.read_parquet(out / "metrics.parquet")
+    table = read_parquet(out / "metrics.parquet")
     n = len(table)
     edges = np.unique(np.linspace(0, n, min(10, n) + 1).astype(int))
     t = Table(title=title)

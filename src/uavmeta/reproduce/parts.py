@@ -23,7 +23,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from uavmeta._io import temp_prefix, umask_mode, write_json_atomic
+from uavmeta._io import read_parquet, temp_prefix, umask_mode, write_json_atomic
 from uavmeta.config import read_config_tree
 
 __all__ = ["FOLDER_FILE", "PartError", "Store", "check_folder"]
@@ -213,7 +213,6 @@ class Store:
         """An adaptation study (`uavmeta.meta.runs.adapt_run`; keyword arguments are its
         own) -> (run.json, metrics table with one row per task, seed and iteration, the
         oracle of every task as in its ``oracle.json``)."""
-        import pandas as pd
 
         from uavmeta.meta.adapt import adaptation_config
         from uavmeta.meta.runs import adapt_run
@@ -232,7 +231,7 @@ class Store:
         path = self._run_part(name, adaptation_config(cfg), expect, start)
         doc = json.loads((path / "run.json").read_text())
         oracle = json.loads((path / "oracle.json").read_text())
-        return doc, pd.read_parquet(path / "metrics.parquet"), oracle
+        return doc, read_parquet(path / "metrics.parquet"), oracle
 
     # ------------------------------------------------------------------ other parts
 

@@ -40,7 +40,13 @@ import pandas as pd
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator
 
-from uavmeta._io import json_bytes, parquet_bytes, write_bytes_atomic, write_json_atomic
+from uavmeta._io import (
+    json_bytes,
+    parquet_bytes,
+    read_parquet,
+    write_bytes_atomic,
+    write_json_atomic,
+)
 from uavmeta.config import SEED_LIMIT
 
 __all__ = [
@@ -460,7 +466,7 @@ def _stored_rows(out: Path, cell: Cell) -> list[dict] | None:
     if doc.get("identity") != json.loads(json.dumps(cell.identity(), default=str)):
         return None
     try:  # a cell is finished with both of its files: a lost table means running it again
-        pd.read_parquet(path.parent / "metrics.parquet", columns=[])
+        read_parquet(path.parent / "metrics.parquet", columns=[])
     except Exception:  # noqa: BLE001 - missing, truncated or not Parquet: pyarrow's many errors
         return None
     rows = doc.get("rows")
@@ -479,7 +485,7 @@ def _marked_diverged(rows: list[dict], metrics_file: Path) -> list[dict]:
     """`rows` of a cell written before `cell_rows` marked divergence, marked from the
     ``nonfinite`` column of its metrics table as `cell_rows` marks them now."""
     try:
-        table = pd.read_parquet(metrics_file, columns=["seed", "iteration", "nonfinite"])
+        table = read_parquet(metrics_file, columns=["seed", "iteration", "nonfinite"])
     except Exception:  # noqa: BLE001 - a table without the column: nothing to mark by
         return [{**row, "diverged_at": None} for row in rows]
     bad = table[table["nonfinite"] != 0]

@@ -36,6 +36,7 @@ from uavmeta._io import (
     npz_bytes,
     parquet_bytes,
     read_npz,
+    read_parquet,
     write_bytes_atomic,
     write_json_atomic,
 )
@@ -364,7 +365,7 @@ def _load_run(path: Path) -> Run:
     mfile = path / info.get("metrics", "metrics.parquet")
     if not mfile.is_file():  # pyarrow's error would say only the path
         raise RunError(f"{str(path)!r}: {str(mfile)!r} is missing")
-    table = pd.read_parquet(mfile)
+    table = read_parquet(mfile)
     trained = sorted(int(s) for s in pd.unique(table["seed"])) if "seed" in table else None
     if trained is not None and trained != sorted(seeds):  # params.npz does not say
         raise RunError(
