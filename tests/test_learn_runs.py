@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
 import shutil
 
 import jax
@@ -156,7 +157,7 @@ def test_saved_run_reloads_and_evaluates_to_the_same_numbers(tmp_path):
     assert not (tmp_path / "obj").exists()
 
 
-def test_cli_train_evaluate_and_bad_input(tmp_path):
+def test_cli_train_evaluate_and_bad_input(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
     from uavmeta.cli import app
@@ -187,6 +188,19 @@ def test_cli_train_evaluate_and_bad_input(tmp_path):
     assert res.exit_code == 0 and "(no interval) over 1 seed;" in res.output, res.output
     res = r.invoke(app, ["evaluate", str(one), "--episodes", "4"])
     assert res.exit_code == 0 and "(no interval) (1 seed x 4 episodes)" in res.output
+    # a run this user may not write (a colleague's): its G, no map, and a note saying so;
+    # it was refused for the map the user never asked for (trial 39)
+    (one / "trajectories.png").unlink()
+    with monkeypatch.context() as m:
+        real_access = os.access
+        m.setattr("os.access", lambda p, mode: mode != os.W_OK and real_access(p, mode))
+        res = r.invoke(app, ["evaluate", str(one), "--episodes", "4"])
+    assert res.exit_code == 0 and res.stdout.rstrip().endswith("(1 seed x 4 episodes)"), res.output
+    assert (
+        res.stderr
+        == f"note: {str(one)!r} is not writable: no map (--map PATH draws one elsewhere)\n"
+    )
+    assert not (one / "trajectories.png").exists()
     for bad, message in (
         ("network.actor_hidden=[8]", "--set network.actor_hidden=[8]: an evaluation may change"),
         ("algo.name=greedy", "--set algo.name=greedy: an evaluation may change only the"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shlex
 import signal
 import sys
@@ -11,6 +12,7 @@ from typing import Annotated
 import typer
 
 from uavmeta._io import to_json
+from uavmeta._terminal import say
 from uavmeta.cli._app import (
     PresetOpt,
     SetOpt,
@@ -386,7 +388,12 @@ def evaluate_cmd(
     check_fits(run.cfg, len(run.seeds), run.algo, None, "--episodes", eval_episodes=n)
     # the map of another world does not replace the run's own
     default_map = "trajectories-other-world.png" if world else "trajectories.png"
-    map_path = output_path(map_png or run_dir / default_map, "file", "--map", force=True)
+    if map_png is None and not os.access(run_dir, os.W_OK):
+        # a colleague's run, a shared folder: the numbers need no map beside them
+        say(f"note: {str(run_dir)!r} is not writable: no map (--map PATH draws one elsewhere)")
+        map_path = None
+    else:
+        map_path = output_path(map_png or run_dir / default_map, "file", "--map", force=True)
     try:
         doc = evaluate_run(run, n, eval_seed=eval_seed, map_path=map_path)
     except RunError as err:  # the run directory was replaced meanwhile
@@ -398,5 +405,6 @@ def evaluate_cmd(
         where = f" in the world with {' '.join(run.world_overrides)}" if world else ""
         print(
             f"{doc['algo']}{where}: G {doc['G_mean']:.4f} {ci_text(lo, hi, doc['seeds'])} "
-            f"({plural(doc['seeds'], 'seed')} x {plural(n, 'episode')}); map {map_path}"
+            f"({plural(doc['seeds'], 'seed')} x {plural(n, 'episode')})"
+            + (f"; map {map_path}" if map_path is not None else "")
         )
