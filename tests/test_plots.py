@@ -73,3 +73,19 @@ def test_short_curve_png_is_not_blank(tmp_path):
     # The curve's colour (matplotlib's C0, blue) covers a visible share of the pixels.
     blue = (img[..., 2] > 0.6) & (img[..., 0] < 0.4)
     assert blue.mean() > 0.002
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 24, 50])
+def test_route_offsets_stay_near_the_clusters_for_any_number_of_drones(n):
+    from uavmeta.runner.plots import ROUTE_FAN, ROUTE_GAP, route_offsets
+
+    span = 15_000.0  # the paper's area: radius 7.5 km
+    points = np.array([[-span / 2, 0.0], [span / 2, 100.0]])
+    off = route_offsets(points, n)
+    assert off.shape == (n,)
+    assert abs(off.sum()) < 1e-6  # centred on the route
+    # +-2% of 15 km: inside the 300 m service disc of the cluster a leg visits.
+    assert np.abs(off).max() <= ROUTE_FAN / 2 * span + 1e-9 <= 300.0 + 1e-9
+    if n > 1:
+        gaps = np.diff(off)
+        assert (gaps > 0).all() and gaps.max() <= ROUTE_GAP * span + 1e-9

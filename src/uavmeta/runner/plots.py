@@ -9,6 +9,8 @@ from uavmeta._plot import legend_beside, line_color, new_figure, png_bytes
 from uavmeta.stats import G_BOUNDS, curve_band95
 
 __all__ = [
+    "ROUTE_FAN",
+    "ROUTE_GAP",
     "curve_window",
     "draw_route",
     "route_offsets",
@@ -73,12 +75,23 @@ def learning_curve_figure(table, title: str = "", window: int = 50):
     return fig
 
 
+ROUTE_GAP = 0.012
+"""`route_offsets`: the largest distance between neighbouring drones' routes, as a share
+of the map's span."""
+ROUTE_FAN = 0.04
+"""`route_offsets`: the largest width of all N routes together, as a share of the map's
+span: +-2%, for the paper's 15 km wide area about the 300 m service radius, so that a
+shifted leg still ends in the service disc of the cluster it visits."""
+
+
 def route_offsets(points, n_drones: int) -> np.ndarray:
     """[N] metres by which `draw_route` shifts each drone's legs on a map of `points`
-    [P, 2] (metres), so that drones flying the same legs stay apart: centred on 0, all N
-    together 4% of the map's span wide, neighbours 1.2% of it apart at least."""
+    [P, 2] (metres), so that drones flying the same legs stay apart: centred on 0,
+    neighbours `ROUTE_GAP` of the map's span apart, closer where N of them would
+    otherwise fan wider than `ROUTE_FAN` of it (many drones: a band on the legs they
+    share, not routes kilometres off their clusters)."""
     span = float(np.ptp(np.asarray(points, dtype=float), axis=0).max())
-    spacing = max(0.012, 0.04 / max(n_drones - 1, 1)) * span
+    spacing = min(ROUTE_GAP, ROUTE_FAN / max(n_drones - 1, 1)) * span
     return spacing * (np.arange(n_drones) - (n_drones - 1) / 2)
 
 
