@@ -269,21 +269,21 @@ class UavmetaAEC(AECEnv):
         """The map as an RGB array [H, W, 3] uint8 (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
             return None
-        from uavmeta._plot import line_color, new_figure
+        from uavmeta._plot import DEPOT_COLOR, drone_style, new_figure
 
         clusters = np.asarray(self.layout.clusters)
         users = np.asarray(self.layout.user_xy)
         fig, ax = new_figure(figsize=(4, 4), dpi=80)
         ax.scatter(users[:, 0], users[:, 1], s=2, c="0.7")
         ax.scatter(clusters[:, 0], clusters[:, 1], s=30, marker="s", c="k")
-        ax.scatter([0], [0], s=60, marker="*", c="r")
+        ax.scatter([0], [0], s=60, marker="*", c=DEPOT_COLOR)
         for n, agent in enumerate(self.possible_agents):
             pts = [(0.0, 0.0)] + [
                 tuple(clusters[c]) if c < self.n_clusters else (0.0, 0.0)
                 for c in self._routes.get(agent, [])
             ]
             xs, ys = zip(*pts, strict=True)
-            ax.plot(xs, ys, lw=1.2, color=line_color(n))
+            ax.plot(xs, ys, lw=1.2, ms=3, **drone_style(n))
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])

@@ -19,7 +19,14 @@ import numpy as np
 import pandas as pd
 
 from uavmeta._io import npz_bytes, read_npz, to_json, write_bytes_atomic, write_json_atomic
-from uavmeta._plot import legend_beside, line_color, new_figure, pdf_bytes, png_bytes
+from uavmeta._plot import (
+    DEPOT_COLOR,
+    drone_style,
+    legend_beside,
+    new_figure,
+    pdf_bytes,
+    png_bytes,
+)
 from uavmeta.reproduce.names import FIGURE_LABELS
 from uavmeta.reproduce.recipes import (
     CONVERGENCE_ALGOS,
@@ -133,6 +140,13 @@ def _speedup(convs: dict, a: str, b: str) -> dict:
 
 def _drone(n: int) -> str:
     return f"DBS {n + 1}"
+
+
+def _drone_band(ax, x, curves, label: str, n: int, bounds=None, lw: float = 1.5) -> None:
+    """`_band` of drone `n` in its own style (`uavmeta._plot.drone_style`: colour, line
+    style, marker), the one it has on the maps."""
+    st = drone_style(n)
+    _band(ax, x, curves, label, st["color"], bounds, lw, st["linestyle"], st["marker"])
 
 
 # Each line of the convergence figure has its own (colour, line style) (`STYLES`): the
@@ -249,7 +263,7 @@ def service_over_time(ctx: Context) -> FigureResult:
     def draw():
         fig, ax = new_figure(figsize=(6.4, 3.8))
         for i in range(n):
-            _band(ax, grid, share[:, i], _drone(i), f"C{i}", bounds=(0, 1))
+            _drone_band(ax, grid, share[:, i], _drone(i), i, bounds=(0, 1))
         _band(ax, grid, share.sum(1), "team (G)", "k", bounds=(0, 1), lw=1.0, ls="--")
         # The seed mean smooths each drone's steps away: mark its mean arrival at its
         # first and second cluster (with the 95% interval over seeds), the asynchrony
@@ -267,7 +281,7 @@ def service_over_time(ctx: Context) -> FigureResult:
                     [y],
                     xerr=[[m - lo], [hi - m]],
                     fmt=marker,
-                    color=f"C{i}",
+                    color=drone_style(i)["color"],
                     ms=6,
                     mec="k",
                     mew=0.5,
@@ -333,16 +347,17 @@ def value_decomposition(ctx: Context) -> FigureResult:
                 x,
                 smooth(parts[i]),
                 rf"$V_{i + 1}(s_{{{i + 1},0}})$ ({_drone(i)})",
-                f"C{i}",
+                drone_style(i)["color"],
                 lw=2.6 if i == 0 else 1.3,
                 ls="-" if i == 0 else "--",
             )
         _band(a1, x, n * smooth(g), rf"${n}G$ (what $V(S_0)$ estimates)", "0.5", ls="--", lw=1.3)
         a1.set_ylabel(f"value (moving average {w})")
         a1.set_title("(a) value decomposition")
-        _band(a2, x, smooth(g), "team utility G", "k", bounds=(0, 1))
+        # Wide, like V(S_0): DBS 1's solid dark blue is near black in greyscale.
+        _band(a2, x, smooth(g), "team utility G", "k", bounds=(0, 1), lw=2.6)
         for i in range(n):
-            _band(a2, x, smooth(served[i]), f"{_drone(i)} served share", f"C{i}", (0, 1))
+            _drone_band(a2, x, smooth(served[i]), f"{_drone(i)} served share", i, (0, 1))
         a2.set_ylabel(f"share of users (moving average {w})")
         a2.set_title("(b) team utility and each DBS's service")
         for a in (a1, a2):
@@ -455,10 +470,8 @@ def value_within_iterations(ctx: Context) -> FigureResult:
             cut = slice(j * k, (j + 1) * k)
             first = j == 0
             _band(ax, x[cut], v[:, cut], r"$V(S_k) = V_1 + V_2$" if first else None, "k")
-            _band(ax, x[cut], v1[:, cut], r"$V_1(s_{1,k})$ (DBS 1)" if first else None, "C0")
-            _band(
-                ax, x[cut], v2[:, cut], r"$V_2(s_{2,k})$ (DBS 2)" if first else None, "C1", ls="--"
-            )
+            _drone_band(ax, x[cut], v1[:, cut], r"$V_1(s_{1,k})$ (DBS 1)" if first else None, 0)
+            _drone_band(ax, x[cut], v2[:, cut], r"$V_2(s_{2,k})$ (DBS 2)" if first else None, 1)
         for j in range(1, len(its)):
             ax.axvline(j * k - 0.5, color="0.6", lw=0.8, ls=":")
         ax.set_xticks(x)
@@ -721,7 +734,7 @@ def trajectories(ctx: Context) -> FigureResult:
         offsets = route_offsets(np.concatenate([clusters, users]), n_drones)
         for key, ax in where.items():
             ax.scatter(users[:, 0], users[:, 1], s=2, c="0.75", zorder=1)
-            ax.scatter(clusters[:, 0], clusters[:, 1], s=30, marker="s", c="k", zorder=2)
+            ax.scatter(clusters[:, 0], clusters[:, 1], s=30, marker="s", c="k", zorder=4.5)
             home = []
             for dn, route in enumerate(panels[key]):
                 if not route:
@@ -730,8 +743,8 @@ def trajectories(ctx: Context) -> FigureResult:
                 pts = np.array([(0.0, 0.0), *[tuple(clusters[i]) for i in route], (0.0, 0.0)])
                 # Drones flying the same legs would hide each other: each leg shifted
                 # across its direction, a different amount per drone; arrows: the order.
-                draw_route(ax, pts, line_color(dn), offsets[dn])
-            ax.scatter([0], [0], s=120, marker="*", c="r", edgecolors="k", lw=0.5, zorder=5)
+                draw_route(ax, pts, drone_style(dn), offsets[dn])
+            ax.scatter([0], [0], s=140, marker="*", c=DEPOT_COLOR, edgecolors="w", lw=0.6, zorder=5)
             g = doc["G"]["oracle" if key[0] == "oracle" else f"{key[0]}_{key[1]}"]
             stays = f"\n{', '.join(home)} stay{'s' if len(home) == 1 else ''} at O" if home else ""
             ax.set_title(f"{titles[key]}: G = {g:.3f}{stays}", fontsize=9)
@@ -740,15 +753,20 @@ def trajectories(ctx: Context) -> FigureResult:
             ax.set_ylabel("y (m)")
         axes[1, 2].axis("off")
         handles = [
-            Line2D([], [], color=line_color(dn), lw=1.5, label=_drone(dn)) for dn in range(n_drones)
+            Line2D([], [], lw=1.5, ms=4, label=_drone(dn), **drone_style(dn))
+            for dn in range(n_drones)
         ]
         handles += [
             Line2D([], [], ls="", marker="o", ms=3, color="0.75", label="users"),
             Line2D([], [], ls="", marker="s", ms=6, color="k", label="clusters"),
-            Line2D([], [], ls="", marker="*", ms=11, color="r", mec="k", mew=0.5, label="origin O"),
+            Line2D([], [], ls="", marker="*", ms=11, color=DEPOT_COLOR, label="origin O"),
         ]
         axes[1, 2].legend(
-            handles=handles, loc="center", fontsize=9, title="arrows: flight direction"
+            handles=handles,
+            loc="center",
+            fontsize=9,
+            title="arrows: flight direction",
+            handlelength=3.5,
         )
         fig.suptitle("Trajectories on an unseen task")
         return fig

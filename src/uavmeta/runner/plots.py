@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from uavmeta._io import write_bytes_atomic
-from uavmeta._plot import legend_beside, line_color, new_figure, png_bytes
+from uavmeta._plot import DEPOT_COLOR, drone_style, legend_beside, new_figure, png_bytes
 from uavmeta.stats import G_BOUNDS, curve_band95
 
 __all__ = [
@@ -95,11 +95,15 @@ def route_offsets(points, n_drones: int) -> np.ndarray:
     return spacing * (np.arange(n_drones) - (n_drones - 1) / 2)
 
 
-def draw_route(ax, pts, color, offset: float = 0.0, lw: float = 1.2) -> None:
-    """Draw a route (points [P, 2], metres) leg by leg, each leg shifted by `offset`
-    metres across its own direction (drones flying the same legs stay apart) with an
-    arrow at its middle (the direction of flight)."""
+def draw_route(ax, pts, style, offset: float = 0.0, lw: float = 1.2) -> None:
+    """Draw a route (points [P, 2], metres) leg by leg in `style` (line properties:
+    color, linestyle, marker; `uavmeta._plot.drone_style`), each leg shifted by `offset`
+    metres across its own direction (drones flying the same legs stay apart), with an
+    arrow at its middle (the direction of flight) and the marker, if any, a quarter of
+    the way along it (not at its ends, where every route meets at a cluster)."""
     pts = np.asarray(pts, dtype=float)
+    line = {"linestyle": "-", "marker": None, **style}
+    color = line["color"]
     for a, b in zip(pts[:-1], pts[1:], strict=True):
         d = b - a
         length = float(np.hypot(*d))
@@ -107,7 +111,8 @@ def draw_route(ax, pts, color, offset: float = 0.0, lw: float = 1.2) -> None:
             continue
         normal = np.array([-d[1], d[0]]) / length
         a2, b2 = a + offset * normal, b + offset * normal
-        ax.plot(*zip(a2, b2, strict=True), "-", lw=lw, color=color, zorder=3)
+        xy = np.stack([a2, a2 + 0.25 * d, b2])
+        ax.plot(*xy.T, lw=lw, ms=4, markevery=[1], zorder=3, **line)
         mid = (a2 + b2) / 2
         ax.annotate(
             "",
@@ -133,7 +138,10 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
     served_users = np.zeros(users.shape[0], bool)
     fig, ax = new_figure(figsize=(6, 6))
     ax.scatter(users[:, 0], users[:, 1], s=3, c="0.75", label="users")
-    ax.scatter(clusters[:, 0], clusters[:, 1], s=40, marker="s", c="k", label="clusters")
+    # Above the routes, which would hide where the clusters are.
+    ax.scatter(
+        clusters[:, 0], clusters[:, 1], s=40, marker="s", c="k", label="clusters", zorder=4.5
+    )
     for c, (x, y) in enumerate(clusters):
         ax.annotate(str(c), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
     offsets = route_offsets(np.concatenate([clusters, users]), n_drones)
@@ -147,12 +155,12 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
         pts.append((0.0, 0.0))
         pts = np.asarray(pts)
         label = f"DBS {n + 1}" + (" (stays at O)" if len(pts) == 2 else "")
-        draw_route(ax, pts, line_color(n), offsets[n])
-        ax.plot([], [], "-", lw=1.2, color=line_color(n), label=label)
+        draw_route(ax, pts, drone_style(n), offsets[n])
+        ax.plot([], [], lw=1.2, ms=4, label=label, **drone_style(n))
     if user_index is not None:
         idx = np.asarray(user_index)[ep["served_by"] >= 0]
         served_users[idx[idx >= 0]] = True
-        # Not green: tab10's third drone is green (C2).
+        # Black rings: a colour of their own would be taken for a drone's.
         ax.scatter(
             users[served_users, 0],
             users[served_users, 1],
@@ -163,10 +171,14 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
             label="served users",
             zorder=4,
         )
-    ax.scatter([0], [0], s=120, marker="*", c="r", edgecolors="k", lw=0.5, label="O", zorder=5)
+    # Black, a colour no drone has; white-edged so that it shows over the routes.
+    ax.scatter(
+        [0], [0], s=140, marker="*", c=DEPOT_COLOR, edgecolors="w", lw=0.6, label="O", zorder=5
+    )
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title or f"G = {float(ep['utility']):.3f}")
-    legend_beside(ax, fontsize=7)
+    # Long handles: a short one shows the drones' dash patterns as solid lines.
+    legend_beside(ax, fontsize=7, handlelength=3.5, ncols=2 if n_drones > 30 else 1)
     write_bytes_atomic(png_bytes(fig), path)
