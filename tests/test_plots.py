@@ -203,3 +203,56 @@ def test_the_reproduce_figures_draw_each_drone_in_its_map_style():
     assert one.get_linestyle() != two.get_linestyle()
     for n, line in enumerate((one, two)):
         assert same_color(line.get_color(), drone_style(n)["color"])
+
+
+# ---------------------------------------------------------------------------- titles
+
+
+@pytest.mark.parametrize(
+    ("algo", "title"),
+    [
+        ("/very/long/path/my_learner.py:ALGO", "my_learner.py:ALGO"),
+        ("examples/rloo.py:ALGO", "rloo.py:ALGO"),
+        ("rloo.py:ALGO", "rloo.py:ALGO"),
+        ("vdrl", "vdrl"),
+        ("my_package.learners:ALGO", "my_package.learners:ALGO"),
+    ],
+)
+def test_a_title_names_a_learner_file_without_its_folders(algo, title):
+    from uavmeta.runner.plots import algo_title
+
+    assert algo_title(algo) == title
+
+
+def test_a_long_learner_name_is_cut_in_its_middle():
+    from uavmeta.runner.plots import algo_title
+
+    algo = "/deep/cluster/path/" + "a_learner_with_a_very_long_name" * 3 + ".py:ALGO"
+    short = algo_title(algo)
+    assert len(short) == 40 and "..." in short and "/" not in short
+    assert short.startswith("a_learner") and short.endswith(".py:ALGO")
+
+
+def test_the_curve_of_a_run_is_titled_by_the_file_name_and_fits(tmp_path, monkeypatch):
+    from uavmeta.runner import plots, runs
+
+    drawn = []
+    monkeypatch.setattr(plots, "png_bytes", lambda fig: drawn.append(fig) or b"")
+    algo = "/very/long/path/with many folders/and spaces/" + "x" * 80 + "/my_learner.py:ALGO"
+    runs._final_files(tmp_path, algo, [0, 1], {"w": np.zeros(2)}, _table(10, 2))
+    (fig,) = drawn
+    title = fig.axes[0].title
+    assert title.get_text() == "my_learner.py:ALGO, 2 seeds"
+    assert "path" not in title.get_text()
+    # Drawn, the title is no wider than the figure.
+    renderer = fig.canvas.get_renderer()
+    box, page = title.get_window_extent(renderer), fig.bbox
+    assert page.x0 <= box.x0 and box.x1 <= page.x1
+
+
+def test_a_long_title_wraps_within_the_figure():
+    fig = learning_curve_figure(_table(10, 1), title=", ".join(["a_learner.py:ALGO"] * 6))
+    fig.canvas.draw()
+    title = fig.axes[0].title
+    box = title.get_window_extent(fig.canvas.get_renderer())
+    assert fig.bbox.x0 <= box.x0 and box.x1 <= fig.bbox.x1

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from uavmeta._io import write_bytes_atomic
@@ -11,6 +13,7 @@ from uavmeta.stats import G_BOUNDS, curve_band95
 __all__ = [
     "ROUTE_FAN",
     "ROUTE_GAP",
+    "algo_title",
     "curve_window",
     "draw_route",
     "route_offsets",
@@ -68,7 +71,9 @@ def learning_curve_figure(table, title: str = "", window: int = 50):
         ax.fill_between(x, lo, hi, alpha=0.3, color="C0", label="95% CI")
     ax.set_xlabel("iteration")
     ax.set_ylabel("team utility G (served share)")
-    ax.set_title(title)
+    # Wrapped at its spaces where it is wider than the figure (`algo_title` shortens
+    # a name without spaces).
+    ax.set_title(title, wrap=True)
     ax.grid(alpha=0.3)
     # Outside the axes: "lower right" covered the early, wide part of the band.
     legend_beside(ax)
@@ -121,6 +126,20 @@ def draw_route(ax, pts, style, offset: float = 0.0, lw: float = 1.2) -> None:
             zorder=4,
             arrowprops={"arrowstyle": "-|>", "color": color, "lw": lw},
         )
+
+
+def algo_title(algo: str, limit: int = 40) -> str:
+    """`algo` as a figure's title names it: a learner's ``FILE.py:NAME`` by the file's
+    name without its folders (``/a/b/my_learner.py:ALGO`` -> ``my_learner.py:ALGO``),
+    a name of more than `limit` characters cut in its middle to `limit` with ``...``, so
+    that the title fits above the plot; a library name as it is."""
+    where, sep, name = algo.rpartition(":")
+    if sep and where.endswith(".py"):
+        algo = f"{Path(where).name}:{name}"
+    if len(algo) <= limit:
+        return algo
+    keep = limit - 3
+    return f"{algo[: keep - keep // 2]}...{algo[len(algo) - keep // 2 :]}"
 
 
 def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -> None:
@@ -178,7 +197,7 @@ def plot_trajectories(episode, layout, path, title: str = "", user_index=None) -
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(title or f"G = {float(ep['utility']):.3f}")
+    ax.set_title(title or f"G = {float(ep['utility']):.3f}", wrap=True)
     # Long handles: a short one shows the drones' dash patterns as solid lines.
     legend_beside(ax, fontsize=7, handlelength=3.5, ncols=2 if n_drones > 30 else 1)
     write_bytes_atomic(png_bytes(fig), path)

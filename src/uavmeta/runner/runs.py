@@ -154,12 +154,13 @@ def run_summary(table: pd.DataFrame) -> dict:
 def _final_files(out: Path, algo: str, seeds, params, table) -> None:
     """Write metrics.parquet, params.npz and curve.png atomically."""
 
-    from uavmeta.runner.plots import plot_learning_curve
+    from uavmeta.runner.plots import algo_title, plot_learning_curve
 
     write_bytes_atomic(parquet_bytes(table), out / "metrics.parquet")
     write_bytes_atomic(npz_bytes(flat_params(params)), out / "params.npz")
     n = len(list(seeds))
-    plot_learning_curve(table, out / "curve.png", title=f"{algo}, {n} seed{'s' if n != 1 else ''}")
+    title = f"{algo_title(algo)}, {n} seed{'s' if n != 1 else ''}"
+    plot_learning_curve(table, out / "curve.png", title=title)
 
 
 def save_run(out, cfg, algo: str, seeds, params, metrics, info: dict, force: bool = False):
@@ -452,7 +453,7 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
     per_seed = np.asarray(batch.experience.utility).mean(axis=1)
     m, lo, hi = mean_ci95(per_seed, bounds=G_BOUNDS)
     if map_path is not None:
-        from uavmeta.runner.plots import plot_trajectories
+        from uavmeta.runner.plots import algo_title, plot_trajectories
 
         inside = Path(map_path).resolve().is_relative_to(Path(run.path).resolve())
         if inside and run.dir_identity is not None and dir_identity(run.path) != run.dir_identity:
@@ -463,12 +464,13 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
         layout, _, env0 = jax.tree.map(lambda x: x[0], worlds)
         first = jax.tree.map(lambda x: x[0, 0], batch.episodes)
         other = f" in the world with {' '.join(run.world_overrides)}" if run.world_overrides else ""
+        g = float(first.utility)
         plot_trajectories(
             first,
             layout,
             map_path,
             user_index=env0.user_index,
-            title=f"{run.algo}, seed {run.seeds[0]}{other}: G = {float(first.utility):.3f}",
+            title=f"{algo_title(run.algo)}, seed {run.seeds[0]}{other}: G = {g:.3f}",
         )
     return {
         "algo": run.algo,
