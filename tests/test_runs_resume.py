@@ -965,6 +965,21 @@ def test_force_through_a_symlink_replaces_the_run_where_it_is_and_clears_leftove
     assert sorted(p.name for p in disk.iterdir()) == [".run.x8q1.tmp", "run"]
 
 
+def test_leftovers_of_a_run_whose_name_looks_like_a_pattern_are_found(tmp_path):
+    # the search for .NAME.*.tmp took "exp[1]" as a pattern: it matched .exp1.*.tmp,
+    # another run's, and never its own leftovers (trial 39)
+    import os
+
+    from uavmeta.runner.jobs import remove_stale_siblings
+
+    own, other = tmp_path / ".exp[1].k3j2.tmp", tmp_path / ".exp1.k3j2.tmp"
+    for stale in (own, other):
+        stale.mkdir()
+        os.utime(stale, (1_700_000_000, 1_700_000_000))
+    assert remove_stale_siblings(tmp_path / "exp[1]") == []
+    assert not own.exists() and other.exists()
+
+
 def _in_use_elsewhere(out: Path) -> bool:
     """Whether another process finds run directory `out` in use (a fresh interpreter)."""
     code = f"from uavmeta.runner.jobs import in_use; print(in_use({str(out)!r}))"

@@ -60,8 +60,9 @@ def bench_meta(cfg, quick: bool = False) -> dict:
     """Print a table, then one JSON line: meta-iterations/s (second order, and first
     order) and the cost of a meta-iteration relative to VD-RL spending the same
     experiences."""
-    from rich.console import Console
     from rich.table import Table
+
+    from uavmeta._terminal import table_console
 
     n = 5 if quick else 40
     rows = {"second order": time_meta(cfg, n)}
@@ -79,7 +80,7 @@ def bench_meta(cfg, quick: bool = False) -> dict:
             f"{r['vdrl_it_per_s']:.1f}",
             f"{r['meta_vs_same_experiences_vdrl']:.2f}x",
         )
-    Console().print(table)
+    table_console().print(table)  # a piped log keeps its numbers whole
     so, fo_r = rows["second order"], rows["first order"]
     doc = {
         "bench": "meta",

@@ -25,6 +25,7 @@ import contextlib
 import dataclasses
 import errno
 import fcntl
+import glob
 import hashlib
 import json
 import os
@@ -384,7 +385,8 @@ def remove_stale_siblings(out) -> list[Path]:
     no process and older than `STALE_AFTER_S`. Returns those that a live process holds."""
     out = Path(out)
     held = []
-    for other in out.parent.glob(f"{temp_prefix(out.name)}*.tmp"):
+    # a name such as exp[1] is no pattern: escaped, it finds its own leftovers
+    for other in out.parent.glob(f"{glob.escape(temp_prefix(out.name))}*.tmp"):
         if not other.is_dir() or other.is_symlink():
             continue
         if in_use(other):
