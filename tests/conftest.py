@@ -21,7 +21,7 @@ os.environ.setdefault(
 # workers and the subprocesses compile many of the same small ones.
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
-from uavmeta._host import fast_compile  # noqa: E402  (imports no JAX)
+from uavmeta._host import cpu_count, fast_compile  # noqa: E402  (imports no JAX)
 
 # The suite's programs run for milliseconds and compile for seconds: compile them as
 # `uavmeta reproduce --quick` does (numbers equal to rounding; every process of the suite,
@@ -92,6 +92,15 @@ HEAVY_FIRST = (
     "test_cli_sim.py",
     "test_fast_paths.py",
 )
+
+
+def pytest_xdist_auto_num_workers(config):
+    """`-n auto`: one worker per CPU this process may use (`uavmeta._host.cpu_count`,
+    as the command line counts them), not per core of the machine; the environment's
+    PYTEST_XDIST_AUTO_NUM_WORKERS is left to xdist."""
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None
+    return cpu_count()
 
 
 def pytest_collection_modifyitems(config, items):

@@ -63,6 +63,29 @@ def test_host_devices_respects_an_existing_count(monkeypatch):
     assert os.environ["XLA_FLAGS"] == "--xla_cpu_foo=1 --xla_force_host_platform_device_count=7"
 
 
+def test_the_cpu_count_is_the_cpus_this_process_may_use(monkeypatch):
+    """A job given 4 cores of a 128-core node asked XLA for 128 host devices and
+    recorded ``cpus: 128`` (trial 39): the count is the process's affinity."""
+    from uavmeta import _host
+    from uavmeta.runner.jobs import environment_info
+
+    monkeypatch.delattr(os, "process_cpu_count", raising=False)  # Python 3.13+ has it
+    monkeypatch.setattr(os, "cpu_count", lambda: 128)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 5, 6, 7}, raising=False)
+    assert _host.cpu_count() == 4
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    host_devices()
+    assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=4"
+    assert environment_info()["platform"]["cpus"] == 4
+    monkeypatch.setattr(os, "process_cpu_count", lambda: 3, raising=False)
+    assert _host.cpu_count() == 3  # Python 3.13's own answer first
+    monkeypatch.delattr(os, "process_cpu_count")
+    monkeypatch.delattr(os, "sched_getaffinity")  # macOS, Windows
+    assert _host.cpu_count() == 128
+    monkeypatch.setattr(os, "cpu_count", lambda: None)  # undeterminable
+    assert _host.cpu_count() == 1
+
+
 def test_fast_compile_adds_its_flags_once_and_keeps_a_given_level(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_foo=1")
     fast_compile()

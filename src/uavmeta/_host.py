@@ -15,6 +15,7 @@ __all__ = [
     "COMPILATION_CACHE_MAX_BYTES",
     "FAST_COMPILE_XLA_FLAGS",
     "compilation_cache",
+    "cpu_count",
     "cpu_info",
     "remove_damaged_cache_entries",
     "watch_compilation_cache",
@@ -73,13 +74,33 @@ def cpu_info(cpuinfo: str = "/proc/cpuinfo") -> dict:
     }
 
 
+def cpu_count() -> int:
+    """CPUs this process may run on (>= 1): ``os.process_cpu_count()`` (Python 3.13+),
+    else the size of ``os.sched_getaffinity(0)`` where the system has it (Linux), else
+    ``os.cpu_count()``.
+
+    Not the machine's count: a job given 4 cores of a 128-core node (Slurm, taskset,
+    a container's cpuset) may run on 4, and one device or process per machine core
+    would share them. The host device count, ``reproduce --jobs`` and run records all
+    take it from here.
+    """
+    counter = getattr(os, "process_cpu_count", None)
+    if counter is not None:
+        return counter() or 1
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except (AttributeError, OSError):  # macOS and Windows have no affinity call
+        return os.cpu_count() or 1
+
+
 def host_devices(n: int | None = None) -> None:
-    """Ask XLA for `n` host devices (default: the CPU count), one per core.
+    """Ask XLA for `n` host devices (default: `cpu_count`, the CPUs this process may
+    use), one per core.
 
     Takes effect only before XLA's first computation (importing jax is fine); does
     nothing if XLA_FLAGS already sets a count.
     """
-    n = n or os.cpu_count() or 1
+    n = n or cpu_count()
     _add_xla_flags(
         "xla_force_host_platform_device_count", f"--xla_force_host_platform_device_count={n}"
     )

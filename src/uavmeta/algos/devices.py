@@ -7,7 +7,8 @@ to each other, so each device runs the same vmapped program on its share, with n
 communication, and every seed's numbers are those of the one-device run.
 
 On CPU the devices exist only if XLA was asked for them before its first use:
-`host_devices` (the `uavmeta` command line calls it at start-up) sets one per core.
+`host_devices` (the `uavmeta` command line calls it at start-up) sets one per CPU the
+process may use (`uavmeta._host.cpu_count`).
 """
 
 from __future__ import annotations

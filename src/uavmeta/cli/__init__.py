@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from uavmeta._host import compilation_cache, host_devices, watch_compilation_cache
 
-host_devices()  # one XLA host device per core; must run before XLA's first computation
+host_devices()  # one XLA host device per usable CPU; must run before XLA's first computation
 if compilation_cache() is not None:  # later runs load what earlier ones compiled (docs/cli.md)
     watch_compilation_cache()  # and a damaged entry is removed, not warned of ever after
 

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from uavmeta._host import fast_compile
+from uavmeta._host import cpu_count, fast_compile
 from uavmeta.cli._app import app, check_fits, fail, output_path, plural, recorded_command
 from uavmeta.reproduce.names import FIGURE_LABELS
 
@@ -92,7 +91,7 @@ def reproduce_cmd(
                 progress=not quiet,
                 report=figure == "all",
                 command=command,
-                jobs=jobs if jobs is not None else min(2, os.cpu_count() or 1),
+                jobs=jobs if jobs is not None else min(2, cpu_count()),
             )
     except (PartError, RunError) as err:
         fail(str(err))

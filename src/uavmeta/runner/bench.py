@@ -20,7 +20,7 @@ the seeds spread over the host devices (`uavmeta.algos.devices.over_devices`), a
 the previous design (`actor_policy_reference` on one device, `train_ratio`).
 
 Batches are split over every host device (`uavmeta.algos.devices.host_devices` sets
-one per core; the command line does so at start-up).
+one per CPU the process may use; the command line does so at start-up).
 """
 
 from __future__ import annotations

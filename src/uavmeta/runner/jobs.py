@@ -43,7 +43,7 @@ import jax
 import numpy as np
 import yaml
 
-from uavmeta._host import cpu_info
+from uavmeta._host import cpu_count, cpu_info
 from uavmeta._io import (
     fsync_folder,
     json_bytes,
@@ -163,7 +163,7 @@ def environment_info() -> dict:
             "python": platform.python_version(),
             "system": platform.platform(),
             "machine": platform.machine(),
-            "cpus": os.cpu_count(),
+            "cpus": cpu_count(),
             "cpu": cpu_info(),
             "jax_devices": [str(d) for d in jax.devices()],
         },
