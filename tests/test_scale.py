@@ -3,6 +3,8 @@ would not fit, the big world within the config's bounds, the scale figure."""
 
 from __future__ import annotations
 
+import re
+
 import jax
 import numpy as np
 import pytest
@@ -92,6 +94,205 @@ def test_available_memory_is_positive_and_below_physical():
     avail = available_memory()
     total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     assert 0 < avail <= total
+
+
+GIB = 2**30
+
+
+def _tree(root, files: dict) -> str:
+    """Write `files` (path under `root` -> text; a None text: a folder, unreadable as a
+    file) and return `root` as a string, a fake / for `uavmeta._host.memory_limits`."""
+    for path, text in files.items():
+        target = root / path.lstrip("/")
+        if text is None:
+            target.mkdir(parents=True, exist_ok=True)
+        else:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(text)
+    return str(root)
+
+
+@pytest.fixture
+def no_ulimit(monkeypatch):
+    """RLIMIT_AS unlimited whatever the test machine sets; returns a setter of it."""
+    import resource
+
+    real = resource.getrlimit
+
+    def set_limit(soft):
+        monkeypatch.setattr(
+            resource,
+            "getrlimit",
+            lambda which: (
+                (soft, resource.RLIM_INFINITY) if which == resource.RLIMIT_AS else real(which)
+            ),
+        )
+
+    set_limit(resource.RLIM_INFINITY)
+    return set_limit
+
+
+MEMINFO = f"MemTotal: {32 * 2**20} kB\nMemFree: 1000 kB\nMemAvailable: {20 * 2**20} kB\n"
+
+
+def test_a_slurm_job_s_cgroup_v2_limit_is_found_on_its_own_path(tmp_path, no_ulimit):
+    """Without a cgroup namespace the job's limit is not in /sys/fs/cgroup/memory.max
+    but on its own path, or an ancestor's (trial 39): the tightest bound wins."""
+    from uavmeta._host import memory_left, memory_limits
+
+    job = "/sys/fs/cgroup/system.slice/slurmstepd.scope/job_7"
+    root = _tree(
+        tmp_path,
+        {
+            "/proc/meminfo": MEMINFO,
+            "/proc/self/cgroup": "0::/system.slice/slurmstepd.scope/job_7/step_0/user/task_0\n",
+            "/sys/fs/cgroup/memory.max": "max",  # a namespace's root: no limit
+            "/sys/fs/cgroup/memory.current": "5",
+            f"{job}/memory.max": str(8 * GIB),
+            f"{job}/memory.current": str(2 * GIB),
+            f"{job}/step_0/memory.max": str(5 * GIB),  # a tighter step within the job
+            f"{job}/step_0/memory.current": str(1 * GIB),
+            f"{job}/step_0/user/memory.max": "max",
+            f"{job}/step_0/user/memory.current": str(GIB),
+            f"{job}/step_0/user/task_0/memory.max": str(GIB),
+            f"{job}/step_0/user/task_0/memory.current": None,  # unreadable: not a bound
+        },
+    )
+    left = memory_left(root)
+    assert left == 4 * GIB, [(int(m), m.limit) for m in memory_limits(root)]
+    assert left.limit == f"the cgroup {job}/step_0: memory.max less memory.current"
+    assert sorted(memory_limits(root)) == [4 * GIB, 6 * GIB, 20 * GIB]
+    (tmp_path / job.lstrip("/") / "step_0" / "memory.max").write_text("max")
+    assert memory_left(root) == 6 * GIB and memory_left(root).limit.endswith(
+        "job_7: memory.max less memory.current"
+    )
+    (tmp_path / job.lstrip("/") / "memory.max").write_text("a lot")  # malformed: skipped
+    assert memory_left(root) == 20 * GIB
+    assert memory_left(root).limit == "MemAvailable of /proc/meminfo"
+    # a container with a cgroup namespace: its own limit is the root file
+    (tmp_path / "sys/fs/cgroup/memory.max").write_text(str(3 * GIB))
+    assert memory_left(root) == 3 * GIB - 5
+    assert memory_left(root).limit == "the cgroup /sys/fs/cgroup: memory.max less memory.current"
+
+
+def test_a_cgroup_v1_limit_bounds_the_memory_left(tmp_path, no_ulimit):
+    """This project's machine is cgroup v1: memory.limit_in_bytes less
+    memory.usage_in_bytes, along the process's memory path; "no limit" is a huge
+    number, not a bound."""
+    from uavmeta._host import memory_left, memory_limits
+
+    unlimited = "9223372036854771712"
+    root = _tree(
+        tmp_path,
+        {
+            "/proc/meminfo": MEMINFO,
+            "/proc/self/cgroup": "9:pids:/\n4:memory:/process_api/16f6\n1:cpu:/\n0::/\n",
+            "/sys/fs/cgroup/memory/memory.limit_in_bytes": unlimited,
+            "/sys/fs/cgroup/memory/memory.usage_in_bytes": str(4 * GIB),
+            "/sys/fs/cgroup/memory/process_api/memory.limit_in_bytes": unlimited,
+            "/sys/fs/cgroup/memory/process_api/memory.usage_in_bytes": str(4 * GIB),
+            "/sys/fs/cgroup/memory/process_api/16f6/memory.limit_in_bytes": str(3 * GIB),
+            "/sys/fs/cgroup/memory/process_api/16f6/memory.usage_in_bytes": str(GIB),
+        },
+    )
+    left = memory_left(root)
+    assert left == 2 * GIB and left.limit == (
+        "the cgroup /sys/fs/cgroup/memory/process_api/16f6: "
+        "memory.limit_in_bytes less memory.usage_in_bytes"
+    )
+    assert sorted(memory_limits(root)) == [2 * GIB, 20 * GIB]
+    over = "/sys/fs/cgroup/memory/process_api/16f6/memory.usage_in_bytes"
+    (tmp_path / over.lstrip("/")).write_text(str(4 * GIB))  # over its limit: none left
+    assert memory_left(root) == 0 and memory_left(root).limit.startswith("the cgroup")
+
+
+def test_ulimit_v_bounds_the_memory_left_by_the_address_space_not_taken(
+    tmp_path, no_ulimit, monkeypatch
+):
+    """``ulimit -v`` (RLIMIT_AS) was ignored: under 2.9 GiB the check counted 21.3 GiB
+    (trial 39). The limit less the process's VmSize, less what XLA takes to start while
+    it has not; no bound where the process's size cannot be read."""
+    from uavmeta import _host
+
+    root = _tree(
+        tmp_path,
+        {"/proc/meminfo": MEMINFO, "/proc/self/status": f"Name: x\nVmSize:\t{2**20} kB\n"},
+    )
+    no_ulimit(4 * GIB)
+    left = _host.memory_left(root, xla_started=True)
+    assert left == 3 * GIB and left.address_space == (4 * GIB, GIB, 0)
+    assert left.limit == "ulimit -v: 4.00 GiB of address space, less the 1.00 GiB taken"
+    monkeypatch.setenv("XLA_FLAGS", "--xla_foo=1 --xla_force_host_platform_device_count=4")
+    xla = _host.XLA_START_ADDRESS_SPACE + 4 * _host.XLA_DEVICE_ADDRESS_SPACE
+    left = _host.memory_left(root, xla_started=False)
+    assert left == 3 * GIB - xla and left.address_space == (4 * GIB, GIB, xla)
+    assert left.limit.endswith(f"taken and {xla / GIB:.2f} GiB for XLA to start")
+    no_ulimit(GIB // 2)  # below what the process holds already: none left
+    assert _host.memory_left(root, xla_started=True) == 0
+    no_ulimit(64 * GIB)  # a generous limit: MemAvailable is the bound
+    assert _host.memory_left(root).limit == "MemAvailable of /proc/meminfo"
+    (tmp_path / "proc/self/status").write_text("Name: x\n")  # no VmSize: no bound
+    no_ulimit(GIB)
+    assert _host.memory_left(root) == 20 * GIB
+
+
+def test_where_no_source_is_readable_the_check_is_skipped(tmp_path, no_ulimit, monkeypatch):
+    """macOS has no /proc and no cgroups (and `os.sysconf` no free page count): no
+    bound, 0 with no limit named, and no run refused."""
+    from uavmeta import _host
+    from uavmeta.runner import scale
+
+    left = _host.memory_left(str(tmp_path))
+    assert left == 0 and left.limit is None and left.address_space is None
+    monkeypatch.setattr(scale, "available_memory", lambda: _host.memory_left(str(tmp_path)))
+    cfg = load_config("paper", TINY)
+    assert check_memory(cfg, 10**6, 65536) == estimate_memory(cfg, 10**6, 65536)
+
+
+def test_the_refusal_names_the_bound_and_ulimit_v_is_refused_before_xla_starts(tmp_path, no_ulimit):
+    """Small ``ulimit -v`` limits killed runs inside C++ (std::bad_alloc, exit 134; no
+    memory for thread-local data, exit 127, run.json left ``running``; trial 39): one
+    ``error:`` line names the limit and the least that would do, exit 2, nothing
+    written. A real limit, in a fresh process that has not started XLA."""
+    import resource
+    import subprocess
+    import sys
+
+    from uavmeta import _host
+
+    sets = [a for t in TINY for a in ("--set", t)]
+    status = _host._read("/", "/proc/self/status") or ""
+    if "VmSize:" not in status:
+        pytest.skip("no /proc/self/status here")
+    taken = int(status.split("VmSize:")[1].split()[0]) * 1024
+    no_ulimit(taken + 10 * 2**20)  # this process, XLA up, has 10 MiB more address space
+    res = CliRunner().invoke(app, ["train", "--seeds", 1, "--out", tmp_path / "run", *sets])
+    assert res.exit_code == 2 and res.stderr.count("\n") == 1, res.output
+    assert res.stderr.startswith("error: memory: ulimit -v limits this process to "), res.stderr
+    assert "(RLIMIT_AS), less than any run needs: " in res.stderr
+    assert " to compile and run, within 90% of what is left; raise it to at least " in res.stderr
+    assert "for XLA to start" not in res.stderr  # this process has started it
+    assert not (tmp_path / "run").exists()
+    no_ulimit(taken + 3 * GIB // 2)  # room for a tiny run, not for 10^5 seeds: the bound named
+    res = CliRunner().invoke(app, ["train", "--seeds", 100000, "--out", tmp_path / "run", *sets])
+    assert res.exit_code == 2 and res.stderr.count("\n") == 1, res.output
+    assert re.search(
+        r"of the \S+ GiB available \(ulimit -v: \S+ GiB of address space, "
+        r"less the \S+ GiB taken\); use fewer --seeds",
+        res.stderr,
+    ), res.stderr
+    no_ulimit(resource.RLIM_INFINITY)
+
+    proc = subprocess.run(  # ulimit -v 1048576 (1 GiB) in the shell, before Python starts
+        ["bash", "-c", 'ulimit -v 1048576 && exec "$0" "$@"', sys.executable, "-m", "uavmeta",
+         "train", "--seeds", "1", "--out", str(tmp_path / "run"), *sets],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith(
+        "error: memory: ulimit -v limits this process to 1.00 GiB of address space (RLIMIT_AS)"
+    ), proc.stderr
+    assert "GiB more for XLA to start" in proc.stderr and not (tmp_path / "run").exists()
 
 
 def test_a_run_that_would_not_fit_is_refused_before_it_starts(tmp_path):

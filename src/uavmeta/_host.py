@@ -1,6 +1,7 @@
 """XLA's host settings, made before XLA starts: the host device count, the fast-compile
-flags and the persistent compilation cache (no JAX import here, so that the command line
-can call it first and `uavmeta --help` stays free of JAX)."""
+flags and the persistent compilation cache; and what the host allows this process: its
+CPUs (`cpu_count`) and the memory it may still allocate (`memory_left`). No JAX import
+here, so that the command line can call it first and `uavmeta --help` stays free of JAX."""
 
 from __future__ import annotations
 
@@ -14,6 +15,9 @@ import warnings
 __all__ = [
     "COMPILATION_CACHE_MAX_BYTES",
     "FAST_COMPILE_XLA_FLAGS",
+    "XLA_DEVICE_ADDRESS_SPACE",
+    "XLA_START_ADDRESS_SPACE",
+    "MemoryLeft",
     "compilation_cache",
     "cpu_count",
     "cpu_info",
@@ -21,6 +25,8 @@ __all__ = [
     "watch_compilation_cache",
     "fast_compile",
     "host_devices",
+    "memory_left",
+    "memory_limits",
 ]
 
 COMPILATION_CACHE_MAX_BYTES = 2 * 1024**3
@@ -91,6 +97,197 @@ def cpu_count() -> int:
         return len(os.sched_getaffinity(0)) or 1
     except (AttributeError, OSError):  # macOS and Windows have no affinity call
         return os.cpu_count() or 1
+
+
+XLA_START_ADDRESS_SPACE = 584 * 2**20
+"""Bytes of address space (virtual memory) JAX's CPU backend takes when it starts, beyond
+what the process holds before, less `XLA_DEVICE_ADDRESS_SPACE` per host device; counted
+only against ``ulimit -v``. Fitted to the smallest limit under which a tiny ``uavmeta
+train`` runs on a 2-core machine with 2 devices: 1.875 GiB runs, 1.81 GiB fails (the
+process at 0.75 GiB when it checks, then XLA, then the run's 0.5 GiB allowance; 2026-12-22).
+Most of what XLA reserves at start (1.0 GiB there) is glibc's per-thread malloc arenas,
+which give way under a limit, so the fit is below the reservation."""
+
+XLA_DEVICE_ADDRESS_SPACE = 16 * 2**20
+"""Bytes of address space XLA's CPU backend takes at start per host device (its threads):
+measured 1.01, 1.10 and 1.48 GiB with 2, 8 and 32 devices (2026-12-22)."""
+
+
+class MemoryLeft(int):
+    """Bytes this process may still allocate (an int, >= 0), with what bounds it.
+
+    `limit` names that bound in words for a message (``MemAvailable of /proc/meminfo``,
+    a cgroup's files, ``ulimit -v ...``), None where nothing was readable (the int is
+    then 0: unknown). `address_space` is ``(limit, taken, xla)`` in bytes where
+    ``ulimit -v`` bounds it: RLIMIT_AS, the process's VmSize, and what XLA is still
+    expected to take to start (0 once it has); None otherwise.
+    """
+
+    limit: str | None
+    address_space: tuple[int, int, int] | None
+
+    def __new__(cls, n: int, limit: str | None = None, address_space=None):
+        self = super().__new__(cls, max(0, int(n)))
+        self.limit = limit
+        self.address_space = address_space
+        return self
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:.2f} GiB"
+
+
+def _read(root: str, path: str) -> str | None:
+    """The stripped text of `path` under `root`, None where it cannot be read."""
+    try:
+        with open(os.path.join(root, path.lstrip("/")), encoding="ascii") as f:
+            return f.read().strip()
+    except (OSError, UnicodeError):
+        return None
+
+
+def _cgroup_paths(root: str) -> tuple[str | None, str | None]:
+    """(cgroup v2 path, cgroup v1 memory controller's path) of this process, from
+    ``/proc/self/cgroup`` (``0::/a/b``; ``4:memory:/a/b``), None where absent."""
+    v2 = v1 = None
+    for line in (_read(root, "/proc/self/cgroup") or "").splitlines():
+        hier, _, rest = line.partition(":")
+        controllers, _, path = rest.partition(":")
+        if hier == "0" and not controllers:
+            v2 = path
+        elif "memory" in controllers.split(","):
+            v1 = path
+    return v2, v1
+
+
+def _levels(base: str, path: str | None) -> list[str]:
+    """`base`, then each folder of `path` under it down to the process's own cgroup:
+    without a cgroup namespace (a Slurm job) the job's limit is on one of these, with
+    one (a container) the process sees its own cgroup at `base`."""
+    out = [base]
+    for part in (path or "").strip("/").split("/"):
+        if part and part not in (".", ".."):
+            out.append(f"{out[-1]}/{part}")
+    return out
+
+
+def _cgroup_left(root: str, base: str, path: str | None, max_file: str, used_file: str):
+    """MemoryLeft of each level of `_levels` with a limit: `max_file` less `used_file`
+    (an ancestor's usage counts its descendants', so each level is a bound)."""
+    found = []
+    for level in _levels(base, path):
+        limit, used = _read(root, f"{level}/{max_file}"), _read(root, f"{level}/{used_file}")
+        if limit is None or used is None or limit == "max":
+            continue
+        try:
+            limit_b, used_b = int(limit), int(used)
+        except ValueError:
+            continue
+        if limit_b >= 2**62:  # cgroup v1 writes "no limit" as a page-rounded 2^63 - 1
+            continue
+        found.append(
+            MemoryLeft(limit_b - used_b, f"the cgroup {level}: {max_file} less {used_file}")
+        )
+    return found
+
+
+def _host_device_count() -> int:
+    """Host devices XLA will make: XLA_FLAGS' count, else 1 (XLA's default)."""
+    found = re.search(
+        r"--xla_force_host_platform_device_count=(\d+)", os.environ.get("XLA_FLAGS", "")
+    )
+    return int(found.group(1)) if found else 1
+
+
+def _xla_started() -> bool:
+    """Whether JAX has started a backend in this process (read without importing JAX;
+    False where the private registry is not where JAX 0.4-0.10 keeps it)."""
+    bridge = sys.modules.get("jax._src.xla_bridge")
+    return bool(getattr(bridge, "_backends", None))
+
+
+def _address_space_left(root: str, xla_started: bool | None) -> MemoryLeft | None:
+    """RLIMIT_AS (``ulimit -v``) less the process's VmSize (``/proc/self/status``) and,
+    before JAX has started a backend, what XLA takes to start; None where there is no
+    limit or the process's size cannot be read (macOS: its /proc is absent)."""
+    try:
+        import resource
+    except ImportError:  # Windows
+        return None
+    limit = resource.getrlimit(resource.RLIMIT_AS)[0]
+    if limit == resource.RLIM_INFINITY or limit < 0:
+        return None
+    taken = None
+    for line in (_read(root, "/proc/self/status") or "").splitlines():
+        if line.startswith("VmSize:"):
+            try:
+                taken = int(line.split()[1]) * 1024  # kB
+            except (IndexError, ValueError):
+                pass
+    if taken is None:
+        return None
+    if xla_started is None:
+        xla_started = _xla_started()
+    xla = 0
+    if not xla_started:
+        xla = XLA_START_ADDRESS_SPACE + XLA_DEVICE_ADDRESS_SPACE * _host_device_count()
+    to_start = f" and {_gib(xla)} for XLA to start" if xla else ""
+    return MemoryLeft(
+        limit - taken - xla,
+        f"ulimit -v: {_gib(limit)} of address space, less the {_gib(taken)} taken{to_start}",
+        (limit, taken, xla),
+    )
+
+
+def memory_limits(root: str = "/", xla_started: bool | None = None) -> list[MemoryLeft]:
+    """Every bound on what this process may still allocate that the host lets it read,
+    in bytes (`MemoryLeft`, each naming its source), under `root` (``/``; a fake tree in
+    tests):
+
+    - MemAvailable of ``/proc/meminfo`` (on the real root where that is unreadable, the
+      free pages of `os.sysconf`, where the system has them);
+    - cgroup v2: ``memory.max`` less ``memory.current`` of ``/sys/fs/cgroup`` and of each
+      folder down to the process's cgroup (``/proc/self/cgroup``), where not ``max``;
+    - cgroup v1: ``memory.limit_in_bytes`` less ``memory.usage_in_bytes`` likewise under
+      ``/sys/fs/cgroup/memory``, where not unlimited;
+    - ``ulimit -v`` (RLIMIT_AS, `resource.getrlimit`) less the process's VmSize and, until
+      JAX has started (`xla_started`, None: look), `XLA_START_ADDRESS_SPACE` and
+      `XLA_DEVICE_ADDRESS_SPACE` per host device. JAX reserves far more address space
+      than it uses, so this is a bound only where a limit is set.
+
+    Empty where none is readable (macOS has none of these files and no free page count).
+    """
+    found = []
+    for line in (_read(root, "/proc/meminfo") or "").splitlines():
+        if line.startswith("MemAvailable:"):
+            try:
+                found.append(
+                    MemoryLeft(int(line.split()[1]) * 1024, "MemAvailable of /proc/meminfo")
+                )
+            except (IndexError, ValueError):
+                pass
+            break
+    if not found and root == "/":
+        try:
+            pages = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+            found.append(MemoryLeft(pages, "the free pages (os.sysconf)"))
+        except (ValueError, OSError, AttributeError):
+            pass
+    v2, v1 = _cgroup_paths(root)
+    found += _cgroup_left(root, "/sys/fs/cgroup", v2, "memory.max", "memory.current")
+    found += _cgroup_left(
+        root, "/sys/fs/cgroup/memory", v1, "memory.limit_in_bytes", "memory.usage_in_bytes"
+    )
+    space = _address_space_left(root, xla_started)
+    if space is not None:
+        found.append(space)
+    return found
+
+
+def memory_left(root: str = "/", xla_started: bool | None = None) -> MemoryLeft:
+    """Bytes this process may still allocate: the tightest of `memory_limits` (its
+    `limit` names which), or 0 with no `limit` where none is readable."""
+    return min(memory_limits(root, xla_started), default=MemoryLeft(0))
 
 
 def host_devices(n: int | None = None) -> None:

@@ -8,7 +8,8 @@ networks with their optimiser state and gradient, the networks' activations over
 experience, and the learner's largest intermediate (the wall-time credit compares every
 decision with every flight: ``E (N K)^2`` entries). `check_memory` refuses, with that
 estimate in one line, a run that would not fit in the memory available now
-(`available_memory`: /proc/meminfo, and the cgroup's limit where one is set).
+(`available_memory`: /proc/meminfo, the cgroup's limit where one is set, and
+``ulimit -v``).
 
 `bench_scale` varies one size at a time from the given preset up to the big world
 (N = 50 drones, C = 100 clusters, U = 10,000 users, K = 20 steps), then all at once, and
@@ -21,10 +22,11 @@ from __future__ import annotations
 import json
 import math
 import time
-from pathlib import Path
 
 import jax
 import numpy as np
+
+from uavmeta._host import memory_left
 
 __all__ = [
     "BIG_WORLD",
@@ -141,33 +143,12 @@ def estimate_memory(
 
 
 def available_memory() -> int:
-    """Bytes of memory available now: MemAvailable of /proc/meminfo, lowered to the
-    cgroup's remaining allowance (``memory.max - memory.current``) when a limit is set;
-    where neither is readable, the free physical pages (`os.sysconf`)."""
-    import os
-
-    avail = None
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    avail = int(line.split()[1]) * 1024
-                    break
-    except (OSError, ValueError, IndexError):
-        pass
-    if avail is None:
-        try:
-            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-        except (ValueError, OSError, AttributeError):
-            avail = 0
-    try:
-        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
-        used = int(Path("/sys/fs/cgroup/memory.current").read_text().strip())
-        if limit != "max":
-            avail = min(avail, max(0, int(limit) - used))
-    except (OSError, ValueError):
-        pass
-    return int(avail)
+    """Bytes of memory this process may still allocate now: `uavmeta._host.memory_left`,
+    the tightest of MemAvailable (/proc/meminfo), the cgroup's remaining allowance
+    (v2 and v1, along the process's cgroup path) and ``ulimit -v`` less the address
+    space taken. An int that also names which bound it is (``.limit``); 0 where none is
+    readable (macOS), and then no run is refused."""
+    return memory_left()
 
 
 def _gib(n: float) -> str:
@@ -210,11 +191,29 @@ def check_memory(
     evaluating), or `MemoryRefusal` with a one-line message (estimate, available, what
     to lower: `seeds_name`, `episodes_name` and, where the metrics are most of it,
     `iterations_name`, each None where the command cannot lower it) when it, plus
-    `RUN_ALLOWANCE`, exceeds `MEMORY_HEADROOM` of `available_memory`."""
+    `RUN_ALLOWANCE`, exceeds `MEMORY_HEADROOM` of `available_memory` (the message then
+    names the bound, e.g. the cgroup or ``ulimit -v``). Where ``ulimit -v`` leaves too
+    little address space for any run, it refuses before building anything (so before
+    XLA starts), naming the limit and the least that would do."""
+    have = available_memory()
+    space = getattr(have, "address_space", None)
+    if space and RUN_ALLOWANCE > MEMORY_HEADROOM * have:
+        # no run fits: say so before `memory_parts` starts XLA, which under a small
+        # ulimit -v aborts in C++ (std::bad_alloc, or no memory for thread-local data)
+        limit, taken, xla = space
+        least = taken + xla + RUN_ALLOWANCE / MEMORY_HEADROOM
+        to_start = f", about {_gib(xla)} more for XLA to start" if xla else ""
+        raise MemoryRefusal(
+            f"memory: ulimit -v limits this process to {_gib(limit)} of address space "
+            f"(RLIMIT_AS), less than any run needs: {_gib(taken)} taken{to_start} and "
+            f"{_gib(RUN_ALLOWANCE)} to compile and run, within {MEMORY_HEADROOM:.0%} of "
+            f"what is left; raise it to at least {_gib(least)} "
+            f"(ulimit -v {math.ceil(least / 1024)})"
+        )
     parts = memory_parts(cfg, n_seeds, episodes, algo, evaluation)
     need = int(sum(parts.values()))
-    have = available_memory()
-    if have and need + RUN_ALLOWANCE > MEMORY_HEADROOM * have:
+    known = bool(have) or getattr(have, "limit", None) is not None  # a plain 0: unknown
+    if known and need + RUN_ALLOWANCE > MEMORY_HEADROOM * have:
         n_ep = episodes if episodes is not None else cfg.train.episodes_per_iteration
         name = algo or cfg.algo.name
         what = f"{name} on {n_seeds} seed(s) x {n_ep} episode(s) per iteration"
@@ -229,10 +228,11 @@ def check_memory(
                 f"{cfg.train.iterations} iterations, held until it ends"
             )
         lower = " or ".join(name for name in names if name)
+        bound = f" ({have.limit})" if getattr(have, "limit", None) else ""
         raise MemoryRefusal(
             f"memory: {what} of a world with {world_label(cfg)} needs about {_gib(need)} "
             f"(estimate{metrics}) and {_gib(RUN_ALLOWANCE)} more to compile and run, more "
-            f"than {MEMORY_HEADROOM:.0%} of the {_gib(have)} available; use fewer {lower}"
+            f"than {MEMORY_HEADROOM:.0%} of the {_gib(have)} available{bound}; use fewer {lower}"
         )
     return need
 
