@@ -94,6 +94,7 @@ HEAVY_FIRST = (
 )
 
 
+@pytest.hookimpl(optionalhook=True)  # a hook of pytest-xdist, absent under -p no:xdist
 def pytest_xdist_auto_num_workers(config):
     """`-n auto`: one worker per CPU this process may use (`uavmeta._host.cpu_count`,
     as the command line counts them), not per core of the machine; the environment's
