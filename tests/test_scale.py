@@ -160,11 +160,13 @@ def test_a_slurm_job_s_cgroup_v2_limit_is_found_on_its_own_path(tmp_path, no_uli
     )
     left = memory_left(root)
     assert left == 4 * GIB, [(int(m), m.limit) for m in memory_limits(root)]
-    assert left.limit == f"the cgroup {job}/step_0: memory.max less memory.current"
+    assert left.limit == (
+        f"the cgroup {job}/step_0: memory.max less memory.current less inactive_file"
+    )
     assert sorted(memory_limits(root)) == [4 * GIB, 6 * GIB, 20 * GIB]
     (tmp_path / job.lstrip("/") / "step_0" / "memory.max").write_text("max")
     assert memory_left(root) == 6 * GIB and memory_left(root).limit.endswith(
-        "job_7: memory.max less memory.current"
+        "job_7: memory.max less memory.current less inactive_file"
     )
     (tmp_path / job.lstrip("/") / "memory.max").write_text("a lot")  # malformed: skipped
     assert memory_left(root) == 20 * GIB
@@ -172,7 +174,15 @@ def test_a_slurm_job_s_cgroup_v2_limit_is_found_on_its_own_path(tmp_path, no_uli
     # a container with a cgroup namespace: its own limit is the root file
     (tmp_path / "sys/fs/cgroup/memory.max").write_text(str(3 * GIB))
     assert memory_left(root) == 3 * GIB - 5
-    assert memory_left(root).limit == "the cgroup /sys/fs/cgroup: memory.max less memory.current"
+    assert memory_left(root).limit == (
+        "the cgroup /sys/fs/cgroup: memory.max less memory.current less inactive_file"
+    )
+    # the page cache it counts is given back under pressure: a job that has read a few
+    # GB would otherwise be refused a run that fits
+    (tmp_path / "sys/fs/cgroup/memory.current").write_text(str(2 * GIB))
+    stat = "anon 1000\nfile 1600000000\ninactive_file 1500000000\nactive_file 100000000\n"
+    (tmp_path / "sys/fs/cgroup/memory.stat").write_text(stat)
+    assert memory_left(root) == GIB + 1_500_000_000
 
 
 def test_a_cgroup_v1_limit_bounds_the_memory_left(tmp_path, no_ulimit):
@@ -198,12 +208,16 @@ def test_a_cgroup_v1_limit_bounds_the_memory_left(tmp_path, no_ulimit):
     left = memory_left(root)
     assert left == 2 * GIB and left.limit == (
         "the cgroup /sys/fs/cgroup/memory/process_api/16f6: "
-        "memory.limit_in_bytes less memory.usage_in_bytes"
+        "memory.limit_in_bytes less memory.usage_in_bytes less total_inactive_file"
     )
     assert sorted(memory_limits(root)) == [2 * GIB, 20 * GIB]
     over = "/sys/fs/cgroup/memory/process_api/16f6/memory.usage_in_bytes"
     (tmp_path / over.lstrip("/")).write_text(str(4 * GIB))  # over its limit: none left
     assert memory_left(root) == 0 and memory_left(root).limit.startswith("the cgroup")
+    # its reclaimable page cache counts as free (this machine: 2.3 of 4.2 GB used)
+    stat = "cache 100\ninactive_file 7\ntotal_cache 3000000000\ntotal_inactive_file 2000000000\n"
+    (tmp_path / "sys/fs/cgroup/memory/process_api/16f6/memory.stat").write_text(stat)
+    assert memory_left(root) == 2_000_000_000 - GIB  # 3 GiB - 4 GiB + 2 GB
 
 
 def test_ulimit_v_bounds_the_memory_left_by_the_address_space_not_taken(

@@ -171,9 +171,28 @@ def _levels(base: str, path: str | None) -> list[str]:
     return out
 
 
-def _cgroup_left(root: str, base: str, path: str | None, max_file: str, used_file: str):
-    """MemoryLeft of each level of `_levels` with a limit: `max_file` less `used_file`
-    (an ancestor's usage counts its descendants', so each level is a bound)."""
+def _stat_value(text: str | None, key: str) -> int:
+    """The value of `key` in a cgroup ``memory.stat`` file's text (``key value`` lines),
+    0 where the file or the key is missing or malformed."""
+    for line in (text or "").splitlines():
+        name, _, value = line.partition(" ")
+        if name == key:
+            try:
+                return int(value)
+            except ValueError:
+                return 0
+    return 0
+
+
+def _cgroup_left(
+    root: str, base: str, path: str | None, max_file: str, used_file: str, reclaimable: str
+):
+    """MemoryLeft of each level of `_levels` with a limit: `max_file` less `used_file`,
+    less the page cache the kernel gives back under pressure (`reclaimable` of the
+    level's ``memory.stat``, its inactive file pages: what ``docker stats`` and the
+    kubelet leave out of a container's use). The usage files count that cache, so a job
+    that has read a few GB of data would otherwise be refused a run that fits. Each level
+    is a bound, since an ancestor's usage counts its descendants'."""
     found = []
     for level in _levels(base, path):
         limit, used = _read(root, f"{level}/{max_file}"), _read(root, f"{level}/{used_file}")
@@ -185,9 +204,9 @@ def _cgroup_left(root: str, base: str, path: str | None, max_file: str, used_fil
             continue
         if limit_b >= 2**62:  # cgroup v1 writes "no limit" as a page-rounded 2^63 - 1
             continue
-        found.append(
-            MemoryLeft(limit_b - used_b, f"the cgroup {level}: {max_file} less {used_file}")
-        )
+        cache = min(_stat_value(_read(root, f"{level}/memory.stat"), reclaimable), used_b)
+        source = f"the cgroup {level}: {max_file} less {used_file}"
+        found.append(MemoryLeft(limit_b - used_b + cache, f"{source} less {reclaimable}"))
     return found
 
 
@@ -274,9 +293,16 @@ def memory_limits(root: str = "/", xla_started: bool | None = None) -> list[Memo
         except (ValueError, OSError, AttributeError):
             pass
     v2, v1 = _cgroup_paths(root)
-    found += _cgroup_left(root, "/sys/fs/cgroup", v2, "memory.max", "memory.current")
     found += _cgroup_left(
-        root, "/sys/fs/cgroup/memory", v1, "memory.limit_in_bytes", "memory.usage_in_bytes"
+        root, "/sys/fs/cgroup", v2, "memory.max", "memory.current", "inactive_file"
+    )
+    found += _cgroup_left(
+        root,
+        "/sys/fs/cgroup/memory",
+        v1,
+        "memory.limit_in_bytes",
+        "memory.usage_in_bytes",
+        "total_inactive_file",  # v1's memory.stat gives the level and, total_, its subtree
     )
     space = _address_space_left(root, xla_started)
     if space is not None:
