@@ -52,3 +52,16 @@ def test_every_imported_name_exists(module):
         and importlib.util.find_spec(f"{module}.{name}") is None
     ]
     assert not missing, "\n".join(missing)
+
+
+def test_windows_is_told_to_use_wsl_at_import_not_failed_later():
+    # fcntl, SIGHUP and os.fchmod failed one after another on Windows (trial 39)
+    import subprocess
+    import sys
+
+    code = "import sys; sys.platform = 'win32'; import uavmeta"
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 1 and res.stderr.rstrip().endswith(
+        "ImportError: uavmeta runs on Linux and macOS (it needs POSIX file locks and signals); "
+        "on Windows, install and run it inside WSL"
+    ), res.stderr

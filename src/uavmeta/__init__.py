@@ -12,6 +12,14 @@ layer: `uavmeta.env` (the simulator's reset/step), `uavmeta.algos.train` (`make_
 
 from __future__ import annotations
 
+import sys
+
+if sys.platform == "win32":  # fcntl's locks, SIGHUP and the rest fail later, one by one
+    raise ImportError(
+        "uavmeta runs on Linux and macOS (it needs POSIX file locks and signals); on "
+        "Windows, install and run it inside WSL"
+    )
+
 TYPE_CHECKING = False  # not `from typing`: that import alone costs 25 ms of start-up
 if TYPE_CHECKING:
     from uavmeta.config import Config, ConfigError, load_config
