@@ -38,6 +38,7 @@ def test_default_folder_keeps_every_program_within_a_size_bound(bare_env):
 def test_a_relative_xdg_cache_home_is_ignored(bare_env, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", "relative/cache")
     monkeypatch.setenv("HOME", str(bare_env / "home"))
+    (bare_env / "home").mkdir()
     assert compilation_cache() == str(bare_env / "home" / ".cache" / "uavmeta" / "jax")
 
 
@@ -69,11 +70,22 @@ def test_a_given_size_and_compile_time_are_kept(bare_env, monkeypatch):
     assert os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] == "2"
 
 
-def test_a_folder_that_cannot_be_made_means_no_cache(bare_env, monkeypatch):
+def test_a_folder_that_cannot_be_made_means_no_cache_and_one_note(bare_env, monkeypatch, capsys):
+    # a read-only or missing home turned the cache off without a word: every command
+    # several times slower (trial 39)
     (bare_env / "file").write_text("not a folder")
     monkeypatch.setenv("XDG_CACHE_HOME", str(bare_env / "file"))
     assert compilation_cache() is None
     assert "JAX_COMPILATION_CACHE_DIR" not in os.environ
+    folder = str(bare_env / "file" / "uavmeta" / "jax")
+    assert capsys.readouterr().err == (
+        f"note: no compilation cache: {folder!r} cannot be made (Not a directory); "
+        "JAX_COMPILATION_CACHE_DIR=DIR names a folder (empty: no cache, and no note)\n"
+    )
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(bare_env / "gone"))
+    assert compilation_cache() is None and not (bare_env / "gone").exists()
+    assert "the home folder" in capsys.readouterr().err
 
 
 _PROGRAM = """

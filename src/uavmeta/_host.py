@@ -363,18 +363,31 @@ def compilation_cache() -> str | None:
         return chosen or None
     base = os.environ.get("XDG_CACHE_HOME", "")
     if not os.path.isabs(base):  # the XDG rule: a relative path is to be ignored
-        base = os.path.join(os.path.expanduser("~"), ".cache")
+        home = os.path.expanduser("~")
+        if not os.path.isdir(home):  # HOME=/nonexistent (a service account, a batch job)
+            return _no_cache(f"the home folder {home!r} does not exist")
+        base = os.path.join(home, ".cache")
     folder = os.path.join(base, "uavmeta", "jax")
     try:
         os.makedirs(folder, exist_ok=True)
-    except OSError:
-        return None
+    except OSError as err:
+        return _no_cache(f"{folder!r} cannot be made ({err.strerror or err})")
     if not os.access(folder, os.W_OK):
-        return None
+        return _no_cache(f"{folder!r} is not writable")
     os.environ["JAX_COMPILATION_CACHE_DIR"] = folder
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(COMPILATION_CACHE_MAX_BYTES))
     return folder
+
+
+def _no_cache(why: str) -> None:
+    """Say once why the default compilation cache is off (each command then compiles
+    every program, several times slower than loading it), and how to choose a folder."""
+    print(
+        f"note: no compilation cache: {why}; JAX_COMPILATION_CACHE_DIR=DIR names a "
+        "folder (empty: no cache, and no note)",
+        file=sys.stderr,
+    )
 
 
 def enable_compilation_cache() -> str | None:
