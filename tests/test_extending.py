@@ -118,9 +118,9 @@ def test_the_example_compares_with_vdrl_and_refuses_bad_flags(rloo, capsys):
     # E and the iterations come from the config unless their flags are given.
     seen = []
 
-    def spy(cfg, algo, seeds, iterations=None):
+    def spy(cfg, algo, seeds, iterations=None):  # no training: the arguments are the test
         seen.append((cfg.train.episodes_per_iteration, iterations))
-        return train_seeds(cfg, algo, seeds, iterations=iterations)
+        return None, {"G": np.full((len(seeds), iterations), 0.5, np.float32)}
 
     train_seeds = rloo.train_seeds
     rloo.train_seeds = spy
