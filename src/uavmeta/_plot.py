@@ -78,7 +78,7 @@ def drone_cycler():
     """The `cycler.Cycler` of the drones' line properties (color, linestyle, marker):
     each `DRONE_COLORS` with its `DRONE_LINESTYLES`, the six once per `DRONE_MARKERS`,
     so that the first 6 x 7 = 42 drones all differ in line style or marker."""
-    from cycler import cycler
+    from cycler import cycler  # plain: matplotlib's own refuses a marker of None
 
     pairs = cycler(color=DRONE_COLORS) + cycler(linestyle=DRONE_LINESTYLES)
     return cycler(marker=DRONE_MARKERS) * pairs
