@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from uavmeta._host import COMPILATION_CACHE_MAX_BYTES, compilation_cache
+from uavmeta._host import COMPILATION_CACHE_MAX_BYTES, compilation_cache, say_cache_off
 
 _CACHE_VARS = (
     "JAX_COMPILATION_CACHE_DIR",
@@ -77,6 +77,8 @@ def test_a_folder_that_cannot_be_made_means_no_cache_and_one_note(bare_env, monk
     monkeypatch.setenv("XDG_CACHE_HOME", str(bare_env / "file"))
     assert compilation_cache() is None
     assert "JAX_COMPILATION_CACHE_DIR" not in os.environ
+    assert capsys.readouterr().err == ""  # said by the commands that compute only (trial 40)
+    say_cache_off()
     folder = str(bare_env / "file" / "uavmeta" / "jax")
     assert capsys.readouterr().err == (
         f"note: no compilation cache: {folder!r} cannot be made (Not a directory); "
@@ -85,7 +87,18 @@ def test_a_folder_that_cannot_be_made_means_no_cache_and_one_note(bare_env, monk
     monkeypatch.delenv("XDG_CACHE_HOME")
     monkeypatch.setenv("HOME", str(bare_env / "gone"))
     assert compilation_cache() is None and not (bare_env / "gone").exists()
-    assert "the home folder" in capsys.readouterr().err
+    say_cache_off()
+    say_cache_off()  # once
+    assert capsys.readouterr().err.count("the home folder") == 1
+    env = {k: v for k, v in os.environ.items() if k not in _CACHE_VARS}
+    env["HOME"], env["PYTHONPATH"] = str(bare_env / "gone"), os.pathsep.join(sys.path)
+    env.pop("XDG_CACHE_HOME", None)
+    world = ["instance", "--seed", "0", "-o", str(bare_env / "w.json")]
+    for argv, noted in ((["--version"], False), (["config", "fields"], False), (world, True)):
+        res = subprocess.run([sys.executable, "-m", "uavmeta", *argv], env=env,
+                             capture_output=True, text=True, timeout=300)  # fmt: skip
+        assert res.returncode == 0, res.stderr
+        assert ("note: no compilation cache: the home folder" in res.stderr) == noted, res.stderr
 
 
 _PROGRAM = """
@@ -165,3 +178,32 @@ def test_removing_a_programs_entries_spares_the_other_programs(tmp_path):
     assert remove_damaged_cache_entries("jit_st[a]ge", str(tmp_path)) == [
         str(tmp_path / "jit_st[a]ge-x-cache")
     ]
+
+
+def test_the_watcher_passes_other_warnings_on_and_never_raises(tmp_path, monkeypatch, capsys):
+    # a warning JAX gives while it is still being imported (no jax.config yet) crashed
+    # every command through the watcher (trial 40)
+    import types
+    import warnings
+
+    from uavmeta import _host
+
+    seen = []
+    monkeypatch.setattr(warnings, "showwarning", lambda *a, **k: seen.append(str(a[0])))
+    _host.watch_compilation_cache()
+    monkeypatch.setitem(sys.modules, "jax", types.ModuleType("jax"))  # half imported
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path))
+    warnings.showwarning("TPU library not found", UserWarning, "cloud_tpu_init.py", 45)
+    assert seen == ["TPU library not found"]
+    (tmp_path / "jit_stage-ab-cache").write_bytes(b"cut sh")
+    message = (
+        "Error writing persistent compilation cache entry for 'jit_stage': "
+        "OSError: [Errno 27] File too large"
+    )
+    warnings.showwarning(message, UserWarning, "compiler.py", 800)
+    warnings.showwarning(message, UserWarning, "compiler.py", 800)  # once per program
+    assert seen == ["TPU library not found"] and list(tmp_path.iterdir()) == []
+    assert capsys.readouterr().err == (
+        f"note: the compilation cache {str(tmp_path)!r} could not take an entry for "
+        "'jit_stage' (OSError: [Errno 27] File too large); removed it, compiling again\n"
+    )

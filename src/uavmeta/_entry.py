@@ -162,6 +162,12 @@ _NO_JAX = ("--help", "-h", "--version")
 """Arguments of a command line that runs no computation (with ``config`` and ``docs``)."""
 
 
+def _computes(argv: list[str]) -> bool:
+    """Whether the command line `argv` runs a computation: not help, ``--version``,
+    ``config`` or ``docs``, which stay fast and quiet on a login node."""
+    return bool(argv) and argv[0] not in ("config", "docs") and not any(a in _NO_JAX for a in argv)
+
+
 def _check_jax_platforms(argv: list[str]) -> None:
     """Exit 2 with one line when ``JAX_PLATFORMS`` names a platform JAX cannot start
     here (``cuda`` on a machine without a GPU, a cluster's node of another kind): JAX
@@ -172,7 +178,7 @@ def _check_jax_platforms(argv: list[str]) -> None:
     platforms = os.environ.get("JAX_PLATFORMS", "")
     if platforms in ("", "cpu"):  # JAX's names are case-sensitive: "CPU" is checked
         return
-    if not argv or argv[0] in ("config", "docs") or any(a in _NO_JAX for a in argv):
+    if not _computes(argv):
         return
     import jax
 
@@ -231,10 +237,13 @@ def main() -> None:
             stream.reconfigure(errors="backslashreplace")
     sys.stdout = _GuardedStream(sys.stdout, 1)
     sys.stderr = _GuardedStream(sys.stderr, 2)
+    from uavmeta._host import say_cache_off
     from uavmeta.cli import app  # sets XLA's flags, which must come before JAX starts
     from uavmeta.cli._app import PATH_OPTIONS
 
     _check_jax_platforms(sys.argv[1:])
+    if _computes(sys.argv[1:]):
+        say_cache_off()  # why it compiles every program, where the cache is off
     sys.argv[1:] = _expand_home(sys.argv[1:], PATH_OPTIONS)
     try:
         app(prog_name="uavmeta")

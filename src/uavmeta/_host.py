@@ -22,6 +22,7 @@ __all__ = [
     "cpu_count",
     "cpu_info",
     "remove_damaged_cache_entries",
+    "say_cache_off",
     "watch_compilation_cache",
     "fast_compile",
     "host_devices",
@@ -380,14 +381,26 @@ def compilation_cache() -> str | None:
     return folder
 
 
+_cache_off: list[str] = []  # why the default cache is off, until `say_cache_off` says it
+
+
 def _no_cache(why: str) -> None:
-    """Say once why the default compilation cache is off (each command then compiles
-    every program, several times slower than loading it), and how to choose a folder."""
-    print(
-        f"note: no compilation cache: {why}; JAX_COMPILATION_CACHE_DIR=DIR names a "
-        "folder (empty: no cache, and no note)",
-        file=sys.stderr,
-    )
+    """Keep why the default compilation cache is off, for `say_cache_off`."""
+    _cache_off[:] = [why]
+
+
+def say_cache_off() -> None:
+    """Say once, on stderr, why the default compilation cache is off, where
+    `compilation_cache` found it so: each command then compiles every program, several
+    times slower than loading it. The command line calls it for the commands that
+    compute (not for help, ``--version``, ``config`` or ``docs``); a notebook's
+    `enable_compilation_cache` at once."""
+    if _cache_off:
+        print(
+            f"note: no compilation cache: {_cache_off.pop()}; JAX_COMPILATION_CACHE_DIR=DIR "
+            "names a folder (empty: no cache, and no note)",
+            file=sys.stderr,
+        )
 
 
 def enable_compilation_cache() -> str | None:
@@ -399,6 +412,7 @@ def enable_compilation_cache() -> str | None:
     made. A ``JAX_COMPILATION_CACHE_DIR`` set before JAX was imported is JAX's already,
     with JAX's own rules (docs/cli.md)."""
     folder = compilation_cache()
+    say_cache_off()
     if folder is not None:
         watch_compilation_cache()
     if folder is None or "jax" not in sys.modules:
@@ -421,7 +435,9 @@ def enable_compilation_cache() -> str | None:
     return folder
 
 
-_DAMAGED_CACHE_ENTRY = re.compile(r"Error reading persistent compilation cache entry for '([^']+)'")
+_CACHE_ENTRY_ERROR = re.compile(
+    r"Error (reading|writing) persistent compilation cache entry for '([^']+)': (.*)", re.S
+)
 
 
 def remove_damaged_cache_entries(name: str, folder: str) -> list[str]:
@@ -444,37 +460,48 @@ def remove_damaged_cache_entries(name: str, folder: str) -> list[str]:
 
 
 def watch_compilation_cache() -> None:
-    """Repair the persistent compilation cache when JAX finds a damaged entry: its
-    warning (``Error reading persistent compilation cache entry for 'jit_rollout': ...
-    truncated stream``, at every command from then on) becomes one ``note:`` naming the
-    folder, and the entry is deleted (`remove_damaged_cache_entries`), so the program's
-    next compile writes it anew. Other warnings are shown as before. Idempotent."""
+    """Repair the persistent compilation cache when JAX finds a damaged entry, or fails
+    to write one: its warning (``Error reading persistent compilation cache entry for
+    'jit_rollout': ... truncated stream``, at every command from then on; ``Error writing
+    ... File too large``, which leaves the entry cut short) becomes one ``note:`` per
+    program naming the folder, and the entries are deleted
+    (`remove_damaged_cache_entries`), so the program's next compile writes them anew.
+    Other warnings are shown as before, and this never raises. Idempotent."""
     shown = warnings.showwarning
     if getattr(shown, "uavmeta_cache_watch", False):
         return
     said: set[str] = set()
 
     def showwarning(message, category, filename, lineno, file=None, line=None):
-        found = _DAMAGED_CACHE_ENTRY.search(str(message))
-        folder = os.environ.get("JAX_COMPILATION_CACHE_DIR", "")
-        if "jax" in sys.modules:  # the folder JAX writes to, where it was set in Python
-            folder = sys.modules["jax"].config.jax_compilation_cache_dir or folder
-        if found is None or not folder:
+        found = _CACHE_ENTRY_ERROR.search(str(message))
+        folder = _cache_folder() if found is not None else ""
+        if not folder:  # any other warning, also one JAX gives during its own import
             return shown(message, category, filename, lineno, file, line)
-        removed = remove_damaged_cache_entries(found.group(1), folder)
-        if found.group(1) in said:
+        action, name, cause = found.groups()
+        removed = remove_damaged_cache_entries(name, folder)
+        if name in said:
             return None  # one note per program, however many of its entries were damaged
-        said.add(found.group(1))
+        said.add(name)
+        what = "held a damaged entry" if action == "reading" else "could not take an entry"
+        cause = " ".join(cause.split())[:120]
         print(
-            f"note: the compilation cache {folder!r} held a damaged entry for "
-            f"{found.group(1)!r} (a write cut short by a full disk?); "
-            + ("removed it, compiling again" if removed else "compiling again"),
+            f"note: the compilation cache {folder!r} {what} for {name!r} ({cause}); "
+            + ("removed it, " if removed else "")
+            + "compiling again",
             file=sys.stderr,
         )
         return None
 
     showwarning.uavmeta_cache_watch = True  # type: ignore[attr-defined]
     warnings.showwarning = showwarning
+
+
+def _cache_folder() -> str:
+    """The folder JAX writes its compilation cache to: JAX's setting where JAX is imported
+    (and done importing) and has one, else the environment's; "" for none."""
+    config = getattr(sys.modules.get("jax"), "config", None)
+    folder = getattr(config, "jax_compilation_cache_dir", None) if config is not None else None
+    return folder or os.environ.get("JAX_COMPILATION_CACHE_DIR", "")
 
 
 def _add_xla_flags(setting: str, flags: str) -> None:
