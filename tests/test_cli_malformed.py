@@ -467,4 +467,6 @@ def test_a_yaml_key_with_a_newline_is_named_on_one_line(tmp_path):
     preset.write_text('extends: paper\nworld:\n  "n_dr\\nones": 3\n')
     with pytest.raises(ConfigError) as err:
         load_config(str(preset))
-    assert str(err.value) == "world.'n_dr\\nones': unknown field (did you mean world.n_drones?)"
+    assert str(err.value) == (  # the file named as for any key (trial 40)
+        f"preset {str(preset)!r}: world.'n_dr\\nones': unknown field (did you mean world.n_drones?)"
+    )

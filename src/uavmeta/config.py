@@ -140,7 +140,7 @@ class _Section(BaseModel):
         try:
             new = type(self).model_validate(data)
         except ValidationError as err:
-            first = _dotted(err.errors()[0]["loc"]) or None
+            first = ".".join(str(x) for x in err.errors()[0]["loc"]) or None
             raise ConfigError(_format_validation_error(err), field=first) from None
         return super(_Section, new).model_copy(deep=True) if deep else new
 
@@ -987,7 +987,8 @@ def config_from_dict(tree: dict[str, Any]) -> Config:
     try:
         return Config.model_validate(_yaml_floats(tree))
     except ValidationError as err:
-        first = _dotted(err.errors()[0]["loc"]) or None
+        # the raw key: load_config finds the preset file that holds it
+        first = ".".join(str(x) for x in err.errors()[0]["loc"]) or None
         raise ConfigError(_format_validation_error(err), field=first) from None
     except RecursionError:  # a YAML alias that contains itself
         raise ConfigError("config: nested too deeply (a YAML alias refers to itself?)") from None
