@@ -203,8 +203,10 @@ def test_a_terminal_that_hung_up_ends_the_command_as_sighup_does():
 
 def _with_file_limit(argv: list[str], kib: int, **kw) -> subprocess.CompletedProcess:
     """`argv` under ``ulimit -f kib``: a write past it fails with EFBIG, as one to a full
-    disk fails with ENOSPC (Python ignores SIGXFSZ, so the write returns the error)."""
-    env = {**os.environ, "PYTHONPATH": str(SRC)}
+    disk fails with ENOSPC (Python ignores SIGXFSZ, so the write returns the error).
+    Without the compilation cache: the limit would cut the suite's shared entries short
+    (trial 40)."""
+    env = {**os.environ, "PYTHONPATH": str(SRC), "JAX_COMPILATION_CACHE_DIR": ""}
     return subprocess.run(
         ["bash", "-c", f'ulimit -f {kib}; exec "$0" "$@"', *argv], env=env, text=True, **kw
     )
@@ -257,6 +259,15 @@ def test_a_file_that_cannot_be_written_is_one_line_naming_it(tmp_path):
     errors = [line for line in res.stderr.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and errors[0].startswith("error: train failed (OSError"), errors
     assert json.loads((out / "run.json").read_text())["status"] == "failed"
+
+
+def test_an_out_name_too_long_is_refused_as_bad_input(runner, tmp_path):
+    # a traceback of ENAMETOOLONG, exit 1 (trial 39); not Path.exists(), which answers
+    # False for such a name from Python 3.12 on (trial 40)
+    out = tmp_path / ("a" * 300)
+    res = runner.invoke(app, ["train", "--algo", "greedy", "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    assert res.stderr == f"error: --out: {str(out)!r}: File name too long\n"
 
 
 def test_text_the_terminal_cannot_encode_is_escaped_not_a_traceback():

@@ -241,15 +241,16 @@ def test_a_file_system_without_locks_runs_unlocked_and_says_so_once(tmp_path, mo
 
     monkeypatch.setattr(fcntl, "flock", no_locks)
     monkeypatch.setattr(_io, "_warned_no_locks", set())
-    out = tmp_path / "run"
-    out.mkdir()
+    out = tmp_path / "runs" / ".run.x8q1.tmp"  # a run being made names the runs' folder
+    out.mkdir(parents=True)
     with run_dir_lock(out):
         assert not in_use(out)
     with _io.exclusive_lock(tmp_path / "cache.lock"):
         pass
     err = capsys.readouterr().err
+    runs = str(tmp_path / "runs")
     assert err == (
-        f"note: the file system of {str(out)!r} has no file locks (Function not implemented): "
+        f"note: the file system of {runs!r} has no file locks (Function not implemented): "
         "two uavmeta processes using it at once are not kept apart\n"
         f"note: the file system of {str(tmp_path)!r} has no file locks (Function not "
         "implemented): two uavmeta processes using it at once are not kept apart\n"
@@ -283,3 +284,21 @@ def test_a_parquet_file_in_a_folder_whose_name_is_not_utf8_is_read(tmp_path):
     write_bytes_atomic(parquet_bytes(table), folder / "metrics.parquet")
     pd.testing.assert_frame_equal(read_parquet(folder / "metrics.parquet"), table)
     assert list(read_parquet(folder / "metrics.parquet", columns=["G"]).columns) == ["G"]
+
+
+def test_an_error_without_errno_keeps_its_message_through_an_atomic_write(tmp_path):
+    # a writer's own OSError("...") came out as "[Errno None] None: PATH" (trial 40)
+    from uavmeta._io import write_atomic
+
+    def refuse(fh):
+        raise OSError("cannot write mode RGBA as JPEG")
+
+    with pytest.raises(OSError, match="^cannot write mode RGBA as JPEG$"):
+        write_atomic(tmp_path / "x.jpg", refuse)
+
+    def full(fh):
+        raise OSError(27, "File too large")
+
+    with pytest.raises(OSError, match="File too large: '.*x.bin'"):  # errno: the path named
+        write_atomic(tmp_path / "x.bin", full)
+    assert list(tmp_path.iterdir()) == []

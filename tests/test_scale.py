@@ -275,6 +275,7 @@ def test_the_refusal_names_the_bound_and_ulimit_v_is_refused_before_xla_starts(t
     from uavmeta import _host
 
     sets = [a for t in TINY for a in ("--set", t)]
+    jax.devices()  # XLA up in this process, whichever tests ran before (trial 40)
     status = _host._read("/", "/proc/self/status") or ""
     if "VmSize:" not in status:
         pytest.skip("no /proc/self/status here")

@@ -75,18 +75,19 @@ NO_LOCKS_ERRNOS = frozenset(
 _warned_no_locks: set[str] = set()
 
 
-def lock_file(fd: int, path: str | os.PathLike, wait: bool) -> bool:
-    """Take an exclusive ``flock`` on the open file `fd` (the file `path`): wait for it
-    with `wait`, else raise `BlockingIOError` when another process holds it. True once
-    locked; False where the file system has no locks (`NO_LOCKS_ERRNOS`), after one
-    ``note:`` on stderr per folder: the work goes on unlocked, since refusing every run on
-    such a cluster disk would help nobody, but two processes are then not kept apart."""
+def lock_file(fd: int, folder: str | os.PathLike, wait: bool) -> bool:
+    """Take an exclusive ``flock`` on the open file `fd`, a file on the file system of
+    `folder` (the folder a note names): wait for it with `wait`, else raise
+    `BlockingIOError` when another process holds it. True once locked; False where the
+    file system has no locks (`NO_LOCKS_ERRNOS`), after one ``note:`` on stderr per
+    folder: the work goes on unlocked, since refusing every run on such a cluster disk
+    would help nobody, but two processes are then not kept apart."""
     try:
         fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as err:
         if err.errno not in NO_LOCKS_ERRNOS:
             raise
-        folder = str(Path(path).parent)
+        folder = str(folder)
         if folder not in _warned_no_locks:
             _warned_no_locks.add(folder)
             print(
@@ -107,7 +108,7 @@ def exclusive_lock(path: str | os.PathLike):
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fd = os.open(path, os.O_RDWR | os.O_CREAT, umask_mode("file"))
     try:
-        lock_file(fd, path, wait=True)
+        lock_file(fd, Path(path).parent, wait=True)
         yield
     finally:
         os.close(fd)
@@ -188,7 +189,7 @@ def write_atomic(path: str | os.PathLike, write, durable: bool = False) -> None:
         os.replace(tmp, p)
     except OSError as err:
         Path(tmp).unlink(missing_ok=True)
-        if err.filename is None:  # a write to the open file names none: name `path`
+        if err.filename is None and err.errno is not None:  # a write names no file: `path`
             raise OSError(err.errno, err.strerror, str(p)) from err
         raise
     except BaseException:

@@ -6,6 +6,7 @@ Nothing here imports jax: ``uavmeta --version`` and ``--help`` answer at once.
 from __future__ import annotations
 
 import contextlib
+import errno
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -164,9 +165,13 @@ def check_run_out(out: Path, force: bool, resume: bool) -> None:
     if resume and force:
         fail("--resume and --force: choose one (continue the run, or replace it)")
     try:
-        out.exists()
-    except OSError as err:  # a path the system cannot even look up (a name too long)
-        fail(f"--out: {str(out)!r}: {err.strerror or err}")
+        out.stat()
+    except FileNotFoundError:
+        pass
+    except OSError as err:  # a path the system cannot look up (a name too long); not
+        # exists(), which from Python 3.12 on answers False for it
+        if err.errno != errno.ENOTDIR:
+            fail(f"--out: {str(out)!r}: {err.strerror or err}")
     if out.exists() and not out.is_dir():
         fail(f"--out: {str(out)!r} is a file, not a run directory")
     if resume and not out.is_dir():

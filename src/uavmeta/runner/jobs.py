@@ -231,7 +231,7 @@ def in_use(out) -> bool:
         if _lock_key(fd) in _HELD_LOCKS:
             return False
         try:
-            locked = lock_file(fd, Path(out) / LOCK_FILE, wait=False)
+            locked = lock_file(fd, _lock_note_folder(Path(out)), wait=False)
         except BlockingIOError:
             return True
         if locked:
@@ -239,6 +239,12 @@ def in_use(out) -> bool:
         return False
     finally:
         os.close(fd)
+
+
+def _lock_note_folder(out: Path) -> Path:
+    """The folder a no-locks note names for run directory `out`: the folder that holds
+    it, so that a run being made under a temporary name (``.NAME.*.tmp``) is not named."""
+    return out.absolute().parent
 
 
 def _take_lock(out: Path) -> tuple[int, int]:
@@ -255,7 +261,7 @@ def _take_lock_anew(out: Path) -> tuple[tuple[int, int], bool]:
         os.close(fd)
         return key, False
     try:
-        lock_file(fd, out / LOCK_FILE, wait=False)  # unlocked where the disk has no locks
+        lock_file(fd, _lock_note_folder(out), wait=False)  # unlocked where the disk has none
     except BlockingIOError:
         os.close(fd)
         raise RunError(
