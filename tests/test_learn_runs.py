@@ -201,6 +201,19 @@ def test_cli_train_evaluate_and_bad_input(tmp_path, monkeypatch):
         == f"note: {str(one)!r} is not writable: no map (--map PATH draws one elsewhere)\n"
     )
     assert not (one / "trajectories.png").exists()
+    # a map that cannot be written (a full disk) keeps the result, then says why: the
+    # JSON was lost with the error (trial 40)
+    where = one / "m.png"
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device", str(where))
+
+    with monkeypatch.context() as m:
+        m.setattr("uavmeta.runner.plots.plot_trajectories", full_disk)
+        argv = ["evaluate", str(one), "--episodes", "4", "--json", "--map", str(where)]
+        res = r.invoke(app, argv)
+    assert res.exit_code == 1 and json.loads(res.stdout)["seeds"] == 1, res.output
+    assert res.stderr == f"error: --map {str(where)!r}: No space left on device; no map written\n"
     for bad, message in (
         ("network.actor_hidden=[8]", "--set network.actor_hidden=[8]: an evaluation may change"),
         ("algo.name=greedy", "--set algo.name=greedy: an evaluation may change only the"),

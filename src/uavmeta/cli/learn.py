@@ -361,7 +361,7 @@ def evaluate_cmd(
 ) -> None:
     """G of the trained policies over fresh episodes (mean, 95% CI over seeds) and a map."""
     from uavmeta.config import ConfigError
-    from uavmeta.runner.runs import evaluate_run, in_other_world, load_run
+    from uavmeta.runner.runs import MapNotWritten, evaluate_run, in_other_world, load_run
 
     if not (run_dir / "run.json").is_file():
         fail(f"RUN_DIR: {str(run_dir)!r} is not a run directory (no run.json)")
@@ -398,13 +398,22 @@ def evaluate_cmd(
         doc = evaluate_run(run, n, eval_seed=eval_seed, map_path=map_path)
     except RunError as err:  # the run directory was replaced meanwhile
         fail(f"RUN_DIR: {err}")
+    except MapNotWritten as err:  # a full disk: the result first, then why no map
+        _print_evaluation(err.result, run, n, None, as_json)
+        say(f"error: --map {str(map_path)!r}: {err.strerror}; no map written")
+        raise typer.Exit(code=1) from None
+    _print_evaluation(doc, run, n, map_path, as_json)
+
+
+def _print_evaluation(doc: dict, run, episodes: int, map_path, as_json: bool) -> None:
+    """`evaluate`'s result on stdout: one JSON object, or one line naming the map."""
     if as_json:
         print(to_json(doc))
-    else:
-        lo, hi = doc["G_ci95"]
-        where = f" in the world with {' '.join(run.world_overrides)}" if world else ""
-        print(
-            f"{doc['algo']}{where}: G {doc['G_mean']:.4f} {ci_text(lo, hi, doc['seeds'])} "
-            f"({plural(doc['seeds'], 'seed')} x {plural(n, 'episode')})"
-            + (f"; map {map_path}" if map_path is not None else "")
-        )
+        return
+    lo, hi = doc["G_ci95"]
+    where = f" in the world with {' '.join(run.world_overrides)}" if run.world_overrides else ""
+    print(
+        f"{doc['algo']}{where}: G {doc['G_mean']:.4f} {ci_text(lo, hi, doc['seeds'])} "
+        f"({plural(doc['seeds'], 'seed')} x {plural(episodes, 'episode')})"
+        + (f"; map {map_path}" if map_path is not None else "")
+    )

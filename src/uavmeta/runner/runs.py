@@ -64,6 +64,7 @@ from uavmeta.runner.jobs import (
 from uavmeta.stats import G_BOUNDS
 
 __all__ = [
+    "MapNotWritten",
     "NonFiniteError",
     "Run",
     "RunError",
@@ -77,6 +78,16 @@ __all__ = [
     "save_run",
     "train_run",
 ]
+
+
+class MapNotWritten(OSError):
+    """`evaluate_run` computed its result but could not write the map (a full disk, a
+    folder it may not write): `result` holds the result, `errno`, `strerror` and
+    `filename` the cause."""
+
+    def __init__(self, err: OSError, result: dict):
+        super().__init__(err.errno, err.strerror or str(err), err.filename)
+        self.result = result
 
 
 @dataclasses.dataclass(frozen=True)
@@ -441,8 +452,9 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
     {seed: G}, "world_overrides": [...]}`` where the mean and interval are over seeds of
     each seed's mean G (listed by seed, so that two runs evaluated on the same seeds
     compare paired) and ``world_overrides`` lists the changes of `in_other_world` (empty:
-    the world the run was trained in). With
-    `map_path`, draws the first episode of the first seed on its map (PNG).
+    the world the run was trained in). With `map_path`, draws the first episode of the
+    first seed on its map (PNG); where that file cannot be written, raises
+    `MapNotWritten`, which carries the result.
     """
     from uavmeta.algos.train import evaluate_worlds
     from uavmeta.runner.metrics import mean_ci95
@@ -452,6 +464,15 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
     )
     per_seed = np.asarray(batch.experience.utility).mean(axis=1)
     m, lo, hi = mean_ci95(per_seed, bounds=G_BOUNDS)
+    result = {
+        "algo": run.algo,
+        "G_mean": m,
+        "G_ci95": [lo, hi],
+        "episodes": int(episodes),
+        "seeds": len(run.seeds),
+        "G_by_seed": {str(seed): float(g) for seed, g in zip(run.seeds, per_seed, strict=True)},
+        "world_overrides": list(run.world_overrides),
+    }
     if map_path is not None:
         from uavmeta.runner.plots import algo_title, plot_trajectories
 
@@ -465,19 +486,14 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
         first = jax.tree.map(lambda x: x[0, 0], batch.episodes)
         other = f" in the world with {' '.join(run.world_overrides)}" if run.world_overrides else ""
         g = float(first.utility)
-        plot_trajectories(
-            first,
-            layout,
-            map_path,
-            user_index=env0.user_index,
-            title=f"{algo_title(run.algo)}, seed {run.seeds[0]}{other}: G = {g:.3f}",
-        )
-    return {
-        "algo": run.algo,
-        "G_mean": m,
-        "G_ci95": [lo, hi],
-        "episodes": int(episodes),
-        "seeds": len(run.seeds),
-        "G_by_seed": {str(seed): float(g) for seed, g in zip(run.seeds, per_seed, strict=True)},
-        "world_overrides": list(run.world_overrides),
-    }
+        try:  # a map that cannot be written must not lose the result: it comes with the error
+            plot_trajectories(
+                first,
+                layout,
+                map_path,
+                user_index=env0.user_index,
+                title=f"{algo_title(run.algo)}, seed {run.seeds[0]}{other}: G = {g:.3f}",
+            )
+        except OSError as err:
+            raise MapNotWritten(err, result) from err
+    return result
