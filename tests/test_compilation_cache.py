@@ -59,6 +59,9 @@ def test_a_file_given_as_the_folder_turns_the_cache_off_with_one_note(
     monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(bare_env / "file"))
     assert compilation_cache() is None
     assert os.environ["JAX_COMPILATION_CACHE_DIR"] == ""  # JAX's own warning never comes
+    assert capsys.readouterr().err == ""  # said by the commands that compute (trial 41)
+    say_cache_off()
+    say_cache_off()
     assert capsys.readouterr().err.count("is not a folder; compiling without the cache") == 1
 
 
@@ -205,5 +208,18 @@ def test_the_watcher_passes_other_warnings_on_and_never_raises(tmp_path, monkeyp
     assert seen == ["TPU library not found"] and list(tmp_path.iterdir()) == []
     assert capsys.readouterr().err == (
         f"note: the compilation cache {str(tmp_path)!r} could not take an entry for "
-        "'jit_stage' (OSError: [Errno 27] File too large); removed it, compiling again\n"
+        "'jit_stage' (OSError: [Errno 27] File too large); removed it; the next command "
+        "compiles it again\n"
     )
+    # a cause that leaves the entry whole (a lock that timed out, another entry's missing
+    # access-time file) deleted good entries (trial 41): JAX's warning, the entry kept
+    (tmp_path / "jit_iota-ab-cache").write_bytes(b"whole")
+    timeout = "Timeout: The file lock '.lockfile' could not be acquired"
+    no_atime = "FileNotFoundError: [Errno 2] No such file or directory: 'jit_x-atime'"
+    for cause in (timeout, no_atime):
+        for action in ("reading", "writing"):
+            text = f"Error {action} persistent compilation cache entry for 'jit_iota': {cause}"
+            warnings.showwarning(text, UserWarning, "compiler.py", 800)
+            assert seen[-1] == text
+    assert (tmp_path / "jit_iota-ab-cache").read_bytes() == b"whole"
+    assert capsys.readouterr().err == ""

@@ -212,6 +212,9 @@ def test_cli_train_evaluate_and_bad_input(tmp_path, monkeypatch):
         m.setattr("uavmeta.runner.plots.plot_trajectories", full_disk)
         argv = ["evaluate", str(one), "--episodes", "4", "--json", "--map", str(where)]
         res = r.invoke(app, argv)
+        default = r.invoke(app, argv[:5])  # the map by default: no --map named (trial 41)
+    named = f"error: map {str(one / 'trajectories.png')!r}: "
+    assert default.exit_code == 1 and default.stderr.startswith(named), default.stderr
     assert res.exit_code == 1 and json.loads(res.stdout)["seeds"] == 1, res.output
     assert res.stderr == f"error: --map {str(where)!r}: No space left on device; no map written\n"
     for bad, message in (
@@ -497,3 +500,18 @@ def test_an_existing_out_is_answered_with_only_the_flags_that_would_be_accepted(
     (mine / "notes.txt").write_text("keep me")
     text = said(mine)
     assert "not a run directory" in text and "pass --resume" not in text, text
+
+
+def test_a_map_that_was_not_written_pickles_with_its_result():
+    # a pool's or Ray's worker sends its errors back pickled: the first MapNotWritten
+    # raised a TypeError there instead (trial 41)
+    import pickle
+
+    from uavmeta.runner.runs import MapNotWritten
+
+    err = MapNotWritten.of(OSError(28, "No space left on device", "/r/m.png"), {"G_mean": 0.5})
+    back = pickle.loads(pickle.dumps(err))
+    assert isinstance(back, OSError) and back.result == {"G_mean": 0.5}
+    assert (back.errno, back.strerror, back.filename) == (28, "No space left on device", "/r/m.png")
+    plain = pickle.loads(pickle.dumps(MapNotWritten.of(OSError("cannot draw"), {})))
+    assert str(plain) == "cannot draw" and plain.errno is None

@@ -336,6 +336,9 @@ def fast_compile() -> None:
     _add_xla_flags("xla_backend_optimization_level", FAST_COMPILE_XLA_FLAGS)
 
 
+_cache_off: list[str] = []  # why the cache is off, until `say_cache_off` says it
+
+
 def compilation_cache() -> str | None:
     """Turn on JAX's persistent compilation cache in a per-user folder, unless the
     environment already decides (docs/cli.md, Compilation cache).
@@ -354,11 +357,10 @@ def compilation_cache() -> str | None:
         chosen = os.environ["JAX_COMPILATION_CACHE_DIR"]
         if chosen and os.path.exists(chosen) and not os.path.isdir(chosen):
             # JAX would warn at every compile; say it once, in our words, and go without
-            print(
+            _cache_off[:] = [
                 f"note: JAX_COMPILATION_CACHE_DIR={chosen!r} is not a folder; "
-                "compiling without the cache",
-                file=sys.stderr,
-            )
+                "compiling without the cache"
+            ]
             os.environ["JAX_COMPILATION_CACHE_DIR"] = ""
             return None
         return chosen or None
@@ -381,26 +383,23 @@ def compilation_cache() -> str | None:
     return folder
 
 
-_cache_off: list[str] = []  # why the default cache is off, until `say_cache_off` says it
-
-
 def _no_cache(why: str) -> None:
     """Keep why the default compilation cache is off, for `say_cache_off`."""
-    _cache_off[:] = [why]
+    _cache_off[:] = [
+        f"note: no compilation cache: {why}; JAX_COMPILATION_CACHE_DIR=DIR names a folder "
+        "(empty: no cache, and no note)"
+    ]
 
 
 def say_cache_off() -> None:
-    """Say once, on stderr, why the default compilation cache is off, where
-    `compilation_cache` found it so: each command then compiles every program, several
+    """Say once, on stderr, why the compilation cache is off, where `compilation_cache`
+    found it so (no default folder could be made, or ``JAX_COMPILATION_CACHE_DIR`` names
+    a file): each command then compiles every program, several
     times slower than loading it. The command line calls it for the commands that
     compute (not for help, ``--version``, ``config`` or ``docs``); a notebook's
     `enable_compilation_cache` at once."""
     if _cache_off:
-        print(
-            f"note: no compilation cache: {_cache_off.pop()}; JAX_COMPILATION_CACHE_DIR=DIR "
-            "names a folder (empty: no cache, and no note)",
-            file=sys.stderr,
-        )
+        print(_cache_off.pop(), file=sys.stderr)
 
 
 def enable_compilation_cache() -> str | None:
@@ -438,6 +437,15 @@ def enable_compilation_cache() -> str | None:
 _CACHE_ENTRY_ERROR = re.compile(
     r"Error (reading|writing) persistent compilation cache entry for '([^']+)': (.*)", re.S
 )
+_CUT_SHORT = {
+    # reading: the entry's bytes end too soon (zlib, zstandard)
+    "reading": re.compile(r"truncated|incomplete|decompress|zstd|unexpected end", re.I),
+    # writing: the file could not grow, so what is there is cut short
+    "writing": re.compile(r"\[Errno (27|28|122)\]|File too large|No space left|quota", re.I),
+}
+"""The causes, in JAX's cache warnings, that leave an entry cut short; any other (a lock
+that timed out, an access-time file missing) says nothing about the entry, which is
+kept, and the warning is shown as JAX gives it."""
 
 
 def remove_damaged_cache_entries(name: str, folder: str) -> list[str]:
@@ -474,6 +482,8 @@ def watch_compilation_cache() -> None:
 
     def showwarning(message, category, filename, lineno, file=None, line=None):
         found = _CACHE_ENTRY_ERROR.search(str(message))
+        if found is not None and not _CUT_SHORT[found.group(1)].search(found.group(3)):
+            found = None  # the entry is not cut short: JAX's own warning, as it is
         folder = _cache_folder() if found is not None else ""
         if not folder:  # any other warning, also one JAX gives during its own import
             return shown(message, category, filename, lineno, file, line)
@@ -482,18 +492,26 @@ def watch_compilation_cache() -> None:
         if name in said:
             return None  # one note per program, however many of its entries were damaged
         said.add(name)
-        what = "held a damaged entry" if action == "reading" else "could not take an entry"
+        if action == "reading":
+            what, then = "held a damaged entry", "compiling again"
+        else:
+            what, then = "could not take an entry", "the next command compiles it again"
         cause = " ".join(cause.split())[:120]
         print(
             f"note: the compilation cache {folder!r} {what} for {name!r} ({cause}); "
-            + ("removed it, " if removed else "")
-            + "compiling again",
+            + ("removed it; " if removed else "")
+            + then,
             file=sys.stderr,
         )
         return None
 
     showwarning.uavmeta_cache_watch = True  # type: ignore[attr-defined]
     warnings.showwarning = showwarning
+    # JAX names the program, not the entry: a second entry of a program gives the same
+    # text from the same line, which the default filter would drop before it is seen
+    warnings.filterwarnings(
+        "always", message="Error (reading|writing) persistent compilation cache entry"
+    )
 
 
 def _cache_folder() -> str:

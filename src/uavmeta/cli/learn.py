@@ -400,7 +400,8 @@ def evaluate_cmd(
         fail(f"RUN_DIR: {err}")
     except MapNotWritten as err:  # a full disk: the result first, then why no map
         _print_evaluation(err.result, run, n, None, as_json)
-        say(f"error: --map {str(map_path)!r}: {err.strerror}; no map written")
+        where = f"--map {str(map_path)!r}" if map_png is not None else f"map {str(map_path)!r}"
+        say(f"error: {where}: {err.strerror or err}; no map written")
         raise typer.Exit(code=1) from None
     _print_evaluation(doc, run, n, map_path, as_json)
 

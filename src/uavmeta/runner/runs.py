@@ -82,12 +82,19 @@ __all__ = [
 
 class MapNotWritten(OSError):
     """`evaluate_run` computed its result but could not write the map (a full disk, a
-    folder it may not write): `result` holds the result, `errno`, `strerror` and
-    `filename` the cause."""
+    folder it may not write): `result` holds the result; `errno`, `strerror` and
+    `filename` the cause, as the `OSError` it was. Pickles (a pool's or Ray's worker)."""
 
-    def __init__(self, err: OSError, result: dict):
-        super().__init__(err.errno, err.strerror or str(err), err.filename)
+    def __init__(self, *args, result: dict | None = None):
+        super().__init__(*args)
         self.result = result
+
+    @classmethod
+    def of(cls, err: OSError, result: dict) -> MapNotWritten:
+        """The error `err` (its errno, message and file names) with `result`."""
+        if err.errno is None:
+            return cls(*err.args, result=result)
+        return cls(err.errno, err.strerror, err.filename, None, err.filename2, result=result)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -495,5 +502,5 @@ def evaluate_run(run: Run, episodes: int, eval_seed: int = 0, map_path=None) -> 
                 title=f"{algo_title(run.algo)}, seed {run.seeds[0]}{other}: G = {g:.3f}",
             )
         except OSError as err:
-            raise MapNotWritten(err, result) from err
+            raise MapNotWritten.of(err, result) from err
     return result
