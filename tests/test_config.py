@@ -644,6 +644,12 @@ def test_a_refused_value_names_the_preset_file_that_set_it(tmp_path):
     # a value an override set is the override's: no file named
     with pytest.raises(ConfigError, match=r"^world.n_drones=80: Input should be less"):
         load_config(str(tmp_path / "big.yaml"), ["world.n_drones=80"])
+    # a mapping where the preset it extends has a number was blamed on that preset
+    # ("preset 'paper': world.n_drones={'a': 1}", trial 41)
+    (tmp_path / "map.yaml").write_text("extends: paper\nworld:\n  n_drones: {a: 1}\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(str(tmp_path / "map.yaml"))
+    assert str(err.value).startswith(f"preset {str(tmp_path / 'map.yaml')!r}: world.n_drones=")
 
 
 def test_an_unknown_or_self_nested_section_is_named_with_the_preset_that_has_it(tmp_path):

@@ -1189,9 +1189,13 @@ def load_config(
         if err.field is None or err.field in set_here:
             raise
         # An unknown section or a section nested in itself is named by its prefix
-        # (`foo`, `world.world`); the file is the one that set a value under it.
-        inside = (v for k, v in sources.items() if k.startswith(f"{err.field}."))
-        source = sources.get(err.field) or next(inside, None)
+        # (`foo`, `world.world`); the file is the one that set a value under it. The
+        # sources run from the preset given to the ones it extends, so the first that
+        # set the field or a key under it wrote the value refused: a mapping where the
+        # parent has a number was blamed on the parent (trial 41).
+        under = f"{err.field}."
+        named = (v for k, v in sources.items() if k == err.field or k.startswith(under))
+        source = next(named, None)
         if source is None:
             raise
         raise ConfigError(f"preset {source!r}: {err}", field=err.field) from None
