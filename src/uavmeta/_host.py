@@ -5,6 +5,7 @@ here, so that the command line can call it first and `uavmeta --help` stays free
 
 from __future__ import annotations
 
+import errno
 import functools
 import glob
 import os
@@ -21,6 +22,7 @@ __all__ = [
     "compilation_cache",
     "cpu_count",
     "cpu_info",
+    "gib_text",
     "remove_damaged_cache_entries",
     "say_cache_off",
     "watch_compilation_cache",
@@ -134,7 +136,8 @@ class MemoryLeft(int):
         return self
 
 
-def _gib(n: float) -> str:
+def gib_text(n: float) -> str:
+    """`n` bytes as ``1.51 GiB``, as the memory check's messages write them."""
     return f"{n / 2**30:.2f} GiB"
 
 
@@ -251,10 +254,11 @@ def _address_space_left(root: str, xla_started: bool | None) -> MemoryLeft | Non
     xla = 0
     if not xla_started:
         xla = XLA_START_ADDRESS_SPACE + XLA_DEVICE_ADDRESS_SPACE * _host_device_count()
-    to_start = f" and {_gib(xla)} for XLA to start" if xla else ""
+    to_start = f" and {gib_text(xla)} for XLA to start" if xla else ""
     return MemoryLeft(
         limit - taken - xla,
-        f"ulimit -v: {_gib(limit)} of address space, less the {_gib(taken)} taken{to_start}",
+        f"ulimit -v: {gib_text(limit)} of address space, "
+        f"less the {gib_text(taken)} taken{to_start}",
         (limit, taken, xla),
     )
 
@@ -441,7 +445,14 @@ _CUT_SHORT = {
     # reading: the entry's bytes end too soon (zlib, zstandard)
     "reading": re.compile(r"truncated|incomplete|decompress|zstd|unexpected end", re.I),
     # writing: the file could not grow, so what is there is cut short
-    "writing": re.compile(r"\[Errno (27|28|122)\]|File too large|No space left|quota", re.I),
+    "writing": re.compile(
+        "|".join(
+            rf"\[Errno {code}\]|{re.escape(os.strerror(code))}"
+            for code in (getattr(errno, n, None) for n in ("EFBIG", "ENOSPC", "EDQUOT"))
+            if code is not None
+        ),
+        re.I,
+    ),
 }
 """The causes, in JAX's cache warnings, that leave an entry cut short; any other (a lock
 that timed out, an access-time file missing) says nothing about the entry, which is

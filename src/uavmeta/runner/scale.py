@@ -26,7 +26,7 @@ import time
 import jax
 import numpy as np
 
-from uavmeta._host import memory_left
+from uavmeta._host import gib_text, memory_left
 
 __all__ = [
     "BIG_WORLD",
@@ -151,10 +151,6 @@ def available_memory() -> int:
     return memory_left()
 
 
-def _gib(n: float) -> str:
-    return f"{n / 2**30:.2f} GiB"
-
-
 def world_label(cfg) -> str:
     """``N=5, C=10, U=300, K=8``."""
     w = cfg.world
@@ -202,12 +198,12 @@ def check_memory(
         # ulimit -v aborts in C++ (std::bad_alloc, or no memory for thread-local data)
         limit, taken, xla = space
         least = taken + xla + RUN_ALLOWANCE / MEMORY_HEADROOM
-        to_start = f", about {_gib(xla)} more for XLA to start" if xla else ""
+        to_start = f", about {gib_text(xla)} more for XLA to start" if xla else ""
         raise MemoryRefusal(
-            f"memory: ulimit -v limits this process to {_gib(limit)} of address space "
-            f"(RLIMIT_AS), less than any run needs: {_gib(taken)} taken{to_start} and "
-            f"{_gib(RUN_ALLOWANCE)} to compile and run, within {MEMORY_HEADROOM:.0%} of "
-            f"what is left; raise it to at least {_gib(least)} "
+            f"memory: ulimit -v limits this process to {gib_text(limit)} of address space "
+            f"(RLIMIT_AS), less than any run needs: {gib_text(taken)} taken{to_start} and "
+            f"{gib_text(RUN_ALLOWANCE)} to compile and run, within {MEMORY_HEADROOM:.0%} of "
+            f"what is left; raise it to at least {gib_text(least)} "
             f"(ulimit -v {math.ceil(least / 1024)})"
         )
     parts = memory_parts(cfg, n_seeds, episodes, algo, evaluation)
@@ -224,15 +220,16 @@ def check_memory(
         if parts["metrics"] > need / 2:
             names = (seeds_name, iterations_name)
             metrics = (
-                f", of which {_gib(parts['metrics'])} for the metrics of its "
+                f", of which {gib_text(parts['metrics'])} for the metrics of its "
                 f"{cfg.train.iterations} iterations, held until it ends"
             )
         lower = " or ".join(name for name in names if name)
         bound = f" ({have.limit})" if getattr(have, "limit", None) else ""
         raise MemoryRefusal(
-            f"memory: {what} of a world with {world_label(cfg)} needs about {_gib(need)} "
-            f"(estimate{metrics}) and {_gib(RUN_ALLOWANCE)} more to compile and run, more "
-            f"than {MEMORY_HEADROOM:.0%} of the {_gib(have)} available{bound}; use fewer {lower}"
+            f"memory: {what} of a world with {world_label(cfg)} needs about {gib_text(need)} "
+            f"(estimate{metrics}) and {gib_text(RUN_ALLOWANCE)} more to compile and run, more "
+            f"than {MEMORY_HEADROOM:.0%} of the {gib_text(have)} available{bound}; "
+            f"use fewer {lower}"
         )
     return need
 
@@ -335,7 +332,7 @@ def bench_scale(
         est = estimate_memory(cfg_p, 1, episodes)
         row = {"axis": axis, "value": value, "world": world_label(cfg_p), "estimate_bytes": est}
         if have and est > have:
-            row["skipped"] = f"needs about {_gib(est)} (estimate), {_gib(have)} available"
+            row["skipped"] = f"needs about {gib_text(est)} (estimate), {gib_text(have)} available"
             log(f"  {row['world']}: skipped, {row['skipped']}")
         else:
             row.update(_measure(cfg_p, episodes, iterations))
